@@ -1,0 +1,49 @@
+//! # nbf-format
+//!
+//! The nbf blob carries a trained neural PRT model from the trainer into an engine:
+//! the environment encoder, the DPI network and the quantized per-vertex transfer
+//! latents. `FORMAT.md` beside this crate is the specification; this crate is its
+//! reference reader (no_std, no allocation, zero-copy) and writer (`alloc` feature).
+//!
+//! ```
+//! # use nbf_format::{Blob, FormatError};
+//! fn vertex_count(bytes: &[u8]) -> Result<u32, FormatError> {
+//!     let blob = Blob::parse(bytes)?; // validates everything, borrows the tensors
+//!     Ok(blob.metadata().vertex_count)
+//! }
+//! ```
+//!
+//! Nothing in the reader panics, whatever the bytes: every offset and length is
+//! checked with checked arithmetic, and the crate is linted against indexing.
+#![no_std]
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+
+#[cfg(feature = "alloc")]
+extern crate alloc;
+#[cfg(feature = "std")]
+extern crate std;
+
+#[cfg(feature = "alloc")]
+mod aligned;
+#[deny(clippy::indexing_slicing)]
+pub mod container;
+mod error;
+pub mod metadata;
+#[deny(clippy::indexing_slicing)]
+pub mod model;
+pub mod quant;
+pub mod section;
+#[cfg(feature = "alloc")]
+pub mod writer;
+
+#[cfg(feature = "alloc")]
+pub use aligned::AlignedBytes;
+pub use container::{Container, Header, Section, Values};
+pub use error::FormatError;
+pub use half::f16;
+pub use metadata::{Activation, LayerDesc, Metadata, ModelKind, NetworkDesc};
+pub use model::{Blob, DenseLayer, Matrix, MatrixData, Network, QuantAxis, Quantized};
+pub use quant::QuantParams;
+pub use section::{Dtype, Role, SectionInfo, SectionKey, SectionKind};
+#[cfg(feature = "alloc")]
+pub use writer::{LayerBuf, ModelBuf, RawSection, TensorBuf};

@@ -1,0 +1,190 @@
+//! The section table: what each stored tensor is, its dtype and its shape.
+
+use core::fmt;
+
+/// Bytes of one section table entry.
+pub const ENTRY_LEN: usize = 48;
+/// Every section starts at a multiple of this many bytes from the start of the blob,
+/// so that a 64-byte aligned buffer gives cache-line and SIMD aligned tensors.
+pub const SECTION_ALIGN: usize = 64;
+/// The largest rank of a section.
+pub const MAX_RANK: usize = 4;
+
+/// Element type of a section.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Dtype {
+    /// IEEE 754 binary32, little endian.
+    F32 = 1,
+    /// IEEE 754 binary16, little endian.
+    F16 = 2,
+    /// Two's complement signed byte; real values come from the companion scale and zero point.
+    I8 = 3,
+}
+
+impl Dtype {
+    /// Decodes a dtype code.
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            1 => Some(Self::F32),
+            2 => Some(Self::F16),
+            3 => Some(Self::I8),
+            _ => None,
+        }
+    }
+
+    /// Bytes per element.
+    pub const fn size(self) -> usize {
+        match self {
+            Self::F32 => 4,
+            Self::F16 => 2,
+            Self::I8 => 1,
+        }
+    }
+
+    /// Lower-case name, as in FORMAT.md.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::F32 => "f32",
+            Self::F16 => "f16",
+            Self::I8 => "i8",
+        }
+    }
+}
+
+/// What a section holds. Codes not listed are unknown kinds, which readers skip
+/// (a newer minor version may add optional sections).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u16)]
+pub enum SectionKind {
+    /// Weight matrix `[outputs, inputs]` of light (environment) encoder layer `index`.
+    LightEncoderWeight = 1,
+    /// Bias `[outputs]` of light encoder layer `index`.
+    LightEncoderBias = 2,
+    /// Weight matrix `[outputs, inputs]` of DPI layer `index`.
+    DpiWeight = 3,
+    /// Bias `[outputs]` of DPI layer `index`.
+    DpiBias = 4,
+    /// Per-vertex transfer latents `[vertex_count, latent_dim]`.
+    TransferLatents = 5,
+    /// Weight matrix of transfer encoder layer `index` (optional, separate models only).
+    TransferEncoderWeight = 6,
+    /// Bias of transfer encoder layer `index`.
+    TransferEncoderBias = 7,
+    /// Vertex positions `[vertex_count, 3]`, f32 (optional).
+    VertexPositions = 8,
+}
+
+impl SectionKind {
+    /// Decodes a kind code; `None` for kinds this version does not know.
+    pub const fn from_code(code: u16) -> Option<Self> {
+        Some(match code {
+            1 => Self::LightEncoderWeight,
+            2 => Self::LightEncoderBias,
+            3 => Self::DpiWeight,
+            4 => Self::DpiBias,
+            5 => Self::TransferLatents,
+            6 => Self::TransferEncoderWeight,
+            7 => Self::TransferEncoderBias,
+            8 => Self::VertexPositions,
+            _ => return None,
+        })
+    }
+
+    /// Name used in messages and FORMAT.md.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::LightEncoderWeight => "light_encoder.weight",
+            Self::LightEncoderBias => "light_encoder.bias",
+            Self::DpiWeight => "dpi.weight",
+            Self::DpiBias => "dpi.bias",
+            Self::TransferLatents => "transfer_latents",
+            Self::TransferEncoderWeight => "transfer_encoder.weight",
+            Self::TransferEncoderBias => "transfer_encoder.bias",
+            Self::VertexPositions => "vertex_positions",
+        }
+    }
+}
+
+/// Which part of a tensor a section holds: the values, or the quantization
+/// parameters of an int8 tensor with the same kind and index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Role {
+    /// The tensor's values.
+    Data = 0,
+    /// f32 scales, one per channel of the quantization axis.
+    Scale = 1,
+    /// i8 zero points, one per channel of the quantization axis.
+    ZeroPoint = 2,
+}
+
+impl Role {
+    /// Decodes a role code.
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Self::Data),
+            1 => Some(Self::Scale),
+            2 => Some(Self::ZeroPoint),
+            _ => None,
+        }
+    }
+}
+
+/// Identifies a section: (kind, index, role). Unique within a blob.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SectionKey {
+    /// Kind code (see [`SectionKind`]).
+    pub kind: u16,
+    /// Layer index for network tensors, 0 otherwise.
+    pub index: u16,
+    /// Role code (see [`Role`]).
+    pub role: u8,
+}
+
+impl SectionKey {
+    /// The key of a known kind.
+    pub const fn new(kind: SectionKind, index: u16, role: Role) -> Self {
+        Self { kind: kind as u16, index, role: role as u8 }
+    }
+}
+
+impl fmt::Display for SectionKey {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match SectionKind::from_code(self.kind) {
+            Some(kind) => f.write_str(kind.name())?,
+            None => write!(f, "kind#{}", self.kind)?,
+        }
+        write!(f, "[{}]", self.index)?;
+        match Role::from_code(self.role) {
+            Some(Role::Data) => Ok(()),
+            Some(Role::Scale) => f.write_str(" scale"),
+            Some(Role::ZeroPoint) => f.write_str(" zero point"),
+            None => write!(f, " role#{}", self.role),
+        }
+    }
+}
+
+/// One decoded, validated section table entry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SectionInfo {
+    /// Its key.
+    pub key: SectionKey,
+    /// Element type.
+    pub dtype: Dtype,
+    /// Shape; dimensions past `rank` are 0.
+    pub shape: [u32; MAX_RANK],
+    /// Number of used dimensions, 1..=4.
+    pub rank: u8,
+    /// Byte offset from the start of the blob (multiple of 64).
+    pub offset: u64,
+    /// Byte length.
+    pub len: u64,
+}
+
+impl SectionInfo {
+    /// Number of elements.
+    pub fn element_count(&self) -> u64 {
+        self.shape.iter().take(usize::from(self.rank)).map(|&d| u64::from(d)).product()
+    }
+}

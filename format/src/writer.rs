@@ -1,0 +1,257 @@
+//! The writer the trainer uses. It derives the metadata from the tensors it is given,
+//! so the two cannot disagree, and it parses its own output before returning it:
+//! it never hands out a blob the reader would reject.
+
+use alloc::string::String;
+use alloc::vec::Vec;
+
+use half::f16;
+
+use crate::aligned::AlignedBytes;
+use crate::container::{
+    CHECKSUM_OFFSET, HEADER_LEN, MAGIC, MAJOR_VERSION, MAX_METADATA_LEN, MAX_SECTIONS, MINOR_VERSION, align_up,
+    compute_checksum, data_start,
+};
+use crate::error::FormatError;
+use crate::metadata::{Activation, LayerDesc, Metadata, ModelKind, NetworkDesc};
+use crate::model::Blob;
+use crate::quant::{quantize_cols, quantize_rows};
+use crate::section::{Dtype, ENTRY_LEN, MAX_RANK, Role, SectionKey, SectionKind};
+
+/// One section to write: its key, dtype, shape and little-endian bytes.
+#[derive(Debug, Clone, Copy)]
+pub struct RawSection<'b> {
+    /// Its key; unique within the blob.
+    pub key: SectionKey,
+    /// Element type.
+    pub dtype: Dtype,
+    /// 1 to 4 non-zero dimensions.
+    pub shape: &'b [u32],
+    /// `product(shape) * dtype.size()` bytes.
+    pub bytes: &'b [u8],
+}
+
+/// Writes a container: header, table, metadata, then each section at the next
+/// 64-byte boundary, in the order given; then the checksum.
+pub fn write_container(metadata: &[u8], sections: &[RawSection<'_>], flags: u32) -> Result<AlignedBytes, FormatError> {
+    let count = u32::try_from(sections.len()).ok().filter(|&c| c <= MAX_SECTIONS);
+    let count = count.ok_or(FormatError::Unrepresentable { what: "more than 256 sections" })?;
+    let metadata_len = u32::try_from(metadata.len()).ok().filter(|&l| l <= MAX_METADATA_LEN);
+    let metadata_len = metadata_len.ok_or(FormatError::Unrepresentable { what: "metadata over 4096 bytes" })?;
+    let overflow = FormatError::Unrepresentable { what: "blob larger than the address space" };
+    let mut offsets = Vec::with_capacity(sections.len());
+    let mut end = data_start(count, metadata_len).ok_or(overflow)?;
+    for s in sections {
+        if s.shape.is_empty() || s.shape.len() > MAX_RANK || s.shape.contains(&0) {
+            return Err(FormatError::Unrepresentable { what: "section rank must be 1..=4 with non-zero dimensions" });
+        }
+        let expected = s.shape.iter().try_fold(s.dtype.size() as u64, |a, &d| a.checked_mul(u64::from(d)));
+        if expected != Some(s.bytes.len() as u64) {
+            return Err(FormatError::Unrepresentable { what: "section bytes do not match its shape and dtype" });
+        }
+        let offset = align_up(end).ok_or(overflow)?;
+        offsets.push(offset);
+        end = offset.checked_add(s.bytes.len() as u64).ok_or(overflow)?;
+    }
+    let total = if sections.is_empty() { (HEADER_LEN + metadata.len()) as u64 } else { end };
+    let mut out = AlignedBytes::zeroed(usize::try_from(total).map_err(|_| overflow)?);
+    out[..8].copy_from_slice(&MAGIC);
+    out[8..10].copy_from_slice(&MAJOR_VERSION.to_le_bytes());
+    out[10..12].copy_from_slice(&MINOR_VERSION.to_le_bytes());
+    out[12..16].copy_from_slice(&flags.to_le_bytes());
+    out[16..24].copy_from_slice(&total.to_le_bytes());
+    out[28..32].copy_from_slice(&metadata_len.to_le_bytes());
+    out[32..36].copy_from_slice(&count.to_le_bytes());
+    for (i, (s, &offset)) in sections.iter().zip(&offsets).enumerate() {
+        let e = HEADER_LEN + i * ENTRY_LEN;
+        let entry = &mut out[e..e + ENTRY_LEN];
+        entry[0..2].copy_from_slice(&s.key.kind.to_le_bytes());
+        entry[2..4].copy_from_slice(&s.key.index.to_le_bytes());
+        entry[4] = s.key.role;
+        entry[5] = s.dtype as u8;
+        entry[6] = s.shape.len() as u8;
+        entry[8..16].copy_from_slice(&offset.to_le_bytes());
+        entry[16..24].copy_from_slice(&(s.bytes.len() as u64).to_le_bytes());
+        for (d, &dim) in s.shape.iter().enumerate() {
+            entry[24 + 4 * d..28 + 4 * d].copy_from_slice(&dim.to_le_bytes());
+        }
+        let start = offset as usize;
+        out[start..start + s.bytes.len()].copy_from_slice(s.bytes);
+    }
+    let meta_start = HEADER_LEN + sections.len() * ENTRY_LEN;
+    out[meta_start..meta_start + metadata.len()].copy_from_slice(metadata);
+    seal(&mut out);
+    Ok(out)
+}
+
+/// Recomputes and stores the checksum of a blob whose bytes were edited (for tools and
+/// for fuzzing past the checksum). Does nothing to buffers shorter than the header.
+pub fn seal(bytes: &mut [u8]) {
+    if bytes.len() >= HEADER_LEN {
+        let checksum = compute_checksum(bytes);
+        bytes[CHECKSUM_OFFSET..CHECKSUM_OFFSET + 4].copy_from_slice(&checksum.to_le_bytes());
+    }
+}
+
+/// An owned tensor to store.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TensorBuf {
+    /// f32 values.
+    F32(Vec<f32>),
+    /// f16 values.
+    F16(Vec<f16>),
+    /// int8 codes with one scale and zero point per channel.
+    I8 {
+        /// Codes, row-major.
+        values: Vec<i8>,
+        /// Scales.
+        scale: Vec<f32>,
+        /// Zero points.
+        zero_point: Vec<i8>,
+    },
+}
+
+impl TensorBuf {
+    /// f16 copy of `values` (round to nearest even).
+    pub fn f16(values: &[f32]) -> Self {
+        Self::F16(values.iter().map(|&v| f16::from_f32(v)).collect())
+    }
+
+    /// A weight matrix `[rows, cols]` quantized per output channel (row), symmetric.
+    pub fn quantize_weights(values: &[f32], cols: usize) -> Self {
+        let (values, scale, zero_point) = quantize_rows(values, cols);
+        Self::I8 { values, scale, zero_point }
+    }
+
+    /// Latents `[vertices, cols]` quantized per dimension (column), asymmetric.
+    pub fn quantize_latents(values: &[f32], cols: usize) -> Self {
+        let (values, scale, zero_point) = quantize_cols(values, cols);
+        Self::I8 { values, scale, zero_point }
+    }
+
+    fn push_sections<'b>(&'b self, kind: SectionKind, index: u16, shape: &'b [u32], channels: &'b [u32; 1], out: &mut Vec<RawSection<'b>>) {
+        let key = |role| SectionKey::new(kind, index, role);
+        match self {
+            Self::F32(v) => out.push(RawSection { key: key(Role::Data), dtype: Dtype::F32, shape, bytes: bytemuck::cast_slice(v) }),
+            Self::F16(v) => out.push(RawSection { key: key(Role::Data), dtype: Dtype::F16, shape, bytes: bytemuck::cast_slice(v) }),
+            Self::I8 { values, scale, zero_point } => {
+                out.push(RawSection { key: key(Role::Data), dtype: Dtype::I8, shape, bytes: bytemuck::cast_slice(values) });
+                out.push(RawSection { key: key(Role::Scale), dtype: Dtype::F32, shape: channels, bytes: bytemuck::cast_slice(scale) });
+                out.push(RawSection { key: key(Role::ZeroPoint), dtype: Dtype::I8, shape: channels, bytes: bytemuck::cast_slice(zero_point) });
+            }
+        }
+    }
+}
+
+/// One dense layer to store.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayerBuf {
+    /// Input width.
+    pub inputs: u32,
+    /// Output width.
+    pub outputs: u32,
+    /// Applied after the affine map.
+    pub activation: Activation,
+    /// `[outputs, inputs]`, row-major.
+    pub weight: TensorBuf,
+    /// `[outputs]`.
+    pub bias: Vec<f32>,
+}
+
+/// Everything a model blob holds, owned; [`ModelBuf::write`] makes the blob.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelBuf {
+    /// Separate or shared.
+    pub model_kind: ModelKind,
+    /// Octahedral map side N.
+    pub resolution: u32,
+    /// Latent size D.
+    pub latent_dim: u32,
+    /// Rows of `latents`.
+    pub vertex_count: u32,
+    /// Environment encoder.
+    pub light_encoder: Vec<LayerBuf>,
+    /// DPI network.
+    pub dpi: Vec<LayerBuf>,
+    /// Optional transfer encoder (separate models).
+    pub transfer_encoder: Option<Vec<LayerBuf>>,
+    /// `[vertex_count, latent_dim]`.
+    pub latents: TensorBuf,
+    /// Optional vertex positions.
+    pub positions: Option<Vec<[f32; 3]>>,
+    /// Software that wrote it (at most 64 bytes).
+    pub producer: String,
+    /// Free text (at most 256 bytes).
+    pub description: String,
+}
+
+fn describe(layers: &[LayerBuf]) -> Result<NetworkDesc, FormatError> {
+    let mut desc = NetworkDesc::new();
+    for l in layers {
+        desc.push(LayerDesc { inputs: l.inputs, outputs: l.outputs, activation: l.activation })
+            .map_err(|_| FormatError::Unrepresentable { what: "more than 8 layers in a network" })?;
+    }
+    Ok(desc)
+}
+
+impl ModelBuf {
+    /// The metadata record this model is stored with.
+    pub fn metadata(&self) -> Result<Metadata, FormatError> {
+        Ok(Metadata {
+            model_kind: self.model_kind,
+            resolution: self.resolution,
+            latent_dim: self.latent_dim,
+            vertex_count: self.vertex_count,
+            light_encoder: describe(&self.light_encoder)?,
+            dpi: describe(&self.dpi)?,
+            transfer_encoder: self.transfer_encoder.as_deref().map(describe).transpose()?,
+            producer: heapless::String::try_from(self.producer.as_str())
+                .map_err(|_| FormatError::Unrepresentable { what: "producer longer than 64 bytes" })?,
+            description: heapless::String::try_from(self.description.as_str())
+                .map_err(|_| FormatError::Unrepresentable { what: "description longer than 256 bytes" })?,
+        })
+    }
+
+    /// Encodes the blob and checks it with the reader.
+    pub fn write(&self) -> Result<AlignedBytes, FormatError> {
+        let metadata = postcard::to_allocvec(&self.metadata()?)
+            .map_err(|_| FormatError::Unrepresentable { what: "metadata does not encode" })?;
+        let networks = [
+            (Some(&self.light_encoder), SectionKind::LightEncoderWeight, SectionKind::LightEncoderBias),
+            (Some(&self.dpi), SectionKind::DpiWeight, SectionKind::DpiBias),
+            (self.transfer_encoder.as_ref(), SectionKind::TransferEncoderWeight, SectionKind::TransferEncoderBias),
+        ];
+        let shapes: Vec<Vec<([u32; 2], [u32; 1])>> = networks
+            .iter()
+            .map(|(layers, _, _)| layers.map_or(Vec::new(), |ls| ls.iter().map(|l| ([l.outputs, l.inputs], [l.outputs])).collect()))
+            .collect();
+        let mut sections = Vec::new();
+        for ((layers, weight_kind, bias_kind), shapes) in networks.iter().zip(&shapes) {
+            for (index, (layer, (weight_shape, bias_shape))) in layers.iter().flat_map(|l| l.iter()).zip(shapes).enumerate() {
+                let index = u16::try_from(index).map_err(|_| FormatError::Unrepresentable { what: "too many layers" })?;
+                layer.weight.push_sections(*weight_kind, index, weight_shape, bias_shape, &mut sections);
+                sections.push(RawSection {
+                    key: SectionKey::new(*bias_kind, index, Role::Data),
+                    dtype: Dtype::F32,
+                    shape: bias_shape,
+                    bytes: bytemuck::cast_slice(&layer.bias),
+                });
+            }
+        }
+        let latent_shape = [self.vertex_count, self.latent_dim];
+        let latent_channels = [self.latent_dim];
+        self.latents.push_sections(SectionKind::TransferLatents, 0, &latent_shape, &latent_channels, &mut sections);
+        let position_shape = [self.vertex_count, 3];
+        if let Some(positions) = &self.positions {
+            sections.push(RawSection {
+                key: SectionKey::new(SectionKind::VertexPositions, 0, Role::Data),
+                dtype: Dtype::F32,
+                shape: &position_shape,
+                bytes: bytemuck::cast_slice(positions),
+            });
+        }
+        let blob = write_container(&metadata, &sections, 0)?;
+        Blob::parse(&blob)?;
+        Ok(blob)
+    }
+}

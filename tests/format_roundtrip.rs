@@ -1,0 +1,125 @@
+//! Writer -> reader round trips over random shapes and dtypes, at both layers.
+
+use nbf_format::writer::write_container;
+use nbf_format::{Blob, Container, Dtype, MatrixData, ModelKind, QuantParams, RawSection, SectionKey, TensorBuf};
+use nbf_tests::samples::{Recipe, Storage};
+use proptest::prelude::*;
+
+fn dtype() -> impl Strategy<Value = Dtype> {
+    prop_oneof![Just(Dtype::F32), Just(Dtype::F16), Just(Dtype::I8)]
+}
+
+/// (dtype, shape, bytes) of one random section.
+fn section() -> impl Strategy<Value = (Dtype, Vec<u32>, Vec<u8>)> {
+    (dtype(), prop::collection::vec(1u32..6, 1..=4)).prop_flat_map(|(dtype, shape)| {
+        let len = shape.iter().product::<u32>() as usize * dtype.size();
+        (Just(dtype), Just(shape), prop::collection::vec(any::<u8>(), len))
+    })
+}
+
+proptest! {
+    #[test]
+    fn container_round_trips(
+        metadata in prop::collection::vec(any::<u8>(), 0..200),
+        sections in prop::collection::vec(section(), 0..12),
+        optional_flags in any::<u16>(),
+    ) {
+        // Kinds from 1000 up are unknown to the model layer: pure container content.
+        let keys: Vec<SectionKey> = (0..sections.len()).map(|i| SectionKey { kind: 1000 + i as u16, index: 0, role: 0 }).collect();
+        let raw: Vec<RawSection<'_>> = sections
+            .iter()
+            .zip(&keys)
+            .map(|((dtype, shape, bytes), &key)| RawSection { key, dtype: *dtype, shape, bytes })
+            .collect();
+        let flags = u32::from(optional_flags) << 16;
+        let blob = write_container(&metadata, &raw, flags).unwrap();
+        let parsed = Container::parse(&blob).unwrap();
+        prop_assert_eq!(parsed.header().flags, flags);
+        prop_assert_eq!(parsed.metadata_bytes(), &metadata[..]);
+        prop_assert_eq!(parsed.section_count() as usize, sections.len());
+        for (section, ((dtype, shape, bytes), key)) in parsed.sections().zip(sections.iter().zip(&keys)) {
+            prop_assert_eq!(section.info.key, *key);
+            prop_assert_eq!(section.info.dtype, *dtype);
+            prop_assert_eq!(&section.info.shape[..shape.len()], &shape[..]);
+            prop_assert_eq!(section.bytes, &bytes[..]);
+            prop_assert_eq!(section.info.offset % 64, 0);
+            prop_assert!(section.values().is_some());
+        }
+    }
+
+    #[test]
+    fn model_round_trips(
+        shared in any::<bool>(),
+        resolution in 1u32..6,
+        latent_dim in 1u32..10,
+        vertices in 1u32..20,
+        encoder_hidden in prop::collection::vec(1u32..12, 0..3),
+        dpi_hidden in prop::collection::vec(1u32..12, 0..4),
+        weights in 0usize..3,
+        latents in 0usize..3,
+        transfer_encoder in any::<bool>(),
+        positions in any::<bool>(),
+        seed in any::<u64>(),
+    ) {
+        let recipe = Recipe {
+            kind: if shared { ModelKind::Shared } else { ModelKind::Separate },
+            resolution, latent_dim, vertices, encoder_hidden, dpi_hidden,
+            weights: Storage::ALL[weights], latents: Storage::ALL[latents],
+            transfer_encoder, positions, seed,
+        };
+        let model = recipe.build();
+        let blob = model.write().unwrap();
+        let parsed = Blob::parse(&blob).unwrap();
+        prop_assert_eq!(parsed.metadata(), &model.metadata().unwrap());
+        prop_assert_eq!(parsed.transfer_encoder().is_some(), model.transfer_encoder.is_some());
+        prop_assert_eq!(parsed.positions().map(<[_]>::to_vec), model.positions.clone());
+        let pairs = parsed.dpi().iter().zip(&model.dpi).chain(parsed.light_encoder().iter().zip(&model.light_encoder));
+        for (layer, written) in pairs {
+            prop_assert_eq!(layer.bias, &written.bias[..]);
+            prop_assert_eq!((layer.weight.rows, layer.weight.cols), (written.outputs as usize, written.inputs as usize));
+            match (&layer.weight.data, &written.weight) {
+                (MatrixData::F32(a), TensorBuf::F32(b)) => prop_assert_eq!(*a, &b[..]),
+                (MatrixData::F16(a), TensorBuf::F16(b)) => prop_assert_eq!(*a, &b[..]),
+                (MatrixData::I8(a), TensorBuf::I8 { values, scale, zero_point }) => {
+                    prop_assert_eq!(a.values, &values[..]);
+                    prop_assert_eq!(a.scale, &scale[..]);
+                    prop_assert_eq!(a.zero_point, &zero_point[..]);
+                }
+                _ => prop_assert!(false, "dtype changed in the round trip"),
+            }
+        }
+    }
+
+    /// The quantization bound FORMAT.md states: half a step inside the covered range.
+    #[test]
+    fn quantization_error_is_at_most_half_a_step(values in prop::collection::vec(-1.0e3f32..1.0e3, 1..64)) {
+        let lo = values.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = values.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let abs = values.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        for params in [QuantParams::asymmetric(lo, hi), QuantParams::symmetric(abs)] {
+            for &v in &values {
+                let err = (params.dequantize(params.quantize(v)) - v).abs();
+                prop_assert!(err <= params.scale * 0.5 + abs * 1e-6, "{v} -> err {err}, scale {}", params.scale);
+            }
+            prop_assert_eq!(params.dequantize(params.quantize(0.0)), 0.0);
+        }
+    }
+}
+
+#[test]
+fn dequantized_rows_match_the_written_values() {
+    let model = Recipe { weights: Storage::I8, latents: Storage::I8, vertices: 17, latent_dim: 7, ..Recipe::default() }.build();
+    let blob = model.write().unwrap();
+    let parsed = Blob::parse(&blob).unwrap();
+    let m = parsed.latents();
+    let TensorBuf::I8 { values, scale, zero_point } = &model.latents else { unreachable!() };
+    let mut row = vec![0.0; m.cols];
+    for r in 0..m.rows {
+        m.row_into(r, &mut row).unwrap();
+        for c in 0..m.cols {
+            let expected = scale[c] * (f32::from(values[r * m.cols + c]) - f32::from(zero_point[c]));
+            assert_eq!(row[c], expected);
+        }
+    }
+    assert!(m.row_into(m.rows, &mut row).is_none(), "a row past the end is refused");
+}

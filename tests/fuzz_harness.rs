@@ -1,0 +1,221 @@
+//! The fuzz targets' bodies. `fuzz/fuzz_targets/*.rs` call these, and
+//! `tests/fuzz_replay.rs` runs every committed seed and crash input through them.
+//! A panic here is a bug: in the parser, or a writer/reader disagreement.
+
+use arbitrary::{Arbitrary, Unstructured};
+use nbf_format::writer::seal;
+use nbf_format::{AlignedBytes, Blob, Container, ModelKind, Values};
+
+use crate::samples::{Recipe, Storage};
+
+/// Reads every element of every section, and every row of every matrix through the
+/// dequantizing accessor, so that an out-of-bounds view would be hit.
+pub fn touch(blob: &Blob<'_>) -> f64 {
+    let mut sum = 0.0f64;
+    for section in blob.container().sections() {
+        match section.values().expect("a validated section must cast to its dtype") {
+            Values::F32(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
+            Values::F16(v) => sum += v.iter().map(|&x| f64::from(x.to_f32())).sum::<f64>(),
+            Values::I8(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
+        }
+    }
+    let networks = [Some(blob.light_encoder()), Some(blob.dpi()), blob.transfer_encoder()];
+    let matrices = networks.into_iter().flatten().flat_map(|n| n.iter().map(|l| l.weight));
+    for m in matrices.chain([*blob.latents()]) {
+        let mut row = vec![0.0f32; m.cols];
+        for r in 0..m.rows {
+            m.row_into(r, &mut row).expect("every row of a validated matrix is readable");
+            sum += row.iter().map(|&x| f64::from(x)).sum::<f64>();
+        }
+    }
+    for p in blob.positions().unwrap_or_default() {
+        sum += p.iter().map(|&x| f64::from(x)).sum::<f64>();
+    }
+    sum
+}
+
+/// Target `parse_bytes`: arbitrary bytes, as a file would deliver them.
+pub fn parse_bytes(data: &[u8]) {
+    let buffer = AlignedBytes::from_slice(data);
+    let _ = Container::parse(&buffer);
+    if let Ok(blob) = Blob::parse(&buffer) {
+        std::hint::black_box(touch(&blob));
+    }
+}
+
+/// A sample model's shape, from fuzzer bytes.
+#[derive(Debug, Arbitrary)]
+pub struct FuzzRecipe {
+    shared: bool,
+    resolution: u8,
+    latent_dim: u8,
+    vertices: u8,
+    encoder_hidden: Vec<u8>,
+    dpi_hidden: Vec<u8>,
+    weights: u8,
+    latents: u8,
+    transfer_encoder: bool,
+    positions: bool,
+    seed: u64,
+}
+
+impl FuzzRecipe {
+    fn recipe(&self) -> Recipe {
+        let width = |w: &u8| u32::from(w % 8) + 1;
+        let storage = |s: u8| Storage::ALL[usize::from(s % 3)];
+        Recipe {
+            kind: if self.shared { ModelKind::Shared } else { ModelKind::Separate },
+            resolution: u32::from(self.resolution % 4) + 1,
+            latent_dim: u32::from(self.latent_dim % 8) + 1,
+            vertices: u32::from(self.vertices % 8) + 1,
+            encoder_hidden: self.encoder_hidden.iter().take(3).map(width).collect(),
+            dpi_hidden: self.dpi_hidden.iter().take(3).map(width).collect(),
+            weights: storage(self.weights),
+            latents: storage(self.latents),
+            transfer_encoder: self.transfer_encoder,
+            positions: self.positions,
+            seed: self.seed,
+        }
+    }
+}
+
+/// A field of a section table entry, at its byte offset within the entry.
+#[derive(Debug, Clone, Copy, Arbitrary)]
+pub enum EntryField {
+    /// u16 at 0.
+    Kind,
+    /// u16 at 2.
+    Index,
+    /// u8 at 4.
+    Role,
+    /// u8 at 5.
+    Dtype,
+    /// u8 at 6.
+    Rank,
+    /// u64 at 8.
+    Offset,
+    /// u64 at 16.
+    Length,
+    /// u32 at 24 + 4 * (d % 4).
+    Dim(u8),
+}
+
+/// One corruption of a valid blob.
+#[derive(Debug, Clone, Copy, Arbitrary)]
+pub enum Edit {
+    /// Flip one bit anywhere.
+    FlipBit {
+        /// Position, modulo the length.
+        at: u32,
+        /// Bit, modulo 8.
+        bit: u8,
+    },
+    /// Overwrite a little-endian u32 in the header (offset modulo 64).
+    HeaderU32 {
+        /// Offset.
+        at: u8,
+        /// Value.
+        value: u32,
+    },
+    /// Overwrite a field of one section entry (section modulo the count).
+    Entry {
+        /// Section.
+        section: u8,
+        /// Field.
+        field: EntryField,
+        /// Value, truncated to the field's width.
+        value: u64,
+    },
+    /// Overwrite one byte of the metadata record (offset modulo its length).
+    Metadata {
+        /// Offset.
+        at: u16,
+        /// Value.
+        value: u8,
+    },
+    /// Cut the blob to `len` bytes (modulo the length).
+    Truncate {
+        /// New length.
+        len: u32,
+    },
+    /// Append zero bytes.
+    Append {
+        /// How many.
+        count: u8,
+    },
+}
+
+/// Input of target `near_valid`: a valid blob, then corruptions, then (usually) a new
+/// checksum so that the corruption reaches the validation behind it.
+#[derive(Debug, Arbitrary)]
+pub struct NearValid {
+    recipe: FuzzRecipe,
+    edits: Vec<Edit>,
+    keep_checksum: bool,
+}
+
+fn put(bytes: &mut [u8], at: usize, value: &[u8]) {
+    if let Some(slot) = bytes.get_mut(at..at + value.len()) {
+        slot.copy_from_slice(value);
+    }
+}
+
+fn apply(bytes: &mut Vec<u8>, edit: Edit) {
+    let len = bytes.len().max(1);
+    let count = u32::from_le_bytes(bytes[32..36].try_into().unwrap()) as usize;
+    let metadata_len = u32::from_le_bytes(bytes[28..32].try_into().unwrap()) as usize;
+    match edit {
+        Edit::FlipBit { at, bit } => {
+            let at = at as usize % len;
+            bytes[at] ^= 1 << (bit % 8);
+        }
+        Edit::HeaderU32 { at, value } => put(bytes, usize::from(at % 61), &value.to_le_bytes()),
+        Edit::Entry { section, field, value } => {
+            let entry = 64 + 48 * (usize::from(section) % count.max(1));
+            let v = value.to_le_bytes();
+            match field {
+                EntryField::Kind => put(bytes, entry, &v[..2]),
+                EntryField::Index => put(bytes, entry + 2, &v[..2]),
+                EntryField::Role => put(bytes, entry + 4, &v[..1]),
+                EntryField::Dtype => put(bytes, entry + 5, &v[..1]),
+                EntryField::Rank => put(bytes, entry + 6, &v[..1]),
+                EntryField::Offset => put(bytes, entry + 8, &v),
+                EntryField::Length => put(bytes, entry + 16, &v),
+                EntryField::Dim(d) => put(bytes, entry + 24 + 4 * usize::from(d % 4), &v[..4]),
+            }
+        }
+        Edit::Metadata { at, value } => {
+            let at = 64 + 48 * count + usize::from(at) % metadata_len.max(1);
+            put(bytes, at, &[value]);
+        }
+        Edit::Truncate { len: new_len } => bytes.truncate(new_len as usize % len),
+        Edit::Append { count } => bytes.extend(std::iter::repeat_n(0, usize::from(count))),
+    }
+}
+
+/// Target `near_valid`: builds a blob from the recipe (which must parse: the writer
+/// and the reader agree), corrupts it, and parses the result.
+pub fn near_valid(input: &NearValid) {
+    let model = input.recipe.recipe().build();
+    let blob = model.write().expect("the writer accepts every sample recipe");
+    let parsed = Blob::parse(&blob).expect("a blob fresh from the writer parses");
+    assert_eq!(parsed.metadata(), &model.metadata().unwrap());
+    let mut bytes = blob.to_vec();
+    for &edit in input.edits.iter().take(8) {
+        if bytes.len() < 64 {
+            break;
+        }
+        apply(&mut bytes, edit);
+    }
+    if !input.keep_checksum {
+        seal(&mut bytes);
+    }
+    parse_bytes(&bytes);
+}
+
+/// `near_valid` on raw fuzzer bytes, decoded exactly as libfuzzer-sys decodes them.
+pub fn near_valid_bytes(data: &[u8]) {
+    if let Ok(input) = NearValid::arbitrary_take_rest(Unstructured::new(data)) {
+        near_valid(&input);
+    }
+}

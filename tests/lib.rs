@@ -1,0 +1,25 @@
+//! Shared pieces of the integration tests: deterministic sample models, and the fuzz
+//! harnesses, which live here so that `cargo test` replays the fuzz seeds and crash
+//! inputs through exactly the code the fuzzers run.
+
+pub mod fuzz_harness;
+pub mod samples;
+
+use std::path::PathBuf;
+
+/// The workspace root (the folder holding `format/`, `runtime/`, `tests/`).
+pub fn workspace_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().map(PathBuf::from).unwrap_or_default()
+}
+
+/// `../shared/assets` beside the checkout, if present. Tests that need it print why
+/// they skip when it is absent (a user's fresh clone has no `shared/`).
+pub fn shared_assets() -> Option<PathBuf> {
+    let dir = workspace_root().join("../shared/assets");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("skipping: ../shared/assets is absent (only the project's CI and developers have it)");
+        None
+    }
+}

@@ -1,0 +1,227 @@
+//! Deterministic sample models of any shape and dtype, for tests, golden blobs and fuzzing.
+
+use nbf_format::{Activation, LayerBuf, ModelBuf, ModelKind, TensorBuf};
+
+/// splitmix64: tiny, seedable, the same on every platform.
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    /// A generator for `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [-1, 1).
+    pub fn signed(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+    }
+
+    /// `n` uniform values in [-scale, scale).
+    pub fn values(&mut self, n: usize, scale: f32) -> Vec<f32> {
+        (0..n).map(|_| self.signed() * scale).collect()
+    }
+}
+
+/// How weights (or latents) are stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Storage {
+    /// f32.
+    F32,
+    /// f16.
+    F16,
+    /// int8 with per-channel scales.
+    I8,
+}
+
+impl Storage {
+    /// All three.
+    pub const ALL: [Storage; 3] = [Storage::F32, Storage::F16, Storage::I8];
+
+    fn weights(self, values: Vec<f32>, cols: usize) -> TensorBuf {
+        match self {
+            Storage::F32 => TensorBuf::F32(values),
+            Storage::F16 => TensorBuf::f16(&values),
+            Storage::I8 => TensorBuf::quantize_weights(&values, cols),
+        }
+    }
+
+    fn latents(self, values: Vec<f32>, cols: usize) -> TensorBuf {
+        match self {
+            Storage::F32 => TensorBuf::F32(values),
+            Storage::F16 => TensorBuf::f16(&values),
+            Storage::I8 => TensorBuf::quantize_latents(&values, cols),
+        }
+    }
+}
+
+/// The shape and storage of a sample model.
+#[derive(Debug, Clone)]
+pub struct Recipe {
+    /// Separate or shared.
+    pub kind: ModelKind,
+    /// Octahedral side N.
+    pub resolution: u32,
+    /// Latent size D.
+    pub latent_dim: u32,
+    /// Vertices.
+    pub vertices: u32,
+    /// Hidden widths of the light encoder.
+    pub encoder_hidden: Vec<u32>,
+    /// Hidden widths of the DPI network.
+    pub dpi_hidden: Vec<u32>,
+    /// Storage of every weight matrix.
+    pub weights: Storage,
+    /// Storage of the transfer latents.
+    pub latents: Storage,
+    /// Ship a transfer encoder (separate models only).
+    pub transfer_encoder: bool,
+    /// Store vertex positions.
+    pub positions: bool,
+    /// Seed of the values.
+    pub seed: u64,
+}
+
+impl Default for Recipe {
+    fn default() -> Self {
+        Self {
+            kind: ModelKind::Separate,
+            resolution: 4,
+            latent_dim: 4,
+            vertices: 3,
+            encoder_hidden: vec![8],
+            dpi_hidden: vec![8, 8],
+            weights: Storage::F32,
+            latents: Storage::I8,
+            transfer_encoder: false,
+            positions: false,
+            seed: 1,
+        }
+    }
+}
+
+fn network(rng: &mut Rng, widths: &[u32], storage: Storage, last: Activation) -> Vec<LayerBuf> {
+    widths
+        .windows(2)
+        .enumerate()
+        .map(|(i, pair)| {
+            let (inputs, outputs) = (pair[0], pair[1]);
+            let scale = 1.0 / (inputs as f32).sqrt();
+            let weight = rng.values((inputs * outputs) as usize, scale);
+            LayerBuf {
+                inputs,
+                outputs,
+                activation: if i + 2 == widths.len() { last } else { Activation::LeakyRelu(0.01) },
+                weight: storage.weights(weight, inputs as usize),
+                bias: rng.values(outputs as usize, 0.1),
+            }
+        })
+        .collect()
+}
+
+impl Recipe {
+    /// The model this recipe describes, values drawn from `seed`.
+    pub fn build(&self) -> ModelBuf {
+        let mut rng = Rng::new(self.seed);
+        let texels = self.resolution * self.resolution;
+        let d = self.latent_dim;
+        let widths = |first: u32, hidden: &[u32], last: u32| {
+            let mut w = vec![first];
+            w.extend_from_slice(hidden);
+            w.push(last);
+            w
+        };
+        let encoder_widths = widths(texels, &self.encoder_hidden, d);
+        let light_encoder = network(&mut rng, &encoder_widths, self.weights, Activation::Identity);
+        let dpi = network(&mut rng, &widths(2 * d, &self.dpi_hidden, 1), self.weights, Activation::Sigmoid);
+        let transfer_encoder = (self.transfer_encoder && self.kind == ModelKind::Separate)
+            .then(|| network(&mut rng, &encoder_widths, self.weights, Activation::Identity));
+        let latents = self.latents.latents(rng.values((self.vertices * d) as usize, 2.0), d as usize);
+        let positions =
+            self.positions.then(|| (0..self.vertices).map(|_| [rng.signed(), rng.signed(), rng.signed()]).collect());
+        ModelBuf {
+            model_kind: self.kind,
+            resolution: self.resolution,
+            latent_dim: d,
+            vertex_count: self.vertices,
+            light_encoder,
+            dpi,
+            transfer_encoder,
+            latents,
+            positions,
+            producer: format!("nbf-tests {}", env!("CARGO_PKG_VERSION")),
+            description: format!("sample model, seed {}", self.seed),
+        }
+    }
+}
+
+/// A blob taken apart into metadata and owned sections, to edit and write back with
+/// the container writer: how the tests build blobs the model writer would refuse.
+#[derive(Debug, Clone)]
+pub struct Parts {
+    /// The decoded metadata record.
+    pub metadata: nbf_format::Metadata,
+    /// Sections in table order.
+    pub sections: Vec<OwnedSection>,
+}
+
+/// One section, owned.
+#[derive(Debug, Clone)]
+pub struct OwnedSection {
+    /// Key.
+    pub key: nbf_format::SectionKey,
+    /// Dtype.
+    pub dtype: nbf_format::Dtype,
+    /// Used dimensions.
+    pub shape: Vec<u32>,
+    /// Little-endian bytes.
+    pub bytes: Vec<u8>,
+}
+
+impl Parts {
+    /// Takes a valid blob apart.
+    pub fn of(blob: &[u8]) -> Self {
+        let parsed = nbf_format::Blob::parse(blob).expect("Parts::of needs a valid blob");
+        let sections = parsed
+            .container()
+            .sections()
+            .map(|s| OwnedSection {
+                key: s.info.key,
+                dtype: s.info.dtype,
+                shape: s.info.shape[..usize::from(s.info.rank)].to_vec(),
+                bytes: s.bytes.to_vec(),
+            })
+            .collect();
+        Self { metadata: parsed.metadata().clone(), sections }
+    }
+
+    /// The section with this key.
+    pub fn section_mut(&mut self, key: nbf_format::SectionKey) -> &mut OwnedSection {
+        self.sections.iter_mut().find(|s| s.key == key).expect("no such section")
+    }
+
+    /// Writes the parts back with the container writer (flags 0), no model validation.
+    pub fn write(&self) -> nbf_format::AlignedBytes {
+        let metadata = postcard::to_allocvec(&self.metadata).expect("metadata encodes");
+        self.write_with_metadata(&metadata)
+    }
+
+    /// Like `write`, with raw metadata bytes.
+    pub fn write_with_metadata(&self, metadata: &[u8]) -> nbf_format::AlignedBytes {
+        let raw: Vec<nbf_format::RawSection<'_>> = self
+            .sections
+            .iter()
+            .map(|s| nbf_format::RawSection { key: s.key, dtype: s.dtype, shape: &s.shape, bytes: &s.bytes })
+            .collect();
+        nbf_format::writer::write_container(metadata, &raw, 0).expect("container writes")
+    }
+}
