@@ -143,7 +143,8 @@ fn section_misaligned() {
 
 #[test]
 fn section_out_of_bounds_past_end_before_data_and_overflowing() {
-    let set_offset = |b: &mut Vec<u8>, i: usize, off: u64| b[entry(i) + 8..entry(i) + 16].copy_from_slice(&off.to_le_bytes());
+    let set_offset =
+        |b: &mut Vec<u8>, i: usize, off: u64| b[entry(i) + 8..entry(i) + 16].copy_from_slice(&off.to_le_bytes());
     let e = parse_edited(|b| {
         let last = u32::from_le_bytes(b[32..36].try_into().unwrap()) as usize - 1;
         let past = (b.len() as u64).div_ceil(64) * 64;
@@ -298,7 +299,11 @@ fn every_error_has_a_message() {
         parse_edited(|b| b[entry(0) + 5] = 9),
         FormatError::BadMagic,
         FormatError::ChecksumMismatch { stored: 1, computed: 2 },
-        FormatError::WrongShape { key: key(SectionKind::DpiWeight, 0, Role::Data), expected: [4, 8, 0, 0], found: [8, 4, 0, 0] },
+        FormatError::WrongShape {
+            key: key(SectionKind::DpiWeight, 0, Role::Data),
+            expected: [4, 8, 0, 0],
+            found: [8, 4, 0, 0],
+        },
     ];
     let messages: Vec<String> = errors.iter().map(ToString::to_string).collect();
     assert!(messages[0].contains("unknown dtype code 9"), "{}", messages[0]);

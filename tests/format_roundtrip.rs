@@ -108,7 +108,8 @@ proptest! {
 
 #[test]
 fn dequantized_rows_match_the_written_values() {
-    let model = Recipe { weights: Storage::I8, latents: Storage::I8, vertices: 17, latent_dim: 7, ..Recipe::default() }.build();
+    let model =
+        Recipe { weights: Storage::I8, latents: Storage::I8, vertices: 17, latent_dim: 7, ..Recipe::default() }.build();
     let blob = model.write().unwrap();
     let parsed = Blob::parse(&blob).unwrap();
     let m = parsed.latents();

@@ -1,1 +1,108 @@
-//! wip
+//! Golden blobs: files written by format version 1.0, committed under `tests/golden/`,
+//! with their decoded content beside them. Every later version of the reader must
+//! decode them to exactly that content.
+//!
+//! To add goldens for a new format version, add recipes under a new folder and run
+//! `NBF_BLESS_GOLDEN=1 cargo test -p nbf-tests --test golden`: missing files are
+//! written, existing ones are never overwritten.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use nbf_format::{AlignedBytes, Blob, ModelKind, Values};
+use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::workspace_root;
+
+fn recipes_v1_0() -> Vec<(&'static str, Recipe)> {
+    let small = Recipe {
+        resolution: 2,
+        latent_dim: 2,
+        vertices: 3,
+        encoder_hidden: vec![3],
+        dpi_hidden: vec![3],
+        ..Recipe::default()
+    };
+    vec![
+        ("separate_f32", Recipe { weights: Storage::F32, latents: Storage::I8, seed: 10, ..small.clone() }),
+        (
+            "shared_f16",
+            Recipe { kind: ModelKind::Shared, weights: Storage::F16, latents: Storage::F16, seed: 11, ..small.clone() },
+        ),
+        (
+            "separate_i8_full",
+            Recipe {
+                weights: Storage::I8,
+                latents: Storage::I8,
+                transfer_encoder: true,
+                positions: true,
+                seed: 12,
+                ..small
+            },
+        ),
+    ]
+}
+
+/// The decoded content of a blob, as text: header, metadata, every section and value.
+fn describe(blob: &Blob<'_>) -> String {
+    let mut out = String::new();
+    let h = blob.container().header();
+    writeln!(out, "version {}.{} flags {:#x} length {}", h.major, h.minor, h.flags, h.total_len).unwrap();
+    writeln!(out, "metadata {:?}", blob.metadata()).unwrap();
+    for s in blob.container().sections() {
+        let i = &s.info;
+        write!(
+            out,
+            "section {} {} shape {:?} offset {}:",
+            i.key,
+            i.dtype.name(),
+            &i.shape[..usize::from(i.rank)],
+            i.offset
+        )
+        .unwrap();
+        match s.values().unwrap() {
+            Values::F32(v) => v.iter().for_each(|x| write!(out, " {x:?}").unwrap()),
+            Values::F16(v) => v.iter().for_each(|x| write!(out, " {:?}", x.to_f32()).unwrap()),
+            Values::I8(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
+        }
+        writeln!(out).unwrap();
+    }
+    for (name, m) in [("latents", *blob.latents()), ("dpi.weight[0]", blob.dpi()[0].weight)] {
+        let mut row = vec![0.0; m.cols];
+        write!(out, "dequantized {name}:").unwrap();
+        for r in 0..m.rows {
+            m.row_into(r, &mut row).unwrap();
+            row.iter().for_each(|x| write!(out, " {x:?}").unwrap());
+        }
+        writeln!(out).unwrap();
+    }
+    out
+}
+
+fn golden_dir(version: &str) -> PathBuf {
+    workspace_root().join("tests/golden").join(version)
+}
+
+#[test]
+fn golden_blobs_v1_0_decode_to_their_committed_content() {
+    let dir = golden_dir("v1.0");
+    let bless = std::env::var_os("NBF_BLESS_GOLDEN").is_some();
+    for (name, recipe) in recipes_v1_0() {
+        let blob_path = dir.join(format!("{name}.nbf"));
+        let expected_path = dir.join(format!("{name}.expected.txt"));
+        if bless && !blob_path.exists() {
+            std::fs::create_dir_all(&dir).unwrap();
+            let bytes = recipe.build().write().unwrap();
+            std::fs::write(&blob_path, &*bytes).unwrap();
+            std::fs::write(&expected_path, describe(&Blob::parse(&bytes).unwrap())).unwrap();
+        }
+        let bytes = AlignedBytes::read(&blob_path).unwrap_or_else(|e| {
+            panic!("{}: {e} (golden blobs are committed; see this file's doc)", blob_path.display())
+        });
+        let blob = Blob::parse(&bytes).unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
+        let expected = std::fs::read_to_string(&expected_path).unwrap();
+        assert_eq!(describe(&blob), expected, "{} decodes differently", blob_path.display());
+        // Not a compatibility rule (a later minor may write differently) but, while the
+        // writer is at 1.0, a change in its output is a format change to look at.
+        assert_eq!(&*recipe.build().write().unwrap(), &*bytes, "the writer's output for {name} changed");
+    }
+}

@@ -158,7 +158,7 @@ impl Recipe {
             transfer_encoder,
             latents,
             positions,
-            producer: format!("nbf-tests {}", env!("CARGO_PKG_VERSION")),
+            producer: "nbf-tests".into(),
             description: format!("sample model, seed {}", self.seed),
         }
     }

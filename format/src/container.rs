@@ -160,10 +160,7 @@ impl<'a> Container<'a> {
         }
         let header = decode_header(bytes).ok_or(FormatError::TooShortForHeader { len: bytes.len() })?;
         if header.major != MAJOR_VERSION {
-            return Err(FormatError::UnsupportedMajorVersion {
-                found: header.major,
-                supported: MAJOR_VERSION,
-            });
+            return Err(FormatError::UnsupportedMajorVersion { found: header.major, supported: MAJOR_VERSION });
         }
         let remainder = bytes.as_ptr() as usize % BUFFER_ALIGN;
         if remainder != 0 {
@@ -189,8 +186,7 @@ impl<'a> Container<'a> {
         }
         let container = Self { bytes, header };
         container.metadata_range().ok_or(FormatError::TableOutOfBounds)?;
-        let data_start =
-            data_start(header.section_count, header.metadata_len).ok_or(FormatError::TableOutOfBounds)?;
+        let data_start = data_start(header.section_count, header.metadata_len).ok_or(FormatError::TableOutOfBounds)?;
         let mut previous_end: Option<(u32, u64)> = None;
         for position in 0..header.section_count {
             let section = container.decode_entry(position, data_start)?;
@@ -242,9 +238,7 @@ impl<'a> Container<'a> {
 
     /// The section with this key, if present.
     pub fn find(&self, key: SectionKey) -> Option<Section<'a>> {
-        (0..self.header.section_count)
-            .find(|&p| self.entry_key(p) == Some(key))
-            .and_then(|p| self.section(p))
+        (0..self.header.section_count).find(|&p| self.entry_key(p) == Some(key)).and_then(|p| self.section(p))
     }
 
     fn metadata_range(&self) -> Option<core::ops::Range<usize>> {
@@ -293,10 +287,8 @@ impl<'a> Container<'a> {
         let offset = read_u64(entry, 8).ok_or(short)?;
         let len = read_u64(entry, 16).ok_or(short)?;
         let info = SectionInfo { key, dtype, shape, rank, offset, len };
-        let expected = shape
-            .iter()
-            .take(usize::from(rank))
-            .try_fold(dtype.size() as u64, |acc, &d| acc.checked_mul(u64::from(d)));
+        let expected =
+            shape.iter().take(usize::from(rank)).try_fold(dtype.size() as u64, |acc, &d| acc.checked_mul(u64::from(d)));
         if expected != Some(len) {
             return Err(FormatError::SectionLengthMismatch {
                 section: position,
@@ -310,7 +302,8 @@ impl<'a> Container<'a> {
         let end = offset.checked_add(len).filter(|&end| offset >= data_start && end <= self.header.total_len);
         let out_of_bounds = FormatError::SectionOutOfBounds { section: position };
         let end = end.ok_or(out_of_bounds)?;
-        let range = usize::try_from(offset).map_err(|_| out_of_bounds)?..usize::try_from(end).map_err(|_| out_of_bounds)?;
+        let range =
+            usize::try_from(offset).map_err(|_| out_of_bounds)?..usize::try_from(end).map_err(|_| out_of_bounds)?;
         let bytes = self.bytes.get(range).ok_or(out_of_bounds)?;
         Ok(Section { position, info, bytes })
     }

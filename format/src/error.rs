@@ -202,10 +202,9 @@ impl fmt::Display for FormatError {
                 f,
                 "the header declares {declared} bytes but {actual} bytes were given (truncated or padded file)"
             ),
-            ChecksumMismatch { stored, computed } => write!(
-                f,
-                "checksum mismatch: stored {stored:#010x}, computed {computed:#010x}; the file is corrupted"
-            ),
+            ChecksumMismatch { stored, computed } => {
+                write!(f, "checksum mismatch: stored {stored:#010x}, computed {computed:#010x}; the file is corrupted")
+            }
             UnknownRequiredFlags { flags } => {
                 write!(f, "the blob needs features this reader does not have (flags {flags:#06x})")
             }
@@ -224,14 +223,12 @@ impl fmt::Display for FormatError {
                 f,
                 "section #{section} has a bad shape (rank must be 1..=4, used dimensions non-zero, unused ones zero)"
             ),
-            SectionLengthMismatch { section, expected, declared } => write!(
-                f,
-                "section #{section} declares {declared} bytes but its shape and dtype need {expected}"
-            ),
-            SectionMisaligned { section, offset } => write!(
-                f,
-                "section #{section} starts at offset {offset}, which is not a multiple of 64"
-            ),
+            SectionLengthMismatch { section, expected, declared } => {
+                write!(f, "section #{section} declares {declared} bytes but its shape and dtype need {expected}")
+            }
+            SectionMisaligned { section, offset } => {
+                write!(f, "section #{section} starts at offset {offset}, which is not a multiple of 64")
+            }
             SectionOutOfBounds { section } => write!(
                 f,
                 "section #{section} lies outside the data area (before the end of the metadata or past the end of the blob)"
@@ -255,16 +252,12 @@ impl fmt::Display for FormatError {
                 write!(f, "section {key} does not belong to this model")
             }
             WrongDtype { key } => write!(f, "section {key} has a dtype not allowed for it"),
-            WrongShape { key, expected, found } => write!(
-                f,
-                "section {key} has shape {} but the metadata implies {}",
-                Shape(found),
-                Shape(expected)
-            ),
-            BadScale { key, channel } => write!(
-                f,
-                "quantization scale {key} of channel {channel} is not finite and positive"
-            ),
+            WrongShape { key, expected, found } => {
+                write!(f, "section {key} has shape {} but the metadata implies {}", Shape(found), Shape(expected))
+            }
+            BadScale { key, channel } => {
+                write!(f, "quantization scale {key} of channel {channel} is not finite and positive")
+            }
             Unrepresentable { what } => write!(f, "cannot write blob: {what}"),
         }
     }

@@ -6,8 +6,7 @@ use half::f16;
 use crate::container::{Container, Section, Values};
 use crate::error::FormatError;
 use crate::metadata::{
-    Activation, LayerDesc, MAX_LATENT_DIM, MAX_LAYERS, MAX_RESOLUTION, MAX_WIDTH, Metadata, ModelKind,
-    NetworkDesc,
+    Activation, LayerDesc, MAX_LATENT_DIM, MAX_LAYERS, MAX_RESOLUTION, MAX_WIDTH, Metadata, ModelKind, NetworkDesc,
 };
 use crate::quant::QuantParams;
 use crate::section::{Dtype, Role, SectionKey, SectionKind};
@@ -127,26 +126,33 @@ impl<'a> Blob<'a> {
     /// Never panics and never allocates, whatever the bytes.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, FormatError> {
         let container = Container::parse(bytes)?;
-        let (metadata, rest) =
-            postcard::take_from_bytes::<Metadata>(container.metadata_bytes()).map_err(|_| FormatError::MetadataInvalid)?;
+        let (metadata, rest) = postcard::take_from_bytes::<Metadata>(container.metadata_bytes())
+            .map_err(|_| FormatError::MetadataInvalid)?;
         if !rest.is_empty() {
             return Err(FormatError::MetadataTrailingBytes { unused: rest.len() });
         }
         check_metadata(&metadata)?;
-        let light_encoder =
-            network(&container, &metadata.light_encoder, SectionKind::LightEncoderWeight, SectionKind::LightEncoderBias)?;
+        let light_encoder = network(
+            &container,
+            &metadata.light_encoder,
+            SectionKind::LightEncoderWeight,
+            SectionKind::LightEncoderBias,
+        )?;
         let dpi = network(&container, &metadata.dpi, SectionKind::DpiWeight, SectionKind::DpiBias)?;
         let transfer_encoder = match &metadata.transfer_encoder {
-            Some(desc) => Some(network(
-                &container,
-                desc,
-                SectionKind::TransferEncoderWeight,
-                SectionKind::TransferEncoderBias,
-            )?),
+            Some(desc) => {
+                Some(network(&container, desc, SectionKind::TransferEncoderWeight, SectionKind::TransferEncoderBias)?)
+            }
             None => None,
         };
-        let latents =
-            matrix(&container, SectionKind::TransferLatents, 0, metadata.vertex_count, metadata.latent_dim, QuantAxis::Cols)?;
+        let latents = matrix(
+            &container,
+            SectionKind::TransferLatents,
+            0,
+            metadata.vertex_count,
+            metadata.latent_dim,
+            QuantAxis::Cols,
+        )?;
         let positions_key = SectionKey::new(SectionKind::VertexPositions, 0, Role::Data);
         let positions = match container.find(positions_key) {
             None => None,
@@ -284,8 +290,7 @@ fn network<'a>(
     let mut layers = Network::new();
     for (index, layer) in desc.iter().enumerate() {
         let index = index as u16; // < MAX_LAYERS
-        let weight_matrix =
-            matrix(c, weight, index, layer.outputs, layer.inputs, QuantAxis::Rows)?;
+        let weight_matrix = matrix(c, weight, index, layer.outputs, layer.inputs, QuantAxis::Rows)?;
         let bias_key = SectionKey::new(bias, index, Role::Data);
         let bias_section = c.find(bias_key).ok_or(FormatError::MissingSection { key: bias_key })?;
         let bias = f32_vector(&bias_section, bias_key, &[layer.outputs])?;

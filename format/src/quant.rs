@@ -77,9 +77,6 @@ pub fn quantize_cols(values: &[f32], cols: usize) -> (alloc::vec::Vec<i8>, alloc
     }
     let params: alloc::vec::Vec<QuantParams> =
         lo.iter().zip(&hi).map(|(&l, &h)| QuantParams::asymmetric(l, h)).collect();
-    let codes = values
-        .chunks(cols)
-        .flat_map(|row| row.iter().zip(&params).map(|(&v, p)| p.quantize(v)))
-        .collect();
+    let codes = values.chunks(cols).flat_map(|row| row.iter().zip(&params).map(|(&v, p)| p.quantize(v))).collect();
     (codes, params.iter().map(|p| p.scale).collect(), params.iter().map(|p| p.zero_point).collect())
 }

@@ -129,15 +129,41 @@ impl TensorBuf {
         Self::I8 { values, scale, zero_point }
     }
 
-    fn push_sections<'b>(&'b self, kind: SectionKind, index: u16, shape: &'b [u32], channels: &'b [u32; 1], out: &mut Vec<RawSection<'b>>) {
+    fn push_sections<'b>(
+        &'b self,
+        kind: SectionKind,
+        index: u16,
+        shape: &'b [u32],
+        channels: &'b [u32; 1],
+        out: &mut Vec<RawSection<'b>>,
+    ) {
         let key = |role| SectionKey::new(kind, index, role);
         match self {
-            Self::F32(v) => out.push(RawSection { key: key(Role::Data), dtype: Dtype::F32, shape, bytes: bytemuck::cast_slice(v) }),
-            Self::F16(v) => out.push(RawSection { key: key(Role::Data), dtype: Dtype::F16, shape, bytes: bytemuck::cast_slice(v) }),
+            Self::F32(v) => {
+                out.push(RawSection { key: key(Role::Data), dtype: Dtype::F32, shape, bytes: bytemuck::cast_slice(v) })
+            }
+            Self::F16(v) => {
+                out.push(RawSection { key: key(Role::Data), dtype: Dtype::F16, shape, bytes: bytemuck::cast_slice(v) })
+            }
             Self::I8 { values, scale, zero_point } => {
-                out.push(RawSection { key: key(Role::Data), dtype: Dtype::I8, shape, bytes: bytemuck::cast_slice(values) });
-                out.push(RawSection { key: key(Role::Scale), dtype: Dtype::F32, shape: channels, bytes: bytemuck::cast_slice(scale) });
-                out.push(RawSection { key: key(Role::ZeroPoint), dtype: Dtype::I8, shape: channels, bytes: bytemuck::cast_slice(zero_point) });
+                out.push(RawSection {
+                    key: key(Role::Data),
+                    dtype: Dtype::I8,
+                    shape,
+                    bytes: bytemuck::cast_slice(values),
+                });
+                out.push(RawSection {
+                    key: key(Role::Scale),
+                    dtype: Dtype::F32,
+                    shape: channels,
+                    bytes: bytemuck::cast_slice(scale),
+                });
+                out.push(RawSection {
+                    key: key(Role::ZeroPoint),
+                    dtype: Dtype::I8,
+                    shape: channels,
+                    bytes: bytemuck::cast_slice(zero_point),
+                });
             }
         }
     }
@@ -223,12 +249,17 @@ impl ModelBuf {
         ];
         let shapes: Vec<Vec<([u32; 2], [u32; 1])>> = networks
             .iter()
-            .map(|(layers, _, _)| layers.map_or(Vec::new(), |ls| ls.iter().map(|l| ([l.outputs, l.inputs], [l.outputs])).collect()))
+            .map(|(layers, _, _)| {
+                layers.map_or(Vec::new(), |ls| ls.iter().map(|l| ([l.outputs, l.inputs], [l.outputs])).collect())
+            })
             .collect();
         let mut sections = Vec::new();
         for ((layers, weight_kind, bias_kind), shapes) in networks.iter().zip(&shapes) {
-            for (index, (layer, (weight_shape, bias_shape))) in layers.iter().flat_map(|l| l.iter()).zip(shapes).enumerate() {
-                let index = u16::try_from(index).map_err(|_| FormatError::Unrepresentable { what: "too many layers" })?;
+            for (index, (layer, (weight_shape, bias_shape))) in
+                layers.iter().flat_map(|l| l.iter()).zip(shapes).enumerate()
+            {
+                let index =
+                    u16::try_from(index).map_err(|_| FormatError::Unrepresentable { what: "too many layers" })?;
                 layer.weight.push_sections(*weight_kind, index, weight_shape, bias_shape, &mut sections);
                 sections.push(RawSection {
                     key: SectionKey::new(*bias_kind, index, Role::Data),
