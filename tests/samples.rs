@@ -1,6 +1,6 @@
 //! Deterministic sample models of any shape and dtype, for tests, golden blobs and fuzzing.
 
-use nbf_format::{Activation, LayerBuf, ModelBuf, ModelKind, TensorBuf};
+use nbf_format::{Activation, LayerBuf, LightInput, ModelBuf, ModelKind, TensorBuf};
 
 /// splitmix64: tiny, seedable, the same on every platform.
 #[derive(Debug, Clone)]
@@ -153,6 +153,7 @@ impl Recipe {
             resolution: self.resolution,
             latent_dim: d,
             vertex_count: self.vertices,
+            light_input: if self.seed % 2 == 0 { LightInput::Log1p } else { LightInput::Linear },
             light_encoder,
             dpi,
             transfer_encoder,

@@ -41,7 +41,7 @@ pub use aligned::AlignedBytes;
 pub use container::{Container, Header, Section, Values};
 pub use error::FormatError;
 pub use half::f16;
-pub use metadata::{Activation, LayerDesc, Metadata, ModelKind, NetworkDesc};
+pub use metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
 pub use model::{Blob, DenseLayer, Matrix, MatrixData, Network, QuantAxis, Quantized};
 pub use quant::QuantParams;
 pub use section::{Dtype, Role, SectionInfo, SectionKey, SectionKind};

@@ -26,6 +26,19 @@ pub enum ModelKind {
     Shared,
 }
 
+/// How the light encoder's input is made from a normalized environment channel.
+///
+/// The base value of texel `t` is its share of the channel's energy scaled by the
+/// texel count, `x_t = N^2 * L_t * dw_t / E`, whose mean over the map is 1. A sun
+/// makes a few `x_t` huge, which `Log1p` tames for training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LightInput {
+    /// `x_t` as is.
+    Linear,
+    /// `ln(1 + x_t)`.
+    Log1p,
+}
+
 /// Nonlinearity applied after a dense layer.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Activation {
@@ -68,6 +81,8 @@ pub struct Metadata {
     pub latent_dim: u32,
     /// Vertices whose transfer latents the blob stores.
     pub vertex_count: u32,
+    /// What the light encoder reads.
+    pub light_input: LightInput,
     /// Environment encoder: N*N texels of one normalized channel -> D.
     pub light_encoder: NetworkDesc,
     /// DPI network: `[z_L; z_T]` (2D) -> 1.

@@ -13,7 +13,7 @@ use crate::container::{
     compute_checksum, data_start,
 };
 use crate::error::FormatError;
-use crate::metadata::{Activation, LayerDesc, Metadata, ModelKind, NetworkDesc};
+use crate::metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
 use crate::model::Blob;
 use crate::quant::{quantize_cols, quantize_rows};
 use crate::section::{Dtype, ENTRY_LEN, MAX_RANK, Role, SectionKey, SectionKind};
@@ -195,6 +195,8 @@ pub struct ModelBuf {
     pub latent_dim: u32,
     /// Rows of `latents`.
     pub vertex_count: u32,
+    /// What the light encoder reads.
+    pub light_input: LightInput,
     /// Environment encoder.
     pub light_encoder: Vec<LayerBuf>,
     /// DPI network.
@@ -228,6 +230,7 @@ impl ModelBuf {
             resolution: self.resolution,
             latent_dim: self.latent_dim,
             vertex_count: self.vertex_count,
+            light_input: self.light_input,
             light_encoder: describe(&self.light_encoder)?,
             dpi: describe(&self.dpi)?,
             transfer_encoder: self.transfer_encoder.as_deref().map(describe).transpose()?,
