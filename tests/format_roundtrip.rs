@@ -65,7 +65,7 @@ proptest! {
             kind: if shared { ModelKind::Shared } else { ModelKind::Separate },
             resolution, latent_dim, vertices, encoder_hidden, dpi_hidden,
             weights: Storage::ALL[weights], latents: Storage::ALL[latents],
-            transfer_encoder, positions, seed,
+            transfer_encoder, positions, seed, hidden_activation: nbf_format::Activation::Relu,
         };
         let model = recipe.build();
         let blob = model.write().unwrap();

@@ -74,6 +74,7 @@ impl FuzzRecipe {
             latents: storage(self.latents),
             transfer_encoder: self.transfer_encoder,
             positions: self.positions,
+            hidden_activation: nbf_format::Activation::LeakyRelu(0.01),
             seed: self.seed,
         }
     }

@@ -3,6 +3,7 @@
 //! inputs through exactly the code the fuzzers run.
 
 pub mod fuzz_harness;
+pub mod reference;
 pub mod samples;
 
 use std::path::PathBuf;

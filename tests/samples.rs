@@ -87,6 +87,8 @@ pub struct Recipe {
     pub transfer_encoder: bool,
     /// Store vertex positions.
     pub positions: bool,
+    /// Activation of every hidden layer.
+    pub hidden_activation: Activation,
     /// Seed of the values.
     pub seed: u64,
 }
@@ -104,12 +106,13 @@ impl Default for Recipe {
             latents: Storage::I8,
             transfer_encoder: false,
             positions: false,
+            hidden_activation: Activation::LeakyRelu(0.01),
             seed: 1,
         }
     }
 }
 
-fn network(rng: &mut Rng, widths: &[u32], storage: Storage, last: Activation) -> Vec<LayerBuf> {
+fn network(rng: &mut Rng, widths: &[u32], storage: Storage, hidden: Activation, last: Activation) -> Vec<LayerBuf> {
     widths
         .windows(2)
         .enumerate()
@@ -120,7 +123,7 @@ fn network(rng: &mut Rng, widths: &[u32], storage: Storage, last: Activation) ->
             LayerBuf {
                 inputs,
                 outputs,
-                activation: if i + 2 == widths.len() { last } else { Activation::LeakyRelu(0.01) },
+                activation: if i + 2 == widths.len() { last } else { hidden },
                 weight: storage.weights(weight, inputs as usize),
                 bias: rng.values(outputs as usize, 0.1),
             }
@@ -141,10 +144,11 @@ impl Recipe {
             w
         };
         let encoder_widths = widths(texels, &self.encoder_hidden, d);
-        let light_encoder = network(&mut rng, &encoder_widths, self.weights, Activation::Identity);
-        let dpi = network(&mut rng, &widths(2 * d, &self.dpi_hidden, 1), self.weights, Activation::Sigmoid);
+        let hidden = self.hidden_activation;
+        let light_encoder = network(&mut rng, &encoder_widths, self.weights, hidden, Activation::Identity);
+        let dpi = network(&mut rng, &widths(2 * d, &self.dpi_hidden, 1), self.weights, hidden, Activation::Sigmoid);
         let transfer_encoder = (self.transfer_encoder && self.kind == ModelKind::Separate)
-            .then(|| network(&mut rng, &encoder_widths, self.weights, Activation::Identity));
+            .then(|| network(&mut rng, &encoder_widths, self.weights, hidden, Activation::Identity));
         let latents = self.latents.latents(rng.values((self.vertices * d) as usize, 2.0), d as usize);
         let positions =
             self.positions.then(|| (0..self.vertices).map(|_| [rng.signed(), rng.signed(), rng.signed()]).collect());

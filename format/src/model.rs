@@ -67,11 +67,18 @@ impl Matrix<'_> {
 
     /// Dequantizes row `row` into `out` (`out.len() == cols`). `None` when out of range.
     pub fn row_into(&self, row: usize, out: &mut [f32]) -> Option<()> {
-        if out.len() != self.cols || row >= self.rows {
+        if out.len() != self.cols {
             return None;
         }
-        let start = row.checked_mul(self.cols)?;
-        let range = start..start.checked_add(self.cols)?;
+        self.row_segment_into(row, 0, out)
+    }
+
+    /// Dequantizes columns `start..start + out.len()` of row `row` into `out`.
+    /// `None` (writing nothing) when that runs out of the matrix.
+    pub fn row_segment_into(&self, row: usize, start: usize, out: &mut [f32]) -> Option<()> {
+        let end = start.checked_add(out.len()).filter(|&end| end <= self.cols && row < self.rows)?;
+        let base = row.checked_mul(self.cols)?;
+        let range = base.checked_add(start)?..base.checked_add(end)?;
         match self.data {
             MatrixData::F32(v) => out.copy_from_slice(v.get(range)?),
             MatrixData::F16(v) => {
@@ -81,13 +88,19 @@ impl Matrix<'_> {
             }
             MatrixData::I8(q) => {
                 let codes = q.values.get(range)?;
-                for (col, (o, &c)) in out.iter_mut().zip(codes).enumerate() {
-                    let channel = match q.axis {
-                        QuantAxis::Rows => row,
-                        QuantAxis::Cols => col,
-                    };
-                    let params = QuantParams { scale: *q.scale.get(channel)?, zero_point: *q.zero_point.get(channel)? };
-                    *o = params.dequantize(c);
+                match q.axis {
+                    QuantAxis::Rows => {
+                        let p = QuantParams { scale: *q.scale.get(row)?, zero_point: *q.zero_point.get(row)? };
+                        for (o, &c) in out.iter_mut().zip(codes) {
+                            *o = p.dequantize(c);
+                        }
+                    }
+                    QuantAxis::Cols => {
+                        let scales = q.scale.get(start..end)?.iter().zip(q.zero_point.get(start..end)?);
+                        for ((o, &c), (&scale, &zero_point)) in out.iter_mut().zip(codes).zip(scales) {
+                            *o = QuantParams { scale, zero_point }.dequantize(c);
+                        }
+                    }
                 }
             }
         }

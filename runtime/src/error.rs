@@ -56,10 +56,9 @@ impl fmt::Display for Error {
             Error::WrongLength { expected, actual } => {
                 write!(f, "buffer has {actual} elements where {expected} are needed")
             }
-            Error::VertexRange { first, count, vertex_count } => write!(
-                f,
-                "vertices {first}..{first}+{count} run past the model's {vertex_count} vertices"
-            ),
+            Error::VertexRange { first, count, vertex_count } => {
+                write!(f, "vertices {first}..{first}+{count} run past the model's {vertex_count} vertices")
+            }
             Error::NonFiniteTexel { index } => write!(f, "environment texel {index} is NaN or infinite"),
             Error::LightMismatch => write!(f, "the light was encoded by a different model"),
             Error::KernelUnavailable => write!(f, "the requested kernel needs CPU features this machine lacks"),

@@ -33,7 +33,7 @@ impl Octahedral {
     /// The point of the square `[-1, 1]^2` that direction `d` maps to.
     pub fn encode(d: Vec3) -> glam::Vec2 {
         let l1 = d.x.abs() + d.y.abs() + d.z.abs();
-        if !(l1 > 0.0) {
+        if l1.is_nan() || l1 <= 0.0 {
             return glam::Vec2::ZERO;
         }
         let (x, z) = (d.x / l1, d.z / l1);
@@ -134,12 +134,7 @@ struct Polygon {
 impl Polygon {
     fn square(x0: f64, x1: f64, z0: f64, z1: f64) -> Self {
         let mut points = [DVec2::ZERO; 12];
-        points[..4].copy_from_slice(&[
-            DVec2::new(x0, z0),
-            DVec2::new(x1, z0),
-            DVec2::new(x1, z1),
-            DVec2::new(x0, z1),
-        ]);
+        points[..4].copy_from_slice(&[DVec2::new(x0, z0), DVec2::new(x1, z0), DVec2::new(x1, z1), DVec2::new(x0, z1)]);
         Self { points, len: 4 }
     }
 

@@ -111,7 +111,8 @@ pub fn resample_equirect(src: &Equirect<'_>, rotation: Quat, n: u32, out: &mut [
     let (dtheta, dphi) = (PI / h as f64, 2.0 * PI / w as f64);
     for (y, row) in src.pixels.chunks_exact(w).enumerate() {
         let (theta0, theta1) = (dtheta * y as f64, dtheta * (y + 1) as f64);
-        let widest = if (theta0..=theta1).contains(&(PI / 2.0)) { 1.0 } else { libm::sin(theta0).max(libm::sin(theta1)) };
+        let widest =
+            if (theta0..=theta1).contains(&(PI / 2.0)) { 1.0 } else { libm::sin(theta0).max(libm::sin(theta1)) };
         let s = subdivision(dtheta.max(dphi * widest), &map);
         let (sub_theta, sub_phi) = (dtheta / f64::from(s), dphi / f64::from(s));
         for (x, &pixel) in row.iter().enumerate() {
@@ -143,7 +144,7 @@ fn cube_area(x: f64, y: f64) -> f64 {
 pub fn resample_cubemap(src: &Cubemap<'_>, rotation: Quat, n: u32, out: &mut [[f32; 3]]) -> Result<(), Error> {
     let map = check_output(out, n)?;
     let size = src.size as usize;
-    let face_len = size.checked_mul(size).unwrap_or(usize::MAX);
+    let face_len = size.saturating_mul(size);
     if size == 0 || face_len.checked_mul(6) != Some(src.pixels.len()) {
         return Err(Error::WrongLength { expected: face_len.saturating_mul(6), actual: src.pixels.len() });
     }

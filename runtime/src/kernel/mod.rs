@@ -1,0 +1,121 @@
+//! The dense-layer kernels: `out = W a` for a block of columns, in f32.
+//!
+//! `a` and `out` are column blocks stored k-major (`a[k * COLS + j]`): each row of
+//! weights meets COLS contiguous activations, so one broadcast weight feeds a
+//! whole vector of FMAs. Weights are read row-major straight from the blob (f32)
+//! or from a panel of rows converted to f32 (f16, i8).
+//!
+//! Three implementations of the same contract: portable Rust (auto-vectorized with
+//! the baseline target features, no FMA: Rust never contracts `a * b + c`), and
+//! explicit AVX2+FMA and AVX-512 kernels, chosen at run time by CPUID.
+
+mod portable;
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod x86;
+
+use core::sync::atomic::{AtomicU8, Ordering};
+
+/// Which implementation of the kernels runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// Portable Rust, any CPU.
+    Portable,
+    /// x86-64 AVX2 + FMA (+ F16C).
+    Avx2,
+    /// x86-64 AVX-512 F (+ F16C).
+    Avx512,
+}
+
+impl Kernel {
+    /// Every kernel, fastest last.
+    pub const ALL: [Kernel; 3] = [Kernel::Portable, Kernel::Avx2, Kernel::Avx512];
+
+    /// The fastest kernel this CPU runs (detected once).
+    pub fn best() -> Kernel {
+        static DETECTED: AtomicU8 = AtomicU8::new(0);
+        let code = match DETECTED.load(Ordering::Relaxed) {
+            0 => {
+                let best = Kernel::ALL.into_iter().rev().find(|k| k.is_available()).unwrap_or(Kernel::Portable);
+                DETECTED.store(best as u8 + 1, Ordering::Relaxed);
+                best as u8 + 1
+            }
+            code => code,
+        };
+        match code {
+            3 => Kernel::Avx512,
+            2 => Kernel::Avx2,
+            _ => Kernel::Portable,
+        }
+    }
+
+    /// Whether this CPU (and its operating system) supports the kernel.
+    pub fn is_available(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => x86::features().avx2_fma_f16c,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => x86::features().avx512f && x86::features().avx2_fma_f16c,
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// Lower-case name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            Kernel::Avx2 => "avx2",
+            Kernel::Avx512 => "avx512",
+        }
+    }
+}
+
+/// The column widths the kernels are built for: one vertex block (transfer half of
+/// the first DPI layer) and three channels of it (every other DPI layer).
+pub(crate) const BLOCK: usize = 16;
+/// Three channels of a block.
+pub(crate) const BLOCK3: usize = 3 * BLOCK;
+
+/// `out[r * COLS + j] = sum_k w[r * stride + k] * a[k * COLS + j]` for `r < rows`,
+/// `j < COLS`. Returns `None` (computing nothing) when a slice is too short, which
+/// validated models never cause.
+pub(crate) fn gemm<const COLS: usize>(
+    kernel: Kernel,
+    w: &[f32],
+    stride: usize,
+    rows: usize,
+    k: usize,
+    a: &[f32],
+    out: &mut [f32],
+) -> Option<()> {
+    if rows == 0 {
+        return Some(());
+    }
+    let w_needed = (rows - 1).checked_mul(stride)?.checked_add(k)?;
+    if k > stride || w.len() < w_needed || a.len() < k.checked_mul(COLS)? || out.len() < rows.checked_mul(COLS)? {
+        return None;
+    }
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512 if Kernel::Avx512.is_available() => x86::gemm_avx512::<COLS>(w, stride, rows, k, a, out),
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 if Kernel::Avx2.is_available() => x86::gemm_avx2::<COLS>(w, stride, rows, k, a, out),
+        _ => portable::gemm::<COLS>(w, stride, rows, k, a, out),
+    }
+    Some(())
+}
+
+/// Converts f16 values to f32, with F16C where the kernel may use it.
+pub(crate) fn f16_to_f32(kernel: Kernel, src: &[half::f16], dst: &mut [f32]) {
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 | Kernel::Avx512 if kernel.is_available() => x86::f16_to_f32(src, dst),
+        _ => {
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d = s.to_f32();
+            }
+        }
+    }
+}

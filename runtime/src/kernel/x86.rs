@@ -1,0 +1,177 @@
+//! Explicit AVX2+FMA and AVX-512 kernels. Each is an `unsafe` function with its
+//! target features enabled, called only after CPUID said the CPU has them and after
+//! `super::gemm` checked every slice length, so every pointer below stays in bounds.
+
+use core::arch::x86_64::*;
+
+/// What this CPU and its OS support, read once from CPUID and XCR0.
+#[derive(Clone, Copy)]
+pub(super) struct Features {
+    pub(super) avx2_fma_f16c: bool,
+    pub(super) avx512f: bool,
+}
+
+pub(super) fn features() -> Features {
+    use core::sync::atomic::{AtomicU8, Ordering};
+    static CACHE: AtomicU8 = AtomicU8::new(0);
+    let bits = match CACHE.load(Ordering::Relaxed) {
+        0 => {
+            let bits = detect() | 0x80;
+            CACHE.store(bits, Ordering::Relaxed);
+            bits
+        }
+        bits => bits,
+    };
+    Features { avx2_fma_f16c: bits & 1 != 0, avx512f: bits & 2 != 0 }
+}
+
+fn detect() -> u8 {
+    // CPUID is safe on x86-64; higher leaves are read only when leaf 0 reports them.
+    let max_leaf = __cpuid(0).eax;
+    if max_leaf < 7 {
+        return 0;
+    }
+    let (leaf1, leaf7) = (__cpuid(1), __cpuid_count(7, 0));
+    let osxsave = leaf1.ecx & (1 << 27) != 0;
+    if !osxsave {
+        return 0;
+    }
+    // SAFETY: OSXSAVE is set, so XGETBV is supported and enabled by the OS.
+    let xcr0 = unsafe { xgetbv0() };
+    let ymm_state = xcr0 & 0b110 == 0b110;
+    let zmm_state = xcr0 & 0b1110_0110 == 0b1110_0110;
+    let fma = leaf1.ecx & (1 << 12) != 0;
+    let avx = leaf1.ecx & (1 << 28) != 0;
+    let f16c = leaf1.ecx & (1 << 29) != 0;
+    let avx2 = leaf7.ebx & (1 << 5) != 0;
+    let avx512f = leaf7.ebx & (1 << 16) != 0;
+    let base = ymm_state && avx && avx2 && fma && f16c;
+    u8::from(base) | (u8::from(base && zmm_state && avx512f) << 1)
+}
+
+#[target_feature(enable = "xsave")]
+unsafe fn xgetbv0() -> u64 {
+    // SAFETY: the caller checked OSXSAVE.
+    unsafe { _xgetbv(0) }
+}
+
+/// Generates a tile function: R rows x V vectors of accumulators, kept in registers.
+macro_rules! tile_fn {
+    ($name:ident, $features:literal, $vec:ty, $lanes:expr, $zero:ident, $load:ident, $set1:ident, $fma:ident, $store:ident) => {
+        #[target_feature(enable = $features)]
+        #[inline]
+        unsafe fn $name<const R: usize, const V: usize>(
+            w: *const f32,
+            stride: usize,
+            k: usize,
+            a: *const f32,
+            out: *mut f32,
+        ) {
+            let cols = V * $lanes;
+            let mut acc: [[$vec; V]; R] = [[$zero(); V]; R];
+            // The caller checked a.len() >= k * cols, that rows 0..R of stride
+            // `stride` hold k weights, and that out holds R * cols values.
+            for kk in 0..k {
+                // SAFETY: column block kk is inside a (see above).
+                let b: [$vec; V] = core::array::from_fn(|v| unsafe { $load(a.add(kk * cols + v * $lanes)) });
+                for r in 0..R {
+                    // SAFETY: weight (r, kk) is inside w (see above).
+                    let wv = $set1(unsafe { *w.add(r * stride + kk) });
+                    for v in 0..V {
+                        acc[r][v] = $fma(wv, b[v], acc[r][v]);
+                    }
+                }
+            }
+            for r in 0..R {
+                for v in 0..V {
+                    // SAFETY: row r of out (see above).
+                    unsafe { $store(out.add(r * cols + v * $lanes), acc[r][v]) };
+                }
+            }
+        }
+    };
+}
+
+tile_fn!(
+    tile_avx2,
+    "avx2,fma",
+    __m256,
+    8,
+    _mm256_setzero_ps,
+    _mm256_loadu_ps,
+    _mm256_set1_ps,
+    _mm256_fmadd_ps,
+    _mm256_storeu_ps
+);
+tile_fn!(
+    tile_avx512,
+    "avx512f",
+    __m512,
+    16,
+    _mm512_setzero_ps,
+    _mm512_loadu_ps,
+    _mm512_set1_ps,
+    _mm512_fmadd_ps,
+    _mm512_storeu_ps
+);
+
+/// Rows R and vectors V of a tile, per ISA and column width: as many accumulators
+/// as the register file holds (16 ymm, 32 zmm) with room for the operands.
+macro_rules! gemm_fn {
+    ($name:ident, $tile:ident, $features:literal, $lanes:expr, [$(($cols:expr, $r:expr)),*]) => {
+        pub(super) fn $name<const COLS: usize>(w: &[f32], stride: usize, rows: usize, k: usize, a: &[f32], out: &mut [f32]) {
+            // SAFETY: super::gemm checked the slice lengths and the CPU features.
+            unsafe { inner::<COLS>(w, stride, rows, k, a, out) }
+
+            #[target_feature(enable = $features)]
+            unsafe fn inner<const COLS: usize>(w: &[f32], stride: usize, rows: usize, k: usize, a: &[f32], out: &mut [f32]) {
+                let (wp, ap, op) = (w.as_ptr(), a.as_ptr(), out.as_mut_ptr());
+                $(
+                    if COLS == $cols {
+                        const V: usize = $cols / $lanes;
+                        let mut r0 = 0;
+                        while r0 + $r <= rows {
+                            // SAFETY: rows r0..r0+R exist (loop bound), see tile_fn.
+                            unsafe { $tile::<$r, V>(wp.add(r0 * stride), stride, k, ap, op.add(r0 * COLS)) };
+                            r0 += $r;
+                        }
+                        while r0 < rows {
+                            // SAFETY: row r0 exists.
+                            unsafe { $tile::<1, V>(wp.add(r0 * stride), stride, k, ap, op.add(r0 * COLS)) };
+                            r0 += 1;
+                        }
+                        return;
+                    }
+                )*
+                // Widths without a tuned tile.
+                super::portable::gemm::<COLS>(w, stride, rows, k, a, out);
+            }
+        }
+    };
+}
+
+gemm_fn!(gemm_avx2, tile_avx2, "avx2,fma", 8, [(16, 4), (48, 2)]);
+gemm_fn!(gemm_avx512, tile_avx512, "avx512f", 16, [(16, 8), (48, 8)]);
+
+/// f16 -> f32 with F16C, 8 at a time.
+pub(super) fn f16_to_f32(src: &[half::f16], dst: &mut [f32]) {
+    // SAFETY: called only when features().avx2_fma_f16c holds.
+    unsafe { inner(src, dst) }
+
+    #[target_feature(enable = "f16c,avx")]
+    unsafe fn inner(src: &[half::f16], dst: &mut [f32]) {
+        let n = src.len().min(dst.len());
+        let mut i = 0;
+        while i + 8 <= n {
+            // SAFETY: i + 8 <= n elements in both slices.
+            unsafe {
+                let h = _mm_loadu_si128(src.as_ptr().add(i).cast());
+                _mm256_storeu_ps(dst.as_mut_ptr().add(i), _mm256_cvtph_ps(h));
+            }
+            i += 8;
+        }
+        for (d, s) in dst[i..n].iter_mut().zip(&src[i..n]) {
+            *d = s.to_f32();
+        }
+    }
+}

@@ -1,0 +1,354 @@
+//! The API engines call: parse a blob once, encode a light per lighting change, shade
+//! vertex ranges (from any number of threads) with caller-owned buffers.
+
+use core::f32::consts::FRAC_1_PI;
+
+use nbf_format::{Blob, LightInput, Matrix, ModelKind, Network};
+
+use crate::error::Error;
+use crate::kernel::{BLOCK, BLOCK3, Kernel};
+use crate::network::{PANEL_ROWS, activate, bias_activation, dense};
+use crate::octahedral::Octahedral;
+
+/// The widest DPI layer this runtime evaluates (fixed-capacity scratch).
+pub const MAX_HIDDEN: usize = 256;
+/// The largest latent size D.
+pub const MAX_LATENT: usize = 256;
+/// The widest hidden layer of the light encoder.
+pub const MAX_ENCODER_WIDTH: usize = 1024;
+/// Texels of the environment read per step of the encoder's first layer.
+const TEXEL_CHUNK: usize = 64;
+
+/// A validated model, borrowing its tensors from the blob's bytes.
+#[derive(Debug, Clone)]
+pub struct Model<'a> {
+    blob: Blob<'a>,
+    id: u32,
+}
+
+/// What a lighting change costs once: each channel's energy and latent, and the
+/// light half of the DPI network's first layer. Plain data, `Sync`.
+#[derive(Debug, Clone)]
+pub struct Light {
+    energy: [f32; 3],
+    latent: [[f32; MAX_LATENT]; 3],
+    first_layer: [[f32; MAX_HIDDEN]; 3],
+    latent_dim: usize,
+    width: usize,
+    model: u32,
+}
+
+impl Light {
+    /// Per-channel energy `E_c = sum_t L_c,t dw_t`.
+    pub fn energy(&self) -> [f32; 3] {
+        self.energy
+    }
+
+    /// The environment latent `z_L` of channel `c` (0, 1, 2).
+    pub fn latent(&self, c: usize) -> &[f32] {
+        self.latent.get(c).and_then(|l| l.get(..self.latent_dim)).unwrap_or_default()
+    }
+}
+
+/// Working memory of `shade`: activations of one block of vertices and a weight
+/// panel. About 110 KB; `Model::shade` keeps one on its stack, engines with small
+/// stacks pass their own to `Model::shade_with`.
+#[derive(Clone)]
+pub struct Scratch {
+    kernel: Kernel,
+    a: [f32; MAX_HIDDEN * BLOCK3],
+    b: [f32; MAX_HIDDEN * BLOCK3],
+    panel: [f32; PANEL_ROWS * MAX_HIDDEN],
+    row: [f32; MAX_LATENT],
+}
+
+impl Scratch {
+    /// Scratch that runs the fastest kernel this CPU supports.
+    pub fn new() -> Self {
+        Self::for_kernel(Kernel::best())
+    }
+
+    /// Scratch that runs `kernel`, if this CPU supports it.
+    pub fn with_kernel(kernel: Kernel) -> Result<Self, Error> {
+        if kernel.is_available() { Ok(Self::for_kernel(kernel)) } else { Err(Error::KernelUnavailable) }
+    }
+
+    fn for_kernel(kernel: Kernel) -> Self {
+        Self {
+            kernel,
+            a: [0.0; MAX_HIDDEN * BLOCK3],
+            b: [0.0; MAX_HIDDEN * BLOCK3],
+            panel: [0.0; PANEL_ROWS * MAX_HIDDEN],
+            row: [0.0; MAX_LATENT],
+        }
+    }
+
+    /// The kernel it runs.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl core::fmt::Debug for Scratch {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Scratch").field("kernel", &self.kernel).finish_non_exhaustive()
+    }
+}
+
+fn unsupported(what: &'static str) -> Error {
+    Error::Unsupported { what }
+}
+
+impl<'a> Model<'a> {
+    /// Validates the blob (see `nbf_format::Blob::parse`) and this runtime's limits.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, Error> {
+        let blob = Blob::parse(bytes)?;
+        let m = blob.metadata();
+        if m.latent_dim as usize > MAX_LATENT {
+            return Err(unsupported("latent_dim above 256"));
+        }
+        if m.dpi.iter().any(|l| l.outputs as usize > MAX_HIDDEN) {
+            return Err(unsupported("a DPI layer wider than 256"));
+        }
+        if m.light_encoder.iter().any(|l| l.outputs as usize > MAX_ENCODER_WIDTH) {
+            return Err(unsupported("a light encoder layer wider than 1024"));
+        }
+        let id = blob.container().header().checksum;
+        Ok(Self { blob, id })
+    }
+
+    /// The validated blob underneath.
+    pub fn blob(&self) -> &Blob<'a> {
+        &self.blob
+    }
+
+    /// Vertices the model shades.
+    pub fn vertex_count(&self) -> u32 {
+        self.blob.metadata().vertex_count
+    }
+
+    /// Side N of the octahedral environment map `encode_light` takes.
+    pub fn resolution(&self) -> u32 {
+        self.blob.metadata().resolution
+    }
+
+    /// Latent size D.
+    pub fn latent_dim(&self) -> usize {
+        self.blob.metadata().latent_dim as usize
+    }
+
+    /// Separate or shared representation networks.
+    pub fn kind(&self) -> ModelKind {
+        self.blob.metadata().model_kind
+    }
+
+    fn first_dpi_layer(&self) -> Result<&nbf_format::DenseLayer<'a>, Error> {
+        self.blob.dpi().first().ok_or(unsupported("empty DPI network"))
+    }
+
+    /// Encodes an environment: `env` holds the N x N octahedral texels (index
+    /// `j * N + i`, see `octahedral`) as linear RGB radiance. Negative values (left by
+    /// lossy HDR compression) count as 0; NaN or infinity is an error.
+    ///
+    /// Uses about 40 KB of stack and no heap.
+    pub fn encode_light(&self, env: &[[f32; 3]]) -> Result<Light, Error> {
+        let map = Octahedral::new(self.resolution());
+        let texels = map.texel_count();
+        if env.len() != texels {
+            return Err(Error::WrongLength { expected: texels, actual: env.len() });
+        }
+        if let Some(index) = env.iter().position(|t| !t.iter().all(|c| c.is_finite())) {
+            return Err(Error::NonFiniteTexel { index });
+        }
+        let n = map.n();
+        let solid_angle = |t: usize| map.solid_angle(t as u32 % n, t as u32 / n);
+        let mut energy = [0.0f64; 3];
+        for (t, texel) in env.iter().enumerate() {
+            let w = solid_angle(t);
+            for (e, &c) in energy.iter_mut().zip(texel) {
+                *e += f64::from(c.max(0.0)) * w;
+            }
+        }
+        // x_t = N^2 L_t dw_t / E: the texel's share of the energy, mean 1.
+        let scale = energy.map(|e| if e > 0.0 { texels as f64 / e } else { 0.0 });
+        let log = self.blob.metadata().light_input == LightInput::Log1p;
+
+        let encoder: &Network<'a> = self.blob.light_encoder();
+        let (mut current, mut next) = ([[0.0f32; MAX_ENCODER_WIDTH]; 3], [[0.0f32; MAX_ENCODER_WIDTH]; 3]);
+        let mut weights = [0.0f32; MAX_ENCODER_WIDTH];
+        let first = encoder.first().ok_or(unsupported("empty light encoder"))?;
+        // First layer: the input is N^2 texels, made chunk by chunk, never stored whole.
+        let mut x = [[0.0f32; TEXEL_CHUNK]; 3];
+        for start in (0..texels).step_by(TEXEL_CHUNK) {
+            let len = TEXEL_CHUNK.min(texels - start);
+            for (offset, texel) in env[start..start + len].iter().enumerate() {
+                let w = solid_angle(start + offset);
+                for c in 0..3 {
+                    let share = (f64::from(texel[c].max(0.0)) * w * scale[c]) as f32;
+                    x[c][offset] = if log { libm::log1pf(share) } else { share };
+                }
+            }
+            for o in 0..first.weight.rows {
+                let w = &mut weights[..len];
+                first.weight.row_segment_into(o, start, w).ok_or(unsupported("encoder weights"))?;
+                for c in 0..3 {
+                    current[c][o] += dot(w, &x[c][..len]);
+                }
+            }
+        }
+        finish_layer(&mut current, first.weight.rows, first.bias, first.desc.activation);
+        for layer in encoder.iter().skip(1) {
+            matvec3(&layer.weight, &current, &mut next, &mut weights).ok_or(unsupported("encoder weights"))?;
+            finish_layer(&mut next, layer.weight.rows, layer.bias, layer.desc.activation);
+            core::mem::swap(&mut current, &mut next);
+        }
+        let d = self.latent_dim();
+        let mut latent = [[0.0f32; MAX_LATENT]; 3];
+        for c in 0..3 {
+            latent[c][..d].copy_from_slice(&current[c][..d]);
+        }
+        // The light half of the first DPI layer, with its bias: W[:, :D] z_L + b.
+        let dpi0 = self.first_dpi_layer()?;
+        let width = dpi0.weight.rows;
+        let mut first_layer = [[0.0f32; MAX_HIDDEN]; 3];
+        for o in 0..width {
+            let w = &mut weights[..d];
+            dpi0.weight.row_segment_into(o, 0, w).ok_or(unsupported("dpi weights"))?;
+            let b = dpi0.bias.get(o).copied().unwrap_or(0.0);
+            for c in 0..3 {
+                first_layer[c][o] = dot(w, &latent[c][..d]) + b;
+            }
+        }
+        Ok(Light { energy: energy.map(|e| e as f32), latent, first_layer, latent_dim: d, width, model: self.id })
+    }
+
+    /// Radiance `B_c = albedo_c / pi * E_c * y_c` of vertices `first_vertex ..
+    /// first_vertex + out.len()`, linear RGB, in the units of the environment's
+    /// radiance. Keeps its ~110 KB scratch on the stack; see [`Model::shade_with`].
+    pub fn shade(&self, light: &Light, first_vertex: u32, albedo: [f32; 3], out: &mut [[f32; 3]]) -> Result<(), Error> {
+        self.shade_with(&mut Scratch::new(), light, first_vertex, albedo, out)
+    }
+
+    /// [`Model::shade`] with caller-provided scratch (and the kernel it selects).
+    pub fn shade_with(
+        &self,
+        scratch: &mut Scratch,
+        light: &Light,
+        first_vertex: u32,
+        albedo: [f32; 3],
+        out: &mut [[f32; 3]],
+    ) -> Result<(), Error> {
+        let dpi0 = self.first_dpi_layer()?;
+        if light.model != self.id || light.width != dpi0.weight.rows {
+            return Err(Error::LightMismatch);
+        }
+        let vertex_count = self.vertex_count();
+        let range_error = Error::VertexRange { first: first_vertex, count: out.len(), vertex_count };
+        let end = (first_vertex as usize).checked_add(out.len()).ok_or(range_error)?;
+        if end > vertex_count as usize {
+            return Err(range_error);
+        }
+        let d = self.latent_dim();
+        let radiance_scale: [f32; 3] = core::array::from_fn(|c| albedo[c] * FRAC_1_PI * light.energy[c]);
+        let latents: &Matrix<'a> = self.blob.latents();
+        let Scratch { kernel, a, b, panel, row } = scratch;
+        let fail = || unsupported("scratch too small");
+        for (block, out_block) in out.chunks_mut(BLOCK).enumerate() {
+            let first = first_vertex as usize + block * BLOCK;
+            // z_T of the block, k-major: a[k * BLOCK + v].
+            a[..d * BLOCK].fill(0.0);
+            for v in 0..out_block.len() {
+                latents.row_into(first + v, &mut row[..d]).ok_or_else(fail)?;
+                for (k, &z) in row[..d].iter().enumerate() {
+                    a[k * BLOCK + v] = z;
+                }
+            }
+            // The transfer half of the first layer, shared by the three channels.
+            let width = light.width;
+            dense::<BLOCK>(*kernel, &dpi0.weight, d, d, None, nbf_format::Activation::Identity, a, b, panel)
+                .ok_or_else(fail)?;
+            for h in 0..width {
+                for c in 0..3 {
+                    let light_term = light.first_layer[c][h];
+                    let dst = &mut a[h * BLOCK3 + c * BLOCK..h * BLOCK3 + (c + 1) * BLOCK];
+                    for (o, &t) in dst.iter_mut().zip(&b[h * BLOCK..(h + 1) * BLOCK]) {
+                        *o = light_term + t;
+                    }
+                }
+            }
+            bias_activation(&mut a[..width * BLOCK3], BLOCK3, None, dpi0.desc.activation);
+            let (mut current, mut next) = (&mut a[..], &mut b[..]);
+            for layer in self.blob.dpi().iter().skip(1) {
+                let k = layer.weight.cols;
+                dense::<BLOCK3>(
+                    *kernel,
+                    &layer.weight,
+                    0,
+                    k,
+                    Some(layer.bias),
+                    layer.desc.activation,
+                    current,
+                    next,
+                    panel,
+                )
+                .ok_or_else(fail)?;
+                core::mem::swap(&mut current, &mut next);
+            }
+            // One output row: y of channel c, vertex v at c * BLOCK + v.
+            for (v, radiance) in out_block.iter_mut().enumerate() {
+                *radiance = core::array::from_fn(|c| radiance_scale[c] * current[c * BLOCK + v]);
+            }
+        }
+        Ok(())
+    }
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    // Eight partial sums: vectorizes, and is the same on every machine.
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let tail: f32 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+/// `out[c][o] = W[o] . input[c]` for the three channels.
+fn matvec3(
+    m: &Matrix<'_>,
+    input: &[[f32; MAX_ENCODER_WIDTH]; 3],
+    out: &mut [[f32; MAX_ENCODER_WIDTH]; 3],
+    weights: &mut [f32; MAX_ENCODER_WIDTH],
+) -> Option<()> {
+    let k = m.cols;
+    for o in 0..m.rows {
+        m.row_into(o, weights.get_mut(..k)?)?;
+        for c in 0..3 {
+            *out.get_mut(c)?.get_mut(o)? = dot(weights.get(..k)?, input.get(c)?.get(..k)?);
+        }
+    }
+    Some(())
+}
+
+fn finish_layer(
+    values: &mut [[f32; MAX_ENCODER_WIDTH]; 3],
+    rows: usize,
+    bias: &[f32],
+    activation: nbf_format::Activation,
+) {
+    for channel in values.iter_mut() {
+        for (x, &b) in channel.iter_mut().zip(bias).take(rows) {
+            *x = activate(activation, *x + b);
+        }
+    }
+}

@@ -1,0 +1,102 @@
+//! The forward pass of a dense layer over a block of columns: weights fetched as f32
+//! panels, the kernel, then bias and activation. Used for the DPI network per vertex
+//! block; `model.rs` drives it.
+
+use nbf_format::{Activation, Matrix, MatrixData};
+
+use crate::kernel::{Kernel, f16_to_f32, gemm};
+
+/// Rows of f16 or i8 weights converted to f32 at a time.
+pub(crate) const PANEL_ROWS: usize = 8;
+
+/// The activation, as the format defines it.
+#[inline]
+pub fn activate(activation: Activation, x: f32) -> f32 {
+    match activation {
+        Activation::Identity => x,
+        Activation::Relu => x.max(0.0),
+        Activation::LeakyRelu(slope) => {
+            if x > 0.0 {
+                x
+            } else {
+                slope * x
+            }
+        }
+        Activation::Sigmoid => 1.0 / (1.0 + libm::expf(-x)),
+        Activation::Tanh => libm::tanhf(x),
+        // ln(1 + e^x) without overflow: x + ln(1 + e^-x) for large x.
+        Activation::Softplus => x.max(0.0) + libm::log1pf(libm::expf(-x.abs())),
+    }
+}
+
+/// `x = activation(x + bias)` over rows of `cols` values; one match, then tight loops.
+pub(crate) fn bias_activation(out: &mut [f32], cols: usize, bias: Option<&[f32]>, activation: Activation) {
+    for (r, row) in out.chunks_exact_mut(cols).enumerate() {
+        let b = bias.and_then(|b| b.get(r)).copied().unwrap_or(0.0);
+        match activation {
+            Activation::Identity => row.iter_mut().for_each(|x| *x += b),
+            Activation::Relu => row.iter_mut().for_each(|x| *x = (*x + b).max(0.0)),
+            Activation::LeakyRelu(s) => row.iter_mut().for_each(|x| {
+                let v = *x + b;
+                *x = if v > 0.0 { v } else { s * v };
+            }),
+            other => row.iter_mut().for_each(|x| *x = activate(other, *x + b)),
+        }
+    }
+}
+
+/// Rows `o0..o0 + rows`, columns `k0..k0 + k` of `m` as f32 with their row stride:
+/// borrowed from the blob when stored as f32, converted into `panel` otherwise.
+fn weight_panel<'p, 'b: 'p>(
+    kernel: Kernel,
+    m: &Matrix<'b>,
+    o0: usize,
+    rows: usize,
+    k0: usize,
+    k: usize,
+    panel: &'p mut [f32],
+) -> Option<(&'p [f32], usize)> {
+    match m.data {
+        MatrixData::F32(values) => Some((values.get(o0.checked_mul(m.cols)?.checked_add(k0)?..)?, m.cols)),
+        MatrixData::F16(values) => {
+            for r in 0..rows {
+                let start = (o0 + r).checked_mul(m.cols)?.checked_add(k0)?;
+                f16_to_f32(kernel, values.get(start..start + k)?, panel.get_mut(r * k..(r + 1) * k)?);
+            }
+            Some((panel, k))
+        }
+        MatrixData::I8(_) => {
+            for r in 0..rows {
+                m.row_segment_into(o0 + r, k0, panel.get_mut(r * k..(r + 1) * k)?)?;
+            }
+            Some((panel, k))
+        }
+    }
+}
+
+/// `out = activation(W[:, k0..k0 + k] a + bias)` for a block of COLS columns; `a` and
+/// `out` k-major. `None` when a buffer is too small (never for validated models).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn dense<const COLS: usize>(
+    kernel: Kernel,
+    m: &Matrix<'_>,
+    k0: usize,
+    k: usize,
+    bias: Option<&[f32]>,
+    activation: Activation,
+    a: &[f32],
+    out: &mut [f32],
+    panel: &mut [f32],
+) -> Option<()> {
+    let rows = m.rows;
+    let step = if matches!(m.data, MatrixData::F32(_)) { rows } else { PANEL_ROWS };
+    let mut o0 = 0;
+    while o0 < rows {
+        let n = step.min(rows - o0);
+        let (w, stride) = weight_panel(kernel, m, o0, n, k0, k, panel)?;
+        gemm::<COLS>(kernel, w, stride, n, k, a, out.get_mut(o0 * COLS..(o0 + n) * COLS)?)?;
+        o0 += n;
+    }
+    bias_activation(out.get_mut(..rows * COLS)?, COLS, bias, activation);
+    Some(())
+}

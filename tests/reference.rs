@@ -1,0 +1,103 @@
+//! The plain f32 reference forward pass (f64 sums): what the runtime's optimized
+//! paths must agree with. Written for clarity, independently of the runtime's
+//! kernels; only the octahedral map is shared (the one source of truth).
+
+use nbf_format::{Activation, Blob, LightInput, Network};
+use nbf_runtime::octahedral::Octahedral;
+
+fn activate(a: Activation, x: f64) -> f64 {
+    match a {
+        Activation::Identity => x,
+        Activation::Relu => x.max(0.0),
+        Activation::LeakyRelu(s) => {
+            if x > 0.0 {
+                x
+            } else {
+                f64::from(s) * x
+            }
+        }
+        Activation::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+        Activation::Tanh => x.tanh(),
+        Activation::Softplus => x.exp().ln_1p(),
+    }
+}
+
+/// Runs `input` through `net`, dequantizing each weight row with the format's accessor.
+pub fn forward(net: &Network<'_>, input: &[f64]) -> Vec<f64> {
+    let mut x = input.to_vec();
+    for layer in net {
+        let mut row = vec![0.0f32; layer.weight.cols];
+        x = (0..layer.weight.rows)
+            .map(|o| {
+                layer.weight.row_into(o, &mut row).unwrap();
+                let sum: f64 = row.iter().zip(&x).map(|(&w, &v)| f64::from(w) * v).sum();
+                activate(layer.desc.activation, sum + f64::from(layer.bias[o]))
+            })
+            .collect();
+    }
+    x
+}
+
+/// Per-channel energy and environment latent of an octahedral RGB map.
+pub fn encode_light(blob: &Blob<'_>, env: &[[f32; 3]]) -> ([f64; 3], [Vec<f64>; 3]) {
+    let n = blob.metadata().resolution;
+    let map = Octahedral::new(n);
+    let dw: Vec<f64> = (0..map.texel_count()).map(|t| map.solid_angle(t as u32 % n, t as u32 / n)).collect();
+    let energy: [f64; 3] =
+        std::array::from_fn(|c| env.iter().zip(&dw).map(|(l, w)| f64::from(l[c].max(0.0)) * w).sum());
+    let latents = std::array::from_fn(|c| {
+        let x: Vec<f64> = env
+            .iter()
+            .zip(&dw)
+            .map(|(l, w)| {
+                let share =
+                    if energy[c] > 0.0 { dw.len() as f64 * f64::from(l[c].max(0.0)) * w / energy[c] } else { 0.0 };
+                match blob.metadata().light_input {
+                    LightInput::Linear => share,
+                    LightInput::Log1p => share.ln_1p(),
+                }
+            })
+            .collect();
+        forward(blob.light_encoder(), &x)
+    });
+    (energy, latents)
+}
+
+/// `y_c` of every vertex: the DPI network on `[z_L,c; z_T]`.
+pub fn transfer_y(blob: &Blob<'_>, light_latents: &[Vec<f64>; 3]) -> Vec<[f64; 3]> {
+    let latents = blob.latents();
+    let mut z = vec![0.0f32; latents.cols];
+    (0..latents.rows)
+        .map(|v| {
+            latents.row_into(v, &mut z).unwrap();
+            std::array::from_fn(|c| {
+                let input: Vec<f64> = light_latents[c].iter().copied().chain(z.iter().map(|&x| f64::from(x))).collect();
+                forward(blob.dpi(), &input)[0]
+            })
+        })
+        .collect()
+}
+
+/// Radiance `albedo / pi * E_c * y_c` of every vertex.
+pub fn shade(blob: &Blob<'_>, env: &[[f32; 3]], albedo: [f32; 3]) -> Vec<[f64; 3]> {
+    let (energy, light) = encode_light(blob, env);
+    transfer_y(blob, &light)
+        .into_iter()
+        .map(|y| std::array::from_fn(|c| f64::from(albedo[c]) / std::f64::consts::PI * energy[c] * y[c]))
+        .collect()
+}
+
+/// A deterministic, varied HDR environment: a sky gradient and a small bright sun.
+pub fn test_environment(n: u32, seed: u64) -> Vec<[f32; 3]> {
+    let map = Octahedral::new(n);
+    let mut rng = crate::samples::Rng::new(seed);
+    let sun = glam::Vec3::new(rng.signed(), 0.5 + 0.5 * rng.signed().abs(), rng.signed()).normalize();
+    (0..map.texel_count())
+        .map(|t| {
+            let d = map.texel_direction(t as u32 % n, t as u32 / n);
+            let sky = 0.5 + 0.5 * d.y.max(0.0);
+            let boost = if d.dot(sun) > 0.97 { 50.0 } else { 0.0 };
+            [sky + boost, 0.8 * sky + boost, 0.6 + 0.1 * d.x + boost * 0.9]
+        })
+        .collect()
+}

@@ -1,0 +1,56 @@
+//! The runtime never touches the heap: a counting global allocator sees no
+//! allocation during `Model::parse`, `encode_light` or `shade`.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use nbf_runtime::{Model, Scratch};
+use nbf_tests::reference::test_environment;
+use nbf_tests::samples::{Recipe, Storage};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn parse_encode_and_shade_do_not_allocate() {
+    for weights in Storage::ALL {
+        let recipe = Recipe {
+            resolution: 8,
+            latent_dim: 64,
+            vertices: 100,
+            dpi_hidden: vec![128, 128],
+            weights,
+            ..Recipe::default()
+        };
+        let bytes = recipe.build().write().unwrap();
+        let env = test_environment(8, 1);
+        let mut out = vec![[0.0f32; 3]; 100];
+        let mut scratch = Box::new(Scratch::new());
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let model = Model::parse(&bytes).unwrap();
+        let light = model.encode_light(&env).unwrap();
+        model.shade(&light, 0, [0.8; 3], &mut out).unwrap();
+        model.shade_with(&mut scratch, &light, 3, [0.8; 3], &mut out[..97]).unwrap();
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert_eq!(after, before, "{weights:?}: the runtime allocated {} times", after - before);
+        assert!(out.iter().all(|b| b.iter().all(|c| c.is_finite() && *c > 0.0)));
+    }
+}

@@ -1,0 +1,155 @@
+//! The runtime's optimized paths (every kernel this CPU has, every weight dtype) agree
+//! with the plain reference forward pass on random networks of many shapes.
+//!
+//! Tolerance, on y (radiance divided by albedo / pi * E): relative 1e-3 against the
+//! reference run on the same stored weights, for every dtype (the kernels compute in
+//! f32; f16 and i8 weights are dequantized exactly as the format defines).
+//! Int8 weights against the f32 network they were quantized from: see
+//! `int8_weights_stay_within_the_stated_bound`.
+
+use nbf_format::{Activation, Blob};
+use nbf_runtime::{Error, Kernel, Model, Scratch};
+use nbf_tests::reference;
+use nbf_tests::samples::{Recipe, Storage};
+
+const ALBEDO: [f32; 3] = [0.8, 0.7, 0.6];
+
+fn relative_error(got: [f32; 3], want: [f64; 3], scale: [f64; 3]) -> f64 {
+    (0..3).map(|c| (f64::from(got[c]) - want[c]).abs() / scale[c].max(1e-12)).fold(0.0, f64::max)
+}
+
+/// Max relative error on y between each available kernel and the reference.
+fn check(recipe: &Recipe, tolerance: f64) {
+    let bytes = recipe.build().write().unwrap();
+    let blob = Blob::parse(&bytes).unwrap();
+    let model = Model::parse(&bytes).unwrap();
+    let env = reference::test_environment(recipe.resolution, recipe.seed);
+    let (energy, _) = reference::encode_light(&blob, &env);
+    let want = reference::shade(&blob, &env, ALBEDO);
+    let light = model.encode_light(&env).unwrap();
+    // y scale: radiance of y = 1, so errors read as relative errors of y in [0, 1].
+    let scale: [f64; 3] = std::array::from_fn(|c| f64::from(ALBEDO[c]) / std::f64::consts::PI * energy[c]);
+    for kernel in Kernel::ALL.into_iter().filter(|k| k.is_available()) {
+        let mut scratch = Scratch::with_kernel(kernel).unwrap();
+        let mut got = vec![[0.0f32; 3]; recipe.vertices as usize];
+        model.shade_with(&mut scratch, &light, 0, ALBEDO, &mut got).unwrap();
+        for (v, (&g, &w)) in got.iter().zip(&want).enumerate() {
+            let y_error = relative_error(g, w, scale);
+            let relative = relative_error(g, w, w.map(|x| x.abs()));
+            assert!(
+                y_error < tolerance && (relative < tolerance || y_error < tolerance * 0.1),
+                "{kernel:?} {recipe:?}: vertex {v}: {g:?} vs {w:?} (y error {y_error:e}, relative {relative:e})"
+            );
+        }
+    }
+}
+
+#[test]
+fn every_kernel_and_dtype_matches_the_reference_on_many_shapes() {
+    let mut seed = 0;
+    for d in [16u32, 32, 64, 128] {
+        for (widths, activation) in [
+            (vec![32], Activation::LeakyRelu(0.01)),
+            (vec![64, 64], Activation::Relu),
+            (vec![128, 96, 64], Activation::Tanh),
+            (vec![256, 128, 256, 33], Activation::Softplus),
+        ] {
+            for weights in Storage::ALL {
+                seed += 1;
+                let recipe = Recipe {
+                    resolution: 8,
+                    latent_dim: d,
+                    vertices: 37,
+                    encoder_hidden: vec![48],
+                    dpi_hidden: widths.clone(),
+                    weights,
+                    latents: Storage::ALL[seed as usize % 3],
+                    hidden_activation: activation,
+                    seed,
+                    ..Recipe::default()
+                };
+                check(&recipe, 1e-3);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_single_layer_dpi_and_odd_sizes_work() {
+    for (vertices, dpi_hidden) in [(1, vec![]), (16, vec![5]), (17, vec![7, 3]), (100, vec![])] {
+        let recipe = Recipe { resolution: 5, latent_dim: 3, vertices, dpi_hidden, seed: 99, ..Recipe::default() };
+        check(&recipe, 1e-3);
+    }
+}
+
+/// Int8 weights (per output channel, symmetric) against the f32 network they come
+/// from: the stated bound is 2% of the y scale on these random networks (D = 64,
+/// widths 128): each weight moves by at most half a step, scale/254 of its row's
+/// largest weight, and errors add up over layers.
+#[test]
+fn int8_weights_stay_within_the_stated_bound() {
+    let base = Recipe {
+        resolution: 8,
+        latent_dim: 64,
+        vertices: 64,
+        encoder_hidden: vec![64],
+        dpi_hidden: vec![128, 128],
+        latents: Storage::F32,
+        seed: 5,
+        ..Recipe::default()
+    };
+    let shade = |weights| {
+        let bytes = Recipe { weights, ..base.clone() }.build().write().unwrap();
+        let model = Model::parse(&bytes).unwrap();
+        let env = reference::test_environment(8, 5);
+        let light = model.encode_light(&env).unwrap();
+        let mut out = vec![[0.0f32; 3]; 64];
+        model.shade(&light, 0, [1.0; 3], &mut out).unwrap();
+        (out, light.energy())
+    };
+    let (exact, energy) = shade(Storage::F32);
+    let (quantized, _) = shade(Storage::I8);
+    let mut worst = 0.0f64;
+    for (a, b) in exact.iter().zip(&quantized) {
+        for c in 0..3 {
+            let scale = f64::from(energy[c]) / std::f64::consts::PI;
+            worst = worst.max(f64::from((a[c] - b[c]).abs()) / scale);
+        }
+    }
+    assert!(worst < 0.02, "int8 weights moved y by {worst}");
+    assert!(worst > 0.0, "int8 weights changed nothing: the test would not notice a broken quantizer");
+}
+
+#[test]
+fn bad_arguments_are_errors() {
+    let bytes = Recipe { vertices: 10, ..Recipe::default() }.build().write().unwrap();
+    let model = Model::parse(&bytes).unwrap();
+    let env = reference::test_environment(4, 1);
+    assert_eq!(model.encode_light(&env[..15]).unwrap_err(), Error::WrongLength { expected: 16, actual: 15 });
+    let mut nan = env.clone();
+    nan[3][1] = f32::NAN;
+    assert_eq!(model.encode_light(&nan).unwrap_err(), Error::NonFiniteTexel { index: 3 });
+    let light = model.encode_light(&env).unwrap();
+    let mut out = vec![[0.0f32; 3]; 4];
+    assert!(model.shade(&light, 6, [1.0; 3], &mut out).is_ok());
+    assert!(matches!(model.shade(&light, 7, [1.0; 3], &mut out), Err(Error::VertexRange { first: 7, count: 4, .. })));
+    assert!(matches!(model.shade(&light, u32::MAX, [1.0; 3], &mut out), Err(Error::VertexRange { .. })));
+    let other = Recipe { vertices: 10, seed: 2, ..Recipe::default() }.build().write().unwrap();
+    let other = Model::parse(&other).unwrap();
+    assert_eq!(other.shade(&light, 0, [1.0; 3], &mut out).unwrap_err(), Error::LightMismatch);
+    let wide = Recipe { dpi_hidden: vec![300], ..Recipe::default() }.build().write().unwrap();
+    assert!(matches!(Model::parse(&wide), Err(Error::Unsupported { .. })));
+    assert!(matches!(Model::parse(&bytes[..100]), Err(Error::Format(_))));
+}
+
+#[test]
+fn negative_radiance_counts_as_zero() {
+    let bytes = Recipe::default().build().write().unwrap();
+    let model = Model::parse(&bytes).unwrap();
+    let env = reference::test_environment(4, 3);
+    let mut negative = env.clone();
+    negative[0] = [-1.0, -2.0, -3.0];
+    let mut zero = env.clone();
+    zero[0] = [0.0; 3];
+    assert_eq!(model.encode_light(&negative).unwrap().energy(), model.encode_light(&zero).unwrap().energy());
+}
