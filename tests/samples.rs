@@ -157,7 +157,7 @@ impl Recipe {
             resolution: self.resolution,
             latent_dim: d,
             vertex_count: self.vertices,
-            light_input: if self.seed % 2 == 0 { LightInput::Log1p } else { LightInput::Linear },
+            light_input: if self.seed.is_multiple_of(2) { LightInput::Log1p } else { LightInput::Linear },
             light_encoder,
             dpi,
             transfer_encoder,
