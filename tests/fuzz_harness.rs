@@ -220,3 +220,43 @@ pub fn near_valid_bytes(data: &[u8]) {
         near_valid(&input);
     }
 }
+
+/// Target `shade`: input byte 0 picks raw bytes (even) or a near-valid recipe (odd)
+/// for the rest; a blob that parses as a model is lit by a constant and a random
+/// environment, and every vertex is shaded. Nothing may panic. (Radiance may be
+/// NaN: a valid blob may hold weights near f32::MAX whose products overflow.)
+pub fn shade(data: &[u8]) {
+    let Some((&mode, rest)) = data.split_first() else { return };
+    let bytes = if mode & 1 == 0 {
+        rest.to_vec()
+    } else {
+        let Ok(input) = NearValid::arbitrary_take_rest(Unstructured::new(rest)) else { return };
+        let model = input.recipe.recipe().build();
+        let mut bytes = model.write().expect("the writer accepts every sample recipe").to_vec();
+        for &edit in input.edits.iter().take(8) {
+            if bytes.len() < 64 {
+                break;
+            }
+            apply(&mut bytes, edit);
+        }
+        if !input.keep_checksum {
+            seal(&mut bytes);
+        }
+        bytes
+    };
+    shade_blob(&AlignedBytes::from_slice(&bytes), mode);
+}
+
+fn shade_blob(bytes: &[u8], mode: u8) {
+    let Ok(model) = nbf_runtime::Model::parse(bytes) else { return };
+    let texels = model.resolution() as usize * model.resolution() as usize;
+    let scale = f32::from(mode >> 1) * 100.0;
+    let envs =
+        [vec![[1.0f32; 3]; texels], (0..texels).map(|t| [(t % 7) as f32 * scale, 0.0, (t % 3) as f32]).collect()];
+    let mut out = vec![[0.0f32; 3]; model.vertex_count() as usize];
+    for env in &envs {
+        let light = model.encode_light(env).expect("a finite environment of the right size encodes");
+        model.shade(&light, 0, [0.8; 3], &mut out).expect("every vertex of the model shades");
+        std::hint::black_box(&out);
+    }
+}

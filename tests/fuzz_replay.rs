@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use nbf_tests::fuzz_harness::{near_valid_bytes, parse_bytes};
+use nbf_tests::fuzz_harness::{near_valid_bytes, parse_bytes, shade};
 use nbf_tests::workspace_root;
 
 fn replay(target: &str, harness: fn(&[u8])) -> usize {
@@ -35,4 +35,9 @@ fn parse_bytes_seeds_and_crashes_replay() {
 #[test]
 fn near_valid_seeds_and_crashes_replay() {
     assert!(replay("near_valid", near_valid_bytes) >= 4, "the near_valid seeds are committed under fuzz/seeds");
+}
+
+#[test]
+fn shade_seeds_and_crashes_replay() {
+    assert!(replay("shade", shade) >= 4, "the shade seeds are committed under fuzz/seeds");
 }

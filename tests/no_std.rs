@@ -7,7 +7,7 @@ use std::process::Command;
 use nbf_tests::workspace_root;
 
 #[test]
-fn the_format_crate_builds_without_std() {
+fn the_format_and_runtime_crates_build_without_std() {
     let root = workspace_root();
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let output = Command::new(cargo)

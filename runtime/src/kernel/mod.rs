@@ -119,3 +119,40 @@ pub(crate) fn f16_to_f32(kernel: Kernel, src: &[half::f16], dst: &mut [f32]) {
         }
     }
 }
+
+/// FMAs per accumulator per [`fma_probe`] iteration, and accumulators: enough
+/// independent chains to cover the FMA latency on current cores.
+pub const PROBE_ACCUMULATORS: usize = 12;
+
+/// Floating point operations one [`fma_probe`] call performs with `kernel`.
+pub fn fma_probe_flops(kernel: Kernel, iterations: u64) -> f64 {
+    let lanes = match kernel {
+        Kernel::Portable => 4,
+        Kernel::Avx2 => 8,
+        Kernel::Avx512 => 16,
+    };
+    2.0 * lanes as f64 * PROBE_ACCUMULATORS as f64 * iterations as f64
+}
+
+/// Runs a chain of independent vector FMAs (multiply-adds for the portable kernel):
+/// what this core peaks at, for benchmarks to report a fraction of peak. Returns a
+/// value to keep the work alive.
+pub fn fma_probe(kernel: Kernel, iterations: u64, seed: f32) -> f32 {
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512 if kernel.is_available() => x86::fma_probe_avx512(iterations, seed),
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 if kernel.is_available() => x86::fma_probe_avx2(iterations, seed),
+        _ => {
+            let mut acc = [[seed; 4]; PROBE_ACCUMULATORS];
+            for _ in 0..iterations {
+                for a in acc.iter_mut() {
+                    for x in a.iter_mut() {
+                        *x = *x * 0.999_999 + 1e-7;
+                    }
+                }
+            }
+            acc.iter().flatten().sum()
+        }
+    }
+}

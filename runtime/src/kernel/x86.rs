@@ -175,3 +175,36 @@ pub(super) fn f16_to_f32(src: &[half::f16], dst: &mut [f32]) {
         }
     }
 }
+
+macro_rules! probe_fn {
+    ($name:ident, $features:literal, $vec:ty, $set1:ident, $fma:ident, $add:ident, $reduce:expr) => {
+        pub(super) fn $name(iterations: u64, seed: f32) -> f32 {
+            #[target_feature(enable = $features)]
+            unsafe fn inner(iterations: u64, seed: f32) -> f32 {
+                let (a, b) = ($set1(0.999_999), $set1(1e-7));
+                let mut acc: [$vec; super::PROBE_ACCUMULATORS] = [$set1(seed); super::PROBE_ACCUMULATORS];
+                for _ in 0..iterations {
+                    for x in acc.iter_mut() {
+                        *x = $fma(*x, a, b);
+                    }
+                }
+                let mut total = acc[0];
+                for x in &acc[1..] {
+                    total = $add(total, *x);
+                }
+                $reduce(total)
+            }
+
+            // SAFETY: called only when the CPU has these features (Kernel::is_available).
+            unsafe { inner(iterations, seed) }
+        }
+    };
+}
+
+probe_fn!(fma_probe_avx2, "avx2,fma", __m256, _mm256_set1_ps, _mm256_fmadd_ps, _mm256_add_ps, |v: __m256| {
+    let mut lanes = [0.0f32; 8];
+    // SAFETY: 8 writable floats.
+    unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), v) };
+    lanes.iter().sum::<f32>()
+});
+probe_fn!(fma_probe_avx512, "avx512f", __m512, _mm512_set1_ps, _mm512_fmadd_ps, _mm512_add_ps, _mm512_reduce_add_ps);

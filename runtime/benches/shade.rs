@@ -1,0 +1,185 @@
+//! Shading throughput: vertices per second for D = 64 and hidden widths 64 and 128,
+//! for a naive f32 forward pass, every kernel and weight dtype, and this core's FMA
+//! peak, then a table of ratios from this one run (this machine is noisy: compare
+//! ratios, not absolute times).
+//!
+//! `cargo bench -p nbf-runtime --bench shade`
+
+use std::hint::black_box;
+use std::path::PathBuf;
+
+use criterion::{Criterion, Throughput};
+use nbf_format::{Activation, Blob, Network};
+use nbf_runtime::kernel::{fma_probe, fma_probe_flops};
+use nbf_runtime::{Kernel, Model, Scratch};
+use nbf_tests::reference::test_environment;
+use nbf_tests::samples::{Recipe, Storage};
+
+const BATCH: usize = 4096;
+const LATENT: u32 = 64;
+const WIDTHS: [u32; 2] = [64, 128];
+const PROBE_ITERATIONS: u64 = 1 << 20;
+
+fn recipe(width: u32, weights: Storage) -> Recipe {
+    Recipe {
+        resolution: 16,
+        latent_dim: LATENT,
+        vertices: BATCH as u32,
+        encoder_hidden: vec![128],
+        dpi_hidden: vec![width; 3],
+        weights,
+        latents: Storage::I8,
+        hidden_activation: Activation::LeakyRelu(0.01),
+        seed: 3,
+        ..Recipe::default()
+    }
+}
+
+/// The DPI network as a user would first write it: f32 matrices, one vertex and
+/// channel at a time, the whole `[z_L; z_T]` input through every layer.
+struct Naive {
+    layers: Vec<(Vec<f32>, Vec<f32>, usize, Activation)>,
+    latents: Vec<f32>,
+    d: usize,
+}
+
+impl Naive {
+    fn new(blob: &Blob<'_>) -> Self {
+        let matrix = |net: &Network<'_>| -> Vec<(Vec<f32>, Vec<f32>, usize, Activation)> {
+            net.iter()
+                .map(|l| {
+                    let mut w = vec![0.0; l.weight.rows * l.weight.cols];
+                    for (r, row) in w.chunks_exact_mut(l.weight.cols).enumerate() {
+                        l.weight.row_into(r, row).unwrap();
+                    }
+                    (w, l.bias.to_vec(), l.weight.cols, l.desc.activation)
+                })
+                .collect()
+        };
+        let m = blob.latents();
+        let mut latents = vec![0.0; m.rows * m.cols];
+        for (r, row) in latents.chunks_exact_mut(m.cols).enumerate() {
+            m.row_into(r, row).unwrap();
+        }
+        Self { layers: matrix(blob.dpi()), latents, d: m.cols }
+    }
+
+    fn shade(&self, light: &[Vec<f32>; 3], out: &mut [[f32; 3]]) {
+        let mut input = vec![0.0; 2 * self.d];
+        for (v, radiance) in out.iter_mut().enumerate() {
+            for c in 0..3 {
+                input[..self.d].copy_from_slice(&light[c]);
+                input[self.d..].copy_from_slice(&self.latents[v * self.d..(v + 1) * self.d]);
+                let mut x = input.clone();
+                for (w, b, cols, activation) in &self.layers {
+                    x = w
+                        .chunks_exact(*cols)
+                        .zip(b)
+                        .map(|(row, b)| {
+                            nbf_runtime::network::activate(
+                                *activation,
+                                row.iter().zip(&x).map(|(a, b)| a * b).sum::<f32>() + b,
+                            )
+                        })
+                        .collect();
+                }
+                radiance[c] = x[0];
+            }
+        }
+    }
+}
+
+/// Floating point operations of shading one vertex with the split first layer.
+fn flops_per_vertex(blob: &Blob<'_>) -> f64 {
+    let dpi = blob.dpi();
+    let first = dpi[0].weight.rows * blob.latents().cols;
+    let rest: usize = dpi.iter().skip(1).map(|l| l.weight.rows * l.weight.cols).sum();
+    2.0 * (first + 3 * rest) as f64
+}
+
+fn kernels() -> Vec<Kernel> {
+    Kernel::ALL.into_iter().filter(|k| k.is_available()).collect()
+}
+
+fn main() {
+    let mut c = Criterion::default()
+        .warm_up_time(std::time::Duration::from_secs(1))
+        .measurement_time(std::time::Duration::from_secs(3))
+        .configure_from_args();
+    let mut peak = c.benchmark_group("peak");
+    for kernel in kernels() {
+        peak.throughput(Throughput::Elements(fma_probe_flops(kernel, PROBE_ITERATIONS) as u64));
+        peak.bench_function(kernel.name(), |b| {
+            b.iter(|| fma_probe(kernel, black_box(PROBE_ITERATIONS), black_box(1.0)))
+        });
+    }
+    peak.finish();
+    for width in WIDTHS {
+        let mut group = c.benchmark_group(format!("shade_d64_w{width}"));
+        group.throughput(Throughput::Elements(BATCH as u64));
+        let env = test_environment(16, 1);
+        let f32_bytes = recipe(width, Storage::F32).build().write().unwrap();
+        let naive = Naive::new(&Blob::parse(&f32_bytes).unwrap());
+        let model = Model::parse(&f32_bytes).unwrap();
+        let light = model.encode_light(&env).unwrap();
+        let light_latents: [Vec<f32>; 3] = std::array::from_fn(|c| light.latent(c).to_vec());
+        let mut out = vec![[0.0f32; 3]; BATCH];
+        group.bench_function("naive_f32", |b| b.iter(|| naive.shade(black_box(&light_latents), &mut out)));
+        for weights in Storage::ALL {
+            let bytes = recipe(width, weights).build().write().unwrap();
+            let model = Model::parse(&bytes).unwrap();
+            let light = model.encode_light(&env).unwrap();
+            for kernel in kernels() {
+                let mut scratch = Box::new(Scratch::with_kernel(kernel).unwrap());
+                let name = format!("{}_{}", kernel.name(), format!("{weights:?}").to_lowercase());
+                group.bench_function(name, |b| {
+                    b.iter(|| model.shade_with(&mut scratch, black_box(&light), 0, [0.8; 3], &mut out).unwrap())
+                });
+            }
+        }
+        group.finish();
+    }
+    c.final_summary();
+    report();
+}
+
+/// Mean time in seconds of a finished benchmark, from criterion's estimates.
+fn mean_seconds(group: &str, bench: &str) -> Option<f64> {
+    let root = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target"));
+    let text =
+        std::fs::read_to_string(root.join("criterion").join(group).join(bench).join("new/estimates.json")).ok()?;
+    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
+    Some(json["mean"]["point_estimate"].as_f64()? * 1e-9)
+}
+
+fn report() {
+    let best = *kernels().last().unwrap();
+    let Some(peak_time) = mean_seconds("peak", best.name()) else { return };
+    let peak = fma_probe_flops(best, PROBE_ITERATIONS) / peak_time;
+    println!("\nsingle-core f32 FMA peak ({}): {:.1} GFLOP/s", best.name(), peak * 1e-9);
+    for width in WIDTHS {
+        let group = format!("shade_d64_w{width}");
+        let flops = flops_per_vertex(&Blob::parse(&recipe(width, Storage::F32).build().write().unwrap()).unwrap());
+        let Some(naive) = mean_seconds(&group, "naive_f32") else { continue };
+        println!("\nD = 64, hidden {width} x 3, {BATCH} vertices, {:.0} kFLOP per vertex", flops / 1e3);
+        println!("{:<18} {:>14} {:>10} {:>10}", "path", "vertices/s", "x naive", "of peak");
+        println!(
+            "{:<18} {:>14.0} {:>10.2} {:>9.1}%",
+            "naive_f32",
+            BATCH as f64 / naive,
+            1.0,
+            100.0 * BATCH as f64 / naive * flops / peak
+        );
+        for weights in Storage::ALL {
+            for kernel in kernels() {
+                let name = format!("{}_{}", kernel.name(), format!("{weights:?}").to_lowercase());
+                if let Some(t) = mean_seconds(&group, &name) {
+                    let rate = BATCH as f64 / t;
+                    println!("{name:<18} {rate:>14.0} {:>10.2} {:>9.1}%", naive / t, 100.0 * rate * flops / peak);
+                }
+            }
+        }
+    }
+}

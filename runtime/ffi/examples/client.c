@@ -1,0 +1,114 @@
+/*
+ * A C client of nbf: parses a blob, encodes a light, shades every vertex and writes
+ * the radiance as raw little-endian floats (3 per vertex).
+ *
+ *   client BLOB ENV OUT
+ *
+ * BLOB: an .nbf file. ENV: N*N*3 raw floats, the octahedral environment the model
+ * expects. OUT: written. Exit status 0 when every call behaved as documented.
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "nbf.h"
+
+static void *read_file(const char *path, size_t *len) {
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    fseek(f, 0, SEEK_END);
+    long size = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    void *data = malloc(size > 0 ? (size_t)size : 1); /* malloc: aligned for any type */
+    if (data && fread(data, 1, (size_t)size, f) != (size_t)size) {
+        free(data);
+        data = NULL;
+    }
+    fclose(f);
+    *len = (size_t)size;
+    return data;
+}
+
+#define CHECK(call)                                                                 \
+    do {                                                                            \
+        NbfStatus status_ = (call);                                                 \
+        if (status_ != NBF_STATUS_OK) {                                             \
+            fprintf(stderr, "%s failed: %s\n", #call, nbf_status_message(status_)); \
+            return 1;                                                               \
+        }                                                                           \
+    } while (0)
+
+#define EXPECT(call, expected)                                                         \
+    do {                                                                               \
+        NbfStatus status_ = (call);                                                    \
+        if (status_ != (expected)) {                                                   \
+            fprintf(stderr, "%s returned %d, expected %d\n", #call, status_, expected); \
+            return 1;                                                                  \
+        }                                                                              \
+    } while (0)
+
+int main(int argc, char **argv) {
+    if (argc != 4) {
+        fprintf(stderr, "usage: %s BLOB ENV OUT\n", argv[0]);
+        return 2;
+    }
+    size_t blob_len = 0, env_len = 0;
+    unsigned char *blob = read_file(argv[1], &blob_len);
+    float *env = read_file(argv[2], &env_len);
+    if (!blob || !env) {
+        fprintf(stderr, "cannot read the inputs\n");
+        return 1;
+    }
+    printf("nbf C API version %u\n", nbf_abi_version());
+
+    char message[256];
+    CHECK(nbf_blob_check(blob, blob_len, message, sizeof message));
+    /* A corrupted copy is rejected with a reason. */
+    unsigned char *bad = malloc(blob_len);
+    memcpy(bad, blob, blob_len);
+    bad[blob_len - 1] ^= 0x5a;
+    EXPECT(nbf_blob_check(bad, blob_len, message, sizeof message), NBF_STATUS_INVALID_BLOB);
+    printf("corrupted blob: %s\n", message);
+    NbfModel *rejected = NULL;
+    EXPECT(nbf_model_parse(bad, blob_len, &rejected), NBF_STATUS_INVALID_BLOB);
+    EXPECT(nbf_model_parse(NULL, blob_len, &rejected), NBF_STATUS_NULL_POINTER);
+    free(bad);
+
+    NbfModel *model = NULL;
+    CHECK(nbf_model_parse(blob, blob_len, &model));
+    NbfModelInfo info;
+    CHECK(nbf_model_info(model, &info));
+    printf("model: %u vertices, %ux%u octahedral map, D = %u, %s\n", info.vertex_count, info.resolution,
+           info.resolution, info.latent_dim, info.shared ? "shared" : "separate");
+    if (env_len != (size_t)info.texel_count * 3 * sizeof(float)) {
+        fprintf(stderr, "ENV holds %zu bytes, the model needs %u texels\n", env_len, info.texel_count);
+        return 1;
+    }
+
+    NbfLight *light = NULL;
+    EXPECT(nbf_light_encode(model, env, info.texel_count - 1, &light), NBF_STATUS_WRONG_LENGTH);
+    CHECK(nbf_light_encode(model, env, info.texel_count, &light));
+    float energy[3];
+    CHECK(nbf_light_energy(light, energy));
+    printf("energy: %g %g %g\n", energy[0], energy[1], energy[2]);
+
+    const float albedo[3] = {0.8f, 0.8f, 0.8f};
+    float *radiance = malloc((size_t)info.vertex_count * 3 * sizeof(float));
+    EXPECT(nbf_shade(model, light, 1, info.vertex_count, albedo, radiance), NBF_STATUS_VERTEX_RANGE);
+    CHECK(nbf_shade(model, light, 0, info.vertex_count, albedo, radiance));
+
+    FILE *out = fopen(argv[3], "wb");
+    if (!out || fwrite(radiance, sizeof(float), (size_t)info.vertex_count * 3, out) != (size_t)info.vertex_count * 3) {
+        fprintf(stderr, "cannot write %s\n", argv[3]);
+        return 1;
+    }
+    fclose(out);
+    printf("shaded %u vertices\n", info.vertex_count);
+
+    nbf_light_free(light);
+    nbf_model_free(model);
+    free(radiance);
+    free(env);
+    free(blob);
+    return 0;
+}

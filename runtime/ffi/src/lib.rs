@@ -1,0 +1,431 @@
+//! # nbf-ffi
+//!
+//! The C ABI over `nbf-runtime`. `include/nbf.h` is generated from this file by
+//! cbindgen (a test fails when the committed header is stale). Every function checks
+//! its pointers and lengths, catches panics, and returns an [`NbfStatus`].
+#![allow(unsafe_code)] // the C boundary: every block says why it is sound
+
+use std::ffi::{c_char, c_int};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
+use glam::Quat;
+use nbf_runtime::format::{FormatError, ModelKind};
+use nbf_runtime::octahedral::Octahedral;
+use nbf_runtime::resample::{Cubemap, Equirect, resample_cubemap, resample_equirect};
+use nbf_runtime::{Error, Light, Model};
+
+/// Result of every fallible function.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NbfStatus {
+    /// Success.
+    Ok = 0,
+    /// A required pointer was NULL.
+    NullPointer = 1,
+    /// A float array is not 4-byte aligned, or the blob is not.
+    Misaligned = 2,
+    /// The blob is not a valid nbf blob (nbf_blob_check says why).
+    InvalidBlob = 3,
+    /// The blob is valid but exceeds this runtime's limits.
+    Unsupported = 4,
+    /// An array has the wrong number of elements.
+    WrongLength = 5,
+    /// The vertex range runs past the model's vertices.
+    VertexRange = 6,
+    /// An environment value is NaN or infinite.
+    NonFiniteTexel = 7,
+    /// The light was encoded by another model.
+    LightMismatch = 8,
+    /// A bug in nbf: an internal panic was caught. Please report it.
+    Internal = 9,
+}
+
+/// What a model holds, for sizing the caller's arrays.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NbfModelInfo {
+    /// Vertices nbf_shade can shade: out arrays hold 3 floats per vertex.
+    pub vertex_count: u32,
+    /// Side N of the octahedral environment map.
+    pub resolution: u32,
+    /// N * N: the number of RGB texels nbf_light_encode reads.
+    pub texel_count: u32,
+    /// Latent size D.
+    pub latent_dim: u32,
+    /// 0: separate networks (the paper), 1: one shared network (Xu et al.).
+    pub shared: u32,
+}
+
+/// A parsed model (opaque). It borrows the blob bytes given to nbf_model_parse.
+pub struct NbfModel(Model<'static>);
+
+/// An encoded environment (opaque), for the model that encoded it.
+pub struct NbfLight(Light);
+
+impl From<Error> for NbfStatus {
+    fn from(e: Error) -> Self {
+        match e {
+            Error::Format(FormatError::MisalignedBuffer { .. }) => NbfStatus::Misaligned,
+            Error::Format(_) => NbfStatus::InvalidBlob,
+            Error::Unsupported { .. } | Error::KernelUnavailable => NbfStatus::Unsupported,
+            Error::WrongLength { .. } => NbfStatus::WrongLength,
+            Error::VertexRange { .. } => NbfStatus::VertexRange,
+            Error::NonFiniteTexel { .. } => NbfStatus::NonFiniteTexel,
+            Error::LightMismatch => NbfStatus::LightMismatch,
+            _ => NbfStatus::Internal,
+        }
+    }
+}
+
+/// Runs `body`, turning a panic into `Internal`.
+fn guard(body: impl FnOnce() -> Result<(), NbfStatus>) -> NbfStatus {
+    match catch_unwind(AssertUnwindSafe(body)) {
+        Ok(Ok(())) => NbfStatus::Ok,
+        Ok(Err(status)) => status,
+        Err(_) => NbfStatus::Internal,
+    }
+}
+
+/// `len` RGB triples at `ptr`, checked for NULL and alignment.
+///
+/// SAFETY: the caller promises `ptr` points to `len * 3` readable floats.
+unsafe fn rgb<'a>(ptr: *const f32, len: usize) -> Result<&'a [[f32; 3]], NbfStatus> {
+    if ptr.is_null() {
+        return Err(NbfStatus::NullPointer);
+    }
+    if !ptr.cast::<[f32; 3]>().is_aligned() {
+        return Err(NbfStatus::Misaligned);
+    }
+    len.checked_mul(12).filter(|&b| b <= isize::MAX as usize).ok_or(NbfStatus::WrongLength)?;
+    // SAFETY: non-null, aligned, and the caller promises len triples.
+    Ok(unsafe { std::slice::from_raw_parts(ptr.cast(), len) })
+}
+
+/// Mutable version of [`rgb`].
+///
+/// SAFETY: the caller promises `ptr` points to `len * 3` writable floats.
+unsafe fn rgb_mut<'a>(ptr: *mut f32, len: usize) -> Result<&'a mut [[f32; 3]], NbfStatus> {
+    if ptr.is_null() {
+        return Err(NbfStatus::NullPointer);
+    }
+    if !ptr.cast::<[f32; 3]>().is_aligned() {
+        return Err(NbfStatus::Misaligned);
+    }
+    len.checked_mul(12).filter(|&b| b <= isize::MAX as usize).ok_or(NbfStatus::WrongLength)?;
+    // SAFETY: non-null, aligned, and the caller promises len writable triples.
+    Ok(unsafe { std::slice::from_raw_parts_mut(ptr.cast(), len) })
+}
+
+/// SAFETY: `ptr` is NULL or points to 3 readable floats.
+unsafe fn triple(ptr: *const f32) -> Result<[f32; 3], NbfStatus> {
+    if ptr.is_null() {
+        return Err(NbfStatus::NullPointer);
+    }
+    // SAFETY: non-null; read_unaligned needs no alignment.
+    Ok(unsafe { [ptr.read_unaligned(), ptr.add(1).read_unaligned(), ptr.add(2).read_unaligned()] })
+}
+
+/// SAFETY: `ptr` is NULL (no rotation) or points to 4 readable floats x, y, z, w.
+unsafe fn rotation(ptr: *const f32) -> Result<Quat, NbfStatus> {
+    if ptr.is_null() {
+        return Ok(Quat::IDENTITY);
+    }
+    // SAFETY: non-null, caller promises 4 floats; read_unaligned needs no alignment.
+    let q = unsafe { std::array::from_fn::<f32, 4, _>(|i| ptr.add(i).read_unaligned()) };
+    let q = Quat::from_array(q);
+    if !q.is_finite() || q.length_squared() < 1e-12 {
+        return Err(NbfStatus::NonFiniteTexel);
+    }
+    Ok(q.normalize())
+}
+
+/// The version of this C API: 1. Changes only when a function changes meaning.
+#[unsafe(no_mangle)]
+pub extern "C" fn nbf_abi_version() -> u32 {
+    1
+}
+
+/// A static, NUL-terminated English description of a status code (any integer;
+/// unknown codes get "unknown status"). Never NULL; do not free.
+#[unsafe(no_mangle)]
+pub extern "C" fn nbf_status_message(status: c_int) -> *const c_char {
+    let text: &'static std::ffi::CStr = match status {
+        0 => c"ok",
+        1 => c"a required pointer was NULL",
+        2 => c"an array or the blob is not 4-byte aligned",
+        3 => c"the blob is not a valid nbf blob (nbf_blob_check gives details)",
+        4 => c"the model exceeds this runtime's limits",
+        5 => c"an array has the wrong number of elements",
+        6 => c"the vertex range runs past the model's vertices",
+        7 => c"an environment value (or rotation) is NaN or infinite",
+        8 => c"the light was encoded by a different model",
+        9 => c"internal error in nbf (a bug; please report it)",
+        _ => c"unknown status",
+    };
+    text.as_ptr()
+}
+
+/// Validates a blob and writes a NUL-terminated explanation of the first problem
+/// found ("ok" when valid) into `message` (`capacity` bytes; truncated to fit;
+/// `message` may be NULL when `capacity` is 0). Returns NBF_STATUS_OK for a blob
+/// nbf_model_parse accepts.
+///
+/// # Safety
+/// `bytes` points to `len` readable bytes; `message` to `capacity` writable bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_blob_check(
+    bytes: *const u8,
+    len: usize,
+    message: *mut c_char,
+    capacity: usize,
+) -> NbfStatus {
+    guard(|| {
+        if bytes.is_null() || (message.is_null() && capacity > 0) {
+            return Err(NbfStatus::NullPointer);
+        }
+        // SAFETY: the caller promises len readable bytes.
+        let data = unsafe { std::slice::from_raw_parts(bytes, len) };
+        let (status, text) = match Model::parse(data) {
+            Ok(_) => (NbfStatus::Ok, "ok".to_string()),
+            Err(e) => (NbfStatus::from(e), e.to_string()),
+        };
+        if capacity > 0 {
+            let n = text.len().min(capacity - 1);
+            // SAFETY: message has capacity writable bytes; we write n + 1 <= capacity.
+            unsafe {
+                std::ptr::copy_nonoverlapping(text.as_ptr(), message.cast::<u8>(), n);
+                *message.add(n) = 0;
+            }
+        }
+        if status == NbfStatus::Ok { Ok(()) } else { Err(status) }
+    })
+}
+
+/// Parses and validates a blob. On success `*out_model` receives a model that
+/// borrows `bytes`: keep them alive and unchanged until nbf_model_free. `bytes` must
+/// be 4-byte aligned (64 is best). Thread safety: a model may be used from any
+/// number of threads at once.
+///
+/// # Safety
+/// `bytes` points to `len` readable bytes that outlive the model; `out_model` is writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_model_parse(bytes: *const u8, len: usize, out_model: *mut *mut NbfModel) -> NbfStatus {
+    guard(|| {
+        if bytes.is_null() || out_model.is_null() {
+            return Err(NbfStatus::NullPointer);
+        }
+        // SAFETY: the caller promises len bytes that outlive the model ('static here
+        // stands for "until nbf_model_free", which the caller guarantees).
+        let data: &'static [u8] = unsafe { std::slice::from_raw_parts(bytes, len) };
+        let model = Model::parse(data)?;
+        // SAFETY: out_model is non-null and writable.
+        unsafe { *out_model = Box::into_raw(Box::new(NbfModel(model))) };
+        Ok(())
+    })
+}
+
+/// Releases a model from nbf_model_parse. NULL is ignored.
+///
+/// # Safety
+/// `model` is NULL or a model from nbf_model_parse not yet freed, used by no thread.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_model_free(model: *mut NbfModel) {
+    if !model.is_null() {
+        // SAFETY: it came from Box::into_raw in nbf_model_parse.
+        drop(unsafe { Box::from_raw(model) });
+    }
+}
+
+/// Fills `*out_info` with the model's sizes.
+///
+/// # Safety
+/// `model` is a live model; `out_info` is writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_model_info(model: *const NbfModel, out_info: *mut NbfModelInfo) -> NbfStatus {
+    guard(|| {
+        // SAFETY: the caller promises a live model or NULL.
+        let model = unsafe { model.as_ref() }.ok_or(NbfStatus::NullPointer)?;
+        if out_info.is_null() {
+            return Err(NbfStatus::NullPointer);
+        }
+        let m = &model.0;
+        let info = NbfModelInfo {
+            vertex_count: m.vertex_count(),
+            resolution: m.resolution(),
+            texel_count: m.resolution() * m.resolution(),
+            latent_dim: m.latent_dim() as u32,
+            shared: u32::from(m.kind() == ModelKind::Shared),
+        };
+        // SAFETY: non-null, writable.
+        unsafe { out_info.write(info) };
+        Ok(())
+    })
+}
+
+/// Encodes an environment for `model`: `env_rgb` holds `texel_count` (= N * N) RGB
+/// linear radiance triples in octahedral order (see nbf_resample_equirect). Negative
+/// values count as 0. On success `*out_light` receives a light to pass to nbf_shade
+/// and to free with nbf_light_free. Cost: once per lighting change, about a
+/// millisecond for N = 64; thread-safe.
+///
+/// # Safety
+/// `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_light_encode(
+    model: *const NbfModel,
+    env_rgb: *const f32,
+    texel_count: usize,
+    out_light: *mut *mut NbfLight,
+) -> NbfStatus {
+    guard(|| {
+        // SAFETY: the caller promises a live model or NULL.
+        let model = unsafe { model.as_ref() }.ok_or(NbfStatus::NullPointer)?;
+        if out_light.is_null() {
+            return Err(NbfStatus::NullPointer);
+        }
+        // SAFETY: the caller promises texel_count triples.
+        let env = unsafe { rgb(env_rgb, texel_count) }?;
+        let light = model.0.encode_light(env)?;
+        // SAFETY: non-null, writable.
+        unsafe { *out_light = Box::into_raw(Box::new(NbfLight(light))) };
+        Ok(())
+    })
+}
+
+/// Releases a light from nbf_light_encode. NULL is ignored.
+///
+/// # Safety
+/// `light` is NULL or a light from nbf_light_encode not yet freed, used by no thread.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_light_free(light: *mut NbfLight) {
+    if !light.is_null() {
+        // SAFETY: it came from Box::into_raw in nbf_light_encode.
+        drop(unsafe { Box::from_raw(light) });
+    }
+}
+
+/// Writes the light's per-channel energy `E_c = sum_t L_c,t dw_t` (radiance x sr).
+///
+/// # Safety
+/// `light` is live; `out_rgb` points to 3 writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_light_energy(light: *const NbfLight, out_rgb: *mut f32) -> NbfStatus {
+    guard(|| {
+        // SAFETY: the caller promises a live light or NULL.
+        let light = unsafe { light.as_ref() }.ok_or(NbfStatus::NullPointer)?;
+        if out_rgb.is_null() {
+            return Err(NbfStatus::NullPointer);
+        }
+        for (c, e) in light.0.energy().into_iter().enumerate() {
+            // SAFETY: 3 writable floats; write_unaligned needs no alignment.
+            unsafe { out_rgb.add(c).write_unaligned(e) };
+        }
+        Ok(())
+    })
+}
+
+/// Shades vertices `first_vertex .. first_vertex + vertex_count`: writes their
+/// radiance `albedo_c / pi * E_c * y_c` (linear RGB, 3 floats per vertex) to
+/// `out_rgb`. Uses ~110 KB of the calling thread's stack and no heap. Thread-safe:
+/// shade disjoint ranges from many threads with one model and one light.
+///
+/// # Safety
+/// `model`, `light` are live; `albedo_rgb` points to 3 floats; `out_rgb` to
+/// `vertex_count * 3` writable floats (4-byte aligned).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_shade(
+    model: *const NbfModel,
+    light: *const NbfLight,
+    first_vertex: u32,
+    vertex_count: usize,
+    albedo_rgb: *const f32,
+    out_rgb: *mut f32,
+) -> NbfStatus {
+    guard(|| {
+        // SAFETY: the caller promises live handles or NULL.
+        let (model, light) = unsafe { (model.as_ref(), light.as_ref()) };
+        let (model, light) = (model.ok_or(NbfStatus::NullPointer)?, light.ok_or(NbfStatus::NullPointer)?);
+        // SAFETY: the caller promises 3 albedo floats and vertex_count output triples.
+        let (albedo, out) = unsafe { (triple(albedo_rgb)?, rgb_mut(out_rgb, vertex_count)?) };
+        model.0.shade(&light.0, first_vertex, albedo, out)?;
+        Ok(())
+    })
+}
+
+/// Resamples an equirectangular image (`width * height` RGB triples, row 0 at +Y,
+/// column x at azimuth 2 pi (x + 0.5) / width, see nbf-runtime's `resample`) into the
+/// `n * n` octahedral map `out_rgb`, keeping each channel's energy exactly.
+/// `rotation_xyzw` is NULL or a quaternion applied to the environment.
+///
+/// # Safety
+/// `rgb` points to `width * height * 3` floats; `rotation_xyzw` is NULL or 4 floats;
+/// `out_rgb` points to `out_texel_count * 3` writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_resample_equirect(
+    rgb_in: *const f32,
+    width: u32,
+    height: u32,
+    rotation_xyzw: *const f32,
+    n: u32,
+    out_rgb: *mut f32,
+    out_texel_count: usize,
+) -> NbfStatus {
+    guard(|| {
+        let pixels = (width as usize).checked_mul(height as usize).ok_or(NbfStatus::WrongLength)?;
+        // SAFETY: the caller promises the documented sizes.
+        let (pixels, rotation, out) =
+            unsafe { (rgb(rgb_in, pixels)?, rotation(rotation_xyzw)?, rgb_mut(out_rgb, out_texel_count)?) };
+        resample_equirect(&Equirect { width, height, pixels }, rotation, n, out)?;
+        Ok(())
+    })
+}
+
+/// Resamples a cubemap (6 faces of `face_size * face_size` RGB triples, order +X, -X,
+/// +Y, -Y, +Z, -Z, orientation as OpenGL) into the `n * n` octahedral map, like
+/// nbf_resample_equirect.
+///
+/// # Safety
+/// `rgb` points to `6 * face_size * face_size * 3` floats; `rotation_xyzw` is NULL
+/// or 4 floats; `out_rgb` points to `out_texel_count * 3` writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_resample_cubemap(
+    rgb_in: *const f32,
+    face_size: u32,
+    rotation_xyzw: *const f32,
+    n: u32,
+    out_rgb: *mut f32,
+    out_texel_count: usize,
+) -> NbfStatus {
+    guard(|| {
+        let face = (face_size as usize).checked_mul(face_size as usize);
+        let pixels = face.and_then(|f| f.checked_mul(6)).ok_or(NbfStatus::WrongLength)?;
+        // SAFETY: the caller promises the documented sizes.
+        let (pixels, rotation, out) =
+            unsafe { (rgb(rgb_in, pixels)?, rotation(rotation_xyzw)?, rgb_mut(out_rgb, out_texel_count)?) };
+        resample_cubemap(&Cubemap { size: face_size, pixels }, rotation, n, out)?;
+        Ok(())
+    })
+}
+
+/// Writes the unit direction (x, y, z; Y up) through the centre of texel (i, j) of
+/// an n x n octahedral map, for callers that fill the map themselves.
+///
+/// # Safety
+/// `out_xyz` points to 3 writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_octahedral_direction(n: u32, i: u32, j: u32, out_xyz: *mut f32) -> NbfStatus {
+    guard(|| {
+        if out_xyz.is_null() {
+            return Err(NbfStatus::NullPointer);
+        }
+        if n == 0 || i >= n || j >= n {
+            return Err(NbfStatus::WrongLength);
+        }
+        let d = Octahedral::new(n).texel_direction(i, j);
+        for (k, v) in d.to_array().into_iter().enumerate() {
+            // SAFETY: 3 writable floats; write_unaligned needs no alignment.
+            unsafe { out_xyz.add(k).write_unaligned(v) };
+        }
+        Ok(())
+    })
+}

@@ -1,0 +1,77 @@
+//! A C program (`examples/client.c`), compiled with the system C compiler and linked
+//! against the staticlib, shades a blob; its output equals the Rust API's bit for bit.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use nbf_runtime::Model;
+use nbf_tests::reference::test_environment;
+use nbf_tests::samples::{Recipe, Storage};
+
+/// The staticlib cargo built for this test run, beside this test's executable.
+fn staticlib() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let deps = exe.parent().unwrap();
+    [deps.join("libnbf_ffi.a"), deps.parent().unwrap().join("libnbf_ffi.a")]
+        .into_iter()
+        .find(|p| p.exists())
+        .expect("libnbf_ffi.a is built with the nbf-ffi crate")
+}
+
+fn compile(dir: &Path) -> PathBuf {
+    let crate_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let exe = dir.join("client");
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let output = Command::new(&cc)
+        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-O1", "-I"])
+        .arg(crate_dir.join("include"))
+        .arg(crate_dir.join("examples/client.c"))
+        .arg(staticlib())
+        .args(["-lpthread", "-ldl", "-lm", "-o"])
+        .arg(&exe)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run the C compiler {cc}: {e}"));
+    assert!(output.status.success(), "C compile failed:\n{}", String::from_utf8_lossy(&output.stderr));
+    exe
+}
+
+#[test]
+fn c_client_matches_the_rust_api_bit_for_bit() {
+    let dir = std::env::temp_dir().join(format!("nbf-c-client-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let exe = compile(&dir);
+    for (weights, kind) in [(Storage::F32, "separate"), (Storage::I8, "separate"), (Storage::F16, "shared")] {
+        let recipe = Recipe {
+            resolution: 8,
+            latent_dim: 32,
+            vertices: 203,
+            dpi_hidden: vec![64, 64],
+            weights,
+            kind: if kind == "shared" { nbf_format::ModelKind::Shared } else { nbf_format::ModelKind::Separate },
+            ..Recipe::default()
+        };
+        let blob = recipe.build().write().unwrap();
+        let env = test_environment(8, 7);
+        let (blob_path, env_path, out_path) = (dir.join("model.nbf"), dir.join("env.bin"), dir.join("out.bin"));
+        std::fs::write(&blob_path, &*blob).unwrap();
+        std::fs::write(&env_path, env.iter().flatten().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>()).unwrap();
+        let run = Command::new(&exe).args([&blob_path, &env_path, &out_path]).output().unwrap();
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(run.status.success(), "client failed:\n{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
+        assert!(stdout.contains(&format!("203 vertices, 8x8 octahedral map, D = 32, {kind}")), "{stdout}");
+        assert!(stdout.contains("corrupted blob: invalid blob: checksum mismatch"), "{stdout}");
+
+        let model = Model::parse(&blob).unwrap();
+        let light = model.encode_light(&env).unwrap();
+        let mut expected = vec![[0.0f32; 3]; 203];
+        model.shade(&light, 0, [0.8; 3], &mut expected).unwrap();
+        let got: Vec<u32> = std::fs::read(&out_path)
+            .unwrap()
+            .chunks_exact(4)
+            .map(|b| u32::from_le_bytes(b.try_into().unwrap()))
+            .collect();
+        let want: Vec<u32> = expected.iter().flatten().map(|x| x.to_bits()).collect();
+        assert_eq!(got, want, "{weights:?}: C output differs from the Rust API");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
