@@ -7,7 +7,7 @@ use nbf_format::{Blob, LightInput, Matrix, ModelKind, Network};
 
 use crate::error::Error;
 use crate::kernel::{BLOCK, BLOCK3, Kernel};
-use crate::network::{PANEL_ROWS, activate, bias_activation, dense};
+use crate::network::{PANEL_ROWS, activate, dense};
 use crate::octahedral::Octahedral;
 
 /// The widest DPI layer this runtime evaluates (fixed-capacity scratch).
@@ -273,16 +273,16 @@ impl<'a> Model<'a> {
             let width = light.width;
             dense::<BLOCK>(*kernel, &dpi0.weight, d, d, None, nbf_format::Activation::Identity, a, b, panel)
                 .ok_or_else(fail)?;
+            let activation = dpi0.desc.activation;
             for h in 0..width {
                 for c in 0..3 {
                     let light_term = light.first_layer[c][h];
                     let dst = &mut a[h * BLOCK3 + c * BLOCK..h * BLOCK3 + (c + 1) * BLOCK];
                     for (o, &t) in dst.iter_mut().zip(&b[h * BLOCK..(h + 1) * BLOCK]) {
-                        *o = light_term + t;
+                        *o = activate(activation, light_term + t);
                     }
                 }
             }
-            bias_activation(&mut a[..width * BLOCK3], BLOCK3, None, dpi0.desc.activation);
             let (mut current, mut next) = (&mut a[..], &mut b[..]);
             for layer in self.blob.dpi().iter().skip(1) {
                 let k = layer.weight.cols;

@@ -4,7 +4,7 @@
 
 use nbf_format::{Activation, Matrix, MatrixData};
 
-use crate::kernel::{Kernel, f16_to_f32, gemm};
+use crate::kernel::{Epilogue, Kernel, f16_to_f32, gemm};
 
 /// Rows of f16 or i8 weights converted to f32 at a time.
 pub(crate) const PANEL_ROWS: usize = 8;
@@ -89,14 +89,28 @@ pub(crate) fn dense<const COLS: usize>(
     panel: &mut [f32],
 ) -> Option<()> {
     let rows = m.rows;
+    // Piecewise-linear activations run inside the kernel, the others after it.
+    let (slope, fused) = match activation {
+        Activation::Identity => (1.0, true),
+        Activation::Relu => (0.0, true),
+        Activation::LeakyRelu(slope) => (slope, true),
+        _ => (1.0, false),
+    };
     let step = if matches!(m.data, MatrixData::F32(_)) { rows } else { PANEL_ROWS };
     let mut o0 = 0;
     while o0 < rows {
         let n = step.min(rows - o0);
         let (w, stride) = weight_panel(kernel, m, o0, n, k0, k, panel)?;
-        gemm::<COLS>(kernel, w, stride, n, k, a, out.get_mut(o0 * COLS..(o0 + n) * COLS)?)?;
+        let panel_bias = match bias {
+            Some(b) => Some(b.get(o0..o0 + n)?),
+            None => None,
+        };
+        let epilogue = Epilogue { bias: panel_bias, slope };
+        gemm::<COLS>(kernel, w, stride, n, k, a, out.get_mut(o0 * COLS..(o0 + n) * COLS)?, epilogue)?;
         o0 += n;
     }
-    bias_activation(out.get_mut(..rows * COLS)?, COLS, bias, activation);
+    if !fused {
+        bias_activation(out.get_mut(..rows * COLS)?, COLS, None, activation);
+    }
     Some(())
 }

@@ -78,9 +78,21 @@ pub(crate) const BLOCK: usize = 16;
 /// Three channels of a block.
 pub(crate) const BLOCK3: usize = 3 * BLOCK;
 
-/// `out[r * COLS + j] = sum_k w[r * stride + k] * a[k * COLS + j]` for `r < rows`,
-/// `j < COLS`. Returns `None` (computing nothing) when a slice is too short, which
-/// validated models never cause.
+/// Applied to each output in registers before it is stored: `y = x + bias[r]`, then
+/// `max(y, 0) + slope * min(y, 0)`: slope 1 is the identity, 0 ReLU, else leaky
+/// ReLU. Other activations run as a separate pass after the kernel.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Epilogue<'a> {
+    /// One bias per row, or none.
+    pub(crate) bias: Option<&'a [f32]>,
+    /// Slope for negative values.
+    pub(crate) slope: f32,
+}
+
+/// `out[r * COLS + j] = epilogue(sum_k w[r * stride + k] * a[k * COLS + j])` for
+/// `r < rows`, `j < COLS`. Returns `None` (computing nothing) when a slice is too
+/// short, which validated models never cause.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn gemm<const COLS: usize>(
     kernel: Kernel,
     w: &[f32],
@@ -89,6 +101,7 @@ pub(crate) fn gemm<const COLS: usize>(
     k: usize,
     a: &[f32],
     out: &mut [f32],
+    epilogue: Epilogue<'_>,
 ) -> Option<()> {
     if rows == 0 {
         return Some(());
@@ -97,12 +110,17 @@ pub(crate) fn gemm<const COLS: usize>(
     if k > stride || w.len() < w_needed || a.len() < k.checked_mul(COLS)? || out.len() < rows.checked_mul(COLS)? {
         return None;
     }
+    if epilogue.bias.is_some_and(|b| b.len() < rows) {
+        return None;
+    }
     match kernel {
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx512 if Kernel::Avx512.is_available() => x86::gemm_avx512::<COLS>(w, stride, rows, k, a, out),
+        Kernel::Avx512 if Kernel::Avx512.is_available() => {
+            x86::gemm_avx512::<COLS>(w, stride, rows, k, a, out, epilogue)
+        }
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2 if Kernel::Avx2.is_available() => x86::gemm_avx2::<COLS>(w, stride, rows, k, a, out),
-        _ => portable::gemm::<COLS>(w, stride, rows, k, a, out),
+        Kernel::Avx2 if Kernel::Avx2.is_available() => x86::gemm_avx2::<COLS>(w, stride, rows, k, a, out, epilogue),
+        _ => portable::gemm::<COLS>(w, stride, rows, k, a, out, epilogue),
     }
     Some(())
 }

@@ -57,7 +57,9 @@ unsafe fn xgetbv0() -> u64 {
 
 /// Generates a tile function: R rows x V vectors of accumulators, kept in registers.
 macro_rules! tile_fn {
-    ($name:ident, $features:literal, $vec:ty, $lanes:expr, $zero:ident, $load:ident, $set1:ident, $fma:ident, $store:ident) => {
+    ($name:ident, $features:literal, $vec:ty, $lanes:expr, $zero:ident, $load:ident, $set1:ident, $fma:ident, $store:ident,
+     $add:ident, $min:ident, $max:ident) => {
+        /// `bias` is null or points to R biases.
         #[target_feature(enable = $features)]
         #[inline]
         unsafe fn $name<const R: usize, const V: usize>(
@@ -66,6 +68,8 @@ macro_rules! tile_fn {
             k: usize,
             a: *const f32,
             out: *mut f32,
+            bias: *const f32,
+            slope: f32,
         ) {
             let cols = V * $lanes;
             let mut acc: [[$vec; V]; R] = [[$zero(); V]; R];
@@ -82,10 +86,15 @@ macro_rules! tile_fn {
                     }
                 }
             }
+            let (zero, slope) = ($zero(), $set1(slope));
             for r in 0..R {
+                // SAFETY: bias is null or holds R values (super::gemm checked).
+                let b = if bias.is_null() { zero } else { $set1(unsafe { *bias.add(r) }) };
                 for v in 0..V {
+                    let y = $add(acc[r][v], b);
+                    let y = $fma($min(y, zero), slope, $max(y, zero));
                     // SAFETY: row r of out (see above).
-                    unsafe { $store(out.add(r * cols + v * $lanes), acc[r][v]) };
+                    unsafe { $store(out.add(r * cols + v * $lanes), y) };
                 }
             }
         }
@@ -101,7 +110,10 @@ tile_fn!(
     _mm256_loadu_ps,
     _mm256_set1_ps,
     _mm256_fmadd_ps,
-    _mm256_storeu_ps
+    _mm256_storeu_ps,
+    _mm256_add_ps,
+    _mm256_min_ps,
+    _mm256_max_ps
 );
 tile_fn!(
     tile_avx512,
@@ -112,39 +124,61 @@ tile_fn!(
     _mm512_loadu_ps,
     _mm512_set1_ps,
     _mm512_fmadd_ps,
-    _mm512_storeu_ps
+    _mm512_storeu_ps,
+    _mm512_add_ps,
+    _mm512_min_ps,
+    _mm512_max_ps
 );
 
 /// Rows R and vectors V of a tile, per ISA and column width: as many accumulators
 /// as the register file holds (16 ymm, 32 zmm) with room for the operands.
 macro_rules! gemm_fn {
     ($name:ident, $tile:ident, $features:literal, $lanes:expr, [$(($cols:expr, $r:expr)),*]) => {
-        pub(super) fn $name<const COLS: usize>(w: &[f32], stride: usize, rows: usize, k: usize, a: &[f32], out: &mut [f32]) {
+        pub(super) fn $name<const COLS: usize>(
+            w: &[f32],
+            stride: usize,
+            rows: usize,
+            k: usize,
+            a: &[f32],
+            out: &mut [f32],
+            epilogue: super::Epilogue<'_>,
+        ) {
             // SAFETY: super::gemm checked the slice lengths and the CPU features.
-            unsafe { inner::<COLS>(w, stride, rows, k, a, out) }
+            unsafe { inner::<COLS>(w, stride, rows, k, a, out, epilogue) }
 
             #[target_feature(enable = $features)]
-            unsafe fn inner<const COLS: usize>(w: &[f32], stride: usize, rows: usize, k: usize, a: &[f32], out: &mut [f32]) {
+            unsafe fn inner<const COLS: usize>(
+                w: &[f32],
+                stride: usize,
+                rows: usize,
+                k: usize,
+                a: &[f32],
+                out: &mut [f32],
+                epilogue: super::Epilogue<'_>,
+            ) {
                 let (wp, ap, op) = (w.as_ptr(), a.as_ptr(), out.as_mut_ptr());
+                let slope = epilogue.slope;
+                // SAFETY: the bias, when given, holds `rows` values (super::gemm checked).
+                let bias = |r0: usize| epilogue.bias.map_or(core::ptr::null(), |b| unsafe { b.as_ptr().add(r0) });
                 $(
                     if COLS == $cols {
                         const V: usize = $cols / $lanes;
                         let mut r0 = 0;
                         while r0 + $r <= rows {
                             // SAFETY: rows r0..r0+R exist (loop bound), see tile_fn.
-                            unsafe { $tile::<$r, V>(wp.add(r0 * stride), stride, k, ap, op.add(r0 * COLS)) };
+                            unsafe { $tile::<$r, V>(wp.add(r0 * stride), stride, k, ap, op.add(r0 * COLS), bias(r0), slope) };
                             r0 += $r;
                         }
                         while r0 < rows {
                             // SAFETY: row r0 exists.
-                            unsafe { $tile::<1, V>(wp.add(r0 * stride), stride, k, ap, op.add(r0 * COLS)) };
+                            unsafe { $tile::<1, V>(wp.add(r0 * stride), stride, k, ap, op.add(r0 * COLS), bias(r0), slope) };
                             r0 += 1;
                         }
                         return;
                     }
                 )*
                 // Widths without a tuned tile.
-                super::portable::gemm::<COLS>(w, stride, rows, k, a, out);
+                super::portable::gemm::<COLS>(w, stride, rows, k, a, out, epilogue);
             }
         }
     };
