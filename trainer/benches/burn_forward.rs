@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use burn::tensor::{Device, Tensor, TensorData, activation};
 use criterion::{Criterion, Throughput};
 use nbf_format::{Activation, Blob};
+use nbf_runtime::kernel::{fma_probe, fma_probe_flops};
 use nbf_runtime::{Kernel, Model, Scratch};
 use nbf_tests::reference::test_environment;
 use nbf_tests::samples::{Recipe, Storage};
@@ -96,6 +97,11 @@ fn main() {
     let device = Device::flex();
     let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let best = Kernel::best();
+    const PROBE: u64 = 1 << 20;
+    let mut peak = c.benchmark_group("burn_peak");
+    peak.throughput(Throughput::Elements(fma_probe_flops(best, PROBE) as u64));
+    peak.bench_function(best.name(), |b| b.iter(|| fma_probe(best, black_box(PROBE), black_box(1.0))));
+    peak.finish();
     for width in WIDTHS {
         let bytes = recipe(width).build().write().unwrap();
         let blob = Blob::parse(&bytes).unwrap();
@@ -127,6 +133,7 @@ fn main() {
         group.finish();
     }
     c.final_summary();
+    let peak = mean_seconds("burn_peak", best.name()).map(|t| fma_probe_flops(best, PROBE) / t);
     for width in WIDTHS {
         let group = format!("dpi_d64_w{width}");
         let runtime = mean_seconds(&group, &format!("nbf_runtime_{}", best.name()));
@@ -135,8 +142,18 @@ fn main() {
         else {
             continue;
         };
+        let bytes = recipe(width).build().write().unwrap();
+        let blob = Blob::parse(&bytes).unwrap();
+        let d = blob.latents().cols;
+        let flops = 2.0
+            * (blob.dpi()[0].weight.rows * d
+                + 3 * blob.dpi().iter().skip(1).map(|l| l.weight.rows * l.weight.cols).sum::<usize>())
+                as f64;
+        let of_peak = peak.map_or(String::new(), |p| {
+            format!(", {:.0}% of the core's FMA peak", 100.0 * flops * BATCH as f64 / runtime / p)
+        });
         println!(
-            "D = 64, hidden {width} x 3, {BATCH} vertices: nbf-runtime ({}) {:.0} vertices/s, {:.1}x burn flex on 1 thread, {:.1}x burn flex on all {} threads",
+            "D = 64, hidden {width} x 3, {BATCH} vertices: nbf-runtime ({}) {:.0} vertices/s{of_peak}; {:.1}x burn flex on 1 thread, {:.1}x burn flex on all {} threads",
             best.name(),
             BATCH as f64 / runtime,
             one / runtime,
