@@ -3,4 +3,10 @@
 //! The std side of nbf: everything that makes a blob. Each module is one step of the
 //! pipeline; the `nbf` command line (`src/main.rs`) is a thin layer over them.
 
+pub mod bake;
+pub mod datafile;
+pub mod envmap;
 pub mod inspect;
+pub mod mesh;
+pub mod raycast;
+pub mod truth;

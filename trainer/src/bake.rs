@@ -1,0 +1,330 @@
+//! Baking transfer functions: for every vertex, `T'_t = V(w) max(0, n.w)` averaged
+//! over K jittered directions inside each texel `t` of the shared octahedral map.
+//!
+//! Deterministic: each sample's jitter comes from a hash of (seed, vertex, texel,
+//! sample), so a bake is bit-identical across runs, thread counts and shards.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context as _, bail, ensure};
+use glam::{Vec2, Vec3};
+use half::f16;
+use nbf_runtime::octahedral::Octahedral;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind};
+use crate::mesh::Mesh;
+use crate::raycast::Scene;
+
+/// How to bake.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BakeSettings {
+    /// Octahedral map side N.
+    pub resolution: u32,
+    /// Jittered rays per texel K.
+    pub rays_per_texel: u32,
+    /// Ray origins are offset along the normal by this times the scene's bounding
+    /// box diagonal, so that a surface does not shadow itself.
+    pub epsilon: f32,
+    /// Seed of the jitter.
+    pub seed: u64,
+}
+
+impl Default for BakeSettings {
+    fn default() -> Self {
+        Self { resolution: 32, rays_per_texel: 4, epsilon: 1e-4, seed: 0 }
+    }
+}
+
+/// What a bake did.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct BakeStats {
+    /// Vertices baked.
+    pub vertices: usize,
+    /// Shadow rays traced (directions below the horizon need none).
+    pub rays: u64,
+    /// Wall time in seconds.
+    pub seconds: f64,
+}
+
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Two uniform numbers in [0, 1) for one sample.
+fn jitter(seed: u64, vertex: u32, texel: u32, sample: u32) -> Vec2 {
+    let h = mix(seed
+        ^ mix(u64::from(vertex) << 32 | u64::from(texel))
+        ^ u64::from(sample).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    Vec2::new((h >> 40) as f32 / (1u64 << 24) as f32, ((h >> 16) & 0xff_ffff) as f32 / (1u64 << 24) as f32)
+}
+
+/// Bakes one vertex into `out` (N * N values); returns the rays traced.
+pub fn bake_vertex(
+    scene: &Scene,
+    settings: &BakeSettings,
+    vertex: u32,
+    position: Vec3,
+    normal: Vec3,
+    offset: f32,
+    out: &mut [f16],
+) -> u64 {
+    let n = settings.resolution;
+    let k = settings.rays_per_texel.max(1);
+    let origin = position + normal * offset;
+    let mut rays = 0;
+    for (t, value) in out.iter_mut().enumerate() {
+        let (i, j) = (t as u32 % n, t as u32 / n);
+        let mut sum = 0.0f32;
+        for s in 0..k {
+            let xi = jitter(settings.seed, vertex, t as u32, s);
+            let p = Vec2::new((i as f32 + xi.x) / n as f32, (j as f32 + xi.y) / n as f32) * 2.0 - 1.0;
+            let dir = Octahedral::decode(p);
+            let cosine = normal.dot(dir);
+            if cosine > 0.0 {
+                rays += 1;
+                if scene.unoccluded(origin, dir) {
+                    sum += cosine;
+                }
+            }
+        }
+        *value = f16::from_f32(sum / k as f32);
+    }
+    rays
+}
+
+/// Vertices per parallel work item, and work items per batch kept in memory.
+const CHUNK: usize = 128;
+const BATCH: usize = 64;
+
+/// Bakes `range` of the mesh's vertices, handing each vertex's N * N values to
+/// `sink` in vertex order.
+pub fn bake_range(
+    mesh: &Mesh,
+    scene: &Scene,
+    settings: &BakeSettings,
+    range: Range<u32>,
+    progress: &indicatif::ProgressBar,
+    mut sink: impl FnMut(&[f16]) -> anyhow::Result<()>,
+) -> anyhow::Result<BakeStats> {
+    let start = Instant::now();
+    let texels = (settings.resolution * settings.resolution) as usize;
+    let offset = settings.epsilon * mesh.scale();
+    let vertices: Vec<u32> = range.collect();
+    let mut stats = BakeStats::default();
+    for batch in vertices.chunks(CHUNK * BATCH) {
+        let results: Vec<(Vec<f16>, u64)> = batch
+            .par_chunks(CHUNK)
+            .map(|chunk| {
+                let mut values = vec![f16::ZERO; chunk.len() * texels];
+                let mut rays = 0;
+                for (&v, out) in chunk.iter().zip(values.chunks_exact_mut(texels)) {
+                    let (p, n) = (mesh.positions[v as usize], mesh.normals[v as usize]);
+                    rays += bake_vertex(scene, settings, v, p, n, offset, out);
+                }
+                progress.inc(chunk.len() as u64);
+                (values, rays)
+            })
+            .collect();
+        for (values, rays) in results {
+            sink(&values)?;
+            stats.rays += rays;
+        }
+        stats.vertices += batch.len();
+    }
+    stats.seconds = start.elapsed().as_secs_f64();
+    Ok(stats)
+}
+
+/// The metadata of a bake file (`trainer/DATASET.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BakeInfo {
+    /// How it was baked.
+    pub settings: BakeSettings,
+    /// Vertices of the whole mesh (object and floor).
+    pub total_vertices: u32,
+    /// First vertex whose transfer this file holds.
+    pub first_vertex: u32,
+    /// Vertices whose transfer this file holds.
+    pub vertex_count: u32,
+    /// First floor vertex, when the scene has a floor (floor vertices come last).
+    pub floor_first_vertex: Option<u32>,
+    /// The mesh file it came from.
+    pub source: String,
+    /// CRC-32 of positions and triangles: shards of one mesh agree on it.
+    pub mesh_crc: u32,
+}
+
+fn mesh_crc(mesh: &Mesh) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    h.update(bytemuck::cast_slice(&mesh.positions));
+    h.update(bytemuck::cast_slice(&mesh.triangles));
+    h.finalize()
+}
+
+fn specs(mesh: &Mesh, rows: u32, texels: u64) -> Vec<ArraySpec> {
+    vec![
+        ArraySpec::new("positions", Dtype::F32, mesh.positions.len() as u64, 3),
+        ArraySpec::new("normals", Dtype::F32, mesh.normals.len() as u64, 3),
+        ArraySpec::new("triangles", Dtype::U32, mesh.triangles.len() as u64, 3),
+        ArraySpec::new("transfer", Dtype::F16, u64::from(rows), texels),
+    ]
+}
+
+fn write_mesh(writer: &mut DataFileWriter, mesh: &Mesh) -> anyhow::Result<()> {
+    writer.write(bytemuck::cast_slice(&mesh.positions))?;
+    writer.write(bytemuck::cast_slice(&mesh.normals))?;
+    writer.write(bytemuck::cast_slice(&mesh.triangles))
+}
+
+/// Bakes `range` (all vertices when `None`) of `mesh` into the bake file `out`,
+/// streaming the transfer images to disk; the file appears only when complete.
+pub fn bake_to_file(
+    mesh: &Mesh,
+    floor_first_vertex: Option<u32>,
+    source: &str,
+    settings: &BakeSettings,
+    range: Option<Range<u32>>,
+    out: &Path,
+) -> anyhow::Result<BakeStats> {
+    ensure!((1..=256).contains(&settings.resolution), "--res must be 1..=256");
+    ensure!(settings.rays_per_texel >= 1, "--rays-per-texel must be at least 1");
+    let total = mesh.positions.len() as u32;
+    let range = range.unwrap_or(0..total);
+    ensure!(range.start < range.end && range.end <= total, "--vertices {range:?} is outside the mesh's 0..{total}");
+    let texels = u64::from(settings.resolution * settings.resolution);
+    let info = BakeInfo {
+        settings: *settings,
+        total_vertices: total,
+        first_vertex: range.start,
+        vertex_count: range.end - range.start,
+        floor_first_vertex,
+        source: source.into(),
+        mesh_crc: mesh_crc(mesh),
+    };
+    let scene = Scene::new(&mesh.positions, &mesh.triangles);
+    let mut writer =
+        DataFileWriter::create(out, Kind::Bake, &serde_json::to_value(&info)?, specs(mesh, info.vertex_count, texels))?;
+    write_mesh(&mut writer, mesh)?;
+    let progress = progress_bar(u64::from(info.vertex_count), "baking");
+    let stats =
+        bake_range(mesh, &scene, settings, range, &progress, |values| writer.write(bytemuck::cast_slice(values)))?;
+    progress.finish_and_clear();
+    writer.finish()?;
+    Ok(stats)
+}
+
+/// A progress bar on stderr with rate and ETA (hidden when stderr is not a terminal).
+pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
+        "{what} {{bar:40}} {{pos}}/{{len}} ({{per_sec}}, ETA {{eta}})"
+    )) {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// A bake file, memory-mapped.
+pub struct Bake {
+    file: DataFile,
+    info: BakeInfo,
+}
+
+impl Bake {
+    /// Opens and validates a bake file.
+    pub fn open(path: &Path) -> anyhow::Result<Self> {
+        let file = DataFile::open(path)?;
+        file.expect_kind(Kind::Bake)?;
+        let info: BakeInfo = serde_json::from_value(file.metadata().clone())
+            .with_context(|| format!("{}: bad bake metadata", path.display()))?;
+        let bake = Self { file, info };
+        let (_, rows) = bake.file.f16("transfer", bake.texels() as u64)?;
+        ensure!(
+            rows == u64::from(bake.info.vertex_count),
+            "{}: transfer rows differ from the metadata",
+            path.display()
+        );
+        let (_, positions) = bake.file.f32("positions", 3)?;
+        ensure!(
+            positions == u64::from(bake.info.total_vertices),
+            "{}: vertex count differs from the metadata",
+            path.display()
+        );
+        Ok(bake)
+    }
+
+    /// Its metadata.
+    pub fn info(&self) -> &BakeInfo {
+        &self.info
+    }
+
+    /// N * N.
+    pub fn texels(&self) -> usize {
+        (self.info.settings.resolution * self.info.settings.resolution) as usize
+    }
+
+    /// The whole mesh (object and floor).
+    pub fn mesh(&self) -> anyhow::Result<Mesh> {
+        let (p, _) = self.file.f32("positions", 3)?;
+        let (n, _) = self.file.f32("normals", 3)?;
+        let (t, _) = self.file.u32("triangles", 3)?;
+        Ok(Mesh {
+            positions: p.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect(),
+            normals: n.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect(),
+            triangles: t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        })
+    }
+
+    /// Transfer images of the file's vertices, row after row (N * N values each).
+    pub fn transfer(&self) -> anyhow::Result<&[f16]> {
+        Ok(self.file.f16("transfer", self.texels() as u64)?.0)
+    }
+
+    /// The transfer image of vertex `v` (a vertex of the whole mesh).
+    pub fn transfer_of(&self, v: u32) -> anyhow::Result<&[f16]> {
+        let row = v.checked_sub(self.info.first_vertex).filter(|&r| r < self.info.vertex_count);
+        let row = row.with_context(|| format!("vertex {v} is not in this bake's range"))? as usize;
+        Ok(&self.transfer()?[row * self.texels()..(row + 1) * self.texels()])
+    }
+}
+
+/// Joins shards of one mesh, baked with the same settings, into one file.
+pub fn merge(shards: &[PathBuf], out: &Path) -> anyhow::Result<()> {
+    let mut bakes: Vec<Bake> = shards.iter().map(|p| Bake::open(p)).collect::<anyhow::Result<_>>()?;
+    bakes.sort_by_key(|b| b.info.first_vertex);
+    let Some(first) = bakes.first() else { bail!("no shards to merge") };
+    let mut expected = 0;
+    for b in &bakes {
+        let name = b.file.path().display();
+        ensure!(b.info.mesh_crc == first.info.mesh_crc, "{name} is a bake of a different mesh");
+        ensure!(b.info.settings == first.info.settings, "{name} was baked with different settings");
+        ensure!(
+            b.info.first_vertex == expected,
+            "shards leave vertices {expected}..{} unbaked (or overlap)",
+            b.info.first_vertex
+        );
+        expected += b.info.vertex_count;
+    }
+    ensure!(
+        expected == first.info.total_vertices,
+        "shards cover vertices 0..{expected} of {}",
+        first.info.total_vertices
+    );
+    let mesh = first.mesh()?;
+    let info = BakeInfo { first_vertex: 0, vertex_count: expected, ..first.info.clone() };
+    let texels = first.texels() as u64;
+    let mut writer =
+        DataFileWriter::create(out, Kind::Bake, &serde_json::to_value(&info)?, specs(&mesh, expected, texels))?;
+    write_mesh(&mut writer, &mesh)?;
+    for b in &bakes {
+        writer.write(bytemuck::cast_slice(b.transfer()?))?;
+    }
+    writer.finish()?;
+    Ok(())
+}

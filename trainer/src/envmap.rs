@@ -1,0 +1,284 @@
+//! Environment maps: reading Radiance .hdr and OpenEXR files, resampling them into the
+//! octahedral map (the runtime's resampler: energy kept exactly), augmenting them with
+//! rotations, and the environment set file the trainer learns from.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail, ensure};
+use glam::{Quat, Vec3};
+use nbf_runtime::resample::{Equirect, energy, resample_equirect};
+use serde::{Deserialize, Serialize};
+
+use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind};
+
+/// A decoded equirectangular image, linear RGB, negatives clamped to 0.
+#[derive(Debug, Clone)]
+pub struct EquirectImage {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+    /// Row-major pixels, row 0 at the top (+Y).
+    pub pixels: Vec<[f32; 3]>,
+}
+
+impl EquirectImage {
+    /// The view the runtime's resampler takes.
+    pub fn view(&self) -> Equirect<'_> {
+        Equirect { width: self.width, height: self.height, pixels: &self.pixels }
+    }
+
+    /// Radiance in direction `d` (nearest pixel), as the Monte Carlo check reads it.
+    pub fn lookup(&self, d: Vec3) -> [f32; 3] {
+        let theta = d.y.clamp(-1.0, 1.0).acos();
+        let phi = d.z.atan2(d.x).rem_euclid(std::f32::consts::TAU);
+        let x = ((phi / std::f32::consts::TAU * self.width as f32) as u32).min(self.width - 1);
+        let y = ((theta / std::f32::consts::PI * self.height as f32) as u32).min(self.height - 1);
+        self.pixels[(y * self.width + x) as usize]
+    }
+
+    /// Each channel's integral over the sphere, `sum L dw`, from the pixels' exact
+    /// solid angles.
+    pub fn energy(&self) -> [f64; 3] {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut e = [0.0f64; 3];
+        for (y, row) in self.pixels.chunks_exact(w).enumerate() {
+            let (t0, t1) =
+                (std::f64::consts::PI * y as f64 / h as f64, std::f64::consts::PI * (y + 1) as f64 / h as f64);
+            let dw = std::f64::consts::TAU / w as f64 * (t0.cos() - t1.cos());
+            for p in row {
+                for c in 0..3 {
+                    e[c] += f64::from(p[c]) * dw;
+                }
+            }
+        }
+        e
+    }
+}
+
+/// Reads an .hdr (Radiance RGBE) or .exr file. Negative values (left by lossy DWA
+/// compression) are clamped to 0; NaN or infinity is an error.
+pub fn load_equirect(path: &Path) -> anyhow::Result<EquirectImage> {
+    let name = path.display();
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let (width, height, mut pixels) = match ext.as_str() {
+        "exr" => {
+            use exr::prelude::*;
+            let image = read_first_rgba_layer_from_file(
+                path,
+                |resolution, _| (resolution.width(), vec![[0.0f32; 3]; resolution.width() * resolution.height()]),
+                |(w, pixels), position, (r, g, b, _a): (f32, f32, f32, f32)| {
+                    pixels[position.y() * *w + position.x()] = [r, g, b];
+                },
+            )
+            .with_context(|| format!("cannot read OpenEXR file {name}"))?;
+            let size = image.layer_data.size;
+            (size.width() as u32, size.height() as u32, image.layer_data.channel_data.pixels.1)
+        }
+        "hdr" => {
+            let image =
+                image::open(path).with_context(|| format!("cannot read Radiance HDR file {name}"))?.into_rgb32f();
+            let (w, h) = image.dimensions();
+            (w, h, image.pixels().map(|p| p.0).collect())
+        }
+        _ => bail!("{name}: unknown environment format (expected .hdr or .exr)"),
+    };
+    ensure!(width >= 2 && height >= 1, "{name}: image of {width}x{height} pixels is too small");
+    if width != 2 * height {
+        eprintln!("warning: {name} is {width}x{height}, not 2:1; reading it as latitude-longitude anyway");
+    }
+    if let Some(i) = pixels.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        bail!("{name}: pixel ({}, {}) is NaN or infinite", i as u32 % width, i as u32 / width);
+    }
+    for p in &mut pixels {
+        *p = p.map(|c| c.max(0.0));
+    }
+    Ok(EquirectImage { width, height, pixels })
+}
+
+/// Files named directly, and the .hdr / .exr files inside named folders, sorted.
+pub fn collect_files(inputs: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for input in inputs {
+        if input.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(input)
+                .with_context(|| format!("cannot list {}", input.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.extension().is_some_and(|e| e.eq_ignore_ascii_case("hdr") || e.eq_ignore_ascii_case("exr"))
+                })
+                .collect();
+            found.sort();
+            files.extend(found);
+        } else {
+            files.push(input.clone());
+        }
+    }
+    ensure!(!files.is_empty(), "no .hdr or .exr files in {inputs:?}");
+    Ok(files)
+}
+
+/// How to prepare an environment set.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EnvSettings {
+    /// Octahedral map side N.
+    pub resolution: u32,
+    /// Maps made from each file: the file as is, then random rotations.
+    pub rotations: u32,
+    /// Largest tilt of the up axis, in degrees (rotations about the up axis are uniform).
+    pub max_tilt_degrees: f32,
+    /// Seed of the rotations.
+    pub seed: u64,
+}
+
+/// One map of a set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapInfo {
+    /// Source file.
+    pub source: String,
+    /// Rotation applied, quaternion x, y, z, w.
+    pub rotation: [f32; 4],
+}
+
+/// The metadata of an environment set file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EnvSetInfo {
+    /// How it was made.
+    pub settings: EnvSettings,
+    /// Its maps, in order.
+    pub maps: Vec<MapInfo>,
+}
+
+/// The rotation of map `r` of a file: none for `r = 0`, else a uniform turn about +Y
+/// and a tilt of up to `max_tilt` degrees about a random horizontal axis.
+pub fn augmentation(seed: u64, file: usize, r: u32, max_tilt_degrees: f32) -> Quat {
+    if r == 0 {
+        return Quat::IDENTITY;
+    }
+    let mut state = seed ^ ((file as u64) << 32) ^ u64::from(r);
+    let mut uniform = || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let yaw = uniform() * std::f32::consts::TAU;
+    let axis_angle = uniform() * std::f32::consts::TAU;
+    let tilt = (uniform() * 2.0 - 1.0) * max_tilt_degrees.to_radians();
+    let axis = Vec3::new(axis_angle.cos(), 0.0, axis_angle.sin());
+    Quat::from_axis_angle(axis, tilt) * Quat::from_rotation_y(yaw)
+}
+
+/// Resamples every file `rotations` times into the set file `out`: per map and
+/// channel the normalized image `Lhat = L / E` (N * N f32, so that `sum Lhat dw = 1`)
+/// and the energy `E`. Returns the set's metadata.
+pub fn prepare(files: &[PathBuf], settings: &EnvSettings, out: &Path) -> anyhow::Result<EnvSetInfo> {
+    ensure!((1..=256).contains(&settings.resolution), "--res must be 1..=256");
+    ensure!(settings.rotations >= 1, "--rotations must be at least 1");
+    let n = settings.resolution;
+    let texels = (n * n) as usize;
+    let mut maps = Vec::new();
+    for (f, file) in files.iter().enumerate() {
+        for r in 0..settings.rotations {
+            let q = augmentation(settings.seed, f, r, settings.max_tilt_degrees);
+            maps.push(MapInfo { source: file.display().to_string(), rotation: q.to_array() });
+        }
+    }
+    let info = EnvSetInfo { settings: *settings, maps };
+    let count = info.maps.len() as u64;
+    let specs = vec![
+        ArraySpec::new("energy", Dtype::F32, count, 3),
+        ArraySpec::new("radiance_hat", Dtype::F32, count * 3, texels as u64),
+    ];
+    // Energies come first in the file but last from the work: keep the (small)
+    // images of one file at a time, and the energies of all.
+    let progress = crate::bake::progress_bar(count, "resampling");
+    let mut energies = Vec::new();
+    let mut images: Vec<f32> = Vec::with_capacity(count as usize * 3 * texels);
+    for (f, file) in files.iter().enumerate() {
+        let source = load_equirect(file)?;
+        for r in 0..settings.rotations {
+            let q = augmentation(settings.seed, f, r, settings.max_tilt_degrees);
+            let mut octahedral = vec![[0.0f32; 3]; texels];
+            resample_equirect(&source.view(), q, n, &mut octahedral)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            let e = energy(&octahedral, n);
+            energies.extend(e.map(|x| x as f32));
+            for c in 0..3 {
+                let scale = if e[c] > 0.0 { 1.0 / e[c] } else { 0.0 };
+                images.extend(octahedral.iter().map(|t| (f64::from(t[c]) * scale) as f32));
+            }
+            progress.inc(1);
+        }
+    }
+    progress.finish_and_clear();
+    let mut writer = DataFileWriter::create(out, Kind::Envs, &serde_json::to_value(&info)?, specs)?;
+    writer.write(bytemuck::cast_slice(&energies))?;
+    writer.write(bytemuck::cast_slice(&images))?;
+    writer.finish()?;
+    Ok(info)
+}
+
+/// An environment set file, memory-mapped.
+pub struct EnvSet {
+    file: DataFile,
+    info: EnvSetInfo,
+}
+
+impl EnvSet {
+    /// Opens and validates a set file.
+    pub fn open(path: &Path) -> anyhow::Result<Self> {
+        let file = DataFile::open(path)?;
+        file.expect_kind(Kind::Envs)?;
+        let info: EnvSetInfo = serde_json::from_value(file.metadata().clone())
+            .with_context(|| format!("{}: bad environment set metadata", path.display()))?;
+        let set = Self { file, info };
+        let (_, rows) = set.file.f32("energy", 3)?;
+        ensure!(rows == set.info.maps.len() as u64, "{}: energy rows differ from the metadata", path.display());
+        set.file.f32("radiance_hat", set.texels() as u64)?;
+        Ok(set)
+    }
+
+    /// Its metadata.
+    pub fn info(&self) -> &EnvSetInfo {
+        &self.info
+    }
+
+    /// Maps in the set.
+    pub fn len(&self) -> usize {
+        self.info.maps.len()
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(&self) -> bool {
+        self.info.maps.is_empty()
+    }
+
+    /// N * N.
+    pub fn texels(&self) -> usize {
+        (self.info.settings.resolution * self.info.settings.resolution) as usize
+    }
+
+    /// Energy `E_c` of map `m`.
+    pub fn energy(&self, m: usize) -> anyhow::Result<[f32; 3]> {
+        let (e, _) = self.file.f32("energy", 3)?;
+        Ok([e[3 * m], e[3 * m + 1], e[3 * m + 2]])
+    }
+
+    /// Normalized image `Lhat_c` of map `m`, channel `c` (N * N values).
+    pub fn radiance_hat(&self, m: usize, c: usize) -> anyhow::Result<&[f32]> {
+        let (all, _) = self.file.f32("radiance_hat", self.texels() as u64)?;
+        let t = self.texels();
+        let row = 3 * m + c;
+        all.get(row * t..(row + 1) * t).with_context(|| format!("map {m} is not in the set"))
+    }
+
+    /// Radiance (not normalized) of map `m` as octahedral RGB texels: what an engine
+    /// hands to `Model::encode_light`.
+    pub fn radiance_rgb(&self, m: usize) -> anyhow::Result<Vec<[f32; 3]>> {
+        let e = self.energy(m)?;
+        let channels = [self.radiance_hat(m, 0)?, self.radiance_hat(m, 1)?, self.radiance_hat(m, 2)?];
+        Ok((0..self.texels()).map(|t| std::array::from_fn(|c| channels[c][t] * e[c])).collect())
+    }
+}
