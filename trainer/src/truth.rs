@@ -25,3 +25,44 @@ pub fn y(lhat: &[f32], transfer: &[f16], solid_angles: &[f32]) -> f64 {
 pub fn radiance(albedo: [f32; 3], energy: [f32; 3], y: [f64; 3]) -> [f64; 3] {
     std::array::from_fn(|c| f64::from(albedo[c]) / std::f64::consts::PI * f64::from(energy[c]) * y[c])
 }
+
+/// An independent estimate of `integral L(w) V(w) max(0, n.w) dw` at a point: `m^2`
+/// stratified cosine-weighted shadow rays against the source equirectangular image
+/// (nearest pixel), no octahedral map involved. Compare with `sum_t L_t T'_t dw_t`.
+pub fn monte_carlo(
+    scene: &crate::raycast::Scene,
+    source: &crate::envmap::EquirectImage,
+    position: glam::Vec3,
+    normal: glam::Vec3,
+    offset: f32,
+    m: u32,
+    seed: u64,
+) -> [f64; 3] {
+    let (t, b) = normal.any_orthonormal_pair();
+    let origin = position + normal * offset;
+    let mut sum = [0.0f64; 3];
+    let mut state = seed;
+    let mut uniform = || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
+    };
+    for a in 0..m {
+        for c in 0..m {
+            let u1 = (a as f32 + uniform()) / m as f32;
+            let u2 = (c as f32 + uniform()) / m as f32;
+            let (r, phi) = (u1.sqrt(), u2 * std::f32::consts::TAU);
+            let dir = (t * (r * phi.cos()) + b * (r * phi.sin()) + normal * (1.0 - u1).max(0.0).sqrt()).normalize();
+            if scene.unoccluded(origin, dir) {
+                let l = source.lookup(dir);
+                for k in 0..3 {
+                    sum[k] += f64::from(l[k]);
+                }
+            }
+        }
+    }
+    let samples = f64::from(m * m);
+    sum.map(|s| s * std::f64::consts::PI / samples)
+}

@@ -1,0 +1,155 @@
+//! Bake files and environment sets: round trips, shards and merge, corruption, and
+//! energy kept from HDR and EXR files.
+
+use std::path::PathBuf;
+
+use glam::Vec3;
+use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file, merge};
+use nbf_trainer::envmap::{EnvSet, EnvSettings, load_equirect, prepare};
+use nbf_trainer::mesh::{Mesh, area_weighted_normals};
+
+fn dir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nbf-data-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn bumpy() -> Mesh {
+    let mut positions = Vec::new();
+    let mut triangles = Vec::new();
+    for j in 0..10u32 {
+        for i in 0..10u32 {
+            let (x, z) = (i as f32 / 9.0 - 0.5, j as f32 / 9.0 - 0.5);
+            positions.push(Vec3::new(x, 0.15 * (x * 11.0).sin() * (z * 7.0).cos(), z));
+            if i < 9 && j < 9 {
+                let a = j * 10 + i;
+                triangles.push([a, a + 10, a + 1]);
+                triangles.push([a + 1, a + 10, a + 11]);
+            }
+        }
+    }
+    let normals = area_weighted_normals(&positions, &triangles);
+    Mesh { positions, normals, triangles }
+}
+
+#[test]
+fn shards_merge_into_the_full_bake() {
+    let d = dir();
+    let mut mesh = bumpy();
+    let floor = mesh.add_floor(2.0, 4);
+    let settings = BakeSettings { resolution: 8, rays_per_texel: 2, ..BakeSettings::default() };
+    let total = mesh.positions.len() as u32;
+    bake_to_file(&mesh, Some(floor), "bumpy", &settings, None, &d.join("full.bake")).unwrap();
+    bake_to_file(&mesh, Some(floor), "bumpy", &settings, Some(40..total), &d.join("b.bake")).unwrap();
+    bake_to_file(&mesh, Some(floor), "bumpy", &settings, Some(0..40), &d.join("a.bake")).unwrap();
+    merge(&[d.join("b.bake"), d.join("a.bake")], &d.join("merged.bake")).unwrap();
+    let (full, merged) = (Bake::open(&d.join("full.bake")).unwrap(), Bake::open(&d.join("merged.bake")).unwrap());
+    assert_eq!(full.info(), merged.info());
+    assert_eq!(full.transfer().unwrap(), merged.transfer().unwrap());
+    assert_eq!(full.mesh().unwrap(), mesh);
+    assert_eq!(full.info().floor_first_vertex, Some(100));
+    // A gap is refused.
+    let err = merge(&[d.join("b.bake")], &d.join("bad.bake")).unwrap_err().to_string();
+    assert!(err.contains("unbaked"), "{err}");
+    assert!(!d.join("bad.bake").exists() && !d.join("bad.bake.tmp").exists());
+}
+
+#[test]
+fn corrupted_and_truncated_files_are_rejected() {
+    let d = dir();
+    let mesh = bumpy();
+    let path = d.join("c.bake");
+    bake_to_file(
+        &mesh,
+        None,
+        "bumpy",
+        &BakeSettings { resolution: 4, rays_per_texel: 1, ..Default::default() },
+        None,
+        &path,
+    )
+    .unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let mut flipped = bytes.clone();
+    let at = bytes.len() - 10;
+    flipped[at] ^= 1;
+    std::fs::write(d.join("flipped.bake"), &flipped).unwrap();
+    let err = Bake::open(&d.join("flipped.bake")).err().unwrap().to_string();
+    assert!(err.contains("checksum") && err.contains("flipped.bake"), "{err}");
+    std::fs::write(d.join("cut.bake"), &bytes[..bytes.len() - 64]).unwrap();
+    let err = Bake::open(&d.join("cut.bake")).err().unwrap().to_string();
+    assert!(err.contains("truncated"), "{err}");
+    std::fs::write(d.join("junk.bake"), b"hello").unwrap();
+    assert!(Bake::open(&d.join("junk.bake")).err().unwrap().to_string().contains("not an nbf data file"));
+    assert!(EnvSet::open(&path).err().unwrap().to_string().contains("not Envs"));
+}
+
+/// A sky with a small sun, as a 2:1 equirectangular image.
+fn sky(w: u32, h: u32) -> Vec<[f32; 3]> {
+    let mut px = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let v = y as f32 / h as f32;
+            let sun = (x, y) == (w / 3, h / 4);
+            px.push(if sun { [5000.0, 4000.0, 3000.0] } else { [1.0 - 0.5 * v, 0.8, 0.3 + v] });
+        }
+    }
+    px
+}
+
+#[test]
+fn hdr_and_exr_keep_their_energy() {
+    let d = dir();
+    let (w, h) = (256u32, 128u32);
+    let px = sky(w, h);
+    let hdr_path = d.join("sky.hdr");
+    let file = std::io::BufWriter::new(std::fs::File::create(&hdr_path).unwrap());
+    let rgb: Vec<image::Rgb<f32>> = px.iter().map(|p| image::Rgb(*p)).collect();
+    image::codecs::hdr::HdrEncoder::new(file).encode(&rgb, w as usize, h as usize).unwrap();
+    let exr_path = d.join("sky.exr");
+    exr::prelude::write_rgb_file(&exr_path, w as usize, h as usize, |x, y| {
+        let p = px[y * w as usize + x];
+        (p[0], p[1], p[2])
+    })
+    .unwrap();
+    for path in [hdr_path, exr_path] {
+        let source = load_equirect(&path).unwrap();
+        assert_eq!((source.width, source.height), (w, h));
+        let out = d.join("sky.envs");
+        let settings = EnvSettings { resolution: 16, rotations: 3, max_tilt_degrees: 5.0, seed: 1 };
+        prepare(std::slice::from_ref(&path), &settings, &out).unwrap();
+        let set = EnvSet::open(&out).unwrap();
+        assert_eq!(set.len(), 3);
+        let exact = source.energy();
+        for m in 0..3 {
+            let e = set.energy(m).unwrap();
+            for c in 0..3 {
+                assert!(
+                    (f64::from(e[c]) - exact[c]).abs() < 0.01 * exact[c],
+                    "{}: map {m}: {e:?} vs {exact:?}",
+                    path.display()
+                );
+                let w = nbf_trainer::truth::solid_angles(16);
+                let sum: f64 = set.radiance_hat(m, c).unwrap().iter().zip(&w).map(|(&l, &w)| f64::from(l * w)).sum();
+                assert!((sum - 1.0).abs() < 1e-4, "normalized image sums to {sum}");
+            }
+        }
+    }
+}
+
+#[test]
+fn real_environment_maps_keep_their_energy() {
+    let Some(assets) = nbf_tests::shared_assets() else { return };
+    let files = nbf_trainer::envmap::collect_files(&[assets.join("env/train"), assets.join("env/test")]).unwrap();
+    assert_eq!(files.len(), 21);
+    let out = dir().join("real.envs");
+    let settings = EnvSettings { resolution: 32, rotations: 1, max_tilt_degrees: 0.0, seed: 0 };
+    prepare(&files, &settings, &out).unwrap();
+    let set = EnvSet::open(&out).unwrap();
+    for (m, file) in files.iter().enumerate() {
+        let exact = load_equirect(file).unwrap().energy();
+        let e = set.energy(m).unwrap();
+        for c in 0..3 {
+            assert!((f64::from(e[c]) - exact[c]).abs() < 0.01 * exact[c], "{}: {e:?} vs {exact:?}", file.display());
+        }
+    }
+}
