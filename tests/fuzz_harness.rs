@@ -194,24 +194,31 @@ fn apply(bytes: &mut Vec<u8>, edit: Edit) {
     }
 }
 
-/// Target `near_valid`: builds a blob from the recipe (which must parse: the writer
-/// and the reader agree), corrupts it, and parses the result.
-pub fn near_valid(input: &NearValid) {
-    let model = input.recipe.recipe().build();
-    let blob = model.write().expect("the writer accepts every sample recipe");
-    let parsed = Blob::parse(&blob).expect("a blob fresh from the writer parses");
-    assert_eq!(parsed.metadata(), &model.metadata().unwrap());
-    let mut bytes = blob.to_vec();
-    for &edit in input.edits.iter().take(8) {
-        if bytes.len() < 64 {
-            break;
+impl NearValid {
+    /// The recipe's blob (which must parse: the writer and the reader agree),
+    /// corrupted by the edits and, unless `keep_checksum`, sealed again.
+    fn corrupted_blob(&self) -> Vec<u8> {
+        let model = self.recipe.recipe().build();
+        let blob = model.write().expect("the writer accepts every sample recipe");
+        let parsed = Blob::parse(&blob).expect("a blob fresh from the writer parses");
+        assert_eq!(parsed.metadata(), &model.metadata().unwrap());
+        let mut bytes = blob.to_vec();
+        for &edit in self.edits.iter().take(8) {
+            if bytes.len() < 64 {
+                break;
+            }
+            apply(&mut bytes, edit);
         }
-        apply(&mut bytes, edit);
+        if !self.keep_checksum {
+            seal(&mut bytes);
+        }
+        bytes
     }
-    if !input.keep_checksum {
-        seal(&mut bytes);
-    }
-    parse_bytes(&bytes);
+}
+
+/// Target `near_valid`: a corrupted near-valid blob through the parser.
+pub fn near_valid(input: &NearValid) {
+    parse_bytes(&input.corrupted_blob());
 }
 
 /// `near_valid` on raw fuzzer bytes, decoded exactly as libfuzzer-sys decodes them.
@@ -231,18 +238,7 @@ pub fn shade(data: &[u8]) {
         rest.to_vec()
     } else {
         let Ok(input) = NearValid::arbitrary_take_rest(Unstructured::new(rest)) else { return };
-        let model = input.recipe.recipe().build();
-        let mut bytes = model.write().expect("the writer accepts every sample recipe").to_vec();
-        for &edit in input.edits.iter().take(8) {
-            if bytes.len() < 64 {
-                break;
-            }
-            apply(&mut bytes, edit);
-        }
-        if !input.keep_checksum {
-            seal(&mut bytes);
-        }
-        bytes
+        input.corrupted_blob()
     };
     shade_blob(&AlignedBytes::from_slice(&bytes), mode);
 }

@@ -24,3 +24,14 @@ pub fn shared_assets() -> Option<PathBuf> {
         None
     }
 }
+
+/// Mean time in seconds of a finished criterion benchmark `group/bench`, read from
+/// criterion's estimates in the workspace's target folder: how the bench binaries
+/// print ratios between benchmarks of one run.
+pub fn criterion_mean_seconds(group: &str, bench: &str) -> Option<f64> {
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("target"));
+    let path = target.join("criterion").join(group).join(bench).join("new/estimates.json");
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
+    Some(json["mean"]["point_estimate"].as_f64()? * 1e-9)
+}

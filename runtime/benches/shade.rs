@@ -6,7 +6,6 @@
 //! `cargo bench -p nbf-runtime --bench shade`
 
 use std::hint::black_box;
-use std::path::PathBuf;
 
 use criterion::{Criterion, Throughput};
 use nbf_format::{Activation, Blob, Network};
@@ -143,26 +142,15 @@ fn main() {
     report();
 }
 
-/// Mean time in seconds of a finished benchmark, from criterion's estimates.
-fn mean_seconds(group: &str, bench: &str) -> Option<f64> {
-    let root = std::env::var_os("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target"));
-    let text =
-        std::fs::read_to_string(root.join("criterion").join(group).join(bench).join("new/estimates.json")).ok()?;
-    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
-    Some(json["mean"]["point_estimate"].as_f64()? * 1e-9)
-}
-
 fn report() {
     let best = *kernels().last().unwrap();
-    let Some(peak_time) = mean_seconds("peak", best.name()) else { return };
+    let Some(peak_time) = nbf_tests::criterion_mean_seconds("peak", best.name()) else { return };
     let peak = fma_probe_flops(best, PROBE_ITERATIONS) / peak_time;
     println!("\nsingle-core f32 FMA peak ({}): {:.1} GFLOP/s", best.name(), peak * 1e-9);
     for width in WIDTHS {
         let group = format!("shade_d64_w{width}");
         let flops = flops_per_vertex(&Blob::parse(&recipe(width, Storage::F32).build().write().unwrap()).unwrap());
-        let Some(naive) = mean_seconds(&group, "naive_f32") else { continue };
+        let Some(naive) = nbf_tests::criterion_mean_seconds(&group, "naive_f32") else { continue };
         println!("\nD = 64, hidden {width} x 3, {BATCH} vertices, {:.0} kFLOP per vertex", flops / 1e3);
         println!("{:<18} {:>14} {:>10} {:>10}", "path", "vertices/s", "x naive", "of peak");
         println!(
@@ -175,7 +163,7 @@ fn report() {
         for weights in Storage::ALL {
             for kernel in kernels() {
                 let name = format!("{}_{}", kernel.name(), format!("{weights:?}").to_lowercase());
-                if let Some(t) = mean_seconds(&group, &name) {
+                if let Some(t) = nbf_tests::criterion_mean_seconds(&group, &name) {
                     let rate = BATCH as f64 / t;
                     println!("{name:<18} {rate:>14.0} {:>10.2} {:>9.1}%", naive / t, 100.0 * rate * flops / peak);
                 }

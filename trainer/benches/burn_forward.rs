@@ -6,7 +6,6 @@
 //! `cargo bench -p nbf-trainer --bench burn_forward`
 
 use std::hint::black_box;
-use std::path::PathBuf;
 
 use burn::tensor::{Device, Tensor, TensorData, activation};
 use criterion::{Criterion, Throughput};
@@ -133,13 +132,15 @@ fn main() {
         group.finish();
     }
     c.final_summary();
-    let peak = mean_seconds("burn_peak", best.name()).map(|t| fma_probe_flops(best, PROBE) / t);
+    let peak = nbf_tests::criterion_mean_seconds("burn_peak", best.name()).map(|t| fma_probe_flops(best, PROBE) / t);
     for width in WIDTHS {
         let group = format!("dpi_d64_w{width}");
-        let runtime = mean_seconds(&group, &format!("nbf_runtime_{}", best.name()));
-        let (Some(one), Some(all), Some(runtime)) =
-            (mean_seconds(&group, "burn_flex_1_thread"), mean_seconds(&group, "burn_flex_all_threads"), runtime)
-        else {
+        let runtime = nbf_tests::criterion_mean_seconds(&group, &format!("nbf_runtime_{}", best.name()));
+        let (Some(one), Some(all), Some(runtime)) = (
+            nbf_tests::criterion_mean_seconds(&group, "burn_flex_1_thread"),
+            nbf_tests::criterion_mean_seconds(&group, "burn_flex_all_threads"),
+            runtime,
+        ) else {
             continue;
         };
         let bytes = recipe(width).build().write().unwrap();
@@ -161,14 +162,4 @@ fn main() {
             std::thread::available_parallelism().map_or(1, |n| n.get())
         );
     }
-}
-
-fn mean_seconds(group: &str, bench: &str) -> Option<f64> {
-    let root = std::env::var_os("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target"));
-    let text =
-        std::fs::read_to_string(root.join("criterion").join(group).join(bench).join("new/estimates.json")).ok()?;
-    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
-    Some(json["mean"]["point_estimate"].as_f64()? * 1e-9)
 }

@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind};
 use crate::mesh::Mesh;
 use crate::raycast::Scene;
+use crate::rng::mix;
 
 /// How to bake.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -48,12 +49,6 @@ pub struct BakeStats {
     pub rays: u64,
     /// Wall time in seconds.
     pub seconds: f64,
-}
-
-fn mix(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }
 
 /// Two uniform numbers in [0, 1) for one sample.

@@ -155,14 +155,8 @@ pub fn augmentation(seed: u64, file: usize, r: u32, max_tilt_degrees: f32) -> Qu
     if r == 0 {
         return Quat::IDENTITY;
     }
-    let mut state = seed ^ ((file as u64) << 32) ^ u64::from(r);
-    let mut uniform = || {
-        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
-    };
+    let mut rng = crate::rng::SplitMix::new(seed ^ ((file as u64) << 32) ^ u64::from(r));
+    let mut uniform = || rng.uniform();
     let yaw = uniform() * std::f32::consts::TAU;
     let axis_angle = uniform() * std::f32::consts::TAU;
     let tilt = (uniform() * 2.0 - 1.0) * max_tilt_degrees.to_radians();

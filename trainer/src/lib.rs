@@ -9,4 +9,5 @@ pub mod envmap;
 pub mod inspect;
 pub mod mesh;
 pub mod raycast;
+pub mod rng;
 pub mod truth;

@@ -41,14 +41,8 @@ pub fn monte_carlo(
     let (t, b) = normal.any_orthonormal_pair();
     let origin = position + normal * offset;
     let mut sum = [0.0f64; 3];
-    let mut state = seed;
-    let mut uniform = || {
-        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32
-    };
+    let mut rng = crate::rng::SplitMix::new(seed);
+    let mut uniform = || rng.uniform();
     for a in 0..m {
         for c in 0..m {
             let u1 = (a as f32 + uniform()) / m as f32;
