@@ -1,8 +1,11 @@
 //! The runtime never touches the heap: a counting global allocator sees no
 //! allocation during `Model::parse`, `encode_light` or `shade`.
+//!
+//! Only the calling thread's allocations count: the test harness's own threads may
+//! allocate at any moment (seen once in CI: 4 allocations from elsewhere).
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use nbf_runtime::{Model, Scratch};
 use nbf_tests::reference::test_environment;
@@ -10,13 +13,19 @@ use nbf_tests::samples::{Recipe, Storage};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
 
 // SAFETY: forwards to the system allocator unchanged; only counts.
 #[allow(unsafe_code)]
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // Const thread-locals without destructors: reading them never allocates.
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.with(|n| n.set(n.get() + 1));
+        }
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -44,12 +53,14 @@ fn parse_encode_and_shade_do_not_allocate() {
         let env = test_environment(8, 1);
         let mut out = vec![[0.0f32; 3]; 100];
         let mut scratch = Box::new(Scratch::new());
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        COUNTING.with(|c| c.set(true));
+        let before = ALLOCATIONS.with(Cell::get);
         let model = Model::parse(&bytes).unwrap();
         let light = model.encode_light(&env).unwrap();
         model.shade(&light, 0, [0.8; 3], &mut out).unwrap();
         model.shade_with(&mut scratch, &light, 3, [0.8; 3], &mut out[..97]).unwrap();
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = ALLOCATIONS.with(Cell::get);
+        COUNTING.with(|c| c.set(false));
         assert_eq!(after, before, "{weights:?}: the runtime allocated {} times", after - before);
         assert!(out.iter().all(|b| b.iter().all(|c| c.is_finite() && *c > 0.0)));
     }
