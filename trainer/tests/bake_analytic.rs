@@ -1,5 +1,7 @@
 //! Baking against scenes whose transfer is known in closed form, and determinism.
 
+mod common;
+
 use glam::Vec3;
 use nbf_trainer::bake::{BakeSettings, bake_range, bake_vertex};
 use nbf_trainer::mesh::{Mesh, area_weighted_normals};
@@ -92,21 +94,8 @@ fn a_disc_overhead_hides_a_known_cone() {
 
 #[test]
 fn a_bake_is_bit_identical_across_runs_and_thread_counts() {
-    let mut positions = Vec::new();
-    let mut triangles = Vec::new();
     // A small bumpy grid that shadows itself.
-    for j in 0..12u32 {
-        for i in 0..12u32 {
-            let (x, z) = (i as f32 / 11.0 - 0.5, j as f32 / 11.0 - 0.5);
-            positions.push(Vec3::new(x, 0.1 * (x * 17.0).sin() * (z * 13.0).cos(), z));
-            if i < 11 && j < 11 {
-                let a = j * 12 + i;
-                triangles.push([a, a + 12, a + 1]);
-                triangles.push([a + 1, a + 12, a + 13]);
-            }
-        }
-    }
-    let mesh = scene(positions, triangles);
+    let mesh = common::bumpy_grid(12, 0.0, 0.1, 17.0, 13.0);
     let scene = Scene::new(&mesh.positions, &mesh.triangles);
     let settings = BakeSettings { resolution: 8, rays_per_texel: 3, seed: 42, ..BakeSettings::default() };
     let bake = |threads: usize| {

@@ -1,12 +1,13 @@
 //! Bake files and environment sets: round trips, shards and merge, corruption, and
 //! energy kept from HDR and EXR files.
 
+mod common;
+
 use std::path::PathBuf;
 
-use glam::Vec3;
 use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file, merge};
 use nbf_trainer::envmap::{EnvSet, EnvSettings, load_equirect, prepare};
-use nbf_trainer::mesh::{Mesh, area_weighted_normals};
+use nbf_trainer::mesh::Mesh;
 
 fn dir() -> PathBuf {
     let d = std::env::temp_dir().join(format!("nbf-data-{}", std::process::id()));
@@ -15,21 +16,7 @@ fn dir() -> PathBuf {
 }
 
 fn bumpy() -> Mesh {
-    let mut positions = Vec::new();
-    let mut triangles = Vec::new();
-    for j in 0..10u32 {
-        for i in 0..10u32 {
-            let (x, z) = (i as f32 / 9.0 - 0.5, j as f32 / 9.0 - 0.5);
-            positions.push(Vec3::new(x, 0.15 * (x * 11.0).sin() * (z * 7.0).cos(), z));
-            if i < 9 && j < 9 {
-                let a = j * 10 + i;
-                triangles.push([a, a + 10, a + 1]);
-                triangles.push([a + 1, a + 10, a + 11]);
-            }
-        }
-    }
-    let normals = area_weighted_normals(&positions, &triangles);
-    Mesh { positions, normals, triangles }
+    common::bumpy_grid(10, 0.0, 0.15, 11.0, 7.0)
 }
 
 #[test]

@@ -1,11 +1,12 @@
 //! The baked double product against an independent Monte Carlo estimate: shadow rays
 //! straight against the source equirectangular image, no octahedral map involved.
 
-use glam::Vec3;
+mod common;
+
 use nbf_runtime::resample::resample_equirect;
 use nbf_trainer::bake::{BakeSettings, bake_vertex};
 use nbf_trainer::envmap::{EquirectImage, load_equirect};
-use nbf_trainer::mesh::{Mesh, UpAxis, area_weighted_normals};
+use nbf_trainer::mesh::{Mesh, UpAxis};
 use nbf_trainer::raycast::Scene;
 use nbf_trainer::truth::{monte_carlo, solid_angles};
 
@@ -52,21 +53,7 @@ fn smooth_sky() -> EquirectImage {
 #[test]
 fn baked_integrals_match_monte_carlo_on_a_self_shadowing_scene() {
     // A bumpy grid with a floor: occlusion from neighbours and from the floor.
-    let mut positions = Vec::new();
-    let mut triangles = Vec::new();
-    for j in 0..16u32 {
-        for i in 0..16u32 {
-            let (x, z) = (i as f32 / 15.0 - 0.5, j as f32 / 15.0 - 0.5);
-            positions.push(Vec3::new(x, 0.3 + 0.15 * (x * 9.0).sin() * (z * 7.0).cos(), z));
-            if i < 15 && j < 15 {
-                let a = j * 16 + i;
-                triangles.push([a, a + 16, a + 1]);
-                triangles.push([a + 1, a + 16, a + 17]);
-            }
-        }
-    }
-    let normals = area_weighted_normals(&positions, &triangles);
-    let mut mesh = Mesh { positions, normals, triangles };
+    let mut mesh = common::bumpy_grid(16, 0.3, 0.15, 9.0, 7.0);
     let floor = mesh.add_floor(3.0, 8);
     let vertices: Vec<u32> = (0..256).step_by(37).chain([floor + 27, floor + 36]).collect();
     let worst = difference(&mesh, &smooth_sky(), &vertices, 32);
