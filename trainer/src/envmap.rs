@@ -190,10 +190,10 @@ pub fn prepare(files: &[PathBuf], settings: &EnvSettings, out: &Path) -> anyhow:
     let progress = crate::bake::progress_bar(count, "resampling");
     let mut energies = Vec::new();
     let mut images: Vec<f32> = Vec::with_capacity(count as usize * 3 * texels);
-    for (f, file) in files.iter().enumerate() {
+    let mut rotations = info.maps.iter().map(|m| Quat::from_array(m.rotation));
+    for file in files {
         let source = load_equirect(file)?;
-        for r in 0..settings.rotations {
-            let q = augmentation(settings.seed, f, r, settings.max_tilt_degrees);
+        for q in rotations.by_ref().take(settings.rotations as usize) {
             let mut octahedral = vec![[0.0f32; 3]; texels];
             resample_equirect(&source.view(), q, n, &mut octahedral)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;

@@ -14,8 +14,6 @@ mod portable;
 #[allow(unsafe_code)]
 mod x86;
 
-use core::sync::atomic::{AtomicU8, Ordering};
-
 /// Which implementation of the kernels runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kernel {
@@ -31,22 +29,10 @@ impl Kernel {
     /// Every kernel, fastest last.
     pub const ALL: [Kernel; 3] = [Kernel::Portable, Kernel::Avx2, Kernel::Avx512];
 
-    /// The fastest kernel this CPU runs (detected once).
+    /// The fastest kernel this CPU runs.
     pub fn best() -> Kernel {
-        static DETECTED: AtomicU8 = AtomicU8::new(0);
-        let code = match DETECTED.load(Ordering::Relaxed) {
-            0 => {
-                let best = Kernel::ALL.into_iter().rev().find(|k| k.is_available()).unwrap_or(Kernel::Portable);
-                DETECTED.store(best as u8 + 1, Ordering::Relaxed);
-                best as u8 + 1
-            }
-            code => code,
-        };
-        match code {
-            3 => Kernel::Avx512,
-            2 => Kernel::Avx2,
-            _ => Kernel::Portable,
-        }
+        // is_available reads CPUID once and caches it; this only picks.
+        Kernel::ALL.into_iter().rev().find(|k| k.is_available()).unwrap_or(Kernel::Portable)
     }
 
     /// Whether this CPU (and its operating system) supports the kernel.
