@@ -177,7 +177,7 @@ impl<'a> Model<'a> {
         }
         // x_t = N^2 L_t dw_t / E: the texel's share of the energy, mean 1.
         let scale = energy.map(|e| if e > 0.0 { texels as f64 / e } else { 0.0 });
-        let log = self.blob.metadata().light_input == LightInput::Log1p;
+        let light_input = self.blob.metadata().light_input;
 
         let encoder: &Network<'a> = self.blob.light_encoder();
         let (mut current, mut next) = ([[0.0f32; MAX_ENCODER_WIDTH]; 3], [[0.0f32; MAX_ENCODER_WIDTH]; 3]);
@@ -191,7 +191,7 @@ impl<'a> Model<'a> {
                 let w = solid_angle(start + offset);
                 for c in 0..3 {
                     let share = (f64::from(texel[c].max(0.0)) * w * scale[c]) as f32;
-                    x[c][offset] = if log { libm::log1pf(share) } else { share };
+                    x[c][offset] = light_encoder_input(share, light_input);
                 }
             }
             for o in 0..first.weight.rows {
@@ -306,6 +306,16 @@ impl<'a> Model<'a> {
             }
         }
         Ok(())
+    }
+}
+
+/// What the light encoder reads at a texel whose share of the channel's energy,
+/// scaled by the texel count, is `share` (`N^2 L_t dw_t / E`, mean 1 over the map).
+/// The trainer makes its training inputs with this same function.
+pub fn light_encoder_input(share: f32, input: LightInput) -> f32 {
+    match input {
+        LightInput::Linear => share,
+        LightInput::Log1p => libm::log1pf(share),
     }
 }
 

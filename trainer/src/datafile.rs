@@ -55,6 +55,8 @@ pub enum Kind {
     Bake = 1,
     /// A set of environment maps.
     Envs = 2,
+    /// A training checkpoint.
+    Checkpoint = 3,
 }
 
 /// One array: name, element type and shape (`rows x cols`).
@@ -140,10 +142,7 @@ impl DataFileWriter {
             rest.extend_from_slice(&entry);
         }
         rest.extend_from_slice(&metadata);
-        let temporary = path.with_extension(format!(
-            "{}.tmp",
-            path.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_default()
-        ));
+        let temporary = crate::output::temporary_path(path);
         let file = File::create(&temporary).with_context(|| format!("cannot create {}", temporary.display()))?;
         let mut writer = Self {
             file: BufWriter::with_capacity(1 << 20, file),
@@ -303,11 +302,13 @@ impl DataFile {
     /// Checks the file's kind.
     pub fn expect_kind(&self, kind: Kind) -> anyhow::Result<()> {
         if self.kind != kind as u32 {
-            bail!(
-                "{} holds {} data, not {kind:?}",
-                self.path.display(),
-                if self.kind == 1 { "bake" } else { "environment" }
-            );
+            let held = match self.kind {
+                1 => "bake",
+                2 => "environment set",
+                3 => "checkpoint",
+                _ => "unknown",
+            };
+            bail!("{} holds {held} data, not {kind:?}", self.path.display());
         }
         Ok(())
     }

@@ -6,8 +6,12 @@
 pub mod bake;
 pub mod datafile;
 pub mod envmap;
+pub mod export;
+pub mod float_model;
 pub mod inspect;
 pub mod mesh;
+pub mod output;
 pub mod raycast;
 pub mod rng;
+pub mod train;
 pub mod truth;

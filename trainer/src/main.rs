@@ -8,6 +8,14 @@ use clap::{Parser, Subcommand};
 use nbf_trainer::bake::{BakeSettings, bake_to_file, merge};
 use nbf_trainer::envmap::{EnvSettings, collect_files, prepare};
 use nbf_trainer::mesh::{self, UpAxis};
+use nbf_trainer::bake::Bake;
+use nbf_trainer::envmap::EnvSet;
+use nbf_trainer::export::{ExportSettings, export};
+use nbf_trainer::float_model::FloatModel;
+use nbf_trainer::train::checkpoint::Checkpoint;
+use nbf_trainer::train::config::{Mode, TrainConfig};
+use nbf_trainer::train::nets::Precision;
+use nbf_trainer::train::{Run, model_path};
 
 #[derive(Parser)]
 #[command(name = "nbf", version, about = "Neural basis functions for precomputed radiance transfer")]
@@ -80,6 +88,64 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Train the autoencoders and the DPI network (stage 1, then stage 2).
+    Train {
+        /// Configuration file (TOML, `trainer/configs/`); flags below override it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Run folder: `checkpoint.ckpt` after every epoch, `model.ckpt` at the end.
+        #[arg(long)]
+        out: PathBuf,
+        /// Continue the run in `--out` from its last checkpoint (its configuration wins).
+        #[arg(long)]
+        resume: bool,
+        /// Separate (the paper) or shared (Xu et al.) representation networks.
+        #[arg(long, value_enum)]
+        mode: Option<Mode>,
+        /// Bake files of the training objects (replace the configuration's).
+        #[arg(long, num_args = 1..)]
+        transfer: Vec<PathBuf>,
+        /// Environment set files (replace the configuration's).
+        #[arg(long, num_args = 1..)]
+        envs: Vec<PathBuf>,
+        /// Stage 1 epochs.
+        #[arg(long)]
+        epochs: Option<u32>,
+        /// Stage 2 epochs.
+        #[arg(long)]
+        dpi_epochs: Option<u32>,
+        /// Latent size D.
+        #[arg(long)]
+        latent_dim: Option<usize>,
+        /// Seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Stop after this many epochs (continue later with --resume).
+        #[arg(long)]
+        max_epochs: Option<u32>,
+    },
+    /// Encode a baked scene with a trained model and write the blob.
+    Export {
+        /// A finished training run's `model.ckpt`.
+        #[arg(long)]
+        model: PathBuf,
+        /// Bake of the scene to shade (seen in training or not).
+        #[arg(long)]
+        scene: PathBuf,
+        /// Weights of the environment encoder and the DPI network.
+        #[arg(long, value_enum, default_value_t = Precision::F16)]
+        weights: Precision,
+        /// Also store the transfer encoder (f16), for encoding new vertices later.
+        #[arg(long)]
+        with_transfer_encoder: bool,
+        /// Environment set whose first map measures the error quantization adds
+        /// (default: a uniform white environment).
+        #[arg(long)]
+        envs: Option<PathBuf>,
+        /// Output .nbf file.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Validate a blob and print what it holds.
     Inspect {
         /// The .nbf file.
@@ -119,6 +185,82 @@ fn run(command: Command) -> anyhow::Result<()> {
             let settings = EnvSettings { resolution: res, rotations, max_tilt_degrees: max_tilt, seed };
             let info = prepare(&files, &settings, &out).context("preparing environment maps")?;
             eprintln!("wrote {} maps from {} files to {}", info.maps.len(), files.len(), out.display());
+        }
+        Command::Train {
+            config,
+            out,
+            resume,
+            mode,
+            transfer,
+            envs,
+            epochs,
+            dpi_epochs,
+            latent_dim,
+            seed,
+            max_epochs,
+        } => {
+            let run = if resume {
+                Run::resume(&out)?
+            } else {
+                let mut c = match &config {
+                    Some(path) => TrainConfig::load(path)?,
+                    None => TrainConfig::default(),
+                };
+                c.mode = mode.unwrap_or(c.mode);
+                if !transfer.is_empty() {
+                    c.transfer = transfer;
+                }
+                if !envs.is_empty() {
+                    c.envs = envs;
+                }
+                c.stage1.epochs = epochs.unwrap_or(c.stage1.epochs);
+                c.stage2.epochs = dpi_epochs.unwrap_or(c.stage2.epochs);
+                c.latent_dim = latent_dim.unwrap_or(c.latent_dim);
+                c.seed = seed.unwrap_or(c.seed);
+                Run::new(c, &out)?
+            };
+            eprintln!("backend: {}", nbf_trainer::train::device::backend_name());
+            let started = std::time::Instant::now();
+            let state = run.train(max_epochs)?;
+            let seconds = started.elapsed().as_secs_f64();
+            if state.progress.stage == 3 {
+                eprintln!("done in {seconds:.1} s; model: {}", model_path(&out).display());
+            } else {
+                eprintln!(
+                    "stopped after {seconds:.1} s at stage {} epoch {}; continue with --resume",
+                    state.progress.stage, state.progress.epochs_done
+                );
+            }
+        }
+        Command::Export { model, scene, weights, with_transfer_encoder, envs, out } => {
+            let checkpoint = Checkpoint::load(&model)?;
+            anyhow::ensure!(
+                checkpoint.progress.stage == 3,
+                "{} is an unfinished run (stage {}); finish it with `nbf train --resume`",
+                model.display(),
+                checkpoint.progress.stage
+            );
+            let float = FloatModel::new(&checkpoint)?;
+            let bake = Bake::open(&scene)?;
+            let n = float.resolution;
+            let env = match &envs {
+                Some(path) => EnvSet::open(path)?.radiance_rgb(0)?,
+                None => vec![[1.0; 3]; (n * n) as usize],
+            };
+            let settings = ExportSettings { weights, include_transfer_encoder: with_transfer_encoder };
+            let r = export(&float, &bake, &settings, &env, &out)?;
+            eprintln!(
+                "wrote {} ({} bytes, {} vertices: {:.1} bytes per vertex in all, {} of them the int8 latent)",
+                out.display(),
+                r.bytes,
+                r.vertices,
+                r.bytes as f64 / f64::from(r.vertices),
+                r.latent_bytes_per_vertex
+            );
+            eprintln!(
+                "quantization (int8 latents, {weights:?} weights) against the f32 model: relative RMSE {:.2e}, largest error {:.2e} of the peak radiance",
+                r.quantization_relative_rmse, r.quantization_max_relative
+            );
         }
         Command::Inspect { file } => print!("{}", nbf_trainer::inspect::inspect_file(&file)?),
     }

@@ -1,0 +1,109 @@
+//! A trained model in f32, evaluated by burn: what the blob approximates. `nbf
+//! export` encodes vertices with it and measures what quantization adds; the parity
+//! test holds the runtime to it.
+
+use burn::tensor::Device;
+use nbf_format::{LightInput, ModelKind};
+use nbf_runtime::resample::energy;
+
+use crate::train::checkpoint::Checkpoint;
+use crate::train::config::Mode;
+use crate::train::data::channel_rows;
+use crate::train::encoder_names;
+use crate::train::names::DPI;
+use crate::train::nets::{Network, Trainable, rows_tensor, to_vec};
+use crate::truth::solid_angles;
+
+/// The networks of a checkpoint, ready to evaluate on the CPU.
+pub struct FloatModel {
+    light_encoder: Trainable,
+    transfer_encoder: Trainable,
+    dpi: Trainable,
+    /// Host copies, for export.
+    pub networks: (Network, Network, Network),
+    /// Separate or shared.
+    pub kind: ModelKind,
+    /// What the light encoder reads.
+    pub light_input: LightInput,
+    /// Octahedral side N.
+    pub resolution: u32,
+    /// Latent size D.
+    pub latent_dim: usize,
+    device: Device,
+}
+
+impl FloatModel {
+    /// The model of a (finished) checkpoint.
+    pub fn new(checkpoint: &Checkpoint) -> anyhow::Result<Self> {
+        let device = Device::flex();
+        let mode = checkpoint.config.mode;
+        let (light, transfer) = encoder_names(mode);
+        let (l, t, d) =
+            (checkpoint.network(light)?.clone(), checkpoint.network(transfer)?.clone(), checkpoint.network(DPI)?.clone());
+        Ok(Self {
+            light_encoder: Trainable::new(&l, &device, false),
+            transfer_encoder: Trainable::new(&t, &device, false),
+            dpi: Trainable::new(&d, &device, false),
+            networks: (l, t, d),
+            kind: match mode {
+                Mode::Separate => ModelKind::Separate,
+                Mode::Shared => ModelKind::Shared,
+            },
+            light_input: checkpoint.config.light_input.light_input(),
+            resolution: checkpoint.resolution,
+            latent_dim: checkpoint.config.latent_dim,
+            device,
+        })
+    }
+
+    fn texels(&self) -> usize {
+        (self.resolution * self.resolution) as usize
+    }
+
+    /// Transfer latents `[rows, D]` of transfer images `[rows, N^2]`.
+    pub fn encode_transfer(&self, transfer: &[f32]) -> anyhow::Result<Vec<f32>> {
+        let mut out = Vec::with_capacity(transfer.len() / self.texels().max(1) * self.latent_dim);
+        for chunk in transfer.chunks(2048 * self.texels()) {
+            out.extend(to_vec(self.transfer_encoder.forward(rows_tensor(chunk.to_vec(), self.texels(), &self.device)))?);
+        }
+        Ok(out)
+    }
+
+    /// Energy and the three channel latents (`[3, D]`) of an octahedral RGB map, as
+    /// the runtime's `encode_light` computes them.
+    pub fn encode_light(&self, env: &[[f32; 3]]) -> anyhow::Result<([f32; 3], Vec<f32>)> {
+        anyhow::ensure!(env.len() == self.texels(), "environment has {} texels, the model reads {}", env.len(), self.texels());
+        let e = energy(env, self.resolution);
+        let dw = solid_angles(self.resolution);
+        let mut inputs = Vec::with_capacity(3 * self.texels());
+        for c in 0..3 {
+            let scale = if e[c] > 0.0 { 1.0 / e[c] } else { 0.0 };
+            let lhat: Vec<f32> = env.iter().map(|t| (f64::from(t[c].max(0.0)) * scale) as f32).collect();
+            inputs.extend(channel_rows(&lhat, &dw, self.light_input).0);
+        }
+        let z = to_vec(self.light_encoder.forward(rows_tensor(inputs, self.texels(), &self.device)))?;
+        Ok((e.map(|x| x as f32), z))
+    }
+
+    /// `y` of every vertex `[V, D]` under light latents `[3, D]`, per channel.
+    pub fn y(&self, light: &[f32], transfer_latents: &[f32]) -> anyhow::Result<Vec<[f32; 3]>> {
+        let d = self.latent_dim;
+        let mut out = Vec::with_capacity(transfer_latents.len() / d.max(1));
+        for chunk in transfer_latents.chunks(4096 * d) {
+            let y = to_vec(self.dpi.forward_pairs(
+                rows_tensor(light.to_vec(), d, &self.device),
+                rows_tensor(chunk.to_vec(), d, &self.device),
+            ))?;
+            out.extend(y.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
+        }
+        Ok(out)
+    }
+
+    /// Radiance `albedo / pi * E * y` of every vertex under `env`.
+    pub fn radiance(&self, env: &[[f32; 3]], transfer_latents: &[f32], albedo: [f32; 3]) -> anyhow::Result<Vec<[f32; 3]>> {
+        let (e, light) = self.encode_light(env)?;
+        let y = self.y(&light, transfer_latents)?;
+        let scale: [f32; 3] = std::array::from_fn(|c| albedo[c] * std::f32::consts::FRAC_1_PI * e[c]);
+        Ok(y.into_iter().map(|y| std::array::from_fn(|c| scale[c] * y[c])).collect())
+    }
+}

@@ -1,0 +1,223 @@
+//! The training configuration: a TOML file (`trainer/configs/*.toml`), every field
+//! optional with the defaults below, unknown fields rejected.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use nbf_format::{Activation, LightInput};
+use serde::{Deserialize, Serialize};
+
+/// Separate representation networks (the paper) or one shared by both (Xu et al.).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// An environment autoencoder and a transfer autoencoder.
+    Separate,
+    /// One autoencoder for environment channels and transfer images.
+    Shared,
+}
+
+/// A nonlinearity by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActivationName {
+    /// `max(0, x)`.
+    Relu,
+    /// Slope 0.01 below zero.
+    LeakyRelu,
+    /// `tanh`.
+    Tanh,
+    /// `ln(1 + e^x)`.
+    Softplus,
+    /// `x`.
+    Identity,
+}
+
+impl ActivationName {
+    /// The format's activation.
+    pub fn activation(self) -> Activation {
+        match self {
+            Self::Relu => Activation::Relu,
+            Self::LeakyRelu => Activation::LeakyRelu(0.01),
+            Self::Tanh => Activation::Tanh,
+            Self::Softplus => Activation::Softplus,
+            Self::Identity => Activation::Identity,
+        }
+    }
+}
+
+/// What the light encoder reads (see `nbf_format::LightInput`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LightInputName {
+    /// The texel's share of the energy times N^2.
+    Linear,
+    /// `ln(1 + share)`: tames suns.
+    Log1p,
+}
+
+impl LightInputName {
+    /// The format's value.
+    pub fn light_input(self) -> LightInput {
+        match self {
+            Self::Linear => LightInput::Linear,
+            Self::Log1p => LightInput::Log1p,
+        }
+    }
+}
+
+/// Shape of an MLP.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MlpConfig {
+    /// Hidden widths (the encoder's, mirrored by the decoder).
+    pub hidden: Vec<usize>,
+    /// After every hidden layer.
+    pub activation: ActivationName,
+}
+
+/// Stage 1: the autoencoders on reconstruction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stage1Config {
+    /// Passes over the training transfer images.
+    pub epochs: u32,
+    /// Transfer images per step.
+    pub batch_size: usize,
+    /// Environment channels per step.
+    pub env_batch_size: usize,
+    /// Passes over the environment channels per epoch (there are far fewer of them).
+    pub env_passes_per_epoch: u32,
+    /// Adam's learning rate at the start; decays on a cosine to `final_learning_rate`.
+    pub learning_rate: f64,
+    /// At the last step.
+    pub final_learning_rate: f64,
+}
+
+/// Stage 2: the DPI network on frozen latents.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stage2Config {
+    /// Epochs.
+    pub epochs: u32,
+    /// Steps per epoch.
+    pub steps_per_epoch: u32,
+    /// Vertices per step.
+    pub vertices_per_step: usize,
+    /// Environment channels per step: every pair of them with the step's vertices is
+    /// one training sample.
+    pub channels_per_step: usize,
+    /// Learning rate at the start (cosine decay).
+    pub learning_rate: f64,
+    /// At the last step.
+    pub final_learning_rate: f64,
+}
+
+/// Everything `nbf train` needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Separate or shared.
+    pub mode: Mode,
+    /// Latent size D.
+    pub latent_dim: usize,
+    /// Seed of initialization, splits and batches.
+    pub seed: u64,
+    /// Bake files of the training objects (relative paths: to the working directory).
+    pub transfer: Vec<PathBuf>,
+    /// Environment set files (`nbf envs`).
+    pub envs: Vec<PathBuf>,
+    /// Fraction of vertices and of environment maps held out for validation.
+    pub val_fraction: f64,
+    /// What the light encoder reads.
+    pub light_input: LightInputName,
+    /// Encoder (and mirrored decoder) shape.
+    pub encoder: MlpConfig,
+    /// DPI hidden layers.
+    pub dpi: MlpConfig,
+    /// Stage 1.
+    pub stage1: Stage1Config,
+    /// Stage 2.
+    pub stage2: Stage2Config,
+}
+
+impl Default for MlpConfig {
+    fn default() -> Self {
+        Self { hidden: vec![256], activation: ActivationName::LeakyRelu }
+    }
+}
+
+impl Default for Stage1Config {
+    fn default() -> Self {
+        Self {
+            epochs: 10,
+            batch_size: 256,
+            env_batch_size: 64,
+            env_passes_per_epoch: 20,
+            learning_rate: 1e-3,
+            final_learning_rate: 5e-5,
+        }
+    }
+}
+
+impl Default for Stage2Config {
+    fn default() -> Self {
+        Self {
+            epochs: 10,
+            steps_per_epoch: 500,
+            vertices_per_step: 128,
+            channels_per_step: 32,
+            learning_rate: 1e-3,
+            final_learning_rate: 2e-5,
+        }
+    }
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Separate,
+            latent_dim: 64,
+            seed: 1,
+            transfer: Vec::new(),
+            envs: Vec::new(),
+            val_fraction: 0.05,
+            light_input: LightInputName::Log1p,
+            encoder: MlpConfig::default(),
+            dpi: MlpConfig { hidden: vec![128, 128, 128], activation: ActivationName::LeakyRelu },
+            stage1: Stage1Config::default(),
+            stage2: Stage2Config::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads a TOML file.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+        toml::from_str(&text).with_context(|| format!("{} is not a valid training configuration", path.display()))
+    }
+
+    /// Rejects values that cannot train.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        use anyhow::ensure;
+        ensure!(!self.transfer.is_empty(), "no transfer training data: set `transfer` (bake files)");
+        ensure!(!self.envs.is_empty(), "no environment training data: set `envs` (environment set files)");
+        ensure!((1..=256).contains(&self.latent_dim), "latent_dim must be 1..=256 (the runtime's limit)");
+        ensure!((0.0..0.5).contains(&self.val_fraction), "val_fraction must be in [0, 0.5)");
+        ensure!(
+            self.encoder.hidden.iter().all(|&w| (1..=1024).contains(&w)),
+            "encoder widths must be 1..=1024 (the runtime's light encoder limit)"
+        );
+        ensure!(
+            !self.dpi.hidden.is_empty() && self.dpi.hidden.iter().all(|&w| (1..=256).contains(&w)),
+            "the DPI network needs hidden layers of width 1..=256 (the runtime's limit)"
+        );
+        ensure!(self.encoder.hidden.len() < 8 && self.dpi.hidden.len() < 8, "at most 7 hidden layers (format limit)");
+        let s1 = &self.stage1;
+        ensure!(s1.batch_size > 0 && s1.env_batch_size > 0, "stage1 batch sizes must be positive");
+        let s2 = &self.stage2;
+        ensure!(s2.vertices_per_step > 0 && s2.channels_per_step > 0, "stage2 batch sizes must be positive");
+        Ok(())
+    }
+}

@@ -1,0 +1,492 @@
+//! `nbf train`: stage 1 trains the representation networks (autoencoders) on
+//! reconstruction, stage 2 the DPI network on `(z_L, z_T) -> y` with the encoders
+//! frozen. Everything random comes from the seed, per stage and epoch, so a run
+//! resumed from a checkpoint continues exactly as if it had never stopped.
+
+pub mod checkpoint;
+pub mod config;
+pub mod data;
+pub mod device;
+pub mod nets;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context as _, ensure};
+use burn::tensor::{Device, Tensor};
+use nbf_format::Activation;
+
+use self::checkpoint::{Checkpoint, EpochReport, OptimizerState, Progress};
+use self::config::{Mode, TrainConfig};
+use self::data::{LightSet, TransferSet, shuffle, split};
+use self::nets::{Adam, Network, Trainable, rows_tensor, to_vec};
+use crate::rng::{SplitMix, mix};
+
+/// Names of the networks of each mode, as checkpoints store them.
+pub mod names {
+    /// Environment encoder (separate).
+    pub const LIGHT_ENCODER: &str = "light_encoder";
+    /// Environment decoder (separate).
+    pub const LIGHT_DECODER: &str = "light_decoder";
+    /// Transfer encoder (separate).
+    pub const TRANSFER_ENCODER: &str = "transfer_encoder";
+    /// Transfer decoder (separate).
+    pub const TRANSFER_DECODER: &str = "transfer_decoder";
+    /// The one encoder of a shared model.
+    pub const SHARED_ENCODER: &str = "shared_encoder";
+    /// The one decoder of a shared model.
+    pub const SHARED_DECODER: &str = "shared_decoder";
+    /// The DPI network.
+    pub const DPI: &str = "dpi";
+}
+
+/// The encoder that makes environment latents and the one that makes transfer
+/// latents (the same network in shared mode).
+pub fn encoder_names(mode: Mode) -> (&'static str, &'static str) {
+    match mode {
+        Mode::Separate => (names::LIGHT_ENCODER, names::TRANSFER_ENCODER),
+        Mode::Shared => (names::SHARED_ENCODER, names::SHARED_ENCODER),
+    }
+}
+
+/// The autoencoders a mode trains in stage 1: (optimizer group, encoder, decoder).
+fn autoencoders(mode: Mode) -> Vec<(&'static str, &'static str, &'static str)> {
+    match mode {
+        Mode::Separate => vec![
+            ("light", names::LIGHT_ENCODER, names::LIGHT_DECODER),
+            ("transfer", names::TRANSFER_ENCODER, names::TRANSFER_DECODER),
+        ],
+        Mode::Shared => vec![("shared", names::SHARED_ENCODER, names::SHARED_DECODER)],
+    }
+}
+
+/// Fresh networks for `config` at resolution `n`.
+fn initial_networks(config: &TrainConfig, n: u32) -> BTreeMap<String, Network> {
+    let texels = (n * n) as usize;
+    let d = config.latent_dim;
+    let hidden = config.encoder.activation.activation();
+    let mut enc_widths = vec![texels];
+    enc_widths.extend(&config.encoder.hidden);
+    enc_widths.push(d);
+    let dec_widths: Vec<usize> = enc_widths.iter().rev().copied().collect();
+    let mut rng = SplitMix::new(mix(config.seed ^ 0x1417));
+    let mut nets = BTreeMap::new();
+    for (_, enc, dec) in autoencoders(config.mode) {
+        nets.insert(enc.to_string(), Network::new(&enc_widths, hidden, Activation::Identity, &mut rng));
+        nets.insert(dec.to_string(), Network::new(&dec_widths, hidden, Activation::Identity, &mut rng));
+    }
+    let mut dpi_widths = vec![2 * d];
+    dpi_widths.extend(&config.dpi.hidden);
+    dpi_widths.push(1);
+    nets.insert(
+        names::DPI.to_string(),
+        Network::new(&dpi_widths, config.dpi.activation.activation(), Activation::Identity, &mut rng),
+    );
+    nets
+}
+
+/// Learning rate at `step` of `total`: cosine from `start` to `end`.
+fn cosine(start: f64, end: f64, step: u64, total: u64) -> f64 {
+    let t = step as f64 / total.max(1) as f64;
+    end + 0.5 * (start - end) * (1.0 + (std::f64::consts::PI * t).cos())
+}
+
+fn mse(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
+    (a - b).powf_scalar(2.0).mean()
+}
+
+fn scalar(t: Tensor<1>) -> anyhow::Result<f64> {
+    Ok(f64::from(to_vec(t)?.first().copied().unwrap_or(f32::NAN)))
+}
+
+/// A stage-1 autoencoder on the training device with its optimizer.
+struct Autoencoder {
+    group: &'static str,
+    names: (&'static str, &'static str),
+    encoder: Trainable,
+    decoder: Trainable,
+    adam: Adam,
+}
+
+impl Autoencoder {
+    fn step(&mut self, x: Tensor<2>, lr: f64) -> anyhow::Result<f64> {
+        let z = self.encoder.forward(x.clone());
+        let loss = mse(self.decoder.forward(z), x);
+        let grads = loss.backward();
+        let value = scalar(loss)?;
+        let mut params: Vec<&mut Tensor<2>> =
+            self.encoder.params.iter_mut().chain(self.decoder.params.iter_mut()).collect();
+        self.adam.update(&mut params, &grads, lr);
+        Ok(value)
+    }
+}
+
+/// A training run: its data, where it stands and its networks.
+pub struct Run {
+    state: Checkpoint,
+    out_dir: PathBuf,
+    transfer: TransferSet,
+    lights: LightSet,
+    transfer_split: (Vec<usize>, Vec<usize>),
+    light_split: (Vec<usize>, Vec<usize>),
+    device: Device,
+}
+
+/// The latest checkpoint of a run in `dir` (rewritten after every epoch).
+pub fn checkpoint_path(dir: &Path) -> PathBuf {
+    dir.join("checkpoint.ckpt")
+}
+
+/// The finished model of a run in `dir`.
+pub fn model_path(dir: &Path) -> PathBuf {
+    dir.join("model.ckpt")
+}
+
+impl Run {
+    /// A new run of `config` writing into `out_dir`.
+    pub fn new(config: TrainConfig, out_dir: &Path) -> anyhow::Result<Self> {
+        config.validate()?;
+        let transfer = TransferSet::open(&config.transfer)?;
+        let n = (transfer.texels() as f64).sqrt() as u32;
+        ensure!(!transfer.is_empty(), "the transfer training set is empty");
+        let state = Checkpoint {
+            networks: initial_networks(&config, n),
+            config,
+            resolution: n,
+            progress: Progress { stage: 1, epochs_done: 0 },
+            optimizers: BTreeMap::new(),
+            history: Vec::new(),
+        };
+        Self::with_state(state, transfer, out_dir)
+    }
+
+    /// Continues the run whose checkpoint is in `out_dir`.
+    pub fn resume(out_dir: &Path) -> anyhow::Result<Self> {
+        let path = checkpoint_path(out_dir);
+        let state = Checkpoint::load(&path).with_context(|| format!("cannot resume from {}", path.display()))?;
+        let transfer = TransferSet::open(&state.config.transfer)?;
+        Self::with_state(state, transfer, out_dir)
+    }
+
+    fn with_state(state: Checkpoint, transfer: TransferSet, out_dir: &Path) -> anyhow::Result<Self> {
+        let config = &state.config;
+        let lights = LightSet::open(&config.envs, config.light_input.light_input())?;
+        ensure!(
+            lights.texels == transfer.texels(),
+            "environment maps ({} texels) and bakes ({} texels) differ in resolution",
+            lights.texels,
+            transfer.texels()
+        );
+        ensure!(!lights.is_empty(), "the environment training set is empty");
+        let transfer_split = split(transfer.len(), config.val_fraction, config.seed ^ 0x7a5);
+        // Environment maps split whole (their three channels together).
+        let (maps_train, maps_val) = split(lights.len() / 3, config.val_fraction, config.seed ^ 0x11);
+        let channels = |maps: Vec<usize>| -> Vec<usize> { maps.into_iter().flat_map(|m| [3 * m, 3 * m + 1, 3 * m + 2]).collect() };
+        let light_split = (channels(maps_train), channels(maps_val));
+        ensure!(
+            !transfer_split.0.is_empty() && !light_split.0.is_empty(),
+            "nothing left to train on after the validation split"
+        );
+        std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+        Ok(Self {
+            state,
+            out_dir: out_dir.to_path_buf(),
+            transfer,
+            lights,
+            transfer_split,
+            light_split,
+            device: device::training_device(),
+        })
+    }
+
+    /// Where the run stands.
+    pub fn progress(&self) -> Progress {
+        self.state.progress
+    }
+
+    /// Trains until done, or until `max_epochs` more epochs have run (to test
+    /// resumption). Returns the final state.
+    pub fn train(mut self, max_epochs: Option<u32>) -> anyhow::Result<Checkpoint> {
+        let mut budget = max_epochs.unwrap_or(u32::MAX);
+        let config = self.state.config.clone();
+        eprintln!(
+            "training {:?}: {} transfer images ({} held out), {} environment channels ({} held out), N = {}, D = {}",
+            config.mode,
+            self.transfer.len(),
+            self.transfer_split.1.len(),
+            self.lights.len(),
+            self.light_split.1.len(),
+            self.state.resolution,
+            config.latent_dim
+        );
+        while self.state.progress.stage == 1 && budget > 0 {
+            if self.state.progress.epochs_done >= config.stage1.epochs {
+                self.next_stage();
+                continue;
+            }
+            self.stage1_epoch()?;
+            budget -= 1;
+        }
+        while self.state.progress.stage == 2 && budget > 0 {
+            if self.state.progress.epochs_done >= config.stage2.epochs {
+                self.next_stage();
+                continue;
+            }
+            self.stage2_epoch()?;
+            budget -= 1;
+        }
+        if self.state.progress.stage == 2 && self.state.progress.epochs_done >= config.stage2.epochs {
+            self.next_stage();
+        }
+        if self.state.progress.stage == 3 {
+            self.state.save(&model_path(&self.out_dir))?;
+            self.state.save(&checkpoint_path(&self.out_dir))?;
+        }
+        Ok(self.state)
+    }
+
+    fn next_stage(&mut self) {
+        self.state.progress = Progress { stage: self.state.progress.stage + 1, epochs_done: 0 };
+        self.state.optimizers.clear();
+    }
+
+    fn epoch_rng(&self) -> SplitMix {
+        let p = self.state.progress;
+        SplitMix::new(mix(self.state.config.seed ^ (u64::from(p.stage) << 40) ^ u64::from(p.epochs_done)))
+    }
+
+    fn trainable(&self, name: &str) -> anyhow::Result<Trainable> {
+        Ok(Trainable::new(self.state.network(name)?, &self.device, true))
+    }
+
+    fn adam(&self, group: &str, params: &[&Tensor<2>]) -> anyhow::Result<Adam> {
+        let inner = self.device.clone().inner();
+        match self.state.optimizers.get(group) {
+            Some(o) => Adam::restore(params, o.step, &o.m, &o.v, &inner),
+            None => Ok(Adam::new(params, &inner)),
+        }
+    }
+
+    fn store(&mut self, group: &str, adam: &Adam, nets: &[(&str, &Trainable)]) -> anyhow::Result<()> {
+        for (name, t) in nets {
+            self.state.networks.insert((*name).to_string(), t.to_network()?);
+        }
+        let (m, v) = adam.moments()?;
+        self.state.optimizers.insert(group.to_string(), OptimizerState { step: adam.step, m, v });
+        Ok(())
+    }
+
+    fn finish_epoch(&mut self, report: EpochReport) -> anyhow::Result<()> {
+        let what = if report.stage == 1 { "autoencoders" } else { "DPI" };
+        let total = if report.stage == 1 { self.state.config.stage1.epochs } else { self.state.config.stage2.epochs };
+        let (a, b) = if report.stage == 1 {
+            ("val transfer MSE", "val env MSE")
+        } else {
+            ("val y MSE", "val y relative error")
+        };
+        eprintln!(
+            "stage {} ({what}) epoch {}/{total}: train {:.3e}, {a} {:.3e}, {b} {:.4} ({:.1} s)",
+            report.stage, report.epoch, report.train_loss, report.val_loss, report.val_secondary, report.seconds
+        );
+        self.state.progress.epochs_done += 1;
+        self.state.history.push(report);
+        self.state.save(&checkpoint_path(&self.out_dir))
+    }
+
+    fn stage1_epoch(&mut self) -> anyhow::Result<()> {
+        let start = Instant::now();
+        let config = self.state.config.clone();
+        let s1 = &config.stage1;
+        let mut rng = self.epoch_rng();
+        let mut transfer_rows = self.transfer_split.0.clone();
+        shuffle(&mut transfer_rows, &mut rng);
+        let mut light_rows: Vec<usize> = (0..s1.env_passes_per_epoch).flat_map(|_| self.light_split.0.clone()).collect();
+        shuffle(&mut light_rows, &mut rng);
+        let transfer_batches: Vec<&[usize]> = transfer_rows.chunks(s1.batch_size).collect();
+        let light_batches: Vec<&[usize]> = light_rows.chunks(s1.env_batch_size).collect();
+        let (nt, nl) = (transfer_batches.len() as u64, light_batches.len() as u64);
+        let steps = nt + nl;
+        let total_steps = steps * u64::from(s1.epochs);
+        let first_step = steps * u64::from(self.state.progress.epochs_done);
+
+        let mut aes = Vec::new();
+        for (group, enc, dec) in autoencoders(config.mode) {
+            let encoder = self.trainable(enc)?;
+            let decoder = self.trainable(dec)?;
+            let params: Vec<&Tensor<2>> = encoder.params.iter().chain(&decoder.params).collect();
+            let adam = self.adam(group, &params)?;
+            aes.push(Autoencoder { group, names: (enc, dec), encoder, decoder, adam });
+        }
+        // Separate: environment batches train the first autoencoder, transfer batches
+        // the second. Shared: both train the one.
+        let (light_ae, transfer_ae) = (0, aes.len() - 1);
+        let texels = self.transfer.texels();
+        let progress = crate::bake::progress_bar(steps, "stage 1");
+        let (mut done_t, mut done_l, mut loss_sum) = (0u64, 0u64, 0.0);
+        for s in 0..steps {
+            let lr = cosine(s1.learning_rate, s1.final_learning_rate, first_step + s, total_steps);
+            // Environment batches spread evenly among the transfer batches.
+            let light_turn = done_l < nl && (done_t >= nt || done_l * steps < (s + 1) * nl);
+            let loss = if light_turn {
+                let rows = self.lights.gather(&self.lights.inputs, light_batches[done_l as usize]);
+                done_l += 1;
+                aes[light_ae].step(rows_tensor(rows, texels, &self.device), lr)?
+            } else {
+                let rows = self.transfer.rows(transfer_batches[done_t as usize])?;
+                done_t += 1;
+                let l = aes[transfer_ae].step(rows_tensor(rows, texels, &self.device), lr)?;
+                loss_sum += l;
+                l
+            };
+            ensure!(loss.is_finite(), "training diverged (loss {loss}) at stage 1 step {s}; lower the learning rate");
+            progress.set_message(format!("loss {loss:.3e}"));
+            progress.inc(1);
+        }
+        progress.finish_and_clear();
+        for ae in &aes {
+            self.store(ae.group, &ae.adam, &[(ae.names.0, &ae.encoder), (ae.names.1, &ae.decoder)])?;
+        }
+        let (te, td, le, ld) = match config.mode {
+            Mode::Separate => {
+                (names::TRANSFER_ENCODER, names::TRANSFER_DECODER, names::LIGHT_ENCODER, names::LIGHT_DECODER)
+            }
+            Mode::Shared => {
+                (names::SHARED_ENCODER, names::SHARED_DECODER, names::SHARED_ENCODER, names::SHARED_DECODER)
+            }
+        };
+        let val_t = sample(&self.transfer_split.1, 2048);
+        let val_transfer = self.reconstruction_mse(te, td, self.transfer.rows(&val_t)?)?;
+        let val_light = self.reconstruction_mse(le, ld, self.lights.gather(&self.lights.inputs, &self.light_split.1))?;
+        self.finish_epoch(EpochReport {
+            stage: 1,
+            epoch: self.state.progress.epochs_done + 1,
+            train_loss: loss_sum / nt.max(1) as f64,
+            val_loss: val_transfer,
+            val_secondary: val_light,
+            seconds: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    fn inference(&self, name: &str) -> anyhow::Result<Trainable> {
+        Ok(Trainable::new(self.state.network(name)?, &self.device.clone().inner(), false))
+    }
+
+    fn reconstruction_mse(&self, encoder: &str, decoder: &str, rows: Vec<f32>) -> anyhow::Result<f64> {
+        if rows.is_empty() {
+            return Ok(f64::NAN);
+        }
+        let device = self.device.clone().inner();
+        let x = rows_tensor(rows, self.transfer.texels(), &device);
+        let r = self.inference(decoder)?.forward(self.inference(encoder)?.forward(x.clone()));
+        scalar(mse(r, x))
+    }
+
+    /// Latents of every row of `rows_of` by encoder `name`, in chunks.
+    fn encode_all(&self, name: &str, count: usize, rows_of: impl Fn(&[usize]) -> anyhow::Result<Vec<f32>>) -> anyhow::Result<Vec<f32>> {
+        let encoder = self.inference(name)?;
+        let device = self.device.clone().inner();
+        let mut out = Vec::with_capacity(count * self.state.config.latent_dim);
+        let all: Vec<usize> = (0..count).collect();
+        for chunk in all.chunks(2048) {
+            out.extend(to_vec(encoder.forward(rows_tensor(rows_of(chunk)?, self.transfer.texels(), &device)))?);
+        }
+        Ok(out)
+    }
+
+    fn stage2_epoch(&mut self) -> anyhow::Result<()> {
+        let start = Instant::now();
+        let config = self.state.config.clone();
+        let s2 = &config.stage2;
+        let d = config.latent_dim;
+        let (light_name, transfer_name) = encoder_names(config.mode);
+        let z_transfer = self.encode_all(transfer_name, self.transfer.len(), |rows| self.transfer.rows(rows))?;
+        let z_light =
+            self.encode_all(light_name, self.lights.len(), |rows| Ok(self.lights.gather(&self.lights.inputs, rows)))?;
+        let gather = |z: &[f32], rows: &[usize]| -> Vec<f32> {
+            rows.iter().flat_map(|&r| &z[r * d..(r + 1) * d]).copied().collect()
+        };
+        let mut dpi = self.trainable(names::DPI)?;
+        let mut adam = self.adam("dpi", &dpi.params.iter().collect::<Vec<_>>())?;
+        let mut rng = self.epoch_rng();
+        let steps = u64::from(s2.steps_per_epoch);
+        let total_steps = steps * u64::from(s2.epochs);
+        let first_step = steps * u64::from(self.state.progress.epochs_done);
+        let progress = crate::bake::progress_bar(steps, "stage 2");
+        let mut loss_sum = 0.0;
+        let pick = |from: &[usize], count: usize, rng: &mut SplitMix| -> Vec<usize> {
+            (0..count).map(|_| from[(rng.next_u64() % from.len() as u64) as usize]).collect()
+        };
+        for s in 0..steps {
+            let lr = cosine(s2.learning_rate, s2.final_learning_rate, first_step + s, total_steps);
+            let vertices = pick(&self.transfer_split.0, s2.vertices_per_step, &mut rng);
+            let channels = pick(&self.light_split.0, s2.channels_per_step, &mut rng);
+            let (zl, zt, target) = self.pair_batch(&z_light, &z_transfer, &gather, &vertices, &channels, &self.device)?;
+            let loss = mse(dpi.forward_pairs(zl, zt), target);
+            let grads = loss.backward();
+            let value = scalar(loss)?;
+            ensure!(value.is_finite(), "training diverged (loss {value}) at stage 2 step {s}; lower the learning rate");
+            adam.update(&mut dpi.params.iter_mut().collect::<Vec<_>>(), &grads, lr);
+            loss_sum += value;
+            progress.set_message(format!("loss {value:.3e}"));
+            progress.inc(1);
+        }
+        progress.finish_and_clear();
+        self.store("dpi", &adam, &[(names::DPI, &dpi)])?;
+        // Validation: held-out vertices under held-out maps (every channel).
+        let val_vertices = sample(&self.transfer_split.1, 1024);
+        let (mut sq_err, mut sq_ref) = (0.0, 0.0);
+        let mut val_loss = f64::NAN;
+        if !val_vertices.is_empty() && !self.light_split.1.is_empty() {
+            let device = self.device.clone().inner();
+            let dpi = self.inference(names::DPI)?;
+            let (zl, zt, target) =
+                self.pair_batch(&z_light, &z_transfer, &gather, &val_vertices, &self.light_split.1, &device)?;
+            let predicted = to_vec(dpi.forward_pairs(zl, zt))?;
+            let target = to_vec(target)?;
+            for (p, t) in predicted.iter().zip(&target) {
+                sq_err += f64::from(p - t).powi(2);
+                sq_ref += f64::from(*t).powi(2);
+            }
+            val_loss = sq_err / target.len() as f64;
+        }
+        self.finish_epoch(EpochReport {
+            stage: 2,
+            epoch: self.state.progress.epochs_done + 1,
+            train_loss: loss_sum / steps.max(1) as f64,
+            val_loss,
+            val_secondary: (sq_err / sq_ref).sqrt(),
+            seconds: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// Latents of `channels` and `vertices` and the exact `y` of every pair, rows
+    /// ordered as `Trainable::forward_pairs` returns them.
+    #[allow(clippy::type_complexity)]
+    fn pair_batch(
+        &self,
+        z_light: &[f32],
+        z_transfer: &[f32],
+        gather: &dyn Fn(&[f32], &[usize]) -> Vec<f32>,
+        vertices: &[usize],
+        channels: &[usize],
+        device: &Device,
+    ) -> anyhow::Result<(Tensor<2>, Tensor<2>, Tensor<2>)> {
+        let d = self.state.config.latent_dim;
+        let texels = self.transfer.texels();
+        let zl = rows_tensor(gather(z_light, channels), d, device);
+        let zt = rows_tensor(gather(z_transfer, vertices), d, device);
+        let t = rows_tensor(self.transfer.rows(vertices)?, texels, device);
+        let w = rows_tensor(self.lights.gather(&self.lights.weights, channels), texels, device);
+        let target = t.matmul(w.transpose()).reshape([vertices.len() * channels.len(), 1]);
+        Ok((zl, zt, target))
+    }
+}
+
+/// At most `count` of `rows`, evenly spaced (deterministic).
+fn sample(rows: &[usize], count: usize) -> Vec<usize> {
+    if rows.len() <= count {
+        return rows.to_vec();
+    }
+    (0..count).map(|i| rows[i * rows.len() / count]).collect()
+}
