@@ -6,12 +6,15 @@
 pub mod bake;
 pub mod datafile;
 pub mod envmap;
+pub mod eval;
 pub mod export;
 pub mod float_model;
 pub mod inspect;
 pub mod mesh;
+pub mod metrics;
 pub mod output;
 pub mod raycast;
+pub mod render;
 pub mod rng;
 pub mod train;
 pub mod truth;

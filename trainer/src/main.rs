@@ -9,7 +9,11 @@ use nbf_trainer::bake::{BakeSettings, bake_to_file, merge};
 use nbf_trainer::envmap::{EnvSettings, collect_files, prepare};
 use nbf_trainer::mesh::{self, UpAxis};
 use nbf_trainer::bake::Bake;
+use nbf_runtime::Model;
 use nbf_trainer::envmap::EnvSet;
+use nbf_trainer::eval::pca::Pca;
+use nbf_trainer::eval::{EvalSettings, Environment, Method, evaluate};
+use nbf_trainer::render::CameraSettings;
 use nbf_trainer::export::{ExportSettings, export};
 use nbf_trainer::float_model::FloatModel;
 use nbf_trainer::train::checkpoint::Checkpoint;
@@ -146,11 +150,110 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Render a baked scene under an environment: the exact reference, and a blob's
+    /// image with its error x5 when one is given.
+    Render {
+        /// Bake of the scene.
+        #[arg(long)]
+        scene: PathBuf,
+        /// Equirectangular .hdr or .exr.
+        #[arg(long)]
+        env: PathBuf,
+        /// Blob exported for this scene.
+        #[arg(long)]
+        blob: Option<PathBuf>,
+        #[command(flatten)]
+        view: ViewArgs,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Compare SH, PCA and blobs on a baked scene under environments: images,
+    /// contact sheets and a table (Markdown and JSON).
+    Eval {
+        /// Bake of the scene.
+        #[arg(long)]
+        scene: PathBuf,
+        /// Equirectangular .hdr or .exr files, or folders of them.
+        #[arg(long, required = true, num_args = 1..)]
+        envs: Vec<PathBuf>,
+        /// Blobs exported for this scene, as NAME=FILE.
+        #[arg(long, num_args = 1..)]
+        blob: Vec<String>,
+        /// SH orders (order n stores n^2 coefficients).
+        #[arg(long, value_delimiter = ',', default_value = "2,3,4,5,6,7,8")]
+        sh_orders: Vec<usize>,
+        /// PCA component counts.
+        #[arg(long, value_delimiter = ',', default_value = "16,32,64")]
+        pca_k: Vec<usize>,
+        /// Bakes the PCA basis is fitted on (the training objects); default: the scene.
+        #[arg(long, num_args = 1..)]
+        pca_train: Vec<PathBuf>,
+        #[command(flatten)]
+        view: ViewArgs,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Validate a blob and print what it holds.
     Inspect {
         /// The .nbf file.
         file: PathBuf,
     },
+}
+
+/// Camera and material of the pictures.
+#[derive(clap::Args)]
+struct ViewArgs {
+    /// Camera azimuth about the up axis, degrees.
+    #[arg(long, default_value_t = 35.0)]
+    azimuth: f32,
+    /// Camera elevation, degrees.
+    #[arg(long, default_value_t = 25.0)]
+    elevation: f32,
+    /// Vertical field of view, degrees.
+    #[arg(long, default_value_t = 30.0)]
+    fov: f32,
+    /// Image width.
+    #[arg(long, default_value_t = 512)]
+    width: u32,
+    /// Image height.
+    #[arg(long, default_value_t = 512)]
+    height: u32,
+    /// Diffuse albedo (grey).
+    #[arg(long, default_value_t = 0.8)]
+    albedo: f32,
+}
+
+impl ViewArgs {
+    fn settings(&self, out: &std::path::Path) -> EvalSettings {
+        EvalSettings {
+            camera: CameraSettings {
+                azimuth: self.azimuth,
+                elevation: self.elevation,
+                fov: self.fov,
+                width: self.width,
+                height: self.height,
+            },
+            albedo: [self.albedo; 3],
+            out: out.to_path_buf(),
+        }
+    }
+}
+
+fn blob_method(name: String, path: &std::path::Path) -> anyhow::Result<Method> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(Method::Blob { name, bytes })
+}
+
+fn print_rows(rows: &[nbf_trainer::eval::Row]) {
+    for r in rows {
+        eprintln!(
+            "{:>16} {:<40} RMSE {:6.2}  PSNR {:6.2} dB  relative RMSE {:.4}  {:6.0} ns/vertex",
+            r.env, r.method, r.rmse, r.psnr, r.relative_rmse, r.ns_per_vertex
+        );
+    }
 }
 
 fn parse_range(s: &str) -> Result<std::ops::Range<u32>, String> {
@@ -262,9 +365,68 @@ fn run(command: Command) -> anyhow::Result<()> {
                 r.quantization_relative_rmse, r.quantization_max_relative
             );
         }
+        Command::Render { scene, env, blob, view, out } => {
+            let bake = Bake::open(&scene)?;
+            let environment = Environment::load(&env, bake.info().settings.resolution)?;
+            let methods = match blob {
+                Some(path) => {
+                    let name = path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
+                    vec![blob_method(name, &path)?]
+                }
+                None => Vec::new(),
+            };
+            let settings = view.settings(&out);
+            let rows = evaluate(&bake, &[environment], &methods, &settings)?;
+            print_rows(&rows);
+            eprintln!("images in {}", out.display());
+        }
+        Command::Eval { scene, envs, blob, sh_orders, pca_k, pca_train, view, out } => {
+            let bake = Bake::open(&scene)?;
+            let n = bake.info().settings.resolution;
+            let files = collect_files(&envs)?;
+            let environments: Vec<Environment> =
+                files.iter().map(|f| Environment::load(f, n)).collect::<anyhow::Result<_>>()?;
+            let mut methods: Vec<Method> = sh_orders.iter().map(|&order| Method::Sh { order }).collect();
+            if !pca_k.is_empty() {
+                let (samples, fitted_on) = pca_samples(&bake, &pca_train)?;
+                let transfer: Vec<f32> = bake.transfer()?.iter().map(|t| t.to_f32()).collect();
+                for &k in &pca_k {
+                    eprintln!("fitting PCA k = {k} on {fitted_on}");
+                    let pca = Pca::fit(&samples, bake.texels(), k, 7)?;
+                    let coefficients = pca.project(&transfer)?;
+                    methods.push(Method::Pca { pca: Box::new(pca), coefficients, fitted_on: fitted_on.clone() });
+                }
+            }
+            for b in blob {
+                let (name, path) = b.split_once('=').context("--blob takes NAME=FILE")?;
+                methods.push(blob_method(name.to_string(), std::path::Path::new(path))?);
+            }
+            let rows = evaluate(&bake, &environments, &methods, &view.settings(&out))?;
+            print_rows(&rows);
+            eprintln!("table: {}", out.join("results.md").display());
+        }
         Command::Inspect { file } => print!("{}", nbf_trainer::inspect::inspect_file(&file)?),
     }
     Ok(())
+}
+
+/// Up to 8192 transfer images, evenly spaced over `bakes` (or over the scene).
+fn pca_samples(scene: &Bake, bakes: &[PathBuf]) -> anyhow::Result<(Vec<f32>, String)> {
+    let opened: Vec<Bake> = bakes.iter().map(|p| Bake::open(p)).collect::<anyhow::Result<_>>()?;
+    let sources: Vec<&Bake> = if opened.is_empty() { vec![scene] } else { opened.iter().collect() };
+    let label = if bakes.is_empty() { "the scene itself".to_string() } else { format!("{} training bakes", bakes.len()) };
+    let per = 8192 / sources.len();
+    let mut samples = Vec::new();
+    for b in sources {
+        anyhow::ensure!(b.texels() == scene.texels(), "PCA training bakes must have the scene's resolution");
+        let t = b.transfer()?;
+        let rows = b.info().vertex_count as usize;
+        for i in 0..per.min(rows) {
+            let r = i * rows / per.min(rows);
+            samples.extend(t[r * b.texels()..(r + 1) * b.texels()].iter().map(|v| v.to_f32()));
+        }
+    }
+    Ok((samples, label))
 }
 
 fn main() -> ExitCode {

@@ -3,7 +3,7 @@
 
 use glam::{Vec3, Vec3A};
 use obvhs::cwbvh::CwBvh;
-use obvhs::ray::Ray;
+use obvhs::ray::{Ray, RayHit};
 use obvhs::triangle::Triangle;
 
 /// A static triangle scene for shadow rays.
@@ -11,6 +11,19 @@ pub struct Scene {
     bvh: CwBvh,
     /// Triangles in BVH order, so a leaf's primitive index reads them directly.
     triangles: Vec<Triangle>,
+    /// The mesh's index of each triangle in BVH order.
+    order: Vec<u32>,
+}
+
+/// The nearest surface a ray meets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hit {
+    /// Index of the triangle in the mesh.
+    pub triangle: u32,
+    /// Barycentric weights of its three vertices.
+    pub weights: [f32; 3],
+    /// Distance along the ray.
+    pub t: f32,
 }
 
 impl Scene {
@@ -29,7 +42,8 @@ impl Scene {
             &mut std::time::Duration::default(),
         );
         let triangles = bvh.primitive_indices.iter().map(|&i| tris[i as usize]).collect();
-        Self { bvh, triangles }
+        let order = bvh.primitive_indices.clone();
+        Self { bvh, triangles, order }
     }
 
     /// Whether the ray from `origin` along unit `direction` escapes to infinity.
@@ -41,6 +55,26 @@ impl Scene {
         let direction = Vec3::select(direction.cmpeq(Vec3::ZERO), Vec3::splat(1e-30), direction);
         let ray = Ray::new(origin.into(), direction.into(), 0.0, f32::INFINITY);
         self.bvh.ray_traverse_miss(ray, |ray, id| self.triangles[id].intersect(ray))
+    }
+
+    /// The nearest triangle along the ray from `origin` along unit `direction`.
+    pub fn closest_hit(&self, origin: Vec3, direction: Vec3) -> Option<Hit> {
+        let direction = Vec3::select(direction.cmpeq(Vec3::ZERO), Vec3::splat(1e-30), direction);
+        let ray = Ray::new(origin.into(), direction.into(), 0.0, f32::INFINITY);
+        let mut hit = RayHit::none();
+        if !self.bvh.ray_traverse(ray, &mut hit, |ray, id| self.triangles[id].intersect(ray)) {
+            return None;
+        }
+        let tri = self.triangles[hit.primitive_id as usize];
+        let p = Vec3A::from(origin) + Vec3A::from(direction) * hit.t;
+        // Each vertex's weight is the area of the sub-triangle facing it.
+        let (a, b) = (tri.v1 - tri.v0, tri.v2 - tri.v0);
+        let normal = a.cross(b);
+        let area = normal.length_squared().max(f32::MIN_POSITIVE);
+        let w1 = (p - tri.v0).cross(b).dot(normal) / area;
+        let w2 = a.cross(p - tri.v0).dot(normal) / area;
+        let weights = [1.0 - w1 - w2, w1, w2];
+        Some(Hit { triangle: self.order[hit.primitive_id as usize], weights, t: hit.t })
     }
 
     /// Triangles in the scene.

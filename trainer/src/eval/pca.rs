@@ -1,0 +1,115 @@
+//! PCA of transfer images: a learned linear basis, the strongest classic baseline at
+//! equal coefficient count. The basis is fitted on training bakes; a vertex stores
+//! its k coefficients, and `y = w . mean + sum_k a_k (w . b_k)` for `w_t = Lhat_t dw_t`.
+
+use burn::tensor::{Device, Tensor};
+
+use crate::rng::SplitMix;
+use crate::train::nets::{rows_tensor, to_vec};
+
+/// A mean image and k orthonormal basis images.
+pub struct Pca {
+    /// N^2 values.
+    pub mean: Vec<f32>,
+    /// `[texels, k]`, row-major: column `j` is basis image `j`.
+    pub basis: Vec<f32>,
+    /// k.
+    pub k: usize,
+    texels: usize,
+}
+
+impl Pca {
+    /// Fits the top-`k` principal subspace of `samples` (`[rows, texels]`) by
+    /// subspace iteration on the covariance.
+    pub fn fit(samples: &[f32], texels: usize, k: usize, seed: u64) -> anyhow::Result<Self> {
+        let rows = samples.len() / texels;
+        anyhow::ensure!(rows > k, "PCA with k = {k} needs more than {k} sample images");
+        let device = Device::flex();
+        let mut mean = vec![0.0f64; texels];
+        for r in samples.chunks_exact(texels) {
+            for (m, &v) in mean.iter_mut().zip(r) {
+                *m += f64::from(v);
+            }
+        }
+        let mean: Vec<f32> = mean.iter().map(|m| (m / rows as f64) as f32).collect();
+        let centered: Vec<f32> = samples.chunks_exact(texels).flat_map(|r| r.iter().zip(&mean).map(|(v, m)| v - m)).collect();
+        let x = rows_tensor(centered, texels, &device);
+        let covariance: Tensor<2> = x.clone().transpose().matmul(x).div_scalar(rows as f64);
+        let mut rng = SplitMix::new(seed);
+        let mut q: Vec<f32> = (0..texels * k).map(|_| rng.uniform() - 0.5).collect();
+        orthonormalize(&mut q, texels, k);
+        for _ in 0..30 {
+            let qt = rows_tensor(q, k, &device);
+            q = to_vec(covariance.clone().matmul(qt))?;
+            orthonormalize(&mut q, texels, k);
+        }
+        Ok(Self { mean, basis: q, k, texels })
+    }
+
+    /// Coefficients `[rows, k]` of images `[rows, texels]`.
+    pub fn project(&self, images: &[f32]) -> anyhow::Result<Vec<f32>> {
+        let device = Device::flex();
+        let centered: Vec<f32> =
+            images.chunks_exact(self.texels).flat_map(|r| r.iter().zip(&self.mean).map(|(v, m)| v - m)).collect();
+        let basis = rows_tensor(self.basis.clone(), self.k, &device);
+        let mut out = Vec::new();
+        for chunk in centered.chunks(4096 * self.texels) {
+            out.extend(to_vec(rows_tensor(chunk.to_vec(), self.texels, &device).matmul(basis.clone()))?);
+        }
+        Ok(out)
+    }
+
+    /// What a light contributes: `(w . mean, [w . b_j])` for `w_t = Lhat_t dw_t`.
+    pub fn light(&self, weights: &[f32]) -> (f32, Vec<f32>) {
+        let offset = weights.iter().zip(&self.mean).map(|(w, m)| w * m).sum();
+        let mut coefficients = vec![0.0f32; self.k];
+        for (w, row) in weights.iter().zip(self.basis.chunks_exact(self.k)) {
+            for (c, b) in coefficients.iter_mut().zip(row) {
+                *c += w * b;
+            }
+        }
+        (offset, coefficients)
+    }
+}
+
+/// Modified Gram-Schmidt on the `k` columns of `q` (`[rows, k]`, row-major).
+fn orthonormalize(q: &mut [f32], rows: usize, k: usize) {
+    for j in 0..k {
+        for i in 0..j {
+            let dot: f64 = (0..rows).map(|r| f64::from(q[r * k + i]) * f64::from(q[r * k + j])).sum();
+            for r in 0..rows {
+                q[r * k + j] -= (dot as f32) * q[r * k + i];
+            }
+        }
+        let norm = (0..rows).map(|r| f64::from(q[r * k + j]).powi(2)).sum::<f64>().sqrt().max(1e-30);
+        for r in 0..rows {
+            q[r * k + j] = (f64::from(q[r * k + j]) / norm) as f32;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recovers_a_low_rank_set_exactly() {
+        // Images on a 3-dimensional affine subspace: k = 3 reconstructs them.
+        let (texels, rows) = (64, 200);
+        let mut rng = SplitMix::new(5);
+        let dirs: Vec<Vec<f32>> = (0..3).map(|_| (0..texels).map(|_| rng.uniform()).collect()).collect();
+        let mut samples = Vec::new();
+        for _ in 0..rows {
+            let a: Vec<f32> = (0..3).map(|_| rng.uniform() * 2.0 - 1.0).collect();
+            samples.extend((0..texels).map(|t| 0.5 + (0..3).map(|j| a[j] * dirs[j][t]).sum::<f32>()));
+        }
+        let pca = Pca::fit(&samples, texels, 3, 1).unwrap();
+        let coefficients = pca.project(&samples).unwrap();
+        for (r, image) in samples.chunks_exact(texels).enumerate() {
+            for t in 0..texels {
+                let rec = pca.mean[t] + (0..3).map(|j| coefficients[r * 3 + j] * pca.basis[t * 3 + j]).sum::<f32>();
+                assert!((rec - image[t]).abs() < 1e-3, "row {r} texel {t}: {rec} vs {}", image[t]);
+            }
+        }
+    }
+}

@@ -1,0 +1,117 @@
+//! Spherical harmonics PRT (Sloan, Kautz, Snyder 2002), the classic baseline: the
+//! transfer image and the lighting are projected onto the real SH basis on the
+//! octahedral map's texels, and `y` is their dot product.
+
+use glam::Vec3;
+use nbf_runtime::octahedral::Octahedral;
+
+/// Real orthonormal SH of bands `0..order` (`order^2` values, index `l^2 + l + m`)
+/// at unit direction `d`, with Y up as the pole.
+pub fn basis(order: usize, d: Vec3) -> Vec<f64> {
+    let (x, y, z) = (f64::from(d.x), f64::from(d.z), f64::from(d.y));
+    let phi = y.atan2(x);
+    let mut out = vec![0.0; order * order];
+    for m in 0..order {
+        // Associated Legendre P_l^m(z) for l = m.., by the standard recurrence.
+        let mut pmm = 1.0;
+        let s = (1.0 - z * z).max(0.0).sqrt();
+        for i in 0..m {
+            pmm *= -((2 * i + 1) as f64) * s;
+        }
+        let (mut prev, mut current) = (0.0, pmm);
+        for l in m..order {
+            if l == m + 1 {
+                prev = current;
+                current = z * (2 * m + 1) as f64 * pmm;
+            } else if l > m + 1 {
+                let next = ((2 * l - 1) as f64 * z * current - (l + m - 1) as f64 * prev) / (l - m) as f64;
+                prev = current;
+                current = next;
+            }
+            let k = ((2 * l + 1) as f64 / (4.0 * std::f64::consts::PI) * factorial_ratio(l, m)).sqrt();
+            if m == 0 {
+                out[l * l + l] = k * current;
+            } else {
+                let root2 = std::f64::consts::SQRT_2;
+                out[l * l + l + m] = root2 * k * (m as f64 * phi).cos() * current;
+                out[l * l + l - m] = root2 * k * (m as f64 * phi).sin() * current;
+            }
+        }
+    }
+    out
+}
+
+/// `(l - m)! / (l + m)!`.
+fn factorial_ratio(l: usize, m: usize) -> f64 {
+    ((l - m + 1)..=(l + m)).fold(1.0, |acc, k| acc / k as f64)
+}
+
+/// `Y_i(w_t) dw_t` for every texel `t` (rows) and coefficient `i`: projecting an
+/// image onto SH is one product with it.
+pub fn projection_matrix(n: u32, order: usize) -> Vec<f64> {
+    let map = Octahedral::new(n);
+    let mut out = Vec::with_capacity(map.texel_count() * order * order);
+    for j in 0..n {
+        for i in 0..n {
+            let w = map.solid_angle(i, j);
+            out.extend(basis(order, map.texel_direction(i, j)).into_iter().map(|y| y * w));
+        }
+    }
+    out
+}
+
+/// SH coefficients of `image` (N^2 texels): `c_i = sum_t image_t Y_i(w_t) dw_t`.
+pub fn project(image: impl Iterator<Item = f32>, projection: &[f64], coefficients: usize) -> Vec<f64> {
+    let mut c = vec![0.0; coefficients];
+    for (value, row) in image.zip(projection.chunks_exact(coefficients)) {
+        if value != 0.0 {
+            for (ci, &p) in c.iter_mut().zip(row) {
+                *ci += f64::from(value) * p;
+            }
+        }
+    }
+    c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn basis_is_orthonormal_on_the_octahedral_map() {
+        let (n, order) = (64, 8);
+        let p = projection_matrix(n, order);
+        let map = Octahedral::new(n);
+        let k = order * order;
+        let mut gram = vec![0.0; k * k];
+        for t in 0..map.texel_count() {
+            let (i, j) = ((t as u32) % n, (t as u32) / n);
+            let y = basis(order, map.texel_direction(i, j));
+            for a in 0..k {
+                for b in 0..k {
+                    gram[a * k + b] += y[a] * p[t * k + b];
+                }
+            }
+        }
+        for a in 0..k {
+            for b in 0..k {
+                let expected = if a == b { 1.0 } else { 0.0 };
+                assert!((gram[a * k + b] - expected).abs() < 2e-3, "<Y{a}, Y{b}> = {}", gram[a * k + b]);
+            }
+        }
+    }
+
+    #[test]
+    fn clamped_cosine_projects_to_its_known_band_zero() {
+        // integral of max(0, cos) Y_0 = pi * sqrt(1 / (4 pi)) = sqrt(pi) / 2.
+        let n = 64;
+        let p = projection_matrix(n, 2);
+        let map = Octahedral::new(n);
+        let image = (0..map.texel_count()).map(|t| {
+            let d = map.texel_direction(t as u32 % n, t as u32 / n);
+            d.y.max(0.0)
+        });
+        let c = project(image, &p, 4);
+        assert!((c[0] - std::f64::consts::PI.sqrt() / 2.0).abs() < 1e-3, "{}", c[0]);
+    }
+}
