@@ -129,6 +129,37 @@ pub struct EnvSettings {
     pub max_tilt_degrees: f32,
     /// Seed of the rotations.
     pub seed: u64,
+    /// Fraction of the rotated maps (not the originals) that get a synthetic sun
+    /// added: 16 training files hold few suns, and the test maps' suns cast the
+    /// hardest shadows.
+    #[serde(default)]
+    pub sun_fraction: f32,
+}
+
+/// Adds a synthetic sun to `octahedral`, maybe: with probability `fraction`, one
+/// texel in a random direction 5 to 70 degrees above the horizon gets a warm light
+/// holding 20 to 95% of the map's energy.
+fn add_sun(octahedral: &mut [[f32; 3]], n: u32, fraction: f32, seed: u64) {
+    let mut rng = crate::rng::SplitMix::new(seed);
+    if rng.uniform() >= fraction {
+        return;
+    }
+    let elevation = (5.0 + 65.0 * rng.uniform()).to_radians();
+    let azimuth = rng.uniform() * std::f32::consts::TAU;
+    let d = Vec3::new(elevation.cos() * azimuth.cos(), elevation.sin(), elevation.cos() * azimuth.sin());
+    let share = 0.2 + 0.75 * rng.uniform();
+    let warmth = rng.uniform();
+    let color = [1.0, 0.75 + 0.25 * warmth, 0.45 + 0.55 * warmth];
+    let map = nbf_runtime::octahedral::Octahedral::new(n);
+    let (i, j) = map.texel_of(d);
+    let solid_angle = map.solid_angle(i, j);
+    let e = energy(octahedral, n);
+    let mean = (e[0] + e[1] + e[2]) / 3.0;
+    let sun_energy = mean * f64::from(share / (1.0 - share));
+    let texel = &mut octahedral[(j * n + i) as usize];
+    for c in 0..3 {
+        texel[c] += (sun_energy * f64::from(color[c]) / solid_angle) as f32;
+    }
 }
 
 /// One map of a set.
@@ -191,12 +222,15 @@ pub fn prepare(files: &[PathBuf], settings: &EnvSettings, out: &Path) -> anyhow:
     let mut energies = Vec::new();
     let mut images: Vec<f32> = Vec::with_capacity(count as usize * 3 * texels);
     let mut rotations = info.maps.iter().map(|m| Quat::from_array(m.rotation));
-    for file in files {
+    for (f, file) in files.iter().enumerate() {
         let source = load_equirect(file)?;
-        for q in rotations.by_ref().take(settings.rotations as usize) {
+        for (r, q) in rotations.by_ref().take(settings.rotations as usize).enumerate() {
             let mut octahedral = vec![[0.0f32; 3]; texels];
             resample_equirect(&source.view(), q, n, &mut octahedral)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            if r > 0 && settings.sun_fraction > 0.0 {
+                add_sun(&mut octahedral, n, settings.sun_fraction, crate::rng::mix(settings.seed ^ 0x5011 ^ ((f as u64) << 32) ^ r as u64));
+            }
             let e = energy(&octahedral, n);
             energies.extend(e.map(|x| x as f32));
             for c in 0..3 {

@@ -5,6 +5,7 @@
 
 pub mod bake;
 pub mod datafile;
+pub mod demo;
 pub mod envmap;
 pub mod eval;
 pub mod export;

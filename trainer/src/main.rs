@@ -88,6 +88,9 @@ enum Command {
         /// Seed of the rotations.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Fraction of the rotated maps that get a synthetic sun added.
+        #[arg(long, default_value_t = 0.0)]
+        sun_fraction: f32,
         /// Output environment set file.
         #[arg(long)]
         out: PathBuf,
@@ -195,6 +198,12 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// The whole pipeline on built-in data: bake, train, export, render, compare.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "nbf-demo")]
+        out: PathBuf,
+    },
     /// Validate a blob and print what it holds.
     Inspect {
         /// The .nbf file.
@@ -283,9 +292,9 @@ fn run(command: Command) -> anyhow::Result<()> {
             merge(&shards, &out)?;
             eprintln!("merged {} shards into {}", shards.len(), out.display());
         }
-        Command::Envs { inputs, res, rotations, max_tilt, seed, out } => {
+        Command::Envs { inputs, res, rotations, max_tilt, seed, sun_fraction, out } => {
             let files = collect_files(&inputs)?;
-            let settings = EnvSettings { resolution: res, rotations, max_tilt_degrees: max_tilt, seed };
+            let settings = EnvSettings { resolution: res, rotations, max_tilt_degrees: max_tilt, seed, sun_fraction };
             let info = prepare(&files, &settings, &out).context("preparing environment maps")?;
             eprintln!("wrote {} maps from {} files to {}", info.maps.len(), files.len(), out.display());
         }
@@ -404,6 +413,9 @@ fn run(command: Command) -> anyhow::Result<()> {
             let rows = evaluate(&bake, &environments, &methods, &view.settings(&out))?;
             print_rows(&rows);
             eprintln!("table: {}", out.join("results.md").display());
+        }
+        Command::Demo { out } => {
+            nbf_trainer::demo::run(&out)?;
         }
         Command::Inspect { file } => print!("{}", nbf_trainer::inspect::inspect_file(&file)?),
     }

@@ -102,7 +102,7 @@ fn hdr_and_exr_keep_their_energy() {
         let source = load_equirect(&path).unwrap();
         assert_eq!((source.width, source.height), (w, h));
         let out = d.join("sky.envs");
-        let settings = EnvSettings { resolution: 16, rotations: 3, max_tilt_degrees: 5.0, seed: 1 };
+        let settings = EnvSettings { resolution: 16, rotations: 3, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.0 };
         prepare(std::slice::from_ref(&path), &settings, &out).unwrap();
         let set = EnvSet::open(&out).unwrap();
         assert_eq!(set.len(), 3);
@@ -129,7 +129,7 @@ fn real_environment_maps_keep_their_energy() {
     let files = nbf_trainer::envmap::collect_files(&[assets.join("env/train"), assets.join("env/test")]).unwrap();
     assert_eq!(files.len(), 21);
     let out = dir().join("real.envs");
-    let settings = EnvSettings { resolution: 32, rotations: 1, max_tilt_degrees: 0.0, seed: 0 };
+    let settings = EnvSettings { resolution: 32, rotations: 1, max_tilt_degrees: 0.0, seed: 0, sun_fraction: 0.0 };
     prepare(&files, &settings, &out).unwrap();
     let set = EnvSet::open(&out).unwrap();
     for (m, file) in files.iter().enumerate() {

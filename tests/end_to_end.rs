@@ -1,0 +1,190 @@
+//! End to end, on a scene small enough to train in seconds: bake, prepare
+//! environments from real .hdr files, train (both modes), export, and hold the
+//! runtime's `shade` on the blob to the trainer's f32 model within the tolerance the
+//! runtime states for its quantized path (runtime/README.md: int8 latents and f16 or
+//! f32 weights stay within 2% of the scene's peak radiance, 1% relative RMSE).
+//! Also: a run interrupted and resumed equals an uninterrupted one, bit for bit.
+
+use std::path::{Path, PathBuf};
+
+use glam::Vec3;
+use nbf_runtime::Model;
+use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file};
+use nbf_trainer::envmap::{EnvSet, EnvSettings, prepare};
+use nbf_trainer::export::{ExportSettings, build_blob, scene_latents, shade_all};
+use nbf_trainer::float_model::FloatModel;
+use nbf_trainer::mesh::{Mesh, area_weighted_normals};
+use nbf_trainer::train::checkpoint::Checkpoint;
+use nbf_trainer::train::config::{Mode, TrainConfig};
+use nbf_trainer::train::nets::Precision;
+use nbf_trainer::train::{Run, checkpoint_path};
+
+const N: u32 = 8;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("nbf-e2e-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A UV sphere resting on a floor: it shadows the floor and itself.
+fn sphere_on_floor() -> (Mesh, u32) {
+    let (rings, segments) = (8u32, 12u32);
+    let mut positions = vec![Vec3::new(0.0, 1.0, 0.0)];
+    for r in 1..rings {
+        let theta = std::f32::consts::PI * r as f32 / rings as f32;
+        for s in 0..segments {
+            let phi = std::f32::consts::TAU * s as f32 / segments as f32;
+            positions.push(Vec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin()) * 0.5 + Vec3::Y * 0.5);
+        }
+    }
+    positions[0] = Vec3::new(0.0, 1.0, 0.0);
+    positions.push(Vec3::ZERO);
+    let bottom = positions.len() as u32 - 1;
+    let ring = |r: u32, s: u32| 1 + (r - 1) * segments + s % segments;
+    let mut triangles = Vec::new();
+    for s in 0..segments {
+        triangles.push([0, ring(1, s + 1), ring(1, s)]);
+        triangles.push([bottom, ring(rings - 1, s), ring(rings - 1, s + 1)]);
+        for r in 1..rings - 1 {
+            triangles.push([ring(r, s), ring(r, s + 1), ring(r + 1, s)]);
+            triangles.push([ring(r, s + 1), ring(r + 1, s + 1), ring(r + 1, s)]);
+        }
+    }
+    let normals = area_weighted_normals(&positions, &triangles);
+    let mut mesh = Mesh { positions, normals, triangles };
+    let floor = mesh.add_floor(3.0, 8);
+    (mesh, floor)
+}
+
+/// Radiance .hdr files: a sky gradient with a sun at a different place in each.
+fn write_maps(dir: &Path) -> Vec<PathBuf> {
+    (0..3)
+        .map(|k| {
+            let (w, h) = (64u32, 32u32);
+            let sun = (10 + 17 * k, 6 + 3 * k);
+            let pixels: Vec<image::Rgb<f32>> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let sky = 0.2 + 0.8 * (1.0 - y as f32 / h as f32);
+                    let near = x.abs_diff(sun.0) <= 1 && y.abs_diff(sun.1) <= 1;
+                    let s = if near { 40.0 } else { 0.0 };
+                    image::Rgb([sky * 0.6 + s, sky * 0.8 + s, sky + s * 0.9])
+                })
+                .collect();
+            let path = dir.join(format!("map{k}.hdr"));
+            let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+            image::codecs::hdr::HdrEncoder::new(file).encode(&pixels, w as usize, h as usize).unwrap();
+            path
+        })
+        .collect()
+}
+
+struct Data {
+    bake: PathBuf,
+    envs: PathBuf,
+}
+
+fn data(dir: &Path) -> Data {
+    let (mesh, floor) = sphere_on_floor();
+    let bake = dir.join("scene.bake");
+    let settings = BakeSettings { resolution: N, rays_per_texel: 2, ..BakeSettings::default() };
+    bake_to_file(&mesh, Some(floor), "sphere on floor", &settings, None, &bake).unwrap();
+    let envs = dir.join("train.envs");
+    let maps = write_maps(dir);
+    prepare(&maps, &EnvSettings { resolution: N, rotations: 4, max_tilt_degrees: 5.0, seed: 3, sun_fraction: 0.0 }, &envs).unwrap();
+    Data { bake, envs }
+}
+
+fn config(d: &Data, mode: Mode) -> TrainConfig {
+    let mut c = TrainConfig { mode, latent_dim: 8, seed: 9, ..TrainConfig::default() };
+    c.transfer = vec![d.bake.clone()];
+    c.envs = vec![d.envs.clone()];
+    c.val_fraction = 0.1;
+    c.encoder.hidden = vec![32];
+    c.dpi.hidden = vec![32, 32];
+    c.stage1.epochs = 3;
+    c.stage1.batch_size = 32;
+    c.stage1.env_batch_size = 8;
+    c.stage1.env_passes_per_epoch = 4;
+    c.stage2.epochs = 3;
+    c.stage2.steps_per_epoch = 40;
+    c.stage2.vertices_per_step = 32;
+    c.stage2.channels_per_step = 8;
+    c
+}
+
+/// The runtime on the blob against the f32 model, with its float latents.
+fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Precision) {
+    let float = FloatModel::new(model).unwrap();
+    let latents = scene_latents(&float, bake).unwrap();
+    let settings = ExportSettings { weights, include_transfer_encoder: true };
+    let blob = build_blob(&float, bake, &latents, &settings, "parity test").unwrap();
+    let runtime = Model::parse(&blob).unwrap();
+    assert_eq!(runtime.vertex_count(), bake.info().vertex_count);
+    let expected = float.radiance(env, &latents, [0.8; 3]).unwrap();
+    let actual = shade_all(&runtime, env, [0.8; 3]).unwrap();
+    let peak = expected.iter().flatten().fold(0.0f32, |m, v| m.max(v.abs()));
+    assert!(peak > 0.0, "the trained model shades everything black");
+    let (mut err, mut norm, mut worst) = (0.0f64, 0.0f64, 0.0f32);
+    for (e, a) in expected.iter().zip(&actual) {
+        for c in 0..3 {
+            worst = worst.max((e[c] - a[c]).abs());
+            err += f64::from(e[c] - a[c]).powi(2);
+            norm += f64::from(e[c]).powi(2);
+        }
+    }
+    let relative = (err / norm).sqrt();
+    eprintln!("{:?} {weights:?}: worst {:.2e} of peak, relative RMSE {relative:.2e}", model.config.mode, worst / peak);
+    assert!(worst <= 0.02 * peak, "{weights:?}: runtime differs by {worst} (peak {peak})");
+    assert!(relative <= 0.01, "{weights:?}: relative RMSE {relative}");
+}
+
+#[test]
+fn trained_models_export_to_blobs_the_runtime_shades_like_the_trainer() {
+    let dir = scratch("parity");
+    let d = data(&dir);
+    let bake = Bake::open(&d.bake).unwrap();
+    let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(5).unwrap();
+    for mode in [Mode::Separate, Mode::Shared] {
+        let model = Run::new(config(&d, mode), &dir.join(format!("{mode:?}"))).unwrap().train(None).unwrap();
+        assert_eq!(model.progress.stage, 3);
+        assert_eq!(model.history.len(), 6, "3 + 3 epochs reported");
+        let first = &model.history[0];
+        let last = model.history.iter().rfind(|r| r.stage == 1).unwrap();
+        assert!(last.train_loss < first.train_loss, "stage 1 does not learn: {first:?} -> {last:?}");
+        for weights in [Precision::F32, Precision::F16] {
+            assert_parity(&model, &bake, &env, weights);
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn an_interrupted_run_resumes_to_the_same_model() {
+    let dir = scratch("resume");
+    let d = data(&dir);
+    let c = config(&d, Mode::Separate);
+    let whole = Run::new(c.clone(), &dir.join("whole")).unwrap().train(None).unwrap();
+    // Stop after 2 epochs (inside stage 1), then after 2 more (inside stage 2).
+    let parts = dir.join("parts");
+    let stopped = Run::new(c, &parts).unwrap().train(Some(2)).unwrap();
+    assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (1, 2));
+    assert!(checkpoint_path(&parts).exists());
+    let stopped = Run::resume(&parts).unwrap().train(Some(2)).unwrap();
+    assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (2, 1));
+    let resumed = Run::resume(&parts).unwrap().train(None).unwrap();
+    assert_eq!(resumed.networks, whole.networks, "resumed weights differ from the uninterrupted run");
+    let losses = |c: &Checkpoint| c.history.iter().map(|r| (r.train_loss, r.val_loss)).collect::<Vec<_>>();
+    assert_eq!(losses(&resumed), losses(&whole));
+    // A corrupt checkpoint is refused with its name.
+    let path = checkpoint_path(&parts);
+    let mut bytes = std::fs::read(&path).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x40;
+    std::fs::write(&path, bytes).unwrap();
+    let error = Run::resume(&parts).err().expect("a corrupt checkpoint must not resume").to_string();
+    assert!(error.contains("checkpoint.ckpt"), "{error}");
+    std::fs::remove_dir_all(&dir).ok();
+}
