@@ -14,6 +14,7 @@ if [ ! -d "$A/meshes" ]; then
   exit 1
 fi
 R=target/reference
+rm -rf docs/results
 mkdir -p "$R" docs/results
 cargo build --release -p nbf-trainer
 NBF=target/release/nbf
@@ -41,5 +42,5 @@ done
 timed "eval" $NBF eval --scene "$R/dragon.bake" --envs "$A/env/test" \
   --blob "shared (Xu et al.)=$R/dragon_shared.nbf" "separate (the paper)=$R/dragon_separate.nbf" \
   --pca-train "$R"/bunny.bake "$R"/bull.bake "$R"/camel.bake "$R"/lion.bake "$R"/homer.bake "$R"/bear.bake "$R"/diplodocus.bake "$R"/man.bake \
-  --width 256 --height 256 --out docs/results
+  --width 256 --height 256 --sheet-only --out docs/results
 cat "$R/times.txt"

@@ -36,7 +36,8 @@ fn sphere_on_floor() -> (Mesh, u32) {
         let theta = std::f32::consts::PI * r as f32 / rings as f32;
         for s in 0..segments {
             let phi = std::f32::consts::TAU * s as f32 / segments as f32;
-            positions.push(Vec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin()) * 0.5 + Vec3::Y * 0.5);
+            positions
+                .push(Vec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin()) * 0.5 + Vec3::Y * 0.5);
         }
     }
     positions[0] = Vec3::new(0.0, 1.0, 0.0);
@@ -93,7 +94,12 @@ fn data(dir: &Path) -> Data {
     bake_to_file(&mesh, Some(floor), "sphere on floor", &settings, None, &bake).unwrap();
     let envs = dir.join("train.envs");
     let maps = write_maps(dir);
-    prepare(&maps, &EnvSettings { resolution: N, rotations: 4, max_tilt_degrees: 5.0, seed: 3, sun_fraction: 0.0 }, &envs).unwrap();
+    prepare(
+        &maps,
+        &EnvSettings { resolution: N, rotations: 4, max_tilt_degrees: 5.0, seed: 3, sun_fraction: 0.0 },
+        &envs,
+    )
+    .unwrap();
     Data { bake, envs }
 }
 
@@ -165,7 +171,8 @@ fn trained_models_export_to_blobs_the_runtime_shades_like_the_trainer() {
 fn an_interrupted_run_resumes_to_the_same_model() {
     let dir = scratch("resume");
     let d = data(&dir);
-    let c = config(&d, Mode::Separate);
+    // With lights made on the fly too: they come from the same per-epoch generator.
+    let c = TrainConfig { light_mix_sun_probability: 0.5, ..config(&d, Mode::Separate) };
     let whole = Run::new(c.clone(), &dir.join("whole")).unwrap().train(None).unwrap();
     // Stop after 2 epochs (inside stage 1), then after 2 more (inside stage 2).
     let parts = dir.join("parts");

@@ -11,7 +11,7 @@ use anyhow::Context as _;
 use crate::bake::{Bake, BakeSettings, bake_to_file};
 use crate::envmap::{EnvSettings, prepare};
 use crate::eval::pca::Pca;
-use crate::eval::{EvalSettings, Environment, Method, Row, evaluate};
+use crate::eval::{Environment, EvalSettings, Method, Row, evaluate};
 use crate::export::{ExportSettings, export};
 use crate::float_model::FloatModel;
 use crate::mesh::{self, UpAxis};
@@ -37,7 +37,8 @@ fn unpack(dir: &Path, (name, bytes): (&str, &[u8])) -> anyhow::Result<PathBuf> {
 
 /// The demo's training configuration: small enough for about two minutes on two cores.
 pub fn config(bake: &Path, envs: &Path) -> TrainConfig {
-    let mut c = TrainConfig { mode: Mode::Separate, latent_dim: 32, ..TrainConfig::default() };
+    let mut c =
+        TrainConfig { mode: Mode::Separate, latent_dim: 32, light_mix_sun_probability: 0.5, ..TrainConfig::default() };
     c.transfer = vec![bake.to_path_buf()];
     c.envs = vec![envs.to_path_buf()];
     c.stage1.epochs = 8;
@@ -66,7 +67,11 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
     step(2, "resampling 4 training maps, 32 rotations each");
     let maps: Vec<PathBuf> = TRAIN_MAPS.iter().map(|&f| unpack(&data, f)).collect::<anyhow::Result<_>>()?;
     let envs_path = out.join("train.envs");
-    prepare(&maps, &EnvSettings { resolution: N, rotations: 32, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.5 }, &envs_path)?;
+    prepare(
+        &maps,
+        &EnvSettings { resolution: N, rotations: 32, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.5 },
+        &envs_path,
+    )?;
 
     step(3, "training (separate networks: stage 1 autoencoders, stage 2 DPI)");
     let run_dir = out.join("run");
@@ -95,11 +100,15 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
         Method::Blob { name: "separate (nbf)".into(), bytes: std::fs::read(&blob_path)? },
     ];
     let eval_dir = out.join("eval");
-    let settings = EvalSettings { camera: CameraSettings::default(), albedo: [0.8; 3], out: eval_dir.clone() };
+    let settings =
+        EvalSettings { camera: CameraSettings::default(), albedo: [0.8; 3], out: eval_dir.clone(), pictures: true };
     let rows = evaluate(&bake, &[test], &methods, &settings)?;
     println!("\n{}", std::fs::read_to_string(eval_dir.join("results.md"))?);
     println!("done in {:.0} s.", start.elapsed().as_secs_f64());
-    println!("images: {}/blender_sunset/ (reference.png, <method>.png, <method>_error_x5.png, sheet.png)", eval_dir.display());
+    println!(
+        "images: {}/blender_sunset/ (reference.png, <method>.png, <method>_error_x5.png, sheet.png)",
+        eval_dir.display()
+    );
     println!("blob: {}   model: {}", blob_path.display(), model_path(&run_dir).display());
     Ok(rows)
 }

@@ -229,7 +229,12 @@ pub fn prepare(files: &[PathBuf], settings: &EnvSettings, out: &Path) -> anyhow:
             resample_equirect(&source.view(), q, n, &mut octahedral)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             if r > 0 && settings.sun_fraction > 0.0 {
-                add_sun(&mut octahedral, n, settings.sun_fraction, crate::rng::mix(settings.seed ^ 0x5011 ^ ((f as u64) << 32) ^ r as u64));
+                add_sun(
+                    &mut octahedral,
+                    n,
+                    settings.sun_fraction,
+                    crate::rng::mix(settings.seed ^ 0x5011 ^ ((f as u64) << 32) ^ r as u64),
+                );
             }
             let e = energy(&octahedral, n);
             energies.extend(e.map(|x| x as f32));

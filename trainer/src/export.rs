@@ -5,8 +5,8 @@
 use std::path::Path;
 
 use anyhow::Context as _;
-use nbf_format::writer::{ModelBuf, TensorBuf};
 use nbf_format::ModelKind;
+use nbf_format::writer::{ModelBuf, TensorBuf};
 use nbf_runtime::Model;
 
 use crate::bake::Bake;
@@ -54,7 +54,10 @@ pub fn scene_latents(model: &FloatModel, scene: &Bake) -> anyhow::Result<Vec<f32
         scene.info().source,
         model.resolution
     );
-    anyhow::ensure!(scene.info().vertex_count == scene.info().total_vertices, "the scene bake is a shard; merge it first");
+    anyhow::ensure!(
+        scene.info().vertex_count == scene.info().total_vertices,
+        "the scene bake is a shard; merge it first"
+    );
     let transfer: Vec<f32> = scene.transfer()?.iter().map(|t| t.to_f32()).collect();
     model.encode_transfer(&transfer)
 }

@@ -38,8 +38,11 @@ impl FloatModel {
         let device = Device::flex();
         let mode = checkpoint.config.mode;
         let (light, transfer) = encoder_names(mode);
-        let (l, t, d) =
-            (checkpoint.network(light)?.clone(), checkpoint.network(transfer)?.clone(), checkpoint.network(DPI)?.clone());
+        let (l, t, d) = (
+            checkpoint.network(light)?.clone(),
+            checkpoint.network(transfer)?.clone(),
+            checkpoint.network(DPI)?.clone(),
+        );
         Ok(Self {
             light_encoder: Trainable::new(&l, &device, false),
             transfer_encoder: Trainable::new(&t, &device, false),
@@ -64,7 +67,11 @@ impl FloatModel {
     pub fn encode_transfer(&self, transfer: &[f32]) -> anyhow::Result<Vec<f32>> {
         let mut out = Vec::with_capacity(transfer.len() / self.texels().max(1) * self.latent_dim);
         for chunk in transfer.chunks(2048 * self.texels()) {
-            out.extend(to_vec(self.transfer_encoder.forward(rows_tensor(chunk.to_vec(), self.texels(), &self.device)))?);
+            out.extend(to_vec(self.transfer_encoder.forward(rows_tensor(
+                chunk.to_vec(),
+                self.texels(),
+                &self.device,
+            )))?);
         }
         Ok(out)
     }
@@ -72,7 +79,12 @@ impl FloatModel {
     /// Energy and the three channel latents (`[3, D]`) of an octahedral RGB map, as
     /// the runtime's `encode_light` computes them.
     pub fn encode_light(&self, env: &[[f32; 3]]) -> anyhow::Result<([f32; 3], Vec<f32>)> {
-        anyhow::ensure!(env.len() == self.texels(), "environment has {} texels, the model reads {}", env.len(), self.texels());
+        anyhow::ensure!(
+            env.len() == self.texels(),
+            "environment has {} texels, the model reads {}",
+            env.len(),
+            self.texels()
+        );
         let e = energy(env, self.resolution);
         let dw = solid_angles(self.resolution);
         let mut inputs = Vec::with_capacity(3 * self.texels());
@@ -100,7 +112,12 @@ impl FloatModel {
     }
 
     /// Radiance `albedo / pi * E * y` of every vertex under `env`.
-    pub fn radiance(&self, env: &[[f32; 3]], transfer_latents: &[f32], albedo: [f32; 3]) -> anyhow::Result<Vec<[f32; 3]>> {
+    pub fn radiance(
+        &self,
+        env: &[[f32; 3]],
+        transfer_latents: &[f32],
+        albedo: [f32; 3],
+    ) -> anyhow::Result<Vec<[f32; 3]>> {
         let (e, light) = self.encode_light(env)?;
         let y = self.y(&light, transfer_latents)?;
         let scale: [f32; 3] = std::array::from_fn(|c| albedo[c] * std::f32::consts::FRAC_1_PI * e[c]);

@@ -5,17 +5,17 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
-use nbf_trainer::bake::{BakeSettings, bake_to_file, merge};
-use nbf_trainer::envmap::{EnvSettings, collect_files, prepare};
-use nbf_trainer::mesh::{self, UpAxis};
-use nbf_trainer::bake::Bake;
 use nbf_runtime::Model;
+use nbf_trainer::bake::Bake;
+use nbf_trainer::bake::{BakeSettings, bake_to_file, merge};
 use nbf_trainer::envmap::EnvSet;
+use nbf_trainer::envmap::{EnvSettings, collect_files, prepare};
 use nbf_trainer::eval::pca::Pca;
-use nbf_trainer::eval::{EvalSettings, Environment, Method, evaluate};
-use nbf_trainer::render::CameraSettings;
+use nbf_trainer::eval::{Environment, EvalSettings, Method, evaluate};
 use nbf_trainer::export::{ExportSettings, export};
 use nbf_trainer::float_model::FloatModel;
+use nbf_trainer::mesh::{self, UpAxis};
+use nbf_trainer::render::CameraSettings;
 use nbf_trainer::train::checkpoint::Checkpoint;
 use nbf_trainer::train::config::{Mode, TrainConfig};
 use nbf_trainer::train::nets::Precision;
@@ -232,6 +232,9 @@ struct ViewArgs {
     /// Diffuse albedo (grey).
     #[arg(long, default_value_t = 0.8)]
     albedo: f32,
+    /// Write only the contact sheets and tables, not every image.
+    #[arg(long)]
+    sheet_only: bool,
 }
 
 impl ViewArgs {
@@ -246,6 +249,7 @@ impl ViewArgs {
             },
             albedo: [self.albedo; 3],
             out: out.to_path_buf(),
+            pictures: !self.sheet_only,
         }
     }
 }
@@ -426,7 +430,8 @@ fn run(command: Command) -> anyhow::Result<()> {
 fn pca_samples(scene: &Bake, bakes: &[PathBuf]) -> anyhow::Result<(Vec<f32>, String)> {
     let opened: Vec<Bake> = bakes.iter().map(|p| Bake::open(p)).collect::<anyhow::Result<_>>()?;
     let sources: Vec<&Bake> = if opened.is_empty() { vec![scene] } else { opened.iter().collect() };
-    let label = if bakes.is_empty() { "the scene itself".to_string() } else { format!("{} training bakes", bakes.len()) };
+    let label =
+        if bakes.is_empty() { "the scene itself".to_string() } else { format!("{} training bakes", bakes.len()) };
     let per = 8192 / sources.len();
     let mut samples = Vec::new();
     for b in sources {

@@ -52,9 +52,8 @@ impl Coverage {
     /// (`object_vertices`: the vertices before the floor) so that it fills the view.
     pub fn new(mesh: &Mesh, object_vertices: usize, camera: &CameraSettings) -> Self {
         let object = &mesh.positions[..object_vertices.min(mesh.positions.len())];
-        let (lo, hi) = object.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), &p| {
-            (lo.min(p), hi.max(p))
-        });
+        let (lo, hi) =
+            object.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), &p| (lo.min(p), hi.max(p)));
         let center = (lo + hi) * 0.5;
         let radius = ((hi - lo) * 0.5).length().max(1e-6);
         let (az, el) = (camera.azimuth.to_radians(), camera.elevation.to_radians());
@@ -163,7 +162,11 @@ impl Picture {
             .zip(&reference.rgb)
             .zip(&self.covered)
             .map(|((a, b), &covered)| {
-                if covered { std::array::from_fn(|c| (a[c].abs_diff(b[c]) as u32 * 5).min(255) as u8) } else { BACKGROUND }
+                if covered {
+                    std::array::from_fn(|c| (a[c].abs_diff(b[c]) as u32 * 5).min(255) as u8)
+                } else {
+                    BACKGROUND
+                }
             })
             .collect();
         Picture { rgb, ..self.clone() }
@@ -180,7 +183,7 @@ impl Picture {
             self.height,
             image::ExtendedColorType::Rgb8,
         )
-            .with_context(|| format!("encoding {}", path.display()))?;
+        .with_context(|| format!("encoding {}", path.display()))?;
         write_atomically(path, &bytes)
     }
 

@@ -119,7 +119,9 @@ impl Method {
         match self {
             Method::Sh { order } => format!("sh{order}"),
             Method::Pca { pca, .. } => format!("pca{}", pca.k),
-            Method::Blob { name, .. } => name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect(),
+            Method::Blob { name, .. } => {
+                name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect()
+            }
         }
     }
 
@@ -129,7 +131,10 @@ impl Method {
             Method::Sh { order } => ((4 * order * order) as f64, format!("{} x f32", order * order)),
             Method::Pca { pca, .. } => ((4 * pca.k) as f64, format!("{} x f32", pca.k)),
             Method::Blob { bytes, .. } => match Model::parse(bytes) {
-                Ok(m) => (m.latent_dim() as f64, format!("{} x int8 (+{} KB network)", m.latent_dim(), network_bytes(&m) / 1024)),
+                Ok(m) => (
+                    m.latent_dim() as f64,
+                    format!("{} x int8 (+{} KB network)", m.latent_dim(), network_bytes(&m) / 1024),
+                ),
                 Err(_) => (f64::NAN, "invalid".into()),
             },
         }
@@ -181,7 +186,9 @@ pub fn method_radiance(
         let out: Vec<[f32; 3]> = coefficients
             .chunks_exact(stride)
             .map(|row| {
-                std::array::from_fn(|c| scale[c] * (offset[c] + row[..k].iter().zip(&light[c]).map(|(a, b)| a * b).sum::<f32>()))
+                std::array::from_fn(|c| {
+                    scale[c] * (offset[c] + row[..k].iter().zip(&light[c]).map(|(a, b)| a * b).sum::<f32>())
+                })
             })
             .collect();
         let ns = start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64;
@@ -189,7 +196,8 @@ pub fn method_radiance(
     };
     match method {
         Method::Sh { order } => {
-            let (max_order, coefficients, projection) = data.sh.as_ref().context("SH coefficients were not computed")?;
+            let (max_order, coefficients, projection) =
+                data.sh.as_ref().context("SH coefficients were not computed")?;
             let stride = max_order * max_order;
             let dw = solid_angles((env.texels.len() as f64).sqrt() as u32);
             let light: [Vec<f32>; 3] = std::array::from_fn(|c| {
@@ -256,11 +264,18 @@ pub struct EvalSettings {
     pub albedo: [f32; 3],
     /// Where images and tables go.
     pub out: PathBuf,
+    /// Write every method's image and error image, not only the contact sheets.
+    pub pictures: bool,
 }
 
 /// Renders the reference and every method under every environment, writes the
 /// pictures, a contact sheet per environment, `results.md` and `results.json`.
-pub fn evaluate(scene: &Bake, envs: &[Environment], methods: &[Method], settings: &EvalSettings) -> anyhow::Result<Vec<Row>> {
+pub fn evaluate(
+    scene: &Bake,
+    envs: &[Environment],
+    methods: &[Method],
+    settings: &EvalSettings,
+) -> anyhow::Result<Vec<Row>> {
     let mesh = scene.mesh()?;
     let object = scene.info().floor_first_vertex.map_or(mesh.positions.len(), |f| f as usize);
     let coverage = Coverage::new(&mesh, object, &settings.camera);
@@ -275,14 +290,18 @@ pub fn evaluate(scene: &Bake, envs: &[Environment], methods: &[Method], settings
         let reference_pixels = coverage.shade(&reference);
         let exposure = exposure(&reference_pixels);
         let reference_picture = Picture::tone_map(&reference_pixels, exposure, w, h);
-        reference_picture.save_png(&dir.join("reference.png"))?;
+        if settings.pictures {
+            reference_picture.save_png(&dir.join("reference.png"))?;
+        }
         let mut sheet_rows = Vec::new();
         for method in methods {
             let (radiance, ns) = method_radiance(method, &data, env, vertices, settings.albedo)?;
             let picture = Picture::tone_map(&coverage.shade(&radiance), exposure, w, h);
             let error = picture.error_x5(&reference_picture);
-            picture.save_png(&dir.join(format!("{}.png", method.slug())))?;
-            error.save_png(&dir.join(format!("{}_error_x5.png", method.slug())))?;
+            if settings.pictures {
+                picture.save_png(&dir.join(format!("{}.png", method.slug())))?;
+                error.save_png(&dir.join(format!("{}_error_x5.png", method.slug())))?;
+            }
             let rmse = image_rmse(&picture, &reference_picture);
             let (bytes_per_vertex, storage) = method.storage();
             rows.push(Row {
@@ -341,7 +360,10 @@ pub fn markdown(rows: &[Row], methods: &[Method], scene: &Bake) -> String {
     let mut envs: Vec<&str> = rows.iter().map(|r| r.env.as_str()).collect();
     envs.dedup();
     for env in envs {
-        let _ = write!(s, "\n## {env}\n\nSheet: `{env}/sheet.png` (rows: reference, then the methods in this order; columns: image, error x5).\n\n{header}");
+        let _ = write!(
+            s,
+            "\n## {env}\n\nSheet: `{env}/sheet.png` (rows: reference, then the methods in this order; columns: image, error x5).\n\n{header}"
+        );
         for r in rows.iter().filter(|r| r.env == env) {
             let _ = writeln!(
                 s,

@@ -32,7 +32,8 @@ impl Pca {
             }
         }
         let mean: Vec<f32> = mean.iter().map(|m| (m / rows as f64) as f32).collect();
-        let centered: Vec<f32> = samples.chunks_exact(texels).flat_map(|r| r.iter().zip(&mean).map(|(v, m)| v - m)).collect();
+        let centered: Vec<f32> =
+            samples.chunks_exact(texels).flat_map(|r| r.iter().zip(&mean).map(|(v, m)| v - m)).collect();
         let x = rows_tensor(centered, texels, &device);
         let covariance: Tensor<2> = x.clone().transpose().matmul(x).div_scalar(rows as f64);
         let mut rng = SplitMix::new(seed);
@@ -106,9 +107,9 @@ mod tests {
         let pca = Pca::fit(&samples, texels, 3, 1).unwrap();
         let coefficients = pca.project(&samples).unwrap();
         for (r, image) in samples.chunks_exact(texels).enumerate() {
-            for t in 0..texels {
+            for (t, &value) in image.iter().enumerate() {
                 let rec = pca.mean[t] + (0..3).map(|j| coefficients[r * 3 + j] * pca.basis[t * 3 + j]).sum::<f32>();
-                assert!((rec - image[t]).abs() < 1e-3, "row {r} texel {t}: {rec} vs {}", image[t]);
+                assert!((rec - value).abs() < 1e-3, "row {r} texel {t}: {rec} vs {value}");
             }
         }
     }

@@ -113,8 +113,8 @@ impl Checkpoint {
         let file = DataFile::open(path)?;
         file.expect_kind(Kind::Checkpoint)?;
         let name = path.display();
-        let header: Header =
-            serde_json::from_value(file.metadata().clone()).with_context(|| format!("{name}: bad checkpoint header"))?;
+        let header: Header = serde_json::from_value(file.metadata().clone())
+            .with_context(|| format!("{name}: bad checkpoint header"))?;
         let mut networks = header.networks;
         for (net_name, net) in &mut networks {
             let (flat, _) = file.f32(&format!("net.{net_name}"), 1)?;

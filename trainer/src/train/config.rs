@@ -135,6 +135,9 @@ pub struct TrainConfig {
     pub encoder: MlpConfig,
     /// DPI hidden layers.
     pub dpi: MlpConfig,
+    /// Train on new lights made on the fly from the training maps (`LightSet::augmented`):
+    /// mixtures of two maps, and suns with this probability; negative: off.
+    pub light_mix_sun_probability: f32,
     /// Stage 1.
     pub stage1: Stage1Config,
     /// Stage 2.
@@ -183,6 +186,7 @@ impl Default for TrainConfig {
             envs: Vec::new(),
             val_fraction: 0.05,
             light_input: LightInputName::Log1p,
+            light_mix_sun_probability: -1.0,
             encoder: MlpConfig::default(),
             dpi: MlpConfig { hidden: vec![128, 128, 128], activation: ActivationName::LeakyRelu },
             stage1: Stage1Config::default(),

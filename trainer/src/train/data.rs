@@ -114,6 +114,39 @@ impl LightSet {
         self.len() == 0
     }
 
+    /// New lights made from the set's channels, one per entry of `rows`: each mixes
+    /// channel `rows[i]` with another random training channel (a random convex
+    /// combination), and with probability `sun_probability` puts a random share (up
+    /// to 90%) of the energy into one random texel, a sun. `y` is linear in the
+    /// weights, so the exact target stays one product. Returns (inputs, weights).
+    pub fn augmented(
+        &self,
+        rows: &[usize],
+        pool: &[usize],
+        sun_probability: f32,
+        light_input: LightInput,
+        rng: &mut SplitMix,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let t = self.texels;
+        let mut weights = Vec::with_capacity(rows.len() * t);
+        for &a in rows {
+            let b = pool[(rng.next_u64() % pool.len() as u64) as usize];
+            let alpha = rng.uniform();
+            let (wa, wb) = (&self.weights[a * t..(a + 1) * t], &self.weights[b * t..(b + 1) * t]);
+            let start = weights.len();
+            weights.extend(wa.iter().zip(wb).map(|(x, y)| alpha * x + (1.0 - alpha) * y));
+            if rng.uniform() < sun_probability {
+                let share = 0.9 * rng.uniform();
+                let texel = (rng.next_u64() % t as u64) as usize;
+                let row = &mut weights[start..];
+                row.iter_mut().for_each(|w| *w *= 1.0 - share);
+                row[texel] += share;
+            }
+        }
+        let inputs = weights.iter().map(|&w| light_encoder_input(w * t as f32, light_input)).collect();
+        (inputs, weights)
+    }
+
     /// Rows of `values` (`inputs` or `weights`), concatenated.
     pub fn gather(&self, values: &[f32], rows: &[usize]) -> Vec<f32> {
         let t = self.texels;
@@ -142,5 +175,36 @@ pub fn shuffle(values: &mut [usize], rng: &mut SplitMix) {
     for i in (1..values.len()).rev() {
         let j = (rng.next_u64() % (i as u64 + 1)) as usize;
         values.swap(i, j);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn augmented_lights_are_normalized_and_encoded_like_the_runtime() {
+        let texels = 16;
+        let mut rng = SplitMix::new(3);
+        let mut weights = Vec::new();
+        for _ in 0..4 {
+            let row: Vec<f32> = (0..texels).map(|_| rng.uniform()).collect();
+            let sum: f32 = row.iter().sum();
+            weights.extend(row.iter().map(|w| w / sum));
+        }
+        let set = LightSet { inputs: Vec::new(), weights, texels };
+        let (inputs, out) = set.augmented(&[0, 1, 2, 3, 0, 1], &[0, 1, 2, 3], 0.5, LightInput::Log1p, &mut rng);
+        assert_eq!(out.len(), 6 * texels);
+        for (row, input) in out.chunks_exact(texels).zip(inputs.chunks_exact(texels)) {
+            let sum: f32 = row.iter().sum();
+            assert!((sum - 1.0).abs() < 1e-5, "a light's weights sum to {sum}");
+            for (w, x) in row.iter().zip(input) {
+                assert!(*w >= 0.0);
+                assert_eq!(*x, light_encoder_input(w * texels as f32, LightInput::Log1p));
+            }
+        }
+        // Half of them carry a sun: one texel with a large share.
+        let suns = out.chunks_exact(texels).filter(|r| r.iter().any(|&w| w > 0.3)).count();
+        assert!(suns >= 1, "no sun among 6 lights at probability 0.5 (seeded)");
     }
 }

@@ -182,7 +182,8 @@ impl Run {
         let transfer_split = split(transfer.len(), config.val_fraction, config.seed ^ 0x7a5);
         // Environment maps split whole (their three channels together).
         let (maps_train, maps_val) = split(lights.len() / 3, config.val_fraction, config.seed ^ 0x11);
-        let channels = |maps: Vec<usize>| -> Vec<usize> { maps.into_iter().flat_map(|m| [3 * m, 3 * m + 1, 3 * m + 2]).collect() };
+        let channels =
+            |maps: Vec<usize>| -> Vec<usize> { maps.into_iter().flat_map(|m| [3 * m, 3 * m + 1, 3 * m + 2]).collect() };
         let light_split = (channels(maps_train), channels(maps_val));
         ensure!(
             !transfer_split.0.is_empty() && !light_split.0.is_empty(),
@@ -280,11 +281,8 @@ impl Run {
     fn finish_epoch(&mut self, report: EpochReport) -> anyhow::Result<()> {
         let what = if report.stage == 1 { "autoencoders" } else { "DPI" };
         let total = if report.stage == 1 { self.state.config.stage1.epochs } else { self.state.config.stage2.epochs };
-        let (a, b) = if report.stage == 1 {
-            ("val transfer MSE", "val env MSE")
-        } else {
-            ("val y MSE", "val y relative error")
-        };
+        let (a, b) =
+            if report.stage == 1 { ("val transfer MSE", "val env MSE") } else { ("val y MSE", "val y relative error") };
         eprintln!(
             "stage {} ({what}) epoch {}/{total}: train {:.3e}, {a} {:.3e}, {b} {:.4} ({:.1} s)",
             report.stage, report.epoch, report.train_loss, report.val_loss, report.val_secondary, report.seconds
@@ -301,7 +299,8 @@ impl Run {
         let mut rng = self.epoch_rng();
         let mut transfer_rows = self.transfer_split.0.clone();
         shuffle(&mut transfer_rows, &mut rng);
-        let mut light_rows: Vec<usize> = (0..s1.env_passes_per_epoch).flat_map(|_| self.light_split.0.clone()).collect();
+        let mut light_rows: Vec<usize> =
+            (0..s1.env_passes_per_epoch).flat_map(|_| self.light_split.0.clone()).collect();
         shuffle(&mut light_rows, &mut rng);
         let transfer_batches: Vec<&[usize]> = transfer_rows.chunks(s1.batch_size).collect();
         let light_batches: Vec<&[usize]> = light_rows.chunks(s1.env_batch_size).collect();
@@ -329,7 +328,13 @@ impl Run {
             // Environment batches spread evenly among the transfer batches.
             let light_turn = done_l < nl && (done_t >= nt || done_l * steps < (s + 1) * nl);
             let loss = if light_turn {
-                let rows = self.lights.gather(&self.lights.inputs, light_batches[done_l as usize]);
+                let batch = light_batches[done_l as usize];
+                let rows = if config.light_mix_sun_probability >= 0.0 {
+                    let p = config.light_mix_sun_probability;
+                    self.lights.augmented(batch, &self.light_split.0, p, config.light_input.light_input(), &mut rng).0
+                } else {
+                    self.lights.gather(&self.lights.inputs, batch)
+                };
                 done_l += 1;
                 aes[light_ae].step(rows_tensor(rows, texels, &self.device), lr)?
             } else {
@@ -357,7 +362,8 @@ impl Run {
         };
         let val_t = sample(&self.transfer_split.1, 2048);
         let val_transfer = self.reconstruction_mse(te, td, self.transfer.rows(&val_t)?)?;
-        let val_light = self.reconstruction_mse(le, ld, self.lights.gather(&self.lights.inputs, &self.light_split.1))?;
+        let val_light =
+            self.reconstruction_mse(le, ld, self.lights.gather(&self.lights.inputs, &self.light_split.1))?;
         self.finish_epoch(EpochReport {
             stage: 1,
             epoch: self.state.progress.epochs_done + 1,
@@ -383,7 +389,12 @@ impl Run {
     }
 
     /// Latents of every row of `rows_of` by encoder `name`, in chunks.
-    fn encode_all(&self, name: &str, count: usize, rows_of: impl Fn(&[usize]) -> anyhow::Result<Vec<f32>>) -> anyhow::Result<Vec<f32>> {
+    fn encode_all(
+        &self,
+        name: &str,
+        count: usize,
+        rows_of: impl Fn(&[usize]) -> anyhow::Result<Vec<f32>>,
+    ) -> anyhow::Result<Vec<f32>> {
         let encoder = self.inference(name)?;
         let device = self.device.clone().inner();
         let mut out = Vec::with_capacity(count * self.state.config.latent_dim);
@@ -417,11 +428,31 @@ impl Run {
         let pick = |from: &[usize], count: usize, rng: &mut SplitMix| -> Vec<usize> {
             (0..count).map(|_| from[(rng.next_u64() % from.len() as u64) as usize]).collect()
         };
+        let texels = self.transfer.texels();
+        let frozen_light_encoder = Trainable::new(self.state.network(light_name)?, &self.device, false);
+        let augment = config.light_mix_sun_probability >= 0.0;
         for s in 0..steps {
             let lr = cosine(s2.learning_rate, s2.final_learning_rate, first_step + s, total_steps);
             let vertices = pick(&self.transfer_split.0, s2.vertices_per_step, &mut rng);
             let channels = pick(&self.light_split.0, s2.channels_per_step, &mut rng);
-            let (zl, zt, target) = self.pair_batch(&z_light, &z_transfer, &gather, &vertices, &channels, &self.device)?;
+            let (zl, zt, target) = if !augment {
+                self.pair_batch(&z_light, &z_transfer, &gather, &vertices, &channels, &self.device)?
+            } else {
+                // New lights every step: encoded here by the frozen encoder.
+                let t = rows_tensor(self.transfer.rows(&vertices)?, texels, &self.device);
+                let p = config.light_mix_sun_probability;
+                let (x, w) = self.lights.augmented(
+                    &channels,
+                    &self.light_split.0,
+                    p,
+                    config.light_input.light_input(),
+                    &mut rng,
+                );
+                let (x, w) = (rows_tensor(x, texels, &self.device), rows_tensor(w, texels, &self.device));
+                let target = t.matmul(w.transpose()).reshape([vertices.len() * channels.len(), 1]);
+                let zt = rows_tensor(gather(&z_transfer, &vertices), d, &self.device);
+                (frozen_light_encoder.forward(x), zt, target)
+            };
             let loss = mse(dpi.forward_pairs(zl, zt), target);
             let grads = loss.backward();
             let value = scalar(loss)?;

@@ -145,7 +145,8 @@ impl Trainable {
     pub fn new(net: &Network, device: &Device, track: bool) -> Self {
         let mut params = Vec::new();
         for l in &net.layers {
-            let w = Tensor::<2>::from_data(TensorData::new(l.weight.clone(), [l.outputs, l.inputs]), device).transpose();
+            let w =
+                Tensor::<2>::from_data(TensorData::new(l.weight.clone(), [l.outputs, l.inputs]), device).transpose();
             let b = Tensor::<2>::from_data(TensorData::new(l.bias.clone(), [1, l.outputs]), device);
             if track {
                 params.push(w.require_grad());
