@@ -42,5 +42,5 @@ done
 timed "eval" $NBF eval --scene "$R/dragon.bake" --envs "$A/env/test" \
   --blob "shared (Xu et al.)=$R/dragon_shared.nbf" "separate (the paper)=$R/dragon_separate.nbf" \
   --pca-train "$R"/bunny.bake "$R"/bull.bake "$R"/camel.bake "$R"/lion.bake "$R"/homer.bake "$R"/bear.bake "$R"/diplodocus.bake "$R"/man.bake \
-  --width 256 --height 256 --sheet-only --out docs/results
+  --width 160 --height 160 --sheet-only --out docs/results
 cat "$R/times.txt"

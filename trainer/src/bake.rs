@@ -218,7 +218,7 @@ pub fn bake_to_file(
 pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(len);
     if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
-        "{what} {{bar:40}} {{pos}}/{{len}} ({{per_sec}}, ETA {{eta}})"
+        "{what} {{bar:40}} {{pos}}/{{len}} ({{per_sec}}, ETA {{eta}}) {{msg}}"
     )) {
         bar.set_style(style);
     }

@@ -100,8 +100,13 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
         Method::Blob { name: "separate (nbf)".into(), bytes: std::fs::read(&blob_path)? },
     ];
     let eval_dir = out.join("eval");
-    let settings =
-        EvalSettings { camera: CameraSettings::default(), albedo: [0.8; 3], out: eval_dir.clone(), pictures: true };
+    let settings = EvalSettings {
+        camera: CameraSettings::default(),
+        albedo: [0.8; 3],
+        out: eval_dir.clone(),
+        pictures: true,
+        folder_per_environment: true,
+    };
     let rows = evaluate(&bake, &[test], &methods, &settings)?;
     println!("\n{}", std::fs::read_to_string(eval_dir.join("results.md"))?);
     println!("done in {:.0} s.", start.elapsed().as_secs_f64());

@@ -250,6 +250,7 @@ impl ViewArgs {
             albedo: [self.albedo; 3],
             out: out.to_path_buf(),
             pictures: !self.sheet_only,
+            folder_per_environment: true,
         }
     }
 }
@@ -388,7 +389,7 @@ fn run(command: Command) -> anyhow::Result<()> {
                 }
                 None => Vec::new(),
             };
-            let settings = view.settings(&out);
+            let settings = EvalSettings { folder_per_environment: false, ..view.settings(&out) };
             let rows = evaluate(&bake, &[environment], &methods, &settings)?;
             print_rows(&rows);
             eprintln!("images in {}", out.display());

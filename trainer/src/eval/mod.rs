@@ -266,6 +266,8 @@ pub struct EvalSettings {
     pub out: PathBuf,
     /// Write every method's image and error image, not only the contact sheets.
     pub pictures: bool,
+    /// Pictures of each environment in `out/<environment>/` (else straight in `out`).
+    pub folder_per_environment: bool,
 }
 
 /// Renders the reference and every method under every environment, writes the
@@ -285,7 +287,7 @@ pub fn evaluate(
     let (w, h) = (coverage.width, coverage.height);
     let mut rows = Vec::new();
     for env in envs {
-        let dir = settings.out.join(&env.name);
+        let dir = if settings.folder_per_environment { settings.out.join(&env.name) } else { settings.out.clone() };
         let reference = reference_radiance(scene, env, settings.albedo)?;
         let reference_pixels = coverage.shade(&reference);
         let exposure = exposure(&reference_pixels);
