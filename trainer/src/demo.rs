@@ -97,7 +97,7 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
         Method::Sh { order: 4 },
         Method::Sh { order: 8 },
         Method::Pca { pca: Box::new(pca), coefficients, fitted_on: "the scene".into() },
-        Method::Blob { name: "separate (nbf)".into(), bytes: std::fs::read(&blob_path)? },
+        Method::Blob { name: "separate".into(), bytes: std::fs::read(&blob_path)? },
     ];
     let eval_dir = out.join("eval");
     let settings = EvalSettings {

@@ -384,8 +384,10 @@ fn run(command: Command) -> anyhow::Result<()> {
             let environment = Environment::load(&env, bake.info().settings.resolution)?;
             let methods = match blob {
                 Some(path) => {
-                    let name = path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
-                    vec![blob_method(name, &path)?]
+                    // Pictures are named after the model kind: separate.png, shared.png.
+                    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+                    let kind = Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?.kind();
+                    vec![Method::Blob { name: format!("{kind:?}").to_lowercase(), bytes }]
                 }
                 None => Vec::new(),
             };

@@ -42,7 +42,7 @@ impl Environment {
         let mut texels = vec![[0.0f32; 3]; (n * n) as usize];
         resample_equirect(&source.view(), Quat::IDENTITY, n, &mut texels)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let name = path.file_stem().unwrap_or_default().to_string_lossy().trim_end_matches(".hdr").to_string();
+        let name = path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
         Ok(Self::from_texels(name, texels, n))
     }
 
