@@ -312,6 +312,7 @@ impl<'a> Model<'a> {
 /// What the light encoder reads at a texel whose share of the channel's energy,
 /// scaled by the texel count, is `share` (`N^2 L_t dw_t / E`, mean 1 over the map).
 /// The trainer makes its training inputs with this same function.
+#[inline]
 pub fn light_encoder_input(share: f32, input: LightInput) -> f32 {
     match input {
         LightInput::Linear => share,

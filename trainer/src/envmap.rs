@@ -296,7 +296,8 @@ impl EnvSet {
     /// Energy `E_c` of map `m`.
     pub fn energy(&self, m: usize) -> anyhow::Result<[f32; 3]> {
         let (e, _) = self.file.f32("energy", 3)?;
-        Ok([e[3 * m], e[3 * m + 1], e[3 * m + 2]])
+        let e = e.get(3 * m..3 * m + 3).with_context(|| format!("map {m} is not in the set ({} maps)", self.len()))?;
+        Ok([e[0], e[1], e[2]])
     }
 
     /// Normalized image `Lhat_c` of map `m`, channel `c` (N * N values).

@@ -58,8 +58,7 @@ pub fn scene_latents(model: &FloatModel, scene: &Bake) -> anyhow::Result<Vec<f32
         scene.info().vertex_count == scene.info().total_vertices,
         "the scene bake is a shard; merge it first"
     );
-    let transfer: Vec<f32> = scene.transfer()?.iter().map(|t| t.to_f32()).collect();
-    model.encode_transfer(&transfer)
+    model.encode_transfer(scene.transfer()?)
 }
 
 /// The blob of `model` for `scene`.

@@ -3,6 +3,7 @@
 //! test holds the runtime to it.
 
 use burn::tensor::Device;
+use half::f16;
 use nbf_format::{LightInput, ModelKind};
 use nbf_runtime::resample::energy;
 
@@ -63,15 +64,13 @@ impl FloatModel {
         (self.resolution * self.resolution) as usize
     }
 
-    /// Transfer latents `[rows, D]` of transfer images `[rows, N^2]`.
-    pub fn encode_transfer(&self, transfer: &[f32]) -> anyhow::Result<Vec<f32>> {
+    /// Transfer latents `[rows, D]` of transfer images `[rows, N^2]` as baked (f16),
+    /// converted 2048 rows at a time so a large scene never exists in f32 whole.
+    pub fn encode_transfer(&self, transfer: &[f16]) -> anyhow::Result<Vec<f32>> {
         let mut out = Vec::with_capacity(transfer.len() / self.texels().max(1) * self.latent_dim);
         for chunk in transfer.chunks(2048 * self.texels()) {
-            out.extend(to_vec(self.transfer_encoder.forward(rows_tensor(
-                chunk.to_vec(),
-                self.texels(),
-                &self.device,
-            )))?);
+            let rows = chunk.iter().map(|t| t.to_f32()).collect();
+            out.extend(to_vec(self.transfer_encoder.forward(rows_tensor(rows, self.texels(), &self.device)))?);
         }
         Ok(out)
     }

@@ -98,11 +98,6 @@ impl Coverage {
             })
             .collect()
     }
-
-    /// Pixels that see the scene.
-    pub fn covered(&self) -> usize {
-        self.pixels.iter().filter(|p| p.is_some()).count()
-    }
 }
 
 /// Rec. 709 luminance.

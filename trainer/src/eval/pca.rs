@@ -23,6 +23,7 @@ impl Pca {
     /// subspace iteration on the covariance.
     pub fn fit(samples: &[f32], texels: usize, k: usize, seed: u64) -> anyhow::Result<Self> {
         let rows = samples.len() / texels;
+        anyhow::ensure!((1..=texels).contains(&k), "PCA k = {k} must be 1..={texels} (the texel count)");
         anyhow::ensure!(rows > k, "PCA with k = {k} needs more than {k} sample images");
         let device = Device::flex();
         let mut mean = vec![0.0f64; texels];

@@ -201,11 +201,6 @@ impl Run {
         })
     }
 
-    /// Where the run stands.
-    pub fn progress(&self) -> Progress {
-        self.state.progress
-    }
-
     /// Trains until done, or until `max_epochs` more epochs have run (to test
     /// resumption). Returns the final state.
     pub fn train(mut self, max_epochs: Option<u32>) -> anyhow::Result<Checkpoint> {
@@ -221,24 +216,25 @@ impl Run {
             self.state.resolution,
             config.latent_dim
         );
-        while self.state.progress.stage == 1 && budget > 0 {
-            if self.state.progress.epochs_done >= config.stage1.epochs {
+        loop {
+            let Progress { stage, epochs_done } = self.state.progress;
+            let epochs = match stage {
+                1 => config.stage1.epochs,
+                2 => config.stage2.epochs,
+                _ => break,
+            };
+            if epochs_done >= epochs {
                 self.next_stage();
-                continue;
+            } else if budget == 0 {
+                break;
+            } else {
+                if stage == 1 {
+                    self.stage1_epoch()?
+                } else {
+                    self.stage2_epoch()?
+                }
+                budget -= 1;
             }
-            self.stage1_epoch()?;
-            budget -= 1;
-        }
-        while self.state.progress.stage == 2 && budget > 0 {
-            if self.state.progress.epochs_done >= config.stage2.epochs {
-                self.next_stage();
-                continue;
-            }
-            self.stage2_epoch()?;
-            budget -= 1;
-        }
-        if self.state.progress.stage == 2 && self.state.progress.epochs_done >= config.stage2.epochs {
-            self.next_stage();
         }
         if self.state.progress.stage == 3 {
             self.state.save(&model_path(&self.out_dir))?;
