@@ -15,7 +15,7 @@ use nbf_trainer::export::{ExportSettings, build_blob, scene_latents, shade_all};
 use nbf_trainer::float_model::FloatModel;
 use nbf_trainer::mesh::{Mesh, area_weighted_normals};
 use nbf_trainer::train::checkpoint::Checkpoint;
-use nbf_trainer::train::config::{Mode, TrainConfig};
+use nbf_trainer::train::config::{LightInputName, Mode, TrainConfig};
 use nbf_trainer::train::nets::Precision;
 use nbf_trainer::train::{Run, checkpoint_path};
 
@@ -108,8 +108,12 @@ fn config(d: &Data, mode: Mode) -> TrainConfig {
     c.transfer = vec![d.bake.clone()];
     c.envs = vec![d.envs.clone()];
     c.val_fraction = 0.1;
+    // The paper's networks: MLP autoencoders trained by Adam, an MLP DPI.
+    c.light_input = LightInputName::Log1p;
     c.encoder.hidden = vec![32];
     c.dpi.hidden = vec![32, 32];
+    c.dpi.dot_product = false;
+    c.stage1.principal = false;
     c.stage1.epochs = 3;
     c.stage1.batch_size = 32;
     c.stage1.env_batch_size = 8;
@@ -118,6 +122,20 @@ fn config(d: &Data, mode: Mode) -> TrainConfig {
     c.stage2.steps_per_epoch = 40;
     c.stage2.vertices_per_step = 32;
     c.stage2.channels_per_step = 8;
+    c
+}
+
+/// `configs/reference.toml` in small: linear encoders solved in closed form and the
+/// dot-product head.
+fn principal_config(d: &Data, mode: Mode, latent_dim: usize) -> TrainConfig {
+    let mut c = config(d, mode);
+    c.latent_dim = latent_dim;
+    c.light_input = LightInputName::Linear;
+    c.light_mix_sun_probability = 0.5;
+    c.encoder.hidden = vec![];
+    c.dpi.dot_product = true;
+    c.stage1.principal = true;
+    c.stage1.epochs = 1;
     c
 }
 
@@ -160,6 +178,34 @@ fn trained_models_export_to_blobs_the_runtime_shades_like_the_trainer() {
         let first = &model.history[0];
         let last = model.history.iter().rfind(|r| r.stage == 1).unwrap();
         assert!(last.train_loss < first.train_loss, "stage 1 does not learn: {first:?} -> {last:?}");
+        for weights in [Precision::F32, Precision::F16] {
+            assert_parity(&model, &bake, &env, weights);
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn principal_encoders_and_the_dot_product_head_are_exact_in_a_full_basis_and_export() {
+    let dir = scratch("principal");
+    let d = data(&dir);
+    let bake = Bake::open(&d.bake).unwrap();
+    let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(5).unwrap();
+    for mode in [Mode::Separate, Mode::Shared] {
+        // D = N^2: the basis holds every image, so before any DPI step y = z_L . z_T,
+        // exactly (up to f32), on held-out vertices under held-out maps.
+        let mut c = principal_config(&d, mode, (N * N) as usize);
+        c.stage2.epochs = 1;
+        c.stage2.steps_per_epoch = 0;
+        let model = Run::new(c, &dir.join(format!("{mode:?}-full"))).unwrap().train(None).unwrap();
+        let solved = &model.history[0];
+        assert!(solved.train_loss < 1e-9 && solved.val_loss < 1e-9, "a full basis reconstructs: {solved:?}");
+        let report = model.history.last().unwrap();
+        assert!(report.val_secondary < 1e-4, "{mode:?}: y relative error {}", report.val_secondary);
+        // D = 8 of 64, trained: it exports, and the runtime shades like the trainer.
+        let model =
+            Run::new(principal_config(&d, mode, 8), &dir.join(format!("{mode:?}"))).unwrap().train(None).unwrap();
+        assert!(model.history[0].val_loss > 0.0, "D = 8 cannot reconstruct everything");
         for weights in [Precision::F32, Precision::F16] {
             assert_parity(&model, &bake, &env, weights);
         }

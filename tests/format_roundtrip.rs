@@ -59,19 +59,22 @@ proptest! {
         latents in 0usize..3,
         transfer_encoder in any::<bool>(),
         positions in any::<bool>(),
+        dot_product in any::<bool>(),
         seed in any::<u64>(),
     ) {
         let recipe = Recipe {
             kind: if shared { ModelKind::Shared } else { ModelKind::Separate },
             resolution, latent_dim, vertices, encoder_hidden, dpi_hidden,
             weights: Storage::ALL[weights], latents: Storage::ALL[latents],
-            transfer_encoder, positions, seed, hidden_activation: nbf_format::Activation::Relu,
+            transfer_encoder, positions, dot_product, seed, hidden_activation: nbf_format::Activation::Relu,
         };
         let model = recipe.build();
         let blob = model.write().unwrap();
         let parsed = Blob::parse(&blob).unwrap();
         prop_assert_eq!(parsed.metadata(), &model.metadata().unwrap());
         prop_assert_eq!(parsed.transfer_encoder().is_some(), model.transfer_encoder.is_some());
+        prop_assert_eq!(parsed.dpi_adds_dot_product(), dot_product);
+        prop_assert_eq!(parsed.container().header().minor, u16::from(dot_product));
         prop_assert_eq!(parsed.positions().map(<[_]>::to_vec), model.positions.clone());
         let pairs = parsed.dpi().iter().zip(&model.dpi).chain(parsed.light_encoder().iter().zip(&model.light_encoder));
         for (layer, written) in pairs {

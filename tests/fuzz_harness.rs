@@ -56,6 +56,7 @@ pub struct FuzzRecipe {
     latents: u8,
     transfer_encoder: bool,
     positions: bool,
+    dot_product: bool,
     seed: u64,
 }
 
@@ -74,6 +75,7 @@ impl FuzzRecipe {
             latents: storage(self.latents),
             transfer_encoder: self.transfer_encoder,
             positions: self.positions,
+            dot_product: self.dot_product,
             hidden_activation: nbf_format::Activation::LeakyRelu(0.01),
             seed: self.seed,
         }

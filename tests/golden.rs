@@ -1,5 +1,5 @@
-//! Golden blobs: files written by format version 1.0, committed under `tests/golden/`,
-//! with their decoded content beside them. Every later version of the reader must
+//! Golden blobs: files written by format versions 1.0 and 1.1, committed under
+//! `tests/golden/`, with their decoded content beside them. Every later version of the reader must
 //! decode them to exactly that content.
 //!
 //! To add goldens for a new format version, add recipes under a new folder and run
@@ -40,6 +40,20 @@ fn recipes_v1_0() -> Vec<(&'static str, Recipe)> {
             },
         ),
     ]
+}
+
+/// 1.1 adds the dot-product head (flag bit 0).
+fn recipes_v1_1() -> Vec<(&'static str, Recipe)> {
+    let small = Recipe {
+        resolution: 2,
+        latent_dim: 2,
+        vertices: 3,
+        encoder_hidden: vec![],
+        dpi_hidden: vec![3],
+        dot_product: true,
+        ..Recipe::default()
+    };
+    vec![("separate_dot_f16", Recipe { weights: Storage::F16, latents: Storage::I8, seed: 13, ..small })]
 }
 
 /// The decoded content of a blob, as text: header, metadata, every section and value.
@@ -83,26 +97,30 @@ fn golden_dir(version: &str) -> PathBuf {
 }
 
 #[test]
-fn golden_blobs_v1_0_decode_to_their_committed_content() {
-    let dir = golden_dir("v1.0");
+fn golden_blobs_decode_to_their_committed_content() {
     let bless = std::env::var_os("NBF_BLESS_GOLDEN").is_some();
-    for (name, recipe) in recipes_v1_0() {
-        let blob_path = dir.join(format!("{name}.nbf"));
-        let expected_path = dir.join(format!("{name}.expected.txt"));
-        if bless && !blob_path.exists() {
-            std::fs::create_dir_all(&dir).unwrap();
-            let bytes = recipe.build().write().unwrap();
-            std::fs::write(&blob_path, &*bytes).unwrap();
-            std::fs::write(&expected_path, describe(&Blob::parse(&bytes).unwrap())).unwrap();
+    for (version, recipes) in [("v1.0", recipes_v1_0()), ("v1.1", recipes_v1_1())] {
+        let dir = golden_dir(version);
+        for (name, recipe) in recipes {
+            let blob_path = dir.join(format!("{name}.nbf"));
+            let expected_path = dir.join(format!("{name}.expected.txt"));
+            if bless && !blob_path.exists() {
+                std::fs::create_dir_all(&dir).unwrap();
+                let bytes = recipe.build().write().unwrap();
+                std::fs::write(&blob_path, &*bytes).unwrap();
+                std::fs::write(&expected_path, describe(&Blob::parse(&bytes).unwrap())).unwrap();
+            }
+            let bytes = AlignedBytes::read(&blob_path).unwrap_or_else(|e| {
+                panic!("{}: {e} (golden blobs are committed; see this file's doc)", blob_path.display())
+            });
+            let blob = Blob::parse(&bytes).unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
+            let expected = std::fs::read_to_string(&expected_path).unwrap();
+            assert_eq!(describe(&blob), expected, "{} decodes differently", blob_path.display());
+            assert_eq!(blob.dpi_adds_dot_product(), version == "v1.1", "{name}: the dot-product flag");
+            // Not a compatibility rule (a later minor may write differently) but, while
+            // the writer stays at 1.1, a change in its output is a format change to
+            // look at: a blob without 1.1 features is still written as 1.0, byte for byte.
+            assert_eq!(&*recipe.build().write().unwrap(), &*bytes, "the writer's output for {name} changed");
         }
-        let bytes = AlignedBytes::read(&blob_path).unwrap_or_else(|e| {
-            panic!("{}: {e} (golden blobs are committed; see this file's doc)", blob_path.display())
-        });
-        let blob = Blob::parse(&bytes).unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
-        let expected = std::fs::read_to_string(&expected_path).unwrap();
-        assert_eq!(describe(&blob), expected, "{} decodes differently", blob_path.display());
-        // Not a compatibility rule (a later minor may write differently) but, while the
-        // writer is at 1.0, a change in its output is a format change to look at.
-        assert_eq!(&*recipe.build().write().unwrap(), &*bytes, "the writer's output for {name} changed");
     }
 }

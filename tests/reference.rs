@@ -63,7 +63,8 @@ pub fn encode_light(blob: &Blob<'_>, env: &[[f32; 3]]) -> ([f64; 3], [Vec<f64>; 
     (energy, latents)
 }
 
-/// `y_c` of every vertex: the DPI network on `[z_L,c; z_T]`.
+/// `y_c` of every vertex: the DPI network on `[z_L,c; z_T]`, plus `z_L,c . z_T` when
+/// the blob says so.
 pub fn transfer_y(blob: &Blob<'_>, light_latents: &[Vec<f64>; 3]) -> Vec<[f64; 3]> {
     let latents = blob.latents();
     let mut z = vec![0.0f32; latents.cols];
@@ -72,7 +73,12 @@ pub fn transfer_y(blob: &Blob<'_>, light_latents: &[Vec<f64>; 3]) -> Vec<[f64; 3
             latents.row_into(v, &mut z).unwrap();
             std::array::from_fn(|c| {
                 let input: Vec<f64> = light_latents[c].iter().copied().chain(z.iter().map(|&x| f64::from(x))).collect();
-                forward(blob.dpi(), &input)[0]
+                let dot: f64 = if blob.dpi_adds_dot_product() {
+                    light_latents[c].iter().zip(&z).map(|(l, &t)| l * f64::from(t)).sum()
+                } else {
+                    0.0
+                };
+                forward(blob.dpi(), &input)[0] + dot
             })
         })
         .collect()

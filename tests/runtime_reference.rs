@@ -75,6 +75,28 @@ fn every_kernel_and_dtype_matches_the_reference_on_many_shapes() {
 }
 
 #[test]
+fn the_dot_product_head_matches_the_reference() {
+    for (seed, weights) in (40..).zip(Storage::ALL) {
+        for d in [3u32, 16, 64] {
+            let recipe = Recipe {
+                resolution: 8,
+                latent_dim: d,
+                vertices: 21,
+                encoder_hidden: vec![],
+                dpi_hidden: vec![32],
+                weights,
+                dot_product: true,
+                seed,
+                ..Recipe::default()
+            };
+            let bytes = recipe.build().write().unwrap();
+            assert_eq!(bytes[10], 1, "a blob with the dot product is format 1.1");
+            check(&recipe, 1e-3);
+        }
+    }
+}
+
+#[test]
 fn a_single_layer_dpi_and_odd_sizes_work() {
     for (vertices, dpi_hidden) in [(1, vec![]), (16, vec![5]), (17, vec![7, 3]), (100, vec![])] {
         let recipe = Recipe { resolution: 5, latent_dim: 3, vertices, dpi_hidden, seed: 99, ..Recipe::default() };

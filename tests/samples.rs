@@ -89,6 +89,8 @@ pub struct Recipe {
     pub positions: bool,
     /// Activation of every hidden layer.
     pub hidden_activation: Activation,
+    /// The DPI's output adds `z_L . z_T` (format 1.1).
+    pub dot_product: bool,
     /// Seed of the values.
     pub seed: u64,
 }
@@ -107,6 +109,7 @@ impl Default for Recipe {
             transfer_encoder: false,
             positions: false,
             hidden_activation: Activation::LeakyRelu(0.01),
+            dot_product: false,
             seed: 1,
         }
     }
@@ -160,6 +163,7 @@ impl Recipe {
             light_input: if self.seed.is_multiple_of(2) { LightInput::Log1p } else { LightInput::Linear },
             light_encoder,
             dpi,
+            dot_product: self.dot_product,
             transfer_encoder,
             latents,
             positions,

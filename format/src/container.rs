@@ -16,8 +16,9 @@ pub const MAGIC: [u8; 8] = *b"\x89NBF\r\n\x1a\n";
 pub const HEADER_LEN: usize = 64;
 /// The major version this crate reads and writes.
 pub const MAJOR_VERSION: u16 = 1;
-/// The minor version this crate writes.
-pub const MINOR_VERSION: u16 = 0;
+/// The newest minor version this crate writes (1.1: [`FLAG_DOT_PRODUCT`]). A writer
+/// stamps the lowest minor whose features the blob uses, so 1.0 blobs stay 1.0.
+pub const MINOR_VERSION: u16 = 1;
 /// The most sections one blob may hold.
 pub const MAX_SECTIONS: u32 = 256;
 /// The largest metadata record, in bytes.
@@ -27,8 +28,11 @@ pub const MAX_METADATA_LEN: u32 = 4096;
 pub const BUFFER_ALIGN: usize = 4;
 /// Flag bits 0..16 must be understood by a reader; bits 16..32 may be ignored.
 pub const REQUIRED_FLAGS_MASK: u32 = 0x0000_ffff;
-/// Required flags this version knows (none are defined in 1.0).
-pub const KNOWN_REQUIRED_FLAGS: u32 = 0;
+/// Must-understand flag (1.1): the DPI network's output is `y = MLP([z_L; z_T]) +
+/// z_L . z_T`. A reader that ignored it would shade wrongly, so it is required.
+pub const FLAG_DOT_PRODUCT: u32 = 1;
+/// Required flags this version knows.
+pub const KNOWN_REQUIRED_FLAGS: u32 = FLAG_DOT_PRODUCT;
 
 /// Byte offset of the checksum field; the checksum covers everything but these 4 bytes.
 pub(crate) const CHECKSUM_OFFSET: usize = 24;

@@ -38,7 +38,7 @@ pub mod writer;
 
 #[cfg(feature = "alloc")]
 pub use aligned::AlignedBytes;
-pub use container::{Container, Header, Section, Values};
+pub use container::{Container, FLAG_DOT_PRODUCT, Header, Section, Values};
 pub use error::FormatError;
 pub use half::f16;
 pub use metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};

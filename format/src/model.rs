@@ -183,6 +183,12 @@ impl<'a> Blob<'a> {
         Ok(blob)
     }
 
+    /// Whether the DPI's output adds the dot product of the two latents (flag
+    /// [`crate::container::FLAG_DOT_PRODUCT`]): `y = MLP([z_L; z_T]) + z_L . z_T`.
+    pub fn dpi_adds_dot_product(&self) -> bool {
+        self.container.header().flags & crate::container::FLAG_DOT_PRODUCT != 0
+    }
+
     /// The metadata record.
     pub fn metadata(&self) -> &Metadata {
         &self.metadata

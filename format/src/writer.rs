@@ -9,8 +9,8 @@ use half::f16;
 
 use crate::aligned::AlignedBytes;
 use crate::container::{
-    CHECKSUM_OFFSET, HEADER_LEN, MAGIC, MAJOR_VERSION, MAX_METADATA_LEN, MAX_SECTIONS, MINOR_VERSION, align_up,
-    compute_checksum, data_start,
+    CHECKSUM_OFFSET, FLAG_DOT_PRODUCT, HEADER_LEN, MAGIC, MAJOR_VERSION, MAX_METADATA_LEN, MAX_SECTIONS, MINOR_VERSION,
+    align_up, compute_checksum, data_start,
 };
 use crate::error::FormatError;
 use crate::metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
@@ -57,7 +57,8 @@ pub fn write_container(metadata: &[u8], sections: &[RawSection<'_>], flags: u32)
     let mut out = AlignedBytes::zeroed(usize::try_from(total).map_err(|_| overflow)?);
     out[..8].copy_from_slice(&MAGIC);
     out[8..10].copy_from_slice(&MAJOR_VERSION.to_le_bytes());
-    out[10..12].copy_from_slice(&MINOR_VERSION.to_le_bytes());
+    let minor = if flags & FLAG_DOT_PRODUCT != 0 { MINOR_VERSION } else { 0 };
+    out[10..12].copy_from_slice(&minor.to_le_bytes());
     out[12..16].copy_from_slice(&flags.to_le_bytes());
     out[16..24].copy_from_slice(&total.to_le_bytes());
     out[28..32].copy_from_slice(&metadata_len.to_le_bytes());
@@ -201,6 +202,8 @@ pub struct ModelBuf {
     pub light_encoder: Vec<LayerBuf>,
     /// DPI network.
     pub dpi: Vec<LayerBuf>,
+    /// The DPI's output adds `z_L . z_T` (sets [`FLAG_DOT_PRODUCT`], minor 1).
+    pub dot_product: bool,
     /// Optional transfer encoder (separate models).
     pub transfer_encoder: Option<Vec<LayerBuf>>,
     /// `[vertex_count, latent_dim]`.
@@ -284,7 +287,8 @@ impl ModelBuf {
                 bytes: bytemuck::cast_slice(positions),
             });
         }
-        let blob = write_container(&metadata, &sections, 0)?;
+        let flags = if self.dot_product { FLAG_DOT_PRODUCT } else { 0 };
+        let blob = write_container(&metadata, &sections, flags)?;
         Blob::parse(&blob)?;
         Ok(blob)
     }

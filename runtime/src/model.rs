@@ -148,6 +148,11 @@ impl<'a> Model<'a> {
         self.blob.metadata().model_kind
     }
 
+    /// Whether `y = MLP([z_L; z_T]) + z_L . z_T` (format 1.1) rather than the MLP alone.
+    pub fn dot_product_head(&self) -> bool {
+        self.blob.dpi_adds_dot_product()
+    }
+
     fn first_dpi_layer(&self) -> Result<&nbf_format::DenseLayer<'a>, Error> {
         self.blob.dpi().first().ok_or(unsupported("empty DPI network"))
     }
@@ -259,14 +264,21 @@ impl<'a> Model<'a> {
         let latents: &Matrix<'a> = self.blob.latents();
         let Scratch { kernel, a, b, panel, row } = scratch;
         let fail = || unsupported("scratch too small");
+        let dot_product = self.blob.dpi_adds_dot_product();
         for (block, out_block) in out.chunks_mut(BLOCK).enumerate() {
             let first = first_vertex as usize + block * BLOCK;
-            // z_T of the block, k-major: a[k * BLOCK + v].
+            // z_T of the block, k-major: a[k * BLOCK + v]; and z_L . z_T if the head has it.
             a[..d * BLOCK].fill(0.0);
+            let mut dots = [[0.0f32; BLOCK]; 3];
             for v in 0..out_block.len() {
                 latents.row_into(first + v, &mut row[..d]).ok_or_else(fail)?;
                 for (k, &z) in row[..d].iter().enumerate() {
                     a[k * BLOCK + v] = z;
+                }
+                if dot_product {
+                    for c in 0..3 {
+                        dots[c][v] = dot(light.latent(c), &row[..d]);
+                    }
                 }
             }
             // The transfer half of the first layer, shared by the three channels.
@@ -302,7 +314,7 @@ impl<'a> Model<'a> {
             }
             // One output row: y of channel c, vertex v at c * BLOCK + v.
             for (v, radiance) in out_block.iter_mut().enumerate() {
-                *radiance = core::array::from_fn(|c| radiance_scale[c] * current[c * BLOCK + v]);
+                *radiance = core::array::from_fn(|c| radiance_scale[c] * (current[c * BLOCK + v] + dots[c][v]));
             }
         }
         Ok(())

@@ -1,7 +1,8 @@
 //! Shadow-ray throughput of the bake's tracer on dragon_vrip_res2 with its floor, at
-//! N = 32 (one jittered ray per texel above the horizon, the bake's own rays), on
-//! one thread; with `--features embree`, Intel Embree 3 on the same rays in the same
-//! run (`rtcOccluded1`, one thread) and the ratio.
+//! N = 32 (one jittered ray per texel above the horizon, the bake's own rays, in the
+//! bake's order), on one thread; with `--features embree`, Intel Embree 3 on the same rays in the same run
+//! (`rtcOccluded1`, and `rtcOccluded1M` coherent streams of one vertex's rays) and the
+//! ratios.
 //!
 //! `cargo bench -p nbf-trainer --bench rays [--features embree]`
 
@@ -18,6 +19,13 @@ mod embree {
     unsafe extern "C" {
         fn nbf_embree_build(positions: *const f32, vertices: usize, triangles: *const u32, count: usize) -> i32;
         fn nbf_embree_occluded(origins: *const f32, directions: *const f32, count: usize, out: *mut u8);
+        fn nbf_embree_occluded_streams(
+            origins: *const f32,
+            directions: *const f32,
+            starts: *const usize,
+            groups: usize,
+            out: *mut u8,
+        );
         fn nbf_embree_release();
     }
 
@@ -33,6 +41,27 @@ mod embree {
         assert!(origins.len() == directions.len() && out.len() == origins.len());
         // SAFETY: three slices of equal, checked length.
         unsafe { nbf_embree_occluded(origins.as_ptr().cast(), directions.as_ptr().cast(), out.len(), out.as_mut_ptr()) }
+    }
+
+    /// One coherent stream per group `starts[g]..starts[g + 1]`.
+    pub(crate) fn occluded_streams(
+        origins: &[glam::Vec3],
+        directions: &[glam::Vec3],
+        starts: &[usize],
+        out: &mut [u8],
+    ) {
+        assert!(origins.len() == directions.len() && out.len() == origins.len());
+        assert!(starts.windows(2).all(|w| w[0] <= w[1]) && starts.last().is_some_and(|&e| e <= out.len()));
+        // SAFETY: equal, checked lengths; every group lies inside the arrays.
+        unsafe {
+            nbf_embree_occluded_streams(
+                origins.as_ptr().cast(),
+                directions.as_ptr().cast(),
+                starts.as_ptr(),
+                starts.len() - 1,
+                out.as_mut_ptr(),
+            )
+        }
     }
 
     pub(crate) fn release() {
@@ -72,7 +101,10 @@ fn main() {
     let n = 32u32;
     let offset = 1e-4 * mesh.scale();
     let (mut origins, mut directions) = (Vec::new(), Vec::new());
+    // Where each vertex's rays start (they share its origin), and the end.
+    let mut starts = Vec::new();
     for v in (0..mesh.positions.len()).step_by(25) {
+        starts.push(origins.len());
         let (p, normal) = (mesh.positions[v], mesh.normals[v]);
         for t in 0..n * n {
             let jitter = Vec2::new(
@@ -88,32 +120,43 @@ fn main() {
             }
         }
     }
+    starts.push(origins.len());
     let count = origins.len();
-    let mut ours = vec![0u8; count];
-    let seconds = best_of(3, || {
-        for ((o, d), out) in origins.iter().zip(&directions).zip(ours.iter_mut()) {
+    let rate = |seconds: f64| count as f64 / seconds / 1e6;
+    let mut single = vec![0u8; count];
+    let single_rate = rate(best_of(3, || {
+        for ((o, d), out) in origins.iter().zip(&directions).zip(single.iter_mut()) {
             *out = u8::from(scene.unoccluded(*o, *d));
         }
-    });
-    let our_rate = count as f64 / seconds;
-    let open = ours.iter().filter(|&&x| x == 1).count();
+    }));
+    let mut cwbvh = vec![0u8; count];
+    let cwbvh_rate = rate(best_of(3, || {
+        for ((o, d), out) in origins.iter().zip(&directions).zip(cwbvh.iter_mut()) {
+            *out = u8::from(scene.unoccluded_cwbvh(*o, *d));
+        }
+    }));
+    let open = single.iter().filter(|&&x| x == 1).count();
+    let agree = |a: &[u8], b: &[u8]| 100.0 * a.iter().zip(b).filter(|(x, y)| x == y).count() as f64 / count as f64;
+    println!("{count} rays ({:.1}% unoccluded), one thread, M rays/s:", 100.0 * open as f64 / count as f64);
+    println!("  nbf (eight-wide BVH)                        {single_rate:6.2}");
     println!(
-        "{count} rays ({:.1}% unoccluded): nbf (obvhs CWBVH) {:.2} M rays/s on one thread",
-        100.0 * open as f64 / count as f64,
-        our_rate / 1e6
+        "  obvhs CWBVH                                 {cwbvh_rate:6.2}  (agree with nbf on {:.3}%)",
+        agree(&single, &cwbvh)
     );
     #[cfg(feature = "embree")]
     {
         embree::build(&mesh.positions, &mesh.triangles);
         let mut theirs = vec![0u8; count];
-        let seconds = best_of(3, || embree::occluded(&origins, &directions, &mut theirs));
-        let embree_rate = count as f64 / seconds;
-        let agree = ours.iter().zip(&theirs).filter(|(a, b)| a == b).count();
+        let embree_rate = rate(best_of(3, || embree::occluded(&origins, &directions, &mut theirs)));
+        let mut streams = vec![0u8; count];
+        let stream_rate = rate(best_of(3, || embree::occluded_streams(&origins, &directions, &starts, &mut streams)));
+        println!("  Embree 3 rtcOccluded1                       {embree_rate:6.2}");
+        println!("  Embree 3 rtcOccluded1M, coherent, per vertex {stream_rate:5.2}");
         println!(
-            "Embree 3 rtcOccluded1 {:.2} M rays/s on one thread; nbf / Embree = {:.2}x; the two agree on {:.3}% of rays",
-            embree_rate / 1e6,
-            our_rate / embree_rate,
-            100.0 * agree as f64 / count as f64
+            "nbf / Embree rtcOccluded1 = {:.2}x, / Embree coherent streams = {:.2}x; they agree on {:.3}% of rays",
+            single_rate / embree_rate,
+            single_rate / stream_rate,
+            agree(&single, &theirs)
         );
         embree::release();
     }

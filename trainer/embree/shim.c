@@ -1,5 +1,6 @@
 /* A minimal Embree 3 occlusion shim for trainer/benches/rays.rs (feature "embree"):
- * one static triangle scene, single-ray occlusion queries on the calling thread. */
+ * one static triangle scene, occlusion queries on the calling thread: single rays, or
+ * coherent streams. */
 #include <embree3/rtcore.h>
 #include <math.h>
 #include <stddef.h>
@@ -47,6 +48,41 @@ void nbf_embree_occluded(const float *origins, const float *directions, size_t c
         ray.time = 0.0f;
         rtcOccluded1(g_embree.scene, &context, &ray);
         out[i] = ray.tfar >= 0.0f; /* Embree sets tfar to -inf on a hit */
+    }
+}
+
+/* The same, one rtcOccluded1M stream per group of rays (a vertex's rays, which share
+ * their origin), with the coherent flag: Embree's best single-thread mode for such rays.
+ * Group g is rays starts[g] .. starts[g + 1]. */
+void nbf_embree_occluded_streams(const float *origins, const float *directions, const size_t *starts, size_t groups,
+                                 unsigned char *out) {
+    enum { CAPACITY = 4096 };
+    static struct RTCRay rays[CAPACITY];
+    struct RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    for (size_t g = 0; g < groups; g++) {
+        for (size_t first = starts[g]; first < starts[g + 1]; first += CAPACITY) {
+            size_t count = starts[g + 1] - first;
+            if (count > CAPACITY) count = CAPACITY;
+            for (size_t k = 0; k < count; k++) {
+                size_t i = first + k;
+                struct RTCRay *ray = &rays[k];
+                ray->org_x = origins[3 * i];
+                ray->org_y = origins[3 * i + 1];
+                ray->org_z = origins[3 * i + 2];
+                ray->dir_x = directions[3 * i];
+                ray->dir_y = directions[3 * i + 1];
+                ray->dir_z = directions[3 * i + 2];
+                ray->tnear = 0.0f;
+                ray->tfar = INFINITY;
+                ray->mask = 0xFFFFFFFF;
+                ray->flags = 0;
+                ray->time = 0.0f;
+            }
+            rtcOccluded1M(g_embree.scene, &context, rays, (unsigned)count, sizeof(struct RTCRay));
+            for (size_t k = 0; k < count; k++) out[first + k] = rays[k].tfar >= 0.0f;
+        }
     }
 }
 

@@ -35,15 +35,13 @@ fn unpack(dir: &Path, (name, bytes): (&str, &[u8])) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
-/// The demo's training configuration: small enough for about two minutes on two cores.
+/// The demo's training configuration: nbf's recipe (the defaults) at D = 32, small
+/// enough for well under a minute on two cores.
 pub fn config(bake: &Path, envs: &Path) -> TrainConfig {
     let mut c =
         TrainConfig { mode: Mode::Separate, latent_dim: 32, light_mix_sun_probability: 0.5, ..TrainConfig::default() };
     c.transfer = vec![bake.to_path_buf()];
     c.envs = vec![envs.to_path_buf()];
-    c.stage1.epochs = 8;
-    c.stage1.batch_size = 128;
-    c.stage1.env_passes_per_epoch = 8;
     c.stage2.epochs = 6;
     c.stage2.steps_per_epoch = 300;
     c
@@ -73,7 +71,7 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
         &envs_path,
     )?;
 
-    step(3, "training (separate networks: stage 1 autoencoders, stage 2 DPI)");
+    step(3, "training (stage 1: principal subspace, stage 2: the DPI's correction)");
     let run_dir = out.join("run");
     let model = Run::new(config(&bake_path, &envs_path), &run_dir)?.train(None)?;
 

@@ -79,6 +79,7 @@ pub fn build_blob(
         light_input: model.light_input,
         light_encoder: light.to_layer_bufs(settings.weights),
         dpi: dpi.to_layer_bufs(settings.weights),
+        dot_product: model.dot_product,
         transfer_encoder: (settings.include_transfer_encoder && model.kind == ModelKind::Separate)
             .then(|| transfer.to_layer_bufs(Precision::F16)),
         latents: TensorBuf::quantize_latents(latents, model.latent_dim),

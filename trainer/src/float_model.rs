@@ -12,7 +12,7 @@ use crate::train::config::Mode;
 use crate::train::data::channel_rows;
 use crate::train::encoder_names;
 use crate::train::names::DPI;
-use crate::train::nets::{Network, Trainable, rows_tensor, to_vec};
+use crate::train::nets::{Network, Trainable, dpi_pairs, rows_tensor, to_vec};
 use crate::truth::solid_angles;
 
 /// The networks of a checkpoint, ready to evaluate on the CPU.
@@ -26,6 +26,8 @@ pub struct FloatModel {
     pub kind: ModelKind,
     /// What the light encoder reads.
     pub light_input: LightInput,
+    /// The DPI's output adds `z_L . z_T`.
+    pub dot_product: bool,
     /// Octahedral side N.
     pub resolution: u32,
     /// Latent size D.
@@ -54,6 +56,7 @@ impl FloatModel {
                 Mode::Shared => ModelKind::Shared,
             },
             light_input: checkpoint.config.light_input.light_input(),
+            dot_product: checkpoint.config.dpi.dot_product,
             resolution: checkpoint.resolution,
             latent_dim: checkpoint.config.latent_dim,
             device,
@@ -101,9 +104,11 @@ impl FloatModel {
         let d = self.latent_dim;
         let mut out = Vec::with_capacity(transfer_latents.len() / d.max(1));
         for chunk in transfer_latents.chunks(4096 * d) {
-            let y = to_vec(self.dpi.forward_pairs(
+            let y = to_vec(dpi_pairs(
+                &self.dpi,
                 rows_tensor(light.to_vec(), d, &self.device),
                 rows_tensor(chunk.to_vec(), d, &self.device),
+                self.dot_product,
             ))?;
             out.extend(y.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
         }

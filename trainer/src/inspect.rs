@@ -34,7 +34,8 @@ pub fn describe(blob: &Blob<'_>) -> String {
         m.model_kind, m.resolution, m.resolution, m.latent_dim, m.vertex_count
     );
     let _ = writeln!(out, "light encoder: {}", network(&m.light_encoder));
-    let _ = writeln!(out, "dpi: {}", network(&m.dpi));
+    let head = if blob.dpi_adds_dot_product() { " + z_L . z_T (format 1.1)" } else { "" };
+    let _ = writeln!(out, "dpi: {}{head}", network(&m.dpi));
     if let Some(t) = &m.transfer_encoder {
         let _ = writeln!(out, "transfer encoder: {}", network(t));
     }

@@ -14,6 +14,7 @@ pub mod inspect;
 pub mod mesh;
 pub mod metrics;
 pub mod output;
+pub mod principal;
 pub mod raycast;
 pub mod render;
 pub mod rng;

@@ -1,14 +1,19 @@
-//! Occlusion queries against a triangle scene, on obvhs's compressed wide BVH (CWBVH,
-//! eight children per node, SIMD node tests).
+//! Ray queries against a triangle scene: shadow rays on our eight-wide BVH (`wide`),
+//! nearest hits (for pictures) on obvhs's compressed wide BVH (CWBVH).
+
+mod wide;
 
 use glam::{Vec3, Vec3A};
 use obvhs::cwbvh::CwBvh;
 use obvhs::ray::{Ray, RayHit};
 use obvhs::triangle::Triangle;
 
+use self::wide::WideBvh;
+
 /// A static triangle scene for shadow rays.
 pub struct Scene {
     bvh: CwBvh,
+    occlusion: WideBvh,
     /// Triangles in BVH order, so a leaf's primitive index reads them directly.
     triangles: Vec<Triangle>,
     /// The mesh's index of each triangle in BVH order.
@@ -41,9 +46,16 @@ impl Scene {
             obvhs::BvhBuildParams::medium_build(),
             &mut std::time::Duration::default(),
         );
+        // Leaves of at most 8 triangles: one packet each.
+        let bvh2 = obvhs::bvh2::builder::build_bvh2_from_tris(
+            &tris,
+            obvhs::BvhBuildParams { max_prims_per_leaf: 8, ..obvhs::BvhBuildParams::medium_build() },
+            &mut std::time::Duration::default(),
+        );
+        let occlusion = WideBvh::new(&bvh2, &tris);
         let triangles = bvh.primitive_indices.iter().map(|&i| tris[i as usize]).collect();
         let order = bvh.primitive_indices.clone();
-        Self { bvh, triangles, order }
+        Self { bvh, occlusion, triangles, order }
     }
 
     /// Whether the ray from `origin` along unit `direction` escapes to infinity.
@@ -52,6 +64,12 @@ impl Scene {
         // obvhs 0.4 misses every triangle along a direction with an exactly zero
         // component (measured: straight down through a closed box escaped); a
         // component of 1e-30 instead does not change the direction in f32.
+        let direction = Vec3::select(direction.cmpeq(Vec3::ZERO), Vec3::splat(1e-30), direction);
+        self.occlusion.unoccluded(origin.into(), direction)
+    }
+
+    /// [`Scene::unoccluded`] on obvhs's CWBVH, which the benchmark compares with.
+    pub fn unoccluded_cwbvh(&self, origin: Vec3, direction: Vec3) -> bool {
         let direction = Vec3::select(direction.cmpeq(Vec3::ZERO), Vec3::splat(1e-30), direction);
         let ray = Ray::new(origin.into(), direction.into(), 0.0, f32::INFINITY);
         self.bvh.ray_traverse_miss(ray, |ray, id| self.triangles[id].intersect(ray))

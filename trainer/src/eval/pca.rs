@@ -2,9 +2,9 @@
 //! equal coefficient count. The basis is fitted on training bakes; a vertex stores
 //! its k coefficients, and `y = w . mean + sum_k a_k (w . b_k)` for `w_t = Lhat_t dw_t`.
 
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Device;
 
-use crate::rng::SplitMix;
+use crate::principal::{leading_subspace, second_moment};
 use crate::train::nets::{rows_tensor, to_vec};
 
 /// A mean image and k orthonormal basis images.
@@ -19,13 +19,11 @@ pub struct Pca {
 }
 
 impl Pca {
-    /// Fits the top-`k` principal subspace of `samples` (`[rows, texels]`) by
-    /// subspace iteration on the covariance.
+    /// Fits the top-`k` principal subspace of `samples` (`[rows, texels]`).
     pub fn fit(samples: &[f32], texels: usize, k: usize, seed: u64) -> anyhow::Result<Self> {
         let rows = samples.len() / texels;
         anyhow::ensure!((1..=texels).contains(&k), "PCA k = {k} must be 1..={texels} (the texel count)");
         anyhow::ensure!(rows > k, "PCA with k = {k} needs more than {k} sample images");
-        let device = Device::flex();
         let mut mean = vec![0.0f64; texels];
         for r in samples.chunks_exact(texels) {
             for (m, &v) in mean.iter_mut().zip(r) {
@@ -35,16 +33,9 @@ impl Pca {
         let mean: Vec<f32> = mean.iter().map(|m| (m / rows as f64) as f32).collect();
         let centered: Vec<f32> =
             samples.chunks_exact(texels).flat_map(|r| r.iter().zip(&mean).map(|(v, m)| v - m)).collect();
-        let x = rows_tensor(centered, texels, &device);
-        let covariance: Tensor<2> = x.clone().transpose().matmul(x).div_scalar(rows as f64);
-        let mut rng = SplitMix::new(seed);
-        let mut q: Vec<f32> = (0..texels * k).map(|_| rng.uniform() - 0.5).collect();
-        orthonormalize(&mut q, texels, k);
-        for _ in 0..30 {
-            let qt = rows_tensor(q, k, &device);
-            q = to_vec(covariance.clone().matmul(qt))?;
-            orthonormalize(&mut q, texels, k);
-        }
+        let mut once = Some(centered);
+        let covariance = second_moment(texels, |_| Ok(once.take()))?;
+        let q = leading_subspace(&covariance, texels, k, seed)?;
         Ok(Self { mean, basis: q, k, texels })
     }
 
@@ -74,25 +65,10 @@ impl Pca {
     }
 }
 
-/// Modified Gram-Schmidt on the `k` columns of `q` (`[rows, k]`, row-major).
-fn orthonormalize(q: &mut [f32], rows: usize, k: usize) {
-    for j in 0..k {
-        for i in 0..j {
-            let dot: f64 = (0..rows).map(|r| f64::from(q[r * k + i]) * f64::from(q[r * k + j])).sum();
-            for r in 0..rows {
-                q[r * k + j] -= (dot as f32) * q[r * k + i];
-            }
-        }
-        let norm = (0..rows).map(|r| f64::from(q[r * k + j]).powi(2)).sum::<f64>().sqrt().max(1e-30);
-        for r in 0..rows {
-            q[r * k + j] = (f64::from(q[r * k + j]) / norm) as f32;
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rng::SplitMix;
 
     #[test]
     fn recovers_a_low_rank_set_exactly() {

@@ -1,5 +1,7 @@
 //! The training configuration: a TOML file (`trainer/configs/*.toml`), every field
-//! optional with the defaults below, unknown fields rejected.
+//! optional with the defaults below, unknown fields rejected. The defaults are nbf's
+//! recipe (`configs/reference.toml`): linear representation networks solved in closed
+//! form and the dot-product DPI head; `configs/paper.toml` spells out the paper's.
 
 use std::path::{Path, PathBuf};
 
@@ -76,6 +78,20 @@ pub struct MlpConfig {
     pub activation: ActivationName,
 }
 
+/// Shape of the DPI network and its output.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DpiConfig {
+    /// Hidden widths.
+    pub hidden: Vec<usize>,
+    /// After every hidden layer.
+    pub activation: ActivationName,
+    /// `y = MLP([z_L; z_T]) + z_L . z_T` (blob format 1.1): the exact double product
+    /// integral when both latents are coordinates in one linear basis, so the MLP only
+    /// learns what the basis misses. Its last layer starts at zero.
+    pub dot_product: bool,
+}
+
 /// Stage 1: the autoencoders on reconstruction.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -92,6 +108,10 @@ pub struct Stage1Config {
     pub learning_rate: f64,
     /// At the last step.
     pub final_learning_rate: f64,
+    /// Linear autoencoders (`encoder.hidden = []`) solved in closed form instead of by
+    /// Adam: the principal subspace of the training images, which is what such an
+    /// autoencoder converges to. The encoders are then set up for `dpi.dot_product`.
+    pub principal: bool,
 }
 
 /// Stage 2: the DPI network on frozen latents.
@@ -133,8 +153,8 @@ pub struct TrainConfig {
     pub light_input: LightInputName,
     /// Encoder (and mirrored decoder) shape.
     pub encoder: MlpConfig,
-    /// DPI hidden layers.
-    pub dpi: MlpConfig,
+    /// DPI network.
+    pub dpi: DpiConfig,
     /// Train on new lights made on the fly from the training maps (`LightSet::augmented`):
     /// mixtures of two maps, and suns with this probability; negative: off.
     pub light_mix_sun_probability: f32,
@@ -146,19 +166,26 @@ pub struct TrainConfig {
 
 impl Default for MlpConfig {
     fn default() -> Self {
-        Self { hidden: vec![256], activation: ActivationName::LeakyRelu }
+        Self { hidden: Vec::new(), activation: ActivationName::LeakyRelu }
+    }
+}
+
+impl Default for DpiConfig {
+    fn default() -> Self {
+        Self { hidden: vec![128, 128, 128], activation: ActivationName::LeakyRelu, dot_product: true }
     }
 }
 
 impl Default for Stage1Config {
     fn default() -> Self {
         Self {
-            epochs: 10,
+            epochs: 1,
             batch_size: 256,
             env_batch_size: 64,
             env_passes_per_epoch: 20,
             learning_rate: 1e-3,
             final_learning_rate: 5e-5,
+            principal: true,
         }
     }
 }
@@ -185,10 +212,10 @@ impl Default for TrainConfig {
             transfer: Vec::new(),
             envs: Vec::new(),
             val_fraction: 0.05,
-            light_input: LightInputName::Log1p,
+            light_input: LightInputName::Linear,
             light_mix_sun_probability: -1.0,
             encoder: MlpConfig::default(),
-            dpi: MlpConfig { hidden: vec![128, 128, 128], activation: ActivationName::LeakyRelu },
+            dpi: DpiConfig::default(),
             stage1: Stage1Config::default(),
             stage2: Stage2Config::default(),
         }
@@ -219,9 +246,46 @@ impl TrainConfig {
         );
         ensure!(self.encoder.hidden.len() < 8 && self.dpi.hidden.len() < 8, "at most 7 hidden layers (format limit)");
         let s1 = &self.stage1;
+        ensure!(
+            !s1.principal || self.encoder.hidden.is_empty(),
+            "stage1.principal solves linear autoencoders: set encoder.hidden = []"
+        );
+        ensure!(!s1.principal || s1.epochs >= 1, "stage1.principal needs stage1.epochs >= 1 (the solve is one)");
         ensure!(s1.batch_size > 0 && s1.env_batch_size > 0, "stage1 batch sizes must be positive");
         let s2 = &self.stage2;
         ensure!(s2.vertices_per_step > 0 && s2.channels_per_step > 0, "stage2 batch sizes must be positive");
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn committed(name: &str) -> TrainConfig {
+        TrainConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name)).unwrap()
+    }
+
+    #[test]
+    fn the_committed_recipes_load_as_described() {
+        let nbf = committed("reference.toml");
+        assert!(nbf.stage1.principal && nbf.dpi.dot_product && nbf.encoder.hidden.is_empty());
+        assert_eq!(nbf.light_input, LightInputName::Linear);
+        let paper = committed("paper.toml");
+        assert!(!paper.stage1.principal && !paper.dpi.dot_product);
+        assert_eq!((paper.encoder.hidden.as_slice(), paper.light_input), (&[256][..], LightInputName::Log1p));
+        // Same data and the same DPI shape and stage-2 budget.
+        assert_eq!((&nbf.transfer, &nbf.envs, &nbf.dpi.hidden), (&paper.transfer, &paper.envs, &paper.dpi.hidden));
+        assert_eq!(nbf.stage2, paper.stage2);
+        // The defaults are nbf's recipe.
+        let d = TrainConfig::default();
+        assert!(d.stage1.principal && d.dpi.dot_product && d.encoder.hidden.is_empty());
+    }
+
+    #[test]
+    fn principal_stage_1_needs_linear_encoders() {
+        let mut c = committed("reference.toml");
+        c.encoder.hidden = vec![64];
+        assert!(c.validate().unwrap_err().to_string().contains("encoder.hidden = []"));
     }
 }

@@ -20,7 +20,8 @@ use nbf_format::Activation;
 use self::checkpoint::{Checkpoint, EpochReport, OptimizerState, Progress};
 use self::config::{Mode, TrainConfig};
 use self::data::{LightSet, TransferSet, shuffle, split};
-use self::nets::{Adam, Network, Trainable, rows_tensor, to_vec};
+use self::nets::{Adam, Network, Trainable, dpi_pairs, rows_tensor, to_vec};
+use crate::principal::{leading_subspace, second_moment, transpose_times};
 use crate::rng::{SplitMix, mix};
 
 /// Names of the networks of each mode, as checkpoints store them.
@@ -79,10 +80,14 @@ fn initial_networks(config: &TrainConfig, n: u32) -> BTreeMap<String, Network> {
     let mut dpi_widths = vec![2 * d];
     dpi_widths.extend(&config.dpi.hidden);
     dpi_widths.push(1);
-    nets.insert(
-        names::DPI.to_string(),
-        Network::new(&dpi_widths, config.dpi.activation.activation(), Activation::Identity, &mut rng),
-    );
+    let mut dpi = Network::new(&dpi_widths, config.dpi.activation.activation(), Activation::Identity, &mut rng);
+    if config.dpi.dot_product {
+        // The MLP learns a correction to z_L . z_T, which starts at nothing.
+        if let Some(last) = dpi.layers.last_mut() {
+            last.weight.fill(0.0);
+        }
+    }
+    nets.insert(names::DPI.to_string(), dpi);
     nets
 }
 
@@ -228,7 +233,9 @@ impl Run {
             } else if budget == 0 {
                 break;
             } else {
-                if stage == 1 {
+                if stage == 1 && config.stage1.principal {
+                    self.stage1_principal()?
+                } else if stage == 1 {
                     self.stage1_epoch()?
                 } else {
                     self.stage2_epoch()?
@@ -324,13 +331,7 @@ impl Run {
             // Environment batches spread evenly among the transfer batches.
             let light_turn = done_l < nl && (done_t >= nt || done_l * steps < (s + 1) * nl);
             let loss = if light_turn {
-                let batch = light_batches[done_l as usize];
-                let rows = if config.light_mix_sun_probability >= 0.0 {
-                    let p = config.light_mix_sun_probability;
-                    self.lights.augmented(batch, &self.light_split.0, p, config.light_input.light_input(), &mut rng).0
-                } else {
-                    self.lights.gather(&self.lights.inputs, batch)
-                };
+                let rows = self.light_batch(light_batches[done_l as usize], &mut rng).0;
                 done_l += 1;
                 aes[light_ae].step(rows_tensor(rows, texels, &self.device), lr)?
             } else {
@@ -348,18 +349,7 @@ impl Run {
         for ae in &aes {
             self.store(ae.group, &ae.adam, &[(ae.names.0, &ae.encoder), (ae.names.1, &ae.decoder)])?;
         }
-        let (te, td, le, ld) = match config.mode {
-            Mode::Separate => {
-                (names::TRANSFER_ENCODER, names::TRANSFER_DECODER, names::LIGHT_ENCODER, names::LIGHT_DECODER)
-            }
-            Mode::Shared => {
-                (names::SHARED_ENCODER, names::SHARED_DECODER, names::SHARED_ENCODER, names::SHARED_DECODER)
-            }
-        };
-        let val_t = sample(&self.transfer_split.1, 2048);
-        let val_transfer = self.reconstruction_mse(te, td, self.transfer.rows(&val_t)?)?;
-        let val_light =
-            self.reconstruction_mse(le, ld, self.lights.gather(&self.lights.inputs, &self.light_split.1))?;
+        let (val_transfer, val_light) = self.validation_reconstruction()?;
         self.finish_epoch(EpochReport {
             stage: 1,
             epoch: self.state.progress.epochs_done + 1,
@@ -384,37 +374,119 @@ impl Run {
         scalar(mse(r, x))
     }
 
-    /// Latents of every row of `rows_of` by encoder `name`, in chunks.
-    fn encode_all(
-        &self,
-        name: &str,
-        count: usize,
-        rows_of: impl Fn(&[usize]) -> anyhow::Result<Vec<f32>>,
-    ) -> anyhow::Result<Vec<f32>> {
-        let encoder = self.inference(name)?;
-        let device = self.device.clone().inner();
-        let mut out = Vec::with_capacity(count * self.state.config.latent_dim);
-        let all: Vec<usize> = (0..count).collect();
-        for chunk in all.chunks(2048) {
-            out.extend(to_vec(encoder.forward(rows_tensor(rows_of(chunk)?, self.transfer.texels(), &device)))?);
+    /// Stage 1 for linear autoencoders, solved: the principal subspace of the
+    /// training images (the transfer images in separate mode, both kinds weighted
+    /// equally in shared mode). Latents are coordinates divided by N, so that light
+    /// and transfer latents are both of order 1 and `z_L . z_T` is `y` wherever the
+    /// basis holds the transfer image. The separate light encoder is the projection
+    /// onto the transfer basis: for the dot product that is the least-squares optimum
+    /// given the transfer latents, while an environment map's own 64-dimensional
+    /// subspace cannot hold a sun at an arbitrary place (tried: 6x the error of y).
+    /// The solve stands for every stage-1 epoch.
+    fn stage1_principal(&mut self) -> anyhow::Result<()> {
+        let start = Instant::now();
+        let config = self.state.config.clone();
+        let (d, texels) = (config.latent_dim, self.transfer.texels());
+        let n = f64::from(self.state.resolution) as f32;
+        let chunk = 2048;
+        let progress = crate::bake::progress_bar(
+            (self.transfer_split.0.len().div_ceil(chunk) + self.light_split.0.len().div_ceil(chunk)) as u64,
+            "stage 1 (principal subspaces)",
+        );
+        let transfer_moment = second_moment(texels, |i| {
+            progress.inc(1);
+            self.transfer_split.0.chunks(chunk).nth(i).map(|rows| self.transfer.rows(rows)).transpose()
+        })?;
+        let light_moment = second_moment(texels, |i| {
+            progress.inc(1);
+            Ok(self.light_split.0.chunks(chunk).nth(i).map(|rows| self.lights.gather(&self.lights.inputs, rows)))
+        })?;
+        progress.finish_and_clear();
+        let seed = mix(config.seed ^ 0x9c1);
+        // Encoder `B^T / N` (`[D, texels]`) and decoder `B N` of the basis `b` (`[texels, D]`).
+        let encoder =
+            |b: &[f32]| -> Vec<f32> { (0..d * texels).map(|i| b[(i % texels) * d + i / texels] / n).collect() };
+        let decoder = |b: &[f32]| -> Vec<f32> { b.iter().map(|v| v * n).collect() };
+        fn set(networks: &mut BTreeMap<String, Network>, name: &str, weight: Vec<f32>) -> anyhow::Result<()> {
+            let net = networks.get_mut(name).context("a network is missing from the run")?;
+            ensure!(net.layers.len() == 1, "stage1.principal needs one-layer encoders and decoders");
+            net.layers[0].weight = weight;
+            net.layers[0].bias.fill(0.0);
+            Ok(())
         }
-        Ok(out)
+        let (networks, moment) = match config.mode {
+            Mode::Separate => (
+                [names::TRANSFER_ENCODER, names::LIGHT_ENCODER, names::TRANSFER_DECODER, names::LIGHT_DECODER],
+                transfer_moment.clone(),
+            ),
+            Mode::Shared => (
+                [names::SHARED_ENCODER, names::SHARED_ENCODER, names::SHARED_DECODER, names::SHARED_DECODER],
+                transfer_moment.iter().zip(&light_moment).map(|(a, b)| a + b).collect(),
+            ),
+        };
+        let basis = leading_subspace(&moment, texels, d, seed)?;
+        for (i, name) in networks.into_iter().enumerate() {
+            let weight = if i < 2 { encoder(&basis) } else { decoder(&basis) };
+            set(&mut self.state.networks, name, weight)?;
+        }
+        let (val_transfer, val_light) = self.validation_reconstruction()?;
+        // Training reconstruction MSE from the second moment: (tr G - tr B^T G B) / texels.
+        let captured =
+            transpose_times(&basis, &transpose_times(&transfer_moment, &basis, texels, texels, d), texels, d, d);
+        let trace = (0..texels).map(|t| f64::from(transfer_moment[t * texels + t])).sum::<f64>();
+        let train_loss = (trace - (0..d).map(|j| f64::from(captured[j * d + j])).sum::<f64>()) / texels as f64;
+        self.state.progress.epochs_done = config.stage1.epochs.saturating_sub(1);
+        self.finish_epoch(EpochReport {
+            stage: 1,
+            epoch: config.stage1.epochs,
+            train_loss,
+            val_loss: val_transfer,
+            val_secondary: val_light,
+            seconds: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// Reconstruction MSE of held-out transfer images and environment channels.
+    fn validation_reconstruction(&self) -> anyhow::Result<(f64, f64)> {
+        let (te, td, le, ld) = match self.state.config.mode {
+            Mode::Separate => {
+                (names::TRANSFER_ENCODER, names::TRANSFER_DECODER, names::LIGHT_ENCODER, names::LIGHT_DECODER)
+            }
+            Mode::Shared => {
+                (names::SHARED_ENCODER, names::SHARED_DECODER, names::SHARED_ENCODER, names::SHARED_DECODER)
+            }
+        };
+        let val_t = sample(&self.transfer_split.1, 2048);
+        let val_transfer = self.reconstruction_mse(te, td, self.transfer.rows(&val_t)?)?;
+        let val_light =
+            self.reconstruction_mse(le, ld, self.lights.gather(&self.lights.inputs, &self.light_split.1))?;
+        Ok((val_transfer, val_light))
+    }
+
+    /// Encoder inputs and integration weights of `channels`, or of new lights made from
+    /// them when the config makes lights on the fly.
+    fn light_batch(&self, channels: &[usize], rng: &mut SplitMix) -> (Vec<f32>, Vec<f32>) {
+        let config = &self.state.config;
+        if config.light_mix_sun_probability >= 0.0 {
+            let p = config.light_mix_sun_probability;
+            self.lights.augmented(channels, &self.light_split.0, p, config.light_input.light_input(), rng)
+        } else {
+            (self.lights.gather(&self.lights.inputs, channels), self.lights.gather(&self.lights.weights, channels))
+        }
     }
 
     fn stage2_epoch(&mut self) -> anyhow::Result<()> {
         let start = Instant::now();
         let config = self.state.config.clone();
         let s2 = &config.stage2;
-        let d = config.latent_dim;
+        let dot = config.dpi.dot_product;
         let (light_name, transfer_name) = encoder_names(config.mode);
-        let z_transfer = self.encode_all(transfer_name, self.transfer.len(), |rows| self.transfer.rows(rows))?;
-        let z_light =
-            self.encode_all(light_name, self.lights.len(), |rows| Ok(self.lights.gather(&self.lights.inputs, rows)))?;
-        let gather = |z: &[f32], rows: &[usize]| -> Vec<f32> {
-            rows.iter().flat_map(|&r| &z[r * d..(r + 1) * d]).copied().collect()
-        };
         let mut dpi = self.trainable(names::DPI)?;
         let mut adam = self.adam("dpi", &dpi.params.iter().collect::<Vec<_>>())?;
+        // Frozen: the principal encoders are already what y wants (trained along on y
+        // with Adam, they only got worse: trainer/README.md).
+        let light_encoder = Trainable::new(self.state.network(light_name)?, &self.device, false);
+        let transfer_encoder = Trainable::new(self.state.network(transfer_name)?, &self.device, false);
         let mut rng = self.epoch_rng();
         let steps = u64::from(s2.steps_per_epoch);
         let total_steps = steps * u64::from(s2.epochs);
@@ -425,31 +497,16 @@ impl Run {
             (0..count).map(|_| from[(rng.next_u64() % from.len() as u64) as usize]).collect()
         };
         let texels = self.transfer.texels();
-        let frozen_light_encoder = Trainable::new(self.state.network(light_name)?, &self.device, false);
-        let augment = config.light_mix_sun_probability >= 0.0;
         for s in 0..steps {
             let lr = cosine(s2.learning_rate, s2.final_learning_rate, first_step + s, total_steps);
             let vertices = pick(&self.transfer_split.0, s2.vertices_per_step, &mut rng);
             let channels = pick(&self.light_split.0, s2.channels_per_step, &mut rng);
-            let (zl, zt, target) = if !augment {
-                self.pair_batch(&z_light, &z_transfer, &gather, &vertices, &channels, &self.device)?
-            } else {
-                // New lights every step: encoded here by the frozen encoder.
-                let t = rows_tensor(self.transfer.rows(&vertices)?, texels, &self.device);
-                let p = config.light_mix_sun_probability;
-                let (x, w) = self.lights.augmented(
-                    &channels,
-                    &self.light_split.0,
-                    p,
-                    config.light_input.light_input(),
-                    &mut rng,
-                );
-                let (x, w) = (rows_tensor(x, texels, &self.device), rows_tensor(w, texels, &self.device));
-                let target = t.matmul(w.transpose()).reshape([vertices.len() * channels.len(), 1]);
-                let zt = rows_tensor(gather(&z_transfer, &vertices), d, &self.device);
-                (frozen_light_encoder.forward(x), zt, target)
-            };
-            let loss = mse(dpi.forward_pairs(zl, zt), target);
+            let t = rows_tensor(self.transfer.rows(&vertices)?, texels, &self.device);
+            let (x, w) = self.light_batch(&channels, &mut rng);
+            let (x, w) = (rows_tensor(x, texels, &self.device), rows_tensor(w, texels, &self.device));
+            let target = t.clone().matmul(w.transpose()).reshape([vertices.len() * channels.len(), 1]);
+            let (zl, zt) = (light_encoder.forward(x), transfer_encoder.forward(t));
+            let loss = mse(dpi_pairs(&dpi, zl, zt, dot), target);
             let grads = loss.backward();
             let value = scalar(loss)?;
             ensure!(value.is_finite(), "training diverged (loss {value}) at stage 2 step {s}; lower the learning rate");
@@ -466,11 +523,14 @@ impl Run {
         let mut val_loss = f64::NAN;
         if !val_vertices.is_empty() && !self.light_split.1.is_empty() {
             let device = self.device.clone().inner();
-            let dpi = self.inference(names::DPI)?;
-            let (zl, zt, target) =
-                self.pair_batch(&z_light, &z_transfer, &gather, &val_vertices, &self.light_split.1, &device)?;
-            let predicted = to_vec(dpi.forward_pairs(zl, zt))?;
-            let target = to_vec(target)?;
+            let channels = &self.light_split.1;
+            let t = rows_tensor(self.transfer.rows(&val_vertices)?, texels, &device);
+            let x = rows_tensor(self.lights.gather(&self.lights.inputs, channels), texels, &device);
+            let w = rows_tensor(self.lights.gather(&self.lights.weights, channels), texels, &device);
+            let target = to_vec(t.clone().matmul(w.transpose()))?;
+            let zl = self.inference(light_name)?.forward(x);
+            let zt = self.inference(transfer_name)?.forward(t);
+            let predicted = to_vec(dpi_pairs(&self.inference(names::DPI)?, zl, zt, dot))?;
             for (p, t) in predicted.iter().zip(&target) {
                 sq_err += f64::from(p - t).powi(2);
                 sq_ref += f64::from(*t).powi(2);
@@ -485,28 +545,6 @@ impl Run {
             val_secondary: (sq_err / sq_ref).sqrt(),
             seconds: start.elapsed().as_secs_f64(),
         })
-    }
-
-    /// Latents of `channels` and `vertices` and the exact `y` of every pair, rows
-    /// ordered as `Trainable::forward_pairs` returns them.
-    #[allow(clippy::type_complexity)]
-    fn pair_batch(
-        &self,
-        z_light: &[f32],
-        z_transfer: &[f32],
-        gather: &dyn Fn(&[f32], &[usize]) -> Vec<f32>,
-        vertices: &[usize],
-        channels: &[usize],
-        device: &Device,
-    ) -> anyhow::Result<(Tensor<2>, Tensor<2>, Tensor<2>)> {
-        let d = self.state.config.latent_dim;
-        let texels = self.transfer.texels();
-        let zl = rows_tensor(gather(z_light, channels), d, device);
-        let zt = rows_tensor(gather(z_transfer, vertices), d, device);
-        let t = rows_tensor(self.transfer.rows(vertices)?, texels, device);
-        let w = rows_tensor(self.lights.gather(&self.lights.weights, channels), texels, device);
-        let target = t.matmul(w.transpose()).reshape([vertices.len() * channels.len(), 1]);
-        Ok((zl, zt, target))
     }
 }
 

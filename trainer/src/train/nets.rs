@@ -204,6 +204,18 @@ impl Trainable {
     }
 }
 
+/// The DPI's `y` on every pair of `light` `[m, D]` and `transfer` `[v, D]` latents,
+/// rows as [`Trainable::forward_pairs`] orders them, plus `z_L . z_T` when
+/// `dot_product` (the head of format 1.1).
+pub fn dpi_pairs(dpi: &Trainable, light: Tensor<2>, transfer: Tensor<2>, dot_product: bool) -> Tensor<2> {
+    let y = dpi.forward_pairs(light.clone(), transfer.clone());
+    if !dot_product {
+        return y;
+    }
+    let ([m, _], [v, _]) = (light.dims(), transfer.dims());
+    y + transfer.matmul(light.transpose()).reshape([v * m, 1])
+}
+
 /// A tensor's values, row-major.
 pub fn to_vec<const D: usize>(t: Tensor<D>) -> anyhow::Result<Vec<f32>> {
     t.into_data().convert::<f32>().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("reading a tensor: {e:?}"))
