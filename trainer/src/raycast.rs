@@ -32,7 +32,7 @@ pub struct Hit {
 }
 
 impl Scene {
-    /// Builds the BVH (in parallel) over `triangles` of `positions`.
+    /// Builds the BVHs (in parallel) over `triangles` of `positions`.
     pub fn new(positions: &[Vec3], triangles: &[[u32; 3]]) -> Self {
         let tris: Vec<Triangle> = triangles
             .iter()
@@ -61,23 +61,18 @@ impl Scene {
     /// Whether the ray from `origin` along unit `direction` escapes to infinity.
     #[inline]
     pub fn unoccluded(&self, origin: Vec3, direction: Vec3) -> bool {
-        // obvhs 0.4 misses every triangle along a direction with an exactly zero
-        // component (measured: straight down through a closed box escaped); a
-        // component of 1e-30 instead does not change the direction in f32.
-        let direction = Vec3::select(direction.cmpeq(Vec3::ZERO), Vec3::splat(1e-30), direction);
-        self.occlusion.unoccluded(origin.into(), direction)
+        self.occlusion.unoccluded(origin.into(), nudged(direction))
     }
 
     /// [`Scene::unoccluded`] on obvhs's CWBVH, which the benchmark compares with.
     pub fn unoccluded_cwbvh(&self, origin: Vec3, direction: Vec3) -> bool {
-        let direction = Vec3::select(direction.cmpeq(Vec3::ZERO), Vec3::splat(1e-30), direction);
-        let ray = Ray::new(origin.into(), direction.into(), 0.0, f32::INFINITY);
+        let ray = Ray::new(origin.into(), nudged(direction).into(), 0.0, f32::INFINITY);
         self.bvh.ray_traverse_miss(ray, |ray, id| self.triangles[id].intersect(ray))
     }
 
     /// The nearest triangle along the ray from `origin` along unit `direction`.
     pub fn closest_hit(&self, origin: Vec3, direction: Vec3) -> Option<Hit> {
-        let direction = Vec3::select(direction.cmpeq(Vec3::ZERO), Vec3::splat(1e-30), direction);
+        let direction = nudged(direction);
         let ray = Ray::new(origin.into(), direction.into(), 0.0, f32::INFINITY);
         let mut hit = RayHit::none();
         if !self.bvh.ray_traverse(ray, &mut hit, |ray, id| self.triangles[id].intersect(ray)) {
@@ -99,4 +94,12 @@ impl Scene {
     pub fn triangle_count(&self) -> usize {
         self.triangles.len()
     }
+}
+
+/// No exactly zero component: obvhs 0.4 misses every triangle along such a direction
+/// (measured: straight down through a closed box escaped), and the wide BVH's slab
+/// test divides by each component. 1e-30 does not change the direction in f32.
+#[inline]
+fn nudged(direction: Vec3) -> Vec3 {
+    Vec3::select(direction.cmpeq(Vec3::ZERO), Vec3::splat(1e-30), direction)
 }

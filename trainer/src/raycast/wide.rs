@@ -5,9 +5,10 @@
 //! which the compiler vectorizes: SSE on any x86-64, AVX2 + FMA where the CPU has
 //! them (one `target_feature` copy of the loop, chosen at construction).
 //!
-//! Measured (`benches/rays.rs`): eight-wide nodes and packets took it from 0.47x to
-//! 0.69x Embree's `rtcOccluded1`; sorting children front to back made it slower
-//! (the nearest box holds the surface the ray leaves, which rarely blocks it).
+//! Measured (`benches/rays.rs`, trainer/README.md): four-wide nodes and packets ran
+//! at 0.47x Embree's `rtcOccluded1`, eight-wide ones at 0.70x; sorting children front
+//! to back made it slower (the nearest box holds the surface the ray leaves, which
+//! rarely blocks it).
 
 use glam::{Vec3, Vec3A};
 use obvhs::bvh2::Bvh2;

@@ -389,19 +389,21 @@ impl Run {
         let (d, texels) = (config.latent_dim, self.transfer.texels());
         let n = f64::from(self.state.resolution) as f32;
         let chunk = 2048;
+        let light_chunks = if config.mode == Mode::Shared { self.light_split.0.len().div_ceil(chunk) } else { 0 };
         let progress = crate::bake::progress_bar(
-            (self.transfer_split.0.len().div_ceil(chunk) + self.light_split.0.len().div_ceil(chunk)) as u64,
-            "stage 1 (principal subspaces)",
+            (self.transfer_split.0.len().div_ceil(chunk) + light_chunks) as u64,
+            "stage 1 (principal subspace)",
         );
         let transfer_moment = second_moment(texels, |i| {
             progress.inc(1);
             self.transfer_split.0.chunks(chunk).nth(i).map(|rows| self.transfer.rows(rows)).transpose()
         })?;
-        let light_moment = second_moment(texels, |i| {
-            progress.inc(1);
-            Ok(self.light_split.0.chunks(chunk).nth(i).map(|rows| self.lights.gather(&self.lights.inputs, rows)))
-        })?;
-        progress.finish_and_clear();
+        let light_moment = || {
+            second_moment(texels, |i| {
+                progress.inc(1);
+                Ok(self.light_split.0.chunks(chunk).nth(i).map(|rows| self.lights.gather(&self.lights.inputs, rows)))
+            })
+        };
         let seed = mix(config.seed ^ 0x9c1);
         // Encoder `B^T / N` (`[D, texels]`) and decoder `B N` of the basis `b` (`[texels, D]`).
         let encoder =
@@ -421,9 +423,10 @@ impl Run {
             ),
             Mode::Shared => (
                 [names::SHARED_ENCODER, names::SHARED_ENCODER, names::SHARED_DECODER, names::SHARED_DECODER],
-                transfer_moment.iter().zip(&light_moment).map(|(a, b)| a + b).collect(),
+                transfer_moment.iter().zip(&light_moment()?).map(|(a, b)| a + b).collect(),
             ),
         };
+        progress.finish_and_clear();
         let basis = leading_subspace(&moment, texels, d, seed)?;
         for (i, name) in networks.into_iter().enumerate() {
             let weight = if i < 2 { encoder(&basis) } else { decoder(&basis) };
