@@ -264,7 +264,8 @@ mod tests {
     use super::*;
     use crate::rng::SplitMix;
 
-    /// A random triangle soup: the BVH answers exactly as testing every triangle.
+    /// A random triangle soup: the BVH answers exactly as testing every triangle, on
+    /// both code paths.
     #[test]
     fn agrees_with_testing_every_triangle() {
         let mut rng = SplitMix::new(11);
@@ -294,6 +295,8 @@ mod tests {
                 one.hit(&origin.to_array(), &direction.to_array())
             });
             assert_eq!(wide.unoccluded(origin, direction), !brute, "ray from {origin} along {direction}");
+            // The path of CPUs without AVX2 + FMA, whichever this one takes.
+            assert_eq!(wide.traverse::<false>(origin, direction), !brute, "portable path, ray from {origin}");
             blocked += usize::from(brute);
         }
         assert!((200..3800).contains(&blocked), "the test needs both outcomes: {blocked} of 4000 blocked");
