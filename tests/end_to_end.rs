@@ -11,10 +11,11 @@ use glam::Vec3;
 use nbf_runtime::Model;
 use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file};
 use nbf_trainer::envmap::{EnvSet, EnvSettings, prepare};
-use nbf_trainer::export::{ExportSettings, build_blob, scene_latents, shade_all};
+use nbf_trainer::export::{ExportSettings, FineTune, build_blob, fine_tune, scene_latents, shade_all};
 use nbf_trainer::float_model::FloatModel;
 use nbf_trainer::mesh::{Mesh, area_weighted_normals};
 use nbf_trainer::train::checkpoint::Checkpoint;
+use nbf_trainer::train::coded::decode;
 use nbf_trainer::train::config::{LightInputName, Mode, TrainConfig};
 use nbf_trainer::train::nets::Precision;
 use nbf_trainer::train::{Run, checkpoint_path};
@@ -114,6 +115,8 @@ fn config(d: &Data, mode: Mode) -> TrainConfig {
     c.dpi.hidden = vec![32, 32];
     c.dpi.dot_product = false;
     c.stage1.principal = false;
+    c.stage1.light_weighted = false;
+    c.codes.bits_per_vertex = 0;
     c.stage1.epochs = 3;
     c.stage1.batch_size = 32;
     c.stage1.env_batch_size = 8;
@@ -139,7 +142,8 @@ fn principal_config(d: &Data, mode: Mode, latent_dim: usize) -> TrainConfig {
     c
 }
 
-/// The runtime on the blob against the f32 model, with its float latents.
+/// The runtime on the blob against the f32 model, with its float latents (for coded
+/// latents: with what their codes stand for, decoded by the trainer).
 fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Precision) {
     let float = FloatModel::new(model).unwrap();
     let latents = scene_latents(&float, bake).unwrap();
@@ -147,6 +151,14 @@ fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Pre
     let blob = build_blob(&float, bake, &latents, &settings, "parity test").unwrap();
     let runtime = Model::parse(&blob).unwrap();
     assert_eq!(runtime.vertex_count(), bake.info().vertex_count);
+    let latents = match &model.codes {
+        Some(code) => {
+            let coded = code.codes_of_latents(&latents, N).unwrap();
+            let (widths, levels) = code.tables(N);
+            decode(&coded, code.block(), &widths, &levels, code.clusters.len())
+        }
+        None => latents,
+    };
     let expected = float.radiance(env, &latents, [0.8; 3]).unwrap();
     let actual = shade_all(&runtime, env, [0.8; 3]).unwrap();
     let peak = expected.iter().flatten().fold(0.0f32, |m, v| m.max(v.abs()));
@@ -210,6 +222,58 @@ fn principal_encoders_and_the_dot_product_head_are_exact_in_a_full_basis_and_exp
             assert_parity(&model, &bake, &env, weights);
         }
     }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// nbf's recipe in small: a clustered light-weighted basis coded in 16 bytes per
+/// vertex. It exports to a 1.2 blob without DPI layers that the runtime shades like
+/// the trainer decodes it; with every direction and 8 bits each it is near exact;
+/// `--fine-tune` refits it to the scene and exports too.
+#[test]
+fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
+    let dir = scratch("coded");
+    let d = data(&dir);
+    let bake = Bake::open(&d.bake).unwrap();
+    let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(5).unwrap();
+    let coded = |latent_dim: usize, clusters: u32, bits: u32| {
+        let mut c = TrainConfig { latent_dim, seed: 9, val_fraction: 0.1, ..TrainConfig::default() };
+        c.transfer = vec![d.bake.clone()];
+        c.envs = vec![d.envs.clone()];
+        c.codes.clusters = clusters;
+        c.codes.bits_per_vertex = bits;
+        c.codes.samples = 400;
+        c
+    };
+    // Every direction of N^2 = 64 (63 and the mean) at up to 8 bits: uncoded, the basis
+    // is complete and y exact on held-out vertices under held-out maps; coded, close.
+    let full = Run::new(coded(63, 1, 64 * 8), &dir.join("full")).unwrap().train(None).unwrap();
+    let report = &full.history[0];
+    assert!(report.val_secondary < 1e-4, "a complete basis: held-out y error {}", report.val_secondary);
+    assert!(report.val_loss < 0.05, "64 directions at 8 bits: held-out y error {}", report.val_loss);
+    // 24 directions, 2 clusters, 16 bytes: worse, and it still exports.
+    let model = Run::new(coded(24, 2, 128), &dir.join("small")).unwrap().train(None).unwrap();
+    assert_eq!(model.progress.stage, 3);
+    assert!(!model.networks.contains_key("dpi"), "the recipe has no DPI network");
+    let small = &model.history[0];
+    assert!(small.val_loss > report.val_loss, "16 bytes code as well as 64: {small:?} vs {report:?}");
+    for weights in [Precision::F32, Precision::F16] {
+        assert_parity(&model, &bake, &env, weights);
+    }
+    let float = FloatModel::new(&model).unwrap();
+    let blob =
+        build_blob(&float, &bake, &scene_latents(&float, &bake).unwrap(), &ExportSettings::default(), "t").unwrap();
+    let runtime = Model::parse(&blob).unwrap();
+    assert!(runtime.dot_product_only());
+    assert_eq!(blob[10], 2, "format 1.2");
+    // Fine-tuned on the scene: one cluster of 16 directions, refitted.
+    let tuned = fine_tune(&model, &bake, FineTune { clusters: 1, directions: 16 }).unwrap();
+    assert_eq!(tuned.codes.as_ref().unwrap().clusters.len(), 1);
+    assert!(tuned.codes != model.codes, "fine-tuning changed nothing");
+    assert_parity(&tuned, &bake, &env, Precision::F16);
+    // Saved and loaded, the coded basis is the same.
+    let path = dir.join("tuned.ckpt");
+    tuned.save(&path).unwrap();
+    assert!(Checkpoint::load(&path).unwrap().codes == tuned.codes, "the coded basis changed on disk");
     std::fs::remove_dir_all(&dir).ok();
 }
 

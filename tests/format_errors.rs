@@ -330,3 +330,34 @@ fn newer_minor_with_unknown_optional_section_and_flag_parses() {
     assert_eq!(blob.metadata().vertex_count, 3);
     assert_eq!(Container::parse(&bytes).unwrap().section_count() as usize, parts.sections.len());
 }
+
+/// Coded latents (1.2) whose widths, codebook, cluster count or flag do not fit.
+#[test]
+fn bad_codes() {
+    let coded = || {
+        let recipe =
+            Recipe { latent_dim: 6, dpi_hidden: vec![], dot_product: true, coded: Some((2, 2)), ..Recipe::default() };
+        Parts::of(&recipe.build().write().unwrap())
+    };
+    let widths = key(SectionKind::TransferLatents, 0, Role::CodeWidths);
+    let parse = |parts: &Parts| Blob::parse(&parts.write()).unwrap_err();
+    let mut p = coded();
+    p.section_mut(widths).bytes[0] = 9;
+    assert_eq!(parse(&p), FormatError::BadCodes { problem: "a code is wider than 8 bits" });
+    let mut p = coded();
+    p.section_mut(widths).bytes.iter_mut().for_each(|w| *w = 8);
+    assert_eq!(parse(&p), FormatError::BadCodes { problem: "the codes of a row need more bits than its record holds" });
+    let mut p = coded();
+    p.section_mut(widths).shape = vec![3, 2];
+    assert_eq!(parse(&p), FormatError::BadCodes { problem: "the cluster count must be 1, 2, 4, 8 or 16" });
+    // The must-understand flag and u8 latents go together.
+    let mut p = coded();
+    p.flags &= !nbf_format::FLAG_CODED_LATENTS;
+    assert_eq!(parse(&p), FormatError::BadCodes { problem: "u8 (coded) latents without the coded-latents flag" });
+    let mut p = Parts::of(&Recipe { dot_product: true, ..Recipe::default() }.build().write().unwrap());
+    p.flags |= nbf_format::FLAG_CODED_LATENTS;
+    assert_eq!(
+        parse(&p),
+        FormatError::BadCodes { problem: "the coded-latents flag is set but the latents are not u8 codes" }
+    );
+}

@@ -67,14 +67,18 @@ proptest! {
             resolution, latent_dim, vertices, encoder_hidden, dpi_hidden,
             weights: Storage::ALL[weights], latents: Storage::ALL[latents],
             transfer_encoder, positions, dot_product, seed, hidden_activation: nbf_format::Activation::Relu,
+            coded: None,
         };
+        // No DPI layers with the dot product is y = z_L . z_T, a 1.2 feature.
+        let dot_only = dot_product && recipe.dpi_hidden.is_empty();
         let model = recipe.build();
         let blob = model.write().unwrap();
         let parsed = Blob::parse(&blob).unwrap();
         prop_assert_eq!(parsed.metadata(), &model.metadata().unwrap());
         prop_assert_eq!(parsed.transfer_encoder().is_some(), model.transfer_encoder.is_some());
         prop_assert_eq!(parsed.dpi_adds_dot_product(), dot_product);
-        prop_assert_eq!(parsed.container().header().minor, u16::from(dot_product));
+        prop_assert_eq!(parsed.container().header().minor, if dot_only { 2 } else { u16::from(dot_product) });
+        prop_assert_eq!(parsed.dpi().is_empty(), dot_only);
         prop_assert_eq!(parsed.positions().map(<[_]>::to_vec), model.positions.clone());
         let pairs = parsed.dpi().iter().zip(&model.dpi).chain(parsed.light_encoder().iter().zip(&model.light_encoder));
         for (layer, written) in pairs {
@@ -126,4 +130,75 @@ fn dequantized_rows_match_the_written_values() {
         }
     }
     assert!(m.row_into(m.rows, &mut row).is_none(), "a row past the end is refused");
+}
+
+/// Coded latents (1.2): every row reads back as the codebook entries of the codes
+/// that went in, decoded here independently of the reader (bit `i` of a record is
+/// bit `i % 8` of byte `i / 8`; the cluster index first).
+#[test]
+fn coded_latents_round_trip() {
+    let mut rng = nbf_tests::samples::Rng::new(77);
+    for (clusters, block, record_len) in [(1u32, 5usize, 4u32), (2, 30, 32), (4, 60, 64), (16, 9, 9)] {
+        let cluster_bits = clusters.trailing_zeros() as usize;
+        let mut widths = Vec::new();
+        for _ in 0..clusters {
+            let mut w: Vec<u8> = (0..block).map(|_| (rng.next_u64() % 9) as u8).collect();
+            while w.iter().map(|&b| usize::from(b)).sum::<usize>() + cluster_bits > record_len as usize * 8 {
+                let i = (rng.next_u64() % block as u64) as usize;
+                w[i] = w[i].saturating_sub(1);
+            }
+            widths.extend(w);
+        }
+        let codebook: Vec<f32> = widths.iter().flat_map(|&w| rng.values(1 << w, 3.0)).collect();
+        let vertices = 23;
+        let cluster_of: Vec<u32> = (0..vertices).map(|_| (rng.next_u64() % u64::from(clusters)) as u32).collect();
+        let codes: Vec<u32> = cluster_of
+            .iter()
+            .flat_map(|&c| {
+                widths[c as usize * block..][..block]
+                    .iter()
+                    .map(|&b| (rng.next_u64() % (1 << b)) as u32)
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let latents =
+            TensorBuf::coded(&cluster_of, &codes, clusters, widths.clone(), codebook.clone(), record_len).unwrap();
+        let TensorBuf::Coded { records, .. } = &latents else { unreachable!() };
+        let mut buf = Recipe {
+            latent_dim: clusters * block as u32,
+            vertices,
+            dpi_hidden: vec![],
+            dot_product: true,
+            ..Recipe::default()
+        }
+        .build();
+        buf.latents = latents.clone();
+        let bytes = buf.write().unwrap();
+        let blob = Blob::parse(&bytes).unwrap();
+        let m = blob.latents();
+        assert!(matches!(m.data, MatrixData::Coded(_)));
+        let bit = |record: &[u8], i: usize| (record[i / 8] >> (i % 8)) & 1;
+        let mut row = vec![0.0f32; m.cols];
+        for (r, &c) in cluster_of.iter().enumerate() {
+            let record = &records[r * record_len as usize..][..record_len as usize];
+            let index: usize = (0..cluster_bits).map(|i| usize::from(bit(record, i)) << i).sum();
+            assert_eq!(index, c as usize, "row {r}: cluster index");
+            m.row_into(r, &mut row).unwrap();
+            let base: usize = widths[..c as usize * block].iter().map(|&w| 1usize << w).sum();
+            let (mut at, mut entry) = (cluster_bits, base);
+            for (k, &value) in row.iter().enumerate() {
+                let in_block = k / block == c as usize;
+                if !in_block {
+                    assert_eq!(value, 0.0, "row {r} column {k}: outside its cluster's block");
+                    continue;
+                }
+                let w = usize::from(widths[k]);
+                let code: usize = (0..w).map(|i| usize::from(bit(record, at + i)) << i).sum();
+                assert_eq!(code as u32, codes[r * block + k % block], "row {r} column {k}: code");
+                assert_eq!(value, codebook[entry + code], "row {r} column {k}: value");
+                at += w;
+                entry += 1 << w;
+            }
+        }
+    }
 }

@@ -17,6 +17,7 @@ pub fn touch(blob: &Blob<'_>) -> f64 {
             Values::F32(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
             Values::F16(v) => sum += v.iter().map(|&x| f64::from(x.to_f32())).sum::<f64>(),
             Values::I8(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
+            Values::U8(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
         }
     }
     let networks = [Some(blob.light_encoder()), Some(blob.dpi()), blob.transfer_encoder()];
@@ -57,6 +58,7 @@ pub struct FuzzRecipe {
     transfer_encoder: bool,
     positions: bool,
     dot_product: bool,
+    coded: u8,
     seed: u64,
 }
 
@@ -64,10 +66,14 @@ impl FuzzRecipe {
     fn recipe(&self) -> Recipe {
         let width = |w: &u8| u32::from(w % 8) + 1;
         let storage = |s: u8| Storage::ALL[usize::from(s % 3)];
+        // Coded latents (1.2) in a quarter of the recipes: 1, 2 or 4 clusters.
+        let coded =
+            self.coded.is_multiple_of(4).then(|| (1u32 << (self.coded % 3), u32::from(self.coded / 4 % 16) + 1));
+        let clusters = coded.map_or(1, |(c, _)| c);
         Recipe {
             kind: if self.shared { ModelKind::Shared } else { ModelKind::Separate },
             resolution: u32::from(self.resolution % 4) + 1,
-            latent_dim: u32::from(self.latent_dim % 8) + 1,
+            latent_dim: clusters * (u32::from(self.latent_dim % 8) + 1),
             vertices: u32::from(self.vertices % 8) + 1,
             encoder_hidden: self.encoder_hidden.iter().take(3).map(width).collect(),
             dpi_hidden: self.dpi_hidden.iter().take(3).map(width).collect(),
@@ -75,7 +81,8 @@ impl FuzzRecipe {
             latents: storage(self.latents),
             transfer_encoder: self.transfer_encoder,
             positions: self.positions,
-            dot_product: self.dot_product,
+            dot_product: self.dot_product || coded.is_some(),
+            coded,
             hidden_activation: nbf_format::Activation::LeakyRelu(0.01),
             seed: self.seed,
         }

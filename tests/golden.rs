@@ -1,4 +1,4 @@
-//! Golden blobs: files written by format versions 1.0 and 1.1, committed under
+//! Golden blobs: files written by format versions 1.0, 1.1 and 1.2, committed under
 //! `tests/golden/`, with their decoded content beside them. Every later version of the reader must
 //! decode them to exactly that content.
 //!
@@ -56,6 +56,28 @@ fn recipes_v1_1() -> Vec<(&'static str, Recipe)> {
     vec![("separate_dot_f16", Recipe { weights: Storage::F16, latents: Storage::I8, seed: 13, ..small })]
 }
 
+/// 1.2 adds coded latents (flag bit 1, dtype u8, code widths and codebook) and a DPI
+/// of no layers under the dot-product head.
+fn recipes_v1_2() -> Vec<(&'static str, Recipe)> {
+    let small = Recipe {
+        resolution: 2,
+        latent_dim: 6,
+        vertices: 3,
+        encoder_hidden: vec![],
+        dpi_hidden: vec![],
+        dot_product: true,
+        coded: Some((2, 2)),
+        ..Recipe::default()
+    };
+    vec![
+        ("coded_dot_only_f16", Recipe { weights: Storage::F16, seed: 14, ..small.clone() }),
+        (
+            "coded_dpi_f32",
+            Recipe { weights: Storage::F32, dpi_hidden: vec![3], coded: Some((1, 3)), seed: 15, ..small },
+        ),
+    ]
+}
+
 /// The decoded content of a blob, as text: header, metadata, every section and value.
 fn describe(blob: &Blob<'_>) -> String {
     let mut out = String::new();
@@ -77,10 +99,12 @@ fn describe(blob: &Blob<'_>) -> String {
             Values::F32(v) => v.iter().for_each(|x| write!(out, " {x:?}").unwrap()),
             Values::F16(v) => v.iter().for_each(|x| write!(out, " {:?}", x.to_f32()).unwrap()),
             Values::I8(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
+            Values::U8(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
         }
         writeln!(out).unwrap();
     }
-    for (name, m) in [("latents", *blob.latents()), ("dpi.weight[0]", blob.dpi()[0].weight)] {
+    let dpi = blob.dpi().first().map(|l| ("dpi.weight[0]", l.weight));
+    for (name, m) in [("latents", *blob.latents())].into_iter().chain(dpi) {
         let mut row = vec![0.0; m.cols];
         write!(out, "dequantized {name}:").unwrap();
         for r in 0..m.rows {
@@ -99,7 +123,7 @@ fn golden_dir(version: &str) -> PathBuf {
 #[test]
 fn golden_blobs_decode_to_their_committed_content() {
     let bless = std::env::var_os("NBF_BLESS_GOLDEN").is_some();
-    for (version, recipes) in [("v1.0", recipes_v1_0()), ("v1.1", recipes_v1_1())] {
+    for (version, recipes) in [("v1.0", recipes_v1_0()), ("v1.1", recipes_v1_1()), ("v1.2", recipes_v1_2())] {
         let dir = golden_dir(version);
         for (name, recipe) in recipes {
             let blob_path = dir.join(format!("{name}.nbf"));
@@ -116,10 +140,15 @@ fn golden_blobs_decode_to_their_committed_content() {
             let blob = Blob::parse(&bytes).unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
             let expected = std::fs::read_to_string(&expected_path).unwrap();
             assert_eq!(describe(&blob), expected, "{} decodes differently", blob_path.display());
-            assert_eq!(blob.dpi_adds_dot_product(), version == "v1.1", "{name}: the dot-product flag");
+            assert_eq!(blob.dpi_adds_dot_product(), version != "v1.0", "{name}: the dot-product flag");
+            assert_eq!(
+                blob.container().header().minor.to_string(),
+                version[3..],
+                "{name}: the lowest minor that holds it"
+            );
             // Not a compatibility rule (a later minor may write differently) but, while
-            // the writer stays at 1.1, a change in its output is a format change to
-            // look at: a blob without 1.1 features is still written as 1.0, byte for byte.
+            // the writer stays at 1.2, a change in its output is a format change to
+            // look at: a blob without newer features is still written as before, byte for byte.
             assert_eq!(&*recipe.build().write().unwrap(), &*bytes, "the writer's output for {name} changed");
         }
     }

@@ -64,7 +64,7 @@ pub fn encode_light(blob: &Blob<'_>, env: &[[f32; 3]]) -> ([f64; 3], [Vec<f64>; 
 }
 
 /// `y_c` of every vertex: the DPI network on `[z_L,c; z_T]`, plus `z_L,c . z_T` when
-/// the blob says so.
+/// the blob says so (and that alone when the DPI has no layers).
 pub fn transfer_y(blob: &Blob<'_>, light_latents: &[Vec<f64>; 3]) -> Vec<[f64; 3]> {
     let latents = blob.latents();
     let mut z = vec![0.0f32; latents.cols];
@@ -78,7 +78,9 @@ pub fn transfer_y(blob: &Blob<'_>, light_latents: &[Vec<f64>; 3]) -> Vec<[f64; 3
                 } else {
                     0.0
                 };
-                forward(blob.dpi(), &input)[0] + dot
+                // No DPI layers (1.2): the dot product alone.
+                let network = if blob.dpi().is_empty() { 0.0 } else { forward(blob.dpi(), &input)[0] };
+                network + dot
             })
         })
         .collect()

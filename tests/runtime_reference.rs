@@ -96,6 +96,31 @@ fn the_dot_product_head_matches_the_reference() {
     }
 }
 
+/// Format 1.2: coded latents (1, 2 and 4 clusters, records of 8 to 64 bytes), with no
+/// DPI layers (y = z_L . z_T, the fast path) and with a DPI network (decoded rows).
+#[test]
+fn coded_latents_match_the_reference_with_and_without_a_dpi() {
+    for (seed, (clusters, record_len, d)) in (60..).zip([(1, 8, 12), (2, 64, 96), (4, 64, 240), (4, 20, 64)]) {
+        for dpi_hidden in [vec![], vec![16]] {
+            let recipe = Recipe {
+                resolution: 8,
+                latent_dim: d,
+                vertices: 41,
+                encoder_hidden: vec![],
+                dpi_hidden,
+                dot_product: true,
+                coded: Some((clusters, record_len)),
+                seed,
+                ..Recipe::default()
+            };
+            let bytes = recipe.build().write().unwrap();
+            assert_eq!(bytes[10], 2, "coded latents are format 1.2");
+            assert_eq!(Model::parse(&bytes).unwrap().dot_product_only(), recipe.dpi_hidden.is_empty());
+            check(&recipe, 1e-3);
+        }
+    }
+}
+
 #[test]
 fn a_single_layer_dpi_and_odd_sizes_work() {
     for (vertices, dpi_hidden) in [(1, vec![]), (16, vec![5]), (17, vec![7, 3]), (100, vec![])] {

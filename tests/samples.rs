@@ -89,8 +89,12 @@ pub struct Recipe {
     pub positions: bool,
     /// Activation of every hidden layer.
     pub hidden_activation: Activation,
-    /// The DPI's output adds `z_L . z_T` (format 1.1).
+    /// The DPI's output adds `z_L . z_T` (format 1.1); with no `dpi_hidden`, the DPI
+    /// has no layers at all and `y = z_L . z_T` (format 1.2).
     pub dot_product: bool,
+    /// Coded latents (format 1.2) of this many clusters and record bytes, in place
+    /// of `latents`: random code widths (0..=8 bits) and codebooks.
+    pub coded: Option<(u32, u32)>,
     /// Seed of the values.
     pub seed: u64,
 }
@@ -110,6 +114,7 @@ impl Default for Recipe {
             positions: false,
             hidden_activation: Activation::LeakyRelu(0.01),
             dot_product: false,
+            coded: None,
             seed: 1,
         }
     }
@@ -134,6 +139,32 @@ fn network(rng: &mut Rng, widths: &[u32], storage: Storage, hidden: Activation, 
         .collect()
 }
 
+/// Random coded latents: `clusters` blocks of `d / clusters` columns whose widths fit a
+/// record of `record_len` bytes after the cluster index.
+fn coded_latents(rng: &mut Rng, vertices: u32, d: u32, clusters: u32, record_len: u32) -> TensorBuf {
+    let block = (d / clusters) as usize;
+    let budget = record_len as usize * 8 - clusters.trailing_zeros() as usize;
+    let mut widths = Vec::new();
+    for _ in 0..clusters {
+        let mut w: Vec<u8> = (0..block).map(|_| (rng.next_u64() % 9) as u8).collect();
+        while w.iter().map(|&b| usize::from(b)).sum::<usize>() > budget {
+            let i = (rng.next_u64() % block as u64) as usize;
+            w[i] = w[i].saturating_sub(1);
+        }
+        widths.extend(w);
+    }
+    let codebook: Vec<f32> = widths.iter().flat_map(|&w| rng.values(1 << w, 1.0)).collect();
+    let cluster_of: Vec<u32> = (0..vertices).map(|_| (rng.next_u64() % u64::from(clusters)) as u32).collect();
+    let codes: Vec<u32> = cluster_of
+        .iter()
+        .flat_map(|&c| {
+            let w = &widths[c as usize * block..(c as usize + 1) * block];
+            w.iter().map(|&b| (rng.next_u64() % (1u64 << b)) as u32).collect::<Vec<_>>()
+        })
+        .collect();
+    TensorBuf::coded(&cluster_of, &codes, clusters, widths, codebook, record_len).expect("sample codes fit")
+}
+
 impl Recipe {
     /// The model this recipe describes, values drawn from `seed`.
     pub fn build(&self) -> ModelBuf {
@@ -149,10 +180,17 @@ impl Recipe {
         let encoder_widths = widths(texels, &self.encoder_hidden, d);
         let hidden = self.hidden_activation;
         let light_encoder = network(&mut rng, &encoder_widths, self.weights, hidden, Activation::Identity);
-        let dpi = network(&mut rng, &widths(2 * d, &self.dpi_hidden, 1), self.weights, hidden, Activation::Sigmoid);
+        let dpi = if self.dpi_hidden.is_empty() && self.dot_product {
+            Vec::new()
+        } else {
+            network(&mut rng, &widths(2 * d, &self.dpi_hidden, 1), self.weights, hidden, Activation::Sigmoid)
+        };
         let transfer_encoder = (self.transfer_encoder && self.kind == ModelKind::Separate)
             .then(|| network(&mut rng, &encoder_widths, self.weights, hidden, Activation::Identity));
-        let latents = self.latents.latents(rng.values((self.vertices * d) as usize, 2.0), d as usize);
+        let latents = match self.coded {
+            Some((clusters, record_len)) => coded_latents(&mut rng, self.vertices, d, clusters, record_len),
+            None => self.latents.latents(rng.values((self.vertices * d) as usize, 2.0), d as usize),
+        };
         let positions =
             self.positions.then(|| (0..self.vertices).map(|_| [rng.signed(), rng.signed(), rng.signed()]).collect());
         ModelBuf {
@@ -181,6 +219,8 @@ pub struct Parts {
     pub metadata: nbf_format::Metadata,
     /// Sections in table order.
     pub sections: Vec<OwnedSection>,
+    /// Header flags.
+    pub flags: u32,
 }
 
 /// One section, owned.
@@ -210,7 +250,7 @@ impl Parts {
                 bytes: s.bytes.to_vec(),
             })
             .collect();
-        Self { metadata: parsed.metadata().clone(), sections }
+        Self { metadata: parsed.metadata().clone(), sections, flags: parsed.container().header().flags }
     }
 
     /// The section with this key.
@@ -218,7 +258,7 @@ impl Parts {
         self.sections.iter_mut().find(|s| s.key == key).expect("no such section")
     }
 
-    /// Writes the parts back with the container writer (flags 0), no model validation.
+    /// Writes the parts back with the container writer (same flags), no model validation.
     pub fn write(&self) -> nbf_format::AlignedBytes {
         let metadata = postcard::to_allocvec(&self.metadata).expect("metadata encodes");
         self.write_with_metadata(&metadata)
@@ -231,6 +271,6 @@ impl Parts {
             .iter()
             .map(|s| nbf_format::RawSection { key: s.key, dtype: s.dtype, shape: &s.shape, bytes: &s.bytes })
             .collect();
-        nbf_format::writer::write_container(metadata, &raw, 0).expect("container writes")
+        nbf_format::writer::write_container(metadata, &raw, self.flags).expect("container writes")
     }
 }

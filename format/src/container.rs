@@ -16,9 +16,10 @@ pub const MAGIC: [u8; 8] = *b"\x89NBF\r\n\x1a\n";
 pub const HEADER_LEN: usize = 64;
 /// The major version this crate reads and writes.
 pub const MAJOR_VERSION: u16 = 1;
-/// The newest minor version this crate writes (1.1: [`FLAG_DOT_PRODUCT`]). A writer
-/// stamps the lowest minor whose features the blob uses, so 1.0 blobs stay 1.0.
-pub const MINOR_VERSION: u16 = 1;
+/// The newest minor version this crate writes (1.1: [`FLAG_DOT_PRODUCT`]; 1.2:
+/// [`FLAG_CODED_LATENTS`] and a DPI network of no layers). A writer stamps the lowest
+/// minor whose features the blob uses, so 1.0 blobs stay 1.0.
+pub const MINOR_VERSION: u16 = 2;
 /// The most sections one blob may hold.
 pub const MAX_SECTIONS: u32 = 256;
 /// The largest metadata record, in bytes.
@@ -31,8 +32,11 @@ pub const REQUIRED_FLAGS_MASK: u32 = 0x0000_ffff;
 /// Must-understand flag (1.1): the DPI network's output is `y = MLP([z_L; z_T]) +
 /// z_L . z_T`. A reader that ignored it would shade wrongly, so it is required.
 pub const FLAG_DOT_PRODUCT: u32 = 1;
+/// Must-understand flag (1.2): the transfer latents are bit-packed codes, one
+/// codebook per dimension (FORMAT.md, "Coded latents"), not a matrix.
+pub const FLAG_CODED_LATENTS: u32 = 2;
 /// Required flags this version knows.
-pub const KNOWN_REQUIRED_FLAGS: u32 = FLAG_DOT_PRODUCT;
+pub const KNOWN_REQUIRED_FLAGS: u32 = FLAG_DOT_PRODUCT | FLAG_CODED_LATENTS;
 
 /// Byte offset of the checksum field; the checksum covers everything but these 4 bytes.
 pub(crate) const CHECKSUM_OFFSET: usize = 24;
@@ -84,6 +88,8 @@ pub enum Values<'a> {
     F16(&'a [f16]),
     /// i8 elements.
     I8(&'a [i8]),
+    /// u8 elements.
+    U8(&'a [u8]),
 }
 
 impl<'a> Section<'a> {
@@ -96,6 +102,7 @@ impl<'a> Section<'a> {
             Dtype::F32 => Values::F32(try_cast_slice(self.bytes).ok()?),
             Dtype::F16 => Values::F16(try_cast_slice(self.bytes).ok()?),
             Dtype::I8 => Values::I8(try_cast_slice(self.bytes).ok()?),
+            Dtype::U8 => Values::U8(self.bytes),
         })
     }
 }

@@ -174,6 +174,11 @@ pub enum FormatError {
         /// Channel whose scale is bad.
         channel: u32,
     },
+    /// Coded latents (1.2) whose code widths, codebook or flag do not fit together.
+    BadCodes {
+        /// What is wrong.
+        problem: &'static str,
+    },
     /// The writer was asked for something the format cannot hold.
     Unrepresentable {
         /// What.
@@ -258,6 +263,7 @@ impl fmt::Display for FormatError {
             BadScale { key, channel } => {
                 write!(f, "quantization scale {key} of channel {channel} is not finite and positive")
             }
+            BadCodes { problem } => write!(f, "bad coded transfer latents: {problem}"),
             Unrepresentable { what } => write!(f, "cannot write blob: {what}"),
         }
     }

@@ -8,7 +8,7 @@ use crate::error::FormatError;
 use crate::metadata::{
     Activation, LayerDesc, MAX_LATENT_DIM, MAX_LAYERS, MAX_RESOLUTION, MAX_WIDTH, Metadata, ModelKind, NetworkDesc,
 };
-use crate::quant::QuantParams;
+use crate::quant::{MAX_CODE_BITS, QuantParams, code_at};
 use crate::section::{Dtype, Role, SectionKey, SectionKind};
 
 /// Which axis an int8 tensor's scales run along.
@@ -33,6 +33,93 @@ pub struct Quantized<'a> {
     pub axis: QuantAxis,
 }
 
+/// The most clusters (blocks) coded latents may have.
+pub const MAX_CLUSTERS: usize = 16;
+/// Records of at most this many bytes (a power of two) decode on the fast path.
+const FAST_RECORD: usize = 64;
+
+/// Coded latents (1.2): the columns fall into `clusters` blocks of `block` columns;
+/// each row belongs to one cluster and stores codes for its block only, the other
+/// blocks being 0. A row's record starts with its cluster index (`log2(clusters)`
+/// bits; `clusters` is a power of two), then column `k` of its block as a
+/// `widths[c][k]`-bit code (bit `i` of the record is bit `i % 8` of byte `i / 8`),
+/// standing for `codebook[base_c,k + code]`: the codebook holds every column's
+/// `2^width` values, cluster-major. A 0-bit column is the constant of its one entry.
+#[derive(Debug, Clone, Copy)]
+pub struct Codes<'a> {
+    /// `[rows, record_len]` bytes.
+    pub records: &'a [u8],
+    /// Bytes of one row's record.
+    pub record_len: usize,
+    /// `[clusters, block]` code widths in bits, 0..=8.
+    pub widths: &'a [u8],
+    /// Every column's `2^width` values, cluster-major.
+    pub codebook: &'a [f32],
+    /// Blocks: 1, 2, 4, 8 or 16.
+    pub clusters: usize,
+    /// Columns per block.
+    pub block: usize,
+    /// Where each cluster's codebook entries start.
+    pub cluster_base: [usize; MAX_CLUSTERS],
+}
+
+impl<'a> Codes<'a> {
+    /// The record of row `row`.
+    #[inline]
+    pub fn record(&self, row: usize) -> Option<&'a [u8]> {
+        let start = row.checked_mul(self.record_len)?;
+        self.records.get(start..start.checked_add(self.record_len)?)
+    }
+
+    /// Bits of the cluster index at the start of a record.
+    #[inline]
+    pub fn cluster_bits(&self) -> u8 {
+        self.clusters.trailing_zeros() as u8
+    }
+
+    /// Decodes row `row` into `out[..block]`, the columns of the block of its
+    /// cluster `c` (columns `c * block ..` of the row; its other columns are 0), and
+    /// returns `c`. The hot loop of shading a coded model: the record is read as
+    /// 64-bit words, each code is one shift and mask.
+    #[inline]
+    pub fn decode_block_into(&self, row: usize, out: &mut [f32]) -> Option<usize> {
+        let record = self.record(row)?;
+        let cluster_bits = self.cluster_bits();
+        let c = code_at(record, 0, cluster_bits)? as usize;
+        let widths = self.widths.get(c.checked_mul(self.block)?..c.checked_add(1)?.checked_mul(self.block)?)?;
+        let out = out.get_mut(..self.block)?;
+        let (book, mut base) = (self.codebook, *self.cluster_base.get(c)?);
+        let mut bit = usize::from(cluster_bits);
+        if record.len() <= FAST_RECORD {
+            // Each code: an 8-byte little-endian window at its byte (the record copied
+            // into a zero-padded buffer, so every window is in bounds), a shift, a mask.
+            let mut padded = [0u8; FAST_RECORD + 8];
+            match <&[u8; FAST_RECORD]>::try_from(record) {
+                Ok(full) => padded[..FAST_RECORD].copy_from_slice(full),
+                Err(_) => padded.get_mut(..record.len())?.copy_from_slice(record),
+            }
+            for (o, &width) in out.iter_mut().zip(widths) {
+                let byte = (bit / 8) & (FAST_RECORD - 1);
+                let window =
+                    padded.get(byte..byte + 8).and_then(|w| <[u8; 8]>::try_from(w).ok()).map_or(0, u64::from_le_bytes);
+                let code = (window >> (bit % 8)) as usize & ((1usize << width) - 1);
+                // In range for a parsed blob (validation summed every cluster's codebook).
+                *o = book.get(base + code).copied().unwrap_or(0.0);
+                base += 1usize << width;
+                bit += usize::from(width);
+            }
+        } else {
+            for (o, &width) in out.iter_mut().zip(widths) {
+                let code = code_at(record, bit, width)? as usize;
+                *o = *book.get(base.checked_add(code)?)?;
+                base = base.checked_add(1usize << width)?;
+                bit += usize::from(width);
+            }
+        }
+        Some(c)
+    }
+}
+
 /// A matrix's elements in the dtype they are stored in.
 #[derive(Debug, Clone, Copy)]
 pub enum MatrixData<'a> {
@@ -42,6 +129,8 @@ pub enum MatrixData<'a> {
     F16(&'a [f16]),
     /// int8 with scales.
     I8(Quantized<'a>),
+    /// Coded latents (1.2).
+    Coded(Codes<'a>),
 }
 
 /// A validated row-major matrix borrowed from the blob.
@@ -62,6 +151,7 @@ impl Matrix<'_> {
             MatrixData::F32(_) => Dtype::F32,
             MatrixData::F16(_) => Dtype::F16,
             MatrixData::I8(_) => Dtype::I8,
+            MatrixData::Coded(_) => Dtype::U8,
         }
     }
 
@@ -100,6 +190,18 @@ impl Matrix<'_> {
                         for ((o, &c), (&scale, &zero_point)) in out.iter_mut().zip(codes).zip(scales) {
                             *o = QuantParams { scale, zero_point }.dequantize(c);
                         }
+                    }
+                }
+            }
+            MatrixData::Coded(codes) => {
+                out.fill(0.0);
+                // Decode the row's block, then copy what falls in `start..end`.
+                let mut values = [0.0f32; MAX_LATENT_DIM as usize];
+                let c = codes.decode_block_into(row, values.get_mut(..codes.block)?)?;
+                let first = c.checked_mul(codes.block)?;
+                for (k, &v) in values.get(..codes.block)?.iter().enumerate() {
+                    if let Some(slot) = (first + k).checked_sub(start).and_then(|i| out.get_mut(i)) {
+                        *slot = v;
                     }
                 }
             }
@@ -144,7 +246,8 @@ impl<'a> Blob<'a> {
         if !rest.is_empty() {
             return Err(FormatError::MetadataTrailingBytes { unused: rest.len() });
         }
-        check_metadata(&metadata)?;
+        let flags = container.header().flags;
+        check_metadata(&metadata, flags)?;
         let light_encoder = network(
             &container,
             &metadata.light_encoder,
@@ -158,14 +261,30 @@ impl<'a> Blob<'a> {
             }
             None => None,
         };
-        let latents = matrix(
-            &container,
-            SectionKind::TransferLatents,
-            0,
-            metadata.vertex_count,
-            metadata.latent_dim,
-            QuantAxis::Cols,
-        )?;
+        let latents_key = SectionKey::new(SectionKind::TransferLatents, 0, Role::Data);
+        let coded_data = container.find(latents_key).map(|s| s.info.dtype == Dtype::U8);
+        let coded_flag = flags & crate::container::FLAG_CODED_LATENTS != 0;
+        if coded_data == Some(!coded_flag) {
+            return Err(FormatError::BadCodes {
+                problem: if coded_flag {
+                    "the coded-latents flag is set but the latents are not u8 codes"
+                } else {
+                    "u8 (coded) latents without the coded-latents flag"
+                },
+            });
+        }
+        let latents = if coded_flag {
+            coded_latents(&container, metadata.vertex_count, metadata.latent_dim)?
+        } else {
+            matrix(
+                &container,
+                SectionKind::TransferLatents,
+                0,
+                metadata.vertex_count,
+                metadata.latent_dim,
+                QuantAxis::Cols,
+            )?
+        };
         let positions_key = SectionKey::new(SectionKind::VertexPositions, 0, Role::Data);
         let positions = match container.find(positions_key) {
             None => None,
@@ -244,12 +363,15 @@ impl<'a> Blob<'a> {
                 SectionKind::TransferLatents => (index == 0, true),
                 SectionKind::VertexPositions => (index == 0, false),
             };
-            let data_is_i8 = || {
-                self.container
-                    .find(SectionKey { role: Role::Data as u8, ..key })
-                    .is_some_and(|data| data.info.dtype == Dtype::I8)
+            let data_dtype = || self.container.find(SectionKey { role: Role::Data as u8, ..key }).map(|d| d.info.dtype);
+            let companion = match role {
+                Role::Data => true,
+                Role::Scale | Role::ZeroPoint => quantizable && data_dtype() == Some(Dtype::I8),
+                Role::CodeWidths | Role::Codebook => {
+                    kind == SectionKind::TransferLatents && data_dtype() == Some(Dtype::U8)
+                }
             };
-            let expected = present && (role == Role::Data || (quantizable && data_is_i8()));
+            let expected = present && companion;
             if !expected {
                 return Err(FormatError::UnexpectedSection { key });
             }
@@ -258,7 +380,7 @@ impl<'a> Blob<'a> {
     }
 }
 
-fn check_metadata(m: &Metadata) -> Result<(), FormatError> {
+fn check_metadata(m: &Metadata, flags: u32) -> Result<(), FormatError> {
     let bad = |what| Err(FormatError::InconsistentMetadata { what });
     if !(1..=MAX_RESOLUTION).contains(&m.resolution) {
         return bad("resolution must be 1..=1024");
@@ -271,7 +393,10 @@ fn check_metadata(m: &Metadata) -> Result<(), FormatError> {
     }
     let texels = m.resolution * m.resolution;
     check_network(&m.light_encoder, texels, m.latent_dim, "light encoder")?;
-    check_network(&m.dpi, 2 * m.latent_dim, 1, "dpi")?;
+    // 1.2: with the dot-product head, no DPI layers at all means y = z_L . z_T.
+    if !(m.dpi.is_empty() && flags & crate::container::FLAG_DOT_PRODUCT != 0) {
+        check_network(&m.dpi, 2 * m.latent_dim, 1, "dpi")?;
+    }
     match (&m.transfer_encoder, m.model_kind) {
         (Some(_), ModelKind::Shared) => bad("a shared model's transfer encoder is its light encoder; store none"),
         (Some(net), ModelKind::Separate) => check_network(net, texels, m.latent_dim, "transfer encoder"),
@@ -318,6 +443,60 @@ fn network<'a>(
             .map_err(|_| FormatError::InconsistentMetadata { what: "too many layers" })?;
     }
     Ok(layers)
+}
+
+/// Coded latents: u8 records `[rows, record_len]`, code widths `[cols]` (each
+/// 0..=8, their sum at most `8 * record_len`), codebook `[sum 2^width]`, finite.
+fn coded_latents<'a>(c: &Container<'a>, rows: u32, cols: u32) -> Result<Matrix<'a>, FormatError> {
+    let kind = SectionKind::TransferLatents;
+    let find = |role| {
+        let key = SectionKey::new(kind, 0, role);
+        c.find(key).map(|s| (key, s)).ok_or(FormatError::MissingSection { key })
+    };
+    let bad = |problem| FormatError::BadCodes { problem };
+    let (key, data) = find(Role::Data)?;
+    let Some(Values::U8(records)) = data.values() else { return Err(FormatError::WrongDtype { key }) };
+    let [shape_rows, record_len, ..] = data.info.shape;
+    if data.info.rank != 2 || shape_rows != rows {
+        return Err(FormatError::WrongShape { key, expected: shape_of(&[rows, record_len]), found: data.info.shape });
+    }
+    let record_len = record_len as usize;
+    let (key, widths_section) = find(Role::CodeWidths)?;
+    // [clusters, block], or [block] for one cluster.
+    let [a, b, ..] = widths_section.info.shape;
+    let (clusters, block) = match widths_section.info.rank {
+        1 => (1, a),
+        _ => (a, b),
+    };
+    if widths_section.info.rank > 2 || u64::from(clusters) * u64::from(block) != u64::from(cols) {
+        return Err(FormatError::WrongShape { key, expected: shape_of(&[cols]), found: widths_section.info.shape });
+    }
+    let (clusters, block) = (clusters as usize, block as usize);
+    if !clusters.is_power_of_two() || clusters > MAX_CLUSTERS {
+        return Err(bad("the cluster count must be 1, 2, 4, 8 or 16"));
+    }
+    let Some(Values::U8(widths)) = widths_section.values() else { return Err(FormatError::WrongDtype { key }) };
+    if widths.iter().any(|&w| w > MAX_CODE_BITS) {
+        return Err(bad("a code is wider than 8 bits"));
+    }
+    let cluster_bits = u64::from(clusters.trailing_zeros());
+    let mut cluster_base = [0usize; MAX_CLUSTERS];
+    let mut entries = 0u64;
+    for (c, cluster) in widths.chunks(block.max(1)).enumerate() {
+        let bits: u64 = cluster.iter().map(|&w| u64::from(w)).sum();
+        if cluster_bits + bits > (record_len as u64).saturating_mul(8) {
+            return Err(bad("the codes of a row need more bits than its record holds"));
+        }
+        if let Some(slot) = cluster_base.get_mut(c) {
+            *slot = usize::try_from(entries).map_err(|_| bad("the codebook is too large"))?;
+        }
+        entries += cluster.iter().map(|&w| 1u64 << w).sum::<u64>();
+    }
+    let (key, book_section) = find(Role::Codebook)?;
+    let expected = u32::try_from(entries).map_err(|_| bad("the codebook is too large"))?;
+    let codebook = f32_vector(&book_section, key, &[expected])?;
+    let codes = Codes { records, record_len, widths, codebook, clusters, block, cluster_base };
+    Ok(Matrix { rows: rows as usize, cols: cols as usize, data: MatrixData::Coded(codes) })
 }
 
 fn shape_of(dims: &[u32]) -> [u32; 4] {
@@ -372,6 +551,7 @@ fn matrix<'a>(
             check_finite(v, &section, f16::to_f32)?;
             MatrixData::F16(v)
         }
+        Values::U8(_) => return Err(FormatError::WrongDtype { key }),
         Values::I8(values) => {
             let channels = match axis {
                 QuantAxis::Rows => dims[0],

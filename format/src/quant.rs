@@ -1,5 +1,6 @@
-//! Int8 quantization, `real = scale * (q - zero_point)`: the one definition that the
-//! trainer (quantizing) and the runtime (dequantizing) share.
+//! Int8 quantization, `real = scale * (q - zero_point)`, and the bit-packed codes of
+//! coded latents: the one definition that the trainer (quantizing) and the runtime
+//! (dequantizing) share.
 
 /// Scale and zero point of one channel.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,6 +45,46 @@ impl QuantParams {
     pub fn dequantize(&self, q: i8) -> f32 {
         self.scale * (f32::from(q) - f32::from(self.zero_point))
     }
+}
+
+/// The widest code of coded latents (1.2), in bits: a code is at most one byte.
+pub const MAX_CODE_BITS: u8 = 8;
+
+/// The `bits`-wide code (`bits <= 8`) starting at bit `offset` of a packed record, in
+/// which bit `i` is bit `i % 8` of byte `i / 8` (little endian, FORMAT.md "Coded
+/// latents"). `None` when the code runs past the record.
+#[inline]
+pub fn code_at(record: &[u8], offset: usize, bits: u8) -> Option<u32> {
+    if bits == 0 {
+        return Some(0);
+    }
+    let byte = offset / 8;
+    let end = offset.checked_add(usize::from(bits))?;
+    if end > record.len().checked_mul(8)? || bits > MAX_CODE_BITS {
+        return None;
+    }
+    let low = u32::from(*record.get(byte)?);
+    let high = u32::from(record.get(byte + 1).copied().unwrap_or(0));
+    Some(((low | high << 8) >> (offset % 8)) & ((1u32 << bits) - 1))
+}
+
+/// Packs `codes` (code `k` is `widths[k]` bits wide, `< 2^widths[k]`) into `record`,
+/// which must be zeroed and hold the widths' sum in bits. The inverse of [`code_at`].
+pub fn pack_codes(codes: &[u32], widths: &[u8], record: &mut [u8]) -> Option<()> {
+    let mut offset = 0usize;
+    for (&code, &bits) in codes.iter().zip(widths) {
+        if bits > MAX_CODE_BITS || u64::from(code) >> bits != 0 {
+            return None;
+        }
+        for i in 0..usize::from(bits) {
+            if code >> i & 1 == 1 {
+                let at = offset + i;
+                *record.get_mut(at / 8)? |= 1 << (at % 8);
+            }
+        }
+        offset += usize::from(bits);
+    }
+    Some(())
 }
 
 /// Quantizes a row-major `[rows, cols]` matrix per row (per output channel of a weight

@@ -20,6 +20,9 @@ pub enum Dtype {
     F16 = 2,
     /// Two's complement signed byte; real values come from the companion scale and zero point.
     I8 = 3,
+    /// Unsigned byte (1.2): bit-packed codes, decoded through the companion code
+    /// widths and codebook (FORMAT.md, "Coded latents").
+    U8 = 4,
 }
 
 impl Dtype {
@@ -29,6 +32,7 @@ impl Dtype {
             1 => Some(Self::F32),
             2 => Some(Self::F16),
             3 => Some(Self::I8),
+            4 => Some(Self::U8),
             _ => None,
         }
     }
@@ -38,7 +42,7 @@ impl Dtype {
         match self {
             Self::F32 => 4,
             Self::F16 => 2,
-            Self::I8 => 1,
+            Self::I8 | Self::U8 => 1,
         }
     }
 
@@ -48,6 +52,7 @@ impl Dtype {
             Self::F32 => "f32",
             Self::F16 => "f16",
             Self::I8 => "i8",
+            Self::U8 => "u8",
         }
     }
 }
@@ -117,6 +122,10 @@ pub enum Role {
     Scale = 1,
     /// i8 zero points, one per channel of the quantization axis.
     ZeroPoint = 2,
+    /// u8 code widths in bits, one per latent dimension, of coded (u8) latents (1.2).
+    CodeWidths = 3,
+    /// f32 codebook of coded latents: dimension k's `2^width_k` values, in order (1.2).
+    Codebook = 4,
 }
 
 impl Role {
@@ -126,6 +135,8 @@ impl Role {
             0 => Some(Self::Data),
             1 => Some(Self::Scale),
             2 => Some(Self::ZeroPoint),
+            3 => Some(Self::CodeWidths),
+            4 => Some(Self::Codebook),
             _ => None,
         }
     }
@@ -160,6 +171,8 @@ impl fmt::Display for SectionKey {
             Some(Role::Data) => Ok(()),
             Some(Role::Scale) => f.write_str(" scale"),
             Some(Role::ZeroPoint) => f.write_str(" zero point"),
+            Some(Role::CodeWidths) => f.write_str(" code widths"),
+            Some(Role::Codebook) => f.write_str(" codebook"),
             None => write!(f, " role#{}", self.role),
         }
     }

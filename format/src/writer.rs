@@ -9,13 +9,13 @@ use half::f16;
 
 use crate::aligned::AlignedBytes;
 use crate::container::{
-    CHECKSUM_OFFSET, FLAG_DOT_PRODUCT, HEADER_LEN, MAGIC, MAJOR_VERSION, MAX_METADATA_LEN, MAX_SECTIONS, MINOR_VERSION,
-    align_up, compute_checksum, data_start,
+    CHECKSUM_OFFSET, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, HEADER_LEN, MAGIC, MAJOR_VERSION, MAX_METADATA_LEN,
+    MAX_SECTIONS, align_up, compute_checksum, data_start,
 };
 use crate::error::FormatError;
 use crate::metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
 use crate::model::Blob;
-use crate::quant::{quantize_cols, quantize_rows};
+use crate::quant::{pack_codes, quantize_cols, quantize_rows};
 use crate::section::{Dtype, ENTRY_LEN, MAX_RANK, Role, SectionKey, SectionKind};
 
 /// One section to write: its key, dtype, shape and little-endian bytes.
@@ -31,9 +31,31 @@ pub struct RawSection<'b> {
     pub bytes: &'b [u8],
 }
 
+/// The lowest minor version that holds `flags`: 2 for [`FLAG_CODED_LATENTS`], 1 for
+/// [`FLAG_DOT_PRODUCT`], else 0.
+pub fn minor_for_flags(flags: u32) -> u16 {
+    if flags & FLAG_CODED_LATENTS != 0 {
+        2
+    } else if flags & FLAG_DOT_PRODUCT != 0 {
+        1
+    } else {
+        0
+    }
+}
+
 /// Writes a container: header, table, metadata, then each section at the next
-/// 64-byte boundary, in the order given; then the checksum.
+/// 64-byte boundary, in the order given; then the checksum. The minor version is the
+/// lowest that holds `flags` ([`minor_for_flags`]).
 pub fn write_container(metadata: &[u8], sections: &[RawSection<'_>], flags: u32) -> Result<AlignedBytes, FormatError> {
+    write_container_minor(metadata, sections, flags, minor_for_flags(flags))
+}
+
+fn write_container_minor(
+    metadata: &[u8],
+    sections: &[RawSection<'_>],
+    flags: u32,
+    minor: u16,
+) -> Result<AlignedBytes, FormatError> {
     let count = u32::try_from(sections.len()).ok().filter(|&c| c <= MAX_SECTIONS);
     let count = count.ok_or(FormatError::Unrepresentable { what: "more than 256 sections" })?;
     let metadata_len = u32::try_from(metadata.len()).ok().filter(|&l| l <= MAX_METADATA_LEN);
@@ -57,7 +79,6 @@ pub fn write_container(metadata: &[u8], sections: &[RawSection<'_>], flags: u32)
     let mut out = AlignedBytes::zeroed(usize::try_from(total).map_err(|_| overflow)?);
     out[..8].copy_from_slice(&MAGIC);
     out[8..10].copy_from_slice(&MAJOR_VERSION.to_le_bytes());
-    let minor = if flags & FLAG_DOT_PRODUCT != 0 { MINOR_VERSION } else { 0 };
     out[10..12].copy_from_slice(&minor.to_le_bytes());
     out[12..16].copy_from_slice(&flags.to_le_bytes());
     out[16..24].copy_from_slice(&total.to_le_bytes());
@@ -110,6 +131,19 @@ pub enum TensorBuf {
         /// Zero points.
         zero_point: Vec<i8>,
     },
+    /// Coded latents (1.2): bit-packed records and per-dimension codebooks.
+    Coded {
+        /// `rows * record_len` bytes.
+        records: Vec<u8>,
+        /// Bytes per row.
+        record_len: u32,
+        /// Blocks (a power of two).
+        clusters: u32,
+        /// `[clusters, block]` code widths, bits.
+        widths: Vec<u8>,
+        /// Each dimension's `2^width` values, cluster-major.
+        codebook: Vec<f32>,
+    },
 }
 
 impl TensorBuf {
@@ -128,6 +162,39 @@ impl TensorBuf {
     pub fn quantize_latents(values: &[f32], cols: usize) -> Self {
         let (values, scale, zero_point) = quantize_cols(values, cols);
         Self::I8 { values, scale, zero_point }
+    }
+
+    /// Coded latents (FORMAT.md, "Coded latents"): row `r` belongs to cluster
+    /// `clusters_of[r]` and has the codes `codes[r * block ..][..block]` of its block,
+    /// `block = widths.len() / clusters`; packed into records of `record_len` bytes.
+    pub fn coded(
+        clusters_of: &[u32],
+        codes: &[u32],
+        clusters: u32,
+        widths: Vec<u8>,
+        codebook: Vec<f32>,
+        record_len: u32,
+    ) -> Result<Self, FormatError> {
+        let bad = FormatError::Unrepresentable { what: "codes do not fit their widths or records" };
+        if !clusters.is_power_of_two() || !widths.len().is_multiple_of(clusters as usize) {
+            return Err(FormatError::Unrepresentable {
+                what: "the cluster count must be a power of two dividing the widths",
+            });
+        }
+        let block = (widths.len() / clusters as usize).max(1);
+        let cluster_bits = clusters.trailing_zeros() as u8;
+        let mut records = alloc::vec![0u8; clusters_of.len() * record_len as usize];
+        for ((&c, codes), record) in
+            clusters_of.iter().zip(codes.chunks_exact(block)).zip(records.chunks_exact_mut(record_len as usize))
+        {
+            let block_widths = widths.get(c as usize * block..(c as usize + 1) * block).ok_or(bad)?;
+            let mut all = alloc::vec![c];
+            all.extend_from_slice(codes);
+            let mut all_widths = alloc::vec![cluster_bits];
+            all_widths.extend_from_slice(block_widths);
+            pack_codes(&all, &all_widths, record).ok_or(bad)?;
+        }
+        Ok(Self::Coded { records, record_len, clusters, widths, codebook })
     }
 
     fn push_sections<'b>(
@@ -166,6 +233,7 @@ impl TensorBuf {
                     bytes: bytemuck::cast_slice(zero_point),
                 });
             }
+            Self::Coded { .. } => {}
         }
     }
 }
@@ -202,7 +270,8 @@ pub struct ModelBuf {
     pub light_encoder: Vec<LayerBuf>,
     /// DPI network.
     pub dpi: Vec<LayerBuf>,
-    /// The DPI's output adds `z_L . z_T` (sets [`FLAG_DOT_PRODUCT`], minor 1).
+    /// The DPI's output adds `z_L . z_T` (sets [`FLAG_DOT_PRODUCT`], minor 1); with no
+    /// DPI layers (minor 2) it is `z_L . z_T` alone.
     pub dot_product: bool,
     /// Optional transfer encoder (separate models).
     pub transfer_encoder: Option<Vec<LayerBuf>>,
@@ -277,7 +346,32 @@ impl ModelBuf {
         }
         let latent_shape = [self.vertex_count, self.latent_dim];
         let latent_channels = [self.latent_dim];
-        self.latents.push_sections(SectionKind::TransferLatents, 0, &latent_shape, &latent_channels, &mut sections);
+        let record_shape;
+        let codebook_shape;
+        let widths_shape;
+        if let TensorBuf::Coded { records, record_len, clusters, widths, codebook } = &self.latents {
+            let key = |role| SectionKey::new(SectionKind::TransferLatents, 0, role);
+            record_shape = [self.vertex_count, *record_len];
+            widths_shape = [*clusters, self.latent_dim / (*clusters).max(1)];
+            let entries = u32::try_from(codebook.len())
+                .map_err(|_| FormatError::Unrepresentable { what: "codebook too large" })?;
+            codebook_shape = [entries];
+            sections.push(RawSection { key: key(Role::Data), dtype: Dtype::U8, shape: &record_shape, bytes: records });
+            sections.push(RawSection {
+                key: key(Role::CodeWidths),
+                dtype: Dtype::U8,
+                shape: &widths_shape,
+                bytes: widths,
+            });
+            sections.push(RawSection {
+                key: key(Role::Codebook),
+                dtype: Dtype::F32,
+                shape: &codebook_shape,
+                bytes: bytemuck::cast_slice(codebook),
+            });
+        } else {
+            self.latents.push_sections(SectionKind::TransferLatents, 0, &latent_shape, &latent_channels, &mut sections);
+        }
         let position_shape = [self.vertex_count, 3];
         if let Some(positions) = &self.positions {
             sections.push(RawSection {
@@ -287,8 +381,11 @@ impl ModelBuf {
                 bytes: bytemuck::cast_slice(positions),
             });
         }
-        let flags = if self.dot_product { FLAG_DOT_PRODUCT } else { 0 };
-        let blob = write_container(&metadata, &sections, flags)?;
+        let coded = matches!(self.latents, TensorBuf::Coded { .. });
+        let flags = if self.dot_product { FLAG_DOT_PRODUCT } else { 0 } | if coded { FLAG_CODED_LATENTS } else { 0 };
+        // A DPI of no layers (y = z_L . z_T) is a 1.2 feature too.
+        let minor = if self.dpi.is_empty() { minor_for_flags(flags).max(2) } else { minor_for_flags(flags) };
+        let blob = write_container_minor(&metadata, &sections, flags, minor)?;
         Blob::parse(&blob)?;
         Ok(blob)
     }

@@ -1,7 +1,9 @@
 //! Shading throughput: vertices per second for D = 64 and hidden widths 64 and 128,
 //! for a naive f32 forward pass, every kernel and weight dtype, and this core's FMA
-//! peak, then a table of ratios from this one run (this machine is noisy: compare
-//! ratios, not absolute times).
+//! peak; then nbf's recipe (coded latents, no DPI layers, blob format 1.2) against
+//! the SH order-8 dot product (64 f32 coefficients) measured beside it; then a table
+//! of ratios from this one run (this machine is noisy: compare ratios, not absolute
+//! times).
 //!
 //! `cargo bench -p nbf-runtime --bench shade`
 
@@ -96,6 +98,44 @@ fn flops_per_vertex(blob: &Blob<'_>) -> f64 {
     2.0 * (first + 3 * rest) as f64
 }
 
+/// A blob shaped like nbf's reference model: 4 clusters of 235 directions, the bit
+/// allocation of a trained model (2.1 bits per direction on average, 1 to 8), records
+/// of 64 bytes, f16 light projection, no DPI layers.
+fn coded_blob() -> Vec<u8> {
+    let mut recipe = Recipe {
+        resolution: 16,
+        latent_dim: 4 * 236,
+        vertices: BATCH as u32,
+        encoder_hidden: vec![],
+        dpi_hidden: vec![],
+        dot_product: true,
+        weights: Storage::F16,
+        coded: Some((4, 64)),
+        seed: 5,
+        ..Recipe::default()
+    }
+    .build();
+    let counts = [(8u8, 4usize), (7, 4), (6, 6), (5, 6), (4, 14), (3, 30), (2, 60), (1, 111), (0, 1)];
+    let block: Vec<u8> = counts.iter().flat_map(|&(bits, n)| std::iter::repeat_n(bits, n)).collect();
+    let widths: Vec<u8> = (0..4).flat_map(|_| block.iter().copied()).collect();
+    let codebook: Vec<f32> = widths.iter().flat_map(|&w| (0..1u32 << w).map(|i| i as f32 * 0.01 - 0.5)).collect();
+    let mut rng = nbf_tests::samples::Rng::new(9);
+    let clusters: Vec<u32> = (0..BATCH).map(|_| (rng.next_u64() % 4) as u32).collect();
+    let codes: Vec<u32> = (0..BATCH)
+        .flat_map(|_| block.iter().map(|&w| (rng.next_u64() % (1 << w)) as u32).collect::<Vec<_>>())
+        .collect();
+    recipe.latents = nbf_format::TensorBuf::coded(&clusters, &codes, 4, widths, codebook, 64).unwrap();
+    recipe.write().unwrap().to_vec()
+}
+
+/// SH order 8 as `nbf eval` shades it: 64 f32 coefficients per vertex, a dot product
+/// per channel with the light's projection.
+fn sh8(coefficients: &[f32], light: &[[f32; 64]; 3], out: &mut [[f32; 3]]) {
+    for (row, radiance) in coefficients.chunks_exact(64).zip(out.iter_mut()) {
+        *radiance = std::array::from_fn(|c| row.iter().zip(&light[c]).map(|(a, b)| a * b).sum::<f32>());
+    }
+}
+
 fn kernels() -> Vec<Kernel> {
     Kernel::ALL.into_iter().filter(|k| k.is_available()).collect()
 }
@@ -138,11 +178,35 @@ fn main() {
         }
         group.finish();
     }
+    let mut group = c.benchmark_group("shade_coded");
+    group.throughput(Throughput::Elements(BATCH as u64));
+    let bytes = nbf_format::AlignedBytes::from_slice(&coded_blob());
+    let model = Model::parse(&bytes).unwrap();
+    let light = model.encode_light(&test_environment(16, 1)).unwrap();
+    let mut out = vec![[0.0f32; 3]; BATCH];
+    let mut scratch = Box::new(Scratch::new());
+    group.bench_function("nbf_coded", |b| {
+        b.iter(|| model.shade_with(&mut scratch, black_box(&light), 0, [0.8; 3], &mut out).unwrap())
+    });
+    let mut rng = nbf_tests::samples::Rng::new(3);
+    let coefficients = rng.values(64 * BATCH, 1.0);
+    let sh_light: [[f32; 64]; 3] = std::array::from_fn(|_| std::array::from_fn(|_| rng.signed()));
+    group.bench_function("sh8_f32", |b| b.iter(|| sh8(black_box(&coefficients), black_box(&sh_light), &mut out)));
+    group.finish();
     c.final_summary();
     report();
 }
 
 fn report() {
+    if let (Some(coded), Some(sh)) = (
+        nbf_tests::criterion_mean_seconds("shade_coded", "nbf_coded"),
+        nbf_tests::criterion_mean_seconds("shade_coded", "sh8_f32"),
+    ) {
+        println!("\nnbf's recipe (coded, 4 x 235 directions, 64-byte records), one thread, three channels:");
+        println!("  nbf coded   {:>8.0} ns per vertex", coded / BATCH as f64 * 1e9);
+        println!("  SH order 8  {:>8.0} ns per vertex (64 f32 dot products)", sh / BATCH as f64 * 1e9);
+        println!("  ratio       {:>8.2} x SH order 8", coded / sh);
+    }
     let best = *kernels().last().unwrap();
     let Some(peak_time) = nbf_tests::criterion_mean_seconds("peak", best.name()) else { return };
     let peak = fma_probe_flops(best, PROBE_ITERATIONS) / peak_time;

@@ -27,5 +27,7 @@ pub mod resample;
 
 pub use error::Error;
 pub use kernel::Kernel;
-pub use model::{Light, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT, Model, Scratch, light_encoder_input};
+pub use model::{
+    Light, MAX_DPI_LATENT, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT, Model, Scratch, light_encoder_input,
+};
 pub use nbf_format::{self as format, Activation};

@@ -3,7 +3,7 @@
 
 use core::f32::consts::FRAC_1_PI;
 
-use nbf_format::{Blob, LightInput, Matrix, ModelKind, Network};
+use nbf_format::{Blob, LightInput, Matrix, MatrixData, ModelKind, Network};
 
 use crate::error::Error;
 use crate::kernel::{BLOCK, BLOCK3, Kernel};
@@ -12,8 +12,10 @@ use crate::octahedral::Octahedral;
 
 /// The widest DPI layer this runtime evaluates (fixed-capacity scratch).
 pub const MAX_HIDDEN: usize = 256;
-/// The largest latent size D.
-pub const MAX_LATENT: usize = 256;
+/// The largest latent size D of a model without DPI layers (`y = z_L . z_T`).
+pub const MAX_LATENT: usize = 1024;
+/// The largest latent size D of a model with a DPI network.
+pub const MAX_DPI_LATENT: usize = 256;
 /// The widest hidden layer of the light encoder.
 pub const MAX_ENCODER_WIDTH: usize = 1024;
 /// Texels of the environment read per step of the encoder's first layer.
@@ -111,7 +113,10 @@ impl<'a> Model<'a> {
         let blob = Blob::parse(bytes)?;
         let m = blob.metadata();
         if m.latent_dim as usize > MAX_LATENT {
-            return Err(unsupported("latent_dim above 256"));
+            return Err(unsupported("latent_dim above 1024"));
+        }
+        if !m.dpi.is_empty() && m.latent_dim as usize > MAX_DPI_LATENT {
+            return Err(unsupported("latent_dim above 256 with a DPI network"));
         }
         if m.dpi.iter().any(|l| l.outputs as usize > MAX_HIDDEN) {
             return Err(unsupported("a DPI layer wider than 256"));
@@ -151,6 +156,12 @@ impl<'a> Model<'a> {
     /// Whether `y = MLP([z_L; z_T]) + z_L . z_T` (format 1.1) rather than the MLP alone.
     pub fn dot_product_head(&self) -> bool {
         self.blob.dpi_adds_dot_product()
+    }
+
+    /// Whether `y = z_L . z_T` alone (format 1.2, no DPI layers): shading is a dot
+    /// product per vertex and channel, with nothing else to evaluate.
+    pub fn dot_product_only(&self) -> bool {
+        self.blob.dpi().is_empty()
     }
 
     fn first_dpi_layer(&self) -> Result<&nbf_format::DenseLayer<'a>, Error> {
@@ -219,15 +230,17 @@ impl<'a> Model<'a> {
             latent[c][..d].copy_from_slice(&current[c][..d]);
         }
         // The light half of the first DPI layer, with its bias: W[:, :D] z_L + b.
-        let dpi0 = self.first_dpi_layer()?;
-        let width = dpi0.weight.rows;
         let mut first_layer = [[0.0f32; MAX_HIDDEN]; 3];
-        for o in 0..width {
-            let w = &mut weights[..d];
-            dpi0.weight.row_segment_into(o, 0, w).ok_or(unsupported("dpi weights"))?;
-            let b = dpi0.bias.get(o).copied().unwrap_or(0.0);
-            for c in 0..3 {
-                first_layer[c][o] = dot(w, &latent[c][..d]) + b;
+        let mut width = 0;
+        if let Some(dpi0) = self.blob.dpi().first() {
+            width = dpi0.weight.rows;
+            for o in 0..width {
+                let w = &mut weights[..d];
+                dpi0.weight.row_segment_into(o, 0, w).ok_or(unsupported("dpi weights"))?;
+                let b = dpi0.bias.get(o).copied().unwrap_or(0.0);
+                for c in 0..3 {
+                    first_layer[c][o] = dot(w, &latent[c][..d]) + b;
+                }
             }
         }
         Ok(Light { energy: energy.map(|e| e as f32), latent, first_layer, latent_dim: d, width, model: self.id })
@@ -249,8 +262,8 @@ impl<'a> Model<'a> {
         albedo: [f32; 3],
         out: &mut [[f32; 3]],
     ) -> Result<(), Error> {
-        let dpi0 = self.first_dpi_layer()?;
-        if light.model != self.id || light.width != dpi0.weight.rows {
+        let width = self.blob.dpi().first().map_or(0, |l| l.weight.rows);
+        if light.model != self.id || light.width != width {
             return Err(Error::LightMismatch);
         }
         let vertex_count = self.vertex_count();
@@ -262,6 +275,10 @@ impl<'a> Model<'a> {
         let d = self.latent_dim();
         let radiance_scale: [f32; 3] = core::array::from_fn(|c| albedo[c] * FRAC_1_PI * light.energy[c]);
         let latents: &Matrix<'a> = self.blob.latents();
+        if self.dot_product_only() {
+            return shade_dot_product(latents, light, first_vertex as usize, radiance_scale, &mut scratch.row, out);
+        }
+        let dpi0 = self.first_dpi_layer()?;
         let Scratch { kernel, a, b, panel, row } = scratch;
         let fail = || unsupported("scratch too small");
         let dot_product = self.blob.dpi_adds_dot_product();
@@ -319,6 +336,44 @@ impl<'a> Model<'a> {
         }
         Ok(())
     }
+}
+
+/// `y = z_L . z_T` for every vertex of `out` (format 1.2 blobs without DPI layers):
+/// coded latents are decoded and summed in one pass, without a row buffer.
+fn shade_dot_product(
+    latents: &Matrix<'_>,
+    light: &Light,
+    first_vertex: usize,
+    radiance_scale: [f32; 3],
+    row: &mut [f32; MAX_LATENT],
+    out: &mut [[f32; 3]],
+) -> Result<(), Error> {
+    let d = light.latent_dim;
+    let fail = || unsupported("latents");
+    let [l0, l1, l2] = &light.latent;
+    for (v, radiance) in out.iter_mut().enumerate() {
+        let mut y = [0.0f32; 3];
+        match &latents.data {
+            MatrixData::Coded(codes) => {
+                // The row's block only: the other blocks of z_T are 0.
+                let block = codes.block;
+                let values = row.get_mut(..block).ok_or_else(fail)?;
+                let c = codes.decode_block_into(first_vertex + v, values).ok_or_else(fail)?;
+                let at = c * block..(c + 1) * block;
+                for (yc, l) in y.iter_mut().zip([l0, l1, l2]) {
+                    *yc = dot(l.get(at.clone()).ok_or_else(fail)?, values);
+                }
+            }
+            _ => {
+                latents.row_into(first_vertex + v, &mut row[..d]).ok_or_else(fail)?;
+                for c in 0..3 {
+                    y[c] = dot(light.latent(c), &row[..d]);
+                }
+            }
+        }
+        *radiance = core::array::from_fn(|c| radiance_scale[c] * y[c]);
+    }
+    Ok(())
 }
 
 /// What the light encoder reads at a texel whose share of the channel's energy,

@@ -1,5 +1,5 @@
 //! Baking transfer functions: for every vertex, `T'_t = V(w) max(0, n.w)` averaged
-//! over K jittered directions inside each texel `t` of the shared octahedral map.
+//! over K directions spread evenly inside each texel `t` of the shared octahedral map.
 //!
 //! Deterministic: each sample's jitter comes from a hash of (seed, vertex, texel,
 //! sample), so a bake is bit-identical across runs, thread counts and shards.
@@ -51,12 +51,18 @@ pub struct BakeStats {
     pub seconds: f64,
 }
 
-/// Two uniform numbers in [0, 1) for one sample.
-fn jitter(seed: u64, vertex: u32, texel: u32, sample: u32) -> Vec2 {
-    let h = mix(seed
-        ^ mix(u64::from(vertex) << 32 | u64::from(texel))
-        ^ u64::from(sample).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    Vec2::new((h >> 40) as f32 / (1u64 << 24) as f32, ((h >> 16) & 0xff_ffff) as f32 / (1u64 << 24) as f32)
+/// Where sample `sample` of `k` falls inside its texel, in [0, 1)^2: a Fibonacci
+/// lattice of k points (evenly spread for any k, unlike independent draws), shifted
+/// by a hash of (seed, vertex, texel) (a Cranley-Patterson rotation, so that every
+/// texel's estimate stays unbiased). A shadow edge across a texel then converges
+/// about as k^-3/4 instead of k^-1/2.
+fn jitter(seed: u64, vertex: u32, texel: u32, sample: u32, k: u32) -> Vec2 {
+    /// 1 / golden ratio.
+    const PHI_INV: f64 = 0.618_033_988_749_894_9;
+    let h = mix(seed ^ mix(u64::from(vertex) << 32 | u64::from(texel)));
+    let shift = ((h >> 40) as f64 / (1u64 << 24) as f64, ((h >> 16) & 0xff_ffff) as f64 / (1u64 << 24) as f64);
+    let lattice = ((f64::from(sample) + 0.5) / f64::from(k), f64::from(sample) * PHI_INV);
+    Vec2::new((lattice.0 + shift.0).fract() as f32, (lattice.1 + shift.1).fract() as f32)
 }
 
 /// Bakes one vertex into `out` (N * N values); returns the rays traced.
@@ -77,7 +83,7 @@ pub fn bake_vertex(
         let (i, j) = (t as u32 % n, t as u32 / n);
         let mut sum = 0.0f32;
         for s in 0..k {
-            let xi = jitter(settings.seed, vertex, t as u32, s);
+            let xi = jitter(settings.seed, vertex, t as u32, s, k);
             let p = Vec2::new((i as f32 + xi.x) / n as f32, (j as f32 + xi.y) / n as f32) * 2.0 - 1.0;
             let dir = Octahedral::decode(p);
             let cosine = normal.dot(dir);
@@ -206,23 +212,12 @@ pub fn bake_to_file(
     let mut writer =
         DataFileWriter::create(out, Kind::Bake, &serde_json::to_value(&info)?, specs(mesh, info.vertex_count, texels))?;
     write_mesh(&mut writer, mesh)?;
-    let progress = progress_bar(u64::from(info.vertex_count), "baking");
+    let progress = crate::progress::bar(u64::from(info.vertex_count), "baking");
     let stats =
         bake_range(mesh, &scene, settings, range, &progress, |values| writer.write(bytemuck::cast_slice(values)))?;
     progress.finish_and_clear();
     writer.finish()?;
     Ok(stats)
-}
-
-/// A progress bar on stderr with rate and ETA (hidden when stderr is not a terminal).
-pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(len);
-    if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
-        "{what} {{bar:40}} {{pos}}/{{len}} ({{per_sec}}, ETA {{eta}}) {{msg}}"
-    )) {
-        bar.set_style(style);
-    }
-    bar
 }
 
 /// A bake file, memory-mapped.

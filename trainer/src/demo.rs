@@ -1,7 +1,7 @@
 //! `nbf demo`: the whole pipeline on data built into the binary (`trainer/demo/`):
-//! bake a small dragon on a floor, prepare four training environment maps, train a
-//! separate-networks model, export its blob, and compare it with SH and PCA under a
-//! sunset it never saw.
+//! bake a small dragon on a floor, prepare four training environment maps, fit nbf's
+//! recipe (a clustered light-weighted basis, coded latents), export its blob, and
+//! compare it with SH and PCA under a sunset it never saw.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -10,8 +10,7 @@ use anyhow::Context as _;
 
 use crate::bake::{Bake, BakeSettings, bake_to_file};
 use crate::envmap::{EnvSettings, prepare};
-use crate::eval::pca::Pca;
-use crate::eval::{Environment, EvalSettings, Method, Row, evaluate};
+use crate::eval::{Baselines, Environment, EvalSettings, Method, Row, evaluate};
 use crate::export::{ExportSettings, export};
 use crate::float_model::FloatModel;
 use crate::mesh::{self, UpAxis};
@@ -35,15 +34,15 @@ fn unpack(dir: &Path, (name, bytes): (&str, &[u8])) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
-/// The demo's training configuration: nbf's recipe (the defaults) at D = 32, small
-/// enough for well under a minute on two cores.
+/// The demo's training configuration: nbf's recipe (the defaults), 32 bytes per
+/// vertex in 2 clusters, fitted on the demo dragon's own bake (a fine-tuned model, as
+/// `nbf export --fine-tune` makes) in seconds.
 pub fn config(bake: &Path, envs: &Path) -> TrainConfig {
-    let mut c =
-        TrainConfig { mode: Mode::Separate, latent_dim: 32, light_mix_sun_probability: 0.5, ..TrainConfig::default() };
+    let mut c = TrainConfig { mode: Mode::Separate, latent_dim: 160, ..TrainConfig::default() };
     c.transfer = vec![bake.to_path_buf()];
     c.envs = vec![envs.to_path_buf()];
-    c.stage2.epochs = 6;
-    c.stage2.steps_per_epoch = 300;
+    c.codes.bits_per_vertex = 256;
+    c.codes.clusters = 2;
     c
 }
 
@@ -67,11 +66,11 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
     let envs_path = out.join("train.envs");
     prepare(
         &maps,
-        &EnvSettings { resolution: N, rotations: 32, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.5 },
+        &EnvSettings { resolution: N, rotations: 32, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.0 },
         &envs_path,
     )?;
 
-    step(3, "training (stage 1: principal subspace, stage 2: the DPI's correction)");
+    step(3, "fitting nbf's recipe: 2 clusters, each a light-weighted basis coded in 32 bytes per vertex");
     let run_dir = out.join("run");
     let model = Run::new(config(&bake_path, &envs_path), &run_dir)?.train(None)?;
 
@@ -88,15 +87,11 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
     );
 
     step(5, "rendering under blender_sunset (never trained on): reference, methods, errors x5");
-    let transfer: Vec<f32> = bake.transfer()?.iter().map(|t| t.to_f32()).collect();
-    let pca = Pca::fit(&transfer, bake.texels(), 32, 7)?;
-    let coefficients = pca.project(&transfer)?;
-    let methods = vec![
-        Method::Sh { order: 4 },
-        Method::Sh { order: 8 },
-        Method::Pca { pca: Box::new(pca), coefficients, fitted_on: "the scene".into() },
-        Method::Blob { name: "separate".into(), bytes: std::fs::read(&blob_path)? },
-    ];
+    // At the blob's 32 bytes per vertex: PCA with 32 int8 coefficients; PCA with 32
+    // f32 ones (4x the bytes) and SH order 8 (8x) for scale. All fitted on the scene.
+    let baselines = Baselines { sh_orders: vec![4, 8], pca_k: vec![32], pca_int8_k: vec![32], ..Baselines::default() };
+    let mut methods = baselines.methods(&bake)?;
+    methods.push(Method::Blob { name: "nbf".into(), bytes: std::fs::read(&blob_path)? });
     let eval_dir = out.join("eval");
     let settings = EvalSettings {
         camera: CameraSettings::default(),

@@ -218,7 +218,7 @@ pub fn prepare(files: &[PathBuf], settings: &EnvSettings, out: &Path) -> anyhow:
     ];
     // Energies come first in the file but last from the work: keep the (small)
     // images of one file at a time, and the energies of all.
-    let progress = crate::bake::progress_bar(count, "resampling");
+    let progress = crate::progress::bar(count, "resampling");
     let mut energies = Vec::new();
     let mut images: Vec<f32> = Vec::with_capacity(count as usize * 3 * texels);
     let mut rotations = info.maps.iter().map(|m| Quat::from_array(m.rotation));

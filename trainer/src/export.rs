@@ -12,6 +12,7 @@ use nbf_runtime::Model;
 use crate::bake::Bake;
 use crate::float_model::FloatModel;
 use crate::output::write_atomically;
+use crate::train::checkpoint::Checkpoint;
 use crate::train::nets::Precision;
 
 /// How to store the networks.
@@ -44,6 +45,63 @@ pub struct ExportReport {
     pub quantization_relative_rmse: f64,
     /// Largest absolute difference, relative to the largest float radiance.
     pub quantization_max_relative: f64,
+}
+
+/// What `nbf export --fine-tune` refits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FineTune {
+    /// Clusters of the refit basis.
+    pub clusters: u32,
+    /// Directions per cluster before the bit allocation.
+    pub directions: usize,
+}
+
+impl Default for FineTune {
+    /// Two clusters of 240 directions: their f16 light projection (2 x 241 x N^2
+    /// values at N = 32, 964 KB) and codebooks stay within the 1 MiB a model fitted
+    /// to one object may take (trainer/README.md).
+    fn default() -> Self {
+        Self { clusters: 2, directions: 240 }
+    }
+}
+
+/// The model of `checkpoint` refitted to `scene`'s own transfer images, in the light
+/// metric of its training lights (the paper's future work: fine-tuning on the
+/// target). Only nbf's recipe (a coded basis) can be refitted.
+pub fn fine_tune(checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> anyhow::Result<Checkpoint> {
+    let code = checkpoint.codes.as_ref().context(
+        "--fine-tune refits nbf's coded basis (configs/reference.toml); this checkpoint has networks instead",
+    )?;
+    anyhow::ensure!(
+        scene.texels() == code.texels,
+        "{} was baked at another resolution than the model's",
+        scene.info().source
+    );
+    let mut config = checkpoint.config.clone();
+    config.codes.clusters = settings.clusters;
+    config.latent_dim = settings.directions;
+    config.validate().context("fine-tune settings")?;
+    let texels = scene.texels();
+    let transfer = scene.transfer()?;
+    let vertices = scene.info().vertex_count as usize;
+    let rows = |at: usize| -> anyhow::Result<Option<Vec<f32>>> {
+        if at >= vertices {
+            return Ok(None);
+        }
+        let end = (at + 2048).min(vertices);
+        Ok(Some(transfer[at * texels..end * texels].iter().map(|t| t.to_f32()).collect()))
+    };
+    let areas = crate::train::data::relative_areas(scene)?;
+    let light_moment: Vec<f64> = code.light_moment.iter().map(|&v| f64::from(v)).collect();
+    let data = crate::train::coded::FitData { rows: &rows, areas: &areas, light_moment: &light_moment, texels };
+    let progress = crate::progress::spinner(&format!("fine-tuning on {}", scene.info().source));
+    let refit = crate::train::coded::fit(&data, &config, config.seed)?;
+    progress.finish_and_clear();
+    let mut tuned = checkpoint.clone();
+    tuned.networks.insert(crate::train::names::LIGHT_ENCODER.into(), refit.light_encoder(checkpoint.resolution));
+    tuned.codes = Some(refit);
+    tuned.config = config;
+    Ok(tuned)
 }
 
 /// The float transfer latents `[V, D]` of every vertex of `scene`.
@@ -80,9 +138,27 @@ pub fn build_blob(
         light_encoder: light.to_layer_bufs(settings.weights),
         dpi: dpi.to_layer_bufs(settings.weights),
         dot_product: model.dot_product,
-        transfer_encoder: (settings.include_transfer_encoder && model.kind == ModelKind::Separate)
-            .then(|| transfer.to_layer_bufs(Precision::F16)),
-        latents: TensorBuf::quantize_latents(latents, model.latent_dim),
+        // A coded model has no transfer encoder network: its clusters encode.
+        transfer_encoder: (settings.include_transfer_encoder
+            && model.kind == ModelKind::Separate
+            && !transfer.layers.is_empty())
+        .then(|| transfer.to_layer_bufs(Precision::F16)),
+        latents: match &model.codes {
+            Some(code) => {
+                let coded = code.codes_of_latents(latents, model.resolution)?;
+                let (widths, levels) = code.tables(model.resolution);
+                TensorBuf::coded(
+                    &coded.clusters,
+                    &coded.codes,
+                    code.clusters.len() as u32,
+                    widths,
+                    levels,
+                    code.record_len,
+                )
+                .context("coding the latents")?
+            }
+            None => TensorBuf::quantize_latents(latents, model.latent_dim),
+        },
         positions: Some(mesh.positions.iter().map(|p| p.to_array()).collect()),
         producer: concat!("nbf-trainer ", env!("CARGO_PKG_VERSION")).into(),
         description: description.chars().take(256).collect(),
@@ -120,7 +196,7 @@ pub fn export(
     Ok(ExportReport {
         bytes: blob.len(),
         vertices: scene.info().vertex_count,
-        latent_bytes_per_vertex: model.latent_dim,
+        latent_bytes_per_vertex: model.codes.as_ref().map_or(model.latent_dim, |c| c.record_len as usize),
         quantization_relative_rmse: (err / reference.max(f64::MIN_POSITIVE)).sqrt(),
         quantization_max_relative: max_diff / peak.max(f64::MIN_POSITIVE),
     })

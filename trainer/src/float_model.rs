@@ -8,6 +8,7 @@ use nbf_format::{LightInput, ModelKind};
 use nbf_runtime::resample::energy;
 
 use crate::train::checkpoint::Checkpoint;
+use crate::train::coded::ClusteredCode;
 use crate::train::config::Mode;
 use crate::train::data::channel_rows;
 use crate::train::encoder_names;
@@ -30,8 +31,11 @@ pub struct FloatModel {
     pub dot_product: bool,
     /// Octahedral side N.
     pub resolution: u32,
-    /// Latent size D.
+    /// Latent size D (what the encoders output).
     pub latent_dim: usize,
+    /// The clustered coded basis (format 1.2), which encodes transfer images in place
+    /// of a transfer encoder; else latents are stored int8.
+    pub codes: Option<ClusteredCode>,
     device: Device,
 }
 
@@ -41,11 +45,16 @@ impl FloatModel {
         let device = Device::flex();
         let mode = checkpoint.config.mode;
         let (light, transfer) = encoder_names(mode);
+        // No DPI network: y = z_L . z_T (format 1.2).
+        let codes = checkpoint.codes.clone();
+        let empty = || Network { layers: Vec::new() };
         let (l, t, d) = (
             checkpoint.network(light)?.clone(),
-            checkpoint.network(transfer)?.clone(),
-            checkpoint.network(DPI)?.clone(),
+            if codes.is_some() { empty() } else { checkpoint.network(transfer)?.clone() },
+            checkpoint.networks.get(DPI).cloned().unwrap_or_else(empty),
         );
+        let latent_dim = codes.as_ref().map_or(t.outputs(), ClusteredCode::latent_dim);
+        let dot_product = checkpoint.config.dpi.dot_product || d.layers.is_empty();
         Ok(Self {
             light_encoder: Trainable::new(&l, &device, false),
             transfer_encoder: Trainable::new(&t, &device, false),
@@ -56,9 +65,10 @@ impl FloatModel {
                 Mode::Shared => ModelKind::Shared,
             },
             light_input: checkpoint.config.light_input.light_input(),
-            dot_product: checkpoint.config.dpi.dot_product,
+            dot_product,
             resolution: checkpoint.resolution,
-            latent_dim: checkpoint.config.latent_dim,
+            latent_dim,
+            codes,
             device,
         })
     }
@@ -72,8 +82,13 @@ impl FloatModel {
     pub fn encode_transfer(&self, transfer: &[f16]) -> anyhow::Result<Vec<f32>> {
         let mut out = Vec::with_capacity(transfer.len() / self.texels().max(1) * self.latent_dim);
         for chunk in transfer.chunks(2048 * self.texels()) {
-            let rows = chunk.iter().map(|t| t.to_f32()).collect();
-            out.extend(to_vec(self.transfer_encoder.forward(rows_tensor(rows, self.texels(), &self.device)))?);
+            let rows: Vec<f32> = chunk.iter().map(|t| t.to_f32()).collect();
+            match &self.codes {
+                Some(code) => out.extend(code.float_latents(&rows, self.resolution)),
+                None => {
+                    out.extend(to_vec(self.transfer_encoder.forward(rows_tensor(rows, self.texels(), &self.device)))?)
+                }
+            }
         }
         Ok(out)
     }

@@ -34,20 +34,44 @@ pub fn describe(blob: &Blob<'_>) -> String {
         m.model_kind, m.resolution, m.resolution, m.latent_dim, m.vertex_count
     );
     let _ = writeln!(out, "light encoder: {}", network(&m.light_encoder));
-    let head = if blob.dpi_adds_dot_product() { " + z_L . z_T (format 1.1)" } else { "" };
-    let _ = writeln!(out, "dpi: {}{head}", network(&m.dpi));
+    if m.dpi.is_empty() {
+        let _ = writeln!(out, "dpi: none, y = z_L . z_T (format 1.2)");
+    } else {
+        let head = if blob.dpi_adds_dot_product() { " + z_L . z_T (format 1.1)" } else { "" };
+        let _ = writeln!(out, "dpi: {}{head}", network(&m.dpi));
+    }
     if let Some(t) = &m.transfer_encoder {
         let _ = writeln!(out, "transfer encoder: {}", network(t));
     }
     let latents = blob.latents();
-    let per_vertex = latents.cols * latents.dtype().size();
-    let _ = writeln!(
-        out,
-        "transfer latents: {} per vertex ({} x {})",
-        plural_bytes(per_vertex),
-        latents.cols,
-        latents.dtype().name()
-    );
+    match latents.data {
+        nbf_format::MatrixData::Coded(codes) => {
+            let bits: Vec<u32> = codes
+                .widths
+                .chunks(codes.block.max(1))
+                .map(|c| c.iter().map(|&w| u32::from(w)).sum::<u32>() + u32::from(codes.cluster_bits()))
+                .collect();
+            let coded = |c: &[u8]| c.iter().filter(|&&w| w > 0).count();
+            let dims: Vec<usize> = codes.widths.chunks(codes.block.max(1)).map(coded).collect();
+            let _ = writeln!(
+                out,
+                "transfer latents: coded, {} per vertex; {} clusters of {} dimensions, coded dimensions {dims:?}, bits used {bits:?}",
+                plural_bytes(codes.record_len),
+                codes.clusters,
+                codes.block
+            );
+        }
+        _ => {
+            let per_vertex = latents.cols * latents.dtype().size();
+            let _ = writeln!(
+                out,
+                "transfer latents: {} per vertex ({} x {})",
+                plural_bytes(per_vertex),
+                latents.cols,
+                latents.dtype().name()
+            );
+        }
+    }
     let _ = writeln!(out, "{:<40} {:>5} {:>14} {:>10} {:>10}", "section", "dtype", "shape", "offset", "bytes");
     for s in blob.container().sections() {
         let i = s.info;

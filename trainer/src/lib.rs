@@ -4,6 +4,8 @@
 //! pipeline; the `nbf` command line (`src/main.rs`) is a thin layer over them.
 
 pub mod bake;
+pub mod basis;
+pub mod codebook;
 pub mod datafile;
 pub mod demo;
 pub mod envmap;
@@ -15,6 +17,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod output;
 pub mod principal;
+pub mod progress;
 pub mod raycast;
 pub mod render;
 pub mod rng;

@@ -10,9 +10,8 @@ use nbf_trainer::bake::Bake;
 use nbf_trainer::bake::{BakeSettings, bake_to_file, merge};
 use nbf_trainer::envmap::EnvSet;
 use nbf_trainer::envmap::{EnvSettings, collect_files, prepare};
-use nbf_trainer::eval::pca::Pca;
-use nbf_trainer::eval::{Environment, EvalSettings, Method, evaluate};
-use nbf_trainer::export::{ExportSettings, export};
+use nbf_trainer::eval::{Baselines, Environment, EvalSettings, Method, evaluate};
+use nbf_trainer::export::{ExportSettings, FineTune, export};
 use nbf_trainer::float_model::FloatModel;
 use nbf_trainer::mesh::{self, UpAxis};
 use nbf_trainer::render::CameraSettings;
@@ -149,6 +148,16 @@ enum Command {
         /// (default: a uniform white environment).
         #[arg(long)]
         envs: Option<PathBuf>,
+        /// Refit nbf's coded basis to the scene's own transfer images first (a
+        /// model fitted to one object; within 1 MiB by default). Takes a minute or two.
+        #[arg(long)]
+        fine_tune: bool,
+        /// With --fine-tune: clusters (1, 2, 4, 8 or 16).
+        #[arg(long, default_value_t = FineTune::default().clusters)]
+        clusters: u32,
+        /// With --fine-tune: directions per cluster before the bit allocation.
+        #[arg(long, default_value_t = FineTune::default().directions)]
+        directions: usize,
         /// Output .nbf file.
         #[arg(long)]
         out: PathBuf,
@@ -183,15 +192,33 @@ enum Command {
         /// Blobs exported for this scene, as NAME=FILE.
         #[arg(long, num_args = 1..)]
         blob: Vec<String>,
-        /// SH orders (order n stores n^2 coefficients).
-        #[arg(long, value_delimiter = ',', default_value = "2,3,4,5,6,7,8")]
+        /// SH orders (order n stores n^2 coefficients); the flag alone: none.
+        #[arg(long, value_delimiter = ',', num_args = 0.., default_value = "2,3,4,5,6,7,8")]
         sh_orders: Vec<usize>,
-        /// PCA component counts.
-        #[arg(long, value_delimiter = ',', default_value = "16,32,64")]
+        /// PCA component counts, f32 coefficients; the flag alone: none.
+        #[arg(long, value_delimiter = ',', num_args = 0.., default_value = "16,32,64")]
         pca_k: Vec<usize>,
-        /// Bakes the PCA basis is fitted on (the training objects); default: the scene.
+        /// PCA component counts, int8 coefficients quantized as nbf quantizes latents
+        /// (k bytes per vertex, f16 basis); the flag alone: none.
+        #[arg(long, value_delimiter = ',', num_args = 0.., default_value = "64")]
+        pca_int8_k: Vec<usize>,
+        /// Clustered PCA (Sloan et al. 2003) as CLUSTERSxK: a cluster index byte and K
+        /// int8 coefficients per vertex, f16 bases.
+        #[arg(long, value_delimiter = ',', value_parser = parse_cpca)]
+        cpca: Vec<(usize, usize)>,
+        /// Bakes PCA and CPCA are fitted on (the training objects); default: the scene.
         #[arg(long, num_args = 1..)]
         pca_train: Vec<PathBuf>,
+        /// PCA component counts, int8, fitted on the scene itself (beside --pca-train).
+        #[arg(long, value_delimiter = ',')]
+        scene_pca_int8_k: Vec<usize>,
+        /// CPCA as CLUSTERSxK fitted on the scene itself (beside --pca-train).
+        #[arg(long, value_delimiter = ',', value_parser = parse_cpca)]
+        scene_cpca: Vec<(usize, usize)>,
+        /// Other bakes of the scene's mesh as NAME=FILE, shaded exactly: how far the
+        /// reference is from converged (another seed) or what a cheaper bake loses.
+        #[arg(long, num_args = 1..)]
+        bake: Vec<String>,
         #[command(flatten)]
         view: ViewArgs,
         /// Output folder.
@@ -349,7 +376,17 @@ fn run(command: Command) -> anyhow::Result<()> {
                 );
             }
         }
-        Command::Export { model, scene, weights, with_transfer_encoder, envs, out } => {
+        Command::Export {
+            model,
+            scene,
+            weights,
+            with_transfer_encoder,
+            envs,
+            fine_tune,
+            clusters,
+            directions,
+            out,
+        } => {
             let checkpoint = Checkpoint::load(&model)?;
             anyhow::ensure!(
                 checkpoint.progress.stage == 3,
@@ -357,8 +394,18 @@ fn run(command: Command) -> anyhow::Result<()> {
                 model.display(),
                 checkpoint.progress.stage
             );
-            let float = FloatModel::new(&checkpoint)?;
+            anyhow::ensure!(
+                !(with_transfer_encoder && checkpoint.codes.is_some()),
+                "--with-transfer-encoder: {} is nbf's coded recipe, whose clusters encode vertices; it has no transfer encoder network to ship",
+                model.display()
+            );
             let bake = Bake::open(&scene)?;
+            let checkpoint = if fine_tune {
+                nbf_trainer::export::fine_tune(&checkpoint, &bake, FineTune { clusters, directions })?
+            } else {
+                checkpoint
+            };
+            let float = FloatModel::new(&checkpoint)?;
             let n = float.resolution;
             let env = match &envs {
                 Some(path) => EnvSet::open(path)?.radiance_rgb(0)?,
@@ -367,7 +414,7 @@ fn run(command: Command) -> anyhow::Result<()> {
             let settings = ExportSettings { weights, include_transfer_encoder: with_transfer_encoder };
             let r = export(&float, &bake, &settings, &env, &out)?;
             eprintln!(
-                "wrote {} ({} bytes, {} vertices: {:.1} bytes per vertex in all, {} of them the int8 latent)",
+                "wrote {} ({} bytes, {} vertices: {:.1} bytes per vertex in all, {} of them the latent)",
                 out.display(),
                 r.bytes,
                 r.vertices,
@@ -375,7 +422,7 @@ fn run(command: Command) -> anyhow::Result<()> {
                 r.latent_bytes_per_vertex
             );
             eprintln!(
-                "quantization (int8 latents, {weights:?} weights) against the f32 model: relative RMSE {:.2e}, largest error {:.2e} of the peak radiance",
+                "stored latents and {weights:?} weights against the f32 model: relative RMSE {:.2e}, largest error {:.2e} of the peak radiance",
                 r.quantization_relative_rmse, r.quantization_max_relative
             );
         }
@@ -396,27 +443,43 @@ fn run(command: Command) -> anyhow::Result<()> {
             print_rows(&rows);
             eprintln!("images in {}", out.display());
         }
-        Command::Eval { scene, envs, blob, sh_orders, pca_k, pca_train, view, out } => {
+        Command::Eval {
+            scene,
+            envs,
+            blob,
+            sh_orders,
+            pca_k,
+            pca_int8_k,
+            cpca,
+            pca_train,
+            scene_pca_int8_k,
+            scene_cpca,
+            bake: other_bakes,
+            view,
+            out,
+        } => {
             let bake = Bake::open(&scene)?;
             let n = bake.info().settings.resolution;
             let files = collect_files(&envs)?;
             let environments: Vec<Environment> =
                 files.iter().map(|f| Environment::load(f, n)).collect::<anyhow::Result<_>>()?;
-            let mut methods: Vec<Method> = sh_orders.iter().map(|&order| Method::Sh { order }).collect();
-            if !pca_k.is_empty() {
-                let (samples, fitted_on) = pca_samples(&bake, &pca_train)?;
-                let transfer: Vec<f32> = bake.transfer()?.iter().map(|t| t.to_f32()).collect();
-                for &k in &pca_k {
-                    eprintln!("fitting PCA k = {k} on {fitted_on}");
-                    let pca = Pca::fit(&samples, bake.texels(), k, 7)?;
-                    let coefficients = pca.project(&transfer)?;
-                    methods.push(Method::Pca { pca: Box::new(pca), coefficients, fitted_on: fitted_on.clone() });
-                }
-            }
+            // Blobs first: a bad one fails before any fitting.
+            let mut blobs = Vec::new();
             for b in blob {
                 let (name, path) = b.split_once('=').context("--blob takes NAME=FILE")?;
-                methods.push(blob_method(name.to_string(), std::path::Path::new(path))?);
+                blobs.push(blob_method(name.to_string(), std::path::Path::new(path))?);
             }
+            for b in other_bakes {
+                let (name, path) = b.split_once('=').context("--bake takes NAME=FILE")?;
+                blobs.push(Method::Bake {
+                    name: name.to_string(),
+                    bake: Box::new(Bake::open(std::path::Path::new(path))?),
+                });
+            }
+            let baselines =
+                Baselines { sh_orders, pca_k, pca_int8_k, cpca, train: pca_train, scene_pca_int8_k, scene_cpca };
+            let mut methods = baselines.methods(&bake)?;
+            methods.extend(blobs);
             let rows = evaluate(&bake, &environments, &methods, &view.settings(&out))?;
             print_rows(&rows);
             eprintln!("table: {}", out.join("results.md").display());
@@ -429,24 +492,14 @@ fn run(command: Command) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Up to 8192 transfer images, evenly spaced over `bakes` (or over the scene).
-fn pca_samples(scene: &Bake, bakes: &[PathBuf]) -> anyhow::Result<(Vec<f32>, String)> {
-    let opened: Vec<Bake> = bakes.iter().map(|p| Bake::open(p)).collect::<anyhow::Result<_>>()?;
-    let sources: Vec<&Bake> = if opened.is_empty() { vec![scene] } else { opened.iter().collect() };
-    let label =
-        if bakes.is_empty() { "the scene itself".to_string() } else { format!("{} training bakes", bakes.len()) };
-    let per = 8192 / sources.len();
-    let mut samples = Vec::new();
-    for b in sources {
-        anyhow::ensure!(b.texels() == scene.texels(), "PCA training bakes must have the scene's resolution");
-        let t = b.transfer()?;
-        let rows = b.info().vertex_count as usize;
-        for i in 0..per.min(rows) {
-            let r = i * rows / per.min(rows);
-            samples.extend(t[r * b.texels()..(r + 1) * b.texels()].iter().map(|v| v.to_f32()));
-        }
+fn parse_cpca(s: &str) -> Result<(usize, usize), String> {
+    let (c, k) = s.split_once('x').ok_or("expected CLUSTERSxK, e.g. 16x63")?;
+    let (c, k) = (c.parse::<usize>().map_err(|e| e.to_string())?, k.parse::<usize>().map_err(|e| e.to_string())?);
+    if (1..=256).contains(&c) && k >= 1 {
+        Ok((c, k))
+    } else {
+        Err(format!("{c} clusters of k = {k}: clusters must be 1..=256, k >= 1"))
     }
-    Ok((samples, label))
 }
 
 fn main() -> ExitCode {

@@ -88,6 +88,29 @@ pub fn orthonormalize(q: &mut [f32], rows: usize, k: usize) {
     }
 }
 
+/// `X^T X` of the rows of `x` (`[rows, cols]`), on all threads.
+pub fn gram(x: &[f32], cols: usize) -> Vec<f32> {
+    if x.is_empty() {
+        return vec![0.0; cols * cols];
+    }
+    let device = Device::flex();
+    let x = rows_tensor(x.to_vec(), cols, &device);
+    to_vec(x.clone().transpose().matmul(x)).unwrap_or_else(|_| vec![f32::NAN; cols * cols])
+}
+
+/// `a b^T` for `a` `[n, t]` and `b` `[k, t]` (row-major): `[n, k]`, in blocks of rows.
+pub fn times_transpose(a: &[f32], b: &[f32], t: usize) -> Vec<f32> {
+    let device = Device::flex();
+    let k = b.len() / t.max(1);
+    let bt = rows_tensor(b.to_vec(), t, &device).transpose();
+    let mut out = Vec::with_capacity(a.len() / t.max(1) * k);
+    for chunk in a.chunks(4096 * t.max(1)) {
+        let y = rows_tensor(chunk.to_vec(), t, &device).matmul(bt.clone());
+        out.extend(to_vec(y).unwrap_or_else(|_| vec![f32::NAN; chunk.len() / t.max(1) * k]));
+    }
+    out
+}
+
 /// `a^T b` for `a` `[n, p]` and `b` `[n, q]` (row-major): `[p, q]`.
 pub fn transpose_times(a: &[f32], b: &[f32], n: usize, p: usize, q: usize) -> Vec<f32> {
     let mut out = vec![0.0f64; p * q];

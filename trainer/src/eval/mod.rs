@@ -2,6 +2,7 @@
 //! same environments; each is rendered with the reference's exposure and scored with
 //! `metrics`. Methods: SH PRT of several orders, PCA with k components, and blobs.
 
+pub mod cpca;
 pub mod pca;
 pub mod sh;
 
@@ -86,14 +87,37 @@ pub enum Method {
         /// Bands 0..order.
         order: usize,
     },
-    /// PCA with `k` coefficients per vertex (f32).
+    /// PCA with `k` coefficients per vertex: f32, or int8 quantized as nbf quantizes
+    /// latents (per dimension, `nbf_format::quant`) with the basis in f16.
     Pca {
         /// The basis.
         pca: Box<pca::Pca>,
-        /// `[V, k]`.
+        /// `[V, k]`, dequantized when int8.
         coefficients: Vec<f32>,
         /// Where the basis was fitted.
         fitted_on: String,
+        /// Int8 coefficients and an f16 basis.
+        int8: bool,
+    },
+    /// Clustered PCA: a cluster index (one byte) and `k` int8 coefficients per vertex,
+    /// f16 bases.
+    Cpca {
+        /// The clusters.
+        cpca: Box<cpca::Cpca>,
+        /// `[V]`.
+        assignment: Vec<usize>,
+        /// `[V, k]`, dequantized.
+        coefficients: Vec<f32>,
+        /// Where the bases were fitted.
+        fitted_on: String,
+    },
+    /// The exact integral of another bake of the same mesh (another seed or ray
+    /// count): how far the reference itself is from converged.
+    Bake {
+        /// Name in tables and file names.
+        name: String,
+        /// The bake.
+        bake: Box<Bake>,
     },
     /// A blob, shaded by the runtime.
     Blob {
@@ -109,8 +133,12 @@ impl Method {
     pub fn label(&self) -> String {
         match self {
             Method::Sh { order } => format!("SH order {order} ({} coeff.)", order * order),
-            Method::Pca { pca, fitted_on, .. } => format!("PCA k = {} (fit on {fitted_on})", pca.k),
-            Method::Blob { name, .. } => name.clone(),
+            Method::Pca { pca, fitted_on, int8: false, .. } => format!("PCA k = {} (fit on {fitted_on})", pca.k),
+            Method::Pca { pca, fitted_on, int8: true, .. } => format!("PCA k = {} int8 (fit on {fitted_on})", pca.k),
+            Method::Cpca { cpca, fitted_on, .. } => {
+                format!("CPCA {} clusters, k = {} int8 (fit on {fitted_on})", cpca.clusters.len(), cpca.k)
+            }
+            Method::Blob { name, .. } | Method::Bake { name, .. } => name.clone(),
         }
     }
 
@@ -118,33 +146,156 @@ impl Method {
     pub fn slug(&self) -> String {
         match self {
             Method::Sh { order } => format!("sh{order}"),
-            Method::Pca { pca, .. } => format!("pca{}", pca.k),
-            Method::Blob { name, .. } => {
+            Method::Pca { pca, int8, fitted_on, .. } => {
+                format!("pca{}{}{}", pca.k, if *int8 { "_int8" } else { "" }, fit_suffix(fitted_on))
+            }
+            Method::Cpca { cpca, fitted_on, .. } => {
+                format!("cpca{}x{}{}", cpca.clusters.len(), cpca.k, fit_suffix(fitted_on))
+            }
+            Method::Blob { name, .. } | Method::Bake { name, .. } => {
                 name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect()
             }
         }
     }
 
-    /// Bytes stored per vertex, and how.
-    pub fn storage(&self) -> (f64, String) {
+    /// Bytes stored per vertex, how, and the bytes beside them that every vertex
+    /// shares (bases, means, network weights), at their stored precision.
+    pub fn storage(&self) -> (f64, String, usize) {
         match self {
-            Method::Sh { order } => ((4 * order * order) as f64, format!("{} x f32", order * order)),
-            Method::Pca { pca, .. } => ((4 * pca.k) as f64, format!("{} x f32", pca.k)),
+            // SH bases are analytic: nothing stored.
+            Method::Sh { order } => ((4 * order * order) as f64, format!("{} x f32", order * order), 0),
+            Method::Pca { pca, int8: false, .. } => {
+                ((4 * pca.k) as f64, format!("{} x f32", pca.k), 4 * pca.shared_values())
+            }
+            Method::Pca { pca, int8: true, .. } => (pca.k as f64, format!("{} x int8", pca.k), 2 * pca.shared_values()),
+            Method::Cpca { cpca, .. } => (
+                (cpca.k + 1) as f64,
+                format!("index + {} x int8", cpca.k),
+                2 * cpca.clusters.iter().map(pca::Pca::shared_values).sum::<usize>(),
+            ),
+            Method::Bake { bake, .. } => {
+                let texels = bake.texels();
+                ((2 * texels) as f64, format!("{texels} x f16 (the bake)"), 0)
+            }
             Method::Blob { bytes, .. } => match Model::parse(bytes) {
-                Ok(m) => (
-                    m.latent_dim() as f64,
-                    format!("{} x int8 (+{} KB network)", m.latent_dim(), network_bytes(&m) / 1024),
-                ),
-                Err(_) => (f64::NAN, "invalid".into()),
+                Ok(m) => {
+                    let per_vertex = latent_bytes(&m);
+                    let kind = match m.blob().latents().data {
+                        nbf_format::MatrixData::Coded(_) => "coded".to_string(),
+                        _ => format!("{} x {}", m.latent_dim(), m.blob().latents().dtype().name()),
+                    };
+                    (per_vertex as f64, kind, network_bytes(&m))
+                }
+                Err(_) => (f64::NAN, "invalid".into(), 0),
             },
         }
     }
 }
 
+fn fit_suffix(fitted_on: &str) -> &'static str {
+    if fitted_on == SCENE_ITSELF { "_scene" } else { "" }
+}
+
+/// What `Method::Pca` and `Method::Cpca` say when fitted on the scene they shade.
+pub const SCENE_ITSELF: &str = "the scene itself";
+
+/// Bytes of one vertex's latent as stored.
+fn latent_bytes(model: &Model<'_>) -> usize {
+    match model.blob().latents().data {
+        nbf_format::MatrixData::Coded(codes) => codes.record_len,
+        _ => model.latent_dim() * model.blob().latents().dtype().size(),
+    }
+}
+
+/// Everything in a blob but its per-vertex latents and positions.
 fn network_bytes(model: &Model<'_>) -> usize {
-    let latents = model.vertex_count() as usize * model.latent_dim();
+    let latents = model.vertex_count() as usize * latent_bytes(model);
     let positions = model.blob().positions().map_or(0, |p| p.len() * 12);
     model.blob().container().bytes().len().saturating_sub(latents + positions)
+}
+
+/// Which linear baselines `nbf eval` fits, and on what.
+#[derive(Debug, Clone, Default)]
+pub struct Baselines {
+    /// SH orders.
+    pub sh_orders: Vec<usize>,
+    /// PCA component counts, f32 coefficients.
+    pub pca_k: Vec<usize>,
+    /// PCA component counts, int8 coefficients.
+    pub pca_int8_k: Vec<usize>,
+    /// CPCA as (clusters, k), int8 coefficients.
+    pub cpca: Vec<(usize, usize)>,
+    /// Bakes the PCA and CPCA bases are fitted on (empty: the scene).
+    pub train: Vec<PathBuf>,
+    /// PCA component counts, int8, fitted on the scene itself (beside `train`).
+    pub scene_pca_int8_k: Vec<usize>,
+    /// CPCA as (clusters, k), fitted on the scene itself (beside `train`).
+    pub scene_cpca: Vec<(usize, usize)>,
+}
+
+/// Images a PCA or CPCA basis is fitted on, at most.
+const FIT_SAMPLES: usize = 32_768;
+
+impl Baselines {
+    /// The methods, fitted: PCA and CPCA on the training bakes (on the scene when
+    /// there are none), and the scene-fitted rows on the scene.
+    pub fn methods(&self, scene: &Bake) -> anyhow::Result<Vec<Method>> {
+        let mut methods: Vec<Method> = self.sh_orders.iter().map(|&order| Method::Sh { order }).collect();
+        let transfer: Vec<f32> = scene.transfer()?.iter().map(|t| t.to_f32()).collect();
+        let fits = [
+            (self.train.clone(), self.pca_k.clone(), self.pca_int8_k.clone(), self.cpca.clone()),
+            (Vec::new(), Vec::new(), self.scene_pca_int8_k.clone(), self.scene_cpca.clone()),
+        ];
+        for (bakes, pca_k, pca_int8_k, cpca) in fits {
+            if pca_k.is_empty() && pca_int8_k.is_empty() && cpca.is_empty() {
+                continue;
+            }
+            let (samples, fitted_on) = pca::samples(scene, &bakes, FIT_SAMPLES)?;
+            let texels = scene.texels();
+            for (&k, int8) in pca_k.iter().map(|k| (k, false)).chain(pca_int8_k.iter().map(|k| (k, true))) {
+                let progress = crate::progress::spinner(&format!("fitting PCA k = {k} on {fitted_on}"));
+                let mut pca = pca::Pca::fit(&samples, texels, k, 7)?;
+                if int8 {
+                    pca.round_to_f16();
+                }
+                let mut coefficients = pca.project(&transfer)?;
+                if int8 {
+                    coefficients = as_stored_int8(&coefficients, k);
+                }
+                progress.finish_and_clear();
+                methods.push(Method::Pca { pca: Box::new(pca), coefficients, fitted_on: fitted_on.clone(), int8 });
+            }
+            for (clusters, k) in cpca {
+                let what = format!("fitting CPCA, {clusters} clusters of k = {k}, on {fitted_on}");
+                let progress = crate::progress::spinner(&what);
+                let mut cpca = cpca::Cpca::fit(&samples, texels, clusters, k, 11)?;
+                cpca.clusters.iter_mut().for_each(pca::Pca::round_to_f16);
+                let (assignment, coefficients) = cpca.encode(&transfer)?;
+                progress.finish_and_clear();
+                methods.push(Method::Cpca {
+                    cpca: Box::new(cpca),
+                    assignment,
+                    coefficients: as_stored_int8(&coefficients, k),
+                    fitted_on: fitted_on.clone(),
+                });
+            }
+        }
+        Ok(methods)
+    }
+}
+
+/// `[rows, k]` values quantized to int8 per column and back, exactly as nbf stores
+/// transfer latents (`nbf_format::quant::quantize_cols`).
+fn as_stored_int8(values: &[f32], k: usize) -> Vec<f32> {
+    let (codes, scale, zero_point) = nbf_format::quant::quantize_cols(values, k);
+    codes
+        .chunks_exact(k)
+        .flat_map(|row| {
+            row.iter()
+                .enumerate()
+                .map(|(j, &q)| nbf_format::QuantParams { scale: scale[j], zero_point: zero_point[j] }.dequantize(q))
+        })
+        .collect()
 }
 
 /// The shared per-scene state methods read from.
@@ -214,6 +365,32 @@ pub fn method_radiance(
             });
             Ok(dot_rows(coefficients, pca.k, pca.k, &light, offset))
         }
+        Method::Cpca { cpca, assignment, coefficients, .. } => {
+            // Once per lighting change: the light on every cluster's mean and basis.
+            let lights: [Vec<(f32, Vec<f32>)>; 3] = std::array::from_fn(|c| cpca.light(&env.weights[c]));
+            let k = cpca.k;
+            let start = Instant::now();
+            let out: Vec<[f32; 3]> = coefficients
+                .chunks_exact(k)
+                .zip(assignment)
+                .map(|(row, &a)| {
+                    std::array::from_fn(|c| {
+                        let (offset, l) = &lights[c][a];
+                        scale[c] * (offset + row.iter().zip(l).map(|(x, y)| x * y).sum::<f32>())
+                    })
+                })
+                .collect();
+            Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))
+        }
+        Method::Bake { name, bake } => {
+            anyhow::ensure!(
+                bake.info().vertex_count as usize == vertices && bake.texels() == env.texels.len(),
+                "bake {name} is not of the scene's mesh and resolution"
+            );
+            let start = Instant::now();
+            let out = reference_radiance(bake, env, albedo)?;
+            Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))
+        }
         Method::Blob { name, bytes } => {
             let model = Model::parse(bytes).map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
             anyhow::ensure!(
@@ -246,6 +423,8 @@ pub struct Row {
     pub bytes_per_vertex: f64,
     /// How they are stored.
     pub storage: String,
+    /// Bytes shared by every vertex (bases, means, network weights), as stored.
+    pub shared_bytes: usize,
     /// 8-bit RMSE over covered pixels.
     pub rmse: f64,
     /// PSNR of it, dB.
@@ -305,12 +484,13 @@ pub fn evaluate(
                 error.save_png(&dir.join(format!("{}_error_x5.png", method.slug())))?;
             }
             let rmse = image_rmse(&picture, &reference_picture);
-            let (bytes_per_vertex, storage) = method.storage();
+            let (bytes_per_vertex, storage, shared_bytes) = method.storage();
             rows.push(Row {
                 env: env.name.clone(),
                 method: method.label(),
                 bytes_per_vertex,
                 storage,
+                shared_bytes,
                 rmse,
                 psnr: psnr(rmse),
                 relative_rmse: relative_rmse(&radiance, &reference),
@@ -340,7 +520,7 @@ pub fn markdown(rows: &[Row], methods: &[Method], scene: &Bake) -> String {
          three channels, the light's projection excluded.\n",
         info.source, info.total_vertices, info.settings.resolution
     );
-    let header = "| method | bytes/vertex | stored as | RMSE (8-bit) | PSNR (dB) | relative RMSE | ns/vertex |\n|---|---|---|---|---|---|---|\n";
+    let header = "| method | bytes/vertex | stored as | shared (KB) | RMSE (8-bit) | PSNR (dB) | relative RMSE | ns/vertex |\n|---|---|---|---|---|---|---|---|\n";
     let _ = write!(s, "## Mean over environments\n\n{header}");
     for m in methods {
         let of: Vec<&Row> = rows.iter().filter(|r| r.method == m.label()).collect();
@@ -348,10 +528,11 @@ pub fn markdown(rows: &[Row], methods: &[Method], scene: &Bake) -> String {
         if let Some(first) = of.first() {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {:.2} | {:.2} | {:.4} | {:.0} |",
+                "| {} | {} | {} | {} | {:.2} | {:.2} | {:.4} | {:.0} |",
                 first.method,
                 first.bytes_per_vertex,
                 first.storage,
+                first.shared_bytes.div_ceil(1024),
                 mean(|r| r.rmse),
                 mean(|r| r.psnr),
                 mean(|r| r.relative_rmse),
@@ -369,8 +550,15 @@ pub fn markdown(rows: &[Row], methods: &[Method], scene: &Bake) -> String {
         for r in rows.iter().filter(|r| r.env == env) {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {:.2} | {:.2} | {:.4} | {:.0} |",
-                r.method, r.bytes_per_vertex, r.storage, r.rmse, r.psnr, r.relative_rmse, r.ns_per_vertex
+                "| {} | {} | {} | {} | {:.2} | {:.2} | {:.4} | {:.0} |",
+                r.method,
+                r.bytes_per_vertex,
+                r.storage,
+                r.shared_bytes.div_ceil(1024),
+                r.rmse,
+                r.psnr,
+                r.relative_rmse,
+                r.ns_per_vertex
             );
         }
     }

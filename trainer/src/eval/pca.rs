@@ -2,7 +2,11 @@
 //! equal coefficient count. The basis is fitted on training bakes; a vertex stores
 //! its k coefficients, and `y = w . mean + sum_k a_k (w . b_k)` for `w_t = Lhat_t dw_t`.
 
+use std::path::PathBuf;
+
 use burn::tensor::Device;
+
+use crate::bake::Bake;
 
 use crate::principal::{leading_subspace, second_moment};
 use crate::train::nets::{rows_tensor, to_vec};
@@ -52,6 +56,18 @@ impl Pca {
         Ok(out)
     }
 
+    /// Values beside the coefficients: the mean and the k basis images.
+    pub fn shared_values(&self) -> usize {
+        self.texels * (self.k + 1)
+    }
+
+    /// The basis and mean rounded to f16, as an f16 store of them would hold.
+    pub fn round_to_f16(&mut self) {
+        for v in self.mean.iter_mut().chain(self.basis.iter_mut()) {
+            *v = half::f16::from_f32(*v).to_f32();
+        }
+    }
+
     /// What a light contributes: `(w . mean, [w . b_j])` for `w_t = Lhat_t dw_t`.
     pub fn light(&self, weights: &[f32]) -> (f32, Vec<f32>) {
         let offset = weights.iter().zip(&self.mean).map(|(w, m)| w * m).sum();
@@ -63,6 +79,31 @@ impl Pca {
         }
         (offset, coefficients)
     }
+}
+
+/// Up to `count` transfer images, evenly spaced over `bakes` (or over the scene when
+/// `bakes` is empty), and what they came from.
+pub fn samples(scene: &Bake, bakes: &[PathBuf], count: usize) -> anyhow::Result<(Vec<f32>, String)> {
+    let opened: Vec<Bake> = bakes.iter().map(|p| Bake::open(p)).collect::<anyhow::Result<_>>()?;
+    let sources: Vec<&Bake> = if opened.is_empty() { vec![scene] } else { opened.iter().collect() };
+    let label =
+        if bakes.is_empty() { super::SCENE_ITSELF.to_string() } else { format!("{} training bakes", bakes.len()) };
+    let per = count / sources.len();
+    let mut samples = Vec::new();
+    for (b, path) in sources.iter().zip(bakes.iter().map(Some).chain(std::iter::repeat(None))) {
+        anyhow::ensure!(
+            b.texels() == scene.texels(),
+            "{}: PCA training bakes must have the scene's resolution",
+            path.map_or("the scene".into(), |p| p.display().to_string())
+        );
+        let t = b.transfer()?;
+        let rows = b.info().vertex_count as usize;
+        for i in 0..per.min(rows) {
+            let r = i * rows / per.min(rows);
+            samples.extend(t[r * b.texels()..(r + 1) * b.texels()].iter().map(|v| v.to_f32()));
+        }
+    }
+    Ok((samples, label))
 }
 
 #[cfg(test)]

@@ -178,6 +178,21 @@ pub fn area_weighted_normals(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<
 }
 
 impl Mesh {
+    /// The surface each vertex stands for: a third of the area of every triangle it
+    /// is a corner of. What a camera sees of a vertex grows with it, so fitting errors
+    /// are weighted by it.
+    pub fn vertex_areas(&self) -> Vec<f32> {
+        let mut areas = vec![0.0f64; self.positions.len()];
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|i| self.positions[i as usize].as_dvec3());
+            let third = (b - a).cross(c - a).length() / 6.0;
+            for &i in t {
+                areas[i as usize] += third;
+            }
+        }
+        areas.into_iter().map(|a| a as f32).collect()
+    }
+
     /// Axis-aligned bounds `(min, max)`.
     pub fn bounds(&self) -> (Vec3, Vec3) {
         self.positions

@@ -8,8 +8,10 @@ use std::path::Path;
 use anyhow::{Context as _, ensure};
 use serde::{Deserialize, Serialize};
 
+use super::coded::{Cluster, ClusteredCode};
 use super::config::TrainConfig;
 use super::nets::Network;
+use crate::codebook::Codebook;
 use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind};
 
 /// What one epoch measured.
@@ -19,15 +21,36 @@ pub struct EpochReport {
     pub stage: u32,
     /// 1-based within the stage.
     pub epoch: u32,
-    /// Mean training loss (MSE) over the epoch's steps.
+    /// Mean training loss (MSE) over the epoch's steps; for a light-weighted basis
+    /// (solved, not trained) the relative error of y of its coded latents on
+    /// training vertices under training lights.
+    #[serde(with = "finite_or_null")]
     pub train_loss: f64,
-    /// Validation MSE of the transfer reconstruction (stage 1) or of y (stage 2).
+    /// Validation MSE of the transfer reconstruction (stage 1) or of y (stage 2); for
+    /// a light-weighted basis the relative error of y of its coded latents.
+    #[serde(with = "finite_or_null")]
     pub val_loss: f64,
     /// Stage 1: validation MSE of the environment reconstruction. Stage 2: relative
-    /// error of y on validation pairs, `sqrt(sum (y' - y)^2 / sum y^2)`.
+    /// error of y on validation pairs, `sqrt(sum (y' - y)^2 / sum y^2)`. A
+    /// light-weighted basis: the relative error of y with float latents.
+    #[serde(with = "finite_or_null")]
     pub val_secondary: f64,
     /// Wall time of the epoch.
     pub seconds: f64,
+}
+
+/// A measure that may be missing (no validation data): NaN in memory, null in JSON
+/// (which has no NaN), and back.
+mod finite_or_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub(super) fn serialize<S: Serializer>(value: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if value.is_finite() { s.serialize_f64(*value) } else { s.serialize_none() }
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
 }
 
 /// Where a run stands.
@@ -65,6 +88,8 @@ pub struct Checkpoint {
     pub optimizers: BTreeMap<String, OptimizerState>,
     /// Every epoch so far.
     pub history: Vec<EpochReport>,
+    /// The clustered coded basis of nbf's recipe (`stage1.light_weighted`).
+    pub codes: Option<ClusteredCode>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -75,6 +100,9 @@ struct Header {
     networks: BTreeMap<String, Network>,
     optimizer_steps: BTreeMap<String, u64>,
     history: Vec<EpochReport>,
+    /// Record bytes and cluster count of the coded basis, when there is one.
+    #[serde(default)]
+    codes: Option<(u32, usize)>,
 }
 
 impl Checkpoint {
@@ -87,6 +115,7 @@ impl Checkpoint {
             networks: self.networks.clone(),
             optimizer_steps: self.optimizers.iter().map(|(k, o)| (k.clone(), o.step)).collect(),
             history: self.history.clone(),
+            codes: self.codes.as_ref().map(|c| (c.record_len, c.clusters.len())),
         };
         let mut specs = Vec::new();
         let mut arrays: Vec<Vec<f32>> = Vec::new();
@@ -99,6 +128,12 @@ impl Checkpoint {
             specs.push(ArraySpec::new(&format!("adam_v.{name}"), Dtype::F32, o.v.len() as u64, 1));
             arrays.push(o.m.clone());
             arrays.push(o.v.clone());
+        }
+        if let Some(code) = &self.codes {
+            for (name, values) in coded_arrays(code) {
+                specs.push(ArraySpec::new(&name, Dtype::F32, values.len() as u64, 1));
+                arrays.push(values);
+            }
         }
         let mut writer = DataFileWriter::create(path, Kind::Checkpoint, &serde_json::to_value(&header)?, specs)?;
         for a in &arrays {
@@ -127,6 +162,13 @@ impl Checkpoint {
             ensure!(m.len() == v.len(), "{name}: optimizer {group} is inconsistent");
             optimizers.insert(group, OptimizerState { step, m: m.to_vec(), v: v.to_vec() });
         }
+        let codes = match header.codes {
+            None => None,
+            Some((record_len, clusters)) => Some(
+                read_coded(&file, record_len, clusters, header.resolution)
+                    .with_context(|| format!("{name}: coded basis"))?,
+            ),
+        };
         Ok(Self {
             config: header.config,
             resolution: header.resolution,
@@ -134,6 +176,7 @@ impl Checkpoint {
             networks,
             optimizers,
             history: header.history,
+            codes,
         })
     }
 
@@ -141,4 +184,56 @@ impl Checkpoint {
     pub fn network(&self, name: &str) -> anyhow::Result<&Network> {
         self.networks.get(name).with_context(|| format!("the checkpoint has no network {name}"))
     }
+}
+
+/// The arrays that hold a coded basis: the light metric, then per cluster its mean,
+/// encoder, decoder, score, code widths (small integers, exact in f32) and levels.
+fn coded_arrays(code: &ClusteredCode) -> Vec<(String, Vec<f32>)> {
+    let mut out = vec![("light_moment".to_string(), code.light_moment.clone())];
+    for (i, c) in code.clusters.iter().enumerate() {
+        let mut score = c.score.0.clone();
+        score.push(c.score.1);
+        out.push((format!("c{i}.mean"), c.mean.clone()));
+        out.push((format!("c{i}.encoder"), c.encoder.clone()));
+        out.push((format!("c{i}.decoder"), c.decoder.clone()));
+        out.push((format!("c{i}.score"), score));
+        out.push((format!("c{i}.widths"), c.books.iter().map(|b| f32::from(b.bits())).collect()));
+        out.push((format!("c{i}.levels"), c.books.iter().flat_map(|b| b.levels.clone()).collect()));
+    }
+    out
+}
+
+fn read_coded(file: &DataFile, record_len: u32, clusters: usize, n: u32) -> anyhow::Result<ClusteredCode> {
+    let t = (n * n) as usize;
+    let read = |name: &str| file.f32(name, 1).map(|(v, _)| v.to_vec());
+    let light_moment = read("light_moment")?;
+    ensure!(light_moment.len() == t * t, "the light metric is not {t} x {t}");
+    let mut out = Vec::with_capacity(clusters);
+    for i in 0..clusters {
+        let (mean, encoder, decoder) =
+            (read(&format!("c{i}.mean"))?, read(&format!("c{i}.encoder"))?, read(&format!("c{i}.decoder"))?);
+        let (mut score, widths, levels) =
+            (read(&format!("c{i}.score"))?, read(&format!("c{i}.widths"))?, read(&format!("c{i}.levels"))?);
+        let kept = widths.len();
+        ensure!(
+            mean.len() == t && encoder.len() == kept * t && decoder.len() == kept * t && score.len() == t + 1,
+            "cluster {i}'s arrays disagree in size"
+        );
+        ensure!(
+            widths.iter().all(|&w| (1.0..=8.0).contains(&w) && w.fract() == 0.0),
+            "cluster {i}: code widths must be 1..=8 bits"
+        );
+        let mut books = Vec::with_capacity(kept);
+        let mut at = 0;
+        for &w in &widths {
+            let len = 1usize << (w as u32);
+            ensure!(at + len <= levels.len(), "cluster {i}: too few codebook levels");
+            books.push(Codebook { levels: levels[at..at + len].to_vec() });
+            at += len;
+        }
+        ensure!(at == levels.len(), "cluster {i}: too many codebook levels");
+        let constant = score.pop().unwrap_or(0.0);
+        out.push(Cluster { mean, encoder, decoder, books, score: (score, constant) });
+    }
+    Ok(ClusteredCode { clusters: out, record_len, light_moment, texels: t })
 }

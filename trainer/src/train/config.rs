@@ -1,7 +1,9 @@
 //! The training configuration: a TOML file (`trainer/configs/*.toml`), every field
 //! optional with the defaults below, unknown fields rejected. The defaults are nbf's
-//! recipe (`configs/reference.toml`): linear representation networks solved in closed
-//! form and the dot-product DPI head; `configs/paper.toml` spells out the paper's.
+//! recipe (`configs/reference.toml`): a clustered light-weighted basis solved in
+//! closed form, coded latents and no DPI network; `configs/linear.toml` is the
+//! previous recipe (a principal subspace and an MLP's correction), `configs/paper.toml`
+//! the paper's networks.
 
 use std::path::{Path, PathBuf};
 
@@ -112,6 +114,35 @@ pub struct Stage1Config {
     /// Adam: the principal subspace of the training images, which is what such an
     /// autoencoder converges to. The encoders are then set up for `dpi.dot_product`.
     pub principal: bool,
+    /// With `principal`: the basis that minimizes the expected error of `y` over the
+    /// training lights (`basis::light_weighted`), with a mean, vertices weighted by
+    /// their surface area, instead of the images' plain principal subspace.
+    pub light_weighted: bool,
+    /// Ridge of the light metric, relative to its mean diagonal (`light_weighted`).
+    pub light_ridge: f64,
+}
+
+/// How the per-vertex latents are stored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CodesConfig {
+    /// Bits of a vertex's coded record (blob format 1.2), shared out among the basis
+    /// coefficients with a Lloyd-Max codebook each (`codebook.rs`); a multiple of 8.
+    /// 0: int8 per dimension (format 1.0/1.1).
+    pub bits_per_vertex: u32,
+    /// The most bits one coefficient gets, 1..=8.
+    pub max_bits: u8,
+    /// Training coefficients the codebooks are fitted on (drawn by surface area).
+    pub samples: usize,
+    /// Clusters, each with its own basis and codebooks (a power of two, 1..=16); a
+    /// vertex's record starts with its cluster's index.
+    pub clusters: u32,
+}
+
+impl Default for CodesConfig {
+    fn default() -> Self {
+        Self { bits_per_vertex: 512, max_bits: 8, samples: 20_000, clusters: 4 }
+    }
 }
 
 /// Stage 2: the DPI network on frozen latents.
@@ -162,6 +193,8 @@ pub struct TrainConfig {
     pub stage1: Stage1Config,
     /// Stage 2.
     pub stage2: Stage2Config,
+    /// Latent storage.
+    pub codes: CodesConfig,
 }
 
 impl Default for MlpConfig {
@@ -172,7 +205,7 @@ impl Default for MlpConfig {
 
 impl Default for DpiConfig {
     fn default() -> Self {
-        Self { hidden: vec![128, 128, 128], activation: ActivationName::LeakyRelu, dot_product: true }
+        Self { hidden: Vec::new(), activation: ActivationName::LeakyRelu, dot_product: true }
     }
 }
 
@@ -186,6 +219,8 @@ impl Default for Stage1Config {
             learning_rate: 1e-3,
             final_learning_rate: 5e-5,
             principal: true,
+            light_weighted: true,
+            light_ridge: 3.0,
         }
     }
 }
@@ -207,7 +242,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             mode: Mode::Separate,
-            latent_dim: 64,
+            latent_dim: 255,
             seed: 1,
             transfer: Vec::new(),
             envs: Vec::new(),
@@ -218,6 +253,7 @@ impl Default for TrainConfig {
             dpi: DpiConfig::default(),
             stage1: Stage1Config::default(),
             stage2: Stage2Config::default(),
+            codes: CodesConfig::default(),
         }
     }
 }
@@ -241,8 +277,33 @@ impl TrainConfig {
             "encoder widths must be 1..=1024 (the runtime's light encoder limit)"
         );
         ensure!(
-            !self.dpi.hidden.is_empty() && self.dpi.hidden.iter().all(|&w| (1..=256).contains(&w)),
-            "the DPI network needs hidden layers of width 1..=256 (the runtime's limit)"
+            self.dpi.hidden.iter().all(|&w| (1..=256).contains(&w)),
+            "DPI hidden layers must be of width 1..=256 (the runtime's limit)"
+        );
+        ensure!(
+            !self.dpi.hidden.is_empty() || self.dpi.dot_product,
+            "a DPI network without hidden layers is the dot product alone: set dpi.dot_product = true"
+        );
+        ensure!(
+            !self.stage1.light_weighted || (self.stage1.principal && self.mode == Mode::Separate),
+            "stage1.light_weighted is a closed-form separate-mode basis: set stage1.principal = true, mode = separate"
+        );
+        ensure!(self.stage1.light_ridge >= 0.0, "stage1.light_ridge must be >= 0");
+        let codes = &self.codes;
+        ensure!(
+            codes.bits_per_vertex.is_multiple_of(8) && codes.bits_per_vertex <= 8 * 256,
+            "codes.bits_per_vertex must be a multiple of 8, at most 2048"
+        );
+        ensure!(
+            self.stage1.light_weighted == (codes.bits_per_vertex > 0),
+            "stage1.light_weighted and coded latents (codes.bits_per_vertex > 0) go together"
+        );
+        ensure!((1..=8).contains(&codes.max_bits), "codes.max_bits must be 1..=8");
+        ensure!(codes.samples >= 16, "codes.samples must be at least 16");
+        ensure!(codes.clusters.is_power_of_two() && codes.clusters <= 16, "codes.clusters must be 1, 2, 4, 8 or 16");
+        ensure!(
+            !self.stage1.light_weighted || (self.latent_dim + 1) * codes.clusters as usize <= nbf_runtime::MAX_LATENT,
+            "a light-weighted basis needs (latent_dim + 1) * codes.clusters <= 1024 (the runtime's latent limit)"
         );
         ensure!(self.encoder.hidden.len() < 8 && self.dpi.hidden.len() < 8, "at most 7 hidden layers (format limit)");
         let s1 = &self.stage1;
@@ -269,22 +330,30 @@ mod tests {
     #[test]
     fn the_committed_recipes_load_as_described() {
         let nbf = committed("reference.toml");
-        assert!(nbf.stage1.principal && nbf.dpi.dot_product && nbf.encoder.hidden.is_empty());
-        assert_eq!(nbf.light_input, LightInputName::Linear);
+        assert!(nbf.stage1.principal && nbf.stage1.light_weighted && nbf.dpi.hidden.is_empty());
+        assert_eq!((nbf.codes.bits_per_vertex, nbf.codes.clusters), (512, 4));
+        nbf.validate().unwrap();
+        let linear = committed("linear.toml");
+        assert!(linear.stage1.principal && !linear.stage1.light_weighted && linear.dpi.dot_product);
+        assert_eq!((linear.codes.bits_per_vertex, linear.latent_dim), (0, 64));
         let paper = committed("paper.toml");
-        assert!(!paper.stage1.principal && !paper.dpi.dot_product);
+        assert!(!paper.stage1.principal && !paper.dpi.dot_product && paper.codes.bits_per_vertex == 0);
         assert_eq!((paper.encoder.hidden.as_slice(), paper.light_input), (&[256][..], LightInputName::Log1p));
-        // Same data and the same DPI shape and stage-2 budget.
-        assert_eq!((&nbf.transfer, &nbf.envs, &nbf.dpi.hidden), (&paper.transfer, &paper.envs, &paper.dpi.hidden));
-        assert_eq!(nbf.stage2, paper.stage2);
+        // The two network recipes: the same data, DPI shape and stage-2 budget.
+        assert_eq!(
+            (&linear.transfer, &linear.envs, &linear.dpi.hidden),
+            (&paper.transfer, &paper.envs, &paper.dpi.hidden)
+        );
+        assert_eq!(linear.stage2, paper.stage2);
+        assert_eq!(nbf.transfer, paper.transfer);
         // The defaults are nbf's recipe.
         let d = TrainConfig::default();
-        assert!(d.stage1.principal && d.dpi.dot_product && d.encoder.hidden.is_empty());
+        assert_eq!((d.stage1.light_weighted, d.codes.bits_per_vertex, d.dpi.hidden.len()), (true, 512, 0));
     }
 
     #[test]
     fn principal_stage_1_needs_linear_encoders() {
-        let mut c = committed("reference.toml");
+        let mut c = committed("linear.toml");
         c.encoder.hidden = vec![64];
         assert!(c.validate().unwrap_err().to_string().contains("encoder.hidden = []"));
     }

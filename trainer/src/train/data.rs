@@ -59,6 +59,17 @@ impl TransferSet {
         Ok(())
     }
 
+    /// Each row's vertex area (`Mesh::vertex_areas`), scaled so that the rows of each
+    /// bake average 1: objects count by their vertices, and within an object a vertex
+    /// by the surface it stands for.
+    pub fn area_weights(&self) -> anyhow::Result<Vec<f32>> {
+        let mut out = Vec::with_capacity(self.len());
+        for bake in &self.bakes {
+            out.extend(relative_areas(bake)?);
+        }
+        Ok(out)
+    }
+
     /// Rows `rows`, concatenated.
     pub fn rows(&self, rows: &[usize]) -> anyhow::Result<Vec<f32>> {
         let mut out = Vec::with_capacity(rows.len() * self.texels);
@@ -152,6 +163,16 @@ impl LightSet {
         let t = self.texels;
         rows.iter().flat_map(|&r| &values[r * t..(r + 1) * t]).copied().collect()
     }
+}
+
+/// The vertex areas of a bake's rows, scaled to average 1.
+pub fn relative_areas(bake: &Bake) -> anyhow::Result<Vec<f32>> {
+    let info = bake.info();
+    let areas = bake.mesh()?.vertex_areas();
+    let first = info.first_vertex as usize;
+    let rows = &areas[first..first + info.vertex_count as usize];
+    let mean = rows.iter().map(|&a| f64::from(a)).sum::<f64>() / rows.len().max(1) as f64;
+    Ok(rows.iter().map(|&a| if mean > 0.0 { (f64::from(a) / mean) as f32 } else { 1.0 }).collect())
 }
 
 /// The encoder input and the integration weights of one normalized channel `lhat`

@@ -4,6 +4,7 @@
 //! resumed from a checkpoint continues exactly as if it had never stopped.
 
 pub mod checkpoint;
+pub mod coded;
 pub mod config;
 pub mod data;
 pub mod device;
@@ -76,6 +77,10 @@ fn initial_networks(config: &TrainConfig, n: u32) -> BTreeMap<String, Network> {
     for (_, enc, dec) in autoencoders(config.mode) {
         nets.insert(enc.to_string(), Network::new(&enc_widths, hidden, Activation::Identity, &mut rng));
         nets.insert(dec.to_string(), Network::new(&dec_widths, hidden, Activation::Identity, &mut rng));
+    }
+    if config.dpi.hidden.is_empty() {
+        // No DPI network: y = z_L . z_T (blob format 1.2).
+        return nets;
     }
     let mut dpi_widths = vec![2 * d];
     dpi_widths.extend(&config.dpi.hidden);
@@ -162,6 +167,7 @@ impl Run {
             progress: Progress { stage: 1, epochs_done: 0 },
             optimizers: BTreeMap::new(),
             history: Vec::new(),
+            codes: None,
         };
         Self::with_state(state, transfer, out_dir)
     }
@@ -225,6 +231,7 @@ impl Run {
             let Progress { stage, epochs_done } = self.state.progress;
             let epochs = match stage {
                 1 => config.stage1.epochs,
+                2 if config.dpi.hidden.is_empty() => 0,
                 2 => config.stage2.epochs,
                 _ => break,
             };
@@ -233,7 +240,9 @@ impl Run {
             } else if budget == 0 {
                 break;
             } else {
-                if stage == 1 && config.stage1.principal {
+                if stage == 1 && config.stage1.light_weighted {
+                    self.stage1_light_weighted()?
+                } else if stage == 1 && config.stage1.principal {
                     self.stage1_principal()?
                 } else if stage == 1 {
                     self.stage1_epoch()?
@@ -284,8 +293,13 @@ impl Run {
     fn finish_epoch(&mut self, report: EpochReport) -> anyhow::Result<()> {
         let what = if report.stage == 1 { "autoencoders" } else { "DPI" };
         let total = if report.stage == 1 { self.state.config.stage1.epochs } else { self.state.config.stage2.epochs };
-        let (a, b) =
-            if report.stage == 1 { ("val transfer MSE", "val env MSE") } else { ("val y MSE", "val y relative error") };
+        let (a, b) = if self.state.config.stage1.light_weighted {
+            ("val y relative error (coded latents)", "with float latents")
+        } else if report.stage == 1 {
+            ("val transfer MSE", "val env MSE")
+        } else {
+            ("val y MSE", "val y relative error")
+        };
         eprintln!(
             "stage {} ({what}) epoch {}/{total}: train {:.3e}, {a} {:.3e}, {b} {:.4} ({:.1} s)",
             report.stage, report.epoch, report.train_loss, report.val_loss, report.val_secondary, report.seconds
@@ -324,7 +338,7 @@ impl Run {
         // the second. Shared: both train the one.
         let (light_ae, transfer_ae) = (0, aes.len() - 1);
         let texels = self.transfer.texels();
-        let progress = crate::bake::progress_bar(steps, "stage 1");
+        let progress = crate::progress::bar(steps, "stage 1");
         let (mut done_t, mut done_l, mut loss_sum) = (0u64, 0u64, 0.0);
         for s in 0..steps {
             let lr = cosine(s1.learning_rate, s1.final_learning_rate, first_step + s, total_steps);
@@ -390,7 +404,7 @@ impl Run {
         let n = f64::from(self.state.resolution) as f32;
         let chunk = 2048;
         let light_chunks = if config.mode == Mode::Shared { self.light_split.0.len().div_ceil(chunk) } else { 0 };
-        let progress = crate::bake::progress_bar(
+        let progress = crate::progress::bar(
             (self.transfer_split.0.len().div_ceil(chunk) + light_chunks) as u64,
             "stage 1 (principal subspace)",
         );
@@ -494,7 +508,7 @@ impl Run {
         let steps = u64::from(s2.steps_per_epoch);
         let total_steps = steps * u64::from(s2.epochs);
         let first_step = steps * u64::from(self.state.progress.epochs_done);
-        let progress = crate::bake::progress_bar(steps, "stage 2");
+        let progress = crate::progress::bar(steps, "stage 2");
         let mut loss_sum = 0.0;
         let pick = |from: &[usize], count: usize, rng: &mut SplitMix| -> Vec<usize> {
             (0..count).map(|_| from[(rng.next_u64() % from.len() as u64) as usize]).collect()

@@ -208,11 +208,15 @@ impl Trainable {
 /// rows as [`Trainable::forward_pairs`] orders them, plus `z_L . z_T` when
 /// `dot_product` (the head of format 1.1).
 pub fn dpi_pairs(dpi: &Trainable, light: Tensor<2>, transfer: Tensor<2>, dot_product: bool) -> Tensor<2> {
+    let ([m, _], [v, _]) = (light.dims(), transfer.dims());
+    if dpi.shapes.is_empty() {
+        // No DPI layers (format 1.2): the dot product alone.
+        return transfer.matmul(light.transpose()).reshape([v * m, 1]);
+    }
     let y = dpi.forward_pairs(light.clone(), transfer.clone());
     if !dot_product {
         return y;
     }
-    let ([m, _], [v, _]) = (light.dims(), transfer.dims());
     y + transfer.matmul(light.transpose()).reshape([v * m, 1])
 }
 
