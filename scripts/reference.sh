@@ -53,7 +53,8 @@ for recipe in paper linear; do
   done
 done
 timed "train nbf" $NBF train --config trainer/configs/reference.toml --out "$R/nbf"
-timed "export nbf" $NBF export --model "$R/nbf/model.ckpt" --scene "$R/dragon.bake" --out "$R/dragon_nbf.nbf"
+timed "export nbf, pretrained" $NBF export --model "$R/nbf/model.ckpt" --scene "$R/dragon.bake" --pretrained --out "$R/dragon_nbf.nbf"
+# What `nbf export` does by default with a coded model: fine-tune it on the scene.
 timed "export nbf, fine-tuned on the dragon" $NBF export --model "$R/nbf/model.ckpt" --scene "$R/dragon.bake" --fine-tune --out "$R/dragon_nbf_fine_tuned.nbf"
 TRAIN="$R/bunny.bake $R/bull.bake $R/camel.bake $R/lion.bake $R/homer.bake $R/bear.bake $R/diplodocus.bake $R/man.bake"
 # CPCA: 16 clusters for the training fit and 8 for the scene fit, chosen on held-out

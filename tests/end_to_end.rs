@@ -228,7 +228,7 @@ fn principal_encoders_and_the_dot_product_head_are_exact_in_a_full_basis_and_exp
 /// nbf's recipe in small: a clustered light-weighted basis coded in 16 bytes per
 /// vertex. It exports to a 1.2 blob without DPI layers that the runtime shades like
 /// the trainer decodes it; with every direction and 8 bits each it is near exact;
-/// `--fine-tune` refits it to the scene and exports too.
+/// fine-tuning (`nbf export`'s default) refits it to the scene and exports too.
 #[test]
 fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     let dir = scratch("coded");

@@ -1,7 +1,8 @@
 //! Shading throughput: vertices per second for D = 64 and hidden widths 64 and 128,
 //! for a naive f32 forward pass, every kernel and weight dtype, and this core's FMA
-//! peak; then nbf's recipe (coded latents, no DPI layers, blob format 1.2) against
-//! the SH order-8 dot product (64 f32 coefficients) measured beside it; then a table
+//! peak; then nbf's recipe (coded latents, no DPI layers, blob format 1.2) and a
+//! dot-product-only blob of 64 int8 latents against the SH order-8 dot product (64
+//! f32 coefficients) measured beside them; then a table
 //! of ratios from this one run (this machine is noisy: compare ratios, not absolute
 //! times).
 //!
@@ -128,6 +129,27 @@ fn coded_blob() -> Vec<u8> {
     recipe.write().unwrap().to_vec()
 }
 
+/// A linear model with nothing beyond the dot product: D = 64 int8 latents (per-
+/// dimension scale and zero point), no DPI layers (format 1.2).
+fn dot_i8_blob() -> Vec<u8> {
+    Recipe {
+        resolution: 16,
+        latent_dim: LATENT,
+        vertices: BATCH as u32,
+        encoder_hidden: vec![],
+        dpi_hidden: vec![],
+        dot_product: true,
+        weights: Storage::F16,
+        latents: Storage::I8,
+        seed: 7,
+        ..Recipe::default()
+    }
+    .build()
+    .write()
+    .unwrap()
+    .to_vec()
+}
+
 /// SH order 8 as `nbf eval` shades it: 64 f32 coefficients per vertex, a dot product
 /// per channel with the light's projection.
 fn sh8(coefficients: &[f32], light: &[[f32; 64]; 3], out: &mut [[f32; 3]]) {
@@ -188,6 +210,12 @@ fn main() {
     group.bench_function("nbf_coded", |b| {
         b.iter(|| model.shade_with(&mut scratch, black_box(&light), 0, [0.8; 3], &mut out).unwrap())
     });
+    let bytes = nbf_format::AlignedBytes::from_slice(&dot_i8_blob());
+    let dot_model = Model::parse(&bytes).unwrap();
+    let dot_light = dot_model.encode_light(&test_environment(16, 1)).unwrap();
+    group.bench_function("nbf_dot_i8", |b| {
+        b.iter(|| dot_model.shade_with(&mut scratch, black_box(&dot_light), 0, [0.8; 3], &mut out).unwrap())
+    });
     let mut rng = nbf_tests::samples::Rng::new(3);
     let coefficients = rng.values(64 * BATCH, 1.0);
     let sh_light: [[f32; 64]; 3] = std::array::from_fn(|_| std::array::from_fn(|_| rng.signed()));
@@ -206,6 +234,13 @@ fn report() {
         println!("  nbf coded   {:>8.0} ns per vertex", coded / BATCH as f64 * 1e9);
         println!("  SH order 8  {:>8.0} ns per vertex (64 f32 dot products)", sh / BATCH as f64 * 1e9);
         println!("  ratio       {:>8.2} x SH order 8", coded / sh);
+        if let Some(dot) = nbf_tests::criterion_mean_seconds("shade_coded", "nbf_dot_i8") {
+            println!(
+                "  D = 64 int8 latents, no DPI layers: {:.0} ns per vertex, {:.2} x SH order 8",
+                dot / BATCH as f64 * 1e9,
+                dot / sh
+            );
+        }
     }
     let best = *kernels().last().unwrap();
     let Some(peak_time) = nbf_tests::criterion_mean_seconds("peak", best.name()) else { return };

@@ -36,7 +36,7 @@ fn unpack(dir: &Path, (name, bytes): (&str, &[u8])) -> anyhow::Result<PathBuf> {
 
 /// The demo's training configuration: nbf's recipe (the defaults), 32 bytes per
 /// vertex in 2 clusters, fitted on the demo dragon's own bake (a fine-tuned model, as
-/// `nbf export --fine-tune` makes) in seconds.
+/// `nbf export` makes by default) in seconds.
 pub fn config(bake: &Path, envs: &Path) -> TrainConfig {
     let mut c = TrainConfig { mode: Mode::Separate, latent_dim: 160, ..TrainConfig::default() };
     c.transfer = vec![bake.to_path_buf()];

@@ -14,6 +14,7 @@ use nbf_trainer::eval::{Baselines, Environment, EvalSettings, Method, evaluate};
 use nbf_trainer::export::{ExportSettings, FineTune, export};
 use nbf_trainer::float_model::FloatModel;
 use nbf_trainer::mesh::{self, UpAxis};
+use nbf_trainer::progress::count;
 use nbf_trainer::render::CameraSettings;
 use nbf_trainer::train::checkpoint::Checkpoint;
 use nbf_trainer::train::config::{Mode, TrainConfig};
@@ -47,7 +48,7 @@ enum Command {
         #[arg(long, value_enum, default_value_t = UpAxis::Y)]
         up: UpAxis,
         /// Octahedral map side N.
-        #[arg(long, default_value_t = 32)]
+        #[arg(long, visible_alias = "resolution", default_value_t = 32)]
         res: u32,
         /// Jittered rays per texel.
         #[arg(long, default_value_t = 4)]
@@ -76,7 +77,7 @@ enum Command {
         #[arg(long = "in", required = true, num_args = 1..)]
         inputs: Vec<PathBuf>,
         /// Octahedral map side N.
-        #[arg(long, default_value_t = 32)]
+        #[arg(long, visible_alias = "resolution", default_value_t = 32)]
         res: u32,
         /// Maps per file: the file itself, then random rotations.
         #[arg(long, default_value_t = 1)]
@@ -149,13 +150,19 @@ enum Command {
         #[arg(long)]
         envs: Option<PathBuf>,
         /// Refit nbf's coded basis to the scene's own transfer images first (a
-        /// model fitted to one object; within 1 MiB by default). Takes a minute or two.
-        #[arg(long)]
+        /// model fitted to one object; within 1 MiB by default; a minute or two).
+        /// The default for a coded model (configs/reference.toml), which it is the
+        /// most accurate blob of (docs/RESULTS.md); an error for other models.
+        #[arg(long, conflicts_with = "pretrained")]
         fine_tune: bool,
-        /// With --fine-tune: clusters (1, 2, 4, 8 or 16).
+        /// Keep a coded model's pretrained basis (shared by every object) instead of
+        /// fine-tuning it on the scene.
+        #[arg(long)]
+        pretrained: bool,
+        /// Fine-tuning: clusters (1, 2, 4, 8 or 16).
         #[arg(long, default_value_t = FineTune::default().clusters)]
         clusters: u32,
-        /// With --fine-tune: directions per cluster before the bit allocation.
+        /// Fine-tuning: directions per cluster before the bit allocation.
         #[arg(long, default_value_t = FineTune::default().directions)]
         directions: usize,
         /// Output .nbf file.
@@ -307,7 +314,12 @@ fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Bake { mesh, floor, floor_size, floor_resolution, up, res, rays_per_texel, vertices, seed, out } => {
             let (mut m, report) = mesh::load(&mesh, up)?;
-            eprintln!("{}: {} vertices, {} triangles; {report}", mesh.display(), m.positions.len(), m.triangles.len());
+            eprintln!(
+                "{}: {}, {}; {report}",
+                mesh.display(),
+                count(m.positions.len(), "vertex", "vertices"),
+                count(m.triangles.len(), "triangle", "triangles")
+            );
             let floor_first = floor.then(|| m.add_floor(floor_size, floor_resolution));
             let settings = BakeSettings { resolution: res, rays_per_texel, seed, ..BakeSettings::default() };
             let stats = bake_to_file(&m, floor_first, &mesh.display().to_string(), &settings, vertices, &out)?;
@@ -328,7 +340,12 @@ fn run(command: Command) -> anyhow::Result<()> {
             let files = collect_files(&inputs)?;
             let settings = EnvSettings { resolution: res, rotations, max_tilt_degrees: max_tilt, seed, sun_fraction };
             let info = prepare(&files, &settings, &out).context("preparing environment maps")?;
-            eprintln!("wrote {} maps from {} files to {}", info.maps.len(), files.len(), out.display());
+            eprintln!(
+                "wrote {} from {} to {}",
+                count(info.maps.len(), "map", "maps"),
+                count(files.len(), "file", "files"),
+                out.display()
+            );
         }
         Command::Train {
             config,
@@ -383,6 +400,7 @@ fn run(command: Command) -> anyhow::Result<()> {
             with_transfer_encoder,
             envs,
             fine_tune,
+            pretrained,
             clusters,
             directions,
             out,
@@ -400,7 +418,7 @@ fn run(command: Command) -> anyhow::Result<()> {
                 model.display()
             );
             let bake = Bake::open(&scene)?;
-            let checkpoint = if fine_tune {
+            let checkpoint = if fine_tune || (!pretrained && checkpoint.codes.is_some()) {
                 nbf_trainer::export::fine_tune(&checkpoint, &bake, FineTune { clusters, directions })?
             } else {
                 checkpoint
@@ -421,9 +439,16 @@ fn run(command: Command) -> anyhow::Result<()> {
                 r.bytes as f64 / f64::from(r.vertices),
                 r.latent_bytes_per_vertex
             );
+            let against = if float.codes.is_some() {
+                "the coded latents (what the blob stores, the coding's own error included)"
+            } else {
+                "the stored latents"
+            };
             eprintln!(
-                "stored latents and {weights:?} weights against the f32 model: relative RMSE {:.2e}, largest error {:.2e} of the peak radiance",
-                r.quantization_relative_rmse, r.quantization_max_relative
+                "{against} and {weights:?} weights against the f32 model with float latents, under {}: relative RMSE {:.2e}, largest error {:.2e} of the peak radiance",
+                envs.as_ref().map_or("a white environment".into(), |p| format!("the first map of {}", p.display())),
+                r.quantization_relative_rmse,
+                r.quantization_max_relative
             );
         }
         Command::Render { scene, env, blob, view, out } => {

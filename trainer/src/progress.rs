@@ -27,3 +27,18 @@ pub fn spinner(what: &str) -> ProgressBar {
     spinner.enable_steady_tick(Duration::from_millis(200));
     spinner
 }
+
+/// `n` and the noun for it, `one` or `many` ("1 method", "2 methods").
+pub fn count(n: usize, one: &str, many: &str) -> String {
+    if n == 1 { format!("1 {one}") } else { format!("{n} {many}") }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn one_is_singular() {
+        assert_eq!(super::count(1, "method", "methods"), "1 method");
+        assert_eq!(super::count(0, "triangle", "triangles"), "0 triangles");
+        assert_eq!(super::count(3, "vertex", "vertices"), "3 vertices");
+    }
+}

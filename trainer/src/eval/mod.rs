@@ -502,7 +502,12 @@ pub fn evaluate(
         let mut sheet: Vec<Vec<&Picture>> = vec![vec![&reference_picture, &blank]];
         sheet.extend(sheet_rows.iter().map(|(p, e)| vec![p, e]));
         Picture::sheet(&sheet).save_png(&dir.join("sheet.png"))?;
-        eprintln!("{}: {} methods rendered into {}", env.name, methods.len(), dir.display());
+        eprintln!(
+            "{}: {} rendered into {}",
+            env.name,
+            crate::progress::count(methods.len(), "method", "methods"),
+            dir.display()
+        );
     }
     write_atomically(&settings.out.join("results.json"), serde_json::to_string_pretty(&rows)?.as_bytes())?;
     write_atomically(&settings.out.join("results.md"), markdown(&rows, methods, scene).as_bytes())?;
