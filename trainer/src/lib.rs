@@ -13,6 +13,7 @@ pub mod eval;
 pub mod export;
 pub mod float_model;
 pub mod inspect;
+pub mod kmeans;
 pub mod mesh;
 pub mod metrics;
 pub mod output;

@@ -5,6 +5,7 @@
 //! cluster that reconstructs it best, from a k-means start.
 
 use crate::eval::pca::Pca;
+use crate::kmeans::kmeans;
 use crate::rng::SplitMix;
 
 /// Alternations of fitting and reassignment.
@@ -33,40 +34,7 @@ impl Cpca {
         let global = Pca::fit(samples, texels, k.clamp(1, 16), seed)?;
         let points = global.project(samples)?;
         let dims = global.k;
-        let mut rng = SplitMix::new(seed ^ 0xc9ca);
-        let mut centroids: Vec<f32> = (0..clusters)
-            .flat_map(|_| {
-                let r = (rng.next_u64() % rows as u64) as usize;
-                points[r * dims..(r + 1) * dims].to_vec()
-            })
-            .collect();
-        let mut assignment = vec![0usize; rows];
-        for _ in 0..10 {
-            for (r, p) in points.chunks_exact(dims).enumerate() {
-                assignment[r] = (0..clusters)
-                    .map(|c| {
-                        centroids[c * dims..(c + 1) * dims].iter().zip(p).map(|(a, b)| (a - b).powi(2)).sum::<f32>()
-                    })
-                    .enumerate()
-                    .min_by(|a, b| a.1.total_cmp(&b.1))
-                    .map_or(0, |(i, _)| i);
-            }
-            let mut sums = vec![0.0f64; clusters * dims];
-            let mut counts = vec![0usize; clusters];
-            for (p, &a) in points.chunks_exact(dims).zip(&assignment) {
-                counts[a] += 1;
-                for (s, &v) in sums[a * dims..(a + 1) * dims].iter_mut().zip(p) {
-                    *s += f64::from(v);
-                }
-            }
-            for c in 0..clusters {
-                if counts[c] > 0 {
-                    for j in 0..dims {
-                        centroids[c * dims + j] = (sums[c * dims + j] / counts[c] as f64) as f32;
-                    }
-                }
-            }
-        }
+        let (_, mut assignment) = kmeans(&points, dims, clusters, 10, &mut SplitMix::new(seed ^ 0xc9ca));
         let mut model = Self { clusters: Vec::new(), k, texels };
         for _ in 0..ROUNDS {
             model.clusters = (0..clusters)

@@ -17,7 +17,6 @@ use std::time::Instant;
 
 use anyhow::{Context as _, ensure};
 use nbf_format::Activation;
-use rayon::prelude::*;
 
 use super::Run;
 use super::checkpoint::EpochReport;
@@ -26,8 +25,9 @@ use super::names;
 use super::nets::{Layer, Network};
 use crate::basis::{Moments, light_weighted};
 use crate::codebook::{Codebook, LatentCode, weighted_sample};
+use crate::kmeans::{kmeans, nearest};
 use crate::principal::times_transpose;
-use crate::rng::mix;
+use crate::rng::{SplitMix, mix};
 
 /// Rows read per step when streaming the training set.
 const CHUNK: usize = 2048;
@@ -261,7 +261,8 @@ pub fn fit(data: &FitData<'_>, config: &TrainConfig, seed: u64) -> anyhow::Resul
         let whole = moments_of(data, &assignment, 1)?;
         let (mean, covariance) = whole[0].mean_and_covariance()?;
         let basis = light_weighted(&mean, &covariance, data.light_moment, SEED_COEFFICIENTS, ridge)?;
-        let centroids = kmeans(&basis.encode(&samples), SEED_COEFFICIENTS, clusters, seed);
+        let (centroids, _) =
+            kmeans(&basis.encode(&samples), SEED_COEFFICIENTS, clusters, 30, &mut SplitMix::new(mix(seed ^ 0x4b)));
         let mut at = 0;
         while let Some(rows) = (data.rows)(at)? {
             let n_rows = rows.len() / t;
@@ -350,46 +351,6 @@ fn moments_of(data: &FitData<'_>, assignment: &[u32], clusters: usize) -> anyhow
         at += n;
     }
     Ok(moments)
-}
-
-fn nearest(x: &[f32], centroids: &[f32], dims: usize) -> usize {
-    centroids
-        .chunks_exact(dims)
-        .map(|c| c.iter().zip(x).map(|(a, b)| (a - b).powi(2)).sum::<f32>())
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map_or(0, |(i, _)| i)
-}
-
-/// Lloyd's k-means of `points` (`[rows, dims]`) into `k` centroids, seeded.
-fn kmeans(points: &[f32], dims: usize, k: usize, seed: u64) -> Vec<f32> {
-    let rows = points.len() / dims;
-    let mut rng = crate::rng::SplitMix::new(mix(seed ^ 0x4b));
-    let mut centroids: Vec<f32> = (0..k)
-        .flat_map(|_| {
-            let r = (rng.next_u64() % rows.max(1) as u64) as usize;
-            points[r * dims..(r + 1) * dims].to_vec()
-        })
-        .collect();
-    for _ in 0..30 {
-        let assigned: Vec<usize> = points.par_chunks_exact(dims).map(|x| nearest(x, &centroids, dims)).collect();
-        let mut sums = vec![0.0f64; k * dims];
-        let mut counts = vec![0usize; k];
-        for (x, &a) in points.chunks_exact(dims).zip(&assigned) {
-            counts[a] += 1;
-            for (s, &v) in sums[a * dims..(a + 1) * dims].iter_mut().zip(x) {
-                *s += f64::from(v);
-            }
-        }
-        for c in 0..k {
-            if counts[c] > 0 {
-                for j in 0..dims {
-                    centroids[c * dims + j] = (sums[c * dims + j] / counts[c] as f64) as f32;
-                }
-            }
-        }
-    }
-    centroids
 }
 
 impl Run {
