@@ -295,10 +295,13 @@ fn blob_method(name: String, path: &std::path::Path) -> anyhow::Result<Method> {
     Ok(Method::Blob { name, bytes })
 }
 
+/// One line per row, the columns aligned to the longest map and method names.
 fn print_rows(rows: &[nbf_trainer::eval::Row]) {
+    let width = |name: fn(&nbf_trainer::eval::Row) -> &str| rows.iter().map(|r| name(r).chars().count()).max();
+    let (env_width, method_width) = (width(|r| &r.env).unwrap_or(0), width(|r| &r.method).unwrap_or(0));
     for r in rows {
         eprintln!(
-            "{:>16} {:<40} RMSE {:6.2}  PSNR {:6.2} dB  relative RMSE {:.4}  {:6.0} ns/vertex",
+            "{:<env_width$}  {:<method_width$}  RMSE {:6.2}  PSNR {:6.2} dB  relative RMSE {:.4}  {:6.0} ns/vertex",
             r.env, r.method, r.rmse, r.psnr, r.relative_rmse, r.ns_per_vertex
         );
     }

@@ -208,7 +208,7 @@ enum NbfStatus nbf_shade(const struct NbfModel *model,
  * `rotation_xyzw` is NULL or a quaternion applied to the environment.
  *
  * # Safety
- * `rgb` points to `width * height * 3` floats; `rotation_xyzw` is NULL or 4 floats;
+ * `rgb_in` points to `width * height * 3` floats; `rotation_xyzw` is NULL or 4 floats;
  * `out_rgb` points to `out_texel_count * 3` writable floats.
  */
 enum NbfStatus nbf_resample_equirect(const float *rgb_in,
@@ -225,7 +225,7 @@ enum NbfStatus nbf_resample_equirect(const float *rgb_in,
  * nbf_resample_equirect.
  *
  * # Safety
- * `rgb` points to `6 * face_size * face_size * 3` floats; `rotation_xyzw` is NULL
+ * `rgb_in` points to `6 * face_size * face_size * 3` floats; `rotation_xyzw` is NULL
  * or 4 floats; `out_rgb` points to `out_texel_count * 3` writable floats.
  */
 enum NbfStatus nbf_resample_cubemap(const float *rgb_in,

@@ -358,7 +358,7 @@ pub unsafe extern "C" fn nbf_shade(
 /// `rotation_xyzw` is NULL or a quaternion applied to the environment.
 ///
 /// # Safety
-/// `rgb` points to `width * height * 3` floats; `rotation_xyzw` is NULL or 4 floats;
+/// `rgb_in` points to `width * height * 3` floats; `rotation_xyzw` is NULL or 4 floats;
 /// `out_rgb` points to `out_texel_count * 3` writable floats.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn nbf_resample_equirect(
@@ -385,7 +385,7 @@ pub unsafe extern "C" fn nbf_resample_equirect(
 /// nbf_resample_equirect.
 ///
 /// # Safety
-/// `rgb` points to `6 * face_size * face_size * 3` floats; `rotation_xyzw` is NULL
+/// `rgb_in` points to `6 * face_size * face_size * 3` floats; `rotation_xyzw` is NULL
 /// or 4 floats; `out_rgb` points to `out_texel_count * 3` writable floats.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn nbf_resample_cubemap(

@@ -346,9 +346,9 @@ mod tests {
         );
         assert_eq!(linear.stage2, paper.stage2);
         assert_eq!(nbf.transfer, paper.transfer);
-        // The defaults are nbf's recipe.
-        let d = TrainConfig::default();
-        assert_eq!((d.stage1.light_weighted, d.codes.bits_per_vertex, d.dpi.hidden.len()), (true, 512, 0));
+        // The defaults are nbf's recipe, all but its data.
+        let d = TrainConfig { transfer: nbf.transfer.clone(), envs: nbf.envs.clone(), ..TrainConfig::default() };
+        assert_eq!(d, nbf, "the defaults differ from configs/reference.toml");
     }
 
     #[test]
