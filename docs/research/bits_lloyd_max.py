@@ -2,15 +2,8 @@ from common import *
 X = train_set(TRAIN_SEL); print('train', X.shape, flush=True)
 vals = [Val(n + '64', R + 'val.envs', cov=n) for n in VAL_OBJ]
 Wtr, _ = lights(R + 'trainsel.envs')
-def report(name, preds):
-    res = [v.score(p) for v, p in zip(vals, preds)]
-    print(f'{name:55s} ' + '  '.join(f'{n}: {r[0]:.3f} (rel {r[1]:.4f})' for n, r in zip(VAL_OBJ, res)) + f'  mean {np.mean([r[0] for r in res]):.3f}', flush=True)
-Wt = torch.cat([(lambda a: a / a.mean())(vertex_areas(n)) for n in TRAIN_SEL])
-def wpca(X, w, k):
-    mean = (X * w[:, None]).sum(0) / w.sum()
-    Xc = (X - mean) * w.sqrt()[:, None]
-    C = Xc.T.double() @ Xc.double() / w.sum()
-    e, v = torch.linalg.eigh(C); return mean, v[:, -k:].flip(1).float()
+report = reporter(vals)
+Wt = area_weights(TRAIN_SEL)
 def pred_books(v, mean, B, books):
     c = quant_books((v.T - mean) @ B, books)
     lb = torch.einsum('mct,tk->mck', v.W, B); lm = torch.einsum('mct,t->mc', v.W, mean)

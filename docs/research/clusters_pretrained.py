@@ -2,7 +2,7 @@ from lw import *
 import sys
 X = train_set(TRAIN_SEL)
 vals = {n: Val(n + '64', R + 'valreal.envs', cov=n) for n in VAL_OBJ}
-Wt = torch.cat([(lambda a: a / a.mean())(vertex_areas(n)) for n in TRAIN_SEL])
+Wt = area_weights(TRAIN_SEL)
 Wtr, _ = lights(R + 'trainsel_nosun.envs')
 lam = float(sys.argv[2]); C = int(sys.argv[1])
 def rep(name, f):

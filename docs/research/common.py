@@ -266,3 +266,29 @@ def pq_apply(coef, groups, books):
     for g, c in zip(groups, books):
         out[:, g] = c[torch.cdist(coef[:, g], c).argmin(1)]
     return out
+
+
+def area_weights(names):
+    """Every vertex's area over its object's mean area, objects in order."""
+    return torch.cat([(lambda a: a / a.mean())(vertex_areas(n)) for n in names])
+
+
+def reporter(vals):
+    """A printer of one line per method: each validation object's 8-bit RMSE (and
+    relative RMSE) and their mean, for predictions made in the order of `vals`."""
+    def report(name, preds):
+        res = [v.score(p) for v, p in zip(vals, preds)]
+        print(f'{name:55s} ' + '  '.join(f'{n}: {r[0]:.3f} (rel {r[1]:.4f})' for n, r in zip(VAL_OBJ, res)) + f'  mean {np.mean([r[0] for r in res]):.3f}', flush=True)
+    return report
+
+
+def wpca(X, w, k):
+    """Area-weighted PCA: the weighted mean and the k leading directions."""
+    mean = (X * w[:, None]).sum(0) / w.sum()
+    Xc = (X - mean) * w.sqrt()[:, None]
+    C = Xc.T.double() @ Xc.double() / w.sum()
+    e, v = torch.linalg.eigh(C); return mean, v[:, -k:].flip(1).float()
+
+def pred_coef(v, mean, B, c):
+    lb = torch.einsum('mct,tk->mck', v.W, B); lm = torch.einsum('mct,t->mc', v.W, mean)
+    return torch.einsum('vk,mck->mvc', c, lb) + lm[:, None, :]

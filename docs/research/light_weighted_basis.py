@@ -2,10 +2,8 @@ from common import *
 X = train_set(TRAIN_SEL); print('train', X.shape, flush=True)
 vals = [Val(n + '64', R + 'val.envs', cov=n) for n in VAL_OBJ]
 Wtr, _ = lights(R + 'trainsel.envs'); Wf = Wtr.reshape(-1, Wtr.shape[-1]).double()
-def report(name, preds):
-    res = [v.score(p) for v, p in zip(vals, preds)]
-    print(f'{name:55s} ' + '  '.join(f'{n}: {r[0]:.3f} (rel {r[1]:.4f})' for n, r in zip(VAL_OBJ, res)) + f'  mean {np.mean([r[0] for r in res]):.3f}', flush=True)
-Wt = torch.cat([(lambda a: a / a.mean())(vertex_areas(n)) for n in TRAIN_SEL])
+report = reporter(vals)
+Wt = area_weights(TRAIN_SEL)
 mean = (X * Wt[:, None]).sum(0) / Wt.sum()
 Xc = (X - mean) * Wt.sqrt()[:, None]
 CT = Xc.T.double() @ Xc.double() / Wt.sum()

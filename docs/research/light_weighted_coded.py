@@ -4,10 +4,8 @@ suf = sys.argv[1]; lam = float(sys.argv[2])
 X = train_set([n + suf for n in TRAIN_SEL]); print('train', X.shape, suf, lam, flush=True)
 vals = [Val(n + '64', R + 'val.envs', cov=n) for n in VAL_OBJ]
 Wtr, _ = lights(R + 'trainsel.envs')
-def report(name, preds):
-    res = [v.score(p) for v, p in zip(vals, preds)]
-    print(f'{name:55s} ' + '  '.join(f'{n}: {r[0]:.3f} (rel {r[1]:.4f})' for n, r in zip(VAL_OBJ, res)) + f'  mean {np.mean([r[0] for r in res]):.3f}', flush=True)
-Wt = torch.cat([(lambda a: a / a.mean())(vertex_areas(n)) for n in TRAIN_SEL])
+report = reporter(vals)
+Wt = area_weights(TRAIN_SEL)
 mean, enc, dec = light_weighted_basis(X, Wt, Wtr, 384, lam)
 ctr = (X - mean) @ enc
 idx = torch.multinomial(Wt, 60000, replacement=True, generator=torch.Generator().manual_seed(1))

@@ -3,7 +3,7 @@ X = train_set(TRAIN_SEL)
 raw = [0, 8, 16, 24]
 vals = {n: (Val(n + '64', R + 'val.envs', maps=raw, cov=n), Val(n + '64', R + 'val.envs', cov=n)) for n in VAL_OBJ}
 Wtr, _ = lights(R + 'trainsel.envs')
-Wt = torch.cat([(lambda a: a / a.mean())(vertex_areas(n)) for n in TRAIN_SEL])
+Wt = area_weights(TRAIN_SEL)
 def rep(name, f):
     out = []
     for n in VAL_OBJ:

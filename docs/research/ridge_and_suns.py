@@ -1,7 +1,7 @@
 from lw import *
 X = train_set(TRAIN_SEL)
 vals = {n: Val(n + '64', R + 'valreal.envs', cov=n) for n in VAL_OBJ}
-Wt = torch.cat([(lambda a: a / a.mean())(vertex_areas(n)) for n in TRAIN_SEL])
+Wt = area_weights(TRAIN_SEL)
 def rep(name, f):
     out = [vals[n].score(f(vals[n])) for n in VAL_OBJ]
     print(f'{name:45s} {np.mean([o[0] for o in out]):.3f}  lion {out[0][0]:.3f} dipl {out[1][0]:.3f}', flush=True)
