@@ -36,8 +36,19 @@ pub enum Error {
         /// Its index.
         index: usize,
     },
-    /// A light encoded by another model was passed in.
+    /// A light encoded by another model (or another parse of the same blob) was passed in.
     LightMismatch,
+    /// An argument is outside its documented range.
+    OutOfRange {
+        /// Which argument and its range.
+        what: &'static str,
+    },
+    /// Finite inputs whose result would not be finite in f32 (an environment too
+    /// bright, or weights too large): refused rather than returned as NaN or infinity.
+    Overflow {
+        /// What would overflow.
+        what: &'static str,
+    },
     /// The requested kernel needs CPU features this machine lacks.
     KernelUnavailable,
 }
@@ -61,6 +72,8 @@ impl fmt::Display for Error {
             }
             Error::NonFiniteTexel { index } => write!(f, "environment texel {index} is NaN or infinite"),
             Error::LightMismatch => write!(f, "the light was encoded by a different model"),
+            Error::OutOfRange { what } => write!(f, "argument out of range: {what}"),
+            Error::Overflow { what } => write!(f, "the result would overflow f32: {what}"),
             Error::KernelUnavailable => write!(f, "the requested kernel needs CPU features this machine lacks"),
         }
     }

@@ -41,6 +41,19 @@ pub struct Light {
 }
 
 impl Light {
+    /// An empty light, to be filled by [`Model::encode_light_into`] (in place: a
+    /// caller with a small stack keeps it on the heap or in a static).
+    pub const fn new() -> Self {
+        Self {
+            energy: [0.0; 3],
+            latent: [[0.0; MAX_LATENT]; 3],
+            first_layer: [[0.0; MAX_HIDDEN]; 3],
+            latent_dim: 0,
+            width: 0,
+            model: NO_MODEL,
+        }
+    }
+
     /// Per-channel energy `E_c = sum_t L_c,t dw_t`.
     pub fn energy(&self) -> [f32; 3] {
         self.energy
@@ -52,9 +65,50 @@ impl Light {
     }
 }
 
-/// Working memory of `shade`: activations of one block of vertices and a weight
-/// panel. About 110 KB; `Model::shade` keeps one on its stack, engines with small
-/// stacks pass their own to `Model::shade_with`.
+// SAFETY: every field of Light is f32 arrays or integers; all zero is Light::new()
+// (NO_MODEL is 0). Lets a caller build one on the heap without a stack copy.
+#[allow(unsafe_code)]
+unsafe impl bytemuck::Zeroable for Light {}
+
+// SAFETY: f32 arrays and a Kernel, which is repr(u8) with Portable = 0: all zero is a
+// valid Scratch that runs the portable kernel (`use_kernel` picks another).
+#[allow(unsafe_code)]
+unsafe impl bytemuck::Zeroable for Scratch {}
+
+impl Default for Light {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The model id of a light no model encoded.
+const NO_MODEL: u32 = 0;
+
+/// A new id for every parsed model, so that a light is bound to the parse that
+/// encoded it (not merely to blob bytes with the same checksum).
+#[cfg(target_has_atomic = "32")]
+fn next_model_id() -> u32 {
+    use core::sync::atomic::{AtomicU32, Ordering};
+    static NEXT: AtomicU32 = AtomicU32::new(1);
+    // 0 is NO_MODEL; after 2^32 parses ids repeat, which only weakens the check.
+    loop {
+        let id = NEXT.fetch_add(1, Ordering::Relaxed);
+        if id != NO_MODEL {
+            return id;
+        }
+    }
+}
+
+/// Targets without 32-bit atomics bind lights to the blob's checksum instead.
+#[cfg(not(target_has_atomic = "32"))]
+fn next_model_id() -> u32 {
+    u32::MAX
+}
+
+/// Working memory of `encode_light_into` and `shade_with`: activations of one block
+/// of vertices (or of the light encoder) and a weight panel. About 110 KB: engines
+/// with small stacks keep it on the heap or in a static, one per thread.
+/// [`Model::shade`] and [`Model::encode_light`] make their own on the stack.
 #[derive(Clone)]
 pub struct Scratch {
     kernel: Kernel,
@@ -75,6 +129,10 @@ impl Scratch {
         if kernel.is_available() { Ok(Self::for_kernel(kernel)) } else { Err(Error::KernelUnavailable) }
     }
 
+    /// Bytes of one scratch, for callers that size their own memory.
+    pub const SIZE: usize = core::mem::size_of::<Self>();
+
+    #[inline]
     fn for_kernel(kernel: Kernel) -> Self {
         Self {
             kernel,
@@ -83,6 +141,16 @@ impl Scratch {
             panel: [0.0; PANEL_ROWS * MAX_HIDDEN],
             row: [0.0; MAX_LATENT],
         }
+    }
+
+    /// Runs `kernel` from now on, if this CPU supports it (for a scratch made by
+    /// `bytemuck::Zeroable`, which runs the portable kernel).
+    pub fn use_kernel(&mut self, kernel: Kernel) -> Result<(), Error> {
+        if !kernel.is_available() {
+            return Err(Error::KernelUnavailable);
+        }
+        self.kernel = kernel;
+        Ok(())
     }
 
     /// The kernel it runs.
@@ -124,7 +192,7 @@ impl<'a> Model<'a> {
         if m.light_encoder.iter().any(|l| l.outputs as usize > MAX_ENCODER_WIDTH) {
             return Err(unsupported("a light encoder layer wider than 1024"));
         }
-        let id = blob.container().header().checksum;
+        let id = if cfg!(target_has_atomic = "32") { next_model_id() } else { blob.container().header().checksum };
         Ok(Self { blob, id })
     }
 
@@ -170,10 +238,21 @@ impl<'a> Model<'a> {
 
     /// Encodes an environment: `env` holds the N x N octahedral texels (index
     /// `j * N + i`, see `octahedral`) as linear RGB radiance. Negative values (left by
-    /// lossy HDR compression) count as 0; NaN or infinity is an error.
+    /// lossy HDR compression) count as 0; NaN or infinity is an error, and so is an
+    /// environment whose energy overflows f32.
     ///
-    /// Uses about 40 KB of stack and no heap.
+    /// Keeps a [`Scratch`] and the [`Light`] on the stack (about 130 KB); small
+    /// stacks call [`Model::encode_light_into`].
     pub fn encode_light(&self, env: &[[f32; 3]]) -> Result<Light, Error> {
+        let mut light = Light::new();
+        self.encode_light_into(env, &mut Scratch::new(), &mut light)?;
+        Ok(light)
+    }
+
+    /// [`Model::encode_light`] into caller-owned memory: about 2 KB of stack, no heap.
+    /// On error `light` is left empty (no model accepts it).
+    pub fn encode_light_into(&self, env: &[[f32; 3]], scratch: &mut Scratch, light: &mut Light) -> Result<(), Error> {
+        light.model = NO_MODEL;
         let map = Octahedral::new(self.resolution());
         let texels = map.texel_count();
         if env.len() != texels {
@@ -191,13 +270,20 @@ impl<'a> Model<'a> {
                 *e += f64::from(c.max(0.0)) * w;
             }
         }
+        if energy.iter().any(|&e| !(e as f32).is_finite()) {
+            return Err(Error::Overflow { what: "the environment's energy (sum of radiance x solid angle)" });
+        }
         // x_t = N^2 L_t dw_t / E: the texel's share of the energy, mean 1.
         let scale = energy.map(|e| if e > 0.0 { texels as f64 / e } else { 0.0 });
         let light_input = self.blob.metadata().light_input;
 
         let encoder: &Network<'a> = self.blob.light_encoder();
-        let (mut current, mut next) = ([[0.0f32; MAX_ENCODER_WIDTH]; 3], [[0.0f32; MAX_ENCODER_WIDTH]; 3]);
-        let mut weights = [0.0f32; MAX_ENCODER_WIDTH];
+        let fail = || unsupported("scratch too small");
+        // Three channels of MAX_ENCODER_WIDTH activations each, in the scratch.
+        let Scratch { a, b, row: weights, .. } = scratch;
+        let (current, next) =
+            (a.get_mut(..ENCODER_SCRATCH).ok_or_else(fail)?, b.get_mut(..ENCODER_SCRATCH).ok_or_else(fail)?);
+        current.fill(0.0);
         let first = encoder.first().ok_or(unsupported("empty light encoder"))?;
         // First layer: the input is N^2 texels, made chunk by chunk, never stored whole.
         let mut x = [[0.0f32; TEXEL_CHUNK]; 3];
@@ -214,23 +300,22 @@ impl<'a> Model<'a> {
                 let w = &mut weights[..len];
                 first.weight.row_segment_into(o, start, w).ok_or(unsupported("encoder weights"))?;
                 for c in 0..3 {
-                    current[c][o] += dot(w, &x[c][..len]);
+                    current[c * MAX_ENCODER_WIDTH + o] += dot(w, &x[c][..len]);
                 }
             }
         }
-        finish_layer(&mut current, first.weight.rows, first.bias, first.desc.activation);
+        finish_layer(current, first.weight.rows, first.bias, first.desc.activation);
+        let (mut current, mut next) = (current, next);
         for layer in encoder.iter().skip(1) {
-            matvec3(&layer.weight, &current, &mut next, &mut weights).ok_or(unsupported("encoder weights"))?;
-            finish_layer(&mut next, layer.weight.rows, layer.bias, layer.desc.activation);
+            matvec3(&layer.weight, current, next, weights).ok_or(unsupported("encoder weights"))?;
+            finish_layer(next, layer.weight.rows, layer.bias, layer.desc.activation);
             core::mem::swap(&mut current, &mut next);
         }
         let d = self.latent_dim();
-        let mut latent = [[0.0f32; MAX_LATENT]; 3];
         for c in 0..3 {
-            latent[c][..d].copy_from_slice(&current[c][..d]);
+            light.latent[c][..d].copy_from_slice(&current[c * MAX_ENCODER_WIDTH..c * MAX_ENCODER_WIDTH + d]);
         }
         // The light half of the first DPI layer, with its bias: W[:, :D] z_L + b.
-        let mut first_layer = [[0.0f32; MAX_HIDDEN]; 3];
         let mut width = 0;
         if let Some(dpi0) = self.blob.dpi().first() {
             width = dpi0.weight.rows;
@@ -239,21 +324,70 @@ impl<'a> Model<'a> {
                 dpi0.weight.row_segment_into(o, 0, w).ok_or(unsupported("dpi weights"))?;
                 let b = dpi0.bias.get(o).copied().unwrap_or(0.0);
                 for c in 0..3 {
-                    first_layer[c][o] = dot(w, &latent[c][..d]) + b;
+                    light.first_layer[c][o] = dot(w, &light.latent[c][..d]) + b;
                 }
             }
         }
-        Ok(Light { energy: energy.map(|e| e as f32), latent, first_layer, latent_dim: d, width, model: self.id })
+        let values =
+            light.latent.iter().flat_map(|l| &l[..d]).chain(light.first_layer.iter().flat_map(|l| &l[..width]));
+        if values.into_iter().any(|v| !v.is_finite()) {
+            return Err(Error::Overflow { what: "the light encoder's output (its weights are too large)" });
+        }
+        light.energy = energy.map(|e| e as f32);
+        light.latent_dim = d;
+        light.width = width;
+        light.model = self.id;
+        Ok(())
     }
 
     /// Radiance `B_c = albedo_c / pi * E_c * y_c` of vertices `first_vertex ..
     /// first_vertex + out.len()`, linear RGB, in the units of the environment's
-    /// radiance. Keeps its ~110 KB scratch on the stack; see [`Model::shade_with`].
+    /// radiance. `albedo` is finite and non-negative; a result that would overflow
+    /// f32 is an error, never NaN or infinity in `out`.
+    ///
+    /// A model without DPI layers (nbf's recipe) needs about 5 KB of stack here; one
+    /// with a DPI network keeps a [`Scratch`] on the stack (about 110 KB): small
+    /// stacks call [`Model::shade_with`].
     pub fn shade(&self, light: &Light, first_vertex: u32, albedo: [f32; 3], out: &mut [[f32; 3]]) -> Result<(), Error> {
+        if self.dot_product_only() {
+            let radiance_scale = self.check_shade(light, first_vertex, albedo, out.len())?;
+            shade_dot_product(
+                self.blob.latents(),
+                light,
+                first_vertex as usize,
+                radiance_scale,
+                &mut [0.0; MAX_LATENT],
+                out,
+            )?;
+            return check_radiance(out);
+        }
         self.shade_with(&mut Scratch::new(), light, first_vertex, albedo, out)
     }
 
-    /// [`Model::shade`] with caller-provided scratch (and the kernel it selects).
+    /// Checks a shading call's arguments; returns each channel's `albedo / pi * E`.
+    fn check_shade(&self, light: &Light, first_vertex: u32, albedo: [f32; 3], count: usize) -> Result<[f32; 3], Error> {
+        let width = self.blob.dpi().first().map_or(0, |l| l.weight.rows);
+        if light.model == NO_MODEL || light.model != self.id || light.width != width {
+            return Err(Error::LightMismatch);
+        }
+        let vertex_count = self.vertex_count();
+        let range_error = Error::VertexRange { first: first_vertex, count, vertex_count };
+        let end = (first_vertex as usize).checked_add(count).ok_or(range_error)?;
+        if end > vertex_count as usize {
+            return Err(range_error);
+        }
+        if !albedo.iter().all(|a| a.is_finite() && *a >= 0.0) {
+            return Err(Error::OutOfRange { what: "albedo: each channel finite and at least 0" });
+        }
+        let radiance_scale: [f32; 3] = core::array::from_fn(|c| albedo[c] * FRAC_1_PI * light.energy[c]);
+        if !radiance_scale.iter().all(|s| s.is_finite()) {
+            return Err(Error::Overflow { what: "albedo / pi x the light's energy" });
+        }
+        Ok(radiance_scale)
+    }
+
+    /// [`Model::shade`] with caller-provided scratch (and the kernel it selects):
+    /// about 5 KB of stack, no heap.
     pub fn shade_with(
         &self,
         scratch: &mut Scratch,
@@ -262,22 +396,26 @@ impl<'a> Model<'a> {
         albedo: [f32; 3],
         out: &mut [[f32; 3]],
     ) -> Result<(), Error> {
-        let width = self.blob.dpi().first().map_or(0, |l| l.weight.rows);
-        if light.model != self.id || light.width != width {
-            return Err(Error::LightMismatch);
-        }
-        let vertex_count = self.vertex_count();
-        let range_error = Error::VertexRange { first: first_vertex, count: out.len(), vertex_count };
-        let end = (first_vertex as usize).checked_add(out.len()).ok_or(range_error)?;
-        if end > vertex_count as usize {
-            return Err(range_error);
-        }
-        let d = self.latent_dim();
-        let radiance_scale: [f32; 3] = core::array::from_fn(|c| albedo[c] * FRAC_1_PI * light.energy[c]);
+        let radiance_scale = self.check_shade(light, first_vertex, albedo, out.len())?;
         let latents: &Matrix<'a> = self.blob.latents();
         if self.dot_product_only() {
-            return shade_dot_product(latents, light, first_vertex as usize, radiance_scale, &mut scratch.row, out);
+            shade_dot_product(latents, light, first_vertex as usize, radiance_scale, &mut scratch.row, out)?;
+            return check_radiance(out);
         }
+        self.shade_dpi(scratch, light, first_vertex, radiance_scale, out)?;
+        check_radiance(out)
+    }
+
+    fn shade_dpi(
+        &self,
+        scratch: &mut Scratch,
+        light: &Light,
+        first_vertex: u32,
+        radiance_scale: [f32; 3],
+        out: &mut [[f32; 3]],
+    ) -> Result<(), Error> {
+        let d = self.latent_dim();
+        let latents: &Matrix<'a> = self.blob.latents();
         let dpi0 = self.first_dpi_layer()?;
         let Scratch { kernel, a, b, panel, row } = scratch;
         let fail = || unsupported("scratch too small");
@@ -335,6 +473,16 @@ impl<'a> Model<'a> {
             }
         }
         Ok(())
+    }
+}
+
+/// NaN or infinity in a result is an error: the format does not bound the network's
+/// hidden values, so the output is checked instead (the activations keep NaN).
+fn check_radiance(out: &[[f32; 3]]) -> Result<(), Error> {
+    if out.iter().all(|r| r.iter().all(|c| c.is_finite())) {
+        Ok(())
+    } else {
+        Err(Error::Overflow { what: "a vertex's radiance (the model's weights or latents are too large)" })
     }
 }
 
@@ -401,30 +549,25 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
-/// `out[c][o] = W[o] . input[c]` for the three channels.
-fn matvec3(
-    m: &Matrix<'_>,
-    input: &[[f32; MAX_ENCODER_WIDTH]; 3],
-    out: &mut [[f32; MAX_ENCODER_WIDTH]; 3],
-    weights: &mut [f32; MAX_ENCODER_WIDTH],
-) -> Option<()> {
+/// Floats of the light encoder's activations: three channels of `MAX_ENCODER_WIDTH`.
+const ENCODER_SCRATCH: usize = 3 * MAX_ENCODER_WIDTH;
+const _: () = assert!(ENCODER_SCRATCH <= MAX_HIDDEN * BLOCK3 && MAX_ENCODER_WIDTH <= MAX_LATENT);
+
+/// `out[c][o] = W[o] . input[c]` for the three channels (each `MAX_ENCODER_WIDTH` long).
+fn matvec3(m: &Matrix<'_>, input: &[f32], out: &mut [f32], weights: &mut [f32]) -> Option<()> {
     let k = m.cols;
     for o in 0..m.rows {
         m.row_into(o, weights.get_mut(..k)?)?;
         for c in 0..3 {
-            *out.get_mut(c)?.get_mut(o)? = dot(weights.get(..k)?, input.get(c)?.get(..k)?);
+            let at = c * MAX_ENCODER_WIDTH;
+            *out.get_mut(at + o)? = dot(weights.get(..k)?, input.get(at..at + k)?);
         }
     }
     Some(())
 }
 
-fn finish_layer(
-    values: &mut [[f32; MAX_ENCODER_WIDTH]; 3],
-    rows: usize,
-    bias: &[f32],
-    activation: nbf_format::Activation,
-) {
-    for channel in values.iter_mut() {
+fn finish_layer(values: &mut [f32], rows: usize, bias: &[f32], activation: nbf_format::Activation) {
+    for channel in values.chunks_exact_mut(MAX_ENCODER_WIDTH) {
         for (x, &b) in channel.iter_mut().zip(bias).take(rows) {
             *x = activate(activation, *x + b);
         }

@@ -9,23 +9,30 @@ use crate::kernel::{Epilogue, Kernel, f16_to_f32, gemm};
 /// Rows of f16 or i8 weights converted to f32 at a time.
 pub(crate) const PANEL_ROWS: usize = 8;
 
-/// The activation, as the format defines it.
+/// `max(x, 0)` that keeps NaN (`f32::max` would turn it into 0, hiding an overflow
+/// from the checked output).
+#[inline]
+fn relu(x: f32) -> f32 {
+    if x < 0.0 { 0.0 } else { x }
+}
+
+/// The activation, as the format defines it. NaN in, NaN out.
 #[inline]
 pub fn activate(activation: Activation, x: f32) -> f32 {
     match activation {
         Activation::Identity => x,
-        Activation::Relu => x.max(0.0),
+        Activation::Relu => relu(x),
         Activation::LeakyRelu(slope) => {
-            if x > 0.0 {
-                x
-            } else {
+            if x < 0.0 {
                 slope * x
+            } else {
+                x
             }
         }
         Activation::Sigmoid => 1.0 / (1.0 + libm::expf(-x)),
         Activation::Tanh => libm::tanhf(x),
         // ln(1 + e^x) without overflow: x + ln(1 + e^-x) for large x.
-        Activation::Softplus => x.max(0.0) + libm::log1pf(libm::expf(-x.abs())),
+        Activation::Softplus => relu(x) + libm::log1pf(libm::expf(-x.abs())),
     }
 }
 
@@ -35,10 +42,10 @@ pub(crate) fn bias_activation(out: &mut [f32], cols: usize, bias: Option<&[f32]>
         let b = bias.and_then(|b| b.get(r)).copied().unwrap_or(0.0);
         match activation {
             Activation::Identity => row.iter_mut().for_each(|x| *x += b),
-            Activation::Relu => row.iter_mut().for_each(|x| *x = (*x + b).max(0.0)),
+            Activation::Relu => row.iter_mut().for_each(|x| *x = relu(*x + b)),
             Activation::LeakyRelu(s) => row.iter_mut().for_each(|x| {
                 let v = *x + b;
-                *x = if v > 0.0 { v } else { s * v };
+                *x = if v < 0.0 { s * v } else { v };
             }),
             other => row.iter_mut().for_each(|x| *x = activate(other, *x + b)),
         }

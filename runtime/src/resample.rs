@@ -82,12 +82,18 @@ fn splat(out: &mut [[f32; 3]], map: &Octahedral, rotation: Quat, dir: DVec3, l: 
     }
 }
 
-fn finish(out: &mut [[f32; 3]], map: &Octahedral) {
+/// Radiance from the splatted energy; an environment whose energy overflows f32 is
+/// refused (its texels would be infinite).
+fn finish(out: &mut [[f32; 3]], map: &Octahedral) -> Result<(), Error> {
     let n = map.n();
     for (index, texel) in out.iter_mut().enumerate() {
         let w = map.solid_angle(index as u32 % n, index as u32 / n) as f32;
         *texel = texel.map(|c| c / w);
+        if !texel.iter().all(|c| c.is_finite()) {
+            return Err(Error::Overflow { what: "the resampled radiance of a texel (the source is too bright)" });
+        }
     }
+    Ok(())
 }
 
 fn check_output(out: &[[f32; 3]], n: u32) -> Result<Octahedral, Error> {
@@ -131,8 +137,7 @@ pub fn resample_equirect(src: &Equirect<'_>, rotation: Quat, n: u32, out: &mut [
             }
         }
     }
-    finish(out, &map);
-    Ok(())
+    finish(out, &map)
 }
 
 /// Solid angle of the cube face rectangle `[0, x] x [0, y]` (face at distance 1).
@@ -171,8 +176,7 @@ pub fn resample_cubemap(src: &Cubemap<'_>, rotation: Quat, n: u32, out: &mut [[f
             }
         }
     }
-    finish(out, &map);
-    Ok(())
+    finish(out, &map)
 }
 
 /// The energy `E_c = sum_t L_c,t dw_t` of each channel of an octahedral map.

@@ -22,41 +22,56 @@ pub struct Codebook {
 }
 
 impl Codebook {
-    /// The Lloyd-Max codebook of `2^bits` levels for `samples`, and its mean squared
-    /// error on them. Levels start at the quantiles, then alternate nearest-level
-    /// assignment and centroids.
-    pub fn fit(samples: &[f32], bits: u8) -> (Self, f64) {
+    /// The Lloyd-Max codebook of `2^bits` levels for `samples` (each counting as its
+    /// `weights` entry), and its weighted mean squared error on them. Levels start at
+    /// the weighted quantiles, then alternate nearest-level assignment and centroids.
+    pub fn fit(samples: &[f32], weights: &[f32], bits: u8) -> (Self, f64) {
         let count = 1usize << bits;
-        let mut sorted: Vec<f32> = samples.iter().copied().filter(|x| x.is_finite()).collect();
-        if sorted.is_empty() {
+        let mut sorted: Vec<(f64, f64)> = samples
+            .iter()
+            .zip(weights)
+            .filter(|(x, w)| x.is_finite() && w.is_finite() && **w > 0.0)
+            .map(|(&x, &w)| (f64::from(x), f64::from(w)))
+            .collect();
+        let total: f64 = sorted.iter().map(|p| p.1).sum();
+        if sorted.is_empty() || total <= 0.0 {
             return (Self { levels: vec![0.0; count] }, 0.0);
         }
-        sorted.sort_by(f32::total_cmp);
-        let n = sorted.len();
-        let mut levels: Vec<f64> =
-            (0..count).map(|i| f64::from(sorted[((2 * i + 1) * n / (2 * count)).min(n - 1)])).collect();
+        sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut levels = Vec::with_capacity(count);
+        let mut cumulative = 0.0;
+        let mut at = 0;
+        for i in 0..count {
+            let target = (2 * i + 1) as f64 / (2 * count) as f64 * total;
+            while at + 1 < sorted.len() && cumulative + sorted[at].1 <= target {
+                cumulative += sorted[at].1;
+                at += 1;
+            }
+            levels.push(sorted[at].0);
+        }
         for _ in 0..ITERATIONS {
             // Sorted samples: each level's cell is a contiguous run between midpoints.
             let mut sums = vec![0.0f64; count];
-            let mut counts = vec![0usize; count];
+            let mut mass = vec![0.0f64; count];
             let mut cell = 0;
-            for &x in &sorted {
-                let x = f64::from(x);
+            for &(x, w) in &sorted {
                 while cell + 1 < count && x > 0.5 * (levels[cell] + levels[cell + 1]) {
                     cell += 1;
                 }
-                sums[cell] += x;
-                counts[cell] += 1;
+                sums[cell] += w * x;
+                mass[cell] += w;
             }
             for i in 0..count {
-                if counts[i] > 0 {
-                    levels[i] = sums[i] / counts[i] as f64;
+                if mass[i] > 0.0 {
+                    levels[i] = sums[i] / mass[i];
                 }
             }
             levels.sort_by(f64::total_cmp);
         }
         let book = Self { levels: levels.iter().map(|&l| l as f32).collect() };
-        let error = sorted.iter().map(|&x| f64::from(x - book.value(book.code(x))).powi(2)).sum::<f64>() / n as f64;
+        let error =
+            sorted.iter().map(|&(x, w)| w * (x - f64::from(book.value(book.code(x as f32)))).powi(2)).sum::<f64>()
+                / total;
         (book, error)
     }
 
@@ -99,23 +114,32 @@ pub struct LatentCode {
 }
 
 impl LatentCode {
-    /// Shares `total_bits` among the `k` coefficients of `samples` (`[rows, k]`):
+    /// Shares `total_bits` among the `k` coefficients of `samples` (`[rows, k]`, row
+    /// r counting as `weights[r]`):
     /// every step gives one more bit to the coefficient whose squared error it lowers
     /// most (each at its Lloyd-Max optimum); a coefficient with 0 bits is dropped
     /// (coded as 0, its mean). Greedy is optimal here because each coefficient's
     /// error falls ever more slowly with its bits.
-    pub fn allocate(samples: &[f32], k: usize, total_bits: usize, max_bits: u8) -> Self {
+    pub fn allocate(samples: &[f32], weights: &[f32], k: usize, total_bits: usize, max_bits: u8) -> Self {
         let rows = samples.len() / k.max(1);
+        let total: f64 = weights[..rows].iter().map(|&w| f64::from(w.max(0.0))).sum::<f64>().max(f64::MIN_POSITIVE);
         let max_bits = max_bits.min(MAX_BITS);
         // error[j][b]: coefficient j at b bits.
         let fitted: Vec<(Vec<f64>, Vec<Codebook>)> = (0..k)
             .into_par_iter()
             .map(|j| {
                 let column: Vec<f32> = (0..rows).map(|r| samples[r * k + j]).collect();
-                let mut errors = vec![column.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>() / rows.max(1) as f64];
+                let mut errors = vec![
+                    column
+                        .iter()
+                        .zip(weights)
+                        .map(|(&x, &w)| f64::from(w.max(0.0)) * f64::from(x).powi(2))
+                        .sum::<f64>()
+                        / total,
+                ];
                 let mut books = vec![Codebook { levels: vec![0.0] }];
                 for b in 1..=max_bits {
-                    let (book, error) = Codebook::fit(&column, b);
+                    let (book, error) = Codebook::fit(&column, weights, b);
                     errors.push(error.min(errors[usize::from(b) - 1]));
                     books.push(book);
                 }
@@ -181,12 +205,30 @@ mod tests {
     #[test]
     fn lloyd_max_is_exact_on_as_many_values_as_levels() {
         let samples: Vec<f32> = (0..400).map(|i| [-2.0, -0.5, 0.25, 3.0][i % 4]).collect();
-        let (book, error) = Codebook::fit(&samples, 2);
+        let (book, error) = Codebook::fit(&samples, &[1.0; 400], 2);
         assert_eq!(book.levels, vec![-2.0, -0.5, 0.25, 3.0]);
         assert!(error < 1e-12);
         assert_eq!(book.code(0.3), 2);
         assert_eq!(book.code(-10.0), 0);
         assert_eq!(book.code(10.0), 3);
+    }
+
+    #[test]
+    fn a_heavy_sample_pulls_a_level_to_itself() {
+        // 99 samples at 0 and one at 10: a 1-bit book puts its levels at 0 and 10
+        // whatever the weights, and the error counts the far sample at its weight.
+        let mut samples = vec![0.0f32; 99];
+        samples.push(10.0);
+        let (book, error) = Codebook::fit(&samples, &[1.0; 100], 1);
+        assert_eq!(book.levels, vec![0.0, 10.0]);
+        assert!(error < 1e-12);
+        // Two values 1 apart near 0, and the far one: 1 bit cannot hold all three;
+        // the far value keeps its own level only when it weighs enough.
+        let samples = [0.0f32, 1.0, 10.0];
+        let (light, _) = Codebook::fit(&samples, &[1.0, 1.0, 0.001], 1);
+        let (heavy, _) = Codebook::fit(&samples, &[1.0, 1.0, 1.0], 1);
+        assert!(light.levels[1] < 5.0, "{:?}", light.levels);
+        assert_eq!(heavy.levels[1], 10.0);
     }
 
     #[test]
@@ -196,7 +238,7 @@ mod tests {
         let rows = 4000;
         let samples: Vec<f32> =
             (0..rows).flat_map(|_| [16.0 * (rng.uniform() - 0.5), rng.uniform() - 0.5, 0.0]).collect();
-        let code = LatentCode::allocate(&samples, 3, 8, 8);
+        let code = LatentCode::allocate(&samples, &vec![1.0; rows], 3, 8, 8);
         assert_eq!(code.dims, vec![0, 1], "the constant coefficient gets no bits");
         let bits: Vec<u8> = code.books.iter().map(Codebook::bits).collect();
         // Uniform sources: each bit divides the error by 4, so 16x the spread earns 4 bits more.

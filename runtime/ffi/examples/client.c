@@ -6,7 +6,11 @@
  *
  * BLOB: an .nbf file. ENV: N*N*3 raw floats, the octahedral environment the model
  * expects. OUT: written. Exit status 0 when every call behaved as documented.
+ * Encoding and shading run again on a thread with a 32 KB stack, as engines' worker
+ * threads have, and must give the same bytes.
  */
+#define _POSIX_C_SOURCE 200809L
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -37,6 +41,30 @@ static void *read_file(const char *path, size_t *len) {
             return 1;                                                               \
         }                                                                           \
     } while (0)
+
+/* Encodes and shades on a small stack: what a worker thread of an engine does. */
+typedef struct {
+    const NbfModel *model;
+    const float *env;
+    uint32_t texels, vertices;
+    float *radiance;
+    int failed;
+} SmallStackJob;
+
+static void *small_stack_job(void *arg) {
+    SmallStackJob *job = arg;
+    const float albedo[3] = {0.8f, 0.8f, 0.8f};
+    NbfLight *light = NULL;
+    NbfScratch *scratch = NULL;
+    job->failed = nbf_light_encode(job->model, job->env, job->texels, &light) != NBF_STATUS_OK ||
+                  nbf_scratch_new(&scratch, NULL) != NBF_STATUS_OK ||
+                  nbf_shade_with_scratch(job->model, light, scratch, 0, job->vertices, albedo, job->radiance) !=
+                      NBF_STATUS_OK ||
+                  nbf_shade(job->model, light, 0, job->vertices, albedo, job->radiance) != NBF_STATUS_OK;
+    nbf_scratch_free(scratch);
+    nbf_light_free(light);
+    return NULL;
+}
 
 #define EXPECT(call, expected)                                                         \
     do {                                                                               \
@@ -69,10 +97,22 @@ int main(int argc, char **argv) {
     bad[blob_len - 1] ^= 0x5a;
     EXPECT(nbf_blob_check(bad, blob_len, message, sizeof message), NBF_STATUS_INVALID_BLOB);
     printf("corrupted blob: %s\n", message);
-    NbfModel *rejected = NULL;
+    /* On failure the out pointer is NULL, so the usual cleanup path is safe. */
+    NbfModel *rejected = (NbfModel *)bad;
     EXPECT(nbf_model_parse(bad, blob_len, &rejected), NBF_STATUS_INVALID_BLOB);
     EXPECT(nbf_model_parse(NULL, blob_len, &rejected), NBF_STATUS_NULL_POINTER);
+    if (rejected != NULL) {
+        fprintf(stderr, "nbf_model_parse left *out_model set on failure\n");
+        return 1;
+    }
+    nbf_model_free(rejected);
     free(bad);
+    message[0] = 0;
+    EXPECT(nbf_blob_check(NULL, 0, message, sizeof message), NBF_STATUS_NULL_POINTER);
+    if (message[0] == 0) {
+        fprintf(stderr, "nbf_blob_check(NULL) wrote no message\n");
+        return 1;
+    }
 
     NbfModel *model = NULL;
     CHECK(nbf_model_parse(blob, blob_len, &model));
@@ -96,6 +136,24 @@ int main(int argc, char **argv) {
     float *radiance = malloc((size_t)info.vertex_count * 3 * sizeof(float));
     EXPECT(nbf_shade(model, light, 1, info.vertex_count, albedo, radiance), NBF_STATUS_VERTEX_RANGE);
     CHECK(nbf_shade(model, light, 0, info.vertex_count, albedo, radiance));
+
+    /* The same on a 32 KB stack. */
+    float *again = malloc((size_t)info.vertex_count * 3 * sizeof(float));
+    SmallStackJob job = {model, env, info.texel_count, info.vertex_count, again, 1};
+    pthread_attr_t attr;
+    pthread_t thread;
+    if (pthread_attr_init(&attr) != 0 || pthread_attr_setstacksize(&attr, 32 * 1024) != 0 ||
+        pthread_create(&thread, &attr, small_stack_job, &job) != 0 || pthread_join(thread, NULL) != 0) {
+        fprintf(stderr, "cannot run a thread with a 32 KB stack\n");
+        return 1;
+    }
+    pthread_attr_destroy(&attr);
+    if (job.failed || memcmp(again, radiance, (size_t)info.vertex_count * 3 * sizeof(float)) != 0) {
+        fprintf(stderr, "shading on a 32 KB stack failed or differs\n");
+        return 1;
+    }
+    free(again);
+    printf("the same on a 32 KB stack\n");
 
     FILE *out = fopen(argv[3], "wb");
     if (!out || fwrite(radiance, sizeof(float), (size_t)info.vertex_count * 3, out) != (size_t)info.vertex_count * 3) {

@@ -62,6 +62,16 @@ typedef enum NbfStatus {
    * A bug in nbf: an internal panic was caught. Please report it.
    */
   NBF_STATUS_INTERNAL = 9,
+  /**
+   * An argument is outside its documented range (an albedo below 0, say).
+   */
+  NBF_STATUS_OUT_OF_RANGE = 10,
+  /**
+   * Finite inputs whose result would not be finite in f32 (an environment too
+   * bright, or a model's weights too large): refused, never returned as NaN or
+   * infinity.
+   */
+  NBF_STATUS_OVERFLOW = 11,
 } NbfStatus;
 
 /**
@@ -73,6 +83,12 @@ typedef struct NbfLight NbfLight;
  * A parsed model (opaque). It borrows the blob bytes given to nbf_model_parse.
  */
 typedef struct NbfModel NbfModel;
+
+/**
+ * Working memory for nbf_shade_with_scratch (opaque, about 110 KB on the heap):
+ * one per thread that shades.
+ */
+typedef struct NbfScratch NbfScratch;
 
 /**
  * What a model holds, for sizing the caller's arrays.
@@ -128,9 +144,10 @@ enum NbfStatus nbf_blob_check(const uint8_t *bytes, size_t len, char *message, s
 
 /**
  * Parses and validates a blob. On success `*out_model` receives a model that
- * borrows `bytes`: keep them alive and unchanged until nbf_model_free. `bytes` must
- * be 4-byte aligned (64 is best). Thread safety: a model may be used from any
- * number of threads at once.
+ * borrows `bytes`: keep them alive and unchanged until nbf_model_free; on failure
+ * it receives NULL (freeing it is then harmless). `bytes` must be 4-byte aligned
+ * (64 is best). Uses under 32 KB of stack. Thread safety: a model may be used from
+ * any number of threads at once.
  *
  * # Safety
  * `bytes` points to `len` readable bytes that outlive the model; `out_model` is writable.
@@ -157,8 +174,10 @@ enum NbfStatus nbf_model_info(const struct NbfModel *model, struct NbfModelInfo 
  * Encodes an environment for `model`: `env_rgb` holds `texel_count` (= N * N) RGB
  * linear radiance triples in octahedral order (see nbf_resample_equirect). Negative
  * values count as 0. On success `*out_light` receives a light to pass to nbf_shade
- * and to free with nbf_light_free. Cost: once per lighting change, about a
- * millisecond for N = 64; thread-safe.
+ * and to free with nbf_light_free; on failure NULL. The light is bound to this
+ * `model` (not to another parse of the same bytes). Cost: once per lighting change,
+ * about a millisecond for N = 64; two heap allocations (the light and 110 KB of
+ * working memory), under 32 KB of stack; thread-safe.
  *
  * # Safety
  * `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.
@@ -187,8 +206,11 @@ enum NbfStatus nbf_light_energy(const struct NbfLight *light, float *out_rgb);
 /**
  * Shades vertices `first_vertex .. first_vertex + vertex_count`: writes their
  * radiance `albedo_c / pi * E_c * y_c` (linear RGB, 3 floats per vertex) to
- * `out_rgb`. Uses ~110 KB of the calling thread's stack and no heap. Thread-safe:
- * shade disjoint ranges from many threads with one model and one light.
+ * `out_rgb`. `albedo_rgb` is finite and at least 0 (else NBF_STATUS_OUT_OF_RANGE);
+ * a result that would not be finite gives NBF_STATUS_OVERFLOW. Uses under 32 KB of
+ * stack; a model with a DPI network allocates 110 KB of working memory per call
+ * (nbf_shade_with_scratch reuses the caller's). Thread-safe: shade disjoint ranges
+ * from many threads with one model and one light.
  *
  * # Safety
  * `model`, `light` are live; `albedo_rgb` points to 3 floats; `out_rgb` to
@@ -200,6 +222,39 @@ enum NbfStatus nbf_shade(const struct NbfModel *model,
                          size_t vertex_count,
                          const float *albedo_rgb,
                          float *out_rgb);
+
+/**
+ * Allocates working memory for nbf_shade_with_scratch (about 110 KB; the size is
+ * in `*out_bytes` when it is not NULL). `*out_scratch` receives it, or NULL on
+ * failure. Free it with nbf_scratch_free.
+ *
+ * # Safety
+ * `out_scratch` is writable; `out_bytes` is NULL or writable.
+ */
+enum NbfStatus nbf_scratch_new(struct NbfScratch **out_scratch, size_t *out_bytes);
+
+/**
+ * Releases scratch from nbf_scratch_new. NULL is ignored.
+ *
+ * # Safety
+ * `scratch` is NULL or from nbf_scratch_new, not yet freed, used by no thread.
+ */
+void nbf_scratch_free(struct NbfScratch *scratch);
+
+/**
+ * nbf_shade with the caller's working memory: no heap, under 32 KB of stack. One
+ * scratch serves one thread at a time.
+ *
+ * # Safety
+ * As nbf_shade; `scratch` is live and used by no other thread during the call.
+ */
+enum NbfStatus nbf_shade_with_scratch(const struct NbfModel *model,
+                                      const struct NbfLight *light,
+                                      struct NbfScratch *scratch,
+                                      uint32_t first_vertex,
+                                      size_t vertex_count,
+                                      const float *albedo_rgb,
+                                      float *out_rgb);
 
 /**
  * Resamples an equirectangular image (`width * height` RGB triples, row 0 at +Y,

@@ -12,7 +12,7 @@ use glam::Quat;
 use nbf_runtime::format::{FormatError, ModelKind};
 use nbf_runtime::octahedral::Octahedral;
 use nbf_runtime::resample::{Cubemap, Equirect, resample_cubemap, resample_equirect};
-use nbf_runtime::{Error, Light, Model};
+use nbf_runtime::{Error, Light, Model, Scratch};
 
 /// Result of every fallible function.
 #[repr(C)]
@@ -38,6 +38,12 @@ pub enum NbfStatus {
     LightMismatch = 8,
     /// A bug in nbf: an internal panic was caught. Please report it.
     Internal = 9,
+    /// An argument is outside its documented range (an albedo below 0, say).
+    OutOfRange = 10,
+    /// Finite inputs whose result would not be finite in f32 (an environment too
+    /// bright, or a model's weights too large): refused, never returned as NaN or
+    /// infinity.
+    Overflow = 11,
 }
 
 /// What a model holds, for sizing the caller's arrays.
@@ -60,7 +66,12 @@ pub struct NbfModelInfo {
 pub struct NbfModel(Model<'static>);
 
 /// An encoded environment (opaque), for the model that encoded it.
+#[derive(bytemuck::Zeroable)]
 pub struct NbfLight(Light);
+
+/// Working memory for nbf_shade_with_scratch (opaque, about 110 KB on the heap):
+/// one per thread that shades.
+pub struct NbfScratch(Box<Scratch>);
 
 impl From<Error> for NbfStatus {
     fn from(e: Error) -> Self {
@@ -72,6 +83,8 @@ impl From<Error> for NbfStatus {
             Error::VertexRange { .. } => NbfStatus::VertexRange,
             Error::NonFiniteTexel { .. } => NbfStatus::NonFiniteTexel,
             Error::LightMismatch => NbfStatus::LightMismatch,
+            Error::OutOfRange { .. } => NbfStatus::OutOfRange,
+            Error::Overflow { .. } => NbfStatus::Overflow,
             _ => NbfStatus::Internal,
         }
     }
@@ -132,11 +145,25 @@ unsafe fn rotation(ptr: *const f32) -> Result<Quat, NbfStatus> {
     }
     // SAFETY: non-null, caller promises 4 floats; read_unaligned needs no alignment.
     let q = unsafe { std::array::from_fn::<f32, 4, _>(|i| ptr.add(i).read_unaligned()) };
-    let q = Quat::from_array(q);
-    if !q.is_finite() || q.length_squared() < 1e-12 {
+    // Scaled by its largest component first: any finite non-zero quaternion is a
+    // rotation, however small or large (1e-7 or 1e20) its length.
+    let largest = q.iter().fold(0.0f32, |m, c| m.max(c.abs()));
+    if !q.iter().all(|c| c.is_finite()) {
         return Err(NbfStatus::NonFiniteTexel);
     }
-    Ok(q.normalize())
+    if largest == 0.0 {
+        return Err(NbfStatus::OutOfRange);
+    }
+    Ok(Quat::from_array(q.map(|c| c / largest)).normalize())
+}
+
+/// Scratch built on the heap (zeroed there, never copied through the stack, which
+/// it would overflow on small worker stacks), running the best kernel.
+fn boxed_scratch() -> Box<Scratch> {
+    let mut scratch: Box<Scratch> = bytemuck::zeroed_box();
+    // Kernel::best() is available by definition; the portable kernel stays otherwise.
+    let _ = scratch.use_kernel(nbf_runtime::Kernel::best());
+    scratch
 }
 
 /// The version of this C API: 1. Changes only when a function changes meaning.
@@ -160,6 +187,8 @@ pub extern "C" fn nbf_status_message(status: c_int) -> *const c_char {
         7 => c"an environment value (or rotation) is NaN or infinite",
         8 => c"the light was encoded by a different model",
         9 => c"internal error in nbf (a bug; please report it)",
+        10 => c"an argument is outside its documented range",
+        11 => c"the result would overflow (an environment too bright, or weights too large)",
         _ => c"unknown status",
     };
     text.as_ptr()
@@ -180,14 +209,18 @@ pub unsafe extern "C" fn nbf_blob_check(
     capacity: usize,
 ) -> NbfStatus {
     guard(|| {
-        if bytes.is_null() || (message.is_null() && capacity > 0) {
+        if message.is_null() && capacity > 0 {
             return Err(NbfStatus::NullPointer);
         }
-        // SAFETY: the caller promises len readable bytes.
-        let data = unsafe { std::slice::from_raw_parts(bytes, len) };
-        let (status, text) = match Model::parse(data) {
-            Ok(_) => (NbfStatus::Ok, "ok".to_string()),
-            Err(e) => (NbfStatus::from(e), e.to_string()),
+        let (status, text) = if bytes.is_null() {
+            (NbfStatus::NullPointer, "bytes is NULL".to_string())
+        } else {
+            // SAFETY: the caller promises len readable bytes.
+            let data = unsafe { std::slice::from_raw_parts(bytes, len) };
+            match Model::parse(data) {
+                Ok(_) => (NbfStatus::Ok, "ok".to_string()),
+                Err(e) => (NbfStatus::from(e), e.to_string()),
+            }
         };
         if capacity > 0 {
             let n = text.len().min(capacity - 1);
@@ -202,14 +235,19 @@ pub unsafe extern "C" fn nbf_blob_check(
 }
 
 /// Parses and validates a blob. On success `*out_model` receives a model that
-/// borrows `bytes`: keep them alive and unchanged until nbf_model_free. `bytes` must
-/// be 4-byte aligned (64 is best). Thread safety: a model may be used from any
-/// number of threads at once.
+/// borrows `bytes`: keep them alive and unchanged until nbf_model_free; on failure
+/// it receives NULL (freeing it is then harmless). `bytes` must be 4-byte aligned
+/// (64 is best). Uses under 32 KB of stack. Thread safety: a model may be used from
+/// any number of threads at once.
 ///
 /// # Safety
 /// `bytes` points to `len` readable bytes that outlive the model; `out_model` is writable.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn nbf_model_parse(bytes: *const u8, len: usize, out_model: *mut *mut NbfModel) -> NbfStatus {
+    if !out_model.is_null() {
+        // SAFETY: non-null and writable, as the caller promises.
+        unsafe { *out_model = std::ptr::null_mut() };
+    }
     guard(|| {
         if bytes.is_null() || out_model.is_null() {
             return Err(NbfStatus::NullPointer);
@@ -265,8 +303,10 @@ pub unsafe extern "C" fn nbf_model_info(model: *const NbfModel, out_info: *mut N
 /// Encodes an environment for `model`: `env_rgb` holds `texel_count` (= N * N) RGB
 /// linear radiance triples in octahedral order (see nbf_resample_equirect). Negative
 /// values count as 0. On success `*out_light` receives a light to pass to nbf_shade
-/// and to free with nbf_light_free. Cost: once per lighting change, about a
-/// millisecond for N = 64; thread-safe.
+/// and to free with nbf_light_free; on failure NULL. The light is bound to this
+/// `model` (not to another parse of the same bytes). Cost: once per lighting change,
+/// about a millisecond for N = 64; two heap allocations (the light and 110 KB of
+/// working memory), under 32 KB of stack; thread-safe.
 ///
 /// # Safety
 /// `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.
@@ -277,6 +317,10 @@ pub unsafe extern "C" fn nbf_light_encode(
     texel_count: usize,
     out_light: *mut *mut NbfLight,
 ) -> NbfStatus {
+    if !out_light.is_null() {
+        // SAFETY: non-null and writable, as the caller promises.
+        unsafe { *out_light = std::ptr::null_mut() };
+    }
     guard(|| {
         // SAFETY: the caller promises a live model or NULL.
         let model = unsafe { model.as_ref() }.ok_or(NbfStatus::NullPointer)?;
@@ -285,9 +329,11 @@ pub unsafe extern "C" fn nbf_light_encode(
         }
         // SAFETY: the caller promises texel_count triples.
         let env = unsafe { rgb(env_rgb, texel_count) }?;
-        let light = model.0.encode_light(env)?;
+        // Zeroed on the heap: a Light is 15 KB, too much to pass through a small stack.
+        let mut light: Box<NbfLight> = bytemuck::zeroed_box();
+        model.0.encode_light_into(env, &mut boxed_scratch(), &mut light.0)?;
         // SAFETY: non-null, writable.
-        unsafe { *out_light = Box::into_raw(Box::new(NbfLight(light))) };
+        unsafe { *out_light = Box::into_raw(light) };
         Ok(())
     })
 }
@@ -326,8 +372,11 @@ pub unsafe extern "C" fn nbf_light_energy(light: *const NbfLight, out_rgb: *mut 
 
 /// Shades vertices `first_vertex .. first_vertex + vertex_count`: writes their
 /// radiance `albedo_c / pi * E_c * y_c` (linear RGB, 3 floats per vertex) to
-/// `out_rgb`. Uses ~110 KB of the calling thread's stack and no heap. Thread-safe:
-/// shade disjoint ranges from many threads with one model and one light.
+/// `out_rgb`. `albedo_rgb` is finite and at least 0 (else NBF_STATUS_OUT_OF_RANGE);
+/// a result that would not be finite gives NBF_STATUS_OVERFLOW. Uses under 32 KB of
+/// stack; a model with a DPI network allocates 110 KB of working memory per call
+/// (nbf_shade_with_scratch reuses the caller's). Thread-safe: shade disjoint ranges
+/// from many threads with one model and one light.
 ///
 /// # Safety
 /// `model`, `light` are live; `albedo_rgb` points to 3 floats; `out_rgb` to
@@ -347,7 +396,73 @@ pub unsafe extern "C" fn nbf_shade(
         let (model, light) = (model.ok_or(NbfStatus::NullPointer)?, light.ok_or(NbfStatus::NullPointer)?);
         // SAFETY: the caller promises 3 albedo floats and vertex_count output triples.
         let (albedo, out) = unsafe { (triple(albedo_rgb)?, rgb_mut(out_rgb, vertex_count)?) };
-        model.0.shade(&light.0, first_vertex, albedo, out)?;
+        if model.0.dot_product_only() {
+            model.0.shade(&light.0, first_vertex, albedo, out)?;
+        } else {
+            model.0.shade_with(&mut boxed_scratch(), &light.0, first_vertex, albedo, out)?;
+        }
+        Ok(())
+    })
+}
+
+/// Allocates working memory for nbf_shade_with_scratch (about 110 KB; the size is
+/// in `*out_bytes` when it is not NULL). `*out_scratch` receives it, or NULL on
+/// failure. Free it with nbf_scratch_free.
+///
+/// # Safety
+/// `out_scratch` is writable; `out_bytes` is NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_scratch_new(out_scratch: *mut *mut NbfScratch, out_bytes: *mut usize) -> NbfStatus {
+    guard(|| {
+        if out_scratch.is_null() {
+            return Err(NbfStatus::NullPointer);
+        }
+        if !out_bytes.is_null() {
+            // SAFETY: non-null, writable.
+            unsafe { out_bytes.write_unaligned(Scratch::SIZE) };
+        }
+        let scratch = Box::new(NbfScratch(boxed_scratch()));
+        // SAFETY: non-null, writable.
+        unsafe { *out_scratch = Box::into_raw(scratch) };
+        Ok(())
+    })
+}
+
+/// Releases scratch from nbf_scratch_new. NULL is ignored.
+///
+/// # Safety
+/// `scratch` is NULL or from nbf_scratch_new, not yet freed, used by no thread.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_scratch_free(scratch: *mut NbfScratch) {
+    if !scratch.is_null() {
+        // SAFETY: it came from Box::into_raw in nbf_scratch_new.
+        drop(unsafe { Box::from_raw(scratch) });
+    }
+}
+
+/// nbf_shade with the caller's working memory: no heap, under 32 KB of stack. One
+/// scratch serves one thread at a time.
+///
+/// # Safety
+/// As nbf_shade; `scratch` is live and used by no other thread during the call.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_shade_with_scratch(
+    model: *const NbfModel,
+    light: *const NbfLight,
+    scratch: *mut NbfScratch,
+    first_vertex: u32,
+    vertex_count: usize,
+    albedo_rgb: *const f32,
+    out_rgb: *mut f32,
+) -> NbfStatus {
+    guard(|| {
+        // SAFETY: the caller promises live handles or NULL, the scratch used by no other thread.
+        let (model, light, scratch) = unsafe { (model.as_ref(), light.as_ref(), scratch.as_mut()) };
+        let model = model.ok_or(NbfStatus::NullPointer)?;
+        let (light, scratch) = (light.ok_or(NbfStatus::NullPointer)?, scratch.ok_or(NbfStatus::NullPointer)?);
+        // SAFETY: the caller promises 3 albedo floats and vertex_count output triples.
+        let (albedo, out) = unsafe { (triple(albedo_rgb)?, rgb_mut(out_rgb, vertex_count)?) };
+        model.0.shade_with(&mut scratch.0, &light.0, first_vertex, albedo, out)?;
         Ok(())
     })
 }

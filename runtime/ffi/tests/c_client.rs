@@ -1,5 +1,6 @@
 //! A C program (`examples/client.c`), compiled with the system C compiler and linked
-//! against the staticlib, shades a blob; its output equals the Rust API's bit for bit.
+//! against the staticlib, shades a blob; its output equals the Rust API's bit for bit,
+//! on the main thread and on a thread with a 32 KB stack.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -60,6 +61,7 @@ fn c_client_matches_the_rust_api_bit_for_bit() {
         assert!(run.status.success(), "client failed:\n{stdout}\n{}", String::from_utf8_lossy(&run.stderr));
         assert!(stdout.contains(&format!("203 vertices, 8x8 octahedral map, D = 32, {kind}")), "{stdout}");
         assert!(stdout.contains("corrupted blob: invalid blob: checksum mismatch"), "{stdout}");
+        assert!(stdout.contains("the same on a 32 KB stack"), "{stdout}");
 
         let model = Model::parse(&blob).unwrap();
         let light = model.encode_light(&env).unwrap();

@@ -14,11 +14,13 @@ mod portable;
 #[allow(unsafe_code)]
 mod x86;
 
-/// Which implementation of the kernels runs.
+/// Which implementation of the kernels runs. `repr(u8)` with `Portable = 0`, so an
+/// all-zero [`crate::Scratch`] is valid (it is `bytemuck::Zeroable`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
 pub enum Kernel {
     /// Portable Rust, any CPU.
-    Portable,
+    Portable = 0,
     /// x86-64 AVX2 + FMA (+ F16C).
     Avx2,
     /// x86-64 AVX-512 F (+ F16C).

@@ -50,7 +50,8 @@ fn tile<const R: usize, const COLS: usize>(
         if let Some(dst) = out.get_mut((r0 + r) * COLS..(r0 + r + 1) * COLS) {
             for (o, &x) in dst.iter_mut().zip(acc_row) {
                 let y = x + bias;
-                *o = y.max(0.0) + epilogue.slope * y.min(0.0);
+                // Keeps NaN, as `activate` does.
+                *o = if y < 0.0 { epilogue.slope * y } else { y };
             }
         }
     }

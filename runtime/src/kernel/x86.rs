@@ -92,7 +92,9 @@ macro_rules! tile_fn {
                 let b = if bias.is_null() { zero } else { $set1(unsafe { *bias.add(r) }) };
                 for v in 0..V {
                     let y = $add(acc[r][v], b);
-                    let y = $fma($min(y, zero), slope, $max(y, zero));
+                    // min/max return their second operand when one is NaN: y, so NaN
+                    // reaches the checked output instead of becoming 0.
+                    let y = $fma($min(zero, y), slope, $max(zero, y));
                     // SAFETY: row r of out (see above).
                     unsafe { $store(out.add(r * cols + v * $lanes), y) };
                 }

@@ -23,7 +23,7 @@ use super::checkpoint::EpochReport;
 use super::config::TrainConfig;
 use super::names;
 use super::nets::{Layer, Network};
-use crate::basis::{Moments, light_weighted};
+use crate::basis::{LinearBasis, Moments, light_weighted};
 use crate::codebook::{Codebook, LatentCode, weighted_sample};
 use crate::kmeans::{kmeans, nearest};
 use crate::principal::times_transpose;
@@ -235,10 +235,11 @@ pub fn fit(data: &FitData<'_>, config: &TrainConfig, seed: u64) -> anyhow::Resul
     let sample_rows = weighted_sample(data.areas, config.codes.samples, mix(seed ^ 0xc0de));
     let samples = gather(data, &sample_rows)?;
     let light_moment_f32: Vec<f32> = data.light_moment.iter().map(|&v| v as f32).collect();
-    let fit_cluster = |moments: &Moments, samples: &[f32]| -> anyhow::Result<Cluster> {
+    let fit_cluster = |moments: &Moments, samples: &[f32], member: &dyn Fn(usize) -> bool| -> anyhow::Result<Cluster> {
         let (mean, covariance) = moments.mean_and_covariance()?;
         let basis = light_weighted(&mean, &covariance, data.light_moment, k, ridge)?;
-        let code = LatentCode::allocate(&basis.encode(samples), k, code_bits, config.codes.max_bits);
+        let (coefficients, weights) = with_outliers(data, &basis, basis.encode(samples), sample_rows.len(), member)?;
+        let code = LatentCode::allocate(&coefficients, &weights, basis.k(), code_bits, config.codes.max_bits);
         ensure!(!code.dims.is_empty(), "no basis coefficient varies: nothing to code");
         let basis = basis.select(&code.dims);
         // The score is in the metric the basis was fitted in: M plus its ridge.
@@ -280,10 +281,13 @@ pub fn fit(data: &FitData<'_>, config: &TrainConfig, seed: u64) -> anyhow::Resul
         let mut fitted = Vec::with_capacity(clusters);
         for (c, m) in moments.iter().enumerate() {
             let own: Vec<usize> = sample_rows.iter().copied().filter(|&r| assignment[r] == c as u32).collect();
-            // A cluster that lost every sample keeps coding something: all samples.
-            let cluster_samples = if own.len() >= 16 { gather(data, &own)? } else { samples.clone() };
-            let m = if m.weight() > 0.0 { m.clone() } else { moments_of(data, &vec![0; count], 1)?.remove(0) };
-            fitted.push(fit_cluster(&m, &cluster_samples).with_context(|| format!("cluster {c}"))?);
+            // A cluster that lost every sample keeps coding something: all rows.
+            let fitted_cluster = if own.len() >= 16 && m.weight() > 0.0 {
+                fit_cluster(m, &gather(data, &own)?, &|r| assignment[r] == c as u32)
+            } else {
+                fit_cluster(&moments_of(data, &vec![0; count], 1)?.remove(0), &samples, &|_| true)
+            };
+            fitted.push(fitted_cluster.with_context(|| format!("cluster {c}"))?);
         }
         let code = ClusteredCode {
             clusters: fitted,
@@ -311,6 +315,46 @@ pub fn fit(data: &FitData<'_>, config: &TrainConfig, seed: u64) -> anyhow::Resul
         model = Some(code);
     }
     model.context("no clustering round ran")
+}
+
+/// The coefficients `[rows, k]` that codebooks are fitted on, and their weights: the
+/// sample's (1 each), then every row of the cluster (`member`) with a coefficient
+/// outside the sample's range, weighted by its area in sample units. The basis comes
+/// from every row's moments, so it may hold a direction that only a few rows use;
+/// a sample that missed them gets a codebook that clamps them to its end level
+/// (before this, 34 fully lit dragon vertices were coded at 40% of their radiance).
+fn with_outliers(
+    data: &FitData<'_>,
+    basis: &LinearBasis,
+    sample_coefficients: Vec<f32>,
+    sample_count: usize,
+    member: &dyn Fn(usize) -> bool,
+) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
+    let (t, k) = (data.texels, basis.k());
+    let mut range = vec![(f32::INFINITY, f32::NEG_INFINITY); k];
+    for row in sample_coefficients.chunks_exact(k.max(1)) {
+        for (r, &x) in range.iter_mut().zip(row) {
+            *r = (r.0.min(x), r.1.max(x));
+        }
+    }
+    let sample_rows = sample_coefficients.len() / k.max(1);
+    let (mut coefficients, mut weights) = (sample_coefficients, vec![1.0f32; sample_rows]);
+    let total_area: f64 = data.areas.iter().map(|&a| f64::from(a.max(0.0))).sum();
+    let per_sample = total_area / sample_count.max(1) as f64;
+    let mut at = 0;
+    while let Some(rows) = (data.rows)(at)? {
+        let n = rows.len() / t;
+        let mine: Vec<usize> = (0..n).filter(|&r| member(at + r)).collect();
+        let images: Vec<f32> = mine.iter().flat_map(|&r| rows[r * t..(r + 1) * t].iter().copied()).collect();
+        for (&r, x) in mine.iter().zip(basis.encode(&images).chunks_exact(k.max(1))) {
+            if x.iter().zip(&range).any(|(&v, &(lo, hi))| v < lo || v > hi) {
+                coefficients.extend_from_slice(x);
+                weights.push((f64::from(data.areas[at + r].max(0.0)) / per_sample) as f32);
+            }
+        }
+        at += n;
+    }
+    Ok((coefficients, weights))
 }
 
 fn gather(data: &FitData<'_>, rows: &[usize]) -> anyhow::Result<Vec<f32>> {

@@ -1,0 +1,132 @@
+//! The runtime under hostile but valid input and engine threads: encoding and
+//! shading run on a 32 KB stack (parsing needs about 40 KB today), and no call
+//! returns Ok with NaN or infinity in its output.
+
+use nbf_runtime::resample::{Equirect, resample_equirect};
+use nbf_runtime::{Error, Light, Model, Scratch};
+use nbf_tests::reference::test_environment;
+use nbf_tests::samples::{Recipe, Storage};
+
+/// Engines' smallest worker stacks; Rust's own default is 2 MB.
+const SMALL_STACK: usize = 32 * 1024;
+
+fn dpi_recipe() -> Recipe {
+    Recipe {
+        resolution: 8,
+        latent_dim: 32,
+        vertices: 203,
+        dpi_hidden: vec![64, 64],
+        weights: Storage::F16,
+        ..Recipe::default()
+    }
+}
+
+fn dot_product_recipe() -> Recipe {
+    Recipe {
+        resolution: 8,
+        latent_dim: 64,
+        vertices: 203,
+        dpi_hidden: vec![],
+        coded: Some((4, 64)),
+        ..Recipe::default()
+    }
+}
+
+fn on_small_stack<T: Send>(body: impl FnOnce() -> T + Send) -> T {
+    std::thread::scope(|s| std::thread::Builder::new().stack_size(SMALL_STACK).spawn_scoped(s, body).unwrap().join())
+        .expect("the call overflowed a 32 KB stack")
+}
+
+#[test]
+fn encode_and_shade_run_on_a_32_kb_stack() {
+    for recipe in [dpi_recipe(), dot_product_recipe()] {
+        let blob = recipe.build().write().unwrap();
+        let env = test_environment(8, 3);
+        // The reference, on this thread's large stack.
+        let model = Model::parse(&blob).unwrap();
+        let mut expected = vec![[0.0f32; 3]; 203];
+        model.shade(&model.encode_light(&env).unwrap(), 0, [0.8; 3], &mut expected).unwrap();
+
+        let mut scratch = Box::new(Scratch::new());
+        let mut light = Box::new(Light::new());
+        let got = on_small_stack(|| {
+            model.encode_light_into(&env, &mut scratch, &mut light).unwrap();
+            let mut out = vec![[0.0f32; 3]; 203];
+            model.shade_with(&mut scratch, &light, 0, [0.8; 3], &mut out).unwrap();
+            if model.dot_product_only() {
+                let mut again = vec![[0.0f32; 3]; 203];
+                model.shade(&light, 0, [0.8; 3], &mut again).unwrap();
+                assert_eq!(again, out, "Model::shade without a DPI network needs no scratch");
+            }
+            out
+        });
+        assert_eq!(got, expected);
+    }
+}
+
+#[test]
+fn an_environment_whose_energy_overflows_is_refused() {
+    let blob = dpi_recipe().build().write().unwrap();
+    let model = Model::parse(&blob).unwrap();
+    for env in [vec![[f32::MAX / 2.0; 3]; 64], {
+        let mut one = vec![[0.0f32; 3]; 64];
+        one[5] = [f32::MAX, 0.0, 0.0];
+        one
+    }] {
+        // The texel 5's solid angle is below 1, so one texel at FLT_MAX may still fit.
+        match model.encode_light(&env) {
+            Err(Error::Overflow { .. }) => {}
+            Ok(light) => assert!(light.energy().iter().all(|e| e.is_finite())),
+            Err(e) => panic!("unexpected error {e}"),
+        }
+    }
+    assert!(matches!(model.encode_light(&vec![[f32::MAX / 2.0; 3]; 64]), Err(Error::Overflow { .. })));
+    // Resampling an image at FLT_MAX refuses it, instead of writing infinite texels.
+    let pixels = vec![[f32::MAX; 3]; 32 * 16];
+    let mut out = vec![[0.0f32; 3]; 64];
+    let e = resample_equirect(&Equirect { width: 32, height: 16, pixels: &pixels }, glam::Quat::IDENTITY, 8, &mut out);
+    assert!(matches!(e, Err(Error::Overflow { .. })), "{e:?}");
+}
+
+#[test]
+fn albedo_must_be_finite_and_not_negative() {
+    let blob = dpi_recipe().build().write().unwrap();
+    let model = Model::parse(&blob).unwrap();
+    let light = model.encode_light(&test_environment(8, 1)).unwrap();
+    let mut out = [[0.0f32; 3]; 4];
+    for albedo in [[f32::NAN, 0.5, 0.5], [0.5, f32::INFINITY, 0.5], [0.5, 0.5, -1.0]] {
+        assert!(matches!(model.shade(&light, 0, albedo, &mut out), Err(Error::OutOfRange { .. })), "{albedo:?}");
+    }
+    model.shade(&light, 0, [0.0, 0.5, 1e30], &mut out).unwrap();
+}
+
+#[test]
+fn weights_that_overflow_give_an_error_not_nan_or_infinity() {
+    // A bias the reader accepts (finite) but that overflows the next layer's sums.
+    for at in [0, 1] {
+        let mut buf = dpi_recipe().build();
+        buf.dpi[at].bias.iter_mut().for_each(|b| *b = 3.4e38);
+        let blob = buf.write().unwrap();
+        let model = Model::parse(&blob).unwrap();
+        let mut out = vec![[0.0f32; 3]; 203];
+        let result = model.encode_light(&test_environment(8, 2)).and_then(|l| model.shade(&l, 0, [0.8; 3], &mut out));
+        match result {
+            Err(Error::Overflow { .. }) => {}
+            // Later sums may cancel to a finite result: then it is a correct one.
+            Ok(()) if at > 0 => assert!(out.iter().flatten().all(|v| v.is_finite()), "Ok with a non-finite radiance"),
+            other => panic!("layer {at}: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn a_light_is_bound_to_its_parse_not_to_equal_bytes() {
+    let blob = dpi_recipe().build().write().unwrap();
+    let (first, second) = (Model::parse(&blob).unwrap(), Model::parse(&blob).unwrap());
+    let light = first.encode_light(&test_environment(8, 1)).unwrap();
+    let mut out = [[0.0f32; 3]; 4];
+    first.shade(&light, 0, [0.8; 3], &mut out).unwrap();
+    assert_eq!(second.shade(&light, 0, [0.8; 3], &mut out), Err(Error::LightMismatch));
+    assert_eq!(first.clone().shade(&light, 0, [0.8; 3], &mut out), Ok(()), "a clone is the same parse");
+    assert_eq!(first.shade(&Light::new(), 0, [0.8; 3], &mut out), Err(Error::LightMismatch), "an empty light");
+}
