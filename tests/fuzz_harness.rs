@@ -239,8 +239,9 @@ pub fn near_valid_bytes(data: &[u8]) {
 
 /// Target `shade`: input byte 0 picks raw bytes (even) or a near-valid recipe (odd)
 /// for the rest; a blob that parses as a model is lit by a constant and a random
-/// environment, and every vertex is shaded. Nothing may panic. (Radiance may be
-/// NaN: a valid blob may hold weights near f32::MAX whose products overflow.)
+/// environment, and every vertex is shaded. Nothing may panic, and a call that
+/// returns Ok gives finite radiance: a valid blob may hold weights near f32::MAX whose
+/// products overflow, which is `Error::Overflow`, never NaN or infinity.
 pub fn shade(data: &[u8]) {
     let Some((&mode, rest)) = data.split_first() else { return };
     let bytes = if mode & 1 == 0 {
@@ -260,8 +261,17 @@ fn shade_blob(bytes: &[u8], mode: u8) {
         [vec![[1.0f32; 3]; texels], (0..texels).map(|t| [(t % 7) as f32 * scale, 0.0, (t % 3) as f32]).collect()];
     let mut out = vec![[0.0f32; 3]; model.vertex_count() as usize];
     for env in &envs {
-        let light = model.encode_light(env).expect("a finite environment of the right size encodes");
-        model.shade(&light, 0, [0.8; 3], &mut out).expect("every vertex of the model shades");
+        let overflow = |e: &nbf_runtime::Error| matches!(e, nbf_runtime::Error::Overflow { .. });
+        let light = match model.encode_light(env) {
+            Ok(light) => light,
+            Err(e) if overflow(&e) => continue,
+            Err(e) => panic!("a finite environment of the right size encodes: {e}"),
+        };
+        match model.shade(&light, 0, [0.8; 3], &mut out) {
+            Ok(()) => assert!(out.iter().flatten().all(|v| v.is_finite()), "Ok with a non-finite radiance"),
+            Err(e) if overflow(&e) => {}
+            Err(e) => panic!("every vertex of the model shades: {e}"),
+        }
         std::hint::black_box(&out);
     }
 }

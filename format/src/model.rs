@@ -248,19 +248,36 @@ impl<'a> Blob<'a> {
         }
         let flags = container.header().flags;
         check_metadata(&metadata, flags)?;
-        let light_encoder = network(
-            &container,
+        // Filled in place, layer by layer: a Blob is about 7 KB and engines parse on
+        // small stacks, so no network is built apart and moved in.
+        let mut blob = Self {
+            container,
+            metadata,
+            light_encoder: Network::new(),
+            dpi: Network::new(),
+            transfer_encoder: None,
+            latents: Matrix { rows: 0, cols: 0, data: MatrixData::F32(&[]) },
+            positions: None,
+        };
+        let (container, metadata) = (&blob.container, &blob.metadata);
+        fill_network(
+            container,
             &metadata.light_encoder,
             SectionKind::LightEncoderWeight,
             SectionKind::LightEncoderBias,
+            &mut blob.light_encoder,
         )?;
-        let dpi = network(&container, &metadata.dpi, SectionKind::DpiWeight, SectionKind::DpiBias)?;
-        let transfer_encoder = match &metadata.transfer_encoder {
-            Some(desc) => {
-                Some(network(&container, desc, SectionKind::TransferEncoderWeight, SectionKind::TransferEncoderBias)?)
-            }
-            None => None,
-        };
+        fill_network(container, &metadata.dpi, SectionKind::DpiWeight, SectionKind::DpiBias, &mut blob.dpi)?;
+        if let Some(desc) = &metadata.transfer_encoder {
+            let network = blob.transfer_encoder.insert(Network::new());
+            fill_network(
+                container,
+                desc,
+                SectionKind::TransferEncoderWeight,
+                SectionKind::TransferEncoderBias,
+                network,
+            )?;
+        }
         let latents_key = SectionKey::new(SectionKind::TransferLatents, 0, Role::Data);
         let coded_data = container.find(latents_key).map(|s| s.info.dtype == Dtype::U8);
         let coded_flag = flags & crate::container::FLAG_CODED_LATENTS != 0;
@@ -274,10 +291,10 @@ impl<'a> Blob<'a> {
             });
         }
         let latents = if coded_flag {
-            coded_latents(&container, metadata.vertex_count, metadata.latent_dim)?
+            coded_latents(container, metadata.vertex_count, metadata.latent_dim)?
         } else {
             matrix(
-                &container,
+                container,
                 SectionKind::TransferLatents,
                 0,
                 metadata.vertex_count,
@@ -297,8 +314,9 @@ impl<'a> Blob<'a> {
                 })?)
             }
         };
-        let blob = Self { container, metadata, light_encoder, dpi, transfer_encoder, latents, positions };
-        blob.check_no_stray_sections()?;
+        check_no_stray_sections(container, metadata)?;
+        blob.latents = latents;
+        blob.positions = positions;
         Ok(blob)
     }
 
@@ -342,42 +360,43 @@ impl<'a> Blob<'a> {
     pub fn positions(&self) -> Option<&'a [[f32; 3]]> {
         self.positions
     }
+}
 
-    /// Rejects sections of a known kind that the metadata has no place for.
-    fn check_no_stray_sections(&self) -> Result<(), FormatError> {
-        for section in self.container.sections() {
-            let key = section.info.key;
-            let Some(kind) = SectionKind::from_code(key.kind) else { continue };
-            let Some(role) = Role::from_code(key.role) else {
-                return Err(FormatError::UnexpectedSection { key });
-            };
-            let index = usize::from(key.index);
-            let layers = |net: &Network<'_>| index < net.len();
-            let (present, quantizable) = match kind {
-                SectionKind::LightEncoderWeight => (layers(&self.light_encoder), true),
-                SectionKind::DpiWeight => (layers(&self.dpi), true),
-                SectionKind::TransferEncoderWeight => (self.transfer_encoder.as_ref().is_some_and(layers), true),
-                SectionKind::LightEncoderBias => (layers(&self.light_encoder), false),
-                SectionKind::DpiBias => (layers(&self.dpi), false),
-                SectionKind::TransferEncoderBias => (self.transfer_encoder.as_ref().is_some_and(layers), false),
-                SectionKind::TransferLatents => (index == 0, true),
-                SectionKind::VertexPositions => (index == 0, false),
-            };
-            let data_dtype = || self.container.find(SectionKey { role: Role::Data as u8, ..key }).map(|d| d.info.dtype);
-            let companion = match role {
-                Role::Data => true,
-                Role::Scale | Role::ZeroPoint => quantizable && data_dtype() == Some(Dtype::I8),
-                Role::CodeWidths | Role::Codebook => {
-                    kind == SectionKind::TransferLatents && data_dtype() == Some(Dtype::U8)
-                }
-            };
-            let expected = present && companion;
-            if !expected {
-                return Err(FormatError::UnexpectedSection { key });
+/// Rejects sections of a known kind that the metadata has no place for (its
+/// networks' layers, the latents and their companions, the positions).
+fn check_no_stray_sections(container: &Container<'_>, metadata: &Metadata) -> Result<(), FormatError> {
+    for section in container.sections() {
+        let key = section.info.key;
+        let Some(kind) = SectionKind::from_code(key.kind) else { continue };
+        let Some(role) = Role::from_code(key.role) else {
+            return Err(FormatError::UnexpectedSection { key });
+        };
+        let index = usize::from(key.index);
+        let layers = |net: &NetworkDesc| index < net.len();
+        let (present, quantizable) = match kind {
+            SectionKind::LightEncoderWeight => (layers(&metadata.light_encoder), true),
+            SectionKind::DpiWeight => (layers(&metadata.dpi), true),
+            SectionKind::TransferEncoderWeight => (metadata.transfer_encoder.as_ref().is_some_and(layers), true),
+            SectionKind::LightEncoderBias => (layers(&metadata.light_encoder), false),
+            SectionKind::DpiBias => (layers(&metadata.dpi), false),
+            SectionKind::TransferEncoderBias => (metadata.transfer_encoder.as_ref().is_some_and(layers), false),
+            SectionKind::TransferLatents => (index == 0, true),
+            SectionKind::VertexPositions => (index == 0, false),
+        };
+        let data_dtype = || container.find(SectionKey { role: Role::Data as u8, ..key }).map(|d| d.info.dtype);
+        let companion = match role {
+            Role::Data => true,
+            Role::Scale | Role::ZeroPoint => quantizable && data_dtype() == Some(Dtype::I8),
+            Role::CodeWidths | Role::Codebook => {
+                kind == SectionKind::TransferLatents && data_dtype() == Some(Dtype::U8)
             }
+        };
+        let expected = present && companion;
+        if !expected {
+            return Err(FormatError::UnexpectedSection { key });
         }
-        Ok(())
     }
+    Ok(())
 }
 
 fn check_metadata(m: &Metadata, flags: u32) -> Result<(), FormatError> {
@@ -425,13 +444,14 @@ fn check_network(net: &NetworkDesc, inputs: u32, outputs: u32, network: &'static
     Ok(())
 }
 
-fn network<'a>(
+/// Validates the layers `desc` describes and appends them to `layers` (empty).
+fn fill_network<'a>(
     c: &Container<'a>,
     desc: &NetworkDesc,
     weight: SectionKind,
     bias: SectionKind,
-) -> Result<Network<'a>, FormatError> {
-    let mut layers = Network::new();
+    layers: &mut Network<'a>,
+) -> Result<(), FormatError> {
     for (index, layer) in desc.iter().enumerate() {
         let index = index as u16; // < MAX_LAYERS
         let weight_matrix = matrix(c, weight, index, layer.outputs, layer.inputs, QuantAxis::Rows)?;
@@ -442,7 +462,7 @@ fn network<'a>(
             .push(DenseLayer { desc: *layer, weight: weight_matrix, bias })
             .map_err(|_| FormatError::InconsistentMetadata { what: "too many layers" })?;
     }
-    Ok(layers)
+    Ok(())
 }
 
 /// Coded latents: u8 records `[rows, record_len]`, code widths `[cols]` (each

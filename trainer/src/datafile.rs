@@ -93,7 +93,8 @@ fn align64(x: u64) -> u64 {
 /// Writes a data file array by array, in the order of the specs given to `create`.
 pub struct DataFileWriter {
     file: BufWriter<File>,
-    temporary: PathBuf,
+    /// Removed if the writer is dropped before `finish` (an error, Ctrl-C).
+    temporary: crate::output::Temporary,
     target: PathBuf,
     specs: Vec<ArraySpec>,
     offsets: Vec<u64>,
@@ -142,8 +143,10 @@ impl DataFileWriter {
             rest.extend_from_slice(&entry);
         }
         rest.extend_from_slice(&metadata);
-        let temporary = crate::output::temporary_path(path);
-        let file = File::create(&temporary).with_context(|| format!("cannot create {}", temporary.display()))?;
+        crate::output::check_output_file(path)?;
+        let temporary = crate::output::Temporary::for_target(path);
+        let file =
+            File::create(temporary.path()).with_context(|| format!("cannot create {}", temporary.path().display()))?;
         let mut writer = Self {
             file: BufWriter::with_capacity(1 << 20, file),
             temporary,
@@ -168,7 +171,7 @@ impl DataFileWriter {
             let header_part = (HEADER_LEN as u64 - self.position).min(bytes.len() as u64) as usize;
             self.crc.update(&bytes[header_part..]);
         }
-        self.file.write_all(bytes).with_context(|| format!("cannot write {}", self.temporary.display()))?;
+        self.file.write_all(bytes).with_context(|| format!("cannot write {}", self.temporary.path().display()))?;
         self.position += bytes.len() as u64;
         Ok(())
     }
@@ -218,8 +221,8 @@ impl DataFileWriter {
         file.seek(SeekFrom::Start(24))?;
         file.write_all(&crc.to_le_bytes())?;
         file.sync_all()?;
-        std::fs::rename(&self.temporary, &self.target)
-            .with_context(|| format!("cannot move {} into place", self.temporary.display()))?;
+        drop(file);
+        self.temporary.persist(&self.target)?;
         Ok(self.target)
     }
 }

@@ -38,20 +38,21 @@ enum Command {
         /// Add a floor under the mesh to receive its shadow.
         #[arg(long)]
         floor: bool,
-        /// Floor side as a multiple of the mesh's larger horizontal extent.
-        #[arg(long, default_value_t = 3.0)]
+        /// Floor side as a multiple of the mesh's larger horizontal extent, in (0, 100].
+        #[arg(long, default_value_t = 3.0, allow_negative_numbers = true,
+              value_parser = |s: &str| float_in(s, 0.0, 100.0, Low::Open))]
         floor_size: f32,
-        /// Floor vertices per side.
-        #[arg(long, default_value_t = 64)]
+        /// Floor vertices per side, 2 to 1024.
+        #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(2..=1024))]
         floor_resolution: u32,
         /// The file's up axis.
         #[arg(long, value_enum, default_value_t = UpAxis::Y)]
         up: UpAxis,
-        /// Octahedral map side N.
-        #[arg(long, visible_alias = "resolution", default_value_t = 32)]
+        /// Octahedral map side N, 1 to 1024.
+        #[arg(long, visible_alias = "resolution", default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=1024))]
         res: u32,
-        /// Jittered rays per texel.
-        #[arg(long, default_value_t = 4)]
+        /// Jittered rays per texel, 1 to 4096.
+        #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=4096))]
         rays_per_texel: u32,
         /// Bake only vertices A..B (a shard; join shards with `nbf merge`).
         #[arg(long, value_parser = parse_range)]
@@ -76,20 +77,22 @@ enum Command {
         /// Files, or folders of .hdr and .exr files.
         #[arg(long = "in", required = true, num_args = 1..)]
         inputs: Vec<PathBuf>,
-        /// Octahedral map side N.
-        #[arg(long, visible_alias = "resolution", default_value_t = 32)]
+        /// Octahedral map side N, 1 to 1024.
+        #[arg(long, visible_alias = "resolution", default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=1024))]
         res: u32,
-        /// Maps per file: the file itself, then random rotations.
-        #[arg(long, default_value_t = 1)]
+        /// Maps per file: the file itself, then random rotations; 1 to 4096.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=4096))]
         rotations: u32,
-        /// Largest tilt of a random rotation, in degrees.
-        #[arg(long, default_value_t = 5.0)]
+        /// Largest tilt of a random rotation, in degrees, 0 to 180.
+        #[arg(long, default_value_t = 5.0, allow_negative_numbers = true,
+              value_parser = |s: &str| float_in(s, 0.0, 180.0, Low::Closed))]
         max_tilt: f32,
         /// Seed of the rotations.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Fraction of the rotated maps that get a synthetic sun added.
-        #[arg(long, default_value_t = 0.0)]
+        /// Fraction of the rotated maps that get a synthetic sun added, 0 to 1.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true,
+              value_parser = |s: &str| float_in(s, 0.0, 1.0, Low::Closed))]
         sun_fraction: f32,
         /// Output environment set file.
         #[arg(long)]
@@ -199,8 +202,15 @@ enum Command {
         /// Blobs exported for this scene, as NAME=FILE.
         #[arg(long, num_args = 1..)]
         blob: Vec<String>,
-        /// SH orders (order n stores n^2 coefficients); the flag alone: none.
-        #[arg(long, value_delimiter = ',', num_args = 0.., default_value = "2,3,4,5,6,7,8")]
+        /// SH orders, 1 to 32 (order n stores n^2 coefficients, at most the map's
+        /// N^2 texels); the flag alone: none.
+        #[arg(long, value_delimiter = ',', num_args = 0.., default_value = "2,3,4,5,6,7,8",
+              value_parser = |s: &str| -> Result<usize, String> {
+                  match s.parse::<usize>() {
+                      Ok(n) if (1..=32).contains(&n) => Ok(n),
+                      _ => Err("an SH order is a whole number from 1 to 32".into()),
+                  }
+              })]
         sh_orders: Vec<usize>,
         /// PCA component counts, f32 coefficients; the flag alone: none.
         #[arg(long, value_delimiter = ',', num_args = 0.., default_value = "16,32,64")]
@@ -248,23 +258,28 @@ enum Command {
 /// Camera and material of the pictures.
 #[derive(clap::Args)]
 struct ViewArgs {
-    /// Camera azimuth about the up axis, degrees.
-    #[arg(long, default_value_t = 35.0)]
+    /// Camera azimuth about the up axis, degrees, -360 to 360 (turn it to see a mesh
+    /// from another side: some face away at the default).
+    #[arg(long, default_value_t = 35.0, allow_negative_numbers = true,
+          value_parser = |s: &str| float_in(s, -360.0, 360.0, Low::Closed))]
     azimuth: f32,
-    /// Camera elevation, degrees.
-    #[arg(long, default_value_t = 25.0)]
+    /// Camera elevation, degrees, -90 to 90.
+    #[arg(long, default_value_t = 25.0, allow_negative_numbers = true,
+          value_parser = |s: &str| float_in(s, -90.0, 90.0, Low::Closed))]
     elevation: f32,
-    /// Vertical field of view, degrees.
-    #[arg(long, default_value_t = 30.0)]
+    /// Vertical field of view, degrees, in (0, 179].
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true,
+          value_parser = |s: &str| float_in(s, 0.0, 179.0, Low::Open))]
     fov: f32,
-    /// Image width.
-    #[arg(long, default_value_t = 512)]
+    /// Image width, 1 to 8192.
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(1..=8192))]
     width: u32,
-    /// Image height.
-    #[arg(long, default_value_t = 512)]
+    /// Image height, 1 to 8192.
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(1..=8192))]
     height: u32,
-    /// Diffuse albedo (grey).
-    #[arg(long, default_value_t = 0.8)]
+    /// Diffuse albedo (grey), 0 to 1.
+    #[arg(long, default_value_t = 0.8, allow_negative_numbers = true,
+          value_parser = |s: &str| float_in(s, 0.0, 1.0, Low::Closed))]
     albedo: f32,
     /// Write only the contact sheets and tables, not every image.
     #[arg(long)]
@@ -307,6 +322,29 @@ fn print_rows(rows: &[nbf_trainer::eval::Row]) {
     }
 }
 
+/// Whether a float flag's lower bound is allowed.
+#[derive(Clone, Copy)]
+enum Low {
+    Open,
+    Closed,
+}
+
+/// A float flag's value: finite and in `lo..=hi` (or `(lo, hi]`), else an error
+/// that clap prints with the flag's name.
+fn float_in(s: &str, lo: f32, hi: f32, low: Low) -> Result<f32, String> {
+    let x: f32 = s.trim().parse().map_err(|_| format!("{s:?} is not a number"))?;
+    let above = match low {
+        Low::Open => x > lo,
+        Low::Closed => x >= lo,
+    };
+    if x.is_finite() && above && x <= hi {
+        Ok(x)
+    } else {
+        let bracket = if matches!(low, Low::Open) { "(" } else { "[" };
+        Err(format!("must be a finite number in {bracket}{lo}, {hi}]"))
+    }
+}
+
 fn parse_range(s: &str) -> Result<std::ops::Range<u32>, String> {
     let (a, b) = s.split_once("..").ok_or("expected A..B")?;
     let (a, b) = (a.parse::<u32>().map_err(|e| e.to_string())?, b.parse::<u32>().map_err(|e| e.to_string())?);
@@ -336,6 +374,15 @@ fn run(command: Command) -> anyhow::Result<()> {
             );
         }
         Command::Merge { out, shards } => {
+            let same =
+                |a: &std::path::Path| a.canonicalize().ok().zip(out.canonicalize().ok()).is_some_and(|(a, b)| a == b);
+            if let Some(input) = shards.iter().find(|s| same(s)) {
+                anyhow::bail!(
+                    "--out {} is one of the shards ({}): merge into a new file",
+                    out.display(),
+                    input.display()
+                );
+            }
             merge(&shards, &out)?;
             eprintln!("merged {} shards into {}", shards.len(), out.display());
         }
@@ -432,6 +479,14 @@ fn run(command: Command) -> anyhow::Result<()> {
                 Some(path) => EnvSet::open(path)?.radiance_rgb(0)?,
                 None => vec![[1.0; 3]; (n * n) as usize],
             };
+            // Checked before the blob is written, so that a failure leaves nothing.
+            anyhow::ensure!(
+                env.len() == (n * n) as usize,
+                "{}: its maps have {} texels, the model's N = {n} needs {}",
+                envs.as_ref().map_or("the check environment".into(), |p| p.display().to_string()),
+                env.len(),
+                n * n
+            );
             let settings = ExportSettings { weights, include_transfer_encoder: with_transfer_encoder };
             let r = export(&float, &bake, &settings, &env, &out)?;
             eprintln!(
@@ -531,6 +586,7 @@ fn parse_cpca(s: &str) -> Result<(usize, usize), String> {
 }
 
 fn main() -> ExitCode {
+    nbf_trainer::output::remove_temporaries_on_interrupt();
     match run(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(error) => {

@@ -7,7 +7,7 @@
  * BLOB: an .nbf file. ENV: N*N*3 raw floats, the octahedral environment the model
  * expects. OUT: written. Exit status 0 when every call behaved as documented.
  * Encoding and shading run again on a thread with a 32 KB stack, as engines' worker
- * threads have, and must give the same bytes.
+ * threads have, and must give the same bytes (parsing needs more: runtime/README.md).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <pthread.h>

@@ -243,10 +243,11 @@ void nbf_scratch_free(struct NbfScratch *scratch);
 
 /**
  * nbf_shade with the caller's working memory: no heap, under 32 KB of stack. One
- * scratch serves one thread at a time.
+ * scratch serves one thread at a time. A NULL `scratch` is nbf_shade: working
+ * memory is allocated for the call when the model has a DPI network.
  *
  * # Safety
- * As nbf_shade; `scratch` is live and used by no other thread during the call.
+ * As nbf_shade; `scratch` is NULL or live and used by no other thread during the call.
  */
 enum NbfStatus nbf_shade_with_scratch(const struct NbfModel *model,
                                       const struct NbfLight *light,

@@ -390,19 +390,10 @@ pub unsafe extern "C" fn nbf_shade(
     albedo_rgb: *const f32,
     out_rgb: *mut f32,
 ) -> NbfStatus {
-    guard(|| {
-        // SAFETY: the caller promises live handles or NULL.
-        let (model, light) = unsafe { (model.as_ref(), light.as_ref()) };
-        let (model, light) = (model.ok_or(NbfStatus::NullPointer)?, light.ok_or(NbfStatus::NullPointer)?);
-        // SAFETY: the caller promises 3 albedo floats and vertex_count output triples.
-        let (albedo, out) = unsafe { (triple(albedo_rgb)?, rgb_mut(out_rgb, vertex_count)?) };
-        if model.0.dot_product_only() {
-            model.0.shade(&light.0, first_vertex, albedo, out)?;
-        } else {
-            model.0.shade_with(&mut boxed_scratch(), &light.0, first_vertex, albedo, out)?;
-        }
-        Ok(())
-    })
+    // SAFETY: the caller promises what nbf_shade_with_scratch needs; no scratch.
+    unsafe {
+        nbf_shade_with_scratch(model, light, std::ptr::null_mut(), first_vertex, vertex_count, albedo_rgb, out_rgb)
+    }
 }
 
 /// Allocates working memory for nbf_shade_with_scratch (about 110 KB; the size is
@@ -441,10 +432,11 @@ pub unsafe extern "C" fn nbf_scratch_free(scratch: *mut NbfScratch) {
 }
 
 /// nbf_shade with the caller's working memory: no heap, under 32 KB of stack. One
-/// scratch serves one thread at a time.
+/// scratch serves one thread at a time. A NULL `scratch` is nbf_shade: working
+/// memory is allocated for the call when the model has a DPI network.
 ///
 /// # Safety
-/// As nbf_shade; `scratch` is live and used by no other thread during the call.
+/// As nbf_shade; `scratch` is NULL or live and used by no other thread during the call.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn nbf_shade_with_scratch(
     model: *const NbfModel,
@@ -458,11 +450,14 @@ pub unsafe extern "C" fn nbf_shade_with_scratch(
     guard(|| {
         // SAFETY: the caller promises live handles or NULL, the scratch used by no other thread.
         let (model, light, scratch) = unsafe { (model.as_ref(), light.as_ref(), scratch.as_mut()) };
-        let model = model.ok_or(NbfStatus::NullPointer)?;
-        let (light, scratch) = (light.ok_or(NbfStatus::NullPointer)?, scratch.ok_or(NbfStatus::NullPointer)?);
+        let (model, light) = (model.ok_or(NbfStatus::NullPointer)?, light.ok_or(NbfStatus::NullPointer)?);
         // SAFETY: the caller promises 3 albedo floats and vertex_count output triples.
         let (albedo, out) = unsafe { (triple(albedo_rgb)?, rgb_mut(out_rgb, vertex_count)?) };
-        model.0.shade_with(&mut scratch.0, &light.0, first_vertex, albedo, out)?;
+        match scratch {
+            Some(scratch) => model.0.shade_with(&mut scratch.0, &light.0, first_vertex, albedo, out)?,
+            None if model.0.dot_product_only() => model.0.shade(&light.0, first_vertex, albedo, out)?,
+            None => model.0.shade_with(&mut boxed_scratch(), &light.0, first_vertex, albedo, out)?,
+        }
         Ok(())
     })
 }

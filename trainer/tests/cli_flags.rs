@@ -1,0 +1,55 @@
+//! Every numeric flag of `nbf` has a documented range; a value outside it (NaN and
+//! infinity included) is refused before any work, with the flag's name.
+
+use std::process::Command;
+
+fn refused(args: &[&str], flag: &str) {
+    let out = Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().expect("nbf runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "nbf {args:?} succeeded");
+    assert!(stderr.contains(flag), "nbf {args:?}: the error does not name {flag}:\n{stderr}");
+    assert!(!stderr.contains("panicked"), "nbf {args:?} panicked:\n{stderr}");
+}
+
+#[test]
+fn numeric_flags_out_of_range_are_refused_with_their_name() {
+    let bake = ["bake", "--mesh", "absent.ply", "--out", "never.bake"];
+    for (flag, value) in [
+        ("--floor-size", "NaN"),
+        ("--floor-size", "inf"),
+        ("--floor-size", "0"),
+        ("--floor-resolution", "0"),
+        ("--floor-resolution", "100000"),
+        ("--rays-per-texel", "1000000"),
+        ("--res", "0"),
+    ] {
+        refused(&[&bake[..], &[flag, value]].concat(), flag);
+    }
+    let envs = ["envs", "--in", "absent.hdr", "--out", "never.envs"];
+    for (flag, value) in
+        [("--rotations", "1000000"), ("--max-tilt", "NaN"), ("--sun-fraction", "2"), ("--sun-fraction", "-1")]
+    {
+        refused(&[&envs[..], &[flag, value]].concat(), flag);
+    }
+    let eval = ["eval", "--scene", "absent.bake", "--envs", "absent.hdr", "--out", "never"];
+    for (flag, value) in [
+        ("--sh-orders", "100"),
+        ("--sh-orders", "0"),
+        ("--fov", "0"),
+        ("--fov", "-30"),
+        ("--elevation", "NaN"),
+        ("--albedo", "-1"),
+        ("--width", "100000"),
+    ] {
+        refused(&[&eval[..], &[flag, value]].concat(), flag);
+    }
+}
+
+#[test]
+fn each_range_is_in_the_help() {
+    let out = Command::new(env!("CARGO_BIN_EXE_nbf")).args(["bake", "--help"]).output().expect("nbf runs");
+    let help = String::from_utf8_lossy(&out.stdout);
+    for range in ["in (0, 100]", "2 to 1024", "1 to 4096"] {
+        assert!(help.contains(range), "bake --help lacks {range}:\n{help}");
+    }
+}

@@ -1,0 +1,90 @@
+//! `nbf` leaves no half-written output: inputs and outputs are checked before the
+//! work starts, and a temporary is removed on an error and on Ctrl-C.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+fn nbf() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_nbf"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("nbf-cli-outputs-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn demo_mesh() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("demo/dragon_vrip_res4.ply.gz")
+}
+
+fn leftovers(dir: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "tmp"))
+        .collect()
+}
+
+#[test]
+fn a_directory_as_output_is_refused_before_baking() {
+    let dir = scratch("dir");
+    let out = dir.join("taken");
+    std::fs::create_dir(&out).unwrap();
+    let run = nbf().args(["bake", "--mesh"]).arg(demo_mesh()).args(["--res", "8", "--out"]).arg(&out).output().unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success());
+    assert!(stderr.contains("is a directory"), "{stderr}");
+    assert!(!stderr.contains("baked"), "it baked before refusing:\n{stderr}");
+    assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn merge_refuses_to_overwrite_one_of_its_shards() {
+    let dir = scratch("merge");
+    let shard = dir.join("part.bake");
+    let bake = nbf()
+        .args(["bake", "--mesh"])
+        .arg(demo_mesh())
+        .args(["--res", "4", "--rays-per-texel", "1", "--out"])
+        .arg(&shard)
+        .output()
+        .unwrap();
+    assert!(bake.status.success(), "{}", String::from_utf8_lossy(&bake.stderr));
+    let before = std::fs::read(&shard).unwrap();
+    let run = nbf().args(["merge", "--out"]).arg(&shard).arg(&shard).output().unwrap();
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("is one of the shards"));
+    assert_eq!(std::fs::read(&shard).unwrap(), before, "the shard was touched");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[cfg(unix)]
+#[test]
+fn ctrl_c_during_a_bake_removes_its_temporary() {
+    let dir = scratch("sigint");
+    let out = dir.join("dragon.bake");
+    // Long enough to be interrupted: many rays per texel.
+    let mut child = nbf()
+        .args(["bake", "--mesh"])
+        .arg(demo_mesh())
+        .args(["--floor", "--res", "32", "--rays-per-texel", "4096", "--out"])
+        .arg(&out)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let temporary = dir.join("dragon.bake.tmp");
+    let started = std::time::Instant::now();
+    while !temporary.exists() && started.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(temporary.exists(), "the bake never started writing");
+    let killed = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(killed.success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{status:?}");
+    assert!(!temporary.exists() && !out.exists(), "{:?}", std::fs::read_dir(&dir).unwrap().collect::<Vec<_>>());
+    std::fs::remove_dir_all(&dir).ok();
+}
