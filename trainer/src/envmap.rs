@@ -56,14 +56,33 @@ impl EquirectImage {
     }
 }
 
+/// The largest environment image read: 16384 x 8192 pixels (1.5 GB as f32 RGB).
+const MAX_PIXELS: usize = 16384 * 8192;
+
 /// Reads an .hdr (Radiance RGBE) or .exr file. Negative values (left by lossy DWA
 /// compression) are clamped to 0; NaN or infinity is an error.
 pub fn load_equirect(path: &Path) -> anyhow::Result<EquirectImage> {
     let name = path.display();
     let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    ensure!(!path.is_dir(), "{name} is a directory, not an environment map");
+    let len = std::fs::metadata(path).with_context(|| format!("cannot open {name}"))?.len();
+    ensure!(len > 0, "{name} is empty (0 bytes)");
+    // The size from the header, before any pixel is allocated.
+    let check_size = |w: usize, h: usize| {
+        ensure!(
+            w.saturating_mul(h) <= MAX_PIXELS,
+            "{name}: {w}x{h} pixels is larger than nbf reads ({} megapixels at most)",
+            MAX_PIXELS >> 20
+        );
+        Ok(())
+    };
     let (width, height, mut pixels) = match ext.as_str() {
         "exr" => {
             use exr::prelude::*;
+            let meta = exr::meta::MetaData::read_from_file(path, false)
+                .with_context(|| format!("cannot read the header of OpenEXR file {name}"))?;
+            let header = meta.headers.first().with_context(|| format!("{name}: an OpenEXR file without layers"))?;
+            check_size(header.layer_size.width(), header.layer_size.height())?;
             let image = read_first_rgba_layer_from_file(
                 path,
                 |resolution, _| (resolution.width(), vec![[0.0f32; 3]; resolution.width() * resolution.height()]),
@@ -76,6 +95,9 @@ pub fn load_equirect(path: &Path) -> anyhow::Result<EquirectImage> {
             (size.width() as u32, size.height() as u32, image.layer_data.channel_data.pixels.1)
         }
         "hdr" => {
+            let (w, h) = image::image_dimensions(path)
+                .with_context(|| format!("cannot read the header of Radiance HDR file {name}"))?;
+            check_size(w as usize, h as usize)?;
             let image =
                 image::open(path).with_context(|| format!("cannot read Radiance HDR file {name}"))?.into_rgb32f();
             let (w, h) = image.dimensions();

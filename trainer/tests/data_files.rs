@@ -140,3 +140,57 @@ fn real_environment_maps_keep_their_energy() {
         }
     }
 }
+
+#[test]
+fn bad_environment_files_are_clear_errors_before_any_allocation() {
+    let d = dir();
+    let write = |name: &str, bytes: &[u8]| {
+        let path = d.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        path
+    };
+    let cases = [
+        (write("empty.hdr", b""), "is empty"),
+        (write("empty.exr", b""), "is empty"),
+        // A 25-byte header that claims 200000 x 100000 pixels (80 GB as f32 RGB).
+        (write("huge.hdr", b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 100000 +X 200000\n"), "200000x100000 pixels"),
+        (write("garbage.exr", b"not an exr file at all"), "cannot read the header of OpenEXR"),
+    ];
+    for (path, expected) in cases {
+        let message = format!("{:#}", load_equirect(&path).unwrap_err());
+        assert!(message.contains(expected) && message.contains(&*path.to_string_lossy()), "{message}");
+    }
+    let message = format!("{:#}", load_equirect(&d).unwrap_err());
+    assert!(message.contains("is a directory"), "{message}");
+}
+
+#[test]
+fn a_blob_of_another_scene_is_refused_before_any_picture() {
+    let d = dir().join("fingerprint");
+    std::fs::create_dir_all(&d).unwrap();
+    let mesh = bumpy();
+    let settings = BakeSettings { resolution: 8, rays_per_texel: 1, ..BakeSettings::default() };
+    bake_to_file(&mesh, None, "bumpy", &settings, None, &d.join("scene.bake")).unwrap();
+    let scene = Bake::open(&d.join("scene.bake")).unwrap();
+    // As many vertices as the scene, at other positions: another scene's blob.
+    let recipe = nbf_tests::samples::Recipe {
+        resolution: 8,
+        vertices: mesh.positions.len() as u32,
+        positions: true,
+        ..nbf_tests::samples::Recipe::default()
+    };
+    let bytes = recipe.build().write().unwrap().to_vec();
+    let methods = [nbf_trainer::eval::Method::Blob { name: "other".into(), bytes }];
+    let out = d.join("eval");
+    let eval_settings = nbf_trainer::eval::EvalSettings {
+        camera: Default::default(),
+        albedo: [0.8; 3],
+        out: out.clone(),
+        pictures: true,
+        folder_per_environment: true,
+    };
+    let env = nbf_trainer::eval::Environment::from_texels("white".into(), vec![[1.0; 3]; 64], 8);
+    let err = nbf_trainer::eval::evaluate(&scene, &[env], &methods, &eval_settings).unwrap_err().to_string();
+    assert!(err.contains("exported for another scene"), "{err}");
+    assert!(!out.exists(), "pictures were written before the blob was refused");
+}

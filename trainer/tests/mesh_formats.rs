@@ -105,12 +105,21 @@ fn bad_meshes_are_clear_errors() {
         ("model.stl", b"solid", "unknown mesh format"),
         ("bad.obj.gz", b"not gzip", "not a valid gzip"),
         ("two.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 0 1\n2 0 1\n", "needs at least 3"),
+        // The ray caster's bounds would overflow: refused, not a panic in the BVH builder.
+        ("far.obj", b"v 0 0 0\nv 1e20 0 0\nv 0 0 1\nf 1 2 3\n", "beyond 1e15"),
     ];
     for (name, bytes, expected) in cases {
         let path = temp(name, bytes);
         let message = format!("{:#}", load(&path, UpAxis::Y).unwrap_err());
         assert!(message.contains(expected) && message.contains(name), "{name}: {message}");
     }
+    // 64 MiB of zeros in 64 KB of gzip: refused at its first bytes, not inflated whole.
+    let bomb = temp("bomb.ply.gz", &gz(&vec![0u8; 64 << 20]));
+    let message = format!("{:#}", load(&bomb, UpAxis::Y).unwrap_err());
+    assert!(message.contains("not a PLY file") && message.contains("bomb.ply.gz"), "{message}");
+    let dir = std::env::temp_dir();
+    let message = format!("{:#}", load(&dir, UpAxis::Y).unwrap_err());
+    assert!(message.contains("is a directory"), "{message}");
     let missing = format!("{:#}", load(&PathBuf::from("/nonexistent/mesh.ply"), UpAxis::Y).unwrap_err());
     assert!(missing.contains("/nonexistent/mesh.ply"), "{missing}");
 }

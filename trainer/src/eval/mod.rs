@@ -392,12 +392,7 @@ pub fn method_radiance(
             Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))
         }
         Method::Blob { name, bytes } => {
-            let model = Model::parse(bytes).map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
-            anyhow::ensure!(
-                model.vertex_count() as usize == vertices,
-                "blob {name} holds {} vertices, the scene {vertices}: export it for this scene",
-                model.vertex_count()
-            );
+            let model = blob_of_scene(name, bytes, vertices)?;
             let light = model.encode_light(&env.texels).map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
             let mut out = vec![[0.0f32; 3]; vertices];
             let mut scratch = Scratch::new();
@@ -449,6 +444,51 @@ pub struct EvalSettings {
     pub folder_per_environment: bool,
 }
 
+/// The model of blob `name`, if it holds `vertices` vertices.
+fn blob_of_scene<'a>(name: &str, bytes: &'a [u8], vertices: usize) -> anyhow::Result<Model<'a>> {
+    let model = Model::parse(bytes).map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
+    anyhow::ensure!(
+        model.vertex_count() as usize == vertices,
+        "blob {name} holds {} vertices, the scene {vertices}: export it for this scene",
+        model.vertex_count()
+    );
+    Ok(model)
+}
+
+/// Every blob and bake is of this scene, checked before any work or picture: the
+/// vertex count, and a blob's stored positions (its fingerprint of the scene) equal to
+/// the bake's; a blob of another scene with as many vertices would shade silently wrong.
+fn check_methods(scene: &Bake, positions: &[glam::Vec3], methods: &[Method]) -> anyhow::Result<()> {
+    let vertices = positions.len();
+    for method in methods {
+        match method {
+            Method::Bake { name, bake } => anyhow::ensure!(
+                bake.info().vertex_count as usize == vertices && bake.texels() == scene.texels(),
+                "bake {name} is not of the scene's mesh and resolution"
+            ),
+            Method::Blob { name, bytes } => {
+                let model = blob_of_scene(name, bytes, vertices)?;
+                if let Some(stored) = model.blob().positions() {
+                    let scale = positions.iter().map(|p| p.abs().max_element()).fold(1e-30f32, f32::max);
+                    if let Some(v) = stored
+                        .iter()
+                        .zip(positions)
+                        .position(|(a, b)| (glam::Vec3::from(*a) - *b).abs().max_element() > 1e-5 * scale)
+                    {
+                        anyhow::bail!(
+                            "blob {name} was exported for another scene: its vertex {v} is at {:?}, the scene's at {}",
+                            stored[v],
+                            positions[v]
+                        );
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// Renders the reference and every method under every environment, writes the
 /// pictures, a contact sheet per environment, `results.md` and `results.json`.
 pub fn evaluate(
@@ -458,6 +498,7 @@ pub fn evaluate(
     settings: &EvalSettings,
 ) -> anyhow::Result<Vec<Row>> {
     let mesh = scene.mesh()?;
+    check_methods(scene, &mesh.positions, methods)?;
     let object = scene.info().floor_first_vertex.map_or(mesh.positions.len(), |f| f as usize);
     let coverage = Coverage::new(&mesh, object, &settings.camera);
     let max_order = methods.iter().filter_map(|m| if let Method::Sh { order } = m { Some(*order) } else { None }).max();

@@ -86,15 +86,28 @@ pub fn load(path: &Path, up: UpAxis) -> anyhow::Result<(Mesh, LoadReport)> {
         Some(stem) => (stem.to_string(), true),
         None => (lower.clone(), false),
     };
+    anyhow::ensure!(!path.is_dir(), "{name} is a directory, not a mesh file");
     let file = std::fs::File::open(path).with_context(|| format!("cannot open mesh {name}"))?;
-    let mut bytes = Vec::new();
-    if gz {
-        flate2::read::MultiGzDecoder::new(std::io::BufReader::new(file))
-            .read_to_end(&mut bytes)
-            .with_context(|| format!("{name}: not a valid gzip file"))?;
+    let mut reader: Box<dyn Read> = if gz {
+        Box::new(flate2::read::MultiGzDecoder::new(std::io::BufReader::new(file)))
     } else {
-        std::io::BufReader::new(file).read_to_end(&mut bytes).with_context(|| format!("cannot read {name}"))?;
+        Box::new(std::io::BufReader::new(file))
+    };
+    let failed = || if gz { format!("{name}: not a valid gzip file") } else { format!("cannot read {name}") };
+    // The magic first, so that a compressed bomb of zeros is refused after 4 KB, not 4 GB.
+    let mut bytes = Vec::new();
+    reader.by_ref().take(4096).read_to_end(&mut bytes).with_context(failed)?;
+    if stem.ends_with(".ply") {
+        let start = bytes.iter().position(|b| !b.is_ascii_whitespace()).unwrap_or(bytes.len());
+        anyhow::ensure!(bytes[start..].starts_with(b"ply"), "{name}: not a PLY file (it does not start with \"ply\")");
     }
+    reader.take(MAX_MESH_BYTES).read_to_end(&mut bytes).with_context(failed)?;
+    anyhow::ensure!(
+        (bytes.len() as u64) < MAX_MESH_BYTES,
+        "{name}: more than {} GiB{}; nbf reads meshes whole",
+        MAX_MESH_BYTES >> 30,
+        if gz { " once decompressed" } else { "" }
+    );
     let raw = if stem.ends_with(".ply") {
         ply::parse(&bytes)
     } else if stem.ends_with(".obj") {
@@ -108,6 +121,13 @@ pub fn load(path: &Path, up: UpAxis) -> anyhow::Result<(Mesh, LoadReport)> {
     build(raw, up).with_context(|| format!("bad mesh {name}"))
 }
 
+/// The largest mesh file nbf reads (decompressed).
+const MAX_MESH_BYTES: u64 = 4 << 30;
+
+/// The largest coordinate magnitude accepted: far below where the ray caster's
+/// squared distances and bounds overflow f32.
+const MAX_COORDINATE: f32 = 1e15;
+
 /// Validates and triangulates a parsed mesh, and computes normals where it has none.
 pub(crate) fn build(raw: RawMesh, up: UpAxis) -> anyhow::Result<(Mesh, LoadReport)> {
     let mut report = LoadReport::default();
@@ -116,6 +136,9 @@ pub(crate) fn build(raw: RawMesh, up: UpAxis) -> anyhow::Result<(Mesh, LoadRepor
     }
     if let Some(i) = raw.positions.iter().position(|p| !p.is_finite()) {
         bail!("vertex {i} has a NaN or infinite coordinate: {}", raw.positions[i]);
+    }
+    if let Some(i) = raw.positions.iter().position(|p| p.abs().max_element() > MAX_COORDINATE) {
+        bail!("vertex {i} has a coordinate beyond {MAX_COORDINATE:e}: {} (rescale the mesh)", raw.positions[i]);
     }
     let positions: Vec<Vec3> = raw.positions.iter().map(|&p| up.to_world(p)).collect();
     let count = positions.len() as u32;

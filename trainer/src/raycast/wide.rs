@@ -24,6 +24,8 @@ const PACKET_BITS: u32 = 28;
 
 /// Children per node: one AVX register of box bounds per axis and side.
 const WIDTH: usize = 8;
+/// Nodes to visit kept inline during a traversal (more spill to the heap).
+const STACK: usize = 64;
 /// Triangles per packet.
 const LANES: usize = 8;
 
@@ -156,29 +158,40 @@ impl WideBvh {
             // SAFETY: `fma` is set only when the CPU has AVX2 and FMA.
             return unsafe { self.unoccluded_fma(origin, direction) };
         }
-        self.traverse::<false>(origin, direction)
+        self.traverse::<false, STACK>(origin, direction)
     }
 
     /// The same loop compiled for AVX2 + FMA: fused slab tests, three-operand SSE.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn unoccluded_fma(&self, origin: Vec3A, direction: Vec3) -> bool {
-        self.traverse::<true>(origin, direction)
+        self.traverse::<true, STACK>(origin, direction)
     }
 
+    /// The traversal keeps `INLINE` nodes to visit in an array; past that (a tree
+    /// deeper than any the builder makes for real meshes: each level adds at most 7)
+    /// they spill to a Vec, so no node is ever dropped.
     #[inline(always)]
-    fn traverse<const FMA: bool>(&self, origin: Vec3A, direction: Vec3) -> bool {
+    fn traverse<const FMA: bool, const INLINE: usize>(&self, origin: Vec3A, direction: Vec3) -> bool {
         let o = origin.to_array();
         let d = direction.to_array();
         let inv = d.map(|x| 1.0 / x);
         // Per axis, which bound a ray meets first, and origin / direction for the slab test.
         let near: [usize; 3] = std::array::from_fn(|a| 2 * a + usize::from(inv[a] < 0.0));
         let o_inv: [f32; 3] = std::array::from_fn(|a| o[a] * inv[a]);
-        let mut stack = [0u32; 64];
+        let mut stack = [0u32; INLINE];
+        let mut spilled: Vec<u32> = Vec::new(); // allocates only when used
         let mut depth = 1;
-        while depth > 0 {
-            depth -= 1;
-            let node = &self.nodes[stack[depth] as usize];
+        loop {
+            let index = match spilled.pop() {
+                Some(index) => index,
+                None if depth > 0 => {
+                    depth -= 1;
+                    stack[depth]
+                }
+                None => break,
+            };
+            let node = &self.nodes[index as usize];
             let mut t_near = [0.0f32; WIDTH];
             let mut t_far = [f32::INFINITY; WIDTH];
             for a in 0..3 {
@@ -197,9 +210,11 @@ impl WideBvh {
                 }
                 let child = node.child[i];
                 if child & LEAF == 0 {
-                    if depth < stack.len() {
+                    if depth < INLINE {
                         stack[depth] = child;
                         depth += 1;
+                    } else {
+                        spilled.push(child);
                     }
                 } else if child != EMPTY {
                     let first = (child & ((1 << PACKET_BITS) - 1)) as usize;
@@ -296,7 +311,9 @@ mod tests {
             });
             assert_eq!(wide.unoccluded(origin, direction), !brute, "ray from {origin} along {direction}");
             // The path of CPUs without AVX2 + FMA, whichever this one takes.
-            assert_eq!(wide.traverse::<false>(origin, direction), !brute, "portable path, ray from {origin}");
+            assert_eq!(wide.traverse::<false, STACK>(origin, direction), !brute, "portable path, ray from {origin}");
+            // A stack of one: every other node to visit spills, none is lost.
+            assert_eq!(wide.traverse::<false, 1>(origin, direction), !brute, "spilling, ray from {origin}");
             blocked += usize::from(brute);
         }
         assert!((200..3800).contains(&blocked), "the test needs both outcomes: {blocked} of 4000 blocked");
