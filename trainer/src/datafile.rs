@@ -240,6 +240,7 @@ impl DataFile {
     /// Maps and validates `path`: header, table, bounds and checksum.
     pub fn open(path: &Path) -> anyhow::Result<Self> {
         let name = path.display();
+        ensure!(!path.is_dir(), "{name} is a directory, not an nbf data file (.bake, .envs, .ckpt)");
         let file = File::open(path).with_context(|| format!("cannot open {name}"))?;
         // SAFETY: the map is read-only; nbf never writes a file it has open, and the
         // writer renames complete files into place instead of changing them.

@@ -162,6 +162,9 @@ fn bad_environment_files_are_clear_errors_before_any_allocation() {
     }
     let message = format!("{:#}", load_equirect(&d).unwrap_err());
     assert!(message.contains("is a directory"), "{message}");
+    // And a directory given as a bake (`--scene`): said so, not "No such device".
+    let message = format!("{:#}", Bake::open(&d).err().expect("a directory is no bake"));
+    assert!(message.contains("is a directory"), "{message}");
 }
 
 #[test]
