@@ -87,7 +87,7 @@ const NO_MODEL: u32 = 0;
 /// A new id for every parsed model, so that a light is bound to the parse that
 /// encoded it (not merely to blob bytes with the same checksum).
 #[cfg(target_has_atomic = "32")]
-fn next_model_id() -> u32 {
+fn model_id(_checksum: u32) -> u32 {
     use core::sync::atomic::{AtomicU32, Ordering};
     static NEXT: AtomicU32 = AtomicU32::new(1);
     // 0 is NO_MODEL; after 2^32 parses ids repeat, which only weakens the check.
@@ -101,8 +101,8 @@ fn next_model_id() -> u32 {
 
 /// Targets without 32-bit atomics bind lights to the blob's checksum instead.
 #[cfg(not(target_has_atomic = "32"))]
-fn next_model_id() -> u32 {
-    u32::MAX
+fn model_id(checksum: u32) -> u32 {
+    checksum.max(1) // 0 is NO_MODEL
 }
 
 /// Working memory of `encode_light_into` and `shade_with`: activations of one block
@@ -192,7 +192,7 @@ impl<'a> Model<'a> {
         if m.light_encoder.iter().any(|l| l.outputs as usize > MAX_ENCODER_WIDTH) {
             return Err(unsupported("a light encoder layer wider than 1024"));
         }
-        let id = if cfg!(target_has_atomic = "32") { next_model_id() } else { blob.container().header().checksum };
+        let id = model_id(blob.container().header().checksum);
         Ok(Self { blob, id })
     }
 
@@ -241,7 +241,7 @@ impl<'a> Model<'a> {
     /// lossy HDR compression) count as 0; NaN or infinity is an error, and so is an
     /// environment whose energy overflows f32.
     ///
-    /// Keeps a [`Scratch`] and the [`Light`] on the stack (about 130 KB); small
+    /// Keeps a [`Scratch`] (110 KB) and the [`Light`] (15 KB) on the stack; small
     /// stacks call [`Model::encode_light_into`].
     pub fn encode_light(&self, env: &[[f32; 3]]) -> Result<Light, Error> {
         let mut light = Light::new();
@@ -249,7 +249,8 @@ impl<'a> Model<'a> {
         Ok(light)
     }
 
-    /// [`Model::encode_light`] into caller-owned memory: about 2 KB of stack, no heap.
+    /// [`Model::encode_light`] into caller-owned memory: runs on a 32 KB stack
+    /// (`tests/runtime_hostile.rs`), no heap.
     /// On error `light` is left empty (no model accepts it).
     pub fn encode_light_into(&self, env: &[[f32; 3]], scratch: &mut Scratch, light: &mut Light) -> Result<(), Error> {
         light.model = NO_MODEL;
@@ -345,21 +346,14 @@ impl<'a> Model<'a> {
     /// radiance. `albedo` is finite and non-negative; a result that would overflow
     /// f32 is an error, never NaN or infinity in `out`.
     ///
-    /// A model without DPI layers (nbf's recipe) needs about 5 KB of stack here; one
-    /// with a DPI network keeps a [`Scratch`] on the stack (about 110 KB): small
-    /// stacks call [`Model::shade_with`].
+    /// A model without DPI layers (nbf's recipe) runs on a 32 KB stack here; one with
+    /// a DPI network keeps a [`Scratch`] (110 KB) on the stack: small stacks call
+    /// [`Model::shade_with`].
     pub fn shade(&self, light: &Light, first_vertex: u32, albedo: [f32; 3], out: &mut [[f32; 3]]) -> Result<(), Error> {
         if self.dot_product_only() {
             let radiance_scale = self.check_shade(light, first_vertex, albedo, out.len())?;
-            shade_dot_product(
-                self.blob.latents(),
-                light,
-                first_vertex as usize,
-                radiance_scale,
-                &mut [0.0; MAX_LATENT],
-                out,
-            )?;
-            return check_radiance(out);
+            let row = &mut [0.0; MAX_LATENT];
+            return shade_dot_product(self.blob.latents(), light, first_vertex as usize, radiance_scale, row, out);
         }
         self.shade_with(&mut Scratch::new(), light, first_vertex, albedo, out)
     }
@@ -387,7 +381,7 @@ impl<'a> Model<'a> {
     }
 
     /// [`Model::shade`] with caller-provided scratch (and the kernel it selects):
-    /// about 5 KB of stack, no heap.
+    /// runs on a 32 KB stack, no heap.
     pub fn shade_with(
         &self,
         scratch: &mut Scratch,
@@ -397,13 +391,12 @@ impl<'a> Model<'a> {
         out: &mut [[f32; 3]],
     ) -> Result<(), Error> {
         let radiance_scale = self.check_shade(light, first_vertex, albedo, out.len())?;
-        let latents: &Matrix<'a> = self.blob.latents();
         if self.dot_product_only() {
-            shade_dot_product(latents, light, first_vertex as usize, radiance_scale, &mut scratch.row, out)?;
-            return check_radiance(out);
+            let latents = self.blob.latents();
+            shade_dot_product(latents, light, first_vertex as usize, radiance_scale, &mut scratch.row, out)
+        } else {
+            self.shade_dpi(scratch, light, first_vertex, radiance_scale, out)
         }
-        self.shade_dpi(scratch, light, first_vertex, radiance_scale, out)?;
-        check_radiance(out)
     }
 
     fn shade_dpi(
@@ -472,7 +465,7 @@ impl<'a> Model<'a> {
                 *radiance = core::array::from_fn(|c| radiance_scale[c] * (current[c * BLOCK + v] + dots[c][v]));
             }
         }
-        Ok(())
+        check_radiance(out)
     }
 }
 
@@ -521,7 +514,7 @@ fn shade_dot_product(
         }
         *radiance = core::array::from_fn(|c| radiance_scale[c] * y[c]);
     }
-    Ok(())
+    check_radiance(out)
 }
 
 /// What the light encoder reads at a texel whose share of the channel's energy,

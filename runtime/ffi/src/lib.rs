@@ -147,10 +147,10 @@ unsafe fn rotation(ptr: *const f32) -> Result<Quat, NbfStatus> {
     let q = unsafe { std::array::from_fn::<f32, 4, _>(|i| ptr.add(i).read_unaligned()) };
     // Scaled by its largest component first: any finite non-zero quaternion is a
     // rotation, however small or large (1e-7 or 1e20) its length.
-    let largest = q.iter().fold(0.0f32, |m, c| m.max(c.abs()));
     if !q.iter().all(|c| c.is_finite()) {
         return Err(NbfStatus::NonFiniteTexel);
     }
+    let largest = q.iter().fold(0.0f32, |m, c| m.max(c.abs()));
     if largest == 0.0 {
         return Err(NbfStatus::OutOfRange);
     }
@@ -237,8 +237,8 @@ pub unsafe extern "C" fn nbf_blob_check(
 /// Parses and validates a blob. On success `*out_model` receives a model that
 /// borrows `bytes`: keep them alive and unchanged until nbf_model_free; on failure
 /// it receives NULL (freeing it is then harmless). `bytes` must be 4-byte aligned
-/// (64 is best). Uses under 32 KB of stack. Thread safety: a model may be used from
-/// any number of threads at once.
+/// (64 is best). Needs about 44 KB of stack (not yet 32 KB: parse on a larger
+/// thread). Thread safety: a model may be used from any number of threads at once.
 ///
 /// # Safety
 /// `bytes` points to `len` readable bytes that outlive the model; `out_model` is writable.
