@@ -174,6 +174,39 @@ fn duplicate_section() {
     assert!(matches!(e, FormatError::DuplicateSection { .. }));
 }
 
+/// Every gap a reader allows (after the metadata, between sections, after the last)
+/// must be zero, so no byte of an accepted blob is free to change.
+#[test]
+fn padding_not_zero() {
+    let blob = valid();
+    let container = Container::parse(&blob).unwrap();
+    let header = container.header();
+    let metadata_end = 64 + 48 * header.section_count as usize + header.metadata_len as usize;
+    let sections: Vec<_> = container.sections().map(|s| (s.info.offset as usize, s.info.len as usize)).collect();
+    let after_metadata = std::iter::once(metadata_end..sections[0].0);
+    let between = sections.windows(2).map(|w| w[0].0 + w[0].1..w[1].0);
+    let gaps: Vec<_> = after_metadata.chain(between).filter(|g| !g.is_empty()).collect();
+    assert!(gaps.len() >= 2, "the sample blob has padding after its metadata and between sections");
+    for gap in gaps {
+        for at in [gap.start, gap.end - 1] {
+            assert_eq!(parse_edited(|b| b[at] = 0x80), FormatError::PaddingNotZero { offset: at as u64 });
+        }
+    }
+    // A tail after the last section is a gap too: allowed when zero, refused when not.
+    let with_tail = |byte: u8| {
+        let mut bytes = blob.to_vec();
+        bytes.extend_from_slice(&[0; 64]);
+        *bytes.last_mut().unwrap() = byte;
+        let len = bytes.len() as u64;
+        bytes[16..24].copy_from_slice(&len.to_le_bytes());
+        seal(&mut bytes);
+        Blob::parse(&AlignedBytes::from_slice(&bytes)).map(|_| ()).map_err(|e| (e, len))
+    };
+    assert_eq!(with_tail(0), Ok(()));
+    let (error, len) = with_tail(1).unwrap_err();
+    assert_eq!(error, FormatError::PaddingNotZero { offset: len - 1 });
+}
+
 #[test]
 fn non_finite_value() {
     let bias = key(SectionKind::DpiBias, 0, Role::Data);

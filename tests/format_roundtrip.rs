@@ -1,7 +1,9 @@
 //! Writer -> reader round trips over random shapes and dtypes, at both layers.
 
 use nbf_format::writer::write_container;
-use nbf_format::{Blob, Container, Dtype, MatrixData, ModelKind, QuantParams, RawSection, SectionKey, TensorBuf};
+use nbf_format::{
+    Blob, Container, Dtype, Latents, MatrixData, ModelKind, QuantParams, RawSection, SectionKey, TensorBuf,
+};
 use nbf_tests::samples::{Recipe, Storage};
 use proptest::prelude::*;
 
@@ -119,7 +121,7 @@ fn dequantized_rows_match_the_written_values() {
         Recipe { weights: Storage::I8, latents: Storage::I8, vertices: 17, latent_dim: 7, ..Recipe::default() }.build();
     let blob = model.write().unwrap();
     let parsed = Blob::parse(&blob).unwrap();
-    let m = parsed.latents();
+    let Latents::Matrix(m) = parsed.latents() else { panic!("int8 latents are a matrix") };
     let TensorBuf::I8 { values, scale, zero_point } = &model.latents else { unreachable!() };
     let mut row = vec![0.0; m.cols];
     for r in 0..m.rows {
@@ -176,9 +178,9 @@ fn coded_latents_round_trip() {
         let bytes = buf.write().unwrap();
         let blob = Blob::parse(&bytes).unwrap();
         let m = blob.latents();
-        assert!(matches!(m.data, MatrixData::Coded(_)));
+        assert!(matches!(m, Latents::Coded { .. }));
         let bit = |record: &[u8], i: usize| (record[i / 8] >> (i % 8)) & 1;
-        let mut row = vec![0.0f32; m.cols];
+        let mut row = vec![0.0f32; m.cols()];
         for (r, &c) in cluster_of.iter().enumerate() {
             let record = &records[r * record_len as usize..][..record_len as usize];
             let index: usize = (0..cluster_bits).map(|i| usize::from(bit(record, i)) << i).sum();

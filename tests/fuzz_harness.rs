@@ -22,12 +22,18 @@ pub fn touch(blob: &Blob<'_>) -> f64 {
     }
     let networks = [Some(blob.light_encoder()), Some(blob.dpi()), blob.transfer_encoder()];
     let matrices = networks.into_iter().flatten().flat_map(|n| n.iter().map(|l| l.weight));
-    for m in matrices.chain([*blob.latents()]) {
+    for m in matrices {
         let mut row = vec![0.0f32; m.cols];
         for r in 0..m.rows {
             m.row_into(r, &mut row).expect("every row of a validated matrix is readable");
             sum += row.iter().map(|&x| f64::from(x)).sum::<f64>();
         }
+    }
+    let latents = blob.latents();
+    let mut row = vec![0.0f32; latents.cols()];
+    for r in 0..latents.rows() {
+        latents.row_into(r, &mut row).expect("every row of validated latents is readable");
+        sum += row.iter().map(|&x| f64::from(x)).sum::<f64>();
     }
     for p in blob.positions().unwrap_or_default() {
         sum += p.iter().map(|&x| f64::from(x)).sum::<f64>();

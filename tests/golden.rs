@@ -79,6 +79,23 @@ fn recipes_v1_2() -> Vec<(&'static str, Recipe)> {
 }
 
 /// The decoded content of a blob, as text: header, metadata, every section and value.
+/// One line: every row of a matrix as the reader decodes it.
+fn dump_rows(
+    out: &mut String,
+    name: &str,
+    rows: usize,
+    cols: usize,
+    row_into: impl Fn(usize, &mut [f32]) -> Option<()>,
+) {
+    let mut row = vec![0.0; cols];
+    write!(out, "dequantized {name}:").unwrap();
+    for r in 0..rows {
+        row_into(r, &mut row).unwrap();
+        row.iter().for_each(|x| write!(out, " {x:?}").unwrap());
+    }
+    writeln!(out).unwrap();
+}
+
 fn describe(blob: &Blob<'_>) -> String {
     let mut out = String::new();
     let h = blob.container().header();
@@ -103,15 +120,10 @@ fn describe(blob: &Blob<'_>) -> String {
         }
         writeln!(out).unwrap();
     }
-    let dpi = blob.dpi().first().map(|l| ("dpi.weight[0]", l.weight));
-    for (name, m) in [("latents", *blob.latents())].into_iter().chain(dpi) {
-        let mut row = vec![0.0; m.cols];
-        write!(out, "dequantized {name}:").unwrap();
-        for r in 0..m.rows {
-            m.row_into(r, &mut row).unwrap();
-            row.iter().for_each(|x| write!(out, " {x:?}").unwrap());
-        }
-        writeln!(out).unwrap();
+    let latents = blob.latents();
+    dump_rows(&mut out, "latents", latents.rows(), latents.cols(), |r, row| latents.row_into(r, row));
+    if let Some(l) = blob.dpi().first() {
+        dump_rows(&mut out, "dpi.weight[0]", l.weight.rows, l.weight.cols, |r, row| l.weight.row_into(r, row));
     }
     out
 }

@@ -67,8 +67,8 @@ pub fn encode_light(blob: &Blob<'_>, env: &[[f32; 3]]) -> ([f64; 3], [Vec<f64>; 
 /// the blob says so (and that alone when the DPI has no layers).
 pub fn transfer_y(blob: &Blob<'_>, light_latents: &[Vec<f64>; 3]) -> Vec<[f64; 3]> {
     let latents = blob.latents();
-    let mut z = vec![0.0f32; latents.cols];
-    (0..latents.rows)
+    let mut z = vec![0.0f32; latents.cols()];
+    (0..latents.rows())
         .map(|v| {
             latents.row_into(v, &mut z).unwrap();
             std::array::from_fn(|c| {

@@ -1,6 +1,6 @@
-//! The runtime under hostile but valid input and engine threads: encoding and
-//! shading run on a 32 KB stack (parsing needs about 40 KB today), and no call
-//! returns Ok with NaN or infinity in its output.
+//! The runtime under hostile but valid input and engine threads: parsing, encoding
+//! and shading run on a 32 KB stack, and no call returns Ok with NaN or infinity in
+//! its output.
 
 use nbf_runtime::resample::{Equirect, resample_equirect};
 use nbf_runtime::{Error, Light, Model, Scratch};
@@ -38,7 +38,7 @@ fn on_small_stack<T: Send>(body: impl FnOnce() -> T + Send) -> T {
 }
 
 #[test]
-fn encode_and_shade_run_on_a_32_kb_stack() {
+fn parse_encode_and_shade_run_on_a_32_kb_stack() {
     for recipe in [dpi_recipe(), dot_product_recipe()] {
         let blob = recipe.build().write().unwrap();
         let env = test_environment(8, 3);
@@ -50,6 +50,7 @@ fn encode_and_shade_run_on_a_32_kb_stack() {
         let mut scratch = Box::new(Scratch::new());
         let mut light = Box::new(Light::new());
         let got = on_small_stack(|| {
+            let model = Model::parse(&blob).unwrap();
             model.encode_light_into(&env, &mut scratch, &mut light).unwrap();
             let mut out = vec![[0.0f32; 3]; 203];
             model.shade_with(&mut scratch, &light, 0, [0.8; 3], &mut out).unwrap();

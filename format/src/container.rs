@@ -160,6 +160,17 @@ fn check_zero(bytes: &[u8], range: core::ops::Range<usize>) -> Result<(), Format
     }
 }
 
+/// Checks that `bytes[from..to]` is zero; `to` past the end is cut to the end (the
+/// bounds were checked already, section by section).
+fn check_padding(bytes: &[u8], from: u64, to: u64) -> Result<(), FormatError> {
+    let end = usize::try_from(to).unwrap_or(usize::MAX).min(bytes.len());
+    let start = usize::try_from(from).unwrap_or(usize::MAX).min(end);
+    match bytes.get(start..end).and_then(|gap| gap.iter().position(|&b| b != 0)) {
+        Some(i) => Err(FormatError::PaddingNotZero { offset: (start + i) as u64 }),
+        None => Ok(()),
+    }
+}
+
 impl<'a> Container<'a> {
     /// Validates the header, the checksum and every section table entry.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, FormatError> {
@@ -198,6 +209,9 @@ impl<'a> Container<'a> {
         let container = Self { bytes, header };
         container.metadata_range().ok_or(FormatError::TableOutOfBounds)?;
         let data_start = data_start(header.section_count, header.metadata_len).ok_or(FormatError::TableOutOfBounds)?;
+        let metadata_end = container.metadata_range().map_or(0, |r| r.end as u64);
+        // Every byte not in the header, table, metadata or a section is padding, and zero.
+        let mut unchecked_from = metadata_end;
         let mut previous_end: Option<(u32, u64)> = None;
         for position in 0..header.section_count {
             let section = container.decode_entry(position, data_start)?;
@@ -206,6 +220,8 @@ impl<'a> Container<'a> {
             {
                 return Err(FormatError::SectionsOverlap { previous, section: position });
             }
+            check_padding(bytes, unchecked_from, section.info.offset)?;
+            unchecked_from = section.info.offset.saturating_add(section.info.len);
             previous_end = Some((position, section.info.offset.saturating_add(section.info.len)));
             for earlier in 0..position {
                 if container.entry_key(earlier) == Some(section.info.key) {
@@ -213,6 +229,7 @@ impl<'a> Container<'a> {
                 }
             }
         }
+        check_padding(bytes, unchecked_from, header.total_len)?;
         Ok(container)
     }
 

@@ -117,6 +117,12 @@ pub enum FormatError {
         /// The repeated key.
         key: SectionKey,
     },
+    /// A byte outside the header, table, metadata and sections is not zero: the
+    /// padding FORMAT.md requires to be zero, so that no byte of a blob goes unchecked.
+    PaddingNotZero {
+        /// Offset of the byte from the start of the blob.
+        offset: u64,
+    },
     /// A floating point value (weight, bias, scale, position) is NaN or infinite.
     NonFiniteValue {
         /// Position in the section table.
@@ -243,6 +249,7 @@ impl fmt::Display for FormatError {
                 "section #{section} starts before section #{previous} ends (sections must be in increasing offset order without overlap)"
             ),
             DuplicateSection { key } => write!(f, "section {key} appears more than once"),
+            PaddingNotZero { offset } => write!(f, "padding byte at offset {offset} is not zero"),
             NonFiniteValue { section, element } => {
                 write!(f, "section #{section} element {element} is NaN or infinite")
             }

@@ -42,7 +42,7 @@ pub use container::{Container, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, Header, Sec
 pub use error::FormatError;
 pub use half::f16;
 pub use metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
-pub use model::{Blob, Codes, DenseLayer, MAX_CLUSTERS, Matrix, MatrixData, Network, QuantAxis, Quantized};
+pub use model::{Blob, Codes, DenseLayer, Latents, MAX_CLUSTERS, Matrix, MatrixData, Network, QuantAxis, Quantized};
 pub use quant::QuantParams;
 pub use section::{Dtype, Role, SectionInfo, SectionKey, SectionKind};
 #[cfg(feature = "alloc")]

@@ -129,8 +129,6 @@ pub enum MatrixData<'a> {
     F16(&'a [f16]),
     /// int8 with scales.
     I8(Quantized<'a>),
-    /// Coded latents (1.2).
-    Coded(Codes<'a>),
 }
 
 /// A validated row-major matrix borrowed from the blob.
@@ -151,7 +149,6 @@ impl Matrix<'_> {
             MatrixData::F32(_) => Dtype::F32,
             MatrixData::F16(_) => Dtype::F16,
             MatrixData::I8(_) => Dtype::I8,
-            MatrixData::Coded(_) => Dtype::U8,
         }
     }
 
@@ -193,20 +190,76 @@ impl Matrix<'_> {
                     }
                 }
             }
-            MatrixData::Coded(codes) => {
+        }
+        Some(())
+    }
+}
+
+/// The transfer latents, one row per vertex: a matrix, or bit-packed codes (1.2).
+///
+/// Apart from [`Matrix`] because network weights are never coded, and a layer that
+/// could hold a codes descriptor (200 bytes) would make a [`Blob`] three times larger
+/// for engines that parse on small stacks.
+#[derive(Debug, Clone, Copy)]
+pub enum Latents<'a> {
+    /// f32, f16, or int8 with one scale per column.
+    Matrix(Matrix<'a>),
+    /// Coded latents (FORMAT.md, "Coded latents").
+    Coded {
+        /// Rows: one per vertex.
+        rows: usize,
+        /// Columns: the latent dimension.
+        cols: usize,
+        /// The records, widths and codebook.
+        codes: Codes<'a>,
+    },
+}
+
+impl Latents<'_> {
+    /// Rows: one per vertex.
+    pub fn rows(&self) -> usize {
+        match self {
+            Latents::Matrix(m) => m.rows,
+            Latents::Coded { rows, .. } => *rows,
+        }
+    }
+
+    /// Columns: the latent dimension.
+    pub fn cols(&self) -> usize {
+        match self {
+            Latents::Matrix(m) => m.cols,
+            Latents::Coded { cols, .. } => *cols,
+        }
+    }
+
+    /// The stored dtype (u8 for codes).
+    pub fn dtype(&self) -> Dtype {
+        match self {
+            Latents::Matrix(m) => m.dtype(),
+            Latents::Coded { .. } => Dtype::U8,
+        }
+    }
+
+    /// Decodes row `row` into `out` (`out.len() == cols`). `None` when out of range.
+    pub fn row_into(&self, row: usize, out: &mut [f32]) -> Option<()> {
+        if out.len() != self.cols() {
+            return None;
+        }
+        match self {
+            Latents::Matrix(m) => m.row_segment_into(row, 0, out),
+            Latents::Coded { rows, codes, .. } => {
+                if row >= *rows {
+                    return None;
+                }
                 out.fill(0.0);
-                // Decode the row's block, then copy what falls in `start..end`.
+                // Decode the row's block into its place; the other blocks stay 0.
                 let mut values = [0.0f32; MAX_LATENT_DIM as usize];
                 let c = codes.decode_block_into(row, values.get_mut(..codes.block)?)?;
                 let first = c.checked_mul(codes.block)?;
-                for (k, &v) in values.get(..codes.block)?.iter().enumerate() {
-                    if let Some(slot) = (first + k).checked_sub(start).and_then(|i| out.get_mut(i)) {
-                        *slot = v;
-                    }
-                }
+                out.get_mut(first..first.checked_add(codes.block)?)?.copy_from_slice(values.get(..codes.block)?);
+                Some(())
             }
         }
-        Some(())
     }
 }
 
@@ -232,7 +285,7 @@ pub struct Blob<'a> {
     light_encoder: Network<'a>,
     dpi: Network<'a>,
     transfer_encoder: Option<Network<'a>>,
-    latents: Matrix<'a>,
+    latents: Latents<'a>,
     positions: Option<&'a [[f32; 3]]>,
 }
 
@@ -248,7 +301,7 @@ impl<'a> Blob<'a> {
         }
         let flags = container.header().flags;
         check_metadata(&metadata, flags)?;
-        // Filled in place, layer by layer: a Blob is about 7 KB and engines parse on
+        // Filled in place, layer by layer: a Blob is about 3.5 KB and engines parse on
         // small stacks, so no network is built apart and moved in.
         let mut blob = Self {
             container,
@@ -256,7 +309,7 @@ impl<'a> Blob<'a> {
             light_encoder: Network::new(),
             dpi: Network::new(),
             transfer_encoder: None,
-            latents: Matrix { rows: 0, cols: 0, data: MatrixData::F32(&[]) },
+            latents: Latents::Matrix(Matrix { rows: 0, cols: 0, data: MatrixData::F32(&[]) }),
             positions: None,
         };
         let (container, metadata) = (&blob.container, &blob.metadata);
@@ -293,14 +346,14 @@ impl<'a> Blob<'a> {
         let latents = if coded_flag {
             coded_latents(container, metadata.vertex_count, metadata.latent_dim)?
         } else {
-            matrix(
+            Latents::Matrix(matrix(
                 container,
                 SectionKind::TransferLatents,
                 0,
                 metadata.vertex_count,
                 metadata.latent_dim,
                 QuantAxis::Cols,
-            )?
+            )?)
         };
         let positions_key = SectionKey::new(SectionKind::VertexPositions, 0, Role::Data);
         let positions = match container.find(positions_key) {
@@ -352,7 +405,7 @@ impl<'a> Blob<'a> {
     }
 
     /// Transfer latents `[vertex_count, latent_dim]`.
-    pub fn latents(&self) -> &Matrix<'a> {
+    pub fn latents(&self) -> &Latents<'a> {
         &self.latents
     }
 
@@ -467,7 +520,7 @@ fn fill_network<'a>(
 
 /// Coded latents: u8 records `[rows, record_len]`, code widths `[cols]` (each
 /// 0..=8, their sum at most `8 * record_len`), codebook `[sum 2^width]`, finite.
-fn coded_latents<'a>(c: &Container<'a>, rows: u32, cols: u32) -> Result<Matrix<'a>, FormatError> {
+fn coded_latents<'a>(c: &Container<'a>, rows: u32, cols: u32) -> Result<Latents<'a>, FormatError> {
     let kind = SectionKind::TransferLatents;
     let find = |role| {
         let key = SectionKey::new(kind, 0, role);
@@ -516,7 +569,7 @@ fn coded_latents<'a>(c: &Container<'a>, rows: u32, cols: u32) -> Result<Matrix<'
     let expected = u32::try_from(entries).map_err(|_| bad("the codebook is too large"))?;
     let codebook = f32_vector(&book_section, key, &[expected])?;
     let codes = Codes { records, record_len, widths, codebook, clusters, block, cluster_base };
-    Ok(Matrix { rows: rows as usize, cols: cols as usize, data: MatrixData::Coded(codes) })
+    Ok(Latents::Coded { rows: rows as usize, cols: cols as usize, codes })
 }
 
 fn shape_of(dims: &[u32]) -> [u32; 4] {

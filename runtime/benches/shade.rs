@@ -59,11 +59,11 @@ impl Naive {
                 .collect()
         };
         let m = blob.latents();
-        let mut latents = vec![0.0; m.rows * m.cols];
-        for (r, row) in latents.chunks_exact_mut(m.cols).enumerate() {
+        let mut latents = vec![0.0; m.rows() * m.cols()];
+        for (r, row) in latents.chunks_exact_mut(m.cols()).enumerate() {
             m.row_into(r, row).unwrap();
         }
-        Self { layers: matrix(blob.dpi()), latents, d: m.cols }
+        Self { layers: matrix(blob.dpi()), latents, d: m.cols() }
     }
 
     fn shade(&self, light: &[Vec<f32>; 3], out: &mut [[f32; 3]]) {
@@ -94,7 +94,7 @@ impl Naive {
 /// Floating point operations of shading one vertex with the split first layer.
 fn flops_per_vertex(blob: &Blob<'_>) -> f64 {
     let dpi = blob.dpi();
-    let first = dpi[0].weight.rows * blob.latents().cols;
+    let first = dpi[0].weight.rows * blob.latents().cols();
     let rest: usize = dpi.iter().skip(1).map(|l| l.weight.rows * l.weight.cols).sum();
     2.0 * (first + 3 * rest) as f64
 }

@@ -3,7 +3,7 @@
 
 use core::f32::consts::FRAC_1_PI;
 
-use nbf_format::{Blob, LightInput, Matrix, MatrixData, ModelKind, Network};
+use nbf_format::{Blob, Latents, LightInput, Matrix, ModelKind, Network};
 
 use crate::error::Error;
 use crate::kernel::{BLOCK, BLOCK3, Kernel};
@@ -408,7 +408,7 @@ impl<'a> Model<'a> {
         out: &mut [[f32; 3]],
     ) -> Result<(), Error> {
         let d = self.latent_dim();
-        let latents: &Matrix<'a> = self.blob.latents();
+        let latents = self.blob.latents();
         let dpi0 = self.first_dpi_layer()?;
         let Scratch { kernel, a, b, panel, row } = scratch;
         let fail = || unsupported("scratch too small");
@@ -482,7 +482,7 @@ fn check_radiance(out: &[[f32; 3]]) -> Result<(), Error> {
 /// `y = z_L . z_T` for every vertex of `out` (format 1.2 blobs without DPI layers):
 /// coded latents are decoded and summed in one pass, without a row buffer.
 fn shade_dot_product(
-    latents: &Matrix<'_>,
+    latents: &Latents<'_>,
     light: &Light,
     first_vertex: usize,
     radiance_scale: [f32; 3],
@@ -494,8 +494,8 @@ fn shade_dot_product(
     let [l0, l1, l2] = &light.latent;
     for (v, radiance) in out.iter_mut().enumerate() {
         let mut y = [0.0f32; 3];
-        match &latents.data {
-            MatrixData::Coded(codes) => {
+        match latents {
+            Latents::Coded { codes, .. } => {
                 // The row's block only: the other blocks of z_T are 0.
                 let block = codes.block;
                 let values = row.get_mut(..block).ok_or_else(fail)?;
@@ -505,7 +505,7 @@ fn shade_dot_product(
                     *yc = dot(l.get(at.clone()).ok_or_else(fail)?, values);
                 }
             }
-            _ => {
+            Latents::Matrix(_) => {
                 latents.row_into(first_vertex + v, &mut row[..d]).ok_or_else(fail)?;
                 for c in 0..3 {
                     y[c] = dot(light.latent(c), &row[..d]);

@@ -72,7 +72,7 @@ fn weight_panel<'p, 'b: 'p>(
             }
             Some((panel, k))
         }
-        MatrixData::I8(_) | MatrixData::Coded(_) => {
+        MatrixData::I8(_) => {
             for r in 0..rows {
                 m.row_segment_into(o0 + r, k0, panel.get_mut(r * k..(r + 1) * k)?)?;
             }

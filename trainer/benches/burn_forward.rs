@@ -75,7 +75,7 @@ impl BurnDpi {
 /// `[z_L,c; z_T,v]` for every (channel, vertex): the batch burn evaluates.
 fn inputs(model: &Model<'_>, blob: &Blob<'_>, device: &Device) -> Tensor<2> {
     let light = model.encode_light(&test_environment(16, 1)).unwrap();
-    let d = blob.latents().cols;
+    let d = blob.latents().cols();
     let mut z = vec![0.0f32; d];
     let mut data = Vec::with_capacity(3 * BATCH * 2 * d);
     for c in 0..3 {
@@ -145,7 +145,7 @@ fn main() {
         };
         let bytes = recipe(width).build().write().unwrap();
         let blob = Blob::parse(&bytes).unwrap();
-        let d = blob.latents().cols;
+        let d = blob.latents().cols();
         let flops = 2.0
             * (blob.dpi()[0].weight.rows * d
                 + 3 * blob.dpi().iter().skip(1).map(|l| l.weight.rows * l.weight.cols).sum::<usize>())

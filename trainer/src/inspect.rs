@@ -44,8 +44,8 @@ pub fn describe(blob: &Blob<'_>) -> String {
         let _ = writeln!(out, "transfer encoder: {}", network(t));
     }
     let latents = blob.latents();
-    match latents.data {
-        nbf_format::MatrixData::Coded(codes) => {
+    match latents {
+        nbf_format::Latents::Coded { codes, .. } => {
             let bits: Vec<u32> = codes
                 .widths
                 .chunks(codes.block.max(1))
@@ -61,13 +61,13 @@ pub fn describe(blob: &Blob<'_>) -> String {
                 codes.block
             );
         }
-        _ => {
-            let per_vertex = latents.cols * latents.dtype().size();
+        nbf_format::Latents::Matrix(_) => {
+            let per_vertex = latents.cols() * latents.dtype().size();
             let _ = writeln!(
                 out,
                 "transfer latents: {} per vertex ({} x {})",
                 plural_bytes(per_vertex),
-                latents.cols,
+                latents.cols(),
                 latents.dtype().name()
             );
         }

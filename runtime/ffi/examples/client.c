@@ -42,9 +42,10 @@ static void *read_file(const char *path, size_t *len) {
         }                                                                           \
     } while (0)
 
-/* Encodes and shades on a small stack: what a worker thread of an engine does. */
+/* Parses, encodes and shades on a small stack: what a worker thread of an engine does. */
 typedef struct {
-    const NbfModel *model;
+    const unsigned char *blob;
+    size_t blob_len;
     const float *env;
     uint32_t texels, vertices;
     float *radiance;
@@ -54,15 +55,18 @@ typedef struct {
 static void *small_stack_job(void *arg) {
     SmallStackJob *job = arg;
     const float albedo[3] = {0.8f, 0.8f, 0.8f};
+    NbfModel *model = NULL;
     NbfLight *light = NULL;
     NbfScratch *scratch = NULL;
-    job->failed = nbf_light_encode(job->model, job->env, job->texels, &light) != NBF_STATUS_OK ||
+    job->failed = nbf_model_parse(job->blob, job->blob_len, &model) != NBF_STATUS_OK ||
+                  nbf_light_encode(model, job->env, job->texels, &light) != NBF_STATUS_OK ||
                   nbf_scratch_new(&scratch, NULL) != NBF_STATUS_OK ||
-                  nbf_shade_with_scratch(job->model, light, scratch, 0, job->vertices, albedo, job->radiance) !=
+                  nbf_shade_with_scratch(model, light, scratch, 0, job->vertices, albedo, job->radiance) !=
                       NBF_STATUS_OK ||
-                  nbf_shade(job->model, light, 0, job->vertices, albedo, job->radiance) != NBF_STATUS_OK;
+                  nbf_shade(model, light, 0, job->vertices, albedo, job->radiance) != NBF_STATUS_OK;
     nbf_scratch_free(scratch);
     nbf_light_free(light);
+    nbf_model_free(model);
     return NULL;
 }
 
@@ -139,7 +143,7 @@ int main(int argc, char **argv) {
 
     /* The same on a 32 KB stack. */
     float *again = malloc((size_t)info.vertex_count * 3 * sizeof(float));
-    SmallStackJob job = {model, env, info.texel_count, info.vertex_count, again, 1};
+    SmallStackJob job = {blob, blob_len, env, info.texel_count, info.vertex_count, again, 1};
     pthread_attr_t attr;
     pthread_t thread;
     if (pthread_attr_init(&attr) != 0 || pthread_attr_setstacksize(&attr, 32 * 1024) != 0 ||

@@ -237,8 +237,8 @@ pub unsafe extern "C" fn nbf_blob_check(
 /// Parses and validates a blob. On success `*out_model` receives a model that
 /// borrows `bytes`: keep them alive and unchanged until nbf_model_free; on failure
 /// it receives NULL (freeing it is then harmless). `bytes` must be 4-byte aligned
-/// (64 is best). Needs about 44 KB of stack (not yet 32 KB: parse on a larger
-/// thread). Thread safety: a model may be used from any number of threads at once.
+/// (64 is best). Runs on a 32 KB stack. Thread safety: a model may be used from any
+/// number of threads at once.
 ///
 /// # Safety
 /// `bytes` points to `len` readable bytes that outlive the model; `out_model` is writable.

@@ -180,9 +180,11 @@ impl Method {
             Method::Blob { bytes, .. } => match Model::parse(bytes) {
                 Ok(m) => {
                     let per_vertex = latent_bytes(&m);
-                    let kind = match m.blob().latents().data {
-                        nbf_format::MatrixData::Coded(_) => "coded".to_string(),
-                        _ => format!("{} x {}", m.latent_dim(), m.blob().latents().dtype().name()),
+                    let kind = match m.blob().latents() {
+                        nbf_format::Latents::Coded { .. } => "coded".to_string(),
+                        nbf_format::Latents::Matrix(_) => {
+                            format!("{} x {}", m.latent_dim(), m.blob().latents().dtype().name())
+                        }
                     };
                     (per_vertex as f64, kind, network_bytes(&m))
                 }
@@ -201,9 +203,9 @@ pub const SCENE_ITSELF: &str = "the scene itself";
 
 /// Bytes of one vertex's latent as stored.
 fn latent_bytes(model: &Model<'_>) -> usize {
-    match model.blob().latents().data {
-        nbf_format::MatrixData::Coded(codes) => codes.record_len,
-        _ => model.latent_dim() * model.blob().latents().dtype().size(),
+    match model.blob().latents() {
+        nbf_format::Latents::Coded { codes, .. } => codes.record_len,
+        nbf_format::Latents::Matrix(_) => model.latent_dim() * model.blob().latents().dtype().size(),
     }
 }
 
