@@ -3,7 +3,8 @@
 //! runtime's `shade` on the blob to the trainer's f32 model within the tolerance the
 //! runtime states for its quantized path (runtime/README.md: int8 latents and f16 or
 //! f32 weights stay within 2% of the scene's peak radiance, 1% relative RMSE).
-//! Also: a run interrupted and resumed equals an uninterrupted one, bit for bit.
+//! Also: a run interrupted and resumed equals an uninterrupted one, bit for bit; a
+//! run with nothing held out for validation resumes and exports.
 
 use std::path::{Path, PathBuf};
 
@@ -303,5 +304,33 @@ fn an_interrupted_run_resumes_to_the_same_model() {
     std::fs::write(&path, bytes).unwrap();
     let error = Run::resume(&parts).err().expect("a corrupt checkpoint must not resume").to_string();
     assert!(error.contains("checkpoint.ckpt"), "{error}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// With nothing held out the validation measures are missing (NaN, null on disk): the
+/// run still resumes from its checkpoint and exports a blob that shades.
+#[test]
+fn a_run_with_nothing_held_out_resumes_and_exports() {
+    let dir = scratch("no-validation");
+    let d = data(&dir);
+    let bake = Bake::open(&d.bake).unwrap();
+    let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(2).unwrap();
+    for (name, config) in [("mlp", config(&d, Mode::Separate)), ("principal", principal_config(&d, Mode::Separate, 8))]
+    {
+        let c = TrainConfig { val_fraction: 0.0, ..config };
+        let out = dir.join(name);
+        Run::new(c, &out).unwrap().train(Some(1)).unwrap();
+        let model = Run::resume(&out).unwrap().train(None).unwrap();
+        assert_eq!(model.progress.stage, 3, "{name}: training finishes");
+        assert!(model.history.iter().all(|r| r.val_loss.is_nan()), "{name}: nothing was held out to validate on");
+        let saved = Checkpoint::load(&checkpoint_path(&out)).unwrap();
+        assert_eq!(saved.networks, model.networks, "{name}: the saved checkpoint is the model");
+        let float = FloatModel::new(&saved).unwrap();
+        let latents = scene_latents(&float, &bake).unwrap();
+        let blob = build_blob(&float, &bake, &latents, &ExportSettings::default(), "no validation").unwrap();
+        let radiance = shade_all(&Model::parse(&blob).unwrap(), &env, [0.8; 3]).unwrap();
+        assert!(radiance.iter().flatten().all(|v| v.is_finite()), "{name}: the exported blob shades");
+        assert!(radiance.iter().flatten().any(|&v| v > 0.0), "{name}: the exported blob shades something");
+    }
     std::fs::remove_dir_all(&dir).ok();
 }

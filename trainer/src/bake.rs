@@ -15,7 +15,7 @@ use nbf_runtime::octahedral::Octahedral;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind};
+use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
 use crate::mesh::Mesh;
 use crate::raycast::Scene;
 use crate::rng::mix;
@@ -233,6 +233,15 @@ impl Bake {
         file.expect_kind(Kind::Bake)?;
         let info: BakeInfo = serde_json::from_value(file.metadata().clone())
             .with_context(|| format!("{}: bad bake metadata", path.display()))?;
+        check_resolution(path, info.settings.resolution)?;
+        let name = path.display();
+        let end = info.first_vertex.checked_add(info.vertex_count);
+        ensure!(
+            end.is_some_and(|end| end <= info.total_vertices)
+                && info.floor_first_vertex.is_none_or(|f| f <= info.total_vertices),
+            "{name}: the vertex ranges of the metadata lie outside the mesh's {} vertices",
+            info.total_vertices
+        );
         let bake = Self { file, info };
         let (_, rows) = bake.file.f16("transfer", bake.texels() as u64)?;
         ensure!(
@@ -246,6 +255,12 @@ impl Bake {
             "{}: vertex count differs from the metadata",
             path.display()
         );
+        let (_, normals) = bake.file.f32("normals", 3)?;
+        ensure!(normals == positions, "{name}: {normals} normals for {positions} positions");
+        let (triangles, _) = bake.file.u32("triangles", 3)?;
+        if let Some(i) = triangles.iter().position(|&i| i >= bake.info.total_vertices) {
+            bail!("{name}: triangle {} names vertex {}, of {} vertices", i / 3, triangles[i], bake.info.total_vertices);
+        }
         Ok(bake)
     }
 

@@ -14,6 +14,8 @@ pub const MAGIC: [u8; 8] = *b"NBFDATA\0";
 /// Major version written and read.
 pub const MAJOR: u16 = 1;
 const HEADER_LEN: usize = 64;
+/// Byte offset of the CRC-32 of everything after the header.
+const CHECKSUM_OFFSET: usize = 24;
 const ENTRY_LEN: usize = 64;
 const NAME_LEN: usize = 32;
 const MAX_ARRAYS: u32 = 64;
@@ -218,13 +220,30 @@ impl DataFileWriter {
         self.pad_to(total)?;
         let crc = self.crc.clone().finalize();
         let mut file = self.file.into_inner().map_err(|e| e.into_error())?;
-        file.seek(SeekFrom::Start(24))?;
+        file.seek(SeekFrom::Start(CHECKSUM_OFFSET as u64))?;
         file.write_all(&crc.to_le_bytes())?;
         file.sync_all()?;
         drop(file);
         self.temporary.persist(&self.target)?;
         Ok(self.target)
     }
+}
+
+/// Stores the checksum `bytes` should have (for tests and fuzzing of what lies behind
+/// the checksum); shorter than a header, they are left as they are.
+pub fn seal(bytes: &mut [u8]) {
+    if bytes.len() >= HEADER_LEN {
+        let crc = crc32fast::hash(&bytes[HEADER_LEN..]);
+        bytes[CHECKSUM_OFFSET..CHECKSUM_OFFSET + 4].copy_from_slice(&crc.to_le_bytes());
+    }
+}
+
+/// Checks the octahedral side N a data file declares: 1 to the largest a blob holds,
+/// so that `N * N` and the arrays sized by it cannot overflow.
+pub fn check_resolution(path: &Path, resolution: u32) -> anyhow::Result<()> {
+    let max = nbf_format::metadata::MAX_RESOLUTION;
+    ensure!((1..=max).contains(&resolution), "{}: resolution {resolution} is outside 1..={max}", path.display());
+    Ok(())
 }
 
 /// A validated data file, memory-mapped.
@@ -265,7 +284,7 @@ impl DataFile {
         let metadata_end = table_end + metadata_len as usize;
         ensure!(metadata_end <= b.len(), "{name}: corrupt header");
         let computed = crc32fast::hash(&b[HEADER_LEN..]);
-        ensure!(computed == u32_at(24), "{name}: checksum mismatch, the file is corrupted");
+        ensure!(computed == u32_at(CHECKSUM_OFFSET), "{name}: checksum mismatch, the file is corrupted");
         let mut arrays = Vec::new();
         let mut previous_end = align64(metadata_end as u64);
         for i in 0..count as usize {

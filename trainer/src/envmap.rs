@@ -9,7 +9,7 @@ use glam::{Quat, Vec3};
 use nbf_runtime::resample::{Equirect, energy, resample_equirect};
 use serde::{Deserialize, Serialize};
 
-use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind};
+use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
 
 /// A decoded equirectangular image, linear RGB, negatives clamped to 0.
 #[derive(Debug, Clone)]
@@ -288,6 +288,7 @@ impl EnvSet {
         file.expect_kind(Kind::Envs)?;
         let info: EnvSetInfo = serde_json::from_value(file.metadata().clone())
             .with_context(|| format!("{}: bad environment set metadata", path.display()))?;
+        check_resolution(path, info.settings.resolution)?;
         let set = Self { file, info };
         let (_, rows) = set.file.f32("energy", 3)?;
         ensure!(rows == set.info.maps.len() as u64, "{}: energy rows differ from the metadata", path.display());

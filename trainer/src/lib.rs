@@ -12,6 +12,7 @@ pub mod envmap;
 pub mod eval;
 pub mod export;
 pub mod float_model;
+pub mod fuzz_harness;
 pub mod inspect;
 pub mod kmeans;
 pub mod mesh;

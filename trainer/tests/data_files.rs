@@ -70,6 +70,61 @@ fn corrupted_and_truncated_files_are_rejected() {
     assert!(EnvSet::open(&path).err().unwrap().to_string().contains("not Envs"));
 }
 
+/// A bake written as `bake` holds it, with `info` and `mesh` edited: what a file
+/// that passes its checksum may still say.
+fn rewrite_bake(bake: &Bake, path: &std::path::Path, edit: impl FnOnce(&mut serde_json::Value, &mut Mesh)) -> String {
+    use nbf_trainer::datafile::{ArraySpec, DataFileWriter, Dtype, Kind};
+    let mut info = serde_json::to_value(bake.info()).unwrap();
+    let mut mesh = bake.mesh().unwrap();
+    edit(&mut info, &mut mesh);
+    let texels = bake.texels() as u64;
+    let specs = vec![
+        ArraySpec::new("positions", Dtype::F32, mesh.positions.len() as u64, 3),
+        ArraySpec::new("normals", Dtype::F32, mesh.normals.len() as u64, 3),
+        ArraySpec::new("triangles", Dtype::U32, mesh.triangles.len() as u64, 3),
+        ArraySpec::new("transfer", Dtype::F16, u64::from(bake.info().vertex_count), texels),
+    ];
+    let mut writer = DataFileWriter::create(path, Kind::Bake, &info, specs).unwrap();
+    writer.write(bytemuck::cast_slice(&mesh.positions)).unwrap();
+    writer.write(bytemuck::cast_slice(&mesh.normals)).unwrap();
+    writer.write(bytemuck::cast_slice(&mesh.triangles)).unwrap();
+    writer.write(bytemuck::cast_slice(bake.transfer().unwrap())).unwrap();
+    writer.finish().unwrap();
+    Bake::open(path).err().map(|e| e.to_string()).unwrap_or_default()
+}
+
+/// A bake whose checksum holds but whose content contradicts itself is refused with
+/// its name and the reason, before anything indexes by it.
+#[test]
+fn inconsistent_bakes_are_refused() {
+    let d = dir();
+    let path = d.join("consistent.bake");
+    let settings = BakeSettings { resolution: 4, rays_per_texel: 1, ..Default::default() };
+    bake_to_file(&bumpy(), None, "bumpy", &settings, None, &path).unwrap();
+    let bake = Bake::open(&path).unwrap();
+    let bad = d.join("inconsistent.bake");
+    type Edit = Box<dyn FnOnce(&mut serde_json::Value, &mut Mesh)>;
+    let cases: [(&str, Edit); 5] = [
+        ("resolution 0 is outside 1..=1024", Box::new(|i, _| i["settings"]["resolution"] = 0.into())),
+        ("resolution 70000 is outside 1..=1024", Box::new(|i, _| i["settings"]["resolution"] = 70000.into())),
+        ("vertex ranges of the metadata lie outside", Box::new(|i, _| i["first_vertex"] = u32::MAX.into())),
+        ("names vertex 100, of 100 vertices", Box::new(|_, m| m.triangles[3][1] = 100)),
+        (
+            "99 normals for 100 positions",
+            Box::new(|_, m| {
+                m.normals.pop();
+            }),
+        ),
+    ];
+    for (expected, edit) in cases {
+        let error = rewrite_bake(&bake, &bad, edit);
+        assert!(
+            error.contains(expected) && error.contains("inconsistent.bake"),
+            "expected {expected:?}, got {error:?}"
+        );
+    }
+}
+
 /// A sky with a small sun, as a 2:1 equirectangular image.
 fn sky(w: u32, h: u32) -> Vec<[f32; 3]> {
     let mut px = Vec::new();

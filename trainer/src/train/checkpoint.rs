@@ -12,7 +12,14 @@ use super::coded::{Cluster, ClusteredCode};
 use super::config::TrainConfig;
 use super::nets::Network;
 use crate::codebook::Codebook;
-use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind};
+use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
+
+/// The most layers a checkpoint's network may have.
+const MAX_CHECKPOINT_LAYERS: usize = 64;
+/// The widest layer a checkpoint may hold: an encoder of the largest octahedral map
+/// takes `MAX_RESOLUTION^2` inputs. With the layer limit, parameter counts fit usize.
+const MAX_CHECKPOINT_WIDTH: usize =
+    (nbf_format::metadata::MAX_RESOLUTION * nbf_format::metadata::MAX_RESOLUTION) as usize;
 
 /// What one epoch measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -150,8 +157,16 @@ impl Checkpoint {
         let name = path.display();
         let header: Header = serde_json::from_value(file.metadata().clone())
             .with_context(|| format!("{name}: bad checkpoint header"))?;
+        check_resolution(path, header.resolution)?;
         let mut networks = header.networks;
         for (net_name, net) in &mut networks {
+            let widths_ok = net.layers.len() <= MAX_CHECKPOINT_LAYERS
+                && net.layers.iter().all(|l| (1..=MAX_CHECKPOINT_WIDTH).contains(&l.inputs))
+                && net.layers.iter().all(|l| (1..=MAX_CHECKPOINT_WIDTH).contains(&l.outputs));
+            ensure!(
+                widths_ok,
+                "{name}: network {net_name} has more than {MAX_CHECKPOINT_LAYERS} layers or a width outside 1..={MAX_CHECKPOINT_WIDTH}"
+            );
             let (flat, _) = file.f32(&format!("net.{net_name}"), 1)?;
             net.set_flat(flat).with_context(|| format!("{name}: network {net_name}"))?;
         }
@@ -204,6 +219,7 @@ fn coded_arrays(code: &ClusteredCode) -> Vec<(String, Vec<f32>)> {
 }
 
 fn read_coded(file: &DataFile, record_len: u32, clusters: usize, n: u32) -> anyhow::Result<ClusteredCode> {
+    ensure!((1..=nbf_format::MAX_CLUSTERS).contains(&clusters), "{clusters} clusters, where 1 to 16 are possible");
     let t = (n * n) as usize;
     let read = |name: &str| file.f32(name, 1).map(|(v, _)| v.to_vec());
     let light_moment = read("light_moment")?;

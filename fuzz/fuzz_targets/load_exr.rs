@@ -1,0 +1,4 @@
+//! An OpenEXR environment map, as `nbf envs` and `render --env` read it.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| nbf_trainer::fuzz_harness::environment_map("exr", data));

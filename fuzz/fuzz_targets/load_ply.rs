@@ -1,0 +1,4 @@
+//! A PLY mesh (ASCII or binary), loaded and measured as `nbf bake` would.
+#![no_main]
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| nbf_trainer::fuzz_harness::mesh("ply", data));

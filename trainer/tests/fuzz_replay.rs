@@ -1,0 +1,208 @@
+//! The trainer's fuzz targets (`fuzz/`, `nbf_trainer::fuzz_harness`): every committed
+//! seed and saved crash input replays through its target's harness, so a regression in
+//! a loader fails `cargo test`. `NBF_BLESS_FUZZ_SEEDS=1` rewrites the seeds from the
+//! small valid files this test makes.
+
+use std::collections::BTreeMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use glam::Vec3;
+use nbf_format::Activation;
+use nbf_trainer::bake::{BakeSettings, bake_to_file};
+use nbf_trainer::envmap::{EnvSettings, prepare};
+use nbf_trainer::fuzz_harness;
+use nbf_trainer::mesh::Mesh;
+use nbf_trainer::rng::SplitMix;
+use nbf_trainer::train::checkpoint::{Checkpoint, Progress};
+use nbf_trainer::train::config::TrainConfig;
+use nbf_trainer::train::nets::Network;
+
+/// A target's body: the input's bytes in, nothing out but a panic.
+type Harness = fn(&[u8]);
+
+/// Each target and the harness it runs.
+const TARGETS: [(&str, Harness); 9] = [
+    ("load_ply", |d| fuzz_harness::mesh("ply", d)),
+    ("load_ply_gz", |d| fuzz_harness::mesh("ply.gz", d)),
+    ("load_obj", |d| fuzz_harness::mesh("obj", d)),
+    ("load_off", |d| fuzz_harness::mesh("off", d)),
+    ("load_hdr", |d| fuzz_harness::environment_map("hdr", d)),
+    ("load_exr", |d| fuzz_harness::environment_map("exr", d)),
+    ("load_bake", fuzz_harness::bake),
+    ("load_envs", fuzz_harness::environment_set),
+    ("load_ckpt", fuzz_harness::checkpoint),
+];
+
+fn fuzz_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz")
+}
+
+/// A folder of this process for `test`: the tests run at once.
+fn scratch(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nbf-fuzz-seeds-{}-{test}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn tetrahedron() -> (Vec<Vec3>, Vec<[u32; 3]>) {
+    let p = vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z];
+    (p, vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+}
+
+fn ascii_ply() -> Vec<u8> {
+    let (p, t) = tetrahedron();
+    let mut s = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\n\
+         element face {}\nproperty list uchar int vertex_indices\nend_header\n",
+        p.len(),
+        t.len()
+    );
+    p.iter().for_each(|v| s += &format!("{} {} {}\n", v.x, v.y, v.z));
+    t.iter().for_each(|f| s += &format!("3 {} {} {}\n", f[0], f[1], f[2]));
+    s.into_bytes()
+}
+
+fn binary_ply() -> Vec<u8> {
+    let (p, t) = tetrahedron();
+    let mut b = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\n\
+         property float z\nproperty float nx\nproperty float ny\nproperty float nz\n\
+         element face {}\nproperty list uchar uint vertex_indices\nend_header\n",
+        p.len(),
+        t.len()
+    )
+    .into_bytes();
+    for v in &p {
+        for x in [v.x, v.y, v.z, 0.0, 1.0, 0.0] {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    for f in &t {
+        b.push(3);
+        f.iter().for_each(|i| b.extend_from_slice(&i.to_le_bytes()));
+    }
+    b
+}
+
+fn gzip(bytes: &[u8]) -> Vec<u8> {
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    e.write_all(bytes).unwrap();
+    e.finish().unwrap()
+}
+
+fn sky(w: usize, h: usize) -> Vec<[f32; 3]> {
+    (0..w * h).map(|i| [1.0 + (i % w) as f32, 0.5, 2.0 * (i / w) as f32]).collect()
+}
+
+/// The seeds of every target: small valid files of each kind.
+fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
+    let d = scratch(test);
+    let (w, h) = (8, 4);
+    let hdr = d.join("sky.hdr");
+    let rgb: Vec<image::Rgb<f32>> = sky(w, h).into_iter().map(image::Rgb).collect();
+    image::codecs::hdr::HdrEncoder::new(std::fs::File::create(&hdr).unwrap()).encode(&rgb, w, h).unwrap();
+    let exr = d.join("sky.exr");
+    let px = sky(w, h);
+    exr::prelude::write_rgb_file(&exr, w, h, |x, y| (px[y * w + x][0], px[y * w + x][1], px[y * w + x][2])).unwrap();
+
+    let (positions, triangles) = tetrahedron();
+    let normals = nbf_trainer::mesh::area_weighted_normals(&positions, &triangles);
+    let mut mesh = Mesh { positions, normals, triangles };
+    let floor = mesh.add_floor(3.0, 2);
+    let bake = d.join("tetra.bake");
+    let settings = BakeSettings { resolution: 4, rays_per_texel: 1, ..BakeSettings::default() };
+    bake_to_file(&mesh, Some(floor), "tetra", &settings, None, &bake).unwrap();
+    let envs = d.join("sky.envs");
+    let env_settings = EnvSettings { resolution: 4, rotations: 2, max_tilt_degrees: 10.0, seed: 1, sun_fraction: 0.5 };
+    prepare(std::slice::from_ref(&hdr), &env_settings, &envs).unwrap();
+    let ckpt = d.join("run.ckpt");
+    let rng = &mut SplitMix::new(3);
+    let networks = BTreeMap::from([
+        ("light_encoder".to_string(), Network::new(&[48, 8, 4], Activation::Relu, Activation::Identity, rng)),
+        ("dpi".to_string(), Network::new(&[8, 6, 1], Activation::Relu, Activation::Identity, rng)),
+    ]);
+    let checkpoint = Checkpoint {
+        config: TrainConfig::default(),
+        resolution: 4,
+        progress: Progress { stage: 1, epochs_done: 0 },
+        networks,
+        optimizers: BTreeMap::new(),
+        history: Vec::new(),
+        codes: None,
+    };
+    checkpoint.save(&ckpt).unwrap();
+
+    let read = |p: &Path| std::fs::read(p).unwrap();
+    let obj = b"# a tetrahedron\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvn 0 1 0\nf 1//1 3//1 2//1\nf 1 2 4\nf -4 -1 -2\nf 2 3 4\n";
+    let off = b"OFF\n4 4 6\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n4 1 2 3 1\n";
+    BTreeMap::from([
+        ("load_ply", vec![("ascii.ply", ascii_ply()), ("binary_normals.ply", binary_ply())]),
+        ("load_ply_gz", vec![("ascii.ply.gz", gzip(&ascii_ply())), ("binary.ply.gz", gzip(&binary_ply()))]),
+        ("load_obj", vec![("tetrahedron.obj", obj.to_vec())]),
+        ("load_off", vec![("tetrahedron.off", off.to_vec())]),
+        ("load_hdr", vec![("sky.hdr", read(&hdr))]),
+        ("load_exr", vec![("sky.exr", read(&exr))]),
+        ("load_bake", vec![("tetra.bake", read(&bake))]),
+        ("load_envs", vec![("sky.envs", read(&envs))]),
+        ("load_ckpt", vec![("run.ckpt", read(&ckpt))]),
+    ])
+}
+
+fn committed(target: &str) -> Vec<PathBuf> {
+    let mut files = Vec::new();
+    for folder in ["seeds", "regressions"] {
+        let Ok(entries) = std::fs::read_dir(fuzz_dir().join(folder).join(target)) else { continue };
+        files.extend(entries.map(|e| e.unwrap().path()).filter(|p| p.is_file() && !p.ends_with("README.md")));
+    }
+    files.sort();
+    files
+}
+
+#[test]
+fn loader_seeds_and_crashes_replay() {
+    let seeds = seeds("replay");
+    if std::env::var_os("NBF_BLESS_FUZZ_SEEDS").is_some() {
+        for (target, files) in &seeds {
+            let dir = fuzz_dir().join("seeds").join(target);
+            std::fs::create_dir_all(&dir).unwrap();
+            for (name, bytes) in files {
+                std::fs::write(dir.join(name), bytes).unwrap();
+            }
+        }
+    }
+    for (target, harness) in TARGETS {
+        let files = committed(target);
+        assert!(
+            files.len() >= seeds[target].len(),
+            "fuzz/seeds/{target} lacks its seeds: run this test with NBF_BLESS_FUZZ_SEEDS=1"
+        );
+        for path in files {
+            harness(&std::fs::read(&path).unwrap());
+        }
+    }
+}
+
+/// The seeds are valid files: each loads (a fuzzer starting from errors only would
+/// spend its time in the first check).
+#[test]
+fn loader_seeds_load() {
+    let d = scratch("load");
+    for (target, files) in seeds("seeds") {
+        for (name, bytes) in files {
+            let path = d.join(name);
+            std::fs::write(&path, &bytes).unwrap();
+            let loaded = match target {
+                "load_ply" | "load_ply_gz" | "load_obj" | "load_off" => {
+                    nbf_trainer::mesh::load(&path, Default::default()).map(drop)
+                }
+                "load_hdr" | "load_exr" => nbf_trainer::envmap::load_equirect(&path).map(drop),
+                "load_bake" => nbf_trainer::bake::Bake::open(&path).map(drop),
+                "load_envs" => nbf_trainer::envmap::EnvSet::open(&path).map(drop),
+                "load_ckpt" => Checkpoint::load(&path).map(drop),
+                other => panic!("no loader for {other}"),
+            };
+            loaded.unwrap_or_else(|e| panic!("seed {target}/{name} does not load: {e:#}"));
+        }
+    }
+}
