@@ -33,6 +33,15 @@ pub enum Dtype {
 }
 
 impl Dtype {
+    /// Its name in tables: `f32`, `f16`, `u32`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Dtype::F32 => "f32",
+            Dtype::F16 => "f16",
+            Dtype::U32 => "u32",
+        }
+    }
+
     fn size(self) -> u64 {
         match self {
             Dtype::F32 | Dtype::U32 => 4,
@@ -61,6 +70,17 @@ pub enum Kind {
     Checkpoint = 3,
 }
 
+impl Kind {
+    /// What files of this kind hold, in words.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Bake => "bake",
+            Kind::Envs => "environment set",
+            Kind::Checkpoint => "checkpoint",
+        }
+    }
+}
+
 /// One array: name, element type and shape (`rows x cols`).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ArraySpec {
@@ -80,7 +100,8 @@ impl ArraySpec {
         Self { name: name.into(), dtype, rows, cols }
     }
 
-    fn len(&self) -> anyhow::Result<u64> {
+    /// Its bytes; an error when they overflow u64.
+    pub fn byte_len(&self) -> anyhow::Result<u64> {
         self.rows
             .checked_mul(self.cols)
             .and_then(|n| n.checked_mul(self.dtype.size()))
@@ -124,7 +145,7 @@ impl DataFileWriter {
         for spec in &specs {
             ensure!(spec.name.len() < NAME_LEN, "array name {} is longer than 31 bytes", spec.name);
             offsets.push(at);
-            at = align64(at + spec.len()?);
+            at = align64(at + spec.byte_len()?);
         }
         let total = at;
         let mut header = vec![0u8; HEADER_LEN];
@@ -188,7 +209,7 @@ impl DataFileWriter {
     pub fn write(&mut self, mut bytes: &[u8]) -> anyhow::Result<()> {
         while !bytes.is_empty() {
             let spec = self.specs.get(self.current).context("more data than the arrays hold")?;
-            let len = spec.len()?;
+            let len = spec.byte_len()?;
             if self.written_in_current == 0 {
                 self.pad_to(self.offsets[self.current])?;
             }
@@ -208,7 +229,7 @@ impl DataFileWriter {
     /// Pads, stores the checksum, syncs and renames the file into place.
     pub fn finish(mut self) -> anyhow::Result<PathBuf> {
         // Arrays of zero length still count as written.
-        while self.current < self.specs.len() && self.specs[self.current].len()? == 0 {
+        while self.current < self.specs.len() && self.specs[self.current].byte_len()? == 0 {
             self.current += 1;
         }
         ensure!(self.current == self.specs.len(), "array {} was not fully written", self.specs[self.current].name);
@@ -216,7 +237,7 @@ impl DataFileWriter {
             .offsets
             .last()
             .zip(self.specs.last())
-            .map_or(self.position, |(o, s)| align64(o + s.len().unwrap_or(0)));
+            .map_or(self.position, |(o, s)| align64(o + s.byte_len().unwrap_or(0)));
         self.pad_to(total)?;
         let crc = self.crc.clone().finalize();
         let mut file = self.file.into_inner().map_err(|e| e.into_error())?;
@@ -302,7 +323,7 @@ impl DataFile {
                 u64::from_le_bytes(e[48..56].try_into()?),
             );
             let offset = u64::from_le_bytes(e[56..64].try_into()?);
-            let len = spec.len()?;
+            let len = spec.byte_len()?;
             ensure!(
                 offset % 64 == 0
                     && offset >= previous_end
@@ -322,18 +343,33 @@ impl DataFile {
         &self.path
     }
 
+    /// The kind its header names, when this build knows it.
+    pub fn kind(&self) -> Option<Kind> {
+        [Kind::Bake, Kind::Envs, Kind::Checkpoint].into_iter().find(|&k| k as u32 == self.kind)
+    }
+
     /// Checks the file's kind.
     pub fn expect_kind(&self, kind: Kind) -> anyhow::Result<()> {
-        if self.kind != kind as u32 {
-            let held = match self.kind {
-                1 => "bake",
-                2 => "environment set",
-                3 => "checkpoint",
-                _ => "unknown",
-            };
+        if self.kind() != Some(kind) {
+            let held = self.kind().map_or("unknown", Kind::name);
             bail!("{} holds {held} data, not {kind:?}", self.path.display());
         }
         Ok(())
+    }
+
+    /// Every array, in file order, with its byte offset.
+    pub fn arrays(&self) -> impl Iterator<Item = (&ArraySpec, u64)> {
+        self.arrays.iter().map(|(spec, offset)| (spec, *offset))
+    }
+
+    /// The file's length in bytes.
+    pub fn len(&self) -> u64 {
+        self.map.len() as u64
+    }
+
+    /// Whether the file is empty (never, for a file that opened).
+    pub fn is_empty(&self) -> bool {
+        self.map.is_empty()
     }
 
     /// The JSON metadata.
@@ -357,7 +393,7 @@ impl DataFile {
             );
         }
         let start = *offset as usize;
-        Ok((&self.map[start..start + spec.len()? as usize], spec.rows))
+        Ok((&self.map[start..start + spec.byte_len()? as usize], spec.rows))
     }
 
     /// An f32 array with `cols` columns, and its rows.

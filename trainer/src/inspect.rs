@@ -1,16 +1,205 @@
-//! `nbf inspect`: what a blob holds, for people.
+//! `nbf inspect`: what a file nbf writes holds (a blob, a bake, an environment set, a
+//! checkpoint), for people or as one JSON object.
 
 use std::fmt::Write as _;
+use std::io::Read as _;
 use std::path::Path;
 
-use anyhow::Context as _;
-use nbf_format::{AlignedBytes, Blob, NetworkDesc};
+use anyhow::{Context as _, bail};
+use nbf_format::{AlignedBytes, Blob, Latents, NetworkDesc};
+use serde_json::{Value, json};
 
-/// Reads and validates the blob at `path` and describes it.
-pub fn inspect_file(path: &Path) -> anyhow::Result<String> {
-    let bytes = AlignedBytes::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let blob = Blob::parse(&bytes).with_context(|| format!("{} is not a valid nbf blob", path.display()))?;
-    Ok(describe(&blob))
+use crate::bake::Bake;
+use crate::datafile::{self, DataFile, Kind};
+use crate::envmap::EnvSet;
+use crate::train::checkpoint::Checkpoint;
+
+/// Reads and validates the file at `path`, whichever nbf file it is (by its magic),
+/// and describes it: text for people, or JSON (`json`) for scripts.
+pub fn inspect_file(path: &Path, json: bool) -> anyhow::Result<String> {
+    let name = path.display();
+    anyhow::ensure!(!path.is_dir(), "{name} is a directory, not a file nbf writes");
+    let mut magic = [0u8; 8];
+    let mut file = std::fs::File::open(path).with_context(|| format!("cannot open {name}"))?;
+    let read = file.read(&mut magic).with_context(|| format!("cannot read {name}"))?;
+    if read == magic.len() && magic == nbf_format::container::MAGIC {
+        let bytes = AlignedBytes::read(path).with_context(|| format!("cannot read {name}"))?;
+        let blob = Blob::parse(&bytes).with_context(|| format!("{name} is not a valid nbf blob"))?;
+        return Ok(if json { pretty(&blob_json(path, &blob)) } else { describe(&blob) });
+    }
+    if read == magic.len() && magic == datafile::MAGIC {
+        let file = DataFile::open(path)?;
+        // The typed loader too: it checks what the kind's arrays must agree on.
+        let summary = match file.kind() {
+            Some(Kind::Bake) => bake_summary(&Bake::open(path)?),
+            Some(Kind::Envs) => envs_summary(&EnvSet::open(path)?),
+            Some(Kind::Checkpoint) => checkpoint_summary(&Checkpoint::load(path)?),
+            None => bail!("{name} is an nbf data file of a kind this build does not know"),
+        };
+        return Ok(if json { pretty(&data_file_json(path, &file)) } else { describe_data_file(&file, &summary) });
+    }
+    bail!("{name} is not a file nbf writes (an .nbf blob, a .bake, an .envs or a .ckpt)")
+}
+
+fn pretty(value: &Value) -> String {
+    serde_json::to_string_pretty(value).unwrap_or_default() + "\n"
+}
+
+/// A blob as JSON: header, metadata, how the latents are stored, and every section.
+fn blob_json(path: &Path, blob: &Blob<'_>) -> Value {
+    let h = blob.container().header();
+    let sections: Vec<Value> = blob
+        .container()
+        .sections()
+        .map(|s| {
+            let i = s.info;
+            json!({
+                "key": i.key.to_string(),
+                "dtype": i.dtype.name(),
+                "shape": &i.shape[..usize::from(i.rank)],
+                "offset": i.offset,
+                "bytes": i.len,
+            })
+        })
+        .collect();
+    json!({
+        "file": path.display().to_string(),
+        "kind": "blob",
+        "version": format!("{}.{}", h.major, h.minor),
+        "bytes": h.total_len,
+        "flags": h.flags,
+        "metadata": serde_json::to_value(blob.metadata()).unwrap_or(Value::Null),
+        "latents": latents_json(blob.latents()),
+        "sections": sections,
+    })
+}
+
+fn latents_json(latents: &Latents<'_>) -> Value {
+    match latents {
+        Latents::Coded { codes, .. } => json!({
+            "storage": "coded",
+            "bytes_per_vertex": codes.record_len,
+            "clusters": codes.clusters,
+            "block": codes.block,
+        }),
+        Latents::Matrix(m) => json!({
+            "storage": m.dtype().name(),
+            "bytes_per_vertex": m.cols * m.dtype().size(),
+        }),
+    }
+}
+
+/// A data file as JSON: kind, version, its metadata record as stored, and its arrays.
+fn data_file_json(path: &Path, file: &DataFile) -> Value {
+    let arrays: Vec<Value> = file
+        .arrays()
+        .map(|(a, offset)| {
+            json!({
+                "name": a.name,
+                "dtype": a.dtype.name(),
+                "rows": a.rows,
+                "cols": a.cols,
+                "offset": offset,
+                "bytes": a.byte_len().unwrap_or(0),
+            })
+        })
+        .collect();
+    json!({
+        "file": path.display().to_string(),
+        "kind": file.kind().map_or("unknown", Kind::name),
+        "version": datafile::MAJOR,
+        "bytes": file.len(),
+        "metadata": file.metadata(),
+        "arrays": arrays,
+    })
+}
+
+fn describe_data_file(file: &DataFile, summary: &str) -> String {
+    let count = file.arrays().count();
+    let mut out = format!(
+        "nbf {} file (data format {}), {}, {count} array{}\n{summary}",
+        file.kind().map_or("unknown", Kind::name),
+        datafile::MAJOR,
+        plural_bytes(file.len() as usize),
+        if count == 1 { "" } else { "s" }
+    );
+    let _ =
+        writeln!(out, "{:<24} {:>5} {:>12} {:>8} {:>10} {:>12}", "array", "dtype", "rows", "cols", "offset", "bytes");
+    for (a, offset) in file.arrays() {
+        let bytes = a.byte_len().unwrap_or(0);
+        let _ = writeln!(
+            out,
+            "{:<24} {:>5} {:>12} {:>8} {:>10} {:>12}",
+            a.name,
+            a.dtype.name(),
+            a.rows,
+            a.cols,
+            offset,
+            bytes
+        );
+    }
+    out
+}
+
+fn bake_summary(bake: &Bake) -> String {
+    let i = bake.info();
+    let floor = i.floor_first_vertex.map_or(String::new(), |f| format!(", floor from vertex {f}"));
+    let s = &i.settings;
+    format!(
+        "source: {}\nvertices {}..{} of {}{floor}\noctahedral {}x{}, settings {}\n",
+        i.source,
+        i.first_vertex,
+        i.first_vertex + i.vertex_count,
+        i.total_vertices,
+        s.resolution,
+        s.resolution,
+        serde_json::to_string(s).unwrap_or_default()
+    )
+}
+
+fn envs_summary(set: &EnvSet) -> String {
+    let info = set.info();
+    let mut sources: Vec<&str> = info.maps.iter().map(|m| m.source.as_str()).collect();
+    sources.dedup();
+    let n = info.settings.resolution;
+    format!(
+        "{} map{} at {n}x{n} from {} file{}: {}\nsettings {}\n",
+        info.maps.len(),
+        if info.maps.len() == 1 { "" } else { "s" },
+        sources.len(),
+        if sources.len() == 1 { "" } else { "s" },
+        sources.join(", "),
+        serde_json::to_string(&info.settings).unwrap_or_default()
+    )
+}
+
+fn checkpoint_summary(c: &Checkpoint) -> String {
+    let stage = match c.progress.stage {
+        1 | 2 => format!("stage {}, {} epochs done", c.progress.stage, c.progress.epochs_done),
+        _ => "complete".into(),
+    };
+    let mut out = format!(
+        "{:?} model, octahedral {}x{}, latent D = {}; training {stage}\n",
+        c.config.mode, c.resolution, c.resolution, c.config.latent_dim
+    );
+    for (name, net) in &c.networks {
+        let mut widths = net.layers.first().map(|l| l.inputs.to_string()).unwrap_or_default();
+        for l in &net.layers {
+            let _ = write!(widths, " -> {} ({:?})", l.outputs, l.activation);
+        }
+        let _ = writeln!(out, "{name}: {widths}");
+    }
+    if let Some(code) = &c.codes {
+        let _ = writeln!(out, "coded basis: {} clusters, {} bytes per vertex", code.clusters.len(), code.record_len);
+    }
+    if let Some(last) = c.history.last() {
+        let _ = writeln!(
+            out,
+            "last epoch: stage {} epoch {}, training loss {:.4e}, validation loss {:.4e}",
+            last.stage, last.epoch, last.train_loss, last.val_loss
+        );
+    }
+    out
 }
 
 fn network(desc: &NetworkDesc) -> String {

@@ -248,10 +248,15 @@ enum Command {
         #[arg(long, default_value = "nbf-demo")]
         out: PathBuf,
     },
-    /// Validate a blob and print what it holds.
+    /// Validate any file nbf writes and print what it holds (`--json` for scripts).
     Inspect {
-        /// The .nbf file.
+        /// Any file nbf writes: a blob (.nbf), a bake, an environment set (.envs) or a
+        /// checkpoint (.ckpt).
         file: PathBuf,
+        /// One JSON object instead of text: the header or metadata, and every section or
+        /// array with its shape, offset and bytes.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -570,7 +575,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Demo { out } => {
             nbf_trainer::demo::run(&out)?;
         }
-        Command::Inspect { file } => print!("{}", nbf_trainer::inspect::inspect_file(&file)?),
+        Command::Inspect { file, json } => print!("{}", nbf_trainer::inspect::inspect_file(&file, json)?),
     }
     Ok(())
 }
