@@ -38,9 +38,52 @@ pub const FLAG_CODED_LATENTS: u32 = 2;
 /// Required flags this version knows.
 pub const KNOWN_REQUIRED_FLAGS: u32 = FLAG_DOT_PRODUCT | FLAG_CODED_LATENTS;
 
+/// Where each header field lies (FORMAT.md, "Fixed header"): shared by the reader and
+/// the writer.
+pub(crate) mod header_field {
+    /// u16 major version.
+    pub(crate) const MAJOR: usize = 8;
+    /// u16 minor version.
+    pub(crate) const MINOR: usize = 10;
+    /// u32 flags.
+    pub(crate) const FLAGS: usize = 12;
+    /// u64 length of the whole blob.
+    pub(crate) const TOTAL_LEN: usize = 16;
+    /// u32 metadata length.
+    pub(crate) const METADATA_LEN: usize = 28;
+    /// u32 section count.
+    pub(crate) const SECTION_COUNT: usize = 32;
+    /// The reserved bytes, to the end of the header.
+    pub(crate) const RESERVED: usize = 36;
+}
+
+/// Where each field of a section table entry lies (FORMAT.md, "Section table").
+pub(crate) mod entry_field {
+    /// u16 kind.
+    pub(crate) const KIND: usize = 0;
+    /// u16 index.
+    pub(crate) const INDEX: usize = 2;
+    /// u8 role.
+    pub(crate) const ROLE: usize = 4;
+    /// u8 dtype code.
+    pub(crate) const DTYPE: usize = 5;
+    /// u8 rank.
+    pub(crate) const RANK: usize = 6;
+    /// u8 reserved.
+    pub(crate) const RESERVED_BYTE: usize = 7;
+    /// u64 offset of the data.
+    pub(crate) const OFFSET: usize = 8;
+    /// u64 length of the data.
+    pub(crate) const LEN: usize = 16;
+    /// `u32 x 4` dimensions.
+    pub(crate) const SHAPE: usize = 24;
+    /// The reserved bytes, to the end of the entry.
+    pub(crate) const RESERVED: usize = 40;
+}
+
 /// Byte offset of the checksum field; the checksum covers everything but these 4 bytes.
 pub(crate) const CHECKSUM_OFFSET: usize = 24;
-const RESERVED_HEADER: core::ops::Range<usize> = 36..HEADER_LEN;
+const RESERVED_HEADER: core::ops::Range<usize> = header_field::RESERVED..HEADER_LEN;
 
 /// The decoded fixed header.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -141,13 +184,13 @@ pub(crate) fn data_start(section_count: u32, metadata_len: u32) -> Option<u64> {
 
 fn decode_header(bytes: &[u8]) -> Option<Header> {
     Some(Header {
-        major: read_u16(bytes, 8)?,
-        minor: read_u16(bytes, 10)?,
-        flags: read_u32(bytes, 12)?,
-        total_len: read_u64(bytes, 16)?,
+        major: read_u16(bytes, header_field::MAJOR)?,
+        minor: read_u16(bytes, header_field::MINOR)?,
+        flags: read_u32(bytes, header_field::FLAGS)?,
+        total_len: read_u64(bytes, header_field::TOTAL_LEN)?,
         checksum: read_u32(bytes, CHECKSUM_OFFSET)?,
-        metadata_len: read_u32(bytes, 28)?,
-        section_count: read_u32(bytes, 32)?,
+        metadata_len: read_u32(bytes, header_field::METADATA_LEN)?,
+        section_count: read_u32(bytes, header_field::SECTION_COUNT)?,
     })
 }
 
@@ -283,37 +326,43 @@ impl<'a> Container<'a> {
 
     fn entry_key(&self, position: u32) -> Option<SectionKey> {
         let entry = self.entry_bytes(position)?;
-        Some(SectionKey { kind: read_u16(entry, 0)?, index: read_u16(entry, 2)?, role: *entry.get(4)? })
+        Some(SectionKey {
+            kind: read_u16(entry, entry_field::KIND)?,
+            index: read_u16(entry, entry_field::INDEX)?,
+            role: *entry.get(entry_field::ROLE)?,
+        })
     }
 
     fn decode_entry(&self, position: u32, data_start: u64) -> Result<Section<'a>, FormatError> {
         let entry = self.entry_bytes(position).ok_or(FormatError::TableOutOfBounds)?;
         let entry_start = (position as usize).saturating_mul(ENTRY_LEN).saturating_add(HEADER_LEN);
         let short = FormatError::TableOutOfBounds;
-        if *entry.get(7).ok_or(short)? != 0 {
-            return Err(FormatError::ReservedNotZero { offset: entry_start.saturating_add(7) });
+        if *entry.get(entry_field::RESERVED_BYTE).ok_or(short)? != 0 {
+            return Err(FormatError::ReservedNotZero {
+                offset: entry_start.saturating_add(entry_field::RESERVED_BYTE),
+            });
         }
-        check_zero(entry, 40..ENTRY_LEN).map_err(|e| match e {
+        check_zero(entry, entry_field::RESERVED..ENTRY_LEN).map_err(|e| match e {
             FormatError::ReservedNotZero { offset } => {
                 FormatError::ReservedNotZero { offset: entry_start.saturating_add(offset) }
             }
             other => other,
         })?;
         let key = self.entry_key(position).ok_or(short)?;
-        let code = *entry.get(5).ok_or(short)?;
+        let code = *entry.get(entry_field::DTYPE).ok_or(short)?;
         let dtype = Dtype::from_code(code).ok_or(FormatError::UnknownDtype { section: position, code })?;
-        let rank = *entry.get(6).ok_or(short)?;
+        let rank = *entry.get(entry_field::RANK).ok_or(short)?;
         let mut shape = [0u32; MAX_RANK];
         for (d, slot) in shape.iter_mut().enumerate() {
-            *slot = read_u32(entry, 24 + 4 * d).ok_or(short)?;
+            *slot = read_u32(entry, entry_field::SHAPE + 4 * d).ok_or(short)?;
         }
         let rank_ok = (1..=MAX_RANK).contains(&usize::from(rank));
         let dims_ok = shape.iter().enumerate().all(|(d, &n)| (d < usize::from(rank)) == (n != 0));
         if !rank_ok || !dims_ok {
             return Err(FormatError::BadShape { section: position });
         }
-        let offset = read_u64(entry, 8).ok_or(short)?;
-        let len = read_u64(entry, 16).ok_or(short)?;
+        let offset = read_u64(entry, entry_field::OFFSET).ok_or(short)?;
+        let len = read_u64(entry, entry_field::LEN).ok_or(short)?;
         let info = SectionInfo { key, dtype, shape, rank, offset, len };
         let expected =
             shape.iter().take(usize::from(rank)).try_fold(dtype.size() as u64, |acc, &d| acc.checked_mul(u64::from(d)));

@@ -10,7 +10,7 @@ use half::f16;
 use crate::aligned::AlignedBytes;
 use crate::container::{
     CHECKSUM_OFFSET, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, HEADER_LEN, MAGIC, MAJOR_VERSION, MAX_METADATA_LEN,
-    MAX_SECTIONS, align_up, compute_checksum, data_start,
+    MAX_SECTIONS, align_up, compute_checksum, data_start, entry_field, header_field,
 };
 use crate::error::FormatError;
 use crate::metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
@@ -78,24 +78,25 @@ fn write_container_minor(
     let total = if sections.is_empty() { (HEADER_LEN + metadata.len()) as u64 } else { end };
     let mut out = AlignedBytes::zeroed(usize::try_from(total).map_err(|_| overflow)?);
     out[..8].copy_from_slice(&MAGIC);
-    out[8..10].copy_from_slice(&MAJOR_VERSION.to_le_bytes());
-    out[10..12].copy_from_slice(&minor.to_le_bytes());
-    out[12..16].copy_from_slice(&flags.to_le_bytes());
-    out[16..24].copy_from_slice(&total.to_le_bytes());
-    out[28..32].copy_from_slice(&metadata_len.to_le_bytes());
-    out[32..36].copy_from_slice(&count.to_le_bytes());
+    let put = |out: &mut [u8], at: usize, bytes: &[u8]| out[at..at + bytes.len()].copy_from_slice(bytes);
+    put(&mut out, header_field::MAJOR, &MAJOR_VERSION.to_le_bytes());
+    put(&mut out, header_field::MINOR, &minor.to_le_bytes());
+    put(&mut out, header_field::FLAGS, &flags.to_le_bytes());
+    put(&mut out, header_field::TOTAL_LEN, &total.to_le_bytes());
+    put(&mut out, header_field::METADATA_LEN, &metadata_len.to_le_bytes());
+    put(&mut out, header_field::SECTION_COUNT, &count.to_le_bytes());
     for (i, (s, &offset)) in sections.iter().zip(&offsets).enumerate() {
         let e = HEADER_LEN + i * ENTRY_LEN;
         let entry = &mut out[e..e + ENTRY_LEN];
-        entry[0..2].copy_from_slice(&s.key.kind.to_le_bytes());
-        entry[2..4].copy_from_slice(&s.key.index.to_le_bytes());
-        entry[4] = s.key.role;
-        entry[5] = s.dtype as u8;
-        entry[6] = s.shape.len() as u8;
-        entry[8..16].copy_from_slice(&offset.to_le_bytes());
-        entry[16..24].copy_from_slice(&(s.bytes.len() as u64).to_le_bytes());
+        put(entry, entry_field::KIND, &s.key.kind.to_le_bytes());
+        put(entry, entry_field::INDEX, &s.key.index.to_le_bytes());
+        entry[entry_field::ROLE] = s.key.role;
+        entry[entry_field::DTYPE] = s.dtype as u8;
+        entry[entry_field::RANK] = s.shape.len() as u8;
+        put(entry, entry_field::OFFSET, &offset.to_le_bytes());
+        put(entry, entry_field::LEN, &(s.bytes.len() as u64).to_le_bytes());
         for (d, &dim) in s.shape.iter().enumerate() {
-            entry[24 + 4 * d..28 + 4 * d].copy_from_slice(&dim.to_le_bytes());
+            put(entry, entry_field::SHAPE + 4 * d, &dim.to_le_bytes());
         }
         let start = offset as usize;
         out[start..start + s.bytes.len()].copy_from_slice(s.bytes);

@@ -29,5 +29,6 @@ pub use error::Error;
 pub use kernel::Kernel;
 pub use model::{
     Light, MAX_DPI_LATENT, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT, Model, Scratch, light_encoder_input,
+    radiance_scale,
 };
 pub use nbf_format::{self as format, Activation};

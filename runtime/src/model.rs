@@ -264,13 +264,7 @@ impl<'a> Model<'a> {
         }
         let n = map.n();
         let solid_angle = |t: usize| map.solid_angle(t as u32 % n, t as u32 / n);
-        let mut energy = [0.0f64; 3];
-        for (t, texel) in env.iter().enumerate() {
-            let w = solid_angle(t);
-            for (e, &c) in energy.iter_mut().zip(texel) {
-                *e += f64::from(c.max(0.0)) * w;
-            }
-        }
+        let energy = crate::resample::energy(env, n);
         if energy.iter().any(|&e| !(e as f32).is_finite()) {
             return Err(Error::Overflow { what: "the environment's energy (sum of radiance x solid angle)" });
         }
@@ -373,7 +367,7 @@ impl<'a> Model<'a> {
         if !albedo.iter().all(|a| a.is_finite() && *a >= 0.0) {
             return Err(Error::OutOfRange { what: "albedo: each channel finite and at least 0" });
         }
-        let radiance_scale: [f32; 3] = core::array::from_fn(|c| albedo[c] * FRAC_1_PI * light.energy[c]);
+        let radiance_scale = radiance_scale(albedo, light.energy);
         if !radiance_scale.iter().all(|s| s.is_finite()) {
             return Err(Error::Overflow { what: "albedo / pi x the light's energy" });
         }
@@ -467,6 +461,13 @@ impl<'a> Model<'a> {
         }
         check_radiance(out)
     }
+}
+
+/// Each channel's `albedo_c / pi * E_c`, the factor of `y_c` in the radiance
+/// `B_c = albedo_c / pi * E_c * y_c`: the formula's one home (the trainer's float
+/// model and its baselines call it; `truth` evaluates it in f64 as the reference).
+pub fn radiance_scale(albedo: [f32; 3], energy: [f32; 3]) -> [f32; 3] {
+    core::array::from_fn(|c| albedo[c] * FRAC_1_PI * energy[c])
 }
 
 /// NaN or infinity in a result is an error: the format does not bound the network's

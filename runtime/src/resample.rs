@@ -179,14 +179,15 @@ pub fn resample_cubemap(src: &Cubemap<'_>, rotation: Quat, n: u32, out: &mut [[f
     finish(out, &map)
 }
 
-/// The energy `E_c = sum_t L_c,t dw_t` of each channel of an octahedral map.
+/// The energy `E_c = sum_t max(L_c,t, 0) dw_t` of each channel of an octahedral map:
+/// its one definition (the light encoder's, which reads negative radiance as 0).
 pub fn energy(texels: &[[f32; 3]], n: u32) -> [f64; 3] {
     let map = Octahedral::new(n);
     let mut e = [0.0f64; 3];
     for (index, texel) in texels.iter().enumerate().take(map.texel_count()) {
         let w = map.solid_angle(index as u32 % map.n(), index as u32 / map.n());
         for (acc, &c) in e.iter_mut().zip(texel) {
-            *acc += f64::from(c) * w;
+            *acc += f64::from(c.max(0.0)) * w;
         }
     }
     e

@@ -7,11 +7,11 @@ use half::f16;
 use nbf_format::{LightInput, ModelKind};
 use nbf_runtime::resample::energy;
 
+use crate::train::Roles;
 use crate::train::checkpoint::Checkpoint;
 use crate::train::coded::ClusteredCode;
 use crate::train::config::Mode;
 use crate::train::data::channel_rows;
-use crate::train::encoder_names;
 use crate::train::names::DPI;
 use crate::train::nets::{Network, Trainable, dpi_pairs, rows_tensor, to_vec};
 use crate::truth::solid_angles;
@@ -44,7 +44,7 @@ impl FloatModel {
     pub fn new(checkpoint: &Checkpoint) -> anyhow::Result<Self> {
         let device = Device::flex();
         let mode = checkpoint.config.mode;
-        let (light, transfer) = encoder_names(mode);
+        let Roles { light_encoder: light, transfer_encoder: transfer, .. } = Roles::of(mode);
         // No DPI network: y = z_L . z_T (format 1.2).
         let codes = checkpoint.codes.clone();
         let empty = || Network { layers: Vec::new() };
@@ -139,7 +139,7 @@ impl FloatModel {
     ) -> anyhow::Result<Vec<[f32; 3]>> {
         let (e, light) = self.encode_light(env)?;
         let y = self.y(&light, transfer_latents)?;
-        let scale: [f32; 3] = std::array::from_fn(|c| albedo[c] * std::f32::consts::FRAC_1_PI * e[c]);
+        let scale = nbf_runtime::radiance_scale(albedo, e);
         Ok(y.into_iter().map(|y| std::array::from_fn(|c| scale[c] * y[c])).collect())
     }
 }

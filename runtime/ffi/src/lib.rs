@@ -176,22 +176,46 @@ pub extern "C" fn nbf_abi_version() -> u32 {
 /// unknown codes get "unknown status"). Never NULL; do not free.
 #[unsafe(no_mangle)]
 pub extern "C" fn nbf_status_message(status: c_int) -> *const c_char {
-    let text: &'static std::ffi::CStr = match status {
-        0 => c"ok",
-        1 => c"a required pointer was NULL",
-        2 => c"an array or the blob is not 4-byte aligned",
-        3 => c"the blob is not a valid nbf blob (nbf_blob_check gives details)",
-        4 => c"the model exceeds this runtime's limits",
-        5 => c"an array has the wrong number of elements",
-        6 => c"the vertex range runs past the model's vertices",
-        7 => c"an environment value (or rotation) is NaN or infinite",
-        8 => c"the light was encoded by a different model",
-        9 => c"internal error in nbf (a bug; please report it)",
-        10 => c"an argument is outside its documented range",
-        11 => c"the result would overflow (an environment too bright, or weights too large)",
-        _ => c"unknown status",
-    };
+    let text =
+        NbfStatus::ALL.iter().find(|&&known| known as c_int == status).map_or(c"unknown status", |s| s.message());
     text.as_ptr()
+}
+
+impl NbfStatus {
+    /// Every status, for looking one up by its code.
+    const ALL: [NbfStatus; 12] = [
+        NbfStatus::Ok,
+        NbfStatus::NullPointer,
+        NbfStatus::Misaligned,
+        NbfStatus::InvalidBlob,
+        NbfStatus::Unsupported,
+        NbfStatus::WrongLength,
+        NbfStatus::VertexRange,
+        NbfStatus::NonFiniteTexel,
+        NbfStatus::LightMismatch,
+        NbfStatus::Internal,
+        NbfStatus::OutOfRange,
+        NbfStatus::Overflow,
+    ];
+
+    /// What nbf_status_message says: the match is exhaustive, so a new status
+    /// cannot be added without its message.
+    fn message(self) -> &'static std::ffi::CStr {
+        match self {
+            NbfStatus::Ok => c"ok",
+            NbfStatus::NullPointer => c"a required pointer was NULL",
+            NbfStatus::Misaligned => c"an array or the blob is not 4-byte aligned",
+            NbfStatus::InvalidBlob => c"the blob is not a valid nbf blob (nbf_blob_check gives details)",
+            NbfStatus::Unsupported => c"the model exceeds this runtime's limits",
+            NbfStatus::WrongLength => c"an array has the wrong number of elements",
+            NbfStatus::VertexRange => c"the vertex range runs past the model's vertices",
+            NbfStatus::NonFiniteTexel => c"an environment value (or rotation) is NaN or infinite",
+            NbfStatus::LightMismatch => c"the light was encoded by a different model",
+            NbfStatus::Internal => c"internal error in nbf (a bug; please report it)",
+            NbfStatus::OutOfRange => c"an argument is outside its documented range",
+            NbfStatus::Overflow => c"the result would overflow (an environment too bright, or weights too large)",
+        }
+    }
 }
 
 /// Validates a blob and writes a NUL-terminated explanation of the first problem

@@ -333,7 +333,7 @@ pub fn method_radiance(
     vertices: usize,
     albedo: [f32; 3],
 ) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
-    let scale: [f32; 3] = std::array::from_fn(|c| albedo[c] * std::f32::consts::FRAC_1_PI * env.energy[c]);
+    let scale = nbf_runtime::radiance_scale(albedo, env.energy);
     let dot_rows = |coefficients: &[f32], k: usize, stride: usize, light: &[Vec<f32>; 3], offset: [f32; 3]| {
         let start = Instant::now();
         let out: Vec<[f32; 3]> = coefficients

@@ -270,15 +270,21 @@ impl TrainConfig {
         use anyhow::ensure;
         ensure!(!self.transfer.is_empty(), "no transfer training data: set `transfer` (bake files)");
         ensure!(!self.envs.is_empty(), "no environment training data: set `envs` (environment set files)");
-        ensure!((1..=256).contains(&self.latent_dim), "latent_dim must be 1..=256 (the runtime's limit)");
+        let max_latent = nbf_runtime::MAX_DPI_LATENT;
+        ensure!(
+            (1..=max_latent).contains(&self.latent_dim),
+            "latent_dim must be 1..={max_latent} (the runtime's limit)"
+        );
         ensure!((0.0..0.5).contains(&self.val_fraction), "val_fraction must be in [0, 0.5)");
         ensure!(
-            self.encoder.hidden.iter().all(|&w| (1..=1024).contains(&w)),
-            "encoder widths must be 1..=1024 (the runtime's light encoder limit)"
+            self.encoder.hidden.iter().all(|&w| (1..=nbf_runtime::MAX_ENCODER_WIDTH).contains(&w)),
+            "encoder widths must be 1..={} (the runtime's light encoder limit)",
+            nbf_runtime::MAX_ENCODER_WIDTH
         );
         ensure!(
-            self.dpi.hidden.iter().all(|&w| (1..=256).contains(&w)),
-            "DPI hidden layers must be of width 1..=256 (the runtime's limit)"
+            self.dpi.hidden.iter().all(|&w| (1..=nbf_runtime::MAX_HIDDEN).contains(&w)),
+            "DPI hidden layers must be of width 1..={} (the runtime's limit)",
+            nbf_runtime::MAX_HIDDEN
         );
         ensure!(
             !self.dpi.hidden.is_empty() || self.dpi.dot_product,
@@ -303,7 +309,8 @@ impl TrainConfig {
         ensure!(codes.clusters.is_power_of_two() && codes.clusters <= 16, "codes.clusters must be 1, 2, 4, 8 or 16");
         ensure!(
             !self.stage1.light_weighted || (self.latent_dim + 1) * codes.clusters as usize <= nbf_runtime::MAX_LATENT,
-            "a light-weighted basis needs (latent_dim + 1) * codes.clusters <= 1024 (the runtime's latent limit)"
+            "a light-weighted basis needs (latent_dim + 1) * codes.clusters <= {} (the runtime's latent limit)",
+            nbf_runtime::MAX_LATENT
         );
         ensure!(self.encoder.hidden.len() < 8 && self.dpi.hidden.len() < 8, "at most 7 hidden layers (format limit)");
         let s1 = &self.stage1;

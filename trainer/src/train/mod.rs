@@ -43,23 +43,49 @@ pub mod names {
     pub const DPI: &str = "dpi";
 }
 
-/// The encoder that makes environment latents and the one that makes transfer
-/// latents (the same network in shared mode).
-pub fn encoder_names(mode: Mode) -> (&'static str, &'static str) {
-    match mode {
-        Mode::Separate => (names::LIGHT_ENCODER, names::TRANSFER_ENCODER),
-        Mode::Shared => (names::SHARED_ENCODER, names::SHARED_ENCODER),
-    }
+/// Which network plays each role in a mode: the one home of that mapping (in shared
+/// mode one autoencoder plays both the light's and the transfer's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Roles {
+    /// Makes environment latents.
+    pub light_encoder: &'static str,
+    /// Reconstructs environments from their latents (stage 1 only).
+    pub light_decoder: &'static str,
+    /// Makes transfer latents.
+    pub transfer_encoder: &'static str,
+    /// Reconstructs transfer images from their latents (stage 1 only).
+    pub transfer_decoder: &'static str,
 }
 
-/// The autoencoders a mode trains in stage 1: (optimizer group, encoder, decoder).
-fn autoencoders(mode: Mode) -> Vec<(&'static str, &'static str, &'static str)> {
-    match mode {
-        Mode::Separate => vec![
-            ("light", names::LIGHT_ENCODER, names::LIGHT_DECODER),
-            ("transfer", names::TRANSFER_ENCODER, names::TRANSFER_DECODER),
-        ],
-        Mode::Shared => vec![("shared", names::SHARED_ENCODER, names::SHARED_DECODER)],
+impl Roles {
+    /// The networks of `mode`.
+    pub fn of(mode: Mode) -> Self {
+        match mode {
+            Mode::Separate => Self {
+                light_encoder: names::LIGHT_ENCODER,
+                light_decoder: names::LIGHT_DECODER,
+                transfer_encoder: names::TRANSFER_ENCODER,
+                transfer_decoder: names::TRANSFER_DECODER,
+            },
+            Mode::Shared => Self {
+                light_encoder: names::SHARED_ENCODER,
+                light_decoder: names::SHARED_DECODER,
+                transfer_encoder: names::SHARED_ENCODER,
+                transfer_decoder: names::SHARED_DECODER,
+            },
+        }
+    }
+
+    /// The autoencoders stage 1 trains: (optimizer group, encoder, decoder).
+    fn autoencoders(self) -> Vec<(&'static str, &'static str, &'static str)> {
+        if self.light_encoder == self.transfer_encoder {
+            vec![("shared", self.light_encoder, self.light_decoder)]
+        } else {
+            vec![
+                ("light", self.light_encoder, self.light_decoder),
+                ("transfer", self.transfer_encoder, self.transfer_decoder),
+            ]
+        }
     }
 }
 
@@ -74,7 +100,7 @@ fn initial_networks(config: &TrainConfig, n: u32) -> BTreeMap<String, Network> {
     let dec_widths: Vec<usize> = enc_widths.iter().rev().copied().collect();
     let mut rng = SplitMix::new(mix(config.seed ^ 0x1417));
     let mut nets = BTreeMap::new();
-    for (_, enc, dec) in autoencoders(config.mode) {
+    for (_, enc, dec) in Roles::of(config.mode).autoencoders() {
         nets.insert(enc.to_string(), Network::new(&enc_widths, hidden, Activation::Identity, &mut rng));
         nets.insert(dec.to_string(), Network::new(&dec_widths, hidden, Activation::Identity, &mut rng));
     }
@@ -327,7 +353,7 @@ impl Run {
         let first_step = steps * u64::from(self.state.progress.epochs_done);
 
         let mut aes = Vec::new();
-        for (group, enc, dec) in autoencoders(config.mode) {
+        for (group, enc, dec) in Roles::of(config.mode).autoencoders() {
             let encoder = self.trainable(enc)?;
             let decoder = self.trainable(dec)?;
             let params: Vec<&Tensor<2>> = encoder.params.iter().chain(&decoder.params).collect();
@@ -430,15 +456,11 @@ impl Run {
             net.layers[0].bias.fill(0.0);
             Ok(())
         }
-        let (networks, moment) = match config.mode {
-            Mode::Separate => (
-                [names::TRANSFER_ENCODER, names::LIGHT_ENCODER, names::TRANSFER_DECODER, names::LIGHT_DECODER],
-                transfer_moment.clone(),
-            ),
-            Mode::Shared => (
-                [names::SHARED_ENCODER, names::SHARED_ENCODER, names::SHARED_DECODER, names::SHARED_DECODER],
-                transfer_moment.iter().zip(&light_moment()?).map(|(a, b)| a + b).collect(),
-            ),
+        let roles = Roles::of(config.mode);
+        let networks = [roles.transfer_encoder, roles.light_encoder, roles.transfer_decoder, roles.light_decoder];
+        let moment = match config.mode {
+            Mode::Separate => transfer_moment.clone(),
+            Mode::Shared => transfer_moment.iter().zip(&light_moment()?).map(|(a, b)| a + b).collect(),
         };
         progress.finish_and_clear();
         let basis = leading_subspace(&moment, texels, d, seed)?;
@@ -465,18 +487,12 @@ impl Run {
 
     /// Reconstruction MSE of held-out transfer images and environment channels.
     fn validation_reconstruction(&self) -> anyhow::Result<(f64, f64)> {
-        let (te, td, le, ld) = match self.state.config.mode {
-            Mode::Separate => {
-                (names::TRANSFER_ENCODER, names::TRANSFER_DECODER, names::LIGHT_ENCODER, names::LIGHT_DECODER)
-            }
-            Mode::Shared => {
-                (names::SHARED_ENCODER, names::SHARED_DECODER, names::SHARED_ENCODER, names::SHARED_DECODER)
-            }
-        };
+        let roles = Roles::of(self.state.config.mode);
         let val_t = sample(&self.transfer_split.1, 2048);
-        let val_transfer = self.reconstruction_mse(te, td, self.transfer.rows(&val_t)?)?;
-        let val_light =
-            self.reconstruction_mse(le, ld, self.lights.gather(&self.lights.inputs, &self.light_split.1))?;
+        let transfer_rows = self.transfer.rows(&val_t)?;
+        let val_transfer = self.reconstruction_mse(roles.transfer_encoder, roles.transfer_decoder, transfer_rows)?;
+        let light_rows = self.lights.gather(&self.lights.inputs, &self.light_split.1);
+        let val_light = self.reconstruction_mse(roles.light_encoder, roles.light_decoder, light_rows)?;
         Ok((val_transfer, val_light))
     }
 
@@ -497,7 +513,7 @@ impl Run {
         let config = self.state.config.clone();
         let s2 = &config.stage2;
         let dot = config.dpi.dot_product;
-        let (light_name, transfer_name) = encoder_names(config.mode);
+        let Roles { light_encoder: light_name, transfer_encoder: transfer_name, .. } = Roles::of(config.mode);
         let mut dpi = self.trainable(names::DPI)?;
         let mut adam = self.adam("dpi", &dpi.params.iter().collect::<Vec<_>>())?;
         // Frozen: the principal encoders are already what y wants (trained along on y
