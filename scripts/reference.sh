@@ -60,7 +60,7 @@ TRAIN="$R/bunny.bake $R/bull.bake $R/camel.bake $R/lion.bake $R/homer.bake $R/be
 # CPCA: 16 clusters for the training fit and 8 for the scene fit, chosen on held-out
 # training objects (trainer/README.md); 8 clusters of f16 bases are the 1 MiB an
 # object's own fit may take.
-timed "eval" $NBF eval --scene "$R/dragon.bake" --envs "$A/env/test" \
+timed "eval" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
   --pca-k 16,32,64 --pca-int8-k 64 --cpca 16x63 --pca-train $TRAIN \
   --scene-pca-int8-k 64 --scene-cpca 8x63 \
   --blob "paper networks, shared (Xu et al.)=$R/dragon_paper_shared.nbf" \

@@ -196,9 +196,10 @@ enum Command {
         /// Bake of the scene.
         #[arg(long)]
         scene: PathBuf,
-        /// Equirectangular .hdr or .exr files, or folders of them.
+        /// Environment maps: equirectangular .hdr or .exr files, or folders of them
+        /// (not .envs sets, which `train` and `export` take as --envs).
         #[arg(long, required = true, num_args = 1..)]
-        envs: Vec<PathBuf>,
+        maps: Vec<PathBuf>,
         /// Blobs exported for this scene, as NAME=FILE.
         #[arg(long, num_args = 1..)]
         blob: Vec<String>,
@@ -533,7 +534,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         }
         Command::Eval {
             scene,
-            envs,
+            maps,
             blob,
             sh_orders,
             pca_k,
@@ -548,7 +549,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         } => {
             let bake = Bake::open(&scene)?;
             let n = bake.info().settings.resolution;
-            let files = collect_files(&envs)?;
+            let files = collect_files(&maps)?;
             let environments: Vec<Environment> =
                 files.iter().map(|f| Environment::load(f, n)).collect::<anyhow::Result<_>>()?;
             // Blobs first: a bad one fails before any fitting.

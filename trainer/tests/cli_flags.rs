@@ -31,7 +31,7 @@ fn numeric_flags_out_of_range_are_refused_with_their_name() {
     {
         refused(&[&envs[..], &[flag, value]].concat(), flag);
     }
-    let eval = ["eval", "--scene", "absent.bake", "--envs", "absent.hdr", "--out", "never"];
+    let eval = ["eval", "--scene", "absent.bake", "--maps", "absent.hdr", "--out", "never"];
     for (flag, value) in [
         ("--sh-orders", "100"),
         ("--sh-orders", "0"),
