@@ -118,7 +118,7 @@ pub enum FormatError {
         key: SectionKey,
     },
     /// A byte outside the header, table, metadata and sections is not zero: the
-    /// padding FORMAT.md requires to be zero, so that no byte of a blob goes unchecked.
+    /// padding FORMAT.md requires to be zero, so that a gap carries no hidden bytes.
     PaddingNotZero {
         /// Offset of the byte from the start of the blob.
         offset: u64,
