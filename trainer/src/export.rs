@@ -10,7 +10,7 @@ use nbf_format::writer::{ModelBuf, TensorBuf};
 use nbf_runtime::Model;
 
 use crate::bake::Bake;
-use crate::float_model::FloatModel;
+use crate::float_model::{FloatModel, HostNetworks};
 use crate::output::write_atomically;
 use crate::train::checkpoint::Checkpoint;
 use crate::train::nets::Precision;
@@ -127,7 +127,7 @@ pub fn build_blob(
     settings: &ExportSettings,
     description: &str,
 ) -> anyhow::Result<Vec<u8>> {
-    let (light, transfer, dpi) = &model.networks;
+    let HostNetworks { light_encoder: light, transfer_encoder: transfer, dpi } = &model.networks;
     let mesh = scene.mesh()?;
     let buf = ModelBuf {
         model_kind: model.kind,

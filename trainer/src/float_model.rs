@@ -16,13 +16,24 @@ use crate::train::names::DPI;
 use crate::train::nets::{Network, Trainable, dpi_pairs, rows_tensor, to_vec};
 use crate::truth::solid_angles;
 
+/// A model's networks as the blob writer takes them.
+#[derive(Debug, Clone)]
+pub struct HostNetworks {
+    /// The environment encoder (the shared encoder in shared mode).
+    pub light_encoder: Network,
+    /// The transfer encoder; no layers for a coded model (its clusters encode).
+    pub transfer_encoder: Network,
+    /// The DPI network; no layers when `y = z_L . z_T`.
+    pub dpi: Network,
+}
+
 /// The networks of a checkpoint, ready to evaluate on the CPU.
 pub struct FloatModel {
     light_encoder: Trainable,
     transfer_encoder: Trainable,
     dpi: Trainable,
     /// Host copies, for export.
-    pub networks: (Network, Network, Network),
+    pub networks: HostNetworks,
     /// Separate or shared.
     pub kind: ModelKind,
     /// What the light encoder reads.
@@ -59,7 +70,7 @@ impl FloatModel {
             light_encoder: Trainable::new(&l, &device, false),
             transfer_encoder: Trainable::new(&t, &device, false),
             dpi: Trainable::new(&d, &device, false),
-            networks: (l, t, d),
+            networks: HostNetworks { light_encoder: l, transfer_encoder: t, dpi: d },
             kind: match mode {
                 Mode::Separate => ModelKind::Separate,
                 Mode::Shared => ModelKind::Shared,

@@ -440,7 +440,7 @@ fn run(command: Command) -> anyhow::Result<()> {
             let started = std::time::Instant::now();
             let state = run.train(max_epochs)?;
             let seconds = started.elapsed().as_secs_f64();
-            if state.progress.stage == 3 {
+            if state.progress.is_finished() {
                 eprintln!("done in {seconds:.1} s; model: {}", model_path(&out).display());
             } else {
                 eprintln!(
@@ -463,7 +463,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         } => {
             let checkpoint = Checkpoint::load(&model)?;
             anyhow::ensure!(
-                checkpoint.progress.stage == 3,
+                checkpoint.progress.is_finished(),
                 "{} is an unfinished run (stage {}); finish it with `nbf train --resume`",
                 model.display(),
                 checkpoint.progress.stage

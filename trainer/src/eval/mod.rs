@@ -302,8 +302,19 @@ fn as_stored_int8(values: &[f32], k: usize) -> Vec<f32> {
 
 /// The shared per-scene state methods read from.
 pub struct SceneData {
-    /// SH coefficients `[V, max_order^2]` of every vertex, when SH rows are asked for.
-    pub sh: Option<(usize, Vec<f32>, Vec<f64>)>,
+    /// SH coefficients of every vertex, when SH rows are asked for.
+    pub sh: Option<ShData>,
+}
+
+/// Every vertex's transfer projected on SH up to the largest order asked for; lower
+/// orders read the first `order^2` coefficients of each row.
+pub struct ShData {
+    /// Bands 0..max_order.
+    pub max_order: usize,
+    /// `[V, max_order^2]`, row-major.
+    pub coefficients: Vec<f32>,
+    /// The projection of an octahedral map on those SH functions (`sh::projection_matrix`).
+    pub projection: Vec<f64>,
 }
 
 impl SceneData {
@@ -320,7 +331,7 @@ impl SceneData {
             .par_chunks_exact(scene.texels())
             .flat_map_iter(|t| sh::project(t.iter().map(|v| v.to_f32()), &projection, k).into_iter().map(|c| c as f32))
             .collect();
-        Ok(Self { sh: Some((max_order, coefficients, projection)) })
+        Ok(Self { sh: Some(ShData { max_order, coefficients, projection }) })
     }
 }
 
@@ -349,7 +360,7 @@ pub fn method_radiance(
     };
     match method {
         Method::Sh { order } => {
-            let (max_order, coefficients, projection) =
+            let ShData { max_order, coefficients, projection } =
                 data.sh.as_ref().context("SH coefficients were not computed")?;
             let stride = max_order * max_order;
             let dw = solid_angles((env.texels.len() as f64).sqrt() as u32);

@@ -63,10 +63,21 @@ mod finite_or_null {
 /// Where a run stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Progress {
-    /// The stage in progress: 1, 2, or 3 when training is complete.
+    /// The stage in progress: 1 (the autoencoders or the basis), 2 (the DPI network),
+    /// or [`Progress::FINISHED`].
     pub stage: u32,
     /// Epochs of that stage completed.
     pub epochs_done: u32,
+}
+
+impl Progress {
+    /// The stage after the last: training is complete (stored as 3 in checkpoints).
+    pub const FINISHED: u32 = 3;
+
+    /// Whether training is complete.
+    pub fn is_finished(&self) -> bool {
+        self.stage == Self::FINISHED
+    }
 }
 
 /// Adam's state for one group of networks.
@@ -158,6 +169,12 @@ impl Checkpoint {
         let header: Header = serde_json::from_value(file.metadata().clone())
             .with_context(|| format!("{name}: bad checkpoint header"))?;
         check_resolution(path, header.resolution)?;
+        ensure!(
+            (1..=Progress::FINISHED).contains(&header.progress.stage),
+            "{name}: stage {} is not 1, 2 or {} (finished)",
+            header.progress.stage,
+            Progress::FINISHED
+        );
         let mut networks = header.networks;
         for (net_name, net) in &mut networks {
             let widths_ok = net.layers.len() <= MAX_CHECKPOINT_LAYERS

@@ -406,10 +406,10 @@ impl Run {
         let config = self.state.config.clone();
         let texels = self.transfer.texels();
         let all_areas = self.transfer.area_weights()?;
-        let train = self.transfer_split.0.clone();
+        let train = self.transfer_split.train.clone();
         let areas: Vec<f32> = train.iter().map(|&r| all_areas[r]).collect();
         let mut lights = Moments::new(texels);
-        let channels = &self.light_split.0;
+        let channels = &self.light_split.train;
         lights.add(&self.lights.gather(&self.lights.weights, channels), &vec![1.0; channels.len()]);
         let light_moment = lights.second_moment()?;
         let chunks = train.len().div_ceil(CHUNK);
@@ -434,8 +434,9 @@ impl Run {
         self.state.networks.insert(names::LIGHT_ENCODER.into(), model.light_encoder(n));
         let kept: Vec<usize> = model.clusters.iter().map(|c| c.books.len()).collect();
         self.state.codes = Some(model);
-        let (coded, float) = self.y_error(&self.transfer_split.1.clone(), &self.light_split.1.clone())?;
-        let (train_coded, _) = self.y_error(&train, &self.light_split.0.clone())?;
+        let (coded, float) =
+            self.y_error(&self.transfer_split.validation.clone(), &self.light_split.validation.clone())?;
+        let (train_coded, _) = self.y_error(&train, &self.light_split.train.clone())?;
         eprintln!(
             "light-weighted basis: {} clusters keeping {kept:?} directions, {} bits per vertex; relative error of y: training {train_coded:.4}, held out {coded:.4} ({float:.4} uncoded)",
             kept.len(),

@@ -184,11 +184,21 @@ pub fn channel_rows(lhat: &[f32], dw: &[f32], light_input: LightInput) -> (Vec<f
     (inputs, weights)
 }
 
+/// Indices split into the ones trained on and the ones held out.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Split {
+    /// Trained on.
+    pub train: Vec<usize>,
+    /// Held out for validation (may be empty).
+    pub validation: Vec<usize>,
+}
+
 /// Splits `0..len` into training and validation indices by a hash of the index, so
 /// the split of a row never depends on the others.
-pub fn split(len: usize, val_fraction: f64, seed: u64) -> (Vec<usize>, Vec<usize>) {
+pub fn split(len: usize, val_fraction: f64, seed: u64) -> Split {
     let threshold = (val_fraction * u64::MAX as f64) as u64;
-    (0..len).partition(|&i| mix(seed ^ mix(i as u64)) >= threshold)
+    let (train, validation) = (0..len).partition(|&i| mix(seed ^ mix(i as u64)) >= threshold);
+    Split { train, validation }
 }
 
 /// Fisher-Yates with the trainer's generator.

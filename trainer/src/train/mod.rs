@@ -20,7 +20,7 @@ use nbf_format::Activation;
 
 use self::checkpoint::{Checkpoint, EpochReport, OptimizerState, Progress};
 use self::config::{Mode, TrainConfig};
-use self::data::{LightSet, TransferSet, shuffle, split};
+use self::data::{LightSet, Split, TransferSet, shuffle, split};
 use self::nets::{Adam, Network, Trainable, dpi_pairs, rows_tensor, to_vec};
 use crate::principal::{leading_subspace, second_moment, transpose_times};
 use crate::rng::{SplitMix, mix};
@@ -164,8 +164,8 @@ pub struct Run {
     out_dir: PathBuf,
     transfer: TransferSet,
     lights: LightSet,
-    transfer_split: (Vec<usize>, Vec<usize>),
-    light_split: (Vec<usize>, Vec<usize>),
+    transfer_split: Split,
+    light_split: Split,
     device: Device,
 }
 
@@ -218,12 +218,12 @@ impl Run {
         ensure!(!lights.is_empty(), "the environment training set is empty");
         let transfer_split = split(transfer.len(), config.val_fraction, config.seed ^ 0x7a5);
         // Environment maps split whole (their three channels together).
-        let (maps_train, maps_val) = split(lights.len() / 3, config.val_fraction, config.seed ^ 0x11);
+        let maps = split(lights.len() / 3, config.val_fraction, config.seed ^ 0x11);
         let channels =
             |maps: Vec<usize>| -> Vec<usize> { maps.into_iter().flat_map(|m| [3 * m, 3 * m + 1, 3 * m + 2]).collect() };
-        let light_split = (channels(maps_train), channels(maps_val));
+        let light_split = Split { train: channels(maps.train), validation: channels(maps.validation) };
         ensure!(
-            !transfer_split.0.is_empty() && !light_split.0.is_empty(),
+            !transfer_split.train.is_empty() && !light_split.train.is_empty(),
             "nothing left to train on after the validation split"
         );
         std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
@@ -247,9 +247,9 @@ impl Run {
             "training {:?}: {} transfer images ({} held out), {} environment channels ({} held out), N = {}, D = {}",
             config.mode,
             self.transfer.len(),
-            self.transfer_split.1.len(),
+            self.transfer_split.validation.len(),
             self.lights.len(),
-            self.light_split.1.len(),
+            self.light_split.validation.len(),
             self.state.resolution,
             config.latent_dim
         );
@@ -278,7 +278,7 @@ impl Run {
                 budget -= 1;
             }
         }
-        if self.state.progress.stage == 3 {
+        if self.state.progress.is_finished() {
             self.state.save(&model_path(&self.out_dir))?;
             self.state.save(&checkpoint_path(&self.out_dir))?;
         }
@@ -340,10 +340,10 @@ impl Run {
         let config = self.state.config.clone();
         let s1 = &config.stage1;
         let mut rng = self.epoch_rng();
-        let mut transfer_rows = self.transfer_split.0.clone();
+        let mut transfer_rows = self.transfer_split.train.clone();
         shuffle(&mut transfer_rows, &mut rng);
         let mut light_rows: Vec<usize> =
-            (0..s1.env_passes_per_epoch).flat_map(|_| self.light_split.0.clone()).collect();
+            (0..s1.env_passes_per_epoch).flat_map(|_| self.light_split.train.clone()).collect();
         shuffle(&mut light_rows, &mut rng);
         let transfer_batches: Vec<&[usize]> = transfer_rows.chunks(s1.batch_size).collect();
         let light_batches: Vec<&[usize]> = light_rows.chunks(s1.env_batch_size).collect();
@@ -429,19 +429,24 @@ impl Run {
         let (d, texels) = (config.latent_dim, self.transfer.texels());
         let n = f64::from(self.state.resolution) as f32;
         let chunk = 2048;
-        let light_chunks = if config.mode == Mode::Shared { self.light_split.0.len().div_ceil(chunk) } else { 0 };
+        let light_chunks = if config.mode == Mode::Shared { self.light_split.train.len().div_ceil(chunk) } else { 0 };
         let progress = crate::progress::bar(
-            (self.transfer_split.0.len().div_ceil(chunk) + light_chunks) as u64,
+            (self.transfer_split.train.len().div_ceil(chunk) + light_chunks) as u64,
             "stage 1 (principal subspace)",
         );
         let transfer_moment = second_moment(texels, |i| {
             progress.inc(1);
-            self.transfer_split.0.chunks(chunk).nth(i).map(|rows| self.transfer.rows(rows)).transpose()
+            self.transfer_split.train.chunks(chunk).nth(i).map(|rows| self.transfer.rows(rows)).transpose()
         })?;
         let light_moment = || {
             second_moment(texels, |i| {
                 progress.inc(1);
-                Ok(self.light_split.0.chunks(chunk).nth(i).map(|rows| self.lights.gather(&self.lights.inputs, rows)))
+                Ok(self
+                    .light_split
+                    .train
+                    .chunks(chunk)
+                    .nth(i)
+                    .map(|rows| self.lights.gather(&self.lights.inputs, rows)))
             })
         };
         let seed = mix(config.seed ^ 0x9c1);
@@ -488,10 +493,10 @@ impl Run {
     /// Reconstruction MSE of held-out transfer images and environment channels.
     fn validation_reconstruction(&self) -> anyhow::Result<(f64, f64)> {
         let roles = Roles::of(self.state.config.mode);
-        let val_t = sample(&self.transfer_split.1, 2048);
+        let val_t = sample(&self.transfer_split.validation, 2048);
         let transfer_rows = self.transfer.rows(&val_t)?;
         let val_transfer = self.reconstruction_mse(roles.transfer_encoder, roles.transfer_decoder, transfer_rows)?;
-        let light_rows = self.lights.gather(&self.lights.inputs, &self.light_split.1);
+        let light_rows = self.lights.gather(&self.lights.inputs, &self.light_split.validation);
         let val_light = self.reconstruction_mse(roles.light_encoder, roles.light_decoder, light_rows)?;
         Ok((val_transfer, val_light))
     }
@@ -502,7 +507,7 @@ impl Run {
         let config = &self.state.config;
         if config.light_mix_sun_probability >= 0.0 {
             let p = config.light_mix_sun_probability;
-            self.lights.augmented(channels, &self.light_split.0, p, config.light_input.light_input(), rng)
+            self.lights.augmented(channels, &self.light_split.train, p, config.light_input.light_input(), rng)
         } else {
             (self.lights.gather(&self.lights.inputs, channels), self.lights.gather(&self.lights.weights, channels))
         }
@@ -532,8 +537,8 @@ impl Run {
         let texels = self.transfer.texels();
         for s in 0..steps {
             let lr = cosine(s2.learning_rate, s2.final_learning_rate, first_step + s, total_steps);
-            let vertices = pick(&self.transfer_split.0, s2.vertices_per_step, &mut rng);
-            let channels = pick(&self.light_split.0, s2.channels_per_step, &mut rng);
+            let vertices = pick(&self.transfer_split.train, s2.vertices_per_step, &mut rng);
+            let channels = pick(&self.light_split.train, s2.channels_per_step, &mut rng);
             let t = rows_tensor(self.transfer.rows(&vertices)?, texels, &self.device);
             let (x, w) = self.light_batch(&channels, &mut rng);
             let (x, w) = (rows_tensor(x, texels, &self.device), rows_tensor(w, texels, &self.device));
@@ -551,12 +556,12 @@ impl Run {
         progress.finish_and_clear();
         self.store("dpi", &adam, &[(names::DPI, &dpi)])?;
         // Validation: held-out vertices under held-out maps (every channel).
-        let val_vertices = sample(&self.transfer_split.1, 1024);
+        let val_vertices = sample(&self.transfer_split.validation, 1024);
         let (mut sq_err, mut sq_ref) = (0.0, 0.0);
         let mut val_loss = f64::NAN;
-        if !val_vertices.is_empty() && !self.light_split.1.is_empty() {
+        if !val_vertices.is_empty() && !self.light_split.validation.is_empty() {
             let device = self.device.clone().inner();
-            let channels = &self.light_split.1;
+            let channels = &self.light_split.validation;
             let t = rows_tensor(self.transfer.rows(&val_vertices)?, texels, &device);
             let x = rows_tensor(self.lights.gather(&self.lights.inputs, channels), texels, &device);
             let w = rows_tensor(self.lights.gather(&self.lights.weights, channels), texels, &device);
