@@ -58,7 +58,7 @@ timed "export nbf, pretrained" $NBF export --model "$R/nbf/model.ckpt" --scene "
 timed "export nbf, fine-tuned on the dragon" $NBF export --model "$R/nbf/model.ckpt" --scene "$R/dragon.bake" --fine-tune --out "$R/dragon_nbf_fine_tuned.nbf"
 TRAIN="$R/bunny.bake $R/bull.bake $R/camel.bake $R/lion.bake $R/homer.bake $R/bear.bake $R/diplodocus.bake $R/man.bake"
 # CPCA: 16 clusters for the training fit and 8 for the scene fit, chosen on held-out
-# training objects (trainer/README.md); 8 clusters of f16 bases are the 1 MiB an
+# training objects (docs/RESULTS.md, "How nbf's recipe was chosen"); 8 clusters of f16 bases are the 1 MiB an
 # object's own fit may take.
 timed "eval" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
   --pca-k 16,32,64 --pca-int8-k 64 --cpca 16x63 --pca-train $TRAIN \
@@ -68,5 +68,5 @@ timed "eval" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
   "nbf linear recipe, shared=$R/dragon_linear_shared.nbf" "nbf linear recipe, separate=$R/dragon_linear_separate.nbf" \
   "nbf, pretrained=$R/dragon_nbf.nbf" "nbf, fine-tuned on the dragon=$R/dragon_nbf_fine_tuned.nbf" \
   --bake "second bake ($TRUTH_RAYS rays, seed 1)=$R/dragon_seed1.bake" "bake of $RAYS rays (the old reference)=$R/dragon_rays$RAYS.bake" \
-  --width 384 --height 384 --sheet-only --out docs/results
+  --frame object --width 384 --height 384 --sheet-only --out docs/results
 cat "$R/times.txt"

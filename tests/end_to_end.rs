@@ -9,6 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
+use nbf_format::Dtype;
 use nbf_runtime::Model;
 use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file};
 use nbf_trainer::envmap::{EnvSet, EnvSettings, prepare};
@@ -18,7 +19,6 @@ use nbf_trainer::mesh::{Mesh, area_weighted_normals};
 use nbf_trainer::train::checkpoint::Checkpoint;
 use nbf_trainer::train::coded::decode;
 use nbf_trainer::train::config::{LightInputName, Mode, TrainConfig};
-use nbf_trainer::train::nets::Precision;
 use nbf_trainer::train::{Run, checkpoint_path};
 
 const N: u32 = 8;
@@ -145,7 +145,7 @@ fn principal_config(d: &Data, mode: Mode, latent_dim: usize) -> TrainConfig {
 
 /// The runtime on the blob against the f32 model, with its float latents (for coded
 /// latents: with what their codes stand for, decoded by the trainer).
-fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Precision) {
+fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Dtype) {
     let float = FloatModel::new(model).unwrap();
     let latents = scene_latents(&float, bake).unwrap();
     let settings = ExportSettings { weights, include_transfer_encoder: true };
@@ -191,7 +191,7 @@ fn trained_models_export_to_blobs_the_runtime_shades_like_the_trainer() {
         let first = &model.history[0];
         let last = model.history.iter().rfind(|r| r.stage == 1).unwrap();
         assert!(last.train_loss < first.train_loss, "stage 1 does not learn: {first:?} -> {last:?}");
-        for weights in [Precision::F32, Precision::F16] {
+        for weights in [Dtype::F32, Dtype::F16] {
             assert_parity(&model, &bake, &env, weights);
         }
     }
@@ -219,7 +219,7 @@ fn principal_encoders_and_the_dot_product_head_are_exact_in_a_full_basis_and_exp
         let model =
             Run::new(principal_config(&d, mode, 8), &dir.join(format!("{mode:?}"))).unwrap().train(None).unwrap();
         assert!(model.history[0].val_loss > 0.0, "D = 8 cannot reconstruct everything");
-        for weights in [Precision::F32, Precision::F16] {
+        for weights in [Dtype::F32, Dtype::F16] {
             assert_parity(&model, &bake, &env, weights);
         }
     }
@@ -257,7 +257,7 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     assert!(!model.networks.contains_key("dpi"), "the recipe has no DPI network");
     let small = &model.history[0];
     assert!(small.val_loss > report.val_loss, "16 bytes code as well as 64: {small:?} vs {report:?}");
-    for weights in [Precision::F32, Precision::F16] {
+    for weights in [Dtype::F32, Dtype::F16] {
         assert_parity(&model, &bake, &env, weights);
     }
     let float = FloatModel::new(&model).unwrap();
@@ -270,7 +270,7 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     let tuned = fine_tune(&model, &bake, FineTune { clusters: 1, directions: 16 }).unwrap();
     assert_eq!(tuned.codes.as_ref().unwrap().clusters.len(), 1);
     assert!(tuned.codes != model.codes, "fine-tuning changed nothing");
-    assert_parity(&tuned, &bake, &env, Precision::F16);
+    assert_parity(&tuned, &bake, &env, Dtype::F16);
     // Saved and loaded, the coded basis is the same.
     let path = dir.join("tuned.ckpt");
     tuned.save(&path).unwrap();

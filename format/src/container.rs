@@ -3,10 +3,8 @@
 //! It knows nothing about networks; [`crate::Blob`] builds the model on top of it.
 //! Everything here is checked before a single section byte is handed out.
 
-use bytemuck::try_cast_slice;
-use half::f16;
-
 use crate::error::FormatError;
+pub use crate::section::Values;
 use crate::section::{Dtype, ENTRY_LEN, MAX_RANK, SECTION_ALIGN, SectionInfo, SectionKey};
 
 /// The first 8 bytes of every blob. Like PNG's: a non-ASCII first byte, CR LF and
@@ -122,31 +120,13 @@ pub struct Section<'a> {
     pub bytes: &'a [u8],
 }
 
-/// A section's elements, typed.
-#[derive(Debug, Clone, Copy)]
-pub enum Values<'a> {
-    /// f32 elements.
-    F32(&'a [f32]),
-    /// f16 elements.
-    F16(&'a [f16]),
-    /// i8 elements.
-    I8(&'a [i8]),
-    /// u8 elements.
-    U8(&'a [u8]),
-}
-
 impl<'a> Section<'a> {
     /// The elements, typed by the section's dtype.
     ///
     /// Infallible in practice: `Container::parse` checked the alignment and length;
     /// `None` would mean a bug in that check, never a panic.
     pub fn values(&self) -> Option<Values<'a>> {
-        Some(match self.info.dtype {
-            Dtype::F32 => Values::F32(try_cast_slice(self.bytes).ok()?),
-            Dtype::F16 => Values::F16(try_cast_slice(self.bytes).ok()?),
-            Dtype::I8 => Values::I8(try_cast_slice(self.bytes).ok()?),
-            Dtype::U8 => Values::U8(self.bytes),
-        })
+        Values::cast(self.info.dtype, self.bytes)
     }
 }
 

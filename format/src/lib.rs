@@ -1,20 +1,4 @@
-//! # nbf-format
-//!
-//! The nbf blob carries a trained neural PRT model from the trainer into an engine:
-//! the environment encoder, the DPI network and the quantized per-vertex transfer
-//! latents. `FORMAT.md` beside this crate is the specification; this crate is its
-//! reference reader (no_std, no allocation, zero-copy) and writer (`alloc` feature).
-//!
-//! ```
-//! # use nbf_format::{Blob, FormatError};
-//! fn vertex_count(bytes: &[u8]) -> Result<u32, FormatError> {
-//!     let blob = Blob::parse(bytes)?; // validates everything, borrows the tensors
-//!     Ok(blob.metadata().vertex_count)
-//! }
-//! ```
-//!
-//! Nothing in the reader panics, whatever the bytes: every offset and length is
-//! checked with checked arithmetic, and the crate is linted against indexing.
+#![doc = include_str!("../README.md")]
 #![no_std]
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
 

@@ -10,50 +10,91 @@ pub const SECTION_ALIGN: usize = 64;
 /// The largest rank of a section.
 pub const MAX_RANK: usize = 4;
 
-/// Element type of a section.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Dtype {
+/// The dtype table: one line per element type, from which [`Dtype`] (its code, size
+/// and name) and [`Values`] (a section's elements, typed) are made. A new dtype is a
+/// new line here, a `MatrixData` variant if weights may use it (`model.rs`), a kernel
+/// arm in the runtime and a `TensorBuf::weights` arm in the writer; FORMAT.md's
+/// "Compatibility" says which version and flag it needs.
+macro_rules! dtypes {
+    ($($(#[$doc:meta])* $variant:ident = $code:literal, $ty:ty, $name:literal;)+) => {
+        /// Element type of a section.
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u8)]
+        pub enum Dtype {
+            $($(#[$doc])* $variant = $code,)+
+        }
+
+        impl Dtype {
+            /// Every dtype, in code order.
+            pub const ALL: &[Dtype] = &[$(Self::$variant),+];
+
+            /// Decodes a dtype code.
+            pub const fn from_code(code: u8) -> Option<Self> {
+                match code {
+                    $($code => Some(Self::$variant),)+
+                    _ => None,
+                }
+            }
+
+            /// Bytes per element.
+            pub const fn size(self) -> usize {
+                match self {
+                    $(Self::$variant => core::mem::size_of::<$ty>(),)+
+                }
+            }
+
+            /// Lower-case name, as in FORMAT.md.
+            pub const fn name(self) -> &'static str {
+                match self {
+                    $(Self::$variant => $name,)+
+                }
+            }
+        }
+
+        /// A section's elements, typed by its dtype.
+        #[derive(Debug, Clone, Copy)]
+        pub enum Values<'a> {
+            $($(#[$doc])* $variant(&'a [$ty]),)+
+        }
+
+        impl<'a> Values<'a> {
+            /// `bytes` as elements of `dtype`; `None` when misaligned or of a length
+            /// that is not a whole number of elements.
+            pub fn cast(dtype: Dtype, bytes: &'a [u8]) -> Option<Self> {
+                Some(match dtype {
+                    $(Dtype::$variant => Self::$variant(bytemuck::try_cast_slice(bytes).ok()?),)+
+                })
+            }
+
+            /// The dtype of these elements.
+            pub const fn dtype(&self) -> Dtype {
+                match self {
+                    $(Self::$variant(_) => Dtype::$variant,)+
+                }
+            }
+        }
+    };
+}
+
+dtypes! {
     /// IEEE 754 binary32, little endian.
-    F32 = 1,
+    F32 = 1, f32, "f32";
     /// IEEE 754 binary16, little endian.
-    F16 = 2,
+    F16 = 2, half::f16, "f16";
     /// Two's complement signed byte; real values come from the companion scale and zero point.
-    I8 = 3,
+    I8 = 3, i8, "i8";
     /// Unsigned byte (1.2): bit-packed codes, decoded through the companion code
     /// widths and codebook (FORMAT.md, "Coded latents").
-    U8 = 4,
+    U8 = 4, u8, "u8";
 }
 
 impl Dtype {
-    /// Decodes a dtype code.
-    pub const fn from_code(code: u8) -> Option<Self> {
-        match code {
-            1 => Some(Self::F32),
-            2 => Some(Self::F16),
-            3 => Some(Self::I8),
-            4 => Some(Self::U8),
-            _ => None,
-        }
-    }
+    /// The dtypes a network's weights may be stored in.
+    pub const WEIGHTS: &[Dtype] = &[Dtype::F32, Dtype::F16, Dtype::I8];
 
-    /// Bytes per element.
-    pub const fn size(self) -> usize {
-        match self {
-            Self::F32 => 4,
-            Self::F16 => 2,
-            Self::I8 | Self::U8 => 1,
-        }
-    }
-
-    /// Lower-case name, as in FORMAT.md.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Self::F32 => "f32",
-            Self::F16 => "f16",
-            Self::I8 => "i8",
-            Self::U8 => "u8",
-        }
+    /// The dtype of this name (`"f16"`), as in FORMAT.md.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.iter().copied().find(|d| d.name() == name)
     }
 }
 

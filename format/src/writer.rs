@@ -153,6 +153,17 @@ impl TensorBuf {
         Self::F16(values.iter().map(|&v| f16::from_f32(v)).collect())
     }
 
+    /// A weight matrix `[rows, cols]` stored as `dtype` (one of [`Dtype::WEIGHTS`]):
+    /// the one place that says how each dtype stores weights.
+    pub fn weights(dtype: Dtype, values: &[f32], cols: usize) -> Result<Self, FormatError> {
+        match dtype {
+            Dtype::F32 => Ok(Self::F32(values.to_vec())),
+            Dtype::F16 => Ok(Self::f16(values)),
+            Dtype::I8 => Ok(Self::quantize_weights(values, cols)),
+            Dtype::U8 => Err(FormatError::Unrepresentable { what: "weights cannot be stored as u8 codes" }),
+        }
+    }
+
     /// A weight matrix `[rows, cols]` quantized per output channel (row), symmetric.
     pub fn quantize_weights(values: &[f32], cols: usize) -> Self {
         let (values, scale, zero_point) = quantize_rows(values, cols);

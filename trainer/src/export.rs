@@ -5,21 +5,20 @@
 use std::path::Path;
 
 use anyhow::Context as _;
-use nbf_format::ModelKind;
 use nbf_format::writer::{ModelBuf, TensorBuf};
+use nbf_format::{Dtype, ModelKind};
 use nbf_runtime::Model;
 
 use crate::bake::Bake;
 use crate::float_model::{FloatModel, HostNetworks};
 use crate::output::write_atomically;
 use crate::train::checkpoint::Checkpoint;
-use crate::train::nets::Precision;
 
 /// How to store the networks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ExportSettings {
-    /// Environment encoder and DPI weights.
-    pub weights: Precision,
+    /// Environment encoder and DPI weights: one of [`Dtype::WEIGHTS`].
+    pub weights: Dtype,
     /// Ship the transfer encoder too (separate models), so the blob can encode new
     /// vertices later.
     pub include_transfer_encoder: bool,
@@ -27,7 +26,7 @@ pub struct ExportSettings {
 
 impl Default for ExportSettings {
     fn default() -> Self {
-        Self { weights: Precision::F16, include_transfer_encoder: false }
+        Self { weights: Dtype::F16, include_transfer_encoder: false }
     }
 }
 
@@ -135,14 +134,15 @@ pub fn build_blob(
         latent_dim: model.latent_dim as u32,
         vertex_count: scene.info().vertex_count,
         light_input: model.light_input,
-        light_encoder: light.to_layer_bufs(settings.weights),
-        dpi: dpi.to_layer_bufs(settings.weights),
+        light_encoder: light.to_layer_bufs(settings.weights)?,
+        dpi: dpi.to_layer_bufs(settings.weights)?,
         dot_product: model.dot_product,
         // A coded model has no transfer encoder network: its clusters encode.
         transfer_encoder: (settings.include_transfer_encoder
             && model.kind == ModelKind::Separate
             && !transfer.layers.is_empty())
-        .then(|| transfer.to_layer_bufs(Precision::F16)),
+        .then(|| transfer.to_layer_bufs(Dtype::F16))
+        .transpose()?,
         latents: match &model.codes {
             Some(code) => {
                 let coded = code.codes_of_latents(latents, model.resolution)?;

@@ -1,10 +1,7 @@
-//! # nbf-trainer
-//!
-//! The std side of nbf: everything that makes a blob. Each module is one step of the
-//! pipeline; the `nbf` command line (`src/main.rs`) is a thin layer over them.
-
+#![doc = include_str!("../README.md")]
 pub mod bake;
 pub mod basis;
+pub mod cli;
 pub mod codebook;
 pub mod datafile;
 pub mod demo;

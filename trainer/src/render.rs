@@ -25,11 +25,23 @@ pub struct CameraSettings {
     pub width: u32,
     /// Image height in pixels.
     pub height: u32,
+    /// What the view is fitted to.
+    pub frame: Frame,
+}
+
+/// What the camera fits into its view.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Frame {
+    /// Every vertex: the object and its whole floor.
+    #[default]
+    Scene,
+    /// The object alone (the vertices before the floor): larger, the floor's edges cut.
+    Object,
 }
 
 impl Default for CameraSettings {
     fn default() -> Self {
-        Self { azimuth: 35.0, elevation: 25.0, fov: 30.0, width: 512, height: 512 }
+        Self { azimuth: 35.0, elevation: 25.0, fov: 30.0, width: 512, height: 512, frame: Frame::Scene }
     }
 }
 
@@ -48,26 +60,51 @@ pub struct Coverage {
 }
 
 impl Coverage {
-    /// Casts the primary rays. The camera frames the object's bounding box
-    /// (`object_vertices`: the vertices before the floor) so that it fills the view.
+    /// Casts the primary rays. For the scene the camera frames every vertex: it looks
+    /// at the middle of their extent across the view, from the closest distance at
+    /// which all of them are in it. For the object (`object_vertices`: those before
+    /// the floor) it looks at the centre of their bounding box from where its
+    /// bounding sphere fills the view (the framing of docs/RESULTS.md).
     pub fn new(mesh: &Mesh, object_vertices: usize, camera: &CameraSettings) -> Self {
-        let object = &mesh.positions[..object_vertices.min(mesh.positions.len())];
+        let framed = match camera.frame {
+            Frame::Scene => &mesh.positions[..],
+            Frame::Object => &mesh.positions[..object_vertices.min(mesh.positions.len())],
+        };
         let (lo, hi) =
-            object.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), &p| (lo.min(p), hi.max(p)));
-        let center = (lo + hi) * 0.5;
-        let radius = ((hi - lo) * 0.5).length().max(1e-6);
+            framed.iter().fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), &p| (lo.min(p), hi.max(p)));
         let (az, el) = (camera.azimuth.to_radians(), camera.elevation.to_radians());
         let back = Vec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos());
         let half_fov = (camera.fov.to_radians() * 0.5).max(1e-3);
-        let distance = radius / half_fov.sin() * 1.05;
-        let eye = center + back * distance;
         let forward = -back;
         let right = forward.cross(Vec3::Y).normalize_or(Vec3::X);
         let up = right.cross(forward);
-        let scene = Scene::new(&mesh.positions, &mesh.triangles);
         let (w, h) = (camera.width, camera.height);
         let tan = half_fov.tan();
         let aspect = w as f32 / h.max(1) as f32;
+        let radius = ((hi - lo) * 0.5).length().max(1e-6);
+        let (center, distance) = match camera.frame {
+            Frame::Object => ((lo + hi) * 0.5, radius / half_fov.sin() * 1.05),
+            Frame::Scene => {
+                let extent = |axis: Vec3| {
+                    framed.iter().fold((f32::MAX, f32::MIN), |(a, b), p| (a.min(p.dot(axis)), b.max(p.dot(axis))))
+                };
+                let ((x0, x1), (y0, y1), (z0, z1)) = (extent(right), extent(up), extent(forward));
+                let center = right * (x0 + x1) * 0.5 + up * (y0 + y1) * 0.5 + forward * (z0 + z1) * 0.5;
+                // A point at depth z (along `forward`, from the centre) and offsets x,
+                // y is in view from distance d when |x| <= (d + z) tan aspect and
+                // |y| <= (d + z) tan.
+                let fit = framed
+                    .iter()
+                    .map(|&p| {
+                        let d = p - center;
+                        (d.dot(right).abs() / (tan * aspect)).max(d.dot(up).abs() / tan) - d.dot(forward)
+                    })
+                    .fold(radius * 1e-3, f32::max);
+                (center, fit * 1.05)
+            }
+        };
+        let eye = center + back * distance;
+        let scene = Scene::new(&mesh.positions, &mesh.triangles);
         let pixels = (0..w * h)
             .into_par_iter()
             .map(|i| {
@@ -182,22 +219,155 @@ impl Picture {
         write_atomically(path, &bytes)
     }
 
-    /// Pictures side by side (a row), then rows stacked: a contact sheet. Every
-    /// picture must have the same size.
-    pub fn sheet(rows: &[Vec<&Picture>]) -> Picture {
-        let (w, h) = rows.first().and_then(|r| r.first()).map_or((0, 0), |p| (p.width, p.height));
-        let cols = rows.iter().map(Vec::len).max().unwrap_or(0) as u32;
-        let (sw, sh) = (w * cols, h * rows.len() as u32);
-        let mut rgb = vec![BACKGROUND; (sw * sh) as usize];
-        for (r, row) in rows.iter().enumerate() {
-            for (c, p) in row.iter().enumerate() {
-                for y in 0..h {
-                    let src = &p.rgb[(y * w) as usize..((y + 1) * w) as usize];
-                    let at = ((r as u32 * h + y) * sw + c as u32 * w) as usize;
-                    rgb[at..at + w as usize].copy_from_slice(src);
+    /// A picture of one colour.
+    pub fn filled(width: u32, height: u32, rgb: [u8; 3]) -> Picture {
+        let n = (width * height) as usize;
+        Picture { width, height, rgb: vec![rgb; n], covered: vec![false; n] }
+    }
+
+    /// Writes `text` at `(x, y)` (its top left) in the 8 x 8 pixel font scaled by
+    /// `scale`, clipped to the picture; characters outside ASCII show as `?`.
+    pub fn draw_text(&mut self, x: u32, y: u32, text: &str, scale: u32, rgb: [u8; 3]) {
+        for (i, ch) in text.chars().enumerate() {
+            let glyph = font8x8::legacy::BASIC_LEGACY[if ch.is_ascii() { ch as usize } else { b'?' as usize }];
+            for (row, bits) in glyph.iter().enumerate() {
+                for col in 0..8 {
+                    if bits >> col & 1 == 0 {
+                        continue;
+                    }
+                    for (dy, dx) in (0..scale * scale).map(|k| (k / scale, k % scale)) {
+                        let px = x + (i as u32 * 8 + col) * scale + dx;
+                        let py = y + row as u32 * scale + dy;
+                        if px < self.width && py < self.height {
+                            self.rgb[(py * self.width + px) as usize] = rgb;
+                        }
+                    }
                 }
             }
         }
-        Picture { width: sw, height: sh, rgb, covered: vec![false; (sw * sh) as usize] }
+    }
+
+    /// A contact sheet a person reads without the table: every row under a caption
+    /// (the method's name and error), and a legend of the error image's scale at the
+    /// bottom. Every picture must have the same size.
+    pub fn labelled_sheet(rows: &[(String, Vec<&Picture>)]) -> Picture {
+        let width = rows.iter().map(|(_, row)| row.iter().map(|p| p.width).sum::<u32>()).max().unwrap_or(0);
+        let mut parts = Vec::new();
+        for (caption, row) in rows {
+            parts.push(caption_bar(width, caption));
+            parts.push(Self::side_by_side(row));
+        }
+        parts.push(error_legend(width));
+        Self::stack(&parts)
+    }
+
+    /// Pictures of one height side by side.
+    fn side_by_side(row: &[&Picture]) -> Picture {
+        let h = row.first().map_or(0, |p| p.height);
+        let sw = row.iter().map(|p| p.width).sum::<u32>();
+        let mut out = Picture::filled(sw, h, BACKGROUND);
+        let mut x0 = 0;
+        for p in row {
+            for y in 0..h.min(p.height) {
+                let src = &p.rgb[(y * p.width) as usize..((y + 1) * p.width) as usize];
+                let at = (y * sw + x0) as usize;
+                out.rgb[at..at + p.width as usize].copy_from_slice(src);
+            }
+            x0 += p.width;
+        }
+        out
+    }
+
+    /// Pictures stacked top to bottom, left aligned, on the background.
+    fn stack(parts: &[Picture]) -> Picture {
+        let sw = parts.iter().map(|p| p.width).max().unwrap_or(0);
+        let sh = parts.iter().map(|p| p.height).sum::<u32>();
+        let mut out = Picture::filled(sw, sh, BACKGROUND);
+        let mut y0 = 0;
+        for p in parts {
+            for y in 0..p.height {
+                let src = &p.rgb[(y * p.width) as usize..((y + 1) * p.width) as usize];
+                let at = ((y0 + y) * sw) as usize;
+                out.rgb[at..at + p.width as usize].copy_from_slice(src);
+            }
+            y0 += p.height;
+        }
+        out
+    }
+}
+
+/// Height of a one-line caption bar: a line of the font at twice its size, padded.
+pub const CAPTION_HEIGHT: u32 = 24;
+const CAPTION_BACKGROUND: [u8; 3] = [24, 24, 24];
+const CAPTION_TEXT: [u8; 3] = [235, 235, 235];
+
+/// A dark bar with `text` in it at twice the font's size, wrapped at spaces onto as
+/// many lines as it needs.
+fn caption_bar(width: u32, text: &str) -> Picture {
+    let per_line = (width.saturating_sub(16) / 16).max(1) as usize;
+    let mut lines: Vec<String> = Vec::new();
+    for word in text.split(' ') {
+        match lines.last_mut() {
+            Some(line) if line.chars().count() + 1 + word.chars().count() <= per_line => {
+                line.push(' ');
+                line.push_str(word);
+            }
+            _ => lines.push(word.to_string()),
+        }
+    }
+    let line_height = CAPTION_HEIGHT - 6;
+    let mut bar = Picture::filled(width, 6 + line_height * lines.len() as u32, CAPTION_BACKGROUND);
+    for (i, line) in lines.iter().enumerate() {
+        bar.draw_text(8, 4 + line_height * i as u32, line, 2, CAPTION_TEXT);
+    }
+    bar
+}
+
+/// The error image's colour scale: the 8-bit error of a channel, times 5, as grey.
+fn error_legend(width: u32) -> Picture {
+    let mut legend = Picture::filled(width, 3 * CAPTION_HEIGHT, CAPTION_BACKGROUND);
+    legend.draw_text(8, 6, "right column: |method - reference| x 5, per 8-bit sRGB channel", 1, CAPTION_TEXT);
+    let (x0, y0, bar_width, bar_height) = (8, 22, width.saturating_sub(16).min(512), 16);
+    // The bar spans errors 0..=51: x5 saturates at 255 from an error of 51.
+    for x in 0..bar_width {
+        let grey = (x * 255 / bar_width.max(1)) as u8;
+        for y in y0..y0 + bar_height {
+            legend.rgb[(y * width + x0 + x) as usize] = [grey; 3];
+        }
+    }
+    for error in [0u32, 10, 20, 30, 40, 51] {
+        let x = x0 + error * bar_width.saturating_sub(1) / 51;
+        let label = if error == 51 { "51+".to_string() } else { error.to_string() };
+        let at = x.saturating_sub(4 * label.len() as u32).min(width.saturating_sub(8 * label.len() as u32));
+        legend.draw_text(at, y0 + bar_height + 4, &label, 1, CAPTION_TEXT);
+    }
+    legend
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_labelled_sheet_has_a_caption_over_every_row_and_a_legend() {
+        let image = Picture::filled(40, 30, [200, 0, 0]);
+        let sheet = Picture::labelled_sheet(&[("A".into(), vec![&image, &image]), ("B".into(), vec![&image])]);
+        assert_eq!((sheet.width, sheet.height), (80, 2 * (CAPTION_HEIGHT + 30) + 3 * CAPTION_HEIGHT));
+        // Four words of 4 characters: one per line in 80 pixels (4 characters a line).
+        let wrapped = Picture::labelled_sheet(&[("AAAA BBBB CCCC DDDD".into(), vec![&image, &image])]);
+        assert_eq!(wrapped.height, 6 + 4 * (CAPTION_HEIGHT - 6) + 30 + 3 * CAPTION_HEIGHT);
+        let row = |y: u32| &sheet.rgb[(y * 80) as usize..((y + 1) * 80) as usize];
+        // Text pixels in the first caption, the picture under it, the background
+        // beside the shorter second row.
+        assert!((0..CAPTION_HEIGHT).any(|y| row(y).contains(&CAPTION_TEXT)));
+        assert_eq!(row(CAPTION_HEIGHT)[0], [200, 0, 0]);
+        assert_eq!(row(2 * CAPTION_HEIGHT + 30)[79], BACKGROUND);
+    }
+
+    #[test]
+    fn text_is_clipped_to_the_picture() {
+        let mut p = Picture::filled(10, 10, [0; 3]);
+        p.draw_text(6, 6, "WW\u{e9}", 3, [255; 3]);
+        assert!(p.rgb.contains(&[255; 3]));
     }
 }

@@ -1,8 +1,4 @@
-//! # nbf-ffi
-//!
-//! The C ABI over `nbf-runtime`. `include/nbf.h` is generated from this file by
-//! cbindgen (a test fails when the committed header is stale). Every function checks
-//! its pointers and lengths, catches panics, and returns an [`NbfStatus`].
+#![doc = include_str!("../README.md")]
 #![allow(unsafe_code)] // the C boundary: every block says why it is sound
 
 use std::ffi::{c_char, c_int};

@@ -519,6 +519,7 @@ pub fn evaluate(
     let vertices = mesh.positions.len();
     let (w, h) = (coverage.width, coverage.height);
     let mut rows = Vec::new();
+    let progress = crate::progress::bar((envs.len() * methods.len()) as u64, "shading");
     for env in envs {
         let dir = if settings.folder_per_environment { settings.out.join(&env.name) } else { settings.out.clone() };
         let reference = reference_radiance(scene, env, settings.albedo)?;
@@ -530,6 +531,7 @@ pub fn evaluate(
         }
         let mut sheet_rows = Vec::new();
         for method in methods {
+            progress.set_message(format!("{}: {}", env.name, method.label()));
             let (radiance, ns) = method_radiance(method, &data, env, vertices, settings.albedo)?;
             let picture = Picture::tone_map(&coverage.shade(&radiance), exposure, w, h);
             let error = picture.error_x5(&reference_picture);
@@ -550,19 +552,24 @@ pub fn evaluate(
                 relative_rmse: relative_rmse(&radiance, &reference),
                 ns_per_vertex: ns,
             });
-            sheet_rows.push((picture, error));
+            let caption = format!("{}: RMSE {:.2}, PSNR {:.1} dB", method.label(), rmse, psnr(rmse));
+            sheet_rows.push((caption, picture, error));
+            progress.inc(1);
         }
         let blank = Picture::tone_map(&vec![None; (w * h) as usize], 1.0, w, h);
-        let mut sheet: Vec<Vec<&Picture>> = vec![vec![&reference_picture, &blank]];
-        sheet.extend(sheet_rows.iter().map(|(p, e)| vec![p, e]));
-        Picture::sheet(&sheet).save_png(&dir.join("sheet.png"))?;
-        eprintln!(
-            "{}: {} rendered into {}",
-            env.name,
-            crate::progress::count(methods.len(), "method", "methods"),
-            dir.display()
-        );
+        let mut sheet = vec![(format!("{}: reference (the bake, exact)", env.name), vec![&reference_picture, &blank])];
+        sheet.extend(sheet_rows.iter().map(|(caption, p, e)| (caption.clone(), vec![p, e])));
+        Picture::labelled_sheet(&sheet).save_png(&dir.join("sheet.png"))?;
+        progress.suspend(|| {
+            eprintln!(
+                "{}: {} rendered into {}",
+                env.name,
+                crate::progress::count(methods.len(), "method", "methods"),
+                dir.display()
+            )
+        });
     }
+    progress.finish_and_clear();
     write_atomically(&settings.out.join("results.json"), serde_json::to_string_pretty(&rows)?.as_bytes())?;
     write_atomically(&settings.out.join("results.md"), markdown(&rows, methods, scene).as_bytes())?;
     Ok(rows)
@@ -604,7 +611,7 @@ pub fn markdown(rows: &[Row], methods: &[Method], scene: &Bake) -> String {
     for env in envs {
         let _ = write!(
             s,
-            "\n## {env}\n\nSheet: `{env}/sheet.png` (rows: reference, then the methods in this order; columns: image, error x5).\n\n{header}"
+            "\n## {env}\n\nSheet: `{env}/sheet.png` (rows: reference, then the methods in this order, each under its name and RMSE; columns: image, error x5).\n\n{header}"
         );
         for r in rows.iter().filter(|r| r.env == env) {
             let _ = writeln!(

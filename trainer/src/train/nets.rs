@@ -4,8 +4,8 @@
 //! row vectors multiplies them directly.
 
 use burn::tensor::{Device, Gradients, Tensor, TensorData, activation};
-use nbf_format::Activation;
 use nbf_format::writer::{LayerBuf, TensorBuf};
+use nbf_format::{Activation, Dtype, FormatError};
 use serde::{Deserialize, Serialize};
 
 use crate::rng::SplitMix;
@@ -32,18 +32,6 @@ pub struct Layer {
 pub struct Network {
     /// First layer first.
     pub layers: Vec<Layer>,
-}
-
-/// How weights are stored in a blob.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Precision {
-    /// 4 bytes per weight.
-    F32,
-    /// 2 bytes per weight.
-    F16,
-    /// 1 byte per weight, one scale per output channel.
-    I8,
 }
 
 impl Network {
@@ -99,20 +87,19 @@ impl Network {
         Ok(())
     }
 
-    /// The layers as the blob writer takes them.
-    pub fn to_layer_bufs(&self, precision: Precision) -> Vec<LayerBuf> {
+    /// The layers as the blob writer takes them, weights stored as `dtype` (one of
+    /// [`Dtype::WEIGHTS`]).
+    pub fn to_layer_bufs(&self, dtype: Dtype) -> Result<Vec<LayerBuf>, FormatError> {
         self.layers
             .iter()
-            .map(|l| LayerBuf {
-                inputs: l.inputs as u32,
-                outputs: l.outputs as u32,
-                activation: l.activation,
-                weight: match precision {
-                    Precision::F32 => TensorBuf::F32(l.weight.clone()),
-                    Precision::F16 => TensorBuf::f16(&l.weight),
-                    Precision::I8 => TensorBuf::quantize_weights(&l.weight, l.inputs),
-                },
-                bias: l.bias.clone(),
+            .map(|l| {
+                Ok(LayerBuf {
+                    inputs: l.inputs as u32,
+                    outputs: l.outputs as u32,
+                    activation: l.activation,
+                    weight: TensorBuf::weights(dtype, &l.weight, l.inputs)?,
+                    bias: l.bias.clone(),
+                })
             })
             .collect()
     }

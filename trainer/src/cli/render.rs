@@ -1,0 +1,43 @@
+//! `nbf render`: pictures of a baked scene, exact and from a blob.
+
+use std::path::PathBuf;
+
+use super::{ViewArgs, print_rows, read_blob};
+use crate::bake::Bake;
+use crate::eval::{Environment, EvalSettings, Method, evaluate};
+
+#[derive(clap::Args)]
+pub(super) struct Args {
+    /// Bake of the scene.
+    #[arg(long)]
+    scene: PathBuf,
+    /// Equirectangular .hdr or .exr.
+    #[arg(long)]
+    env: PathBuf,
+    /// Blob exported for this scene.
+    #[arg(long)]
+    blob: Option<PathBuf>,
+    #[command(flatten)]
+    view: ViewArgs,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub(super) fn run(Args { scene, env, blob, view, out }: Args) -> anyhow::Result<()> {
+    let bake = Bake::open(&scene)?;
+    let environment = Environment::load(&env, bake.info().settings.resolution)?;
+    let methods = match blob {
+        Some(path) => {
+            // Pictures are named after the model kind: separate.png, shared.png.
+            let (bytes, kind) = read_blob(&path)?;
+            vec![Method::Blob { name: format!("{kind:?}").to_lowercase(), bytes }]
+        }
+        None => Vec::new(),
+    };
+    let settings = EvalSettings { folder_per_environment: false, ..view.settings(&out) };
+    let rows = evaluate(&bake, &[environment], &methods, &settings)?;
+    print_rows(&rows);
+    eprintln!("images in {}", out.display());
+    Ok(())
+}

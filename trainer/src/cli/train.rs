@@ -1,0 +1,82 @@
+//! `nbf train`: a run folder from a configuration and its overrides, or resumed.
+
+use std::path::PathBuf;
+
+use crate::train::config::{Mode, TrainConfig};
+use crate::train::{Run, model_path};
+
+#[derive(clap::Args)]
+pub(super) struct Args {
+    /// Configuration file (TOML, `trainer/configs/`); flags below override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Run folder: `checkpoint.ckpt` after every epoch, `model.ckpt` at the end.
+    #[arg(long)]
+    out: PathBuf,
+    /// Continue the run in `--out` from its last checkpoint (its configuration wins).
+    #[arg(long)]
+    resume: bool,
+    /// Separate (the paper) or shared (Xu et al.) representation networks.
+    #[arg(long, value_enum)]
+    mode: Option<Mode>,
+    /// Bake files of the training objects (replace the configuration's).
+    #[arg(long, num_args = 1..)]
+    transfer: Vec<PathBuf>,
+    /// Environment set files (replace the configuration's).
+    #[arg(long, num_args = 1..)]
+    envs: Vec<PathBuf>,
+    /// Stage 1 epochs.
+    #[arg(long)]
+    epochs: Option<u32>,
+    /// Stage 2 epochs.
+    #[arg(long)]
+    dpi_epochs: Option<u32>,
+    /// Latent size D.
+    #[arg(long)]
+    latent_dim: Option<usize>,
+    /// Seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Stop after this many epochs (continue later with --resume).
+    #[arg(long)]
+    max_epochs: Option<u32>,
+}
+
+impl Args {
+    /// The configuration file (or the default) with the flags applied.
+    fn config(&self) -> anyhow::Result<TrainConfig> {
+        let mut c = match &self.config {
+            Some(path) => TrainConfig::load(path)?,
+            None => TrainConfig::default(),
+        };
+        c.mode = self.mode.unwrap_or(c.mode);
+        if !self.transfer.is_empty() {
+            c.transfer.clone_from(&self.transfer);
+        }
+        if !self.envs.is_empty() {
+            c.envs.clone_from(&self.envs);
+        }
+        c.stage1.epochs = self.epochs.unwrap_or(c.stage1.epochs);
+        c.stage2.epochs = self.dpi_epochs.unwrap_or(c.stage2.epochs);
+        c.latent_dim = self.latent_dim.unwrap_or(c.latent_dim);
+        c.seed = self.seed.unwrap_or(c.seed);
+        Ok(c)
+    }
+}
+
+pub(super) fn run(args: Args) -> anyhow::Result<()> {
+    let run = if args.resume { Run::resume(&args.out)? } else { Run::new(args.config()?, &args.out)? };
+    eprintln!("backend: {}", crate::train::device::backend_name());
+    let started = std::time::Instant::now();
+    let state = run.train(args.max_epochs)?;
+    let seconds = started.elapsed().as_secs_f64();
+    if state.progress.is_finished() {
+        eprintln!("done in {seconds:.1} s; model: {}", model_path(&args.out).display());
+    } else {
+        eprintln!(
+            "stopped after {seconds:.1} s at stage {} epoch {}; continue with --resume",
+            state.progress.stage, state.progress.epochs_done
+        );
+    }
+    Ok(())
+}
