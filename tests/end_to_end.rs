@@ -13,9 +13,9 @@ use nbf_format::Dtype;
 use nbf_runtime::Model;
 use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file};
 use nbf_trainer::envmap::{EnvSet, EnvSettings, prepare};
-use nbf_trainer::export::{ExportSettings, FineTune, build_blob, fine_tune, scene_latents, shade_all};
+use nbf_trainer::export::{ExportSettings, FineTune, build_blob, fine_tune, scene_latents, shade_all, write_gltf};
 use nbf_trainer::float_model::FloatModel;
-use nbf_trainer::mesh::{Mesh, area_weighted_normals};
+use nbf_trainer::mesh::{Mesh, UpAxis, area_weighted_normals};
 use nbf_trainer::train::checkpoint::Checkpoint;
 use nbf_trainer::train::coded::decode;
 use nbf_trainer::train::config::{LightInputName, Mode, TrainConfig};
@@ -331,6 +331,87 @@ fn a_run_with_nothing_held_out_resumes_and_exports() {
         let radiance = shade_all(&Model::parse(&blob).unwrap(), &env, [0.8; 3]).unwrap();
         assert!(radiance.iter().flatten().all(|v| v.is_finite()), "{name}: the exported blob shades");
         assert!(radiance.iter().flatten().any(|&v| v > 0.0), "{name}: the exported blob shades something");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The JSON and binary chunks of a `.glb`.
+fn glb_chunks(glb: &[u8]) -> (serde_json::Value, &[u8]) {
+    assert_eq!(&glb[..4], b"glTF");
+    let json_len = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    let json = serde_json::from_slice(&glb[20..20 + json_len]).unwrap();
+    (json, &glb[20 + json_len + 8..])
+}
+
+/// The bytes of buffer view `view`.
+fn view_bytes<'a>(json: &serde_json::Value, bin: &'a [u8], view: &serde_json::Value) -> &'a [u8] {
+    let v = &json["bufferViews"][view.as_u64().unwrap() as usize];
+    let offset = v["byteOffset"].as_u64().unwrap_or(0) as usize;
+    &bin[offset..offset + v["byteLength"].as_u64().unwrap() as usize]
+}
+
+#[test]
+fn exported_scenes_become_gltf_that_carries_the_latents_and_passes_the_validator() {
+    let dir = scratch("gltf");
+    let d = data(&dir);
+    let bake = Bake::open(&d.bake).unwrap();
+    let principal =
+        Run::new(principal_config(&d, Mode::Separate, 8), &dir.join("principal")).unwrap().train(None).unwrap();
+    let mut c = TrainConfig { latent_dim: 24, seed: 9, ..TrainConfig::default() };
+    c.transfer = vec![d.bake.clone()];
+    c.envs = vec![d.envs.clone()];
+    (c.codes.clusters, c.codes.bits_per_vertex, c.codes.samples) = (2, 128, 400);
+    let coded = Run::new(c, &dir.join("coded")).unwrap().train(None).unwrap();
+    for (name, model, prefix) in [("int8", &principal, "_NBF_LATENT_"), ("coded", &coded, "_NBF_RECORD_")] {
+        let float = FloatModel::new(model).unwrap();
+        let latents = scene_latents(&float, &bake).unwrap();
+        let blob = build_blob(&float, &bake, &latents, &ExportSettings::default(), "gltf").unwrap();
+        let path = dir.join(format!("{name}.glb"));
+        write_gltf(&bake, &blob, &path).unwrap();
+        // nbf's own loader reads the baked mesh back.
+        let (mesh, report) = nbf_trainer::mesh::load(&path, UpAxis::Y).unwrap();
+        let baked = bake.mesh().unwrap();
+        assert_eq!((&mesh.positions, &mesh.triangles), (&baked.positions, &baked.triangles), "{name}");
+        assert!(report.normals_from_file, "{name}: {report}");
+        // The attributes hold the stored latents byte for byte; the blob is in the
+        // binary chunk, named by extras.nbf.
+        let glb = std::fs::read(&path).unwrap();
+        let (json, bin) = glb_chunks(&glb);
+        let parsed = nbf_format::Blob::parse(&blob).unwrap();
+        let (row_len, stored): (usize, Vec<u8>) = match parsed.latents() {
+            nbf_format::Latents::Matrix(m) => match m.data {
+                nbf_format::MatrixData::I8(q) => (m.cols, q.values.iter().map(|&v| v as u8).collect()),
+                _ => panic!("{name}: latents are int8"),
+            },
+            nbf_format::Latents::Coded { codes, .. } => (codes.record_len, codes.records.to_vec()),
+        };
+        let attributes = &json["meshes"][0]["primitives"][0]["attributes"];
+        let groups = row_len.div_ceil(4);
+        assert_eq!(attributes.as_object().unwrap().keys().filter(|k| k.starts_with(prefix)).count(), groups, "{name}");
+        let vertices = baked.positions.len();
+        for k in 0..groups {
+            let accessor = &json["accessors"][attributes[format!("{prefix}{k}")].as_u64().unwrap() as usize];
+            assert_eq!(accessor["count"], vertices);
+            let column = view_bytes(&json, bin, &accessor["bufferView"]);
+            for v in 0..vertices {
+                for b in 0..4.min(row_len - 4 * k) {
+                    assert_eq!(
+                        column[4 * v + b],
+                        stored[v * row_len + 4 * k + b],
+                        "{name}: vertex {v}, byte {}",
+                        4 * k + b
+                    );
+                }
+            }
+        }
+        assert_eq!(view_bytes(&json, bin, &json["extras"]["nbf"]["blob"]["bufferView"]), &blob[..], "{name}: the blob");
+        if let Some(report) = nbf_tests::gltf_validator_report(&path) {
+            assert_eq!(report["issues"]["numErrors"], 0, "{name}: {report:#}");
+            eprintln!(
+                "{name}: the glTF validator: {} warnings, {} infos",
+                report["issues"]["numWarnings"], report["issues"]["numInfos"]
+            );
+        }
     }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -35,3 +35,24 @@ pub fn criterion_mean_seconds(group: &str, bench: &str) -> Option<f64> {
     let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
     Some(json["mean"]["point_estimate"].as_f64()? * 1e-9)
 }
+
+/// The Khronos glTF validator's report on `file`, when node and the validator
+/// (`npm ci` in `tests/gltf_validator/`, what `.ci/run` does) are installed; `None`,
+/// with a message, when they are not. With `NBF_REQUIRE_GLTF_VALIDATOR` set (CI) a
+/// missing validator is a failure, not a skip.
+pub fn gltf_validator_report(file: &std::path::Path) -> Option<serde_json::Value> {
+    let dir = workspace_root().join("tests/gltf_validator");
+    let installed = dir.join("node_modules/gltf-validator").is_dir();
+    let node = std::process::Command::new("node").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !(installed && node) {
+        let why = if node { "run `npm ci` in tests/gltf_validator" } else { "node is not installed" };
+        assert!(std::env::var_os("NBF_REQUIRE_GLTF_VALIDATOR").is_none(), "the glTF validator is required: {why}");
+        eprintln!("skipping the Khronos glTF validator: {why}");
+        return None;
+    }
+    let output = std::process::Command::new("node").arg(dir.join("validate.js")).arg(file).output().ok()?;
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap_or_else(|e| {
+        panic!("the validator printed no report ({e}): {}", String::from_utf8_lossy(&output.stderr))
+    });
+    Some(report)
+}

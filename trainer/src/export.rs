@@ -202,6 +202,43 @@ pub fn export(
     })
 }
 
+/// The `.glb` of the scene (`nbf export --gltf`): the bake's mesh, each vertex's
+/// latents as the blob stores them (int8 codes as BYTE VEC4s `_NBF_LATENT_k`,
+/// coded records as UNSIGNED_BYTE VEC4s `_NBF_RECORD_k`) and the blob itself, written
+/// atomically. The layout is in docs/GLTF.md.
+pub fn write_gltf(scene: &Bake, blob: &[u8], out: &Path) -> anyhow::Result<()> {
+    use nbf_format::{Latents, Matrix, MatrixData, QuantAxis};
+    let mesh = scene.mesh()?;
+    let parsed = nbf_format::Blob::parse(blob).map_err(|e| anyhow::anyhow!("the blob for {}: {e}", out.display()))?;
+    let vertices = mesh.positions.len();
+    let (name, stride, signed, bytes, nbf) = match parsed.latents() {
+        Latents::Matrix(Matrix { cols, data: MatrixData::I8(q), .. }) if q.axis == QuantAxis::Cols => {
+            let stride = cols.div_ceil(4) * 4;
+            let mut bytes = vec![0u8; stride * vertices];
+            for (row, stored) in bytes.chunks_exact_mut(stride).zip(q.values.chunks_exact((*cols).max(1))) {
+                row[..*cols].copy_from_slice(bytemuck::cast_slice(stored));
+            }
+            let nbf = serde_json::json!({
+                "latents": "int8", "dimensions": cols, "scale": q.scale, "zero_point": q.zero_point,
+            });
+            ("LATENT", stride, true, bytes, nbf)
+        }
+        Latents::Coded { cols, codes, .. } => {
+            let stride = codes.record_len.div_ceil(4) * 4;
+            let mut bytes = vec![0u8; stride * vertices];
+            for (v, row) in bytes.chunks_exact_mut(stride).enumerate() {
+                row[..codes.record_len].copy_from_slice(codes.record(v).context("a record past the latents")?);
+            }
+            let nbf = serde_json::json!({ "latents": "coded", "dimensions": cols, "record_bytes": codes.record_len });
+            ("RECORD", stride, false, bytes, nbf)
+        }
+        _ => anyhow::bail!("--gltf: the blob's latents are not int8 or coded; glTF carries only those"),
+    };
+    let attribute = crate::glb::VertexBytes { name, stride, bytes: &bytes, signed };
+    let glb = crate::glb::write(&mesh, &[attribute], blob, nbf)?;
+    write_atomically(out, &glb)
+}
+
 /// The runtime's radiance of every vertex of `model` under `env`, in parallel blocks.
 pub fn shade_all(model: &Model<'_>, env: &[[f32; 3]], albedo: [f32; 3]) -> anyhow::Result<Vec<[f32; 3]>> {
     use rayon::prelude::*;

@@ -35,7 +35,7 @@ impl Drop for InputFile {
     }
 }
 
-/// A mesh file (`ply`, `obj`, `off`, optionally `.gz`): loaded, then measured.
+/// A mesh file (`ply`, `obj`, `off`, `glb`, optionally `.gz`): loaded, then measured.
 pub fn mesh(extension: &str, data: &[u8]) {
     let Some(file) = InputFile::new(extension, data) else { return };
     if let Ok((mesh, _report)) = load(&file.0, UpAxis::Y) {

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod export;
 pub mod float_model;
 pub mod fuzz_harness;
+pub mod glb;
 pub mod inspect;
 pub mod kmeans;
 pub mod mesh;

@@ -22,11 +22,12 @@ use nbf_trainer::train::nets::Network;
 type Harness = fn(&[u8]);
 
 /// Each target and the harness it runs.
-const TARGETS: [(&str, Harness); 9] = [
+const TARGETS: [(&str, Harness); 10] = [
     ("load_ply", |d| fuzz_harness::mesh("ply", d)),
     ("load_ply_gz", |d| fuzz_harness::mesh("ply.gz", d)),
     ("load_obj", |d| fuzz_harness::mesh("obj", d)),
     ("load_off", |d| fuzz_harness::mesh("off", d)),
+    ("load_glb", |d| fuzz_harness::mesh("glb", d)),
     ("load_hdr", |d| fuzz_harness::environment_map("hdr", d)),
     ("load_exr", |d| fuzz_harness::environment_map("exr", d)),
     ("load_bake", fuzz_harness::bake),
@@ -134,6 +135,7 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
     checkpoint.save(&ckpt).unwrap();
 
     let read = |p: &Path| std::fs::read(p).unwrap();
+    let glb = nbf_trainer::glb::write(&mesh, &[], &[0; 8], serde_json::json!({})).unwrap();
     let obj = b"# a tetrahedron\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvn 0 1 0\nf 1//1 3//1 2//1\nf 1 2 4\nf -4 -1 -2\nf 2 3 4\n";
     let off = b"OFF\n4 4 6\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n4 1 2 3 1\n";
     BTreeMap::from([
@@ -141,6 +143,7 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
         ("load_ply_gz", vec![("ascii.ply.gz", gzip(&ascii_ply())), ("binary.ply.gz", gzip(&binary_ply()))]),
         ("load_obj", vec![("tetrahedron.obj", obj.to_vec())]),
         ("load_off", vec![("tetrahedron.off", off.to_vec())]),
+        ("load_glb", vec![("tetrahedron_on_floor.glb", glb)]),
         ("load_hdr", vec![("sky.hdr", read(&hdr))]),
         ("load_exr", vec![("sky.exr", read(&exr))]),
         ("load_bake", vec![("tetra.bake", read(&bake))]),
@@ -193,7 +196,7 @@ fn loader_seeds_load() {
             let path = d.join(name);
             std::fs::write(&path, &bytes).unwrap();
             let loaded = match target {
-                "load_ply" | "load_ply_gz" | "load_obj" | "load_off" => {
+                "load_ply" | "load_ply_gz" | "load_obj" | "load_off" | "load_glb" => {
                     nbf_trainer::mesh::load(&path, Default::default()).map(drop)
                 }
                 "load_hdr" | "load_exr" => nbf_trainer::envmap::load_equirect(&path).map(drop),

@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context as _;
 use nbf_format::Dtype;
 
 use crate::bake::Bake;
@@ -47,6 +48,10 @@ pub(super) struct Args {
     /// Output .nbf file.
     #[arg(long)]
     out: PathBuf,
+    /// Also write the scene as binary glTF: the mesh, every vertex's latents as vertex
+    /// attributes and the blob (docs/GLTF.md).
+    #[arg(long)]
+    gltf: Option<PathBuf>,
 }
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
@@ -61,7 +66,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         clusters,
         directions,
         out,
+        gltf,
     } = args;
+    anyhow::ensure!(gltf.as_ref() != Some(&out), "--gltf and --out name the same file ({})", out.display());
     let checkpoint = Checkpoint::load(&model)?;
     anyhow::ensure!(
         checkpoint.progress.is_finished(),
@@ -116,6 +123,11 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         r.quantization_relative_rmse,
         r.quantization_max_relative
     );
+    if let Some(path) = gltf {
+        let blob = std::fs::read(&out).with_context(|| format!("cannot read back {}", out.display()))?;
+        crate::export::write_gltf(&bake, &blob, &path)?;
+        eprintln!("wrote {} (the mesh, its latents as vertex attributes, the blob)", path.display());
+    }
     Ok(())
 }
 

@@ -1,6 +1,7 @@
-//! Triangle meshes: loading PLY, OBJ and OFF (optionally gzip-compressed), cleaning
+//! Triangle meshes: loading PLY, OBJ, OFF and glTF (optionally gzip-compressed), cleaning
 //! them, vertex normals, the up axis, and the floor that receives the shadow.
 
+mod gltf;
 mod obj;
 mod off;
 mod ply;
@@ -77,7 +78,7 @@ pub(crate) struct RawMesh {
     pub(crate) polygons: Vec<Vec<u32>>,
 }
 
-/// Loads a mesh by extension (`.ply`, `.obj`, `.off`, each optionally `.gz`), in
+/// Loads a mesh by extension (`.ply`, `.obj`, `.off`, `.gltf`, `.glb`, each optionally `.gz`), in
 /// nbf's frame for the given up axis. Errors name the file and what is wrong.
 pub fn load(path: &Path, up: UpAxis) -> anyhow::Result<(Mesh, LoadReport)> {
     let name = path.to_string_lossy();
@@ -114,8 +115,10 @@ pub fn load(path: &Path, up: UpAxis) -> anyhow::Result<(Mesh, LoadReport)> {
         obj::parse(&bytes)
     } else if stem.ends_with(".off") {
         off::parse(&bytes)
+    } else if stem.ends_with(".gltf") || stem.ends_with(".glb") {
+        self::gltf::parse(path, &bytes)
     } else {
-        bail!("{name}: unknown mesh format (expected .ply, .obj or .off, optionally .gz)")
+        bail!("{name}: unknown mesh format (expected .ply, .obj, .off, .gltf or .glb, optionally .gz)")
     }
     .with_context(|| format!("cannot parse mesh {name}"))?;
     build(raw, up).with_context(|| format!("bad mesh {name}"))
