@@ -211,6 +211,12 @@ pub fn write_gltf(scene: &Bake, blob: &[u8], out: &Path) -> anyhow::Result<()> {
     let mesh = scene.mesh()?;
     let parsed = nbf_format::Blob::parse(blob).map_err(|e| anyhow::anyhow!("the blob for {}: {e}", out.display()))?;
     let vertices = mesh.positions.len();
+    anyhow::ensure!(
+        parsed.latents().rows() == vertices,
+        "the blob for {} has latents for {} vertices, the scene {vertices}",
+        out.display(),
+        parsed.latents().rows()
+    );
     let (name, stride, signed, bytes, nbf) = match parsed.latents() {
         Latents::Matrix(Matrix { cols, data: MatrixData::I8(q), .. }) if q.axis == QuantAxis::Cols => {
             let stride = cols.div_ceil(4) * 4;
