@@ -22,12 +22,13 @@ const MAX_INSTANCES: usize = 1 << 16;
 
 /// The mesh of a glTF file at `path` whose bytes are `bytes`.
 pub(crate) fn parse(path: &Path, bytes: &[u8]) -> anyhow::Result<RawMesh> {
-    // The parser is third-party code: a panic in it is an error about this file, not
-    // the end of the command.
-    let parsed = std::panic::catch_unwind(|| gltf::Gltf::from_slice(bytes))
-        .map_err(|_| anyhow::anyhow!("not a valid glTF 2.0 file (the glTF parser failed on it)"))?;
-    let file = parsed.map_err(|e| anyhow::anyhow!("not a valid glTF 2.0 file: {e}"))?;
-    let buffers = buffers(&file, path)?;
+    // The `gltf` crate panics on some malformed files (found by fuzzing: a GLB length
+    // under 12, an attribute naming a missing accessor), so the container is split
+    // and those indices checked here before it sees them.
+    let (json, bin) = if bytes.starts_with(b"glTF") { split_glb(bytes)? } else { (bytes, None) };
+    check_attribute_indices(json)?;
+    let file = gltf::Gltf::from_slice(json).map_err(|e| anyhow::anyhow!("not a valid glTF 2.0 file: {e}"))?;
+    let buffers = buffers(&file, bin, path)?;
     let mut instances: Vec<(gltf::Mesh<'_>, Mat4)> = Vec::new();
     match file.default_scene().or_else(|| file.scenes().next()) {
         Some(scene) => {
@@ -178,14 +179,60 @@ fn read_indices(accessor: &gltf::Accessor<'_>, buffers: &[Vec<u8>]) -> anyhow::R
     Ok(elements(accessor, buffers)?.into_iter().map(read).collect())
 }
 
+/// The JSON and the binary chunk of a GLB (glTF 2.0, section 4.4), every length checked.
+fn split_glb(bytes: &[u8]) -> anyhow::Result<(&[u8], Option<&[u8]>)> {
+    const JSON: u32 = u32::from_le_bytes(*b"JSON");
+    const BIN: u32 = u32::from_le_bytes(*b"BIN\0");
+    let word = |at: usize| bytes.get(at..at + 4).map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]));
+    let version = word(4).context("a GLB shorter than its 12-byte header")?;
+    ensure!(version == 2, "GLB version {version}; nbf reads glTF 2.0");
+    let length = word(8).context("a GLB shorter than its 12-byte header")? as usize;
+    ensure!(length <= bytes.len(), "the GLB header says {length} bytes, the file has {}", bytes.len());
+    let mut chunks = Vec::new();
+    let mut at = 12usize;
+    while at + 8 <= length {
+        let (chunk_length, kind) = (word(at).unwrap_or(0) as usize, word(at + 4).unwrap_or(0));
+        let end = at.checked_add(8).and_then(|start| start.checked_add(chunk_length)).filter(|&end| end <= length);
+        let data = end
+            .and_then(|end| bytes.get(at + 8..end))
+            .with_context(|| format!("a GLB chunk at byte {at} of {chunk_length} bytes runs past the file"))?;
+        chunks.push((kind, data));
+        at = at + 8 + chunk_length.next_multiple_of(4);
+    }
+    match chunks.as_slice() {
+        [(JSON, json), rest @ ..] => Ok((json, rest.iter().find(|(kind, _)| *kind == BIN).map(|(_, data)| *data))),
+        _ => bail!("a GLB whose first chunk is not its JSON"),
+    }
+}
+
+/// Every primitive's attributes and indices name an accessor that exists.
+fn check_attribute_indices(json: &[u8]) -> anyhow::Result<()> {
+    let document: serde_json::Value =
+        serde_json::from_slice(json).map_err(|e| anyhow::anyhow!("not a valid glTF 2.0 file: {e}"))?;
+    fn list(v: Option<&serde_json::Value>) -> &[serde_json::Value] {
+        v.and_then(|v| v.as_array()).map(Vec::as_slice).unwrap_or_default()
+    }
+    let accessors = list(document.get("accessors")).len() as u64;
+    for (m, mesh) in list(document.get("meshes")).iter().enumerate() {
+        for (p, primitive) in list(mesh.get("primitives")).iter().enumerate() {
+            let attributes = primitive.get("attributes").and_then(|a| a.as_object()).into_iter().flatten();
+            let named = attributes.map(|(name, i)| (name.as_str(), i));
+            for (name, index) in named.chain(primitive.get("indices").map(|i| ("indices", i))) {
+                if !index.as_u64().is_some_and(|i| i < accessors) {
+                    bail!("mesh {m} primitive {p}: {name} names no accessor (there are {accessors})");
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Every buffer's bytes: the GLB's binary chunk, a `data:` URI, or a file beside `path`.
-fn buffers(file: &gltf::Gltf, path: &Path) -> anyhow::Result<Vec<Vec<u8>>> {
+fn buffers(file: &gltf::Gltf, bin: Option<&[u8]>, path: &Path) -> anyhow::Result<Vec<Vec<u8>>> {
     let mut out = Vec::new();
     for buffer in file.buffers() {
         let bytes = match buffer.source() {
-            gltf::buffer::Source::Bin => {
-                file.blob.clone().context("buffer 0 is the GLB's binary chunk, which is missing")?
-            }
+            gltf::buffer::Source::Bin => bin.context("buffer 0 is the GLB's binary chunk, which is missing")?.to_vec(),
             gltf::buffer::Source::Uri(uri) if uri.starts_with("data:") => {
                 let (_, data) = uri.split_once(";base64,").context("a data: URI that is not base64")?;
                 base64(data).with_context(|| format!("buffer {}: bad base64", buffer.index()))?
