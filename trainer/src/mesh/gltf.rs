@@ -218,7 +218,7 @@ fn check_attribute_indices(json: &[u8]) -> anyhow::Result<()> {
             let attributes = primitive.get("attributes").and_then(|a| a.as_object()).into_iter().flatten();
             let named = attributes.map(|(name, i)| (name.as_str(), i));
             for (name, index) in named.chain(primitive.get("indices").map(|i| ("indices", i))) {
-                if !index.as_u64().is_some_and(|i| i < accessors) {
+                if index.as_u64().is_none_or(|i| i >= accessors) {
                     bail!("mesh {m} primitive {p}: {name} names no accessor (there are {accessors})");
                 }
             }
