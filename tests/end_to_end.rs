@@ -21,6 +21,9 @@ use nbf_trainer::train::coded::decode;
 use nbf_trainer::train::config::{LightInputName, Mode, TrainConfig};
 use nbf_trainer::train::{Run, checkpoint_path};
 
+#[path = "gpu_check.rs"]
+mod gpu_check;
+
 const N: u32 = 8;
 
 fn scratch(name: &str) -> PathBuf {
@@ -176,6 +179,15 @@ fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Dty
     eprintln!("{:?} {weights:?}: worst {:.2e} of peak, relative RMSE {relative:.2e}", model.config.mode, worst / peak);
     assert!(worst <= 0.02 * peak, "{weights:?}: runtime differs by {worst} (peak {peak})");
     assert!(relative <= 0.01, "{weights:?}: relative RMSE {relative}");
+    // The GPU shader on the same blob: what the CPU runtime shades, within 1e-3.
+    if let Some(gpu) = gpu_check::gpu() {
+        let light = runtime.encode_light(env).unwrap();
+        let on_gpu = nbf_gpu::GpuModel::new(&gpu, &runtime).unwrap();
+        let block = runtime.gpu_light(&light).unwrap();
+        let shaded = gpu.shade(&on_gpu, &block, 0, runtime.vertex_count(), [0.8; 3]).unwrap();
+        let what = format!("{:?} {weights:?} on the GPU", model.config.mode);
+        gpu_check::assert_gpu_agrees(&what, &shaded, &actual);
+    }
 }
 
 #[test]

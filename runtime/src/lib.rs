@@ -4,6 +4,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod error;
+pub mod gpu;
 pub mod kernel;
 mod model;
 pub mod network;
@@ -11,6 +12,7 @@ pub mod octahedral;
 pub mod resample;
 
 pub use error::Error;
+pub use gpu::GpuLight;
 pub use kernel::Kernel;
 pub use model::{
     Light, MAX_DPI_LATENT, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT, Model, Scratch, light_encoder_input,

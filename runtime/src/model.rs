@@ -6,6 +6,7 @@ use core::f32::consts::FRAC_1_PI;
 use nbf_format::{Blob, Latents, LightInput, Matrix, ModelKind, Network};
 
 use crate::error::Error;
+use crate::gpu::GpuLight;
 use crate::kernel::{BLOCK, BLOCK3, Kernel};
 use crate::network::{PANEL_ROWS, activate, dense};
 use crate::octahedral::Octahedral;
@@ -230,6 +231,32 @@ impl<'a> Model<'a> {
     /// product per vertex and channel, with nothing else to evaluate.
     pub fn dot_product_only(&self) -> bool {
         self.blob.dpi().is_empty()
+    }
+
+    /// The per-lighting-change uniform block of the GPU shader
+    /// (`runtime/gpu/shade.wgsl`) for `light`: its energies over pi, latents and the
+    /// light half of the first DPI layer, at the offsets [`GpuLight`] documents.
+    /// `Error::LightMismatch` when another model encoded `light`.
+    pub fn gpu_light(&self, light: &Light) -> Result<GpuLight, Error> {
+        let width = self.blob.dpi().first().map_or(0, |l| l.weight.rows);
+        if light.model == NO_MODEL || light.model != self.id || light.width != width {
+            return Err(Error::LightMismatch);
+        }
+        let mut block: GpuLight = bytemuck::Zeroable::zeroed();
+        let fail = || unsupported("a light wider than the GPU block");
+        for c in 0..3 {
+            block.energy_over_pi[c] = light.energy[c] * FRAC_1_PI;
+            let latent = block.latent.get_mut(c * MAX_LATENT..).and_then(|l| l.get_mut(..light.latent_dim));
+            latent.ok_or_else(fail)?.copy_from_slice(light.latent(c));
+            let first = light.first_layer.get(c).and_then(|f| f.get(..light.width)).ok_or_else(fail)?;
+            block
+                .first_layer
+                .get_mut(c * MAX_HIDDEN..)
+                .and_then(|l| l.get_mut(..light.width))
+                .ok_or_else(fail)?
+                .copy_from_slice(first);
+        }
+        Ok(block)
     }
 
     fn first_dpi_layer(&self) -> Result<&nbf_format::DenseLayer<'a>, Error> {

@@ -1,0 +1,214 @@
+// nbf: every vertex's radiance on the GPU, from the latents the blob stores and the
+// per-lighting-change block `Model::gpu_light` fills (runtime/src/gpu.rs documents it
+// byte by byte). One invocation per vertex; what it computes is what
+// `nbf_runtime::Model::shade` computes (`nbf-gpu`'s tests hold it to 1e-3):
+//
+//   y_c = z_L,c . z_T                                  (blobs without DPI layers)
+//   y_c = DPI([z_L,c; z_T]) (+ z_L,c . z_T)            (with a DPI network)
+//   B_c = albedo_c * E_c / pi * y_c
+//
+// Buffers (`nbf-gpu` builds them from the blob once):
+//   latents   the transfer latents, per `params.kind`:
+//             0: f32 rows of `dim` words; 1: int8 codes packed 4 to a word, rows of
+//             `row_words` words (dequantized with `latent_table`: scale[k], then
+//             zero_point[k] as f32 at dim + k); 2: coded records, `row_words` words
+//             each (FORMAT.md, "Coded latents": bit i of the record is bit i % 32 of
+//             word i / 32), decoded with `code_table` (width | codebook base << 8 per
+//             cluster and column) and `latent_table` (the codebook)
+//   layers    the DPI network after the light half of its first layer: per layer 6
+//             words (inputs, outputs, weight offset, bias offset or 0xffffffff,
+//             activation, leaky slope as f32 bits); layer 0 is the transfer half of
+//             the first layer (its bias is in the light block)
+//   weights   their weights (row-major [outputs, inputs]) and biases, f32
+
+const MAX_LATENT: u32 = 1024u;
+const MAX_HIDDEN: u32 = 256u;
+const MAX_DPI_LATENT: u32 = 256u;
+const NO_BIAS: u32 = 0xffffffffu;
+
+struct Light {
+    energy_over_pi: vec4<f32>,
+    latent: array<vec4<f32>, 768>,      // 3 * MAX_LATENT / 4
+    first_layer: array<vec4<f32>, 192>, // 3 * MAX_HIDDEN / 4
+}
+
+struct Params {
+    albedo: vec4<f32>,
+    first_vertex: u32,
+    vertex_count: u32,
+    kind: u32,
+    dim: u32,
+    row_words: u32,
+    cluster_bits: u32,
+    block: u32,
+    layer_count: u32,
+    dot_product: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+@group(0) @binding(0) var<uniform> light: Light;
+@group(0) @binding(1) var<uniform> params: Params;
+@group(0) @binding(2) var<storage, read> latents: array<u32>;
+@group(0) @binding(3) var<storage, read> latent_table: array<f32>;
+@group(0) @binding(4) var<storage, read> code_table: array<u32>;
+@group(0) @binding(5) var<storage, read> layers: array<u32>;
+@group(0) @binding(6) var<storage, read> weights: array<f32>;
+@group(0) @binding(7) var<storage, read_write> radiance: array<f32>;
+
+fn light_latent(c: u32, k: u32) -> f32 {
+    let i = c * MAX_LATENT + k;
+    return light.latent[i / 4u][i % 4u];
+}
+
+fn light_first_layer(c: u32, h: u32) -> f32 {
+    let i = c * MAX_HIDDEN + h;
+    return light.first_layer[i / 4u][i % 4u];
+}
+
+// `width` bits (0..=8) of the record starting at word `base`, from bit `offset`.
+fn record_bits(base: u32, offset: u32, width: u32) -> u32 {
+    if (width == 0u) {
+        return 0u;
+    }
+    let word = base + offset / 32u;
+    let shift = offset % 32u;
+    var value = latents[word] >> shift;
+    if (shift + width > 32u) {
+        value = value | (latents[word + 1u] << (32u - shift));
+    }
+    return value & ((1u << width) - 1u);
+}
+
+// The int8 code of dimension k of row v, sign-extended.
+fn int8_code(v: u32, k: u32) -> i32 {
+    let word = latents[v * params.row_words + k / 4u];
+    return bitcast<i32>(word << (24u - 8u * (k % 4u))) >> 24u;
+}
+
+// z_T of vertex v, dimension k (kinds 0 and 1).
+fn matrix_latent(v: u32, k: u32) -> f32 {
+    if (params.kind == 0u) {
+        return bitcast<f32>(latents[v * params.dim + k]);
+    }
+    return latent_table[k] * (f32(int8_code(v, k)) - latent_table[params.dim + k]);
+}
+
+fn activate(x: f32, activation: u32, slope: f32) -> f32 {
+    switch activation {
+        case 1u: { return select(x, 0.0, x < 0.0); }          // ReLU (NaN passes)
+        case 2u: { return select(x, slope * x, x < 0.0); }    // leaky ReLU
+        case 3u: { return 1.0 / (1.0 + exp(-x)); }            // sigmoid
+        case 4u: { return tanh(x); }
+        case 5u: { return max(x, 0.0) + log(1.0 + exp(-abs(x))); } // softplus
+        default: { return x; }                                // identity
+    }
+}
+
+var<private> z: array<f32, MAX_DPI_LATENT>;
+var<private> t: array<f32, MAX_HIDDEN>;
+var<private> a: array<f32, MAX_HIDDEN>;
+var<private> b: array<f32, MAX_HIDDEN>;
+
+// y_c of the DPI network for channel c, from z (filled) and t (its first layer's
+// transfer half).
+fn dpi(c: u32) -> f32 {
+    let width = layers[1];
+    let first_activation = layers[4];
+    let first_slope = bitcast<f32>(layers[5]);
+    for (var h = 0u; h < width; h++) {
+        a[h] = activate(light_first_layer(c, h) + t[h], first_activation, first_slope);
+    }
+    var outputs = width;
+    for (var l = 1u; l < params.layer_count; l++) {
+        let at = l * 6u;
+        let inputs = layers[at];
+        outputs = layers[at + 1u];
+        let w = layers[at + 2u];
+        let bias = layers[at + 3u];
+        for (var o = 0u; o < outputs; o++) {
+            var sum = 0.0;
+            if (bias != NO_BIAS) {
+                sum = weights[bias + o];
+            }
+            for (var i = 0u; i < inputs; i++) {
+                sum += weights[w + o * inputs + i] * a[i];
+            }
+            b[o] = activate(sum, layers[at + 4u], bitcast<f32>(layers[at + 5u]));
+        }
+        for (var o = 0u; o < outputs; o++) {
+            a[o] = b[o];
+        }
+    }
+    return a[0];
+}
+
+@compute @workgroup_size(64)
+fn shade(@builtin(global_invocation_id) id: vec3<u32>) {
+    if (id.x >= params.vertex_count) {
+        return;
+    }
+    let v = params.first_vertex + id.x;
+    var y = vec3<f32>(0.0);
+    if (params.layer_count == 0u) {
+        // The dot product alone, streamed.
+        if (params.kind == 2u) {
+            let base = v * params.row_words;
+            let cluster = record_bits(base, 0u, params.cluster_bits);
+            var bit = params.cluster_bits;
+            for (var k = 0u; k < params.block; k++) {
+                let entry = code_table[cluster * params.block + k];
+                let width = entry & 0xffu;
+                let value = latent_table[(entry >> 8u) + record_bits(base, bit, width)];
+                bit += width;
+                let j = cluster * params.block + k;
+                y += value * vec3<f32>(light_latent(0u, j), light_latent(1u, j), light_latent(2u, j));
+            }
+        } else {
+            for (var k = 0u; k < params.dim; k++) {
+                let value = matrix_latent(v, k);
+                y += value * vec3<f32>(light_latent(0u, k), light_latent(1u, k), light_latent(2u, k));
+            }
+        }
+    } else {
+        // z_T in full, then the network's transfer half of the first layer once.
+        for (var k = 0u; k < params.dim; k++) {
+            z[k] = 0.0;
+        }
+        if (params.kind == 2u) {
+            let base = v * params.row_words;
+            let cluster = record_bits(base, 0u, params.cluster_bits);
+            var bit = params.cluster_bits;
+            for (var k = 0u; k < params.block; k++) {
+                let entry = code_table[cluster * params.block + k];
+                let width = entry & 0xffu;
+                z[cluster * params.block + k] = latent_table[(entry >> 8u) + record_bits(base, bit, width)];
+                bit += width;
+            }
+        } else {
+            for (var k = 0u; k < params.dim; k++) {
+                z[k] = matrix_latent(v, k);
+            }
+        }
+        let width = layers[1];
+        let w = layers[2];
+        for (var h = 0u; h < width; h++) {
+            var sum = 0.0;
+            for (var k = 0u; k < params.dim; k++) {
+                sum += weights[w + h * params.dim + k] * z[k];
+            }
+            t[h] = sum;
+        }
+        y = vec3<f32>(dpi(0u), dpi(1u), dpi(2u));
+        if (params.dot_product != 0u) {
+            for (var k = 0u; k < params.dim; k++) {
+                y += z[k] * vec3<f32>(light_latent(0u, k), light_latent(1u, k), light_latent(2u, k));
+            }
+        }
+    }
+    let out = params.albedo.xyz * light.energy_over_pi.xyz * y;
+    radiance[3u * id.x] = out.x;
+    radiance[3u * id.x + 1u] = out.y;
+    radiance[3u * id.x + 2u] = out.z;
+}

@@ -1,0 +1,330 @@
+#![doc = include_str!("../README.md")]
+
+use std::fmt;
+
+use nbf_runtime::format::{Activation, Latents, Matrix, MatrixData, QuantAxis};
+use nbf_runtime::{GpuLight, Model};
+use wgpu::util::DeviceExt as _;
+
+/// The shader: `runtime/gpu/shade.wgsl`.
+pub const SHADER: &str = include_str!("../shade.wgsl");
+
+/// Invocations per workgroup (`@workgroup_size` in the shader).
+const WORKGROUP: u32 = 64;
+/// Vertices per dispatch, within every adapter's dispatch and binding limits.
+const VERTICES_PER_DISPATCH: u32 = 1 << 20;
+/// `layers` words per layer.
+const LAYER_WORDS: usize = 6;
+/// A layer without a bias.
+const NO_BIAS: u32 = u32::MAX;
+
+/// Why the GPU path cannot run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum GpuError {
+    /// No adapter, or no device from it.
+    NoDevice(String),
+    /// The blob holds something the shader does not evaluate.
+    Unsupported(&'static str),
+    /// The device failed while shading or reading back.
+    Device(String),
+}
+
+impl fmt::Display for GpuError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            GpuError::NoDevice(why) => write!(f, "no GPU to shade on: {why}"),
+            GpuError::Unsupported(what) => write!(f, "the GPU path does not support {what}"),
+            GpuError::Device(why) => write!(f, "the GPU failed: {why}"),
+        }
+    }
+}
+
+impl std::error::Error for GpuError {}
+
+/// A device and the compiled shader.
+pub struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pipeline: wgpu::ComputePipeline,
+    /// The adapter's name and driver, for logs.
+    pub adapter: String,
+}
+
+impl Gpu {
+    /// The first adapter wgpu finds (a software one too: Mesa's lavapipe in CI),
+    /// headless.
+    pub fn new() -> Result<Self, GpuError> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .map_err(|e| GpuError::NoDevice(e.to_string()))?;
+        let info = adapter.get_info();
+        let descriptor =
+            wgpu::DeviceDescriptor { label: Some("nbf"), required_limits: adapter.limits(), ..Default::default() };
+        let (device, queue) =
+            pollster::block_on(adapter.request_device(&descriptor)).map_err(|e| GpuError::NoDevice(e.to_string()))?;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("shade.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("nbf shade"),
+            layout: None,
+            module: &module,
+            entry_point: Some("shade"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        Ok(Self {
+            device,
+            queue,
+            pipeline,
+            adapter: format!("{} ({}, {:?})", info.name, info.driver_info, info.backend),
+        })
+    }
+
+    /// Radiance of vertices `first .. first + count` of `model` under `light` for
+    /// `albedo`, read back: what `Model::shade` returns, computed by the shader.
+    pub fn shade(
+        &self,
+        model: &GpuModel,
+        light: &GpuLight,
+        first: u32,
+        count: u32,
+        albedo: [f32; 3],
+    ) -> Result<Vec<[f32; 3]>, GpuError> {
+        let end = first.checked_add(count).filter(|&e| e <= model.vertex_count);
+        end.ok_or(GpuError::Unsupported("a vertex range past the model's vertices"))?;
+        let light_buffer = self.buffer("light", bytemuck::bytes_of(light), wgpu::BufferUsages::UNIFORM);
+        let mut out = Vec::with_capacity(count as usize);
+        let mut done = 0;
+        while done < count {
+            let n = (count - done).min(VERTICES_PER_DISPATCH);
+            let mut params = model.params;
+            params.albedo = [albedo[0], albedo[1], albedo[2], 0.0];
+            params.first_vertex = first + done;
+            params.vertex_count = n;
+            let params = self.buffer("params", bytemuck::bytes_of(&params), wgpu::BufferUsages::UNIFORM);
+            let bytes = u64::from(n) * 12;
+            let radiance = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("radiance"),
+                size: bytes,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("radiance read back"),
+                size: bytes,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let buffers = [
+                &light_buffer,
+                &params,
+                &model.latents,
+                &model.latent_table,
+                &model.code_table,
+                &model.layers,
+                &model.weights,
+                &radiance,
+            ];
+            let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
+                .collect();
+            let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("nbf shade"),
+                layout: &self.pipeline.get_bind_group_layout(0),
+                entries: &entries,
+            });
+            let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+            {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
+                pass.set_pipeline(&self.pipeline);
+                pass.set_bind_group(0, &bind_group, &[]);
+                pass.dispatch_workgroups(n.div_ceil(WORKGROUP), 1, 1);
+            }
+            encoder.copy_buffer_to_buffer(&radiance, 0, &staging, 0, bytes);
+            self.queue.submit([encoder.finish()]);
+            let slice = staging.slice(..);
+            let (sender, receiver) = std::sync::mpsc::channel();
+            slice.map_async(wgpu::MapMode::Read, move |result| {
+                let _ = sender.send(result);
+            });
+            self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::Device(e.to_string()))?;
+            receiver
+                .recv()
+                .map_err(|e| GpuError::Device(e.to_string()))?
+                .map_err(|e| GpuError::Device(e.to_string()))?;
+            let mapped = slice.get_mapped_range().map_err(|e| GpuError::Device(e.to_string()))?;
+            let floats: Vec<f32> = bytemuck::cast_slice(&mapped).to_vec();
+            drop(mapped);
+            out.extend(floats.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
+            done += n;
+        }
+        Ok(out)
+    }
+
+    /// A buffer holding `bytes` (at least 16, zero-padded: bindings are never empty).
+    fn buffer(&self, label: &str, bytes: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
+        let mut padded = bytes.to_vec();
+        padded.resize(bytes.len().max(16).next_multiple_of(4), 0);
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: &padded,
+            usage,
+        })
+    }
+}
+
+/// `shade.wgsl`'s `Params`, 64 bytes.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    albedo: [f32; 4],
+    first_vertex: u32,
+    vertex_count: u32,
+    kind: u32,
+    dim: u32,
+    row_words: u32,
+    cluster_bits: u32,
+    block: u32,
+    layer_count: u32,
+    dot_product: u32,
+    pad: [u32; 3],
+}
+
+/// A model's buffers on the device, made once from the parsed blob.
+pub struct GpuModel {
+    latents: wgpu::Buffer,
+    latent_table: wgpu::Buffer,
+    code_table: wgpu::Buffer,
+    layers: wgpu::Buffer,
+    weights: wgpu::Buffer,
+    params: Params,
+    vertex_count: u32,
+}
+
+impl GpuModel {
+    /// Uploads `model`: its latents as stored (int8 packed, coded records as words;
+    /// f16 widened to f32) and its DPI network in f32.
+    pub fn new(gpu: &Gpu, model: &Model<'_>) -> Result<Self, GpuError> {
+        let blob = model.blob();
+        let dim = model.latent_dim();
+        let mut params = Params {
+            albedo: [0.0; 4],
+            first_vertex: 0,
+            vertex_count: 0,
+            kind: 0,
+            dim: dim as u32,
+            row_words: 0,
+            cluster_bits: 0,
+            block: 0,
+            layer_count: 0,
+            dot_product: u32::from(model.dot_product_only() || blob.dpi_adds_dot_product()),
+            pad: [0; 3],
+        };
+        let rows = blob.latents().rows();
+        let (latents, latent_table, code_table) = match blob.latents() {
+            Latents::Matrix(m) => match m.data {
+                MatrixData::I8(q) if q.axis == QuantAxis::Cols => {
+                    params.kind = 1;
+                    params.row_words = dim.div_ceil(4) as u32;
+                    let mut words = vec![0u32; rows * dim.div_ceil(4)];
+                    for (v, row) in q.values.chunks_exact(dim.max(1)).enumerate() {
+                        for (k, &code) in row.iter().enumerate() {
+                            words[v * dim.div_ceil(4) + k / 4] |= u32::from(code as u8) << (8 * (k % 4));
+                        }
+                    }
+                    let table: Vec<f32> =
+                        q.scale.iter().copied().chain(q.zero_point.iter().map(|&z| f32::from(z))).collect();
+                    (words, table, Vec::new())
+                }
+                MatrixData::I8(_) => return Err(GpuError::Unsupported("latents quantized per row")),
+                _ => {
+                    let mut values = vec![0f32; rows * dim];
+                    for (v, row) in values.chunks_exact_mut(dim.max(1)).enumerate() {
+                        m.row_into(v, row).ok_or(GpuError::Unsupported("a latent matrix of another shape"))?;
+                    }
+                    (values.iter().map(|x| x.to_bits()).collect(), Vec::new(), Vec::new())
+                }
+            },
+            Latents::Coded { codes, .. } => {
+                params.kind = 2;
+                let row_words = codes.record_len.div_ceil(4);
+                params.row_words = row_words as u32;
+                params.cluster_bits = u32::from(codes.cluster_bits());
+                params.block = codes.block as u32;
+                let mut words = vec![0u32; rows * row_words];
+                for v in 0..rows {
+                    let record = codes.record(v).ok_or(GpuError::Unsupported("a record past the latents"))?;
+                    for (i, &byte) in record.iter().enumerate() {
+                        words[v * row_words + i / 4] |= u32::from(byte) << (8 * (i % 4));
+                    }
+                }
+                let mut table = Vec::with_capacity(codes.widths.len());
+                for c in 0..codes.clusters {
+                    let mut base = codes.cluster_base[c];
+                    for &width in &codes.widths[c * codes.block..(c + 1) * codes.block] {
+                        table.push(u32::from(width) | (base as u32) << 8);
+                        base += 1 << width;
+                    }
+                }
+                (words, codes.codebook.to_vec(), table)
+            }
+        };
+        let (layers, weights) = network(model, dim)?;
+        params.layer_count = (layers.len() / LAYER_WORDS) as u32;
+        let storage = wgpu::BufferUsages::STORAGE;
+        Ok(Self {
+            latents: gpu.buffer("latents", bytemuck::cast_slice(&latents), storage),
+            latent_table: gpu.buffer("latent table", bytemuck::cast_slice(&latent_table), storage),
+            code_table: gpu.buffer("code table", bytemuck::cast_slice(&code_table), storage),
+            layers: gpu.buffer("layers", bytemuck::cast_slice(&layers), storage),
+            weights: gpu.buffer("weights", bytemuck::cast_slice(&weights), storage),
+            params,
+            vertex_count: model.vertex_count(),
+        })
+    }
+}
+
+/// The DPI network as the shader reads it: the transfer half of the first layer
+/// (columns D..2D), then every other layer, weights dequantized to f32.
+fn network(model: &Model<'_>, dim: usize) -> Result<(Vec<u32>, Vec<f32>), GpuError> {
+    let (mut layers, mut weights) = (Vec::new(), Vec::new());
+    let dpi = model.blob().dpi();
+    let mut push = |inputs: usize, m: &Matrix<'_>, start: usize, bias: Option<&[f32]>, activation: Activation| {
+        let offset = weights.len() as u32;
+        let mut row = vec![0f32; inputs];
+        for r in 0..m.rows {
+            m.row_segment_into(r, start, &mut row).ok_or(GpuError::Unsupported("a layer of another shape"))?;
+            weights.extend_from_slice(&row);
+        }
+        let bias_offset = match bias {
+            Some(b) => {
+                let at = weights.len() as u32;
+                weights.extend_from_slice(b);
+                at
+            }
+            None => NO_BIAS,
+        };
+        let (code, slope) = match activation {
+            Activation::Identity => (0, 0.0),
+            Activation::Relu => (1, 0.0),
+            Activation::LeakyRelu(slope) => (2, slope),
+            Activation::Sigmoid => (3, 0.0),
+            Activation::Tanh => (4, 0.0),
+            Activation::Softplus => (5, 0.0),
+        };
+        layers.extend_from_slice(&[inputs as u32, m.rows as u32, offset, bias_offset, code, f32::to_bits(slope)]);
+        Ok::<(), GpuError>(())
+    };
+    for (i, layer) in dpi.iter().enumerate() {
+        if i == 0 {
+            push(dim, &layer.weight, dim, None, layer.desc.activation)?;
+        } else {
+            push(layer.weight.cols, &layer.weight, 0, Some(layer.bias), layer.desc.activation)?;
+        }
+    }
+    Ok((layers, weights))
+}

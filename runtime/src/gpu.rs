@@ -1,0 +1,43 @@
+//! What a GPU needs per lighting change, filled on the CPU: the uniform block that
+//! `runtime/gpu/shade.wgsl` reads (`nbf-gpu` uploads it). The layout is fixed and
+//! documented byte by byte, so that an engine can bind it from any graphics API.
+
+use crate::model::{MAX_HIDDEN, MAX_LATENT};
+
+/// The per-lighting-change uniform block of `runtime/gpu/shade.wgsl`, 15,376 bytes,
+/// little-endian f32 throughout:
+///
+/// | offset | bytes | field |
+/// |---|---|---|
+/// | 0 | 16 | `energy_over_pi`: `E_c / pi` for c = 0, 1, 2, then 0 |
+/// | 16 | 12,288 | `latent`: `z_L` of channel c, dimension k at `16 + 4 (c * 1024 + k)`; 0 past D |
+/// | 12,304 | 3,072 | `first_layer`: the light half of the first DPI layer with its bias, channel c, unit h at `12,304 + 4 (c * 256 + h)`; 0 past the layer's width or without a DPI network |
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GpuLight {
+    /// `E_c / pi`, and a 0 that pads to 16 bytes.
+    pub energy_over_pi: [f32; 4],
+    /// `z_L`, channel-major, `MAX_LATENT` per channel.
+    pub latent: [f32; 3 * MAX_LATENT],
+    /// The light half of the first DPI layer, channel-major, `MAX_HIDDEN` per channel.
+    pub first_layer: [f32; 3 * MAX_HIDDEN],
+}
+
+impl GpuLight {
+    /// Bytes of the block.
+    pub const SIZE: usize = core::mem::size_of::<Self>();
+}
+
+// Filled by `Model::gpu_light` (model.rs, beside the `Light` whose fields it reads).
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_block_has_the_documented_layout() {
+        assert_eq!(GpuLight::SIZE, 15_376);
+        assert_eq!(core::mem::offset_of!(GpuLight, latent), 16);
+        assert_eq!(core::mem::offset_of!(GpuLight, first_layer), 12_304);
+    }
+}
