@@ -20,6 +20,9 @@
 //             activation, leaky slope as f32 bits); layer 0 is the transfer half of
 //             the first layer (its bias is in the light block)
 //   weights   their weights (row-major [outputs, inputs]) and biases, f32
+//   radiance  the output: RGB f32 of vertex v at 3 v, for the whole model (a
+//             dispatch writes vertices first_vertex .. first_vertex + vertex_count),
+//             so that a vertex stage can read it as a float32x3 attribute
 
 const MAX_LATENT: u32 = 1024u;
 const MAX_HIDDEN: u32 = 256u;
@@ -208,7 +211,7 @@ fn shade(@builtin(global_invocation_id) id: vec3<u32>) {
         }
     }
     let out = params.albedo.xyz * light.energy_over_pi.xyz * y;
-    radiance[3u * id.x] = out.x;
-    radiance[3u * id.x + 1u] = out.y;
-    radiance[3u * id.x + 2u] = out.z;
+    radiance[3u * v] = out.x;
+    radiance[3u * v + 1u] = out.y;
+    radiance[3u * v + 2u] = out.z;
 }

@@ -11,7 +11,7 @@ use anyhow::Context as _;
 use crate::bake::{Bake, BakeSettings, bake_to_file};
 use crate::envmap::{EnvSettings, prepare};
 use crate::eval::{Baselines, Environment, EvalSettings, Method, Row, evaluate};
-use crate::export::{ExportSettings, export};
+use crate::export::{ExportSettings, export, write_gltf};
 use crate::float_model::FloatModel;
 use crate::mesh::{self, UpAxis};
 use crate::render::CameraSettings;
@@ -85,6 +85,9 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
         "  {} bytes, {} vertices; quantization adds {:.2e} relative RMSE",
         report.bytes, report.vertices, report.quantization_relative_rmse
     );
+    // The scene for an engine (examples/engine): the mesh, its latents, the blob.
+    let glb_path = out.join("dragon.glb");
+    write_gltf(&bake, &std::fs::read(&blob_path)?, &glb_path)?;
 
     step(5, "rendering under blender_sunset (never trained on): reference, methods, errors x5");
     // At the blob's 32 bytes per vertex: PCA with 32 int8 coefficients; PCA with 32
@@ -107,6 +110,11 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
         "images: {}/blender_sunset/ (reference.png, <method>.png, <method>_error_x5.png, sheet.png)",
         eval_dir.display()
     );
-    println!("blob: {}   model: {}", blob_path.display(), model_path(&run_dir).display());
+    println!(
+        "blob: {}   model: {}   glTF: {}",
+        blob_path.display(),
+        model_path(&run_dir).display(),
+        glb_path.display()
+    );
     Ok(rows)
 }

@@ -11,7 +11,7 @@ pub const SHADER: &str = include_str!("../shade.wgsl");
 
 /// Invocations per workgroup (`@workgroup_size` in the shader).
 const WORKGROUP: u32 = 64;
-/// Vertices per dispatch, within every adapter's dispatch and binding limits.
+/// Vertices per dispatch: 16,384 workgroups, within every adapter's 65,535.
 const VERTICES_PER_DISPATCH: u32 = 1 << 20;
 /// `layers` words per layer.
 const LAYER_WORDS: usize = 6;
@@ -25,6 +25,15 @@ pub enum GpuError {
     NoDevice(String),
     /// The blob holds something the shader does not evaluate.
     Unsupported(&'static str),
+    /// Vertices past the model's.
+    VertexRange {
+        /// The first vertex asked for.
+        first: u32,
+        /// How many.
+        count: u32,
+        /// The model's vertices.
+        vertices: u32,
+    },
     /// The device failed while shading or reading back.
     Device(String),
 }
@@ -34,6 +43,9 @@ impl fmt::Display for GpuError {
         match self {
             GpuError::NoDevice(why) => write!(f, "no GPU to shade on: {why}"),
             GpuError::Unsupported(what) => write!(f, "the GPU path does not support {what}"),
+            GpuError::VertexRange { first, count, vertices } => {
+                write!(f, "vertices {first} .. {first} + {count} run past the model's {vertices}")
+            }
             GpuError::Device(why) => write!(f, "the GPU failed: {why}"),
         }
     }
@@ -82,8 +94,65 @@ impl Gpu {
         })
     }
 
+    /// The device, for the rest of an engine's frame (`examples/engine` draws with it).
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    /// The device's queue.
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
+
+    /// Per lighting change: uploads the block `Model::gpu_light` filled (15,376
+    /// bytes, through the queue: it takes effect at the next submit).
+    pub fn set_light(&self, model: &GpuModel, light: &GpuLight) {
+        self.queue.write_buffer(&model.light, 0, bytemuck::bytes_of(light));
+    }
+
+    /// Records into `encoder` the shading of vertices `first .. first + count` of
+    /// `model` for `albedo` under the light last set: their radiance lands in
+    /// [`GpuModel::radiance`], on the device. The dispatch parameters go through the
+    /// queue, so one call per model per submit.
+    pub fn encode_shade(
+        &self,
+        model: &GpuModel,
+        first: u32,
+        count: u32,
+        albedo: [f32; 3],
+        encoder: &mut wgpu::CommandEncoder,
+    ) -> Result<(), GpuError> {
+        if first.checked_add(count).is_none_or(|end| end > model.vertex_count) {
+            return Err(GpuError::VertexRange { first, count, vertices: model.vertex_count });
+        }
+        let mut pass = encoder
+            .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("nbf shade"), timestamp_writes: None });
+        pass.set_pipeline(&self.pipeline);
+        let mut done = 0;
+        for (slot, bind_group) in model.bind_groups.iter().enumerate() {
+            if done == count {
+                break;
+            }
+            let n = (count - done).min(VERTICES_PER_DISPATCH);
+            let mut params = model.params;
+            params.albedo = [albedo[0], albedo[1], albedo[2], 0.0];
+            params.first_vertex = first + done;
+            params.vertex_count = n;
+            self.queue.write_buffer(
+                &model.dispatches,
+                slot as u64 * model.dispatch_stride,
+                bytemuck::bytes_of(&params),
+            );
+            pass.set_bind_group(0, bind_group, &[]);
+            pass.dispatch_workgroups(n.div_ceil(WORKGROUP), 1, 1);
+            done += n;
+        }
+        Ok(())
+    }
+
     /// Radiance of vertices `first .. first + count` of `model` under `light` for
-    /// `albedo`, read back: what `Model::shade` returns, computed by the shader.
+    /// `albedo`, read back: what `Model::shade` returns, computed by the shader. An
+    /// engine keeps it on the device instead ([`Gpu::encode_shade`]).
     pub fn shade(
         &self,
         model: &GpuModel,
@@ -92,77 +161,37 @@ impl Gpu {
         count: u32,
         albedo: [f32; 3],
     ) -> Result<Vec<[f32; 3]>, GpuError> {
-        let end = first.checked_add(count).filter(|&e| e <= model.vertex_count);
-        end.ok_or(GpuError::Unsupported("a vertex range past the model's vertices"))?;
-        let light_buffer = self.buffer("light", bytemuck::bytes_of(light), wgpu::BufferUsages::UNIFORM);
-        let mut out = Vec::with_capacity(count as usize);
-        let mut done = 0;
-        while done < count {
-            let n = (count - done).min(VERTICES_PER_DISPATCH);
-            let mut params = model.params;
-            params.albedo = [albedo[0], albedo[1], albedo[2], 0.0];
-            params.first_vertex = first + done;
-            params.vertex_count = n;
-            let params = self.buffer("params", bytemuck::bytes_of(&params), wgpu::BufferUsages::UNIFORM);
-            let bytes = u64::from(n) * 12;
-            let radiance = self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("radiance"),
-                size: bytes,
-                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            });
-            let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("radiance read back"),
-                size: bytes,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            let buffers = [
-                &light_buffer,
-                &params,
-                &model.latents,
-                &model.latent_table,
-                &model.code_table,
-                &model.layers,
-                &model.weights,
-                &radiance,
-            ];
-            let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
-                .iter()
-                .enumerate()
-                .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
-                .collect();
-            let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("nbf shade"),
-                layout: &self.pipeline.get_bind_group_layout(0),
-                entries: &entries,
-            });
-            let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
-                pass.set_pipeline(&self.pipeline);
-                pass.set_bind_group(0, &bind_group, &[]);
-                pass.dispatch_workgroups(n.div_ceil(WORKGROUP), 1, 1);
-            }
-            encoder.copy_buffer_to_buffer(&radiance, 0, &staging, 0, bytes);
-            self.queue.submit([encoder.finish()]);
-            let slice = staging.slice(..);
-            let (sender, receiver) = std::sync::mpsc::channel();
-            slice.map_async(wgpu::MapMode::Read, move |result| {
-                let _ = sender.send(result);
-            });
-            self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::Device(e.to_string()))?;
-            receiver
-                .recv()
-                .map_err(|e| GpuError::Device(e.to_string()))?
-                .map_err(|e| GpuError::Device(e.to_string()))?;
-            let mapped = slice.get_mapped_range().map_err(|e| GpuError::Device(e.to_string()))?;
-            let floats: Vec<f32> = bytemuck::cast_slice(&mapped).to_vec();
-            drop(mapped);
-            out.extend(floats.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
-            done += n;
+        self.set_light(model, light);
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        self.encode_shade(model, first, count, albedo, &mut encoder)?;
+        if count == 0 {
+            return Ok(Vec::new());
         }
-        Ok(out)
+        let bytes = u64::from(count) * 12;
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("radiance read back"),
+            size: bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        encoder.copy_buffer_to_buffer(&model.radiance, u64::from(first) * 12, &staging, 0, bytes);
+        self.queue.submit([encoder.finish()]);
+        let floats: Vec<f32> = bytemuck::cast_slice(&self.read_back(&staging)?).to_vec();
+        Ok(floats.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+    }
+
+    /// The bytes of a `MAP_READ` buffer once the work submitted before is done.
+    pub fn read_back(&self, staging: &wgpu::Buffer) -> Result<Vec<u8>, GpuError> {
+        let slice = staging.slice(..);
+        let (sender, receiver) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |result| {
+            let _ = sender.send(result);
+        });
+        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::Device(e.to_string()))?;
+        receiver.recv().map_err(|e| GpuError::Device(e.to_string()))?.map_err(|e| GpuError::Device(e.to_string()))?;
+        let bytes = slice.get_mapped_range().map_err(|e| GpuError::Device(e.to_string()))?.to_vec();
+        staging.unmap();
+        Ok(bytes)
     }
 
     /// A buffer holding `bytes` (at least 16, zero-padded: bindings are never empty).
@@ -194,21 +223,50 @@ struct Params {
     pad: [u32; 3],
 }
 
-/// A model's buffers on the device, made once from the parsed blob.
+/// A model's buffers and bindings on the device, made once from the parsed blob.
 pub struct GpuModel {
-    latents: wgpu::Buffer,
-    latent_table: wgpu::Buffer,
-    code_table: wgpu::Buffer,
-    layers: wgpu::Buffer,
-    weights: wgpu::Buffer,
+    light: wgpu::Buffer,
+    radiance: wgpu::Buffer,
+    /// One `Params` per dispatch slot, `dispatch_stride` bytes apart.
+    dispatches: wgpu::Buffer,
+    dispatch_stride: u64,
+    /// Per dispatch slot: every buffer, with that slot's `Params`.
+    bind_groups: Vec<wgpu::BindGroup>,
     params: Params,
     vertex_count: u32,
+}
+
+impl GpuModel {
+    /// Every vertex's RGB radiance, 3 f32 per vertex (vertex v at byte 12 v), as the
+    /// last [`Gpu::encode_shade`] left it: a `VERTEX` buffer too, for a draw to read
+    /// as a `Float32x3` attribute.
+    pub fn radiance(&self) -> &wgpu::Buffer {
+        &self.radiance
+    }
+
+    /// The model's vertices.
+    pub fn vertex_count(&self) -> u32 {
+        self.vertex_count
+    }
 }
 
 impl GpuModel {
     /// Uploads `model`: its latents as stored (int8 packed, coded records as words;
     /// f16 widened to f32) and its DPI network in f32.
     pub fn new(gpu: &Gpu, model: &Model<'_>) -> Result<Self, GpuError> {
+        Self::build(gpu, model, None)
+    }
+
+    /// [`GpuModel::new`] with the latents from the engine's own copy instead of the
+    /// blob's: for int8 and coded latents, `row_words` little-endian words per vertex
+    /// (int8 codes 4 to a word, or a coded record's bytes, zero-padded), which are the
+    /// bytes of the `.glb`'s `_NBF_LATENT_k` or `_NBF_RECORD_k` attributes of a vertex,
+    /// k in order (docs/GLTF.md). The tables and the network still come from the blob.
+    pub fn with_latents(gpu: &Gpu, model: &Model<'_>, latents: &[u32]) -> Result<Self, GpuError> {
+        Self::build(gpu, model, Some(latents))
+    }
+
+    fn build(gpu: &Gpu, model: &Model<'_>, external: Option<&[u32]>) -> Result<Self, GpuError> {
         let blob = model.blob();
         let dim = model.latent_dim();
         let mut params = Params {
@@ -273,18 +331,76 @@ impl GpuModel {
                 (words, codes.codebook.to_vec(), table)
             }
         };
+        let latents = match external {
+            None => latents,
+            Some(_) if params.kind == 0 => return Err(GpuError::Unsupported("float latents from outside the blob")),
+            Some(words) if words.len() != latents.len() => {
+                return Err(GpuError::Unsupported("latents of another length than the blob's"));
+            }
+            Some(words) => words.to_vec(),
+        };
         let (layers, weights) = network(model, dim)?;
         params.layer_count = (layers.len() / LAYER_WORDS) as u32;
         let storage = wgpu::BufferUsages::STORAGE;
-        Ok(Self {
-            latents: gpu.buffer("latents", bytemuck::cast_slice(&latents), storage),
-            latent_table: gpu.buffer("latent table", bytemuck::cast_slice(&latent_table), storage),
-            code_table: gpu.buffer("code table", bytemuck::cast_slice(&code_table), storage),
-            layers: gpu.buffer("layers", bytemuck::cast_slice(&layers), storage),
-            weights: gpu.buffer("weights", bytemuck::cast_slice(&weights), storage),
-            params,
-            vertex_count: model.vertex_count(),
-        })
+        let latents = gpu.buffer("latents", bytemuck::cast_slice(&latents), storage);
+        let latent_table = gpu.buffer("latent table", bytemuck::cast_slice(&latent_table), storage);
+        let code_table = gpu.buffer("code table", bytemuck::cast_slice(&code_table), storage);
+        let layers = gpu.buffer("layers", bytemuck::cast_slice(&layers), storage);
+        let weights = gpu.buffer("weights", bytemuck::cast_slice(&weights), storage);
+        let vertex_count = model.vertex_count();
+        let light = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("light"),
+            size: GpuLight::SIZE as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let radiance = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("radiance"),
+            size: (u64::from(vertex_count) * 12).max(16),
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let slots = vertex_count.div_ceil(VERTICES_PER_DISPATCH).max(1);
+        let alignment = u64::from(gpu.device.limits().min_uniform_buffer_offset_alignment);
+        let params_size = std::mem::size_of::<Params>() as u64;
+        let dispatch_stride = params_size.next_multiple_of(alignment);
+        let dispatches = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("dispatch parameters"),
+            size: dispatch_stride * u64::from(slots),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let layout = gpu.pipeline.get_bind_group_layout(0);
+        let bind_groups = (0..u64::from(slots))
+            .map(|slot| {
+                let params = wgpu::BufferBinding {
+                    buffer: &dispatches,
+                    offset: slot * dispatch_stride,
+                    size: std::num::NonZeroU64::new(params_size),
+                };
+                let resources = [
+                    light.as_entire_binding(),
+                    wgpu::BindingResource::Buffer(params),
+                    latents.as_entire_binding(),
+                    latent_table.as_entire_binding(),
+                    code_table.as_entire_binding(),
+                    layers.as_entire_binding(),
+                    weights.as_entire_binding(),
+                    radiance.as_entire_binding(),
+                ];
+                let entries: Vec<wgpu::BindGroupEntry<'_>> = resources
+                    .into_iter()
+                    .enumerate()
+                    .map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource })
+                    .collect();
+                gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some("nbf shade"),
+                    layout: &layout,
+                    entries: &entries,
+                })
+            })
+            .collect();
+        Ok(Self { light, radiance, dispatches, dispatch_stride, bind_groups, params, vertex_count })
     }
 }
 

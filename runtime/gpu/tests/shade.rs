@@ -67,4 +67,7 @@ fn a_light_of_another_model_and_a_range_past_the_end_are_errors() {
     let on_gpu = GpuModel::new(&gpu, &b).unwrap();
     let block = b.gpu_light(&light).unwrap();
     assert!(gpu.shade(&on_gpu, &block, b.vertex_count(), 1, [1.0; 3]).is_err(), "past the end");
+    // Latents from outside the blob: only int8 or coded ones, of the blob's length.
+    assert!(GpuModel::with_latents(&gpu, &b, &[0; 64]).is_err(), "float latents");
+    assert!(GpuModel::with_latents(&gpu, &a, &[0; 1]).is_err(), "too short");
 }

@@ -1,0 +1,68 @@
+//! `nbf-engine-example scene.glb sky.exr`: relights an `nbf export --gltf` scene
+//! every frame on the GPU, headless, and prints what each stage took.
+
+use clap::Parser;
+
+/// Relights an nbf scene on the GPU, the environment turning a full circle over the
+/// frames; writes each frame as a PNG and prints each stage's time.
+#[derive(Parser)]
+struct Args {
+    /// The `.glb` that `nbf export --gltf` wrote.
+    scene: std::path::PathBuf,
+    /// An equirectangular `.hdr` or `.exr`.
+    environment: std::path::PathBuf,
+    /// Frames to draw.
+    #[arg(long, default_value_t = 8)]
+    frames: u32,
+    /// Picture width and height.
+    #[arg(long, default_value_t = 512)]
+    size: u32,
+    /// Where the PNGs go.
+    #[arg(long, default_value = "frames")]
+    out: std::path::PathBuf,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let settings = nbf_engine_example::Settings {
+        scene: args.scene,
+        environment: args.environment,
+        frames: args.frames.max(1),
+        width: args.size,
+        height: args.size,
+        albedo: [0.8; 3],
+        out: args.out,
+    };
+    println!(
+        "frame | resample (CPU) | encode_light (CPU) | gpu_light (CPU) | shade (GPU) | draw (GPU) | read back + PNG | for scale: shade on 1 CPU thread"
+    );
+    println!("---|---|---|---|---|---|---|---");
+    let times = nbf_engine_example::run(&settings, |frame, t| {
+        println!(
+            "{frame} | {:.2} ms | {:.3} ms | {:.3} ms | {:.2} ms | {:.2} ms | {:.1} ms | {:.2} ms",
+            t.resample, t.encode_light, t.gpu_light, t.shade, t.draw, t.read_back, t.cpu_shade
+        );
+    })?;
+    // Medians: the first frame also builds pipelines.
+    let median = |f: fn(&nbf_engine_example::FrameTimes) -> f64| {
+        let mut v: Vec<f64> = times.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    println!(
+        "median | {:.2} ms | {:.3} ms | {:.3} ms | {:.2} ms | {:.2} ms | {:.1} ms | {:.2} ms",
+        median(|t| t.resample),
+        median(|t| t.encode_light),
+        median(|t| t.gpu_light),
+        median(|t| t.shade),
+        median(|t| t.draw),
+        median(|t| t.read_back),
+        median(|t| t.cpu_shade)
+    );
+    println!(
+        "shade on the GPU: {:.2}x the time on one CPU thread (the median frame)",
+        median(|t| t.shade) / median(|t| t.cpu_shade)
+    );
+    println!("{} frames in {}", times.len(), settings.out.display());
+    Ok(())
+}
