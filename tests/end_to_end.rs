@@ -401,11 +401,13 @@ fn exported_scenes_become_gltf_that_carries_the_latents_and_passes_the_validator
         let groups = row_len.div_ceil(4);
         assert_eq!(attributes.as_object().unwrap().keys().filter(|k| k.starts_with(prefix)).count(), groups, "{name}");
         let vertices = baked.positions.len();
+        let mut words = vec![0u32; vertices * groups];
         for k in 0..groups {
             let accessor = &json["accessors"][attributes[format!("{prefix}{k}")].as_u64().unwrap() as usize];
             assert_eq!(accessor["count"], vertices);
             let column = view_bytes(&json, bin, &accessor["bufferView"]);
             for v in 0..vertices {
+                words[v * groups + k] = u32::from_le_bytes(column[4 * v..4 * v + 4].try_into().unwrap());
                 for b in 0..4.min(row_len - 4 * k) {
                     assert_eq!(
                         column[4 * v + b],
@@ -417,6 +419,17 @@ fn exported_scenes_become_gltf_that_carries_the_latents_and_passes_the_validator
             }
         }
         assert_eq!(view_bytes(&json, bin, &json["extras"]["nbf"]["blob"]["bufferView"]), &blob[..], "{name}: the blob");
+        // A vertex's attributes, a word per VEC4, are its row of the shader's latents
+        // (docs/GLTF.md): shaded from them, the GPU agrees with the CPU runtime.
+        if let Some(gpu) = gpu_check::gpu() {
+            let runtime = Model::parse(&blob).unwrap();
+            let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(0).unwrap();
+            let block = runtime.gpu_light(&runtime.encode_light(&env).unwrap()).unwrap();
+            let on_gpu = nbf_gpu::GpuModel::with_latents(&gpu, &runtime, &words).unwrap();
+            let shaded = gpu.shade(&on_gpu, &block, 0, runtime.vertex_count(), [0.8; 3]).unwrap();
+            let cpu = shade_all(&runtime, &env, [0.8; 3]).unwrap();
+            gpu_check::assert_gpu_agrees(&format!("{name}: latents from the glTF attributes"), &shaded, &cpu);
+        }
         if let Some(report) = nbf_tests::gltf_validator_report(&path) {
             assert_eq!(report["issues"]["numErrors"], 0, "{name}: {report:#}");
             eprintln!(
