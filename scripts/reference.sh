@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
-# The reference experiment, end to end: bake the training objects and the unseen
-# dragon, prepare the environment maps, train nbf's recipe (trainer/configs/
-# reference.toml), its previous linear recipe (linear.toml) and the paper's networks
-# (paper.toml, both modes), export blobs for the dragon (nbf's also fine-tuned on the
-# dragon), evaluate them against SH, PCA and CPCA under every test map. Needs
+# The reference experiment, end to end: bake the training objects (the 8 of the
+# reference and the 22 of meshes/extra) and the unseen dragon, prepare the
+# environment maps, train nbf's recipe (trainer/configs/reference.toml), its neural
+# recipe (neural.toml, both modes, and without its nonlinear layers), its previous
+# linear recipe (linear.toml) and the paper's networks (paper.toml, both modes), on
+# the 8 objects and on all 30, export blobs for the dragon (nbf's recipes also
+# fine-tuned on the dragon), evaluate them against SH, PCA and CPCA under every test
+# map. Needs
 # ../shared/assets. Writes the run into target/reference/ and the figures into
 # docs/results/; the wall time of every step goes to target/reference/times.txt.
 # Existing bakes are kept (delete target/reference to start over).
@@ -40,23 +43,56 @@ timed "bake training objects" bash -c "
   $(declare -f bake); NBF=$NBF; RES=$RES
   bake $A/meshes/bunny.obj.gz $R/bunny.bake $RAYS
   for m in bull camel lion homer bear diplodocus man; do bake $A/meshes/\$m.off.gz $R/\$m.bake $RAYS; done"
+# 22 more training objects (meshes/extra, CGAL's demo data): the 30-object rows.
+EXTRA_MESHES=$(cd "$A/meshes/extra" && ls *.off.gz | sed 's/\.off\.gz$//')
+timed "bake extra training objects" bash -c "
+  $(declare -f bake); NBF=$NBF; RES=$RES
+  for m in $(echo $EXTRA_MESHES); do bake $A/meshes/extra/\$m.off.gz $R/x_\$m.bake $RAYS; done"
 timed "bake dragon (test, $TRUTH_RAYS rays)" bake "$A/meshes/dragon_vrip_res2.ply.gz" "$R/dragon.bake" $TRUTH_RAYS
 timed "bake dragon again (seed 1)" bake "$A/meshes/dragon_vrip_res2.ply.gz" "$R/dragon_seed1.bake" $TRUTH_RAYS 1
 timed "bake dragon ($RAYS rays)" bake "$A/meshes/dragon_vrip_res2.ply.gz" "$R/dragon_rays$RAYS.bake" $RAYS
 timed "environment maps (networks: half with a synthetic sun)" $NBF envs --in "$A/env/train" --res $RES --rotations 64 --seed 1 --sun-fraction 0.5 --out "$R/train.envs"
 timed "environment maps (nbf: as they are)" $NBF envs --in "$A/env/train" --res $RES --rotations 64 --seed 1 --out "$R/train_real.envs"
+TRAIN="$R/bunny.bake $R/bull.bake $R/camel.bake $R/lion.bake $R/homer.bake $R/bear.bake $R/diplodocus.bake $R/man.bake"
+EXTRA=$(for m in $EXTRA_MESHES; do printf '%s ' "$R/x_$m.bake"; done)
+# The networks train on at most 150,000 transfer images (the 8 objects' training
+# split, 143,768, whole; a sample of the 30 objects' 310,000), so that 30 objects
+# take the time of 8.
+SAMPLE="--max-training-images 150000"
 for recipe in paper linear; do
   for mode in separate shared; do
     run=${recipe}_$mode
-    timed "train $run" $NBF train --config trainer/configs/$recipe.toml --mode $mode --out "$R/$run"
+    timed "train $run" $NBF train --config trainer/configs/$recipe.toml --mode $mode $SAMPLE --out "$R/$run"
     timed "export $run" $NBF export --model "$R/$run/model.ckpt" --scene "$R/dragon.bake" --out "$R/dragon_$run.nbf"
   done
+  # Separate mode on all 30 objects (shared mode, which loses to it on 8, is not
+  # repeated: the hour of the whole experiment would not hold it).
+  run=${recipe}_separate_30
+  timed "train $run" $NBF train --config trainer/configs/$recipe.toml $SAMPLE --transfer $TRAIN $EXTRA --out "$R/$run"
+  timed "export $run" $NBF export --model "$R/$run/model.ckpt" --scene "$R/dragon.bake" --out "$R/dragon_$run.nbf"
 done
-timed "train nbf" $NBF train --config trainer/configs/reference.toml --out "$R/nbf"
-timed "export nbf, pretrained" $NBF export --model "$R/nbf/model.ckpt" --scene "$R/dragon.bake" --pretrained --out "$R/dragon_nbf.nbf"
-# What `nbf export` does by default with a coded model: fine-tune it on the scene.
-timed "export nbf, fine-tuned on the dragon" $NBF export --model "$R/nbf/model.ckpt" --scene "$R/dragon.bake" --fine-tune --out "$R/dragon_nbf_fine_tuned.nbf"
-TRAIN="$R/bunny.bake $R/bull.bake $R/camel.bake $R/lion.bake $R/homer.bake $R/bear.bake $R/diplodocus.bake $R/man.bake"
+# nbf's coded and neural recipes on 8 and on 30 objects, pretrained (the model shared
+# by every object) and fine-tuned on the dragon (what `nbf export` writes by
+# default); the neural recipe also in shared mode, and without its nonlinear layers
+# (no decoder epochs: the linear model it starts from).
+for objects in 8 30; do
+  transfer=""
+  suffix=""
+  if [ $objects = 30 ]; then transfer="--transfer $TRAIN $EXTRA"; suffix=_30; fi
+  timed "train nbf ($objects objects)" $NBF train --config trainer/configs/reference.toml $transfer --out "$R/nbf$suffix"
+  timed "export nbf ($objects objects), pretrained" $NBF export --model "$R/nbf$suffix/model.ckpt" --scene "$R/dragon.bake" --pretrained --out "$R/dragon_nbf$suffix.nbf"
+  timed "train neural ($objects objects)" $NBF train --config trainer/configs/neural.toml $transfer --out "$R/neural$suffix"
+  timed "export neural ($objects objects), pretrained" $NBF export --model "$R/neural$suffix/model.ckpt" --scene "$R/dragon.bake" --pretrained --out "$R/dragon_neural$suffix.nbf"
+done
+# Fine-tuned and the ablations: from the 30-object models, which win on held-out
+# training objects (docs/RESULTS.md).
+timed "export nbf, fine-tuned on the dragon" $NBF export --model "$R/nbf_30/model.ckpt" --scene "$R/dragon.bake" --fine-tune --out "$R/dragon_nbf_fine_tuned.nbf"
+timed "export neural, fine-tuned on the dragon" $NBF export --model "$R/neural_30/model.ckpt" --scene "$R/dragon.bake" --fine-tune --out "$R/dragon_neural_fine_tuned.nbf"
+timed "train neural, shared (30 objects)" $NBF train --config trainer/configs/neural.toml --mode shared --transfer $TRAIN $EXTRA --out "$R/neural_shared_30"
+timed "export neural, shared, pretrained" $NBF export --model "$R/neural_shared_30/model.ckpt" --scene "$R/dragon.bake" --pretrained --out "$R/dragon_neural_shared_30.nbf"
+timed "train neural without its nonlinear layers (30 objects)" $NBF train --config trainer/configs/neural.toml --dpi-epochs 0 --transfer $TRAIN $EXTRA --out "$R/neural_linear_30"
+timed "export neural without its nonlinear layers, pretrained" $NBF export --model "$R/neural_linear_30/model.ckpt" --scene "$R/dragon.bake" --pretrained --out "$R/dragon_neural_linear_30.nbf"
+timed "export neural without its nonlinear layers, fine-tuned" $NBF export --model "$R/neural_linear_30/model.ckpt" --scene "$R/dragon.bake" --fine-tune --decoder-steps 0 --out "$R/dragon_neural_linear_fine_tuned.nbf"
 # CPCA: 16 clusters for the training fit and 8 for the scene fit, chosen on held-out
 # training objects (docs/RESULTS.md, "How nbf's recipe was chosen"); 8 clusters of f16 bases are the 1 MiB an
 # object's own fit may take.
@@ -65,8 +101,20 @@ timed "eval" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
   --scene-pca-int8-k 64 --scene-cpca 8x63 \
   --blob "paper networks, shared (Xu et al.)=$R/dragon_paper_shared.nbf" \
   "paper networks, separate (the paper)=$R/dragon_paper_separate.nbf" \
+  "paper networks, separate, 30 objects=$R/dragon_paper_separate_30.nbf" \
   "nbf linear recipe, shared=$R/dragon_linear_shared.nbf" "nbf linear recipe, separate=$R/dragon_linear_separate.nbf" \
-  "nbf, pretrained=$R/dragon_nbf.nbf" "nbf, fine-tuned on the dragon=$R/dragon_nbf_fine_tuned.nbf" \
+  "nbf linear recipe, separate, 30 objects=$R/dragon_linear_separate_30.nbf" \
+  "nbf neural, shared, pretrained, 30 objects=$R/dragon_neural_shared_30.nbf" \
+  "nbf neural, pretrained, 8 objects=$R/dragon_neural.nbf" "nbf neural, pretrained, 30 objects=$R/dragon_neural_30.nbf" \
+  "nbf neural without its nonlinear layers, pretrained, 30 objects=$R/dragon_neural_linear_30.nbf" \
+  "nbf neural, fine-tuned on the dragon=$R/dragon_neural_fine_tuned.nbf" \
+  "nbf neural without its nonlinear layers, fine-tuned=$R/dragon_neural_linear_fine_tuned.nbf" \
+  "nbf, pretrained, 8 objects=$R/dragon_nbf.nbf" "nbf, pretrained, 30 objects=$R/dragon_nbf_30.nbf" \
+  "nbf, fine-tuned on the dragon=$R/dragon_nbf_fine_tuned.nbf" \
   --bake "second bake ($TRUTH_RAYS rays, seed 1)=$R/dragon_seed1.bake" "bake of $RAYS rays (the old reference)=$R/dragon_rays$RAYS.bake" \
   --frame object --width 384 --height 384 --sheet-only --out docs/results
+# The linear baselines fitted on all 30 objects too: what the 30-object rows compare with.
+timed "eval, baselines fitted on 30 objects" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
+  --sh-orders --pca-k --pca-int8-k 64 --cpca 16x63 --pca-train $TRAIN $EXTRA \
+  --frame object --width 384 --height 384 --sheet-only --out docs/results/baselines_30
 cat "$R/times.txt"

@@ -279,7 +279,7 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     assert!(runtime.dot_product_only());
     assert_eq!(blob[10], 2, "format 1.2");
     // Fine-tuned on the scene: one cluster of 16 directions, refitted.
-    let tuned = fine_tune(&model, &bake, FineTune { clusters: 1, directions: 16 }).unwrap();
+    let tuned = fine_tune(&model, &bake, FineTune { clusters: 1, directions: 16, decoder_steps: None }).unwrap();
     assert_eq!(tuned.codes.as_ref().unwrap().clusters.len(), 1);
     assert!(tuned.codes != model.codes, "fine-tuning changed nothing");
     assert_parity(&tuned, &bake, &env, Dtype::F16);
@@ -287,6 +287,80 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     let path = dir.join("tuned.ckpt");
     tuned.save(&path).unwrap();
     assert!(Checkpoint::load(&path).unwrap().codes == tuned.codes, "the coded basis changed on disk");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// nbf's neural recipe in small (`configs/neural.toml`): a light-weighted basis, int8
+/// latents and a nonlinear decoder whose feature layer is the blob's DPI network
+/// (format 1.3, the feature head). Training improves on the linear model it starts
+/// from; the runtime shades the blob like the trainer; fine-tuning refits it to the
+/// scene; an interrupted run resumes to the same model.
+#[test]
+fn the_neural_recipe_learns_exports_as_a_feature_head_fine_tunes_and_resumes() {
+    use nbf_trainer::train::config::NeuralConfig;
+    let dir = scratch("neural");
+    let d = data(&dir);
+    let bake = Bake::open(&d.bake).unwrap();
+    let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(5).unwrap();
+    let mut c = TrainConfig { latent_dim: 8, seed: 9, val_fraction: 0.1, ..TrainConfig::default() };
+    c.transfer = vec![d.bake.clone()];
+    c.envs = vec![d.envs.clone()];
+    c.stage1.light_weighted = false;
+    c.codes.bits_per_vertex = 0;
+    c.neural = Some(NeuralConfig {
+        directions: 32,
+        features: 16,
+        epochs: 8,
+        fine_tune_steps: 40,
+        batch_size: 64,
+        ..NeuralConfig::default()
+    });
+    // Shared mode (Xu et al.): one basis for both kinds, the light through its encoder.
+    let shared = Run::new(TrainConfig { mode: Mode::Shared, ..c.clone() }, &dir.join("shared")).unwrap().train(None);
+    let shared = shared.unwrap();
+    assert_parity(&shared, &bake, &env, Dtype::F16);
+    let model = Run::new(c.clone(), &dir.join("whole")).unwrap().train(None).unwrap();
+    for m in [&model, &shared] {
+        assert_eq!(m.progress.stage, 3);
+        assert_eq!(m.history.len(), 9, "the basis, then 8 decoder epochs");
+        let linear = &m.history[0];
+        let trained = m.history.last().unwrap();
+        assert!(linear.val_loss > 0.0, "8 latents cannot hold everything");
+        assert!(
+            trained.train_loss < linear.train_loss && trained.val_secondary < 1.0,
+            "{:?}: the decoder does not improve on the linear model: {linear:?} -> {trained:?}",
+            m.config.mode
+        );
+    }
+    for weights in [Dtype::F32, Dtype::F16] {
+        assert_parity(&model, &bake, &env, weights);
+    }
+    let float = FloatModel::new(&model).unwrap();
+    assert!(float.feature_head);
+    let blob =
+        build_blob(&float, &bake, &scene_latents(&float, &bake).unwrap(), &ExportSettings::default(), "t").unwrap();
+    assert_eq!(blob[10], 3, "format 1.3");
+    let runtime = Model::parse(&blob).unwrap();
+    assert!(runtime.feature_head() && runtime.latent_dim() == 8);
+    assert_eq!(runtime.blob().light_latent_dim(), 8 + 16 + 1);
+    // Fine-tuned on the scene: its own basis and decoder.
+    let tuned = fine_tune(&model, &bake, FineTune::default()).unwrap();
+    assert!(
+        tuned.neural != model.neural && tuned.networks["dpi"] != model.networks["dpi"],
+        "fine-tuning changed nothing"
+    );
+    assert_parity(&tuned, &bake, &env, Dtype::F16);
+    let path = dir.join("tuned.ckpt");
+    tuned.save(&path).unwrap();
+    let loaded = Checkpoint::load(&path).unwrap();
+    assert!(loaded.neural == tuned.neural && loaded.networks == tuned.networks, "the model changed on disk");
+    // Stopped inside stage 2 and resumed: the same model, bit for bit.
+    let parts = dir.join("parts");
+    let stopped = Run::new(c, &parts).unwrap().train(Some(4)).unwrap();
+    assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (2, 3));
+    let resumed = Run::resume(&parts).unwrap().train(None).unwrap();
+    assert_eq!(resumed.networks, model.networks, "resumed weights differ from the uninterrupted run");
+    assert!(resumed.neural == model.neural);
     std::fs::remove_dir_all(&dir).ok();
 }
 

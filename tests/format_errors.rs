@@ -78,8 +78,9 @@ fn checksum_mismatch() {
 
 #[test]
 fn unknown_required_flags() {
-    let e = parse_edited(|b| b[12..16].copy_from_slice(&0x0001_0004u32.to_le_bytes()));
-    assert_eq!(e, FormatError::UnknownRequiredFlags { flags: 0x4 });
+    // Bit 3: the first must-understand flag after FEATURE_HEAD (1.3); bit 16 is optional.
+    let e = parse_edited(|b| b[12..16].copy_from_slice(&0x0001_0008u32.to_le_bytes()));
+    assert_eq!(e, FormatError::UnknownRequiredFlags { flags: 0x8 });
 }
 
 #[test]
@@ -240,6 +241,27 @@ fn inconsistent_metadata() {
         p.metadata.transfer_encoder = Some(p.metadata.light_encoder.clone());
     });
     assert!(matches!(e, FormatError::InconsistentMetadata { .. }));
+}
+
+/// The feature head (1.3): the dot-product flag beside it, a light encoder that does
+/// not output D + H + 1, a DPI that does not read D.
+#[test]
+fn feature_head_shapes() {
+    let features = Recipe { feature_head: Some(5), dpi_hidden: vec![], ..Recipe::default() }.build().write().unwrap();
+    let edited = |edit: &dyn Fn(&mut Parts)| {
+        let mut parts = Parts::of(&features);
+        edit(&mut parts);
+        Blob::parse(&parts.write()).unwrap_err()
+    };
+    let e = edited(&|p| p.flags |= nbf_format::container::FLAG_DOT_PRODUCT);
+    assert!(matches!(e, FormatError::InconsistentMetadata { what } if what.contains("feature head")), "{e:?}");
+    let e = edited(&|p| p.metadata.light_encoder[0].outputs -= 1);
+    assert!(matches!(e, FormatError::BadNetwork { network: "light encoder", .. }), "{e:?}");
+    let e = edited(&|p| p.metadata.dpi[0].inputs += 1);
+    assert!(matches!(e, FormatError::BadNetwork { network: "dpi", .. }), "{e:?}");
+    // Without the flag the same metadata is a DPI of the wrong shape.
+    let e = edited(&|p| p.flags &= !nbf_format::container::FLAG_FEATURE_HEAD);
+    assert!(matches!(e, FormatError::BadNetwork { .. }), "{e:?}");
 }
 
 #[test]

@@ -62,14 +62,17 @@ proptest! {
         transfer_encoder in any::<bool>(),
         positions in any::<bool>(),
         dot_product in any::<bool>(),
+        feature_head in prop::option::of(1u32..9),
         seed in any::<u64>(),
     ) {
+        // The feature head (1.3) holds the dot product: the two exclude each other.
+        let dot_product = dot_product && feature_head.is_none();
         let recipe = Recipe {
             kind: if shared { ModelKind::Shared } else { ModelKind::Separate },
             resolution, latent_dim, vertices, encoder_hidden, dpi_hidden,
             weights: Storage::ALL[weights], latents: Storage::ALL[latents],
             transfer_encoder, positions, dot_product, seed, hidden_activation: nbf_format::Activation::Relu,
-            coded: None,
+            coded: None, feature_head,
         };
         // No DPI layers with the dot product is y = z_L . z_T, a 1.2 feature.
         let dot_only = dot_product && recipe.dpi_hidden.is_empty();
@@ -79,7 +82,10 @@ proptest! {
         prop_assert_eq!(parsed.metadata(), &model.metadata().unwrap());
         prop_assert_eq!(parsed.transfer_encoder().is_some(), model.transfer_encoder.is_some());
         prop_assert_eq!(parsed.dpi_adds_dot_product(), dot_product);
-        prop_assert_eq!(parsed.container().header().minor, if dot_only { 2 } else { u16::from(dot_product) });
+        let minor = if feature_head.is_some() { 3 } else if dot_only { 2 } else { u16::from(dot_product) };
+        prop_assert_eq!(parsed.container().header().minor, minor);
+        prop_assert_eq!(parsed.dpi_is_feature_head(), feature_head.is_some());
+        prop_assert_eq!(parsed.light_latent_dim() as u32, latent_dim + feature_head.map_or(0, |h| h + 1));
         prop_assert_eq!(parsed.dpi().is_empty(), dot_only);
         prop_assert_eq!(parsed.positions().map(<[_]>::to_vec), model.positions.clone());
         let pairs = parsed.dpi().iter().zip(&model.dpi).chain(parsed.light_encoder().iter().zip(&model.light_encoder));

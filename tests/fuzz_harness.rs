@@ -76,6 +76,8 @@ impl FuzzRecipe {
         let coded =
             self.coded.is_multiple_of(4).then(|| (1u32 << (self.coded % 3), u32::from(self.coded / 4 % 16) + 1));
         let clusters = coded.map_or(1, |(c, _)| c);
+        // A feature head (1.3) in a fifth of the rest, with 1..=8 features.
+        let feature_head = (coded.is_none() && self.seed % 5 == 1).then(|| (self.seed >> 8) as u32 % 8 + 1);
         Recipe {
             kind: if self.shared { ModelKind::Shared } else { ModelKind::Separate },
             resolution: u32::from(self.resolution % 4) + 1,
@@ -87,8 +89,9 @@ impl FuzzRecipe {
             latents: storage(self.latents),
             transfer_encoder: self.transfer_encoder,
             positions: self.positions,
-            dot_product: self.dot_product || coded.is_some(),
+            dot_product: feature_head.is_none() && (self.dot_product || coded.is_some()),
             coded,
+            feature_head,
             hidden_activation: nbf_format::Activation::LeakyRelu(0.01),
             seed: self.seed,
         }

@@ -1,4 +1,4 @@
-//! Golden blobs: files written by format versions 1.0, 1.1 and 1.2, committed under
+//! Golden blobs: files written by format versions 1.0 to 1.3, committed under
 //! `tests/golden/`, with their decoded content beside them. Every later version of the reader must
 //! decode them to exactly that content.
 //!
@@ -78,6 +78,34 @@ fn recipes_v1_2() -> Vec<(&'static str, Recipe)> {
     ]
 }
 
+/// 1.3 adds the feature head (flag bit 2): the DPI reads `z_T` alone, the light
+/// latent weighs its features.
+fn recipes_v1_3() -> Vec<(&'static str, Recipe)> {
+    let small = Recipe {
+        resolution: 2,
+        latent_dim: 3,
+        vertices: 3,
+        encoder_hidden: vec![],
+        dpi_hidden: vec![],
+        feature_head: Some(4),
+        ..Recipe::default()
+    };
+    vec![
+        ("features_i8_f16", Recipe { weights: Storage::F16, latents: Storage::I8, seed: 16, ..small.clone() }),
+        (
+            "features_coded_f32",
+            Recipe {
+                weights: Storage::F32,
+                dpi_hidden: vec![3],
+                latent_dim: 4,
+                coded: Some((2, 2)),
+                seed: 17,
+                ..small
+            },
+        ),
+    ]
+}
+
 /// The decoded content of a blob, as text: header, metadata, every section and value.
 /// One line: every row of a matrix as the reader decodes it.
 fn dump_rows(
@@ -135,7 +163,9 @@ fn golden_dir(version: &str) -> PathBuf {
 #[test]
 fn golden_blobs_decode_to_their_committed_content() {
     let bless = std::env::var_os("NBF_BLESS_GOLDEN").is_some();
-    for (version, recipes) in [("v1.0", recipes_v1_0()), ("v1.1", recipes_v1_1()), ("v1.2", recipes_v1_2())] {
+    let versions =
+        [("v1.0", recipes_v1_0()), ("v1.1", recipes_v1_1()), ("v1.2", recipes_v1_2()), ("v1.3", recipes_v1_3())];
+    for (version, recipes) in versions {
         let dir = golden_dir(version);
         for (name, recipe) in recipes {
             let blob_path = dir.join(format!("{name}.nbf"));
@@ -152,14 +182,15 @@ fn golden_blobs_decode_to_their_committed_content() {
             let blob = Blob::parse(&bytes).unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
             let expected = std::fs::read_to_string(&expected_path).unwrap();
             assert_eq!(describe(&blob), expected, "{} decodes differently", blob_path.display());
-            assert_eq!(blob.dpi_adds_dot_product(), version != "v1.0", "{name}: the dot-product flag");
+            assert_eq!(blob.dpi_adds_dot_product(), matches!(version, "v1.1" | "v1.2"), "{name}: the dot-product flag");
+            assert_eq!(blob.dpi_is_feature_head(), version == "v1.3", "{name}: the feature-head flag");
             assert_eq!(
                 blob.container().header().minor.to_string(),
                 version[3..],
                 "{name}: the lowest minor that holds it"
             );
             // Not a compatibility rule (a later minor may write differently) but, while
-            // the writer stays at 1.2, a change in its output is a format change to
+            // the writer stays at 1.3, a change in its output is a format change to
             // look at: a blob without newer features is still written as before, byte for byte.
             assert_eq!(&*recipe.build().write().unwrap(), &*bytes, "the writer's output for {name} changed");
         }

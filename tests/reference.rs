@@ -64,13 +64,22 @@ pub fn encode_light(blob: &Blob<'_>, env: &[[f32; 3]]) -> ([f64; 3], [Vec<f64>; 
 }
 
 /// `y_c` of every vertex: the DPI network on `[z_L,c; z_T]`, plus `z_L,c . z_T` when
-/// the blob says so (and that alone when the DPI has no layers).
+/// the blob says so (and that alone when the DPI has no layers); for a feature head
+/// (1.3) `z_L,c . [z_T; DPI(z_T); 1]`.
 pub fn transfer_y(blob: &Blob<'_>, light_latents: &[Vec<f64>; 3]) -> Vec<[f64; 3]> {
     let latents = blob.latents();
     let mut z = vec![0.0f32; latents.cols()];
     (0..latents.rows())
         .map(|v| {
             latents.row_into(v, &mut z).unwrap();
+            if blob.dpi_is_feature_head() {
+                // 1.3: [z_T; f(z_T); 1] weighed by the light latent.
+                let z: Vec<f64> = z.iter().map(|&x| f64::from(x)).collect();
+                let mut features = z.clone();
+                features.extend(forward(blob.dpi(), &z));
+                features.push(1.0);
+                return std::array::from_fn(|c| light_latents[c].iter().zip(&features).map(|(l, f)| l * f).sum());
+            }
             std::array::from_fn(|c| {
                 let input: Vec<f64> = light_latents[c].iter().copied().chain(z.iter().map(|&x| f64::from(x))).collect();
                 let dot: f64 = if blob.dpi_adds_dot_product() {

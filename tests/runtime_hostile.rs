@@ -32,6 +32,20 @@ fn dot_product_recipe() -> Recipe {
     }
 }
 
+/// The neural recipe's shape (1.3): int8 latents, a feature head of the widest layer.
+fn feature_head_recipe() -> Recipe {
+    Recipe {
+        resolution: 8,
+        latent_dim: 64,
+        vertices: 203,
+        encoder_hidden: vec![],
+        dpi_hidden: vec![],
+        feature_head: Some(256),
+        weights: Storage::F16,
+        ..Recipe::default()
+    }
+}
+
 fn on_small_stack<T: Send>(body: impl FnOnce() -> T + Send) -> T {
     std::thread::scope(|s| std::thread::Builder::new().stack_size(SMALL_STACK).spawn_scoped(s, body).unwrap().join())
         .expect("the call overflowed a 32 KB stack")
@@ -39,7 +53,7 @@ fn on_small_stack<T: Send>(body: impl FnOnce() -> T + Send) -> T {
 
 #[test]
 fn parse_encode_and_shade_run_on_a_32_kb_stack() {
-    for recipe in [dpi_recipe(), dot_product_recipe()] {
+    for recipe in [dpi_recipe(), dot_product_recipe(), feature_head_recipe()] {
         let blob = recipe.build().write().unwrap();
         let env = test_environment(8, 3);
         // The reference, on this thread's large stack.

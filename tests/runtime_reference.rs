@@ -96,6 +96,38 @@ fn the_dot_product_head_matches_the_reference() {
     }
 }
 
+/// Format 1.3: the feature head, with int8, f16 and coded latents, one and two layers,
+/// every weight dtype: the network of z_T once per vertex, weighed by the light.
+#[test]
+fn the_feature_head_matches_the_reference() {
+    for (seed, weights) in (80..).zip(Storage::ALL) {
+        for (d, dpi_hidden, features, coded) in [
+            (4u32, vec![], 5u32, None),
+            (64, vec![], 256, None),
+            (64, vec![96], 128, None),
+            (32, vec![], 48, Some((2, 24))),
+        ] {
+            let recipe = Recipe {
+                resolution: 8,
+                latent_dim: d,
+                vertices: 37,
+                encoder_hidden: vec![],
+                dpi_hidden,
+                weights,
+                latents: Storage::ALL[seed as usize % 3],
+                feature_head: Some(features),
+                coded,
+                seed,
+                ..Recipe::default()
+            };
+            let bytes = recipe.build().write().unwrap();
+            assert_eq!(bytes[10], 3, "a feature head is format 1.3");
+            assert!(Model::parse(&bytes).unwrap().feature_head());
+            check(&recipe, 1e-3);
+        }
+    }
+}
+
 /// Format 1.2: coded latents (1, 2 and 4 clusters, records of 8 to 64 bytes), with no
 /// DPI layers (y = z_L . z_T, the fast path) and with a DPI network (decoded rows).
 #[test]

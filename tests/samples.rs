@@ -95,6 +95,10 @@ pub struct Recipe {
     /// Coded latents (format 1.2) of this many clusters and record bytes, in place
     /// of `latents`: random code widths (0..=8 bits) and codebooks.
     pub coded: Option<(u32, u32)>,
+    /// The DPI is a feature head (format 1.3) of this many features: `dpi_hidden`
+    /// then H outputs from `z_T` alone, and a light encoder of `D + H + 1` outputs.
+    /// Excludes `dot_product`.
+    pub feature_head: Option<u32>,
     /// Seed of the values.
     pub seed: u64,
 }
@@ -115,6 +119,7 @@ impl Default for Recipe {
             hidden_activation: Activation::LeakyRelu(0.01),
             dot_product: false,
             coded: None,
+            feature_head: None,
             seed: 1,
         }
     }
@@ -177,13 +182,20 @@ impl Recipe {
             w.push(last);
             w
         };
-        let encoder_widths = widths(texels, &self.encoder_hidden, d);
         let hidden = self.hidden_activation;
-        let light_encoder = network(&mut rng, &encoder_widths, self.weights, hidden, Activation::Identity);
-        let dpi = if self.dpi_hidden.is_empty() && self.dot_product {
-            Vec::new()
-        } else {
-            network(&mut rng, &widths(2 * d, &self.dpi_hidden, 1), self.weights, hidden, Activation::Sigmoid)
+        let light_width = self.feature_head.map_or(d, |h| d + h + 1);
+        let light_encoder = network(
+            &mut rng,
+            &widths(texels, &self.encoder_hidden, light_width),
+            self.weights,
+            hidden,
+            Activation::Identity,
+        );
+        let encoder_widths = widths(texels, &self.encoder_hidden, d);
+        let dpi = match self.feature_head {
+            Some(h) => network(&mut rng, &widths(d, &self.dpi_hidden, h), self.weights, hidden, hidden),
+            None if self.dpi_hidden.is_empty() && self.dot_product => Vec::new(),
+            None => network(&mut rng, &widths(2 * d, &self.dpi_hidden, 1), self.weights, hidden, Activation::Sigmoid),
         };
         let transfer_encoder = (self.transfer_encoder && self.kind == ModelKind::Separate)
             .then(|| network(&mut rng, &encoder_widths, self.weights, hidden, Activation::Identity));
@@ -202,6 +214,7 @@ impl Recipe {
             light_encoder,
             dpi,
             dot_product: self.dot_product,
+            feature_head: self.feature_head.is_some(),
             transfer_encoder,
             latents,
             positions,

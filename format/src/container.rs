@@ -15,9 +15,9 @@ pub const HEADER_LEN: usize = 64;
 /// The major version this crate reads and writes.
 pub const MAJOR_VERSION: u16 = 1;
 /// The newest minor version this crate writes (1.1: [`FLAG_DOT_PRODUCT`]; 1.2:
-/// [`FLAG_CODED_LATENTS`] and a DPI network of no layers). A writer stamps the lowest
-/// minor whose features the blob uses, so 1.0 blobs stay 1.0.
-pub const MINOR_VERSION: u16 = 2;
+/// [`FLAG_CODED_LATENTS`] and a DPI network of no layers; 1.3: [`FLAG_FEATURE_HEAD`]).
+/// A writer stamps the lowest minor whose features the blob uses, so 1.0 blobs stay 1.0.
+pub const MINOR_VERSION: u16 = 3;
 /// The most sections one blob may hold.
 pub const MAX_SECTIONS: u32 = 256;
 /// The largest metadata record, in bytes.
@@ -33,8 +33,14 @@ pub const FLAG_DOT_PRODUCT: u32 = 1;
 /// Must-understand flag (1.2): the transfer latents are bit-packed codes, one
 /// codebook per dimension (FORMAT.md, "Coded latents"), not a matrix.
 pub const FLAG_CODED_LATENTS: u32 = 2;
+/// Must-understand flag (1.3): the DPI network reads the transfer latent alone and
+/// outputs `H` features `f`; the light encoder outputs `D + H + 1` values and
+/// `y = z_L[..D] . z_T + z_L[D..D + H] . f + z_L[D + H]` (FORMAT.md, "The networks").
+/// The light's part of the integral stays linear, its network runs once per vertex
+/// for all three channels.
+pub const FLAG_FEATURE_HEAD: u32 = 4;
 /// Required flags this version knows.
-pub const KNOWN_REQUIRED_FLAGS: u32 = FLAG_DOT_PRODUCT | FLAG_CODED_LATENTS;
+pub const KNOWN_REQUIRED_FLAGS: u32 = FLAG_DOT_PRODUCT | FLAG_CODED_LATENTS | FLAG_FEATURE_HEAD;
 
 /// Where each header field lies (FORMAT.md, "Fixed header"): shared by the reader and
 /// the writer.

@@ -22,7 +22,7 @@ pub mod writer;
 
 #[cfg(feature = "alloc")]
 pub use aligned::AlignedBytes;
-pub use container::{Container, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, Header, Section, Values};
+pub use container::{Container, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, FLAG_FEATURE_HEAD, Header, Section, Values};
 pub use error::FormatError;
 pub use half::f16;
 pub use metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};

@@ -379,6 +379,20 @@ impl<'a> Blob<'a> {
         self.container.header().flags & crate::container::FLAG_DOT_PRODUCT != 0
     }
 
+    /// Whether the DPI network is a feature head (flag
+    /// [`crate::container::FLAG_FEATURE_HEAD`], 1.3): it maps `z_T` to `H` features `f`,
+    /// the light latent has `D + H + 1` values, `y = z_L[..D] . z_T + z_L[D..D + H] . f
+    /// + z_L[D + H]`.
+    pub fn dpi_is_feature_head(&self) -> bool {
+        self.container.header().flags & crate::container::FLAG_FEATURE_HEAD != 0
+    }
+
+    /// Values of one channel's light latent: `latent_dim`, or `latent_dim + H + 1`
+    /// with the feature head.
+    pub fn light_latent_dim(&self) -> usize {
+        self.light_encoder.last().map_or(0, |l| l.desc.outputs as usize)
+    }
+
     /// The metadata record.
     pub fn metadata(&self) -> &Metadata {
         &self.metadata
@@ -464,10 +478,21 @@ fn check_metadata(m: &Metadata, flags: u32) -> Result<(), FormatError> {
         return bad("vertex_count must be at least 1");
     }
     let texels = m.resolution * m.resolution;
-    check_network(&m.light_encoder, texels, m.latent_dim, "light encoder")?;
-    // 1.2: with the dot-product head, no DPI layers at all means y = z_L . z_T.
-    if !(m.dpi.is_empty() && flags & crate::container::FLAG_DOT_PRODUCT != 0) {
-        check_network(&m.dpi, 2 * m.latent_dim, 1, "dpi")?;
+    if flags & crate::container::FLAG_FEATURE_HEAD != 0 {
+        // 1.3: the DPI maps z_T to H features; the light's latent weighs z_T, the
+        // features and a constant: D + H + 1 values.
+        if flags & crate::container::FLAG_DOT_PRODUCT != 0 {
+            return bad("the feature head holds the dot product: DOT_PRODUCT must not be set with it");
+        }
+        let features = m.dpi.last().map_or(0, |l| l.outputs);
+        check_network(&m.dpi, m.latent_dim, features, "dpi")?;
+        check_network(&m.light_encoder, texels, m.latent_dim + features + 1, "light encoder")?;
+    } else {
+        check_network(&m.light_encoder, texels, m.latent_dim, "light encoder")?;
+        // 1.2: with the dot-product head, no DPI layers at all means y = z_L . z_T.
+        if !(m.dpi.is_empty() && flags & crate::container::FLAG_DOT_PRODUCT != 0) {
+            check_network(&m.dpi, 2 * m.latent_dim, 1, "dpi")?;
+        }
     }
     match (&m.transfer_encoder, m.model_kind) {
         (Some(_), ModelKind::Shared) => bad("a shared model's transfer encoder is its light encoder; store none"),
@@ -480,7 +505,9 @@ fn check_network(net: &NetworkDesc, inputs: u32, outputs: u32, network: &'static
     let fail = |problem| Err(FormatError::BadNetwork { network, problem });
     let (Some(first), Some(last)) = (net.first(), net.last()) else { return fail("it has no layers") };
     if first.inputs != inputs {
-        return fail("its first layer's inputs differ from what feeds it (N*N for encoders, 2*latent_dim for dpi)");
+        return fail(
+            "its first layer's inputs differ from what feeds it (N*N for encoders, 2*latent_dim for dpi, latent_dim for a feature head)",
+        );
     }
     if net.windows(2).any(|pair| matches!(pair, [a, b] if a.outputs != b.inputs)) {
         return fail("a layer's outputs differ from the next layer's inputs");

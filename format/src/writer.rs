@@ -9,8 +9,8 @@ use half::f16;
 
 use crate::aligned::AlignedBytes;
 use crate::container::{
-    CHECKSUM_OFFSET, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, HEADER_LEN, MAGIC, MAJOR_VERSION, MAX_METADATA_LEN,
-    MAX_SECTIONS, align_up, compute_checksum, data_start, entry_field, header_field,
+    CHECKSUM_OFFSET, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, FLAG_FEATURE_HEAD, HEADER_LEN, MAGIC, MAJOR_VERSION,
+    MAX_METADATA_LEN, MAX_SECTIONS, align_up, compute_checksum, data_start, entry_field, header_field,
 };
 use crate::error::FormatError;
 use crate::metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
@@ -31,10 +31,12 @@ pub struct RawSection<'b> {
     pub bytes: &'b [u8],
 }
 
-/// The lowest minor version that holds `flags`: 2 for [`FLAG_CODED_LATENTS`], 1 for
-/// [`FLAG_DOT_PRODUCT`], else 0.
+/// The lowest minor version that holds `flags`: 3 for [`FLAG_FEATURE_HEAD`], 2 for
+/// [`FLAG_CODED_LATENTS`], 1 for [`FLAG_DOT_PRODUCT`], else 0.
 pub fn minor_for_flags(flags: u32) -> u16 {
-    if flags & FLAG_CODED_LATENTS != 0 {
+    if flags & FLAG_FEATURE_HEAD != 0 {
+        3
+    } else if flags & FLAG_CODED_LATENTS != 0 {
         2
     } else if flags & FLAG_DOT_PRODUCT != 0 {
         1
@@ -285,6 +287,10 @@ pub struct ModelBuf {
     /// The DPI's output adds `z_L . z_T` (sets [`FLAG_DOT_PRODUCT`], minor 1); with no
     /// DPI layers (minor 2) it is `z_L . z_T` alone.
     pub dot_product: bool,
+    /// The DPI network reads `z_T` alone and outputs features that the light's latent
+    /// weighs (sets [`FLAG_FEATURE_HEAD`], minor 3): `dpi` maps D to H, `light_encoder`
+    /// to D + H + 1. Excludes `dot_product`, which it contains.
+    pub feature_head: bool,
     /// Optional transfer encoder (separate models).
     pub transfer_encoder: Option<Vec<LayerBuf>>,
     /// `[vertex_count, latent_dim]`.
@@ -394,7 +400,9 @@ impl ModelBuf {
             });
         }
         let coded = matches!(self.latents, TensorBuf::Coded { .. });
-        let flags = if self.dot_product { FLAG_DOT_PRODUCT } else { 0 } | if coded { FLAG_CODED_LATENTS } else { 0 };
+        let flags = if self.dot_product { FLAG_DOT_PRODUCT } else { 0 }
+            | if coded { FLAG_CODED_LATENTS } else { 0 }
+            | if self.feature_head { FLAG_FEATURE_HEAD } else { 0 };
         // A DPI of no layers (y = z_L . z_T) is a 1.2 feature too.
         let minor = if self.dpi.is_empty() { minor_for_flags(flags).max(2) } else { minor_for_flags(flags) };
         let blob = write_container_minor(&metadata, &sections, flags, minor)?;

@@ -150,6 +150,31 @@ fn dot_i8_blob() -> Vec<u8> {
     .to_vec()
 }
 
+/// The neural recipe's shape (`configs/neural.toml`, format 1.3): D = 64 int8
+/// latents, a feature head of `features` leaky-ReLU units (f16 weights) whose outputs
+/// the light weighs with z_T.
+fn feature_head_blob(features: u32) -> Vec<u8> {
+    Recipe {
+        resolution: 16,
+        latent_dim: LATENT,
+        vertices: BATCH as u32,
+        encoder_hidden: vec![],
+        dpi_hidden: vec![],
+        feature_head: Some(features),
+        weights: Storage::F16,
+        latents: Storage::I8,
+        seed: 8,
+        ..Recipe::default()
+    }
+    .build()
+    .write()
+    .unwrap()
+    .to_vec()
+}
+
+/// Feature widths of the neural recipe benchmarked (its default, 256, and half).
+const FEATURE_WIDTHS: [u32; 2] = [128, 256];
+
 /// SH order 8 as `nbf eval` shades it: 64 f32 coefficients per vertex, a dot product
 /// per channel with the light's projection.
 fn sh8(coefficients: &[f32], light: &[[f32; 64]; 3], out: &mut [[f32; 3]]) {
@@ -216,6 +241,17 @@ fn main() {
     group.bench_function("nbf_dot_i8", |b| {
         b.iter(|| dot_model.shade_with(&mut scratch, black_box(&dot_light), 0, [0.8; 3], &mut out).unwrap())
     });
+    for features in FEATURE_WIDTHS {
+        let bytes = nbf_format::AlignedBytes::from_slice(&feature_head_blob(features));
+        let model = Model::parse(&bytes).unwrap();
+        let light = model.encode_light(&test_environment(16, 1)).unwrap();
+        for kernel in kernels() {
+            let mut scratch = Box::new(Scratch::with_kernel(kernel).unwrap());
+            group.bench_function(format!("nbf_features{features}_{}", kernel.name()), |b| {
+                b.iter(|| model.shade_with(&mut scratch, black_box(&light), 0, [0.8; 3], &mut out).unwrap())
+            });
+        }
+    }
     let mut rng = nbf_tests::samples::Rng::new(3);
     let coefficients = rng.values(64 * BATCH, 1.0);
     let sh_light: [[f32; 64]; 3] = std::array::from_fn(|_| std::array::from_fn(|_| rng.signed()));
@@ -240,6 +276,20 @@ fn report() {
                 dot / BATCH as f64 * 1e9,
                 dot / sh
             );
+        }
+        println!("\nthe neural recipe's feature head (D = 64 int8, f16 weights), one thread, three channels:");
+        for features in FEATURE_WIDTHS {
+            for kernel in kernels() {
+                let name = format!("nbf_features{features}_{}", kernel.name());
+                if let Some(t) = nbf_tests::criterion_mean_seconds("shade_coded", &name) {
+                    let ns = t / BATCH as f64 * 1e9;
+                    println!(
+                        "  {features:>3} features, {:<8} {ns:>8.0} ns per vertex, {:.2} x SH order 8",
+                        kernel.name(),
+                        t / sh
+                    );
+                }
+            }
         }
     }
     let best = *kernels().last().unwrap();

@@ -5,6 +5,9 @@
 //
 //   y_c = z_L,c . z_T                                  (blobs without DPI layers)
 //   y_c = DPI([z_L,c; z_T]) (+ z_L,c . z_T)            (with a DPI network)
+//   y_c = z_L,c[..D] . z_T + z_L,c[D..D+H] . f(z_T) + z_L,c[D+H]
+//                                                      (a feature head, 1.3: the
+//                                                      network f of z_T alone)
 //   B_c = albedo_c * E_c / pi * y_c
 //
 // Buffers (`nbf-gpu` builds them from the blob once):
@@ -18,7 +21,8 @@
 //   layers    the DPI network after the light half of its first layer: per layer 6
 //             words (inputs, outputs, weight offset, bias offset or 0xffffffff,
 //             activation, leaky slope as f32 bits); layer 0 is the transfer half of
-//             the first layer (its bias is in the light block)
+//             the first layer (its bias is in the light block), or for a feature
+//             head the whole first layer
 //   weights   their weights (row-major [outputs, inputs]) and biases, f32
 //   radiance  the output: RGB f32 of vertex v at 3 v, for the whole model (a
 //             dispatch writes vertices first_vertex .. first_vertex + vertex_count),
@@ -46,7 +50,7 @@ struct Params {
     block: u32,
     layer_count: u32,
     dot_product: u32,
-    _pad0: u32,
+    feature_head: u32,
     _pad1: u32,
     _pad2: u32,
 }
@@ -114,17 +118,11 @@ var<private> t: array<f32, MAX_HIDDEN>;
 var<private> a: array<f32, MAX_HIDDEN>;
 var<private> b: array<f32, MAX_HIDDEN>;
 
-// y_c of the DPI network for channel c, from z (filled) and t (its first layer's
-// transfer half).
-fn dpi(c: u32) -> f32 {
-    let width = layers[1];
-    let first_activation = layers[4];
-    let first_slope = bitcast<f32>(layers[5]);
-    for (var h = 0u; h < width; h++) {
-        a[h] = activate(light_first_layer(c, h) + t[h], first_activation, first_slope);
-    }
+// Layers `first..` of the network on a (filled with their input), leaving the
+// output in a; returns its width.
+fn layers_from(first: u32, width: u32) -> u32 {
     var outputs = width;
-    for (var l = 1u; l < params.layer_count; l++) {
+    for (var l = first; l < params.layer_count; l++) {
         let at = l * 6u;
         let inputs = layers[at];
         outputs = layers[at + 1u];
@@ -144,7 +142,60 @@ fn dpi(c: u32) -> f32 {
             a[o] = b[o];
         }
     }
+    return outputs;
+}
+
+// y_c of the DPI network for channel c, from z (filled) and t (its first layer's
+// transfer half).
+fn dpi(c: u32) -> f32 {
+    let width = layers[1];
+    let first_activation = layers[4];
+    let first_slope = bitcast<f32>(layers[5]);
+    for (var h = 0u; h < width; h++) {
+        a[h] = activate(light_first_layer(c, h) + t[h], first_activation, first_slope);
+    }
+    layers_from(1u, width);
     return a[0];
+}
+
+// y of the three channels for an MLP on [z_L; z_T], from z (filled): the transfer
+// half of its first layer once, the rest per channel (and the dot product).
+fn mlp_head() -> vec3<f32> {
+    let width = layers[1];
+    let w = layers[2];
+    for (var h = 0u; h < width; h++) {
+        var sum = 0.0;
+        for (var k = 0u; k < params.dim; k++) {
+            sum += weights[w + h * params.dim + k] * z[k];
+        }
+        t[h] = sum;
+    }
+    var y = vec3<f32>(dpi(0u), dpi(1u), dpi(2u));
+    if (params.dot_product != 0u) {
+        for (var k = 0u; k < params.dim; k++) {
+            y += z[k] * vec3<f32>(light_latent(0u, k), light_latent(1u, k), light_latent(2u, k));
+        }
+    }
+    return y;
+}
+
+// y of the three channels for a feature head, from z (filled): the network of z
+// once, then each channel's weights of z, of the features and its constant.
+fn feature_head() -> vec3<f32> {
+    for (var k = 0u; k < params.dim; k++) {
+        a[k] = z[k];
+    }
+    let features = layers_from(0u, params.dim);
+    var y = vec3<f32>(0.0);
+    for (var k = 0u; k < params.dim; k++) {
+        y += z[k] * vec3<f32>(light_latent(0u, k), light_latent(1u, k), light_latent(2u, k));
+    }
+    for (var j = 0u; j < features; j++) {
+        let k = params.dim + j;
+        y += a[j] * vec3<f32>(light_latent(0u, k), light_latent(1u, k), light_latent(2u, k));
+    }
+    let k = params.dim + features;
+    return y + vec3<f32>(light_latent(0u, k), light_latent(1u, k), light_latent(2u, k));
 }
 
 @compute @workgroup_size(64)
@@ -194,20 +245,10 @@ fn shade(@builtin(global_invocation_id) id: vec3<u32>) {
                 z[k] = matrix_latent(v, k);
             }
         }
-        let width = layers[1];
-        let w = layers[2];
-        for (var h = 0u; h < width; h++) {
-            var sum = 0.0;
-            for (var k = 0u; k < params.dim; k++) {
-                sum += weights[w + h * params.dim + k] * z[k];
-            }
-            t[h] = sum;
-        }
-        y = vec3<f32>(dpi(0u), dpi(1u), dpi(2u));
-        if (params.dot_product != 0u) {
-            for (var k = 0u; k < params.dim; k++) {
-                y += z[k] * vec3<f32>(light_latent(0u, k), light_latent(1u, k), light_latent(2u, k));
-            }
+        if (params.feature_head != 0u) {
+            y = feature_head();
+        } else {
+            y = mlp_head();
         }
     }
     let out = params.albedo.xyz * light.energy_over_pi.xyz * y;

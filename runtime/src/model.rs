@@ -193,6 +193,9 @@ impl<'a> Model<'a> {
         if m.light_encoder.iter().any(|l| l.outputs as usize > MAX_ENCODER_WIDTH) {
             return Err(unsupported("a light encoder layer wider than 1024"));
         }
+        if blob.light_latent_dim() > MAX_LATENT {
+            return Err(unsupported("a light latent of more than 1024 values"));
+        }
         let id = model_id(blob.container().header().checksum);
         Ok(Self { blob, id })
     }
@@ -227,6 +230,19 @@ impl<'a> Model<'a> {
         self.blob.dpi_adds_dot_product()
     }
 
+    /// Whether the DPI network is a feature head (format 1.3): `y = z_L[..D] . z_T +
+    /// z_L[D..D + H] . f(z_T) + z_L[D + H]`, the network `f` evaluated once per vertex
+    /// for the three channels.
+    pub fn feature_head(&self) -> bool {
+        self.blob.dpi_is_feature_head()
+    }
+
+    /// Width of the light half of the first DPI layer that a [`Light`] holds: 0 without
+    /// DPI layers and for a feature head, whose network never sees the light.
+    fn first_layer_width(&self) -> usize {
+        if self.feature_head() { 0 } else { self.blob.dpi().first().map_or(0, |l| l.weight.rows) }
+    }
+
     /// Whether `y = z_L . z_T` alone (format 1.2, no DPI layers): shading is a dot
     /// product per vertex and channel, with nothing else to evaluate.
     pub fn dot_product_only(&self) -> bool {
@@ -238,7 +254,7 @@ impl<'a> Model<'a> {
     /// light half of the first DPI layer, at the offsets [`GpuLight`] documents.
     /// `Error::LightMismatch` when another model encoded `light`.
     pub fn gpu_light(&self, light: &Light) -> Result<GpuLight, Error> {
-        let width = self.blob.dpi().first().map_or(0, |l| l.weight.rows);
+        let width = self.first_layer_width();
         if light.model == NO_MODEL || light.model != self.id || light.width != width {
             return Err(Error::LightMismatch);
         }
@@ -333,14 +349,15 @@ impl<'a> Model<'a> {
             finish_layer(next, layer.weight.rows, layer.bias, layer.desc.activation);
             core::mem::swap(&mut current, &mut next);
         }
-        let d = self.latent_dim();
+        // D values, or D + H + 1 for a feature head.
+        let d = self.blob.light_latent_dim();
         for c in 0..3 {
-            light.latent[c][..d].copy_from_slice(&current[c * MAX_ENCODER_WIDTH..c * MAX_ENCODER_WIDTH + d]);
+            let channel = current.get(c * MAX_ENCODER_WIDTH..c * MAX_ENCODER_WIDTH + d).ok_or_else(fail)?;
+            light.latent[c].get_mut(..d).ok_or_else(fail)?.copy_from_slice(channel);
         }
         // The light half of the first DPI layer, with its bias: W[:, :D] z_L + b.
-        let mut width = 0;
-        if let Some(dpi0) = self.blob.dpi().first() {
-            width = dpi0.weight.rows;
+        let width = self.first_layer_width();
+        if let Some(dpi0) = self.blob.dpi().first().filter(|_| width > 0) {
             for o in 0..width {
                 let w = &mut weights[..d];
                 dpi0.weight.row_segment_into(o, 0, w).ok_or(unsupported("dpi weights"))?;
@@ -381,7 +398,7 @@ impl<'a> Model<'a> {
 
     /// Checks a shading call's arguments; returns each channel's `albedo / pi * E`.
     fn check_shade(&self, light: &Light, first_vertex: u32, albedo: [f32; 3], count: usize) -> Result<[f32; 3], Error> {
-        let width = self.blob.dpi().first().map_or(0, |l| l.weight.rows);
+        let width = self.first_layer_width();
         if light.model == NO_MODEL || light.model != self.id || light.width != width {
             return Err(Error::LightMismatch);
         }
@@ -415,9 +432,78 @@ impl<'a> Model<'a> {
         if self.dot_product_only() {
             let latents = self.blob.latents();
             shade_dot_product(latents, light, first_vertex as usize, radiance_scale, &mut scratch.row, out)
+        } else if self.feature_head() {
+            self.shade_features(scratch, light, first_vertex, radiance_scale, out)
         } else {
             self.shade_dpi(scratch, light, first_vertex, radiance_scale, out)
         }
+    }
+
+    /// The feature head (1.3): per block of vertices, `z_T` through the network once
+    /// (shared by the three channels), then each channel's weights of `z_T`, of the
+    /// features and its constant.
+    fn shade_features(
+        &self,
+        scratch: &mut Scratch,
+        light: &Light,
+        first_vertex: u32,
+        radiance_scale: [f32; 3],
+        out: &mut [[f32; 3]],
+    ) -> Result<(), Error> {
+        let d = self.latent_dim();
+        let latents = self.blob.latents();
+        let layers = self.blob.dpi();
+        let features = layers.last().map_or(0, |l| l.weight.rows);
+        let Scratch { kernel, a, b, panel, row } = scratch;
+        let fail = || unsupported("scratch too small");
+        let channel = |c: usize| light.latent(c).get(..d + features + 1).ok_or_else(fail);
+        let weights = [channel(0)?, channel(1)?, channel(2)?];
+        for (block, out_block) in out.chunks_mut(BLOCK).enumerate() {
+            let first = first_vertex as usize + block * BLOCK;
+            // z_T of the block, k-major: a[k * BLOCK + v]; y starts at z_L[..D] . z_T plus
+            // the constant.
+            a.get_mut(..d * BLOCK).ok_or_else(fail)?.fill(0.0);
+            let mut y = [[0.0f32; BLOCK]; 3];
+            for v in 0..out_block.len() {
+                latents.row_into(first + v, &mut row[..d]).ok_or_else(fail)?;
+                for (k, &z) in row[..d].iter().enumerate() {
+                    a[k * BLOCK + v] = z;
+                }
+                for (yc, w) in y.iter_mut().zip(weights) {
+                    yc[v] = dot(&w[..d], &row[..d]) + w[d + features];
+                }
+            }
+            let (mut current, mut next) = (&mut a[..], &mut b[..]);
+            for layer in layers.iter() {
+                let k = layer.weight.cols;
+                dense::<BLOCK>(
+                    *kernel,
+                    &layer.weight,
+                    0,
+                    k,
+                    Some(layer.bias),
+                    layer.desc.activation,
+                    current,
+                    next,
+                    panel,
+                )
+                .ok_or_else(fail)?;
+                core::mem::swap(&mut current, &mut next);
+            }
+            // Features k-major: current[j * BLOCK + v].
+            for (yc, w) in y.iter_mut().zip(weights) {
+                for (j, &wj) in w[d..d + features].iter().enumerate() {
+                    let f = current.get(j * BLOCK..(j + 1) * BLOCK).ok_or_else(fail)?;
+                    for (o, &x) in yc.iter_mut().zip(f) {
+                        *o += wj * x;
+                    }
+                }
+            }
+            for (v, radiance) in out_block.iter_mut().enumerate() {
+                *radiance = core::array::from_fn(|c| radiance_scale[c] * y[c][v]);
+            }
+        }
+        check_radiance(out)
     }
 
     fn shade_dpi(

@@ -53,6 +53,9 @@ pub struct FineTune {
     pub clusters: u32,
     /// Directions per cluster before the bit allocation.
     pub directions: usize,
+    /// The neural recipe: steps of its decoder's training on the scene (default: the
+    /// checkpoint's `neural.fine_tune_steps`; 0 keeps the linear model).
+    pub decoder_steps: Option<u32>,
 }
 
 impl Default for FineTune {
@@ -60,7 +63,7 @@ impl Default for FineTune {
     /// values at N = 32, 964 KB) and codebooks stay within the 1 MiB a model fitted
     /// to one object may take (trainer/README.md).
     fn default() -> Self {
-        Self { clusters: 2, directions: 240 }
+        Self { clusters: 2, directions: 240, decoder_steps: None }
     }
 }
 
@@ -68,8 +71,11 @@ impl Default for FineTune {
 /// metric of its training lights (the paper's future work: fine-tuning on the
 /// target). Only nbf's recipe (a coded basis) can be refitted.
 pub fn fine_tune(checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> anyhow::Result<Checkpoint> {
+    if checkpoint.neural.is_some() {
+        return fine_tune_neural(checkpoint, scene, settings.decoder_steps);
+    }
     let code = checkpoint.codes.as_ref().context(
-        "--fine-tune refits nbf's coded basis (configs/reference.toml); this checkpoint has networks instead",
+        "--fine-tune refits nbf's coded basis (configs/reference.toml) or the neural recipe (configs/neural.toml); this checkpoint has networks instead",
     )?;
     anyhow::ensure!(
         scene.texels() == code.texels,
@@ -80,6 +86,63 @@ pub fn fine_tune(checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> a
     config.codes.clusters = settings.clusters;
     config.latent_dim = settings.directions;
     config.validate().context("fine-tune settings")?;
+    let progress = crate::progress::spinner(&format!("fine-tuning on {}", scene.info().source));
+    let refit =
+        with_scene_rows(scene, &code.light_moment, |data| crate::train::coded::fit(data, &config, config.seed))?;
+    progress.finish_and_clear();
+    let mut tuned = checkpoint.clone();
+    tuned.networks.insert(crate::train::names::LIGHT_ENCODER.into(), refit.light_encoder(checkpoint.resolution));
+    tuned.codes = Some(refit);
+    tuned.config = config;
+    Ok(tuned)
+}
+
+/// The neural recipe refitted to `scene`: its own light-weighted basis (in the light
+/// metric of the training lights) and a decoder trained on its own transfer images,
+/// as training does (`train/neural.rs`), the latents rounded as the blob stores them.
+/// A shared model's basis is the scene's alone (there are no maps to pool with); its
+/// light still passes through that encoder.
+fn fine_tune_neural(checkpoint: &Checkpoint, scene: &Bake, steps: Option<u32>) -> anyhow::Result<Checkpoint> {
+    use crate::train::names::{DPI, LIGHT_ENCODER, TRANSFER_DECODER, TRANSFER_ENCODER};
+    use crate::train::neural::{NeuralBasis, light_encoder, train_decoder};
+    let pretrained = checkpoint.neural.as_ref().context("not a neural model")?;
+    let config = checkpoint.config.neural.clone().context("the checkpoint's configuration has no [neural]")?;
+    let texels = scene.texels();
+    anyhow::ensure!(
+        texels == pretrained.basis.texels,
+        "{} was baked at another resolution than the model's",
+        scene.info().source
+    );
+    let progress = crate::progress::spinner(&format!("fitting a basis to {}", scene.info().source));
+    let d = checkpoint.config.latent_dim;
+    let (basis, decoder_data) = with_scene_rows(scene, &pretrained.light_moment, |data| {
+        let basis = NeuralBasis::fit(data, config.directions, checkpoint.config.stage1.light_ridge)?;
+        let decoder_data = basis.decoder_data(data, d)?;
+        Ok((basis, decoder_data))
+    })?;
+    progress.finish_and_clear();
+    let label = format!("fine-tuning the decoder on {}", scene.info().source);
+    let steps = steps.unwrap_or(config.fine_tune_steps);
+    let (features, output) =
+        train_decoder(&decoder_data, &basis.scale, &config, steps, checkpoint.config.seed, &label)?;
+    let mut tuned = checkpoint.clone();
+    let light = light_encoder(checkpoint.config.mode, &basis, &output, checkpoint.resolution, d)?;
+    tuned.networks.insert(LIGHT_ENCODER.into(), light);
+    tuned.networks.insert(TRANSFER_ENCODER.into(), basis.transfer_encoder(d));
+    tuned.networks.insert(DPI.into(), features);
+    tuned.networks.insert(TRANSFER_DECODER.into(), output);
+    tuned.neural = Some(basis);
+    tuned.optimizers.clear();
+    Ok(tuned)
+}
+
+/// `fit` on the transfer images of `scene` (streamed 2048 rows at a time), their area
+/// weights and the light metric `light_moment` (`[N^2, N^2]`): what fine-tuning reads.
+fn with_scene_rows<T>(
+    scene: &Bake,
+    light_moment: &[f32],
+    fit: impl FnOnce(&crate::train::coded::FitData<'_>) -> anyhow::Result<T>,
+) -> anyhow::Result<T> {
     let texels = scene.texels();
     let transfer = scene.transfer()?;
     let vertices = scene.info().vertex_count as usize;
@@ -91,16 +154,8 @@ pub fn fine_tune(checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> a
         Ok(Some(transfer[at * texels..end * texels].iter().map(|t| t.to_f32()).collect()))
     };
     let areas = crate::train::data::relative_areas(scene)?;
-    let light_moment: Vec<f64> = code.light_moment.iter().map(|&v| f64::from(v)).collect();
-    let data = crate::train::coded::FitData { rows: &rows, areas: &areas, light_moment: &light_moment, texels };
-    let progress = crate::progress::spinner(&format!("fine-tuning on {}", scene.info().source));
-    let refit = crate::train::coded::fit(&data, &config, config.seed)?;
-    progress.finish_and_clear();
-    let mut tuned = checkpoint.clone();
-    tuned.networks.insert(crate::train::names::LIGHT_ENCODER.into(), refit.light_encoder(checkpoint.resolution));
-    tuned.codes = Some(refit);
-    tuned.config = config;
-    Ok(tuned)
+    let light_moment: Vec<f64> = light_moment.iter().map(|&v| f64::from(v)).collect();
+    fit(&crate::train::coded::FitData { rows: &rows, areas: &areas, light_moment: &light_moment, texels })
 }
 
 /// The float transfer latents `[V, D]` of every vertex of `scene`.
@@ -137,6 +192,7 @@ pub fn build_blob(
         light_encoder: light.to_layer_bufs(settings.weights)?,
         dpi: dpi.to_layer_bufs(settings.weights)?,
         dot_product: model.dot_product,
+        feature_head: model.feature_head,
         // A coded model has no transfer encoder network: its clusters encode.
         transfer_encoder: (settings.include_transfer_encoder
             && model.kind == ModelKind::Separate

@@ -40,6 +40,9 @@ pub struct FloatModel {
     pub light_input: LightInput,
     /// The DPI's output adds `z_L . z_T`.
     pub dot_product: bool,
+    /// The DPI is a feature head (the neural recipe, format 1.3): `y = z_L . [z_T;
+    /// DPI(z_T); 1]`, the light latent `D + H + 1` wide.
+    pub feature_head: bool,
     /// Octahedral side N.
     pub resolution: u32,
     /// Latent size D (what the encoders output).
@@ -55,7 +58,10 @@ impl FloatModel {
     pub fn new(checkpoint: &Checkpoint) -> anyhow::Result<Self> {
         let device = Device::flex();
         let mode = checkpoint.config.mode;
-        let Roles { light_encoder: light, transfer_encoder: transfer, .. } = Roles::of(mode);
+        // The neural recipe keeps separate networks in both modes: its shared mode
+        // factors the light encoder through the transfer encoder instead.
+        let roles = Roles::of(if checkpoint.neural.is_some() { Mode::Separate } else { mode });
+        let Roles { light_encoder: light, transfer_encoder: transfer, .. } = roles;
         // No DPI network: y = z_L . z_T (format 1.2).
         let codes = checkpoint.codes.clone();
         let empty = || Network { layers: Vec::new() };
@@ -65,7 +71,8 @@ impl FloatModel {
             checkpoint.networks.get(DPI).cloned().unwrap_or_else(empty),
         );
         let latent_dim = codes.as_ref().map_or(t.outputs(), ClusteredCode::latent_dim);
-        let dot_product = checkpoint.config.dpi.dot_product || d.layers.is_empty();
+        let feature_head = checkpoint.neural.is_some();
+        let dot_product = !feature_head && (checkpoint.config.dpi.dot_product || d.layers.is_empty());
         Ok(Self {
             light_encoder: Trainable::new(&l, &device, false),
             transfer_encoder: Trainable::new(&t, &device, false),
@@ -77,6 +84,7 @@ impl FloatModel {
             },
             light_input: checkpoint.config.light_input.light_input(),
             dot_product,
+            feature_head,
             resolution: checkpoint.resolution,
             latent_dim,
             codes,
@@ -125,11 +133,24 @@ impl FloatModel {
         Ok((e.map(|x| x as f32), z))
     }
 
-    /// `y` of every vertex `[V, D]` under light latents `[3, D]`, per channel.
+    /// `y` of every vertex `[V, D]` under light latents `[3, D]` (`[3, D + H + 1]` for
+    /// a feature head), per channel.
     pub fn y(&self, light: &[f32], transfer_latents: &[f32]) -> anyhow::Result<Vec<[f32; 3]>> {
         let d = self.latent_dim;
         let mut out = Vec::with_capacity(transfer_latents.len() / d.max(1));
         for chunk in transfer_latents.chunks(4096 * d) {
+            if self.feature_head {
+                let z = rows_tensor(chunk.to_vec(), d, &self.device);
+                let rows = chunk.len() / d.max(1);
+                let features = self.dpi.forward(z.clone());
+                let ones = burn::tensor::Tensor::<2>::ones([rows, 1], &self.device);
+                let inputs = burn::tensor::Tensor::cat(vec![z, features, ones], 1);
+                let width = inputs.dims()[1];
+                let light = rows_tensor(light.to_vec(), width, &self.device);
+                let y = to_vec(inputs.matmul(light.transpose()))?;
+                out.extend(y.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
+                continue;
+            }
             let y = to_vec(dpi_pairs(
                 &self.dpi,
                 rows_tensor(light.to_vec(), d, &self.device),

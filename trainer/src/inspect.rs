@@ -225,6 +225,9 @@ pub fn describe(blob: &Blob<'_>) -> String {
     let _ = writeln!(out, "light encoder: {}", network(&m.light_encoder));
     if m.dpi.is_empty() {
         let _ = writeln!(out, "dpi: none, y = z_L . z_T (format 1.2)");
+    } else if blob.dpi_is_feature_head() {
+        let head = "(the features f of z_T; y = z_L . [z_T; f; 1], format 1.3)";
+        let _ = writeln!(out, "dpi: feature head {} {head}", network(&m.dpi));
     } else {
         let head = if blob.dpi_adds_dot_product() { " + z_L . z_T (format 1.1)" } else { "" };
         let _ = writeln!(out, "dpi: {}{head}", network(&m.dpi));

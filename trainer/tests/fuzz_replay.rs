@@ -131,24 +131,59 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
         optimizers: BTreeMap::new(),
         history: Vec::new(),
         codes: None,
+        neural: None,
     };
     checkpoint.save(&ckpt).unwrap();
+    // A finished neural-recipe model (format 1.3's feature head): its basis arrays too.
+    let neural_ckpt = d.join("neural.ckpt");
+    let (t, k) = (16usize, 3usize);
+    let basis = nbf_trainer::basis::LinearBasis {
+        mean: vec![0.25; t],
+        encoder: (0..k * t).map(|i| (i % 5) as f32 * 0.1).collect(),
+        decoder: (0..k * t).map(|i| (i % 3) as f32 * 0.2).collect(),
+        variances: vec![1.0, 0.5, 0.25],
+        texels: t,
+    };
+    let neural = nbf_trainer::train::neural::NeuralBasis {
+        basis,
+        scale: vec![1.0, 0.7, 0.5],
+        light_moment: (0..t * t).map(|i| if i / t == i % t { 1.0 } else { 0.0 }).collect(),
+    };
+    let neural_networks = BTreeMap::from([
+        ("light_encoder".to_string(), Network::new(&[t, 2 + 4 + 1], Activation::Identity, Activation::Identity, rng)),
+        ("transfer_encoder".to_string(), Network::new(&[t, 2], Activation::Identity, Activation::Identity, rng)),
+        ("dpi".to_string(), Network::new(&[2, 4], Activation::Relu, Activation::Relu, rng)),
+        ("transfer_decoder".to_string(), Network::new(&[6, k], Activation::Identity, Activation::Identity, rng)),
+    ]);
+    let mut config = TrainConfig { latent_dim: 2, ..TrainConfig::default() };
+    config.neural = Some(nbf_trainer::train::config::NeuralConfig { directions: k, features: 4, ..Default::default() });
+    Checkpoint {
+        config,
+        networks: neural_networks,
+        progress: Progress { stage: Progress::FINISHED, epochs_done: 0 },
+        neural: Some(neural),
+        ..checkpoint
+    }
+    .save(&neural_ckpt)
+    .unwrap();
 
     let read = |p: &Path| std::fs::read(p).unwrap();
     let glb = nbf_trainer::glb::write(&mesh, &[], &[0; 8], serde_json::json!({})).unwrap();
     let obj = b"# a tetrahedron\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvn 0 1 0\nf 1//1 3//1 2//1\nf 1 2 4\nf -4 -1 -2\nf 2 3 4\n";
     let off = b"OFF\n4 4 6\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n4 1 2 3 1\n";
+    // Colour and normals per vertex (the variants of meshes/extra/dino.off.gz and others).
+    let cnoff = b"CNOFF\n4 4 6\n0 0 0 0 1 0 1 1 1 1\n1 0 0 0 1 0 1 1 1 1\n0 1 0 0 1 0 1 1 1 1\n0 0 1 0 1 0 1 1 1 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n";
     BTreeMap::from([
         ("load_ply", vec![("ascii.ply", ascii_ply()), ("binary_normals.ply", binary_ply())]),
         ("load_ply_gz", vec![("ascii.ply.gz", gzip(&ascii_ply())), ("binary.ply.gz", gzip(&binary_ply()))]),
         ("load_obj", vec![("tetrahedron.obj", obj.to_vec())]),
-        ("load_off", vec![("tetrahedron.off", off.to_vec())]),
+        ("load_off", vec![("tetrahedron.off", off.to_vec()), ("tetrahedron_cnoff.off", cnoff.to_vec())]),
         ("load_glb", vec![("tetrahedron_on_floor.glb", glb)]),
         ("load_hdr", vec![("sky.hdr", read(&hdr))]),
         ("load_exr", vec![("sky.exr", read(&exr))]),
         ("load_bake", vec![("tetra.bake", read(&bake))]),
         ("load_envs", vec![("sky.envs", read(&envs))]),
-        ("load_ckpt", vec![("run.ckpt", read(&ckpt))]),
+        ("load_ckpt", vec![("run.ckpt", read(&ckpt)), ("neural.ckpt", read(&neural_ckpt))]),
     ])
 }
 

@@ -63,6 +63,12 @@ fn every_format_loads_the_same_square() {
         ("square_be.ply", binary_ply(true)),
         ("square.obj.gz", gz(OBJ.as_bytes())),
         ("square.off.gz", gz(OFF.as_bytes())),
+        // The OFF variants: a colour per vertex (dino.off.gz of the extra meshes is
+        // COFF), normals, homogeneous coordinates, a dimension line, all together.
+        ("colour.off", b"COFF\n4 2 0\n0 0 0 192 192 192 255\n1 0 0 1 2 3 4\n1 0 1 0 0 0 0\n0 0 1 9 9 9 9\n4 0 3 2 1\n3 0 0 1\n".to_vec()),
+        ("normals.off", b"NOFF 4 2 0\n0 0 0 0 1 0\n1 0 0 0 1 0\n1 0 1 0 1 0\n0 0 1 0 1 0\n4 0 3 2 1\n3 0 0 1\n".to_vec()),
+        ("homogeneous.off", b"4OFF\n4 2 0\n0 0 0 2\n2 0 0 2\n2 0 2 2\n0 0 2 2\n4 0 3 2 1\n3 0 0 1\n".to_vec()),
+        ("all.off", b"STCN4nOFF\n3\n4 2 0\n0 0 0 1 0 1 0 0.1 0.2 0.3 1 0.5 0.5\n1 0 0 1 0 1 0 0 0 0 1 0 0\n1 0 1 1 0 1 0 0 0 0 1 0 0\n0 0 1 1 0 1 0 0 0 0 1 0 0\n4 0 3 2 1\n3 0 0 1\n".to_vec()),
         ("square.ply.gz", gz(&binary_ply(false))),
     ];
     for (name, bytes) in cases {
@@ -74,7 +80,10 @@ fn every_format_loads_the_same_square() {
         for n in &mesh.normals {
             assert!(n.abs_diff_eq(Vec3::Y, 1e-6), "{name}: normal {n}");
         }
-        assert_eq!(report.normals_from_file, name.contains("_le") || name.contains("_be") || name == "square.ply.gz");
+        let with_normals = ["square.ply.gz", "normals.off", "all.off"].contains(&name);
+        assert_eq!(report.normals_from_file, name.contains("_le") || name.contains("_be") || with_normals, "{name}");
+        let extent = mesh.positions.iter().fold(Vec3::ZERO, |m, p| m.max(*p));
+        assert!(extent.abs_diff_eq(Vec3::new(1.0, 0.0, 1.0), 1e-6), "{name}: the unit square, not {extent}");
     }
 }
 
@@ -105,6 +114,11 @@ fn bad_meshes_are_clear_errors() {
         ("model.stl", b"solid", "unknown mesh format"),
         ("bad.obj.gz", b"not gzip", "not a valid gzip"),
         ("two.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 0 1\n2 0 1\n", "needs at least 3"),
+        ("binary.off", b"OFF BINARY\n", "binary OFF is not supported"),
+        ("keyword.off", b"FOO\n3 1 0\n", "does not start with an OFF keyword"),
+        ("dim4.off", b"nOFF 4\n3 1 0\n", "a dimension of 4"),
+        ("w0.off", b"4OFF\n3 1 0\n0 0 0 0\n1 0 0 1\n0 0 1 1\n3 0 1 2\n", "homogeneous coordinate 0"),
+        ("nonormal.off", b"NOFF\n3 1 0\n0 0 0\n1 0 0\n0 0 1\n3 0 1 2\n", "needs 3 normal components"),
         // The ray caster's bounds would overflow: refused, not a panic in the BVH builder.
         ("far.obj", b"v 0 0 0\nv 1e20 0 0\nv 0 0 1\nf 1 2 3\n", "beyond 1e15"),
     ];

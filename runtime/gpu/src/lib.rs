@@ -220,7 +220,8 @@ struct Params {
     block: u32,
     layer_count: u32,
     dot_product: u32,
-    pad: [u32; 3],
+    feature_head: u32,
+    pad: [u32; 2],
 }
 
 /// A model's buffers and bindings on the device, made once from the parsed blob.
@@ -280,7 +281,8 @@ impl GpuModel {
             block: 0,
             layer_count: 0,
             dot_product: u32::from(model.dot_product_only() || blob.dpi_adds_dot_product()),
-            pad: [0; 3],
+            feature_head: u32::from(model.feature_head()),
+            pad: [0; 2],
         };
         let rows = blob.latents().rows();
         let (latents, latent_table, code_table) = match blob.latents() {
@@ -405,7 +407,8 @@ impl GpuModel {
 }
 
 /// The DPI network as the shader reads it: the transfer half of the first layer
-/// (columns D..2D), then every other layer, weights dequantized to f32.
+/// (columns D..2D; a feature head's whole first layer), then every other layer,
+/// weights dequantized to f32.
 fn network(model: &Model<'_>, dim: usize) -> Result<(Vec<u32>, Vec<f32>), GpuError> {
     let (mut layers, mut weights) = (Vec::new(), Vec::new());
     let dpi = model.blob().dpi();
@@ -435,8 +438,9 @@ fn network(model: &Model<'_>, dim: usize) -> Result<(Vec<u32>, Vec<f32>), GpuErr
         layers.extend_from_slice(&[inputs as u32, m.rows as u32, offset, bias_offset, code, f32::to_bits(slope)]);
         Ok::<(), GpuError>(())
     };
+    let feature_head = model.feature_head();
     for (i, layer) in dpi.iter().enumerate() {
-        if i == 0 {
+        if i == 0 && !feature_head {
             push(dim, &layer.weight, dim, None, layer.desc.activation)?;
         } else {
             push(layer.weight.cols, &layer.weight, 0, Some(layer.bias), layer.desc.activation)?;

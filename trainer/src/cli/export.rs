@@ -29,14 +29,15 @@ pub(super) struct Args {
     /// (default: a uniform white environment).
     #[arg(long)]
     envs: Option<PathBuf>,
-    /// Refit nbf's coded basis to the scene's own transfer images first (a
-    /// model fitted to one object; within 1 MiB by default; a minute or two).
-    /// The default for a coded model (configs/reference.toml), which it is the
-    /// most accurate blob of (docs/RESULTS.md); an error for other models.
+    /// Refit the model to the scene's own transfer images first (a model fitted to
+    /// one object): nbf's coded basis (within 1 MiB by default; a minute or two) or
+    /// the neural recipe's basis and decoder. The default for those two
+    /// (configs/reference.toml, configs/neural.toml), whose most accurate blobs
+    /// they make (docs/RESULTS.md); an error for other models.
     #[arg(long, conflicts_with = "pretrained")]
     fine_tune: bool,
-    /// Keep a coded model's pretrained basis (shared by every object) instead of
-    /// fine-tuning it on the scene.
+    /// Keep a coded or neural model's pretrained basis and decoder (shared by every
+    /// object) instead of fine-tuning them on the scene.
     #[arg(long)]
     pretrained: bool,
     /// Fine-tuning: clusters (1, 2, 4, 8 or 16).
@@ -45,6 +46,10 @@ pub(super) struct Args {
     /// Fine-tuning: directions per cluster before the bit allocation.
     #[arg(long, default_value_t = FineTune::default().directions)]
     directions: usize,
+    /// Fine-tuning the neural recipe: steps of its decoder's training on the scene
+    /// (default: the model's `neural.fine_tune_steps`; 0 keeps the linear model).
+    #[arg(long)]
+    decoder_steps: Option<u32>,
     /// Output .nbf file.
     #[arg(long)]
     out: PathBuf,
@@ -65,6 +70,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         pretrained,
         clusters,
         directions,
+        decoder_steps,
         out,
         gltf,
     } = args;
@@ -82,8 +88,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         model.display()
     );
     let bake = Bake::open(&scene)?;
-    let checkpoint = if refit || (!pretrained && checkpoint.codes.is_some()) {
-        fine_tune(&checkpoint, &bake, FineTune { clusters, directions })?
+    let refittable = checkpoint.codes.is_some() || checkpoint.neural.is_some();
+    let checkpoint = if refit || (!pretrained && refittable) {
+        fine_tune(&checkpoint, &bake, FineTune { clusters, directions, decoder_steps })?
     } else {
         checkpoint
     };

@@ -32,7 +32,8 @@ enum Command {
     Merge(merge::Args),
     /// Resample HDR environment maps (.hdr, .exr) into an octahedral environment set.
     Envs(envs::Args),
-    /// Train the autoencoders and the DPI network (stage 1, then stage 2).
+    /// Train a model (nbf's coded recipe by default; the neural recipe, the linear one
+    /// or the paper's networks by --config): stage 1, then stage 2.
     Train(train::Args),
     /// Encode a baked scene with a trained model and write the blob.
     Export(export::Args),

@@ -28,7 +28,7 @@ pub(super) struct Args {
     /// Stage 1 epochs.
     #[arg(long)]
     epochs: Option<u32>,
-    /// Stage 2 epochs.
+    /// Stage 2 epochs (the DPI network; the decoder of the neural recipe).
     #[arg(long)]
     dpi_epochs: Option<u32>,
     /// Latent size D.
@@ -37,6 +37,9 @@ pub(super) struct Args {
     /// Seed.
     #[arg(long)]
     seed: Option<u64>,
+    /// Train on at most this many transfer images, drawn evenly from the training split.
+    #[arg(long)]
+    max_training_images: Option<usize>,
     /// Stop after this many epochs (continue later with --resume).
     #[arg(long)]
     max_epochs: Option<u32>,
@@ -58,8 +61,12 @@ impl Args {
         }
         c.stage1.epochs = self.epochs.unwrap_or(c.stage1.epochs);
         c.stage2.epochs = self.dpi_epochs.unwrap_or(c.stage2.epochs);
+        if let Some(neural) = c.neural.as_mut() {
+            neural.epochs = self.dpi_epochs.unwrap_or(neural.epochs);
+        }
         c.latent_dim = self.latent_dim.unwrap_or(c.latent_dim);
         c.seed = self.seed.unwrap_or(c.seed);
+        c.max_training_images = self.max_training_images.or(c.max_training_images);
         Ok(c)
     }
 }

@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 use super::coded::{Cluster, ClusteredCode};
 use super::config::TrainConfig;
 use super::nets::Network;
+use super::neural::NeuralBasis;
+use crate::basis::LinearBasis;
 use crate::codebook::Codebook;
 use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
 
@@ -108,6 +110,8 @@ pub struct Checkpoint {
     pub history: Vec<EpochReport>,
     /// The clustered coded basis of nbf's recipe (`stage1.light_weighted`).
     pub codes: Option<ClusteredCode>,
+    /// The basis of the neural recipe (`[neural]`), once stage 1 has solved it.
+    pub neural: Option<NeuralBasis>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -121,6 +125,9 @@ struct Header {
     /// Record bytes and cluster count of the coded basis, when there is one.
     #[serde(default)]
     codes: Option<(u32, usize)>,
+    /// Directions of the neural recipe's basis, when there is one.
+    #[serde(default)]
+    neural: Option<usize>,
 }
 
 impl Checkpoint {
@@ -134,6 +141,7 @@ impl Checkpoint {
             optimizer_steps: self.optimizers.iter().map(|(k, o)| (k.clone(), o.step)).collect(),
             history: self.history.clone(),
             codes: self.codes.as_ref().map(|c| (c.record_len, c.clusters.len())),
+            neural: self.neural.as_ref().map(NeuralBasis::directions),
         };
         let mut specs = Vec::new();
         let mut arrays: Vec<Vec<f32>> = Vec::new();
@@ -149,6 +157,12 @@ impl Checkpoint {
         }
         if let Some(code) = &self.codes {
             for (name, values) in coded_arrays(code) {
+                specs.push(ArraySpec::new(&name, Dtype::F32, values.len() as u64, 1));
+                arrays.push(values);
+            }
+        }
+        if let Some(neural) = &self.neural {
+            for (name, values) in neural_arrays(neural) {
                 specs.push(ArraySpec::new(&name, Dtype::F32, values.len() as u64, 1));
                 arrays.push(values);
             }
@@ -201,6 +215,10 @@ impl Checkpoint {
                     .with_context(|| format!("{name}: coded basis"))?,
             ),
         };
+        let neural = match header.neural {
+            None => None,
+            Some(k) => Some(read_neural(&file, k, header.resolution).with_context(|| format!("{name}: neural basis"))?),
+        };
         Ok(Self {
             config: header.config,
             resolution: header.resolution,
@@ -209,6 +227,7 @@ impl Checkpoint {
             optimizers,
             history: header.history,
             codes,
+            neural,
         })
     }
 
@@ -233,6 +252,42 @@ fn coded_arrays(code: &ClusteredCode) -> Vec<(String, Vec<f32>)> {
         out.push((format!("c{i}.levels"), c.books.iter().flat_map(|b| b.levels.clone()).collect()));
     }
     out
+}
+
+/// The arrays of a neural basis: its light metric, mean, encoder, decoder, the
+/// variances and spreads of its coefficients.
+fn neural_arrays(neural: &NeuralBasis) -> Vec<(String, Vec<f32>)> {
+    let b = &neural.basis;
+    vec![
+        ("neural.light_moment".to_string(), neural.light_moment.clone()),
+        ("neural.mean".to_string(), b.mean.clone()),
+        ("neural.encoder".to_string(), b.encoder.clone()),
+        ("neural.decoder".to_string(), b.decoder.clone()),
+        ("neural.variances".to_string(), b.variances.iter().map(|&v| v as f32).collect()),
+        ("neural.scale".to_string(), neural.scale.clone()),
+    ]
+}
+
+fn read_neural(file: &DataFile, k: usize, n: u32) -> anyhow::Result<NeuralBasis> {
+    let t = (n * n) as usize;
+    let read = |name: &str| file.f32(name, 1).map(|(v, _)| v.to_vec());
+    let light_moment = read("neural.light_moment")?;
+    let (mean, encoder, decoder) = (read("neural.mean")?, read("neural.encoder")?, read("neural.decoder")?);
+    let (variances, scale) = (read("neural.variances")?, read("neural.scale")?);
+    ensure!(
+        (1..=t).contains(&k)
+            && light_moment.len() == t * t
+            && mean.len() == t
+            && encoder.len() == k * t
+            && decoder.len() == k * t
+            && variances.len() == k
+            && scale.len() == k,
+        "its arrays disagree in size with {k} directions of {t} texels"
+    );
+    ensure!(scale.iter().all(|s| s.is_finite() && *s > 0.0), "a coefficient's spread is not finite and positive");
+    let basis =
+        LinearBasis { mean, encoder, decoder, variances: variances.iter().map(|&v| f64::from(v)).collect(), texels: t };
+    Ok(NeuralBasis { basis, scale, light_moment })
 }
 
 fn read_coded(file: &DataFile, record_len: u32, clusters: usize, n: u32) -> anyhow::Result<ClusteredCode> {

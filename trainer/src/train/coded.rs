@@ -404,29 +404,13 @@ impl Run {
     pub(super) fn stage1_light_weighted(&mut self) -> anyhow::Result<()> {
         let start = Instant::now();
         let config = self.state.config.clone();
-        let texels = self.transfer.texels();
-        let all_areas = self.transfer.area_weights()?;
-        let train = self.transfer_split.train.clone();
-        let areas: Vec<f32> = train.iter().map(|&r| all_areas[r]).collect();
-        let mut lights = Moments::new(texels);
-        let channels = &self.light_split.train;
-        lights.add(&self.lights.gather(&self.lights.weights, channels), &vec![1.0; channels.len()]);
-        let light_moment = lights.second_moment()?;
-        let chunks = train.len().div_ceil(CHUNK);
-        let progress = crate::progress::bar(0, "stage 1 (clustered light-weighted basis)");
-        let transfer = &self.transfer;
-        let rows = |at: usize| -> anyhow::Result<Option<Vec<f32>>> {
-            if at >= train.len() {
-                return Ok(None);
-            }
-            progress.inc(1);
-            transfer.rows(&train[at..(at + CHUNK).min(train.len())]).map(Some)
-        };
         let passes = if config.codes.clusters > 1 { 2 + 2 * ROUNDS } else { 2 };
-        progress.set_length((chunks * passes) as u64);
-        let data = FitData { rows: &rows, areas: &areas, light_moment: &light_moment, texels };
-        let model = fit(&data, &config, config.seed).context("fitting the light-weighted basis")?;
-        progress.finish_and_clear();
+        let model = self
+            .fit_training_rows("stage 1 (clustered light-weighted basis)", passes, |data| {
+                fit(data, &config, config.seed)
+            })
+            .context("fitting the light-weighted basis")?;
+        let train = self.transfer_split.train.clone();
         let n = self.state.resolution;
         // The coded basis encodes transfer images itself; the light encoder is its
         // projection. No other network takes part.
@@ -451,6 +435,53 @@ impl Run {
             val_secondary: float,
             seconds: start.elapsed().as_secs_f64(),
         })
+    }
+
+    /// `fit` on the training split's transfer images (streamed by chunks, a progress
+    /// bar for `passes` passes over them), their area weights and the training lights'
+    /// metric.
+    pub(super) fn fit_training_rows<T>(
+        &self,
+        label: &str,
+        passes: usize,
+        fit: impl FnOnce(&FitData<'_>) -> anyhow::Result<T>,
+    ) -> anyhow::Result<T> {
+        let light_moment = self.training_light_moment()?;
+        self.fit_rows(&self.transfer_split.train, label, passes, &light_moment, fit)
+    }
+
+    /// `fit` on the transfer images `rows` of the training set (streamed by chunks, a
+    /// progress bar for `passes` passes), their area weights and `light_moment`.
+    pub(super) fn fit_rows<T>(
+        &self,
+        rows: &[usize],
+        label: &str,
+        passes: usize,
+        light_moment: &[f64],
+        fit: impl FnOnce(&FitData<'_>) -> anyhow::Result<T>,
+    ) -> anyhow::Result<T> {
+        let all_areas = self.transfer.area_weights()?;
+        let areas: Vec<f32> = rows.iter().map(|&r| all_areas[r]).collect();
+        let progress = crate::progress::bar((rows.len().div_ceil(CHUNK) * passes) as u64, label);
+        let chunk = |at: usize| -> anyhow::Result<Option<Vec<f32>>> {
+            if at >= rows.len() {
+                return Ok(None);
+            }
+            progress.inc(1);
+            self.transfer.rows(&rows[at..(at + CHUNK).min(rows.len())]).map(Some)
+        };
+        let texels = self.transfer.texels();
+        let out = fit(&FitData { rows: &chunk, areas: &areas, light_moment, texels });
+        progress.finish_and_clear();
+        out
+    }
+
+    /// `E[w w^T]` of the training channels: the light metric every basis is fitted in.
+    pub(super) fn training_light_moment(&self) -> anyhow::Result<Vec<f64>> {
+        let mut lights = Moments::new(self.transfer.texels());
+        let channels = &self.light_split.train;
+        lights.add(&self.lights.gather(&self.lights.weights, channels), &vec![1.0; channels.len()]);
+        lights.second_moment()
     }
 
     /// Relative error of `y` of coded latents on (up to 2048 of) `vertices` under (up

@@ -145,6 +145,54 @@ impl Default for CodesConfig {
     }
 }
 
+/// nbf's neural recipe (`configs/neural.toml`): the transfer images in a
+/// light-weighted basis of `directions` coefficients (the metric of the training
+/// lights, `stage1.light_ridge`), a vertex's latent its first `latent_dim`
+/// coefficients (int8), and a nonlinear decoder that predicts every coefficient from
+/// the latent and `features` functions of it: `c = W [z; act(A z + a)] + b`. The DPI
+/// network is that feature layer (blob format 1.3, the feature head): the light
+/// projects onto the decoder's outputs, so `y` stays linear in the light and the
+/// network runs once per vertex. Stage 1 solves the basis, stage 2 trains the decoder
+/// on the int8-rounded latents, in the light metric.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NeuralConfig {
+    /// Coefficients K of the basis the decoder predicts (at least `latent_dim`).
+    pub directions: usize,
+    /// Features H of the decoder's hidden layer (the feature head's width).
+    pub features: usize,
+    /// After the hidden layer.
+    pub activation: ActivationName,
+    /// Passes over the training transfer images (stage 2). More fit the training
+    /// objects better and unseen ones worse (docs/RESULTS.md).
+    pub epochs: u32,
+    /// Steps (batches) of training when `nbf export` fine-tunes the decoder on a
+    /// scene's own transfer images: a budget in steps, so that small and large
+    /// objects get the same training (more keep helping on one object).
+    pub fine_tune_steps: u32,
+    /// Transfer images per step.
+    pub batch_size: usize,
+    /// Adam's learning rate at the start; cosine decay to `final_learning_rate`.
+    pub learning_rate: f64,
+    /// At the last step.
+    pub final_learning_rate: f64,
+}
+
+impl Default for NeuralConfig {
+    fn default() -> Self {
+        Self {
+            directions: 384,
+            features: 256,
+            activation: ActivationName::LeakyRelu,
+            epochs: 20,
+            fine_tune_steps: 4000,
+            batch_size: 2048,
+            learning_rate: 1e-3,
+            final_learning_rate: 2e-5,
+        }
+    }
+}
+
 /// Stage 2: the DPI network on frozen latents.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -180,6 +228,10 @@ pub struct TrainConfig {
     pub envs: Vec<PathBuf>,
     /// Fraction of vertices and of environment maps held out for validation.
     pub val_fraction: f64,
+    /// Train on at most this many transfer images, drawn evenly from the training
+    /// split (all of them when unset): a larger set of objects in the time of a
+    /// smaller one.
+    pub max_training_images: Option<usize>,
     /// What the light encoder reads.
     pub light_input: LightInputName,
     /// Encoder (and mirrored decoder) shape.
@@ -195,6 +247,8 @@ pub struct TrainConfig {
     pub stage2: Stage2Config,
     /// Latent storage.
     pub codes: CodesConfig,
+    /// nbf's neural recipe instead of the networks above (`[neural]`).
+    pub neural: Option<NeuralConfig>,
 }
 
 impl Default for MlpConfig {
@@ -247,6 +301,7 @@ impl Default for TrainConfig {
             transfer: Vec::new(),
             envs: Vec::new(),
             val_fraction: 0.05,
+            max_training_images: None,
             light_input: LightInputName::Linear,
             light_mix_sun_probability: -1.0,
             encoder: MlpConfig::default(),
@@ -254,6 +309,7 @@ impl Default for TrainConfig {
             stage1: Stage1Config::default(),
             stage2: Stage2Config::default(),
             codes: CodesConfig::default(),
+            neural: None,
         }
     }
 }
@@ -276,6 +332,31 @@ impl TrainConfig {
             "latent_dim must be 1..={max_latent} (the runtime's limit)"
         );
         ensure!((0.0..0.5).contains(&self.val_fraction), "val_fraction must be in [0, 0.5)");
+        ensure!(self.max_training_images != Some(0), "max_training_images must be at least 1");
+        if let Some(neural) = &self.neural {
+            ensure!(
+                !self.stage1.light_weighted && self.codes.bits_per_vertex == 0,
+                "[neural] stores int8 latents of its own basis: set stage1.light_weighted = false, codes.bits_per_vertex = 0"
+            );
+            ensure!(
+                self.encoder.hidden.is_empty() && self.dpi.hidden.is_empty(),
+                "[neural] makes its own networks: set encoder.hidden = [] and dpi.hidden = []"
+            );
+            let texels = nbf_format::metadata::MAX_RESOLUTION as usize;
+            ensure!(
+                (self.latent_dim..=texels * texels).contains(&neural.directions),
+                "neural.directions must be at least latent_dim"
+            );
+            ensure!(
+                (1..=nbf_runtime::MAX_HIDDEN).contains(&neural.features)
+                    && self.latent_dim <= nbf_runtime::MAX_DPI_LATENT
+                    && self.latent_dim + neural.features < nbf_runtime::MAX_LATENT,
+                "neural.features must be 1..={} and latent_dim at most {} (the runtime's limits)",
+                nbf_runtime::MAX_HIDDEN,
+                nbf_runtime::MAX_DPI_LATENT
+            );
+            ensure!(neural.batch_size > 0, "neural.batch_size must be positive");
+        }
         ensure!(
             self.encoder.hidden.iter().all(|&w| (1..=nbf_runtime::MAX_ENCODER_WIDTH).contains(&w)),
             "encoder widths must be 1..={} (the runtime's light encoder limit)",
@@ -353,9 +434,29 @@ mod tests {
         );
         assert_eq!(linear.stage2, paper.stage2);
         assert_eq!(nbf.transfer, paper.transfer);
+        let neural = committed("neural.toml");
+        neural.validate().unwrap();
+        let n = neural.neural.as_ref().unwrap();
+        assert_eq!((neural.latent_dim, n.directions, n.features), (64, 384, 256));
+        assert!(!neural.stage1.light_weighted && neural.codes.bits_per_vertex == 0);
+        assert_eq!((&neural.transfer, &neural.envs), (&nbf.transfer, &nbf.envs));
+        assert_eq!(neural.stage1.light_ridge, nbf.stage1.light_ridge);
         // The defaults are nbf's recipe, all but its data.
         let d = TrainConfig { transfer: nbf.transfer.clone(), envs: nbf.envs.clone(), ..TrainConfig::default() };
         assert_eq!(d, nbf, "the defaults differ from configs/reference.toml");
+    }
+
+    #[test]
+    fn the_neural_recipe_refuses_what_it_does_not_use() {
+        let mut c = committed("neural.toml");
+        c.codes.bits_per_vertex = 512;
+        assert!(c.validate().unwrap_err().to_string().contains("int8 latents"));
+        let mut c = committed("neural.toml");
+        c.dpi.hidden = vec![32];
+        assert!(c.validate().unwrap_err().to_string().contains("its own networks"));
+        let mut c = committed("neural.toml");
+        c.neural.as_mut().unwrap().directions = 10;
+        assert!(c.validate().unwrap_err().to_string().contains("at least latent_dim"));
     }
 
     #[test]

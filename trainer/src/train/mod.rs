@@ -1,7 +1,11 @@
-//! `nbf train`: stage 1 trains the representation networks (autoencoders) on
-//! reconstruction, stage 2 the DPI network on `(z_L, z_T) -> y` with the encoders
-//! frozen. Everything random comes from the seed, per stage and epoch, so a run
-//! resumed from a checkpoint continues exactly as if it had never stopped.
+//! `nbf train`, in two stages whose meaning depends on the recipe: nbf's coded recipe
+//! solves its clustered basis in stage 1 and has no stage 2 (`coded.rs`); the neural
+//! recipe solves its basis in stage 1 and trains its nonlinear decoder in stage 2
+//! (`neural.rs`); the linear recipe and the paper's networks make their
+//! representation networks in stage 1 (solved, or autoencoders trained on
+//! reconstruction) and train the DPI network on `(z_L, z_T) -> y` in stage 2 with the
+//! encoders frozen. Everything random comes from the seed, per stage and epoch, so a
+//! run resumed from a checkpoint continues exactly as if it had never stopped.
 
 pub mod checkpoint;
 pub mod coded;
@@ -9,6 +13,7 @@ pub mod config;
 pub mod data;
 pub mod device;
 pub mod nets;
+pub mod neural;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -167,6 +172,8 @@ pub struct Run {
     transfer_split: Split,
     light_split: Split,
     device: Device,
+    /// The neural recipe's decoder data (training rows, held-out rows), made once.
+    neural_data: Option<[neural::DecoderData; 2]>,
 }
 
 /// The latest checkpoint of a run in `dir` (rewritten after every epoch).
@@ -194,6 +201,7 @@ impl Run {
             optimizers: BTreeMap::new(),
             history: Vec::new(),
             codes: None,
+            neural: None,
         };
         Self::with_state(state, transfer, out_dir)
     }
@@ -216,7 +224,10 @@ impl Run {
             transfer.texels()
         );
         ensure!(!lights.is_empty(), "the environment training set is empty");
-        let transfer_split = split(transfer.len(), config.val_fraction, config.seed ^ 0x7a5);
+        let mut transfer_split = split(transfer.len(), config.val_fraction, config.seed ^ 0x7a5);
+        if let Some(max) = config.max_training_images {
+            transfer_split.train = sample(&transfer_split.train, max);
+        }
         // Environment maps split whole (their three channels together).
         let maps = split(lights.len() / 3, config.val_fraction, config.seed ^ 0x11);
         let channels =
@@ -235,6 +246,7 @@ impl Run {
             transfer_split,
             light_split,
             device: device::training_device(),
+            neural_data: None,
         })
     }
 
@@ -257,6 +269,7 @@ impl Run {
             let Progress { stage, epochs_done } = self.state.progress;
             let epochs = match stage {
                 1 => config.stage1.epochs,
+                2 if config.neural.is_some() => config.neural.as_ref().map_or(0, |n| n.epochs),
                 2 if config.dpi.hidden.is_empty() => 0,
                 2 => config.stage2.epochs,
                 _ => break,
@@ -266,7 +279,11 @@ impl Run {
             } else if budget == 0 {
                 break;
             } else {
-                if stage == 1 && config.stage1.light_weighted {
+                if stage == 1 && config.neural.is_some() {
+                    self.stage1_neural()?
+                } else if stage == 2 && config.neural.is_some() {
+                    self.neural_epoch()?
+                } else if stage == 1 && config.stage1.light_weighted {
                     self.stage1_light_weighted()?
                 } else if stage == 1 && config.stage1.principal {
                     self.stage1_principal()?
@@ -317,9 +334,21 @@ impl Run {
     }
 
     fn finish_epoch(&mut self, report: EpochReport) -> anyhow::Result<()> {
-        let what = if report.stage == 1 { "autoencoders" } else { "DPI" };
-        let total = if report.stage == 1 { self.state.config.stage1.epochs } else { self.state.config.stage2.epochs };
-        let (a, b) = if self.state.config.stage1.light_weighted {
+        let neural = self.state.config.neural.as_ref();
+        let what = match (report.stage, neural) {
+            (1, Some(_)) => "light-weighted basis",
+            (_, Some(_)) => "decoder",
+            (1, None) => "autoencoders",
+            _ => "DPI",
+        };
+        let total = match (report.stage, neural) {
+            (1, _) => self.state.config.stage1.epochs,
+            (_, Some(n)) => n.epochs,
+            _ => self.state.config.stage2.epochs,
+        };
+        let (a, b) = if neural.is_some() {
+            ("val error of y (light metric)", "relative to the linear model")
+        } else if self.state.config.stage1.light_weighted {
             ("val y relative error (coded latents)", "with float latents")
         } else if report.stage == 1 {
             ("val transfer MSE", "val env MSE")
