@@ -10,6 +10,7 @@
 # ../shared/assets. Writes the run into target/reference/ and the figures into
 # docs/results/; the wall time of every step goes to target/reference/times.txt.
 # Existing bakes are kept (delete target/reference to start over).
+# NBF_REFERENCE_PAPER=0: without the paper's networks and the linear recipe.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 A=${NBF_ASSETS:-../shared/assets}
@@ -59,7 +60,15 @@ EXTRA=$(for m in $EXTRA_MESHES; do printf '%s ' "$R/x_$m.bake"; done)
 # split, 143,768, whole; a sample of the 30 objects' 310,000), so that 30 objects
 # take the time of 8.
 SAMPLE="--max-training-images 150000"
+# The paper's networks and the linear recipe, on 8 objects (both modes) and on 30;
+# NBF_REFERENCE_PAPER=0 skips them (about 45 minutes), as the run of issue 22 did.
+PAPER_BLOBS=()
 for recipe in paper linear; do
+  [ "${NBF_REFERENCE_PAPER:-1}" = 0 ] && break
+  if [ $recipe = paper ]; then shared="paper networks, shared (Xu et al.)" separate="paper networks, separate (the paper)" name="paper networks"
+  else shared="nbf linear recipe, shared" separate="nbf linear recipe, separate" name="nbf linear recipe"; fi
+  PAPER_BLOBS+=("$shared=$R/dragon_${recipe}_shared.nbf" "$separate=$R/dragon_${recipe}_separate.nbf"
+    "$name, separate, 30 objects=$R/dragon_${recipe}_separate_30.nbf")
   for mode in separate shared; do
     run=${recipe}_$mode
     timed "train $run" $NBF train --config trainer/configs/$recipe.toml --mode $mode $SAMPLE --out "$R/$run"
@@ -99,11 +108,7 @@ timed "export neural without its nonlinear layers, fine-tuned" $NBF export --mod
 timed "eval" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
   --pca-k 16,32,64 --pca-int8-k 64 --cpca 16x63 --pca-train $TRAIN \
   --scene-pca-int8-k 64 --scene-cpca 8x63 \
-  --blob "paper networks, shared (Xu et al.)=$R/dragon_paper_shared.nbf" \
-  "paper networks, separate (the paper)=$R/dragon_paper_separate.nbf" \
-  "paper networks, separate, 30 objects=$R/dragon_paper_separate_30.nbf" \
-  "nbf linear recipe, shared=$R/dragon_linear_shared.nbf" "nbf linear recipe, separate=$R/dragon_linear_separate.nbf" \
-  "nbf linear recipe, separate, 30 objects=$R/dragon_linear_separate_30.nbf" \
+  --blob ${PAPER_BLOBS[@]+"${PAPER_BLOBS[@]}"} \
   "nbf neural, shared, pretrained, 30 objects=$R/dragon_neural_shared_30.nbf" \
   "nbf neural, pretrained, 8 objects=$R/dragon_neural.nbf" "nbf neural, pretrained, 30 objects=$R/dragon_neural_30.nbf" \
   "nbf neural without its nonlinear layers, pretrained, 30 objects=$R/dragon_neural_linear_30.nbf" \

@@ -41,12 +41,20 @@ fn c_client_matches_the_rust_api_bit_for_bit() {
     let dir = std::env::temp_dir().join(format!("nbf-c-client-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let exe = compile(&dir);
-    for (weights, kind) in [(Storage::F32, "separate"), (Storage::I8, "separate"), (Storage::F16, "shared")] {
+    // The last: the neural recipe's feature head (format 1.3), its light D + H + 1 wide.
+    let cases = [
+        (Storage::F32, "separate", None),
+        (Storage::I8, "separate", None),
+        (Storage::F16, "shared", None),
+        (Storage::F16, "separate", Some(96)),
+    ];
+    for (weights, kind, feature_head) in cases {
         let recipe = Recipe {
             resolution: 8,
             latent_dim: 32,
             vertices: 203,
-            dpi_hidden: vec![64, 64],
+            dpi_hidden: if feature_head.is_some() { vec![] } else { vec![64, 64] },
+            feature_head,
             weights,
             kind: if kind == "shared" { nbf_format::ModelKind::Shared } else { nbf_format::ModelKind::Separate },
             ..Recipe::default()
