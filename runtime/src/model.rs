@@ -8,7 +8,7 @@ use nbf_format::{Blob, Latents, LightInput, Matrix, ModelKind, Network};
 use crate::error::Error;
 use crate::gpu::GpuLight;
 use crate::kernel::{BLOCK, BLOCK3, Kernel};
-use crate::network::{PANEL_ROWS, activate, dense};
+use crate::network::{PANEL_ROWS, activate, dense, dense_chain};
 use crate::octahedral::Octahedral;
 
 /// The widest DPI layer this runtime evaluates (fixed-capacity scratch).
@@ -473,23 +473,8 @@ impl<'a> Model<'a> {
                     yc[v] = dot(&w[..d], &row[..d]) + w[d + features];
                 }
             }
-            let (mut current, mut next) = (&mut a[..], &mut b[..]);
-            for layer in layers.iter() {
-                let k = layer.weight.cols;
-                dense::<BLOCK>(
-                    *kernel,
-                    &layer.weight,
-                    0,
-                    k,
-                    Some(layer.bias),
-                    layer.desc.activation,
-                    current,
-                    next,
-                    panel,
-                )
-                .ok_or_else(fail)?;
-                core::mem::swap(&mut current, &mut next);
-            }
+            let current =
+                dense_chain::<BLOCK>(*kernel, layers.iter(), &mut a[..], &mut b[..], panel).ok_or_else(fail)?;
             // Features k-major: current[j * BLOCK + v].
             for (yc, w) in y.iter_mut().zip(weights) {
                 for (j, &wj) in w[d..d + features].iter().enumerate() {
@@ -550,23 +535,8 @@ impl<'a> Model<'a> {
                     }
                 }
             }
-            let (mut current, mut next) = (&mut a[..], &mut b[..]);
-            for layer in self.blob.dpi().iter().skip(1) {
-                let k = layer.weight.cols;
-                dense::<BLOCK3>(
-                    *kernel,
-                    &layer.weight,
-                    0,
-                    k,
-                    Some(layer.bias),
-                    layer.desc.activation,
-                    current,
-                    next,
-                    panel,
-                )
-                .ok_or_else(fail)?;
-                core::mem::swap(&mut current, &mut next);
-            }
+            let hidden = self.blob.dpi().iter().skip(1);
+            let current = dense_chain::<BLOCK3>(*kernel, hidden, &mut a[..], &mut b[..], panel).ok_or_else(fail)?;
             // One output row: y of channel c, vertex v at c * BLOCK + v.
             for (v, radiance) in out_block.iter_mut().enumerate() {
                 *radiance = core::array::from_fn(|c| radiance_scale[c] * (current[c * BLOCK + v] + dots[c][v]));

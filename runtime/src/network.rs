@@ -2,7 +2,7 @@
 //! panels, the kernel, then bias and activation. Used for the DPI network per vertex
 //! block; `model.rs` drives it.
 
-use nbf_format::{Activation, Matrix, MatrixData};
+use nbf_format::{Activation, DenseLayer, Matrix, MatrixData};
 
 use crate::kernel::{Epilogue, Kernel, f16_to_f32, gemm};
 
@@ -120,4 +120,23 @@ pub(crate) fn dense<const COLS: usize>(
         bias_activation(out.get_mut(..rows * COLS)?, COLS, None, activation);
     }
     Some(())
+}
+
+/// `layers` one after another on a block of COLS columns, k-major, alternating
+/// between `a` (holding the input) and `b`; returns the one holding the last output.
+/// `None` when a buffer is too small (never for validated models).
+pub(crate) fn dense_chain<'s, 'l: 'x, 'x, const COLS: usize>(
+    kernel: Kernel,
+    layers: impl IntoIterator<Item = &'x DenseLayer<'l>>,
+    a: &'s mut [f32],
+    b: &'s mut [f32],
+    panel: &mut [f32],
+) -> Option<&'s mut [f32]> {
+    let (mut current, mut next) = (a, b);
+    for layer in layers {
+        let k = layer.weight.cols;
+        dense::<COLS>(kernel, &layer.weight, 0, k, Some(layer.bias), layer.desc.activation, current, next, panel)?;
+        core::mem::swap(&mut current, &mut next);
+    }
+    Some(current)
 }
