@@ -69,7 +69,8 @@ impl Default for FineTune {
 
 /// The model of `checkpoint` refitted to `scene`'s own transfer images, in the light
 /// metric of its training lights (the paper's future work: fine-tuning on the
-/// target). Only nbf's recipe (a coded basis) can be refitted.
+/// target). nbf's coded recipe and its neural recipe can be refitted; the paper's and
+/// the linear recipe's networks cannot.
 pub fn fine_tune(checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> anyhow::Result<Checkpoint> {
     if checkpoint.neural.is_some() {
         return fine_tune_neural(checkpoint, scene, settings.decoder_steps);

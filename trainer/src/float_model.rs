@@ -138,16 +138,18 @@ impl FloatModel {
     pub fn y(&self, light: &[f32], transfer_latents: &[f32]) -> anyhow::Result<Vec<[f32; 3]>> {
         let d = self.latent_dim;
         let mut out = Vec::with_capacity(transfer_latents.len() / d.max(1));
+        // The feature head's light weights `[D + H + 1, 3]`, made once for every chunk.
+        let head_light =
+            self.feature_head.then(|| rows_tensor(light.to_vec(), light.len() / 3, &self.device).transpose());
         for chunk in transfer_latents.chunks(4096 * d) {
-            if self.feature_head {
+            if let Some(head_light) = &head_light {
                 let z = rows_tensor(chunk.to_vec(), d, &self.device);
                 let rows = chunk.len() / d.max(1);
                 let features = self.dpi.forward(z.clone());
                 let ones = burn::tensor::Tensor::<2>::ones([rows, 1], &self.device);
                 let inputs = burn::tensor::Tensor::cat(vec![z, features, ones], 1);
-                let width = inputs.dims()[1];
-                let light = rows_tensor(light.to_vec(), width, &self.device);
-                let y = to_vec(inputs.matmul(light.transpose()))?;
+                anyhow::ensure!(inputs.dims()[1] * 3 == light.len(), "the light latent does not fit the feature head");
+                let y = to_vec(inputs.matmul(head_light.clone()))?;
                 out.extend(y.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
                 continue;
             }
