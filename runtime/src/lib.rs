@@ -10,6 +10,7 @@ mod model;
 pub mod network;
 pub mod octahedral;
 pub mod resample;
+pub mod sky;
 
 pub use error::Error;
 pub use gpu::GpuLight;

@@ -307,10 +307,7 @@ impl<'a> Model<'a> {
         }
         let n = map.n();
         let solid_angle = |t: usize| map.solid_angle(t as u32 % n, t as u32 / n);
-        let energy = crate::resample::energy(env, n);
-        if energy.iter().any(|&e| !(e as f32).is_finite()) {
-            return Err(Error::Overflow { what: "the environment's energy (sum of radiance x solid angle)" });
-        }
+        let energy = crate::resample::checked_energy(env, n)?;
         // x_t = N^2 L_t dw_t / E: the texel's share of the energy, mean 1.
         let scale = energy.map(|e| if e > 0.0 { texels as f64 / e } else { 0.0 });
         let light_input = self.blob.metadata().light_input;
@@ -318,7 +315,8 @@ impl<'a> Model<'a> {
         let encoder: &Network<'a> = self.blob.light_encoder();
         let fail = || unsupported("scratch too small");
         // Three channels of MAX_ENCODER_WIDTH activations each, in the scratch.
-        let Scratch { a, b, row: weights, .. } = scratch;
+        let Scratch { a, b, row: weights, kernel, .. } = scratch;
+        let kernel = *kernel;
         let (current, next) =
             (a.get_mut(..ENCODER_SCRATCH).ok_or_else(fail)?, b.get_mut(..ENCODER_SCRATCH).ok_or_else(fail)?);
         current.fill(0.0);
@@ -336,7 +334,7 @@ impl<'a> Model<'a> {
             }
             for o in 0..first.weight.rows {
                 let w = &mut weights[..len];
-                first.weight.row_segment_into(o, start, w).ok_or(unsupported("encoder weights"))?;
+                row_segment_into(kernel, &first.weight, o, start, w).ok_or(unsupported("encoder weights"))?;
                 for c in 0..3 {
                     current[c * MAX_ENCODER_WIDTH + o] += dot(w, &x[c][..len]);
                 }
@@ -610,6 +608,18 @@ pub fn light_encoder_input(share: f32, input: LightInput) -> f32 {
         LightInput::Linear => share,
         LightInput::Log1p => libm::log1pf(share),
     }
+}
+
+/// `Matrix::row_segment_into`, f16 rows converted by the kernel's F16C where it
+/// has it: the light encoder's first layer reads N^2 x D weights per light.
+fn row_segment_into(kernel: Kernel, matrix: &Matrix<'_>, row: usize, start: usize, out: &mut [f32]) -> Option<()> {
+    if let nbf_format::MatrixData::F16(values) = matrix.data {
+        let end = start.checked_add(out.len()).filter(|&end| end <= matrix.cols && row < matrix.rows)?;
+        let base = row.checked_mul(matrix.cols)?;
+        crate::kernel::f16_to_f32(kernel, values.get(base.checked_add(start)?..base.checked_add(end)?)?, out);
+        return Some(());
+    }
+    matrix.row_segment_into(row, start, out)
 }
 
 fn dot(a: &[f32], b: &[f32]) -> f32 {

@@ -83,6 +83,12 @@ impl Octahedral {
         let (x0, x1) = (f64::from(i) / n * 2.0 - 1.0, f64::from(i + 1) / n * 2.0 - 1.0);
         let (z0, z1) = (f64::from(j) / n * 2.0 - 1.0, f64::from(j + 1) / n * 2.0 - 1.0);
         let square = Polygon::square(x0, x1, z0, z1);
+        // Most texels lie in one of the 8 triangles: one spherical quad, no clipping.
+        let one_quadrant = (x0 >= 0.0 || x1 <= 0.0) && (z0 >= 0.0 || z1 <= 0.0);
+        let l1 = [x0.abs() + z0.abs(), x1.abs() + z0.abs(), x1.abs() + z1.abs(), x0.abs() + z1.abs()];
+        if one_quadrant && (l1.iter().all(|&c| c <= 1.0) || l1.iter().all(|&c| c >= 1.0)) {
+            return square.solid_angle();
+        }
         let mut total = 0.0;
         for sx in [-1.0, 1.0] {
             for sz in [-1.0, 1.0] {

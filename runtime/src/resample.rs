@@ -93,7 +93,7 @@ fn finish(out: &mut [[f32; 3]], map: &Octahedral) -> Result<(), Error> {
             return Err(Error::Overflow { what: "the resampled radiance of a texel (the source is too bright)" });
         }
     }
-    Ok(())
+    checked_energy(out, n).map(|_| ())
 }
 
 fn check_output(out: &[[f32; 3]], n: u32) -> Result<Octahedral, Error> {
@@ -191,4 +191,16 @@ pub fn energy(texels: &[[f32; 3]], n: u32) -> [f64; 3] {
         }
     }
     e
+}
+
+/// [`energy`], refused with [`Error::Overflow`] when a channel's does not fit in f32:
+/// texels near f32's maximum each fit, their integral need not, and an infinite
+/// energy would turn every normalized texel into 0 or NaN downstream.
+pub fn checked_energy(texels: &[[f32; 3]], n: u32) -> Result<[f64; 3], Error> {
+    let e = energy(texels, n);
+    if e.iter().all(|&x| (x as f32).is_finite()) {
+        Ok(e)
+    } else {
+        Err(Error::Overflow { what: "the environment's energy (sum of radiance x solid angle)" })
+    }
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, bail, ensure};
 use glam::{Quat, Vec3};
-use nbf_runtime::resample::{Equirect, energy, resample_equirect};
+use nbf_runtime::resample::{Equirect, checked_energy, energy, resample_equirect};
 use serde::{Deserialize, Serialize};
 
 use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
@@ -258,7 +258,7 @@ pub fn prepare(files: &[PathBuf], settings: &EnvSettings, out: &Path) -> anyhow:
                     crate::rng::mix(settings.seed ^ 0x5011 ^ ((f as u64) << 32) ^ r as u64),
                 );
             }
-            let e = energy(&octahedral, n);
+            let e = checked_energy(&octahedral, n).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             energies.extend(e.map(|x| x as f32));
             for c in 0..3 {
                 let scale = if e[c] > 0.0 { 1.0 / e[c] } else { 0.0 };

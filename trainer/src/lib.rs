@@ -21,5 +21,6 @@ pub mod progress;
 pub mod raycast;
 pub mod render;
 pub mod rng;
+pub mod sky;
 pub mod train;
 pub mod truth;

@@ -31,6 +31,18 @@ fn numeric_flags_out_of_range_are_refused_with_their_name() {
     {
         refused(&[&envs[..], &[flag, value]].concat(), flag);
     }
+    let sky = ["sky", "--out", "never.hdr"];
+    for (flag, value) in [
+        ("--elevation", "91"),
+        ("--elevation", "5,NaN"),
+        ("--azimuth", "400"),
+        ("--turbidity", "1"),
+        ("--ground-albedo", "-0.5"),
+        ("--width", "1"),
+        ("--width", "333"),
+    ] {
+        refused(&[&sky[..], &[flag, value]].concat(), flag);
+    }
     let eval = ["eval", "--scene", "absent.bake", "--maps", "absent.hdr", "--out", "never"];
     for (flag, value) in [
         ("--sh-orders", "100"),

@@ -331,14 +331,41 @@ pub fn save_png(path: &Path, width: u32, height: u32, rgb: &[[u8; 3]]) -> anyhow
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// What [`run`] does: `frames` frames of `scene` under `environment` turned a full
-/// circle about the up axis, `width` x `height`, written to `out/frame_NNN.png`.
+/// Where a frame's light comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Lighting {
+    /// An equirectangular `.hdr` or `.exr`, turned a full circle about the up axis
+    /// over the frames and resampled every frame.
+    Map(std::path::PathBuf),
+    /// Time of day: a clear sky ([`nbf_runtime::sky`]) whose sun rises at azimuth 0,
+    /// crosses the sky and sets at azimuth 180 over the frames, evaluated straight
+    /// into the model's octahedral map every frame.
+    TimeOfDay {
+        /// Atmospheric turbidity, 1.7 to 10.
+        turbidity: f32,
+    },
+}
+
+/// The sun of frame `frame` of `frames` in [`Lighting::TimeOfDay`]: elevation 2 degrees
+/// at either end of the day, 70 at noon.
+pub fn sun_of_frame(frame: u32, frames: u32, turbidity: f32) -> nbf_runtime::sky::SkyParams {
+    let t = (frame as f32 + 0.5) / frames.max(1) as f32;
+    nbf_runtime::sky::SkyParams {
+        elevation_degrees: 2.0 + 68.0 * (std::f32::consts::PI * t).sin(),
+        azimuth_degrees: 180.0 * t,
+        turbidity,
+        ..nbf_runtime::sky::SkyParams::default()
+    }
+}
+
+/// What [`run`] does: `frames` frames of `scene` under `lighting`, `width` x `height`,
+/// written to `out/frame_NNN.png`.
 #[derive(Debug, Clone)]
 pub struct Settings {
     /// The `.glb` of `nbf export --gltf`.
     pub scene: std::path::PathBuf,
-    /// An equirectangular `.hdr` or `.exr`.
-    pub environment: std::path::PathBuf,
+    /// The light of the frames.
+    pub lighting: Lighting,
     /// Frames to draw.
     pub frames: u32,
     /// Picture width.
@@ -355,8 +382,9 @@ pub struct Settings {
 /// done) apart.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct FrameTimes {
-    /// CPU: the environment turned and resampled into the model's octahedral map.
-    pub resample: f64,
+    /// CPU: the model's octahedral map of the frame's light: the map turned and
+    /// resampled, or the sky evaluated.
+    pub environment: f64,
     /// CPU: `Model::encode_light_into`, the light encoder and the first DPI layer.
     pub encode_light: f64,
     /// CPU: `Model::gpu_light`, the uniform block.
@@ -370,6 +398,14 @@ pub struct FrameTimes {
     /// For scale, not part of the frame: the same shading by `Model::shade` on one
     /// CPU thread.
     pub cpu_shade: f64,
+}
+
+impl FrameTimes {
+    /// The light update, sky or map to the GPU's light block: what a lighting
+    /// change costs the CPU.
+    pub fn light_update(&self) -> f64 {
+        self.environment + self.encode_light + self.gpu_light
+    }
 }
 
 /// The frame loop of an engine that relights an nbf scene every frame; returns each
@@ -390,12 +426,14 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
         model.vertex_count(),
         scene.positions.len()
     );
-    let sky = image::open(&settings.environment)
-        .with_context(|| format!("cannot read {}", settings.environment.display()))?
-        .into_rgb32f();
-    let (sky_width, sky_height) = sky.dimensions();
-    let sky_pixels: Vec<[f32; 3]> = sky.pixels().map(|p| p.0).collect();
-    let sky = nbf_runtime::resample::Equirect { width: sky_width, height: sky_height, pixels: &sky_pixels };
+    let map = match &settings.lighting {
+        Lighting::Map(path) => {
+            let image = image::open(path).with_context(|| format!("cannot read {}", path.display()))?.into_rgb32f();
+            let (width, height) = image.dimensions();
+            Some((width, height, image.pixels().map(|p| p.0).collect::<Vec<[f32; 3]>>()))
+        }
+        Lighting::TimeOfDay { .. } => None,
+    };
     let gpu = Gpu::new().map_err(gpu_error)?;
     // The latents from the mesh's attributes, as an engine streams them with the
     // mesh; the blob supplies the tables and the network.
@@ -418,11 +456,21 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
     let mut times = Vec::new();
     for frame in 0..settings.frames {
         let mut t = FrameTimes::default();
-        let angle = std::f32::consts::TAU * frame as f32 / settings.frames as f32;
         let start = Instant::now();
-        nbf_runtime::resample::resample_equirect(&sky, glam::Quat::from_rotation_y(angle), n, &mut octahedral)
-            .map_err(nbf)?;
-        t.resample = ms(start);
+        match (&settings.lighting, &map) {
+            (Lighting::TimeOfDay { turbidity }, _) => {
+                let sky = nbf_runtime::sky::Sky::new(sun_of_frame(frame, settings.frames, *turbidity)).map_err(nbf)?;
+                sky.octahedral_into(n, 1, &mut octahedral).map_err(nbf)?;
+            }
+            (Lighting::Map(_), Some((width, height, pixels))) => {
+                let sky = nbf_runtime::resample::Equirect { width: *width, height: *height, pixels };
+                let angle = std::f32::consts::TAU * frame as f32 / settings.frames as f32;
+                nbf_runtime::resample::resample_equirect(&sky, glam::Quat::from_rotation_y(angle), n, &mut octahedral)
+                    .map_err(nbf)?;
+            }
+            (Lighting::Map(path), None) => anyhow::bail!("{}: not loaded", path.display()),
+        }
+        t.environment = ms(start);
         let start = Instant::now();
         model.encode_light_into(&octahedral, &mut scratch, &mut light).map_err(nbf)?;
         t.encode_light = ms(start);
@@ -437,9 +485,18 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
         gpu.queue().submit([encoder.finish()]);
         gpu.device().poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("{e}"))?;
         t.shade = ms(start);
+        // For scale, and for the exposure under a moving sun: the same radiance on
+        // one CPU thread.
+        let start = Instant::now();
+        model.shade(&light, 0, settings.albedo, &mut cpu_radiance).map_err(nbf)?;
+        t.cpu_shade = ms(start);
         // The first frame fixes the exposure, as an engine's auto-exposure settles:
-        // its 99th-percentile vertex luminance maps to 1.
-        let exposure = match exposure {
+        // its 99th-percentile vertex luminance maps to 1. Under a moving sun it
+        // follows the light, every frame.
+        if matches!(settings.lighting, Lighting::TimeOfDay { .. }) {
+            exposure = Some(auto_exposure(&cpu_radiance));
+        }
+        let frame_exposure = match exposure {
             Some(e) => e,
             None => *exposure.insert(auto_exposure(
                 &gpu.shade(&on_gpu, &block, 0, model.vertex_count(), settings.albedo).map_err(gpu_error)?,
@@ -448,7 +505,7 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
 
         let start = Instant::now();
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        renderer.encode_draw(&gpu, &on_gpu, view_projection, exposure, &mut encoder);
+        renderer.encode_draw(&gpu, &on_gpu, view_projection, frame_exposure, &mut encoder);
         gpu.queue().submit([encoder.finish()]);
         gpu.device().poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("{e}"))?;
         t.draw = ms(start);
@@ -460,9 +517,6 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
         let pixels = renderer.pixels(&gpu).map_err(gpu_error)?;
         save_png(&settings.out.join(format!("frame_{frame:03}.png")), settings.width, settings.height, &pixels)?;
         t.read_back = ms(start);
-        let start = Instant::now();
-        model.shade(&light, 0, settings.albedo, &mut cpu_radiance).map_err(nbf)?;
-        t.cpu_shade = ms(start);
         on_frame(frame, &t);
         times.push(t);
     }

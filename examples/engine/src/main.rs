@@ -1,16 +1,26 @@
-//! `nbf-engine-example scene.glb sky.exr`: relights an `nbf export --gltf` scene
-//! every frame on the GPU, headless, and prints what each stage took.
+//! `nbf-engine-example scene.glb sky.exr` (or `scene.glb --time-of-day`): relights an
+//! `nbf export --gltf` scene every frame on the GPU, headless, and prints what each
+//! stage took.
 
 use clap::Parser;
 
 /// Relights an nbf scene on the GPU, the environment turning a full circle over the
-/// frames; writes each frame as a PNG and prints each stage's time.
+/// frames or, with --time-of-day, a sun crossing a clear sky; writes each frame as a
+/// PNG and prints each stage's time.
 #[derive(Parser)]
 struct Args {
     /// The `.glb` that `nbf export --gltf` wrote.
     scene: std::path::PathBuf,
     /// An equirectangular `.hdr` or `.exr`.
-    environment: std::path::PathBuf,
+    #[arg(required_unless_present = "time_of_day", conflicts_with = "time_of_day")]
+    environment: Option<std::path::PathBuf>,
+    /// Light by a clear sky whose sun rises, crosses and sets over the frames,
+    /// evaluated into the light every frame (no map, no resample).
+    #[arg(long)]
+    time_of_day: bool,
+    /// The sky's turbidity with --time-of-day, 1.7 to 10.
+    #[arg(long, default_value_t = 3.0)]
+    turbidity: f32,
     /// Frames to draw.
     #[arg(long, default_value_t = 8)]
     frames: u32,
@@ -26,7 +36,10 @@ fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let settings = nbf_engine_example::Settings {
         scene: args.scene,
-        environment: args.environment,
+        lighting: match args.environment {
+            Some(path) => nbf_engine_example::Lighting::Map(path),
+            None => nbf_engine_example::Lighting::TimeOfDay { turbidity: args.turbidity },
+        },
         frames: args.frames.max(1),
         width: args.size,
         height: args.size,
@@ -34,13 +47,21 @@ fn main() -> anyhow::Result<()> {
         out: args.out,
     };
     println!(
-        "frame | resample (CPU) | encode_light (CPU) | gpu_light (CPU) | shade (GPU) | draw (GPU) | read back + PNG | for scale: shade on 1 CPU thread"
+        "frame | {} (CPU) | encode_light (CPU) | gpu_light (CPU) | light update (CPU) | shade (GPU) | draw (GPU) | read back + PNG | for scale: shade on 1 CPU thread",
+        if args.time_of_day { "sky" } else { "resample" }
     );
-    println!("---|---|---|---|---|---|---|---");
+    println!("---|---|---|---|---|---|---|---|---");
     let times = nbf_engine_example::run(&settings, |frame, t| {
         println!(
-            "{frame} | {:.2} ms | {:.3} ms | {:.3} ms | {:.2} ms | {:.2} ms | {:.1} ms | {:.2} ms",
-            t.resample, t.encode_light, t.gpu_light, t.shade, t.draw, t.read_back, t.cpu_shade
+            "{frame} | {:.3} ms | {:.3} ms | {:.3} ms | {:.3} ms | {:.2} ms | {:.2} ms | {:.1} ms | {:.2} ms",
+            t.environment,
+            t.encode_light,
+            t.gpu_light,
+            t.light_update(),
+            t.shade,
+            t.draw,
+            t.read_back,
+            t.cpu_shade
         );
     })?;
     // Medians: the first frame also builds pipelines.
@@ -50,10 +71,11 @@ fn main() -> anyhow::Result<()> {
         v[v.len() / 2]
     };
     println!(
-        "median | {:.2} ms | {:.3} ms | {:.3} ms | {:.2} ms | {:.2} ms | {:.1} ms | {:.2} ms",
-        median(|t| t.resample),
+        "median | {:.3} ms | {:.3} ms | {:.3} ms | {:.3} ms | {:.2} ms | {:.2} ms | {:.1} ms | {:.2} ms",
+        median(|t| t.environment),
         median(|t| t.encode_light),
         median(|t| t.gpu_light),
+        median(|t| t.light_update()),
         median(|t| t.shade),
         median(|t| t.draw),
         median(|t| t.read_back),

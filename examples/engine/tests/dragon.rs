@@ -24,7 +24,7 @@ mod gpu_check;
 
 use std::path::{Path, PathBuf};
 
-use nbf_engine_example::{Renderer, Scene, Settings};
+use nbf_engine_example::{Lighting, Renderer, Scene, Settings};
 use nbf_gpu::GpuModel;
 use nbf_runtime::Model;
 use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file};
@@ -137,7 +137,7 @@ fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
     // The example's own frame loop on the same file: frames written, the light turning.
     let settings = Settings {
         scene: glb,
-        environment: demo_file("blender_sunset.exr"),
+        lighting: Lighting::Map(demo_file("blender_sunset.exr")),
         frames: 3,
         width: 128,
         height: 96,
@@ -151,4 +151,16 @@ fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
         .collect();
     assert!(frames.iter().all(|f| f.len() == 128 * 96 * 3 && f.chunks(3).any(|p| p != BACKGROUND)));
     assert_ne!(frames[0], frames[1], "the environment turned between frames");
+
+    // Time of day: the sun rises, crosses and sets; the sky goes straight into the
+    // light, and the frames change with it.
+    let settings = Settings { lighting: Lighting::TimeOfDay { turbidity: 3.0 }, out: dir.join("day"), ..settings };
+    let times = nbf_engine_example::run(&settings, |_, _| {}).unwrap();
+    assert_eq!(times.len(), 3);
+    assert!(times.iter().all(|t| t.environment > 0.0 && t.light_update() >= t.encode_light));
+    let day: Vec<Vec<u8>> = (0..3)
+        .map(|k| image::open(settings.out.join(format!("frame_{k:03}.png"))).unwrap().into_rgb8().into_raw())
+        .collect();
+    assert!(day.iter().all(|f| f.chunks(3).any(|p| p != BACKGROUND)));
+    assert_ne!(day[0], day[2], "the sun moved between morning and evening");
 }

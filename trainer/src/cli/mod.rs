@@ -14,6 +14,7 @@ mod export;
 mod inspect;
 mod merge;
 mod render;
+mod sky;
 mod train;
 
 /// The parsed command line.
@@ -32,6 +33,9 @@ enum Command {
     Merge(merge::Args),
     /// Resample HDR environment maps (.hdr, .exr) into an octahedral environment set.
     Envs(envs::Args),
+    /// Write clear skies with a sun (Preetham et al. 1999) as .hdr maps: one, or a
+    /// sweep of sun elevations and azimuths for time of day.
+    Sky(sky::Args),
     /// Train a model (nbf's coded recipe by default; the neural recipe, the linear one
     /// or the paper's networks by --config): stage 1, then stage 2.
     Train(train::Args),
@@ -56,6 +60,7 @@ impl Cli {
             Command::Bake(args) => bake::run(args),
             Command::Merge(args) => merge::run(args),
             Command::Envs(args) => envs::run(args),
+            Command::Sky(args) => sky::run(args),
             Command::Train(args) => train::run(args),
             Command::Export(args) => export::run(args),
             Command::Render(args) => render::run(args),

@@ -1,0 +1,107 @@
+//! The light update of time of day, sky to light, at the reference resolution
+//! (N = 32) on one thread: the Preetham sky evaluated into the octahedral map,
+//! `encode_light_into` and `gpu_light` of a blob shaped like the reference model (2
+//! clusters of 183 coded directions, a 1024 -> 366 f16 light projection); beside it,
+//! in the same run, the path of a map, `resample_equirect` of a 1024 x 512 sky. Then
+//! the totals against the 2 ms budget of a frame, and their ratio.
+//!
+//! `cargo bench -p nbf-runtime --bench light`
+
+use std::hint::black_box;
+
+use criterion::Criterion;
+use glam::Quat;
+use nbf_runtime::resample::{Equirect, equirect_direction, resample_equirect};
+use nbf_runtime::sky::{Sky, SkyParams};
+use nbf_runtime::{Light, Model, Scratch};
+use nbf_tests::samples::{Recipe, Storage};
+
+const N: u32 = 32;
+const GROUP: &str = "light_update";
+
+fn reference_shaped_blob() -> nbf_format::AlignedBytes {
+    Recipe {
+        resolution: N,
+        latent_dim: 366,
+        vertices: 1024,
+        encoder_hidden: vec![],
+        dpi_hidden: vec![],
+        dot_product: true,
+        weights: Storage::F16,
+        coded: Some((2, 64)),
+        seed: 11,
+        ..Recipe::default()
+    }
+    .build()
+    .write()
+    .unwrap()
+}
+
+fn sun(frame: u32) -> SkyParams {
+    SkyParams {
+        elevation_degrees: 5.0 + (frame % 60) as f32,
+        azimuth_degrees: (frame % 360) as f32,
+        ..SkyParams::default()
+    }
+}
+
+fn main() {
+    let mut c = Criterion::default()
+        .warm_up_time(std::time::Duration::from_secs(1))
+        .measurement_time(std::time::Duration::from_secs(3))
+        .configure_from_args();
+    let bytes = reference_shaped_blob();
+    let model = Model::parse(&bytes).unwrap();
+    let mut octahedral = vec![[0.0f32; 3]; (N * N) as usize];
+    let mut light = Box::new(Light::new());
+    let mut scratch = Box::new(Scratch::new());
+    let mut frame = 0u32;
+    let mut group = c.benchmark_group(GROUP);
+    group.bench_function("sky_into_octahedral", |b| {
+        b.iter(|| {
+            frame = frame.wrapping_add(1);
+            let sky = Sky::new(black_box(sun(frame))).unwrap();
+            sky.octahedral_into(N, 1, &mut octahedral).unwrap();
+        })
+    });
+    Sky::new(sun(1)).unwrap().octahedral_into(N, 1, &mut octahedral).unwrap();
+    group.bench_function("encode_light_into", |b| {
+        b.iter(|| model.encode_light_into(black_box(&octahedral), &mut scratch, &mut light).unwrap())
+    });
+    group.bench_function("gpu_light", |b| b.iter(|| model.gpu_light(black_box(&light)).unwrap()));
+    // The map path's first stage, from the same sky as an image.
+    let sky = Sky::new(sun(1)).unwrap();
+    let (w, h) = (1024u32, 512u32);
+    let pixels: Vec<[f32; 3]> = (0..w * h)
+        .map(|i| {
+            let (x, y) = (f64::from(i % w) + 0.5, f64::from(i / w) + 0.5);
+            let d =
+                equirect_direction(std::f64::consts::PI * y / f64::from(h), std::f64::consts::TAU * x / f64::from(w));
+            sky.radiance(d.as_vec3())
+        })
+        .collect();
+    let image = Equirect { width: w, height: h, pixels: &pixels };
+    group.bench_function("resample_equirect_1024x512", |b| {
+        b.iter(|| resample_equirect(black_box(&image), Quat::from_rotation_y(0.3), N, &mut octahedral).unwrap())
+    });
+    group.finish();
+    c.final_summary();
+    report();
+}
+
+fn report() {
+    let ms = |name: &str| nbf_tests::criterion_mean_seconds(GROUP, name).map(|s| s * 1e3);
+    let (Some(sky), Some(encode), Some(gpu), Some(resample)) =
+        (ms("sky_into_octahedral"), ms("encode_light_into"), ms("gpu_light"), ms("resample_equirect_1024x512"))
+    else {
+        return;
+    };
+    let time_of_day = sky + encode + gpu;
+    let map = resample + encode + gpu;
+    println!("\nlight update at N = {N}, one thread (reference-shaped coded model):");
+    println!("  sky into the octahedral map  {sky:>8.3} ms");
+    println!("  encode_light_into            {encode:>8.3} ms");
+    println!("  gpu_light                    {gpu:>8.3} ms");
+    println!("  time of day, sky to light    {time_of_day:>8.3} ms ({:.2} of the 2 ms budget)", time_of_day / 2.0);
+    println!("  a map, resampled to light    {map:>8.3} ms ({:.1}x the sky's)", map / time_of_day);
+}

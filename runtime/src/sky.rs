@@ -1,0 +1,425 @@
+//! A clear sky with a sun, for time of day: Preetham, Shirley and Smits, "A Practical
+//! Analytic Model for Daylight" (SIGGRAPH 1999), with the sun as a disc of its real
+//! angular size whose radiance is the extraterrestrial sun's through the same
+//! atmosphere (Rayleigh and aerosol extinction over the relative optical mass).
+//!
+//! Units are kcd/m² (the paper's zenith luminance), in linear sRGB (Rec. 709
+//! primaries, white of luminance 1). The ground below the horizon is a Lambertian
+//! plane of the given albedo, lit by the sky and the sun above it.
+//!
+//! An engine evaluates the sky straight into the octahedral map every frame
+//! ([`Sky::octahedral_into`], no equirectangular image in between); the trainer's
+//! `nbf sky` writes the same model as an .hdr.
+
+use core::f64::consts::PI;
+
+use glam::{DVec3, Vec2, Vec3};
+
+use crate::error::Error;
+use crate::octahedral::Octahedral;
+
+/// Angular radius of the sun's disc seen from the Earth, mean over the year (0.2666
+/// degrees).
+pub const SUN_ANGULAR_RADIUS: f64 = 0.004_653;
+
+/// Illuminance of the sun outside the atmosphere, in klx (the solar illuminance
+/// constant, Darula, Kittler and Gueymard 2005: 128 to 134 klx).
+pub const SUN_ILLUMINANCE_EXTRATERRESTRIAL: f64 = 128.0;
+
+/// The sky's parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SkyParams {
+    /// Sun elevation above the horizon, degrees, 0 to 90.
+    pub elevation_degrees: f32,
+    /// Sun azimuth, degrees, from +X towards +Z: the sun lies towards
+    /// `(cos e cos a, sin e, cos e sin a)`.
+    pub azimuth_degrees: f32,
+    /// Atmospheric turbidity, 1.7 (very clear) to 10 (hazy); 2 to 3 is a clear day.
+    pub turbidity: f32,
+    /// Albedo of the ground below the horizon, 0 to 1.
+    pub ground_albedo: f32,
+}
+
+impl Default for SkyParams {
+    fn default() -> Self {
+        Self { elevation_degrees: 30.0, azimuth_degrees: 0.0, turbidity: 3.0, ground_albedo: 0.2 }
+    }
+}
+
+/// The sun's disc.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sun {
+    /// Unit direction towards its centre.
+    pub direction: Vec3,
+    /// Radiance of the disc (uniform, no limb darkening), kcd/m², linear sRGB.
+    pub radiance: [f32; 3],
+    /// Solid angle of the disc, steradians.
+    pub solid_angle: f64,
+}
+
+impl Sun {
+    /// `sum L dw` of the disc per channel: what a resampler must keep.
+    pub fn energy(&self) -> [f64; 3] {
+        self.radiance.map(|l| f64::from(l) * self.solid_angle)
+    }
+}
+
+/// Perez et al.'s sky luminance distribution's five coefficients.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Perez([f64; 5]);
+
+impl Perez {
+    fn linear(t: f64, rows: [[f64; 2]; 5]) -> Self {
+        Self(rows.map(|[a, b]| a * t + b))
+    }
+
+    /// `F(theta, gamma)` from `cos theta` (view zenith) and `gamma` (angle to the sun).
+    fn f(&self, cos_theta: f64, gamma: f64) -> f64 {
+        let [a, b, c, d, e] = self.0;
+        let cos_gamma = libm::cos(gamma);
+        (1.0 + a * libm::exp(b / cos_theta.max(0.01))) * (1.0 + c * libm::exp(d * gamma) + e * cos_gamma * cos_gamma)
+    }
+}
+
+/// One channel of the sky: zenith value over `F(0, theta_s)`, and the distribution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Channel {
+    perez: Perez,
+    scale: f64,
+}
+
+impl Channel {
+    fn new(perez: Perez, zenith: f64, sun_zenith: f64) -> Self {
+        Self { perez, scale: zenith / perez.f(1.0, sun_zenith) }
+    }
+
+    fn at(&self, cos_theta: f64, gamma: f64) -> f64 {
+        self.scale * self.perez.f(cos_theta, gamma)
+    }
+}
+
+/// A Preetham sky with its sun and ground, ready to evaluate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sky {
+    params: SkyParams,
+    sun_direction: DVec3,
+    luminance: Channel,
+    chroma_x: Channel,
+    chroma_y: Channel,
+    sun: Sun,
+    ground: [f32; 3],
+}
+
+fn in_range(v: f32, lo: f32, hi: f32) -> bool {
+    v.is_finite() && (lo..=hi).contains(&v)
+}
+
+impl Sky {
+    /// The sky of `params`; parameters outside their documented ranges are refused.
+    pub fn new(params: SkyParams) -> Result<Self, Error> {
+        if !in_range(params.elevation_degrees, 0.0, 90.0) {
+            return Err(Error::OutOfRange { what: "sun elevation (0 to 90 degrees)" });
+        }
+        if !in_range(params.azimuth_degrees, -360.0, 360.0) {
+            return Err(Error::OutOfRange { what: "sun azimuth (-360 to 360 degrees)" });
+        }
+        if !in_range(params.turbidity, 1.7, 10.0) {
+            return Err(Error::OutOfRange { what: "turbidity (1.7 to 10)" });
+        }
+        if !in_range(params.ground_albedo, 0.0, 1.0) {
+            return Err(Error::OutOfRange { what: "ground albedo (0 to 1)" });
+        }
+        let t = f64::from(params.turbidity);
+        let elevation = f64::from(params.elevation_degrees).to_radians();
+        let azimuth = f64::from(params.azimuth_degrees).to_radians();
+        let sun_direction = DVec3::new(
+            libm::cos(elevation) * libm::cos(azimuth),
+            libm::sin(elevation),
+            libm::cos(elevation) * libm::sin(azimuth),
+        );
+        let theta_s = PI / 2.0 - elevation;
+
+        // Appendix A.2 of the paper: zenith luminance (kcd/m²) and chromaticity.
+        let chi = (4.0 / 9.0 - t / 120.0) * (PI - 2.0 * theta_s);
+        let zenith_luminance = ((4.0453 * t - 4.9710) * libm::tan(chi) - 0.2155 * t + 2.4192).max(0.0);
+        let cubic = |m: [[f64; 4]; 3]| {
+            let th = [theta_s * theta_s * theta_s, theta_s * theta_s, theta_s, 1.0];
+            let tt = [t * t, t, 1.0];
+            (0..3).map(|r| tt[r] * (0..4).map(|c| m[r][c] * th[c]).sum::<f64>()).sum::<f64>()
+        };
+        let zenith_x = cubic([
+            [0.00166, -0.00375, 0.00209, 0.0],
+            [-0.02903, 0.06377, -0.03202, 0.00394],
+            [0.11693, -0.21196, 0.06052, 0.25886],
+        ]);
+        let zenith_y = cubic([
+            [0.00275, -0.00610, 0.00317, 0.0],
+            [-0.04214, 0.08970, -0.04153, 0.00516],
+            [0.15346, -0.26756, 0.06670, 0.26688],
+        ]);
+        let luminance = Channel::new(
+            Perez::linear(
+                t,
+                [[0.1787, -1.4630], [-0.3554, 0.4275], [-0.0227, 5.3251], [0.1206, -2.5771], [-0.0670, 0.3703]],
+            ),
+            zenith_luminance,
+            theta_s,
+        );
+        let chroma_x = Channel::new(
+            Perez::linear(
+                t,
+                [[-0.0193, -0.2592], [-0.0665, 0.0008], [-0.0004, 0.2125], [-0.0641, -0.8989], [-0.0033, 0.0452]],
+            ),
+            zenith_x,
+            theta_s,
+        );
+        let chroma_y = Channel::new(
+            Perez::linear(
+                t,
+                [[-0.0167, -0.2608], [-0.0950, 0.0092], [-0.0079, 0.2102], [-0.0441, -1.6537], [-0.0109, 0.0529]],
+            ),
+            zenith_y,
+            theta_s,
+        );
+        let sun = sun_disc(sun_direction, theta_s, t);
+        let mut sky = Self { params, sun_direction, luminance, chroma_x, chroma_y, sun, ground: [0.0; 3] };
+        let irradiance = sky.horizontal_illuminance();
+        sky.ground = irradiance.map(|e| (e * f64::from(params.ground_albedo) / PI) as f32);
+        Ok(sky)
+    }
+
+    /// Its parameters.
+    pub fn params(&self) -> SkyParams {
+        self.params
+    }
+
+    /// The sun's disc.
+    pub fn sun(&self) -> Sun {
+        self.sun
+    }
+
+    /// The same sky with a black sun disc (its light still on the ground): for engines
+    /// that light the sun apart from the sky.
+    pub fn without_sun(mut self) -> Self {
+        self.sun.radiance = [0.0; 3];
+        self
+    }
+
+    /// Radiance of the ground seen from above it.
+    pub fn ground(&self) -> [f32; 3] {
+        self.ground
+    }
+
+    /// Radiance towards direction `d` (any length), the sun's disc excluded: the sky
+    /// above the horizon, the ground below.
+    pub fn radiance(&self, d: Vec3) -> [f32; 3] {
+        let d = d.as_dvec3().normalize_or_zero();
+        if d.y < 0.0 {
+            return self.ground;
+        }
+        self.sky_radiance(d)
+    }
+
+    /// [`Self::radiance`] for the octahedral map's sample points: the horizon runs
+    /// along texel diagonals, where a grid puts points; those see half sky, half
+    /// ground, or the sky would get more than its share of every horizon texel.
+    fn texel_sample(&self, d: Vec3) -> [f32; 3] {
+        if d.y.abs() > 1e-5 {
+            return self.radiance(d);
+        }
+        let sky = self.sky_radiance(DVec3::new(f64::from(d.x), 0.0, f64::from(d.z)).normalize_or_zero());
+        core::array::from_fn(|c| 0.5 * (sky[c] + self.ground[c]))
+    }
+
+    fn sky_radiance(&self, d: DVec3) -> [f32; 3] {
+        let gamma = libm::acos(d.dot(self.sun_direction).clamp(-1.0, 1.0));
+        let luminance = self.luminance.at(d.y, gamma).max(0.0);
+        let x = self.chroma_x.at(d.y, gamma);
+        let y = self.chroma_y.at(d.y, gamma);
+        if luminance <= 0.0 || y <= 1e-6 {
+            return [0.0; 3];
+        }
+        xyz_to_srgb([x * luminance / y, luminance, (1.0 - x - y) * luminance / y])
+    }
+
+    /// Illuminance on the horizontal ground from the sky and the sun, per channel:
+    /// the sky by a midpoint rule in (cos theta, phi), the sun exactly.
+    pub fn horizontal_illuminance(&self) -> [f64; 3] {
+        // Within 1% of a rule of 64 times the points (tested): enough for the ground.
+        self.horizontal_illuminance_by(24, 48)
+    }
+
+    fn horizontal_illuminance_by(&self, rings: usize, sectors: usize) -> [f64; 3] {
+        let mut e = [0.0f64; 3];
+        let dw = (1.0 / rings as f64) * (2.0 * PI / sectors as f64);
+        for r in 0..rings {
+            let cos_theta = (r as f64 + 0.5) / rings as f64;
+            let sin_theta = libm::sqrt(1.0 - cos_theta * cos_theta);
+            for s in 0..sectors {
+                let phi = 2.0 * PI * (s as f64 + 0.5) / sectors as f64;
+                let d = DVec3::new(sin_theta * libm::cos(phi), cos_theta, sin_theta * libm::sin(phi));
+                let l = self.sky_radiance(d);
+                for c in 0..3 {
+                    e[c] += f64::from(l[c]) * cos_theta * dw;
+                }
+            }
+        }
+        let cos_sun = self.sun_direction.y.max(0.0);
+        for (c, sun) in self.sun.energy().into_iter().enumerate() {
+            e[c] += sun * cos_sun;
+        }
+        e
+    }
+
+    /// Evaluates the sky into the N x N octahedral map `out`: each texel the mean of
+    /// `samples x samples` points of its square (2 is plenty for the smooth sky), and
+    /// the sun's whole energy added to the texel holding its centre, so that a sun
+    /// far smaller than a texel keeps its energy exactly.
+    pub fn octahedral_into(&self, n: u32, samples: u32, out: &mut [[f32; 3]]) -> Result<(), Error> {
+        let map = Octahedral::new(n);
+        if n == 0 || out.len() != map.texel_count() {
+            return Err(Error::WrongLength { expected: map.texel_count(), actual: out.len() });
+        }
+        if !(1..=16).contains(&samples) {
+            return Err(Error::OutOfRange { what: "samples per texel axis (1 to 16)" });
+        }
+        let (nf, sf) = (n as f32, samples as f32);
+        let weight = 1.0 / (sf * sf);
+        for (index, texel) in out.iter_mut().enumerate() {
+            let (i, j) = ((index as u32 % n) as f32, (index as u32 / n) as f32);
+            let mut sum = [0.0f32; 3];
+            for b in 0..samples {
+                for a in 0..samples {
+                    let p = Vec2::new(
+                        (i + (a as f32 + 0.5) / sf) / nf * 2.0 - 1.0,
+                        (j + (b as f32 + 0.5) / sf) / nf * 2.0 - 1.0,
+                    );
+                    let l = self.texel_sample(Octahedral::decode(p));
+                    for c in 0..3 {
+                        sum[c] += l[c] * weight;
+                    }
+                }
+            }
+            *texel = sum;
+        }
+        let (i, j) = map.texel_of(self.sun.direction);
+        let dw = map.solid_angle(i, j);
+        let energy = self.sun.energy();
+        let texel = &mut out[(j * n + i) as usize];
+        for c in 0..3 {
+            texel[c] += (energy[c] / dw) as f32;
+        }
+        Ok(())
+    }
+}
+
+/// CIE XYZ to linear sRGB (Rec. 709 primaries, D65), negatives clamped.
+fn xyz_to_srgb([x, y, z]: [f64; 3]) -> [f32; 3] {
+    [3.2406 * x - 1.5372 * y - 0.4986 * z, -0.9689 * x + 1.8758 * y + 0.0415 * z, 0.0557 * x - 0.2040 * y + 1.0570 * z]
+        .map(|c| c.max(0.0) as f32)
+}
+
+/// The sun's disc through the atmosphere: extraterrestrial radiance times the
+/// Rayleigh and aerosol transmittance (Preetham et al.'s Appendix A.1, with their
+/// aerosol coefficient `beta = 0.04608 T - 0.04586` and Angstrom exponent 1.3) over
+/// Kasten's relative optical mass, at one wavelength per sRGB channel.
+fn sun_disc(direction: DVec3, theta_s: f64, turbidity: f64) -> Sun {
+    let solid_angle = 2.0 * PI * (1.0 - libm::cos(SUN_ANGULAR_RADIUS));
+    // kcd/m² of a disc giving the solar illuminance constant.
+    let radiance_outside = SUN_ILLUMINANCE_EXTRATERRESTRIAL / solid_angle;
+    let zenith_degrees = theta_s.to_degrees().min(90.0);
+    let mass = 1.0 / (libm::cos(theta_s).max(0.0) + 0.15 * libm::pow(93.885 - zenith_degrees, -1.253));
+    let beta = 0.04608 * turbidity - 0.04586;
+    // Micrometres, near each sRGB primary's dominant wavelength.
+    let wavelengths = [0.61, 0.55, 0.465];
+    let radiance = wavelengths.map(|lambda: f64| {
+        let rayleigh = 0.008735 * libm::pow(lambda, -4.08);
+        let aerosol = beta * libm::pow(lambda, -1.3);
+        (radiance_outside * libm::exp(-mass * (rayleigh + aerosol))) as f32
+    });
+    Sun { direction: direction.as_vec3(), radiance, solid_angle }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sky(elevation: f32, turbidity: f32) -> Sky {
+        Sky::new(SkyParams { elevation_degrees: elevation, turbidity, ..SkyParams::default() }).unwrap()
+    }
+
+    fn luminance(c: [f64; 3]) -> f64 {
+        0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+    }
+
+    /// Measured clear-sky daylight (the CIE's and Darula and Kittler's data): a high
+    /// sun gives 70 to 110 klx of direct normal illuminance, and the sky 10 to 35% of
+    /// the illuminance on the ground. Preetham's sky is known to run bright (Zotti,
+    /// Wilkie and Purgathofer 2007), so it sits near the top of that range.
+    #[test]
+    fn sun_and_sky_are_in_the_measured_ranges() {
+        let high = sky(60.0, 3.0);
+        let sun = high.sun();
+        let direct_normal = luminance(sun.energy());
+        assert!((70.0..110.0).contains(&direct_normal), "direct normal {direct_normal} klx");
+        let total = luminance(high.horizontal_illuminance());
+        let diffuse = total - direct_normal * 60f64.to_radians().sin();
+        assert!((0.1..0.35).contains(&(diffuse / total)), "diffuse {diffuse} klx of {total}");
+        let low = sky(2.0, 3.0).sun();
+        assert!(luminance(low.energy()) < 0.3 * direct_normal, "a setting sun is dimmer");
+        let redness = |s: Sun| s.radiance[0] / s.radiance[2];
+        assert!(redness(low) > 2.0 * redness(sun), "a setting sun is redder: {:?} {:?}", low.radiance, sun.radiance);
+    }
+
+    #[test]
+    fn the_sky_is_bluer_and_brighter_near_the_sun() {
+        let s = sky(30.0, 3.0);
+        let zenith = s.radiance(Vec3::Y);
+        assert!(zenith[2] > zenith[0], "a clear zenith is blue: {zenith:?}");
+        let near_sun = s.radiance(Vec3::new(0.85, 0.5, 0.05));
+        let away = s.radiance(Vec3::new(-0.85, 0.5, 0.0));
+        assert!(near_sun[1] > 2.0 * away[1], "circumsolar {near_sun:?} against {away:?}");
+        assert_eq!(s.radiance(-Vec3::Y), s.ground());
+    }
+
+    #[test]
+    fn the_octahedral_map_keeps_the_suns_energy() {
+        let with_sun = sky(10.0, 2.5);
+        let without_sun = with_sun.without_sun();
+        let n = 32;
+        let (mut a, mut b) = ([[0.0f32; 3]; 1024], [[0.0f32; 3]; 1024]);
+        with_sun.octahedral_into(n, 2, &mut a).unwrap();
+        without_sun.octahedral_into(n, 2, &mut b).unwrap();
+        let (ea, eb) = (crate::resample::energy(&a, n), crate::resample::energy(&b, n));
+        for c in 0..3 {
+            let added = ea[c] - eb[c];
+            let expected = with_sun.sun().energy()[c];
+            assert!((added / expected - 1.0).abs() < 1e-4, "channel {c}: {added} against {expected}");
+        }
+    }
+
+    #[test]
+    fn the_ground_illuminance_rule_is_fine_enough() {
+        for elevation in [1.0, 5.0, 20.0, 60.0, 90.0] {
+            let s = sky(elevation, 3.0).without_sun();
+            let (coarse, fine) = (s.horizontal_illuminance(), s.horizontal_illuminance_by(192, 384));
+            for c in 0..3 {
+                assert!((coarse[c] / fine[c] - 1.0).abs() < 0.01, "elevation {elevation}: {coarse:?} against {fine:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn bad_parameters_are_refused() {
+        for params in [
+            SkyParams { elevation_degrees: -1.0, ..SkyParams::default() },
+            SkyParams { elevation_degrees: f32::NAN, ..SkyParams::default() },
+            SkyParams { turbidity: 11.0, ..SkyParams::default() },
+            SkyParams { ground_albedo: 2.0, ..SkyParams::default() },
+        ] {
+            assert!(matches!(Sky::new(params), Err(Error::OutOfRange { .. })), "{params:?}");
+        }
+        let mut small = [[0.0f32; 3]; 3];
+        assert!(sky(20.0, 3.0).octahedral_into(2, 2, &mut small).is_err());
+    }
+}

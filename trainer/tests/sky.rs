@@ -1,0 +1,125 @@
+//! `nbf sky`'s maps keep the sun's energy from the model through the .hdr file and
+//! the resampler to the environment set, the engine's direct path agrees, and a map
+//! too bright for f32 is refused.
+
+use std::path::PathBuf;
+
+use nbf_runtime::resample::energy;
+use nbf_runtime::sky::{Sky, SkyParams};
+use nbf_trainer::envmap::{EnvSet, EnvSettings, EquirectImage, load_equirect, prepare};
+use nbf_trainer::sky::{render_equirect, write_hdr};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("nbf-sky-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn within(a: f64, b: f64, tolerance: f64) -> bool {
+    (a - b).abs() <= tolerance * b.abs()
+}
+
+fn settings(resolution: u32) -> EnvSettings {
+    EnvSettings { resolution, rotations: 1, max_tilt_degrees: 0.0, seed: 0, sun_fraction: 0.0 }
+}
+
+#[test]
+fn a_sun_smaller_than_a_texel_keeps_its_energy_into_the_environment_set() {
+    let dir = scratch("energy");
+    // At width 256 a pixel spans 1.4 degrees and the disc 0.53; at 1024, 0.35.
+    for (elevation, width) in [(3.0, 256), (30.0, 256), (12.0, 1024), (75.0, 128)] {
+        let params = SkyParams { elevation_degrees: elevation, azimuth_degrees: 37.0, ..SkyParams::default() };
+        let sky = Sky::new(params).unwrap();
+        let image = render_equirect(&sky, width).unwrap();
+        let (total, sky_only) = (image.energy(), render_equirect(&sky.without_sun(), width).unwrap().energy());
+        let sun = sky.sun().energy();
+        let path = dir.join(format!("sky-{elevation}-{width}.hdr"));
+        write_hdr(&image, &path).unwrap();
+        let file = load_equirect(&path).unwrap().energy();
+        let out = dir.join("set.envs");
+        prepare(std::slice::from_ref(&path), &settings(32), &out).unwrap();
+        let set = EnvSet::open(&out).unwrap().energy(0).unwrap();
+        let mut direct = vec![[0.0f32; 3]; 32 * 32];
+        sky.octahedral_into(32, 2, &mut direct).unwrap();
+        let direct = energy(&direct, 32);
+        for c in 0..3 {
+            let at = format!("{} channel {c}", path.display());
+            assert!(
+                within(total[c] - sky_only[c], sun[c], 1e-4),
+                "{at}: the disc adds {} of {}",
+                total[c] - sky_only[c],
+                sun[c]
+            );
+            assert!(within(file[c], total[c], 0.01), "{at}: the file holds {} of {}", file[c], total[c]);
+            assert!(within(f64::from(set[c]), total[c], 0.01), "{at}: the set holds {} of {}", set[c], total[c]);
+            assert!(within(direct[c], total[c], 0.01), "{at}: the direct map holds {} of {}", direct[c], total[c]);
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_sun_is_where_the_parameters_put_it() {
+    let sky = Sky::new(SkyParams { elevation_degrees: 20.0, azimuth_degrees: 90.0, ..SkyParams::default() }).unwrap();
+    let image = render_equirect(&sky, 512).unwrap();
+    let brightest = (0..image.pixels.len()).max_by(|&a, &b| image.pixels[a][1].total_cmp(&image.pixels[b][1])).unwrap();
+    let (x, y) = (brightest as u32 % image.width, brightest as u32 / image.width);
+    // Azimuth 90 is +Z: phi = 90 degrees, a quarter of the width; elevation 20 is
+    // polar angle 70 degrees, 70/180 of the height.
+    assert!(x.abs_diff(128) <= 1 && y.abs_diff(99) <= 1, "sun at pixel ({x}, {y})");
+    let pixel = image.pixels[brightest];
+    let sun = sky.sun().radiance;
+    assert!(pixel[1] > 0.1 * sun[1], "the disc's pixel {pixel:?} against the sun's radiance {sun:?}");
+}
+
+#[test]
+fn an_environment_too_bright_for_f32_is_refused_naming_the_file() {
+    let dir = scratch("overflow");
+    // Every pixel near RGBE's largest value: each fits in f32, the integral does not.
+    let image = EquirectImage { width: 16, height: 8, pixels: vec![[1.0e38, 1.0e38, 1.0e38]; 128] };
+    let path = dir.join("blinding.hdr");
+    write_hdr(&image, &path).unwrap();
+    let out = dir.join("set.envs");
+    let error = format!("{:#}", prepare(std::slice::from_ref(&path), &settings(8), &out).unwrap_err());
+    assert!(error.contains("blinding.hdr") && error.contains("energy"), "{error}");
+    assert!(!out.exists(), "an environment set was written");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_nbf"))
+        .args(["envs", "--res", "8", "--in"])
+        .arg(&path)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && stderr.contains("blinding.hdr"), "{stderr}");
+    assert!(!out.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_sweep_is_a_folder_of_maps_and_one_sky_a_file() {
+    let dir = scratch("sweep");
+    let nbf = || std::process::Command::new(env!("CARGO_BIN_EXE_nbf"));
+    let run = nbf()
+        .args(["sky", "--elevations", "2,40", "--azimuths", "0,90,180", "--width", "64", "--out"])
+        .arg(dir.join("sweep"))
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let mut names: Vec<String> = std::fs::read_dir(dir.join("sweep"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names.len(), 6, "{names:?}");
+    assert!(names.contains(&"sky-e2-a90-t3.hdr".to_string()), "{names:?}");
+    let two_into_one = nbf().args(["sky", "--elevations", "2,40", "--out"]).arg(dir.join("one.hdr")).output().unwrap();
+    assert!(!two_into_one.status.success());
+    assert!(String::from_utf8_lossy(&two_into_one.stderr).contains("give a folder"));
+    let one =
+        nbf().args(["sky", "--elevation", "5", "--width", "64", "--out"]).arg(dir.join("one.hdr")).output().unwrap();
+    assert!(one.status.success(), "{}", String::from_utf8_lossy(&one.stderr));
+    assert_eq!(load_equirect(&dir.join("one.hdr")).unwrap().width, 64);
+    std::fs::remove_dir_all(&dir).ok();
+}
