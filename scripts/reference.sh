@@ -6,7 +6,7 @@
 # linear recipe (linear.toml) and the paper's networks (paper.toml, both modes), on
 # the 8 objects and on all 30, export blobs for the dragon (nbf's recipes also
 # fine-tuned on the dragon), evaluate them against SH, PCA and CPCA under every test
-# map. Needs
+# map and under a time-of-day sweep of `nbf sky`. Needs
 # ../shared/assets. Writes the run into target/reference/ and the figures into
 # docs/results/; the wall time of every step goes to target/reference/times.txt.
 # Existing bakes are kept (delete target/reference to start over).
@@ -122,4 +122,16 @@ timed "eval" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
 timed "eval, baselines fitted on 30 objects" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
   --sh-orders --pca-k --pca-int8-k 64 --cpca 16x63 --pca-train $TRAIN $EXTRA \
   --frame object --width 384 --height 384 --sheet-only --out docs/results/baselines_30
+# Time of day (issue 23): the dragon under 24 skies of `nbf sky`, never used for any
+# choice; the per-elevation table and plot need python3 (and matplotlib for the plot).
+timed "skies of the time-of-day sweep" $NBF sky --elevations 2,5,10,20,40,70 --azimuths 0,90,180,270 --out "$R/sweep"
+timed "eval under the time-of-day sweep" $NBF eval --scene "$R/dragon.bake" --maps "$R/sweep" \
+  --sh-orders 8 --pca-k --pca-int8-k 64 --cpca 16x63 --pca-train $TRAIN --scene-pca-int8-k 64 --scene-cpca 8x63 \
+  --blob "nbf neural, pretrained, 30 objects=$R/dragon_neural_30.nbf" "nbf neural, fine-tuned on the dragon=$R/dragon_neural_fine_tuned.nbf" \
+  "nbf, pretrained, 8 objects=$R/dragon_nbf.nbf" "nbf, pretrained, 30 objects=$R/dragon_nbf_30.nbf" "nbf, fine-tuned on the dragon=$R/dragon_nbf_fine_tuned.nbf" \
+  --frame object --width 384 --height 384 --sheet-only --out docs/results/sweep
+# The contact sheets of one low and one high sun are kept.
+find docs/results/sweep -name sheet.png ! -path '*/sky-e2-a90-t3/*' ! -path '*/sky-e70-a90-t3/*' -delete
+find docs/results/sweep -type d -empty -delete
+python3 scripts/sweep_summary.py docs/results/sweep/results.json docs/results/sweep/elevation.png >docs/results/sweep/elevation.md
 cat "$R/times.txt"

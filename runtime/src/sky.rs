@@ -272,9 +272,10 @@ impl Sky {
     }
 
     /// Evaluates the sky into the N x N octahedral map `out`: each texel the mean of
-    /// `samples x samples` points of its square (2 is plenty for the smooth sky), and
-    /// the sun's whole energy added to the texel holding its centre, so that a sun
-    /// far smaller than a texel keeps its energy exactly.
+    /// `samples x samples` points of its square (1, the centre, keeps the energy
+    /// within 0.2% at N = 32: the sky is smooth), and the sun's whole energy added to
+    /// the texel holding its centre, so that a sun far smaller than a texel keeps its
+    /// energy exactly.
     pub fn octahedral_into(&self, n: u32, samples: u32, out: &mut [[f32; 3]]) -> Result<(), Error> {
         let map = Octahedral::new(n);
         if n == 0 || out.len() != map.texel_count() {
@@ -342,6 +343,8 @@ fn sun_disc(direction: DVec3, theta_s: f64, turbidity: f64) -> Sun {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
+
     use super::*;
 
     fn sky(elevation: f32, turbidity: f32) -> Sky {
@@ -366,6 +369,11 @@ mod tests {
         let diffuse = total - direct_normal * 60f64.to_radians().sin();
         assert!((0.1..0.35).contains(&(diffuse / total)), "diffuse {diffuse} klx of {total}");
         let low = sky(2.0, 3.0).sun();
+        std::eprintln!(
+            "sun at 60 degrees: {direct_normal:.1} klx direct normal, diffuse share {:.0}%; at 2 degrees: {:?} kcd/m²",
+            100.0 * diffuse / total,
+            low.radiance
+        );
         assert!(luminance(low.energy()) < 0.3 * direct_normal, "a setting sun is dimmer");
         let redness = |s: Sun| s.radiance[0] / s.radiance[2];
         assert!(redness(low) > 2.0 * redness(sun), "a setting sun is redder: {:?} {:?}", low.radiance, sun.radiance);

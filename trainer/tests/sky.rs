@@ -41,7 +41,7 @@ fn a_sun_smaller_than_a_texel_keeps_its_energy_into_the_environment_set() {
         prepare(std::slice::from_ref(&path), &settings(32), &out).unwrap();
         let set = EnvSet::open(&out).unwrap().energy(0).unwrap();
         let mut direct = vec![[0.0f32; 3]; 32 * 32];
-        sky.octahedral_into(32, 2, &mut direct).unwrap();
+        sky.octahedral_into(32, 1, &mut direct).unwrap();
         let direct = energy(&direct, 32);
         for c in 0..3 {
             let at = format!("{} channel {c}", path.display());
@@ -57,6 +57,28 @@ fn a_sun_smaller_than_a_texel_keeps_its_energy_into_the_environment_set() {
         }
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// What an engine calls every frame, one point per texel, against a 2048-wide
+/// rendering resampled: the texels on the horizon take half sky and half ground.
+#[test]
+fn the_direct_octahedral_map_keeps_the_energy_of_a_fine_rendering() {
+    for elevation in [3.0, 12.0, 30.0] {
+        let sky = Sky::new(SkyParams { elevation_degrees: elevation, azimuth_degrees: 37.0, ..SkyParams::default() })
+            .unwrap();
+        let fine = render_equirect(&sky, 2048).unwrap().energy();
+        let mut direct = vec![[0.0f32; 3]; 32 * 32];
+        sky.octahedral_into(32, 1, &mut direct).unwrap();
+        let direct = energy(&direct, 32);
+        for c in 0..3 {
+            assert!(
+                within(direct[c], fine[c], 0.002),
+                "elevation {elevation} channel {c}: {} of {}",
+                direct[c],
+                fine[c]
+            );
+        }
+    }
 }
 
 #[test]
