@@ -91,6 +91,12 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     methods.extend(inputs);
     let rows = evaluate(&scene_bake, &environments, &methods, &view.settings(&out))?;
     print_rows(&rows);
+    for w in crate::eval::worst::worst_maps(&rows, &methods) {
+        eprintln!(
+            "worst map: {} / {}: {:.2} on {} (loses on {} of {} maps)",
+            w.method, w.baseline, w.ratio, w.map, w.lost, w.maps
+        );
+    }
     eprintln!("table: {}", out.join("results.md").display());
     Ok(())
 }

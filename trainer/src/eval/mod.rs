@@ -5,6 +5,7 @@
 pub mod cpca;
 pub mod pca;
 pub mod sh;
+pub mod worst;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -606,6 +607,7 @@ pub fn markdown(rows: &[Row], methods: &[Method], scene: &Bake) -> String {
             );
         }
     }
+    s.push_str(&worst::markdown(&worst::worst_maps(rows, methods)));
     let mut envs: Vec<&str> = rows.iter().map(|r| r.env.as_str()).collect();
     envs.dedup();
     for env in envs {

@@ -1,0 +1,116 @@
+//! The worst map of each blob against each baseline of the same bytes per vertex: a
+//! mean over maps hides the maps where a method loses (a low sun, most often).
+
+use super::{Method, Row};
+
+/// One blob against one baseline, over the maps both were shaded under.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorstMap {
+    /// The blob's label.
+    pub method: String,
+    /// The baseline's label.
+    pub baseline: String,
+    /// The largest `RMSE(method) / RMSE(baseline)` over the maps.
+    pub ratio: f64,
+    /// The map where it is.
+    pub map: String,
+    /// Maps where the ratio is above 1.
+    pub lost: usize,
+    /// Maps compared.
+    pub maps: usize,
+}
+
+/// Every blob of `methods` against every SH, PCA and CPCA baseline whose rows store
+/// as many bytes per vertex.
+pub fn worst_maps(rows: &[Row], methods: &[Method]) -> Vec<WorstMap> {
+    let baseline = |m: &Method| matches!(m, Method::Sh { .. } | Method::Pca { .. } | Method::Cpca { .. });
+    let mut out = Vec::new();
+    for blob in methods.iter().filter(|m| matches!(m, Method::Blob { .. })) {
+        let name = blob.label();
+        for base in methods.iter().filter(|m| baseline(m)) {
+            let base_name = base.label();
+            let mut worst: Option<WorstMap> = None;
+            let (mut lost, mut maps) = (0, 0);
+            for r in rows.iter().filter(|r| r.method == name) {
+                let Some(b) = rows.iter().find(|b| b.method == base_name && b.env == r.env) else { continue };
+                if b.bytes_per_vertex != r.bytes_per_vertex || b.rmse <= 0.0 {
+                    continue;
+                }
+                let ratio = r.rmse / b.rmse;
+                maps += 1;
+                lost += usize::from(ratio > 1.0);
+                if worst.as_ref().is_none_or(|w| ratio > w.ratio) {
+                    worst = Some(WorstMap {
+                        method: name.clone(),
+                        baseline: base_name.clone(),
+                        ratio,
+                        map: r.env.clone(),
+                        lost: 0,
+                        maps: 0,
+                    });
+                }
+            }
+            if let Some(w) = worst {
+                out.push(WorstMap { lost, maps, ..w });
+            }
+        }
+    }
+    out
+}
+
+/// The Markdown section of [`worst_maps`], empty when there is nothing to compare.
+pub fn markdown(worst: &[WorstMap]) -> String {
+    if worst.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from(
+        "\n## Worst map against each baseline of the same bytes\n\n\
+         RMSE of the blob over RMSE of the baseline, on the map where it is largest; above 1.00 the baseline wins there.\n\n\
+         | method | baseline | worst ratio | on | maps lost |\n|---|---|---|---|---|\n",
+    );
+    for w in worst {
+        s.push_str(&format!(
+            "| {} | {} | {:.2} | {} | {} of {} |\n",
+            w.method, w.baseline, w.ratio, w.map, w.lost, w.maps
+        ));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(env: &str, method: &str, bytes: f64, rmse: f64) -> Row {
+        Row {
+            env: env.into(),
+            method: method.into(),
+            bytes_per_vertex: bytes,
+            storage: String::new(),
+            shared_bytes: 0,
+            rmse,
+            psnr: 0.0,
+            relative_rmse: 0.0,
+            ns_per_vertex: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_worst_map_is_found_and_other_sizes_are_left_out() {
+        let methods =
+            vec![Method::Sh { order: 4 }, Method::Sh { order: 2 }, Method::Blob { name: "nbf".into(), bytes: vec![] }];
+        let (sh4, sh2) = (methods[0].label(), methods[1].label());
+        let mut rows = Vec::new();
+        for (env, blob, base) in [("a", 1.0, 2.0), ("b", 2.0, 1.0), ("c", 3.0, 3.0)] {
+            rows.push(row(env, &sh4, 64.0, base));
+            rows.push(row(env, &sh2, 16.0, 0.1));
+            rows.push(row(env, "nbf", 64.0, blob));
+        }
+        let worst = worst_maps(&rows, &methods);
+        assert_eq!(worst.len(), 1, "{worst:?}");
+        let w = &worst[0];
+        assert_eq!((w.baseline.as_str(), w.map.as_str(), w.lost, w.maps), (sh4.as_str(), "b", 1, 3));
+        assert!((w.ratio - 2.0).abs() < 1e-12);
+        assert!(markdown(&worst).contains("| nbf | SH order 4 (16 coeff.) | 2.00 | b | 1 of 3 |"));
+    }
+}
