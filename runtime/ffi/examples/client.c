@@ -159,6 +159,27 @@ int main(int argc, char **argv) {
     free(again);
     printf("the same on a 32 KB stack\n");
 
+    /* Time of day: a sky evaluated into the model's map, then lit like any map. */
+    float *sky = malloc((size_t)info.texel_count * 3 * sizeof(float));
+    EXPECT(nbf_sky_octahedral(95.0f, 0.0f, 3.0f, 0.2f, info.resolution, sky, info.texel_count),
+           NBF_STATUS_OUT_OF_RANGE);
+    EXPECT(nbf_sky_octahedral(20.0f, 90.0f, 3.0f, 0.2f, info.resolution, sky, info.texel_count - 1),
+           NBF_STATUS_WRONG_LENGTH);
+    CHECK(nbf_sky_octahedral(20.0f, 90.0f, 3.0f, 0.2f, info.resolution, sky, info.texel_count));
+    NbfLight *sun = NULL;
+    CHECK(nbf_light_encode(model, sky, info.texel_count, &sun));
+    float *under_sky = malloc((size_t)info.vertex_count * 3 * sizeof(float));
+    CHECK(nbf_shade(model, sun, 0, info.vertex_count, albedo, under_sky));
+    CHECK(nbf_light_energy(sun, energy));
+    if (!(energy[0] > 0.0f && energy[1] > 0.0f && energy[2] > 0.0f)) {
+        fprintf(stderr, "the sky has no energy: %g %g %g\n", energy[0], energy[1], energy[2]);
+        return 1;
+    }
+    printf("a sky at 20 degrees: energy %g %g %g\n", energy[0], energy[1], energy[2]);
+    nbf_light_free(sun);
+    free(under_sky);
+    free(sky);
+
     FILE *out = fopen(argv[3], "wb");
     if (!out || fwrite(radiance, sizeof(float), (size_t)info.vertex_count * 3, out) != (size_t)info.vertex_count * 3) {
         fprintf(stderr, "cannot write %s\n", argv[3]);

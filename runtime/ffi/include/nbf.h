@@ -292,6 +292,26 @@ enum NbfStatus nbf_resample_cubemap(const float *rgb_in,
                                     size_t out_texel_count);
 
 /**
+ * Evaluates a clear sky with its sun straight into the `n * n` octahedral map
+ * `out_rgb`, for time of day without an image or a resample (nbf-runtime's `sky`:
+ * Preetham et al. 1999, kcd/m², linear sRGB; the sun a 0.53-degree disc whose energy
+ * lands exactly in its texel; the ground below the horizon of albedo
+ * `ground_albedo`). The sun lies towards (cos e cos a, sin e, cos e sin a) for
+ * elevation e in [0, 90] and azimuth a in [-360, 360] degrees; turbidity is 1.7 to
+ * 10. Then nbf_light_encode the map as any other.
+ *
+ * # Safety
+ * `out_rgb` points to `out_texel_count * 3` writable floats.
+ */
+enum NbfStatus nbf_sky_octahedral(float elevation_degrees,
+                                  float azimuth_degrees,
+                                  float turbidity,
+                                  float ground_albedo,
+                                  uint32_t n,
+                                  float *out_rgb,
+                                  size_t out_texel_count);
+
+/**
  * Writes the unit direction (x, y, z; Y up) through the centre of texel (i, j) of
  * an n x n octahedral map, for callers that fill the map themselves.
  *

@@ -8,6 +8,7 @@ use glam::Quat;
 use nbf_runtime::format::{FormatError, ModelKind};
 use nbf_runtime::octahedral::Octahedral;
 use nbf_runtime::resample::{Cubemap, Equirect, resample_cubemap, resample_equirect};
+use nbf_runtime::sky::{Sky, SkyParams};
 use nbf_runtime::{Error, Light, Model, Scratch};
 
 /// Result of every fallible function.
@@ -533,6 +534,35 @@ pub unsafe extern "C" fn nbf_resample_cubemap(
         let (pixels, rotation, out) =
             unsafe { (rgb(rgb_in, pixels)?, rotation(rotation_xyzw)?, rgb_mut(out_rgb, out_texel_count)?) };
         resample_cubemap(&Cubemap { size: face_size, pixels }, rotation, n, out)?;
+        Ok(())
+    })
+}
+
+/// Evaluates a clear sky with its sun straight into the `n * n` octahedral map
+/// `out_rgb`, for time of day without an image or a resample (nbf-runtime's `sky`:
+/// Preetham et al. 1999, kcd/m², linear sRGB; the sun a 0.53-degree disc whose energy
+/// lands exactly in its texel; the ground below the horizon of albedo
+/// `ground_albedo`). The sun lies towards (cos e cos a, sin e, cos e sin a) for
+/// elevation e in [0, 90] and azimuth a in [-360, 360] degrees; turbidity is 1.7 to
+/// 10. Then nbf_light_encode the map as any other.
+///
+/// # Safety
+/// `out_rgb` points to `out_texel_count * 3` writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_sky_octahedral(
+    elevation_degrees: f32,
+    azimuth_degrees: f32,
+    turbidity: f32,
+    ground_albedo: f32,
+    n: u32,
+    out_rgb: *mut f32,
+    out_texel_count: usize,
+) -> NbfStatus {
+    guard(|| {
+        // SAFETY: the caller promises the documented size.
+        let out = unsafe { rgb_mut(out_rgb, out_texel_count)? };
+        let params = SkyParams { elevation_degrees, azimuth_degrees, turbidity, ground_albedo };
+        Sky::new(params)?.octahedral_into(n, 1, out)?;
         Ok(())
     })
 }
