@@ -1,12 +1,14 @@
 //! `nbf demo`: the whole pipeline on data built into the binary (`trainer/demo/`):
 //! bake a small dragon on a floor, prepare four training environment maps, fit nbf's
 //! recipe (a clustered light-weighted basis, coded latents), export its blob, and
-//! compare it with SH and PCA under a sunset it never saw.
+//! compare it with SH and PCA under a sunset it never saw, then under a sun that
+//! rises (a time-of-day strip of `nbf sky`'s skies).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context as _;
+use nbf_runtime::sky::{Sky, SkyParams};
 
 use crate::bake::{Bake, BakeSettings, bake_to_file};
 use crate::envmap::{EnvSettings, prepare};
@@ -14,7 +16,7 @@ use crate::eval::{Baselines, Environment, EvalSettings, Method, Row, evaluate};
 use crate::export::{ExportSettings, export, write_gltf};
 use crate::float_model::FloatModel;
 use crate::mesh::{self, UpAxis};
-use crate::render::CameraSettings;
+use crate::render::{CameraSettings, Frame};
 use crate::train::config::{Mode, TrainConfig};
 use crate::train::{Run, model_path};
 
@@ -51,7 +53,7 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
     let start = Instant::now();
     let data = out.join("data");
     std::fs::create_dir_all(&data).with_context(|| format!("cannot create {}", data.display()))?;
-    let step = |k: u32, what: &str| eprintln!("[{k}/5 at {:.0} s] {what}", start.elapsed().as_secs_f64());
+    let step = |k: u32, what: &str| eprintln!("[{k}/6 at {:.0} s] {what}", start.elapsed().as_secs_f64());
 
     step(1, "baking the dragon (5,205 vertices) and its floor at N = 32, 2 rays per texel");
     let mesh_path = unpack(&data, MESH)?;
@@ -105,11 +107,15 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
     };
     let rows = evaluate(&bake, &[test], &methods, &settings)?;
     println!("\n{}", std::fs::read_to_string(eval_dir.join("results.md"))?);
+
+    step(6, "time of day: the dragon under a rising sun (nbf sky), nbf and PCA beside the reference");
+    let strip = time_of_day_strip(&bake, std::fs::read(&blob_path)?, &out.join("time_of_day"))?;
     println!("done in {:.0} s.", start.elapsed().as_secs_f64());
     println!(
         "images: {}/blender_sunset/ (reference.png, <method>.png, <method>_error_x5.png, sheet.png)",
         eval_dir.display()
     );
+    println!("time of day: {} (one column per sun elevation)", strip.display());
     println!(
         "blob: {}   model: {}   glTF: {}",
         blob_path.display(),
@@ -117,4 +123,55 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
         glb_path.display()
     );
     Ok(rows)
+}
+
+/// Sun elevations of the demo's time-of-day strip, degrees.
+const SUN_ELEVATIONS: [f32; 4] = [3.0, 10.0, 25.0, 60.0];
+
+/// The scene under [`SUN_ELEVATIONS`] skies (sun at azimuth 120, turbidity 3),
+/// evaluated like the sunset (nbf against PCA-32 int8) with the dragon framed, the contact sheets side by side
+/// in `dir/../time_of_day.png`. Returns that file.
+fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, dir: &Path) -> anyhow::Result<PathBuf> {
+    let mut envs = Vec::new();
+    for elevation_degrees in SUN_ELEVATIONS {
+        let params = SkyParams { elevation_degrees, azimuth_degrees: 120.0, ..SkyParams::default() };
+        let sky = Sky::new(params).map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
+        let mut texels = vec![[0.0f32; 3]; (N * N) as usize];
+        sky.octahedral_into(N, 2, &mut texels)
+            .map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
+        envs.push(Environment::from_texels(format!("sun_{elevation_degrees}_degrees"), texels, N));
+    }
+    let settings = EvalSettings {
+        camera: CameraSettings { frame: Frame::Object, width: 256, height: 256, ..CameraSettings::default() },
+        albedo: [0.8; 3],
+        out: dir.to_path_buf(),
+        pictures: false,
+        folder_per_environment: true,
+    };
+    // PCA with 32 int8 coefficients: the blob's bytes.
+    let baselines = Baselines { sh_orders: vec![], pca_k: vec![], pca_int8_k: vec![32], ..Baselines::default() };
+    let mut methods = baselines.methods(bake)?;
+    methods.push(Method::Blob { name: "nbf".into(), bytes: blob });
+    evaluate(bake, &envs, &methods, &settings)?;
+    let sheets = envs
+        .iter()
+        .map(|env| {
+            let path = dir.join(&env.name).join("sheet.png");
+            image::open(&path).with_context(|| format!("cannot read {}", path.display())).map(|i| i.into_rgb8())
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let (w, h) = (sheets.iter().map(|s| s.width()).sum::<u32>(), sheets.iter().map(|s| s.height()).max().unwrap_or(1));
+    let mut strip = image::RgbImage::from_pixel(w, h, image::Rgb([128, 128, 128]));
+    let mut x = 0;
+    for sheet in &sheets {
+        image::imageops::replace(&mut strip, sheet, i64::from(x), 0);
+        x += sheet.width();
+    }
+    let path = dir.with_extension("png");
+    let mut png = Vec::new();
+    strip
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .with_context(|| format!("cannot encode {}", path.display()))?;
+    crate::output::write_atomically(&path, &png)?;
+    Ok(path)
 }
