@@ -13,7 +13,7 @@ use crate::envmap::EquirectImage;
 /// Sub-samples per pixel axis that find the sun disc's share of a pixel.
 const DISC_SAMPLES: u32 = 16;
 
-/// Renders `sky` into a `width x 2 width` equirectangular image (the layout of
+/// Renders `sky` into a `width` x `width / 2` equirectangular image (the layout of
 /// [`nbf_runtime::resample::Equirect`]): the sky and ground at 2 x 2 points per
 /// pixel, then the sun's disc, its energy `L_sun * solid angle` shared among the
 /// pixels it covers (by `DISC_SAMPLES^2` points each) and exact however small the
