@@ -129,8 +129,9 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
 const SUN_ELEVATIONS: [f32; 4] = [3.0, 10.0, 25.0, 60.0];
 
 /// The scene under [`SUN_ELEVATIONS`] skies (sun at azimuth 120, turbidity 3),
-/// evaluated like the sunset (nbf against PCA-32 int8) with the dragon framed, the contact sheets side by side
-/// in `dir/../time_of_day.png`. Returns that file.
+/// evaluated like the sunset (nbf against PCA-32 int8) with the dragon framed into
+/// `dir`, and the contact sheets side by side in `dir` with `.png` added (the
+/// strip). Returns the strip's path.
 fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, dir: &Path) -> anyhow::Result<PathBuf> {
     let mut envs = Vec::new();
     for elevation_degrees in SUN_ELEVATIONS {
