@@ -3,7 +3,8 @@
 # docs/research/heldout (lion and diplodocus held out), training skies and held-out
 # skies from `nbf sky` that are not the reference sweep's, and the four held-out
 # real maps of envval/. Run from anywhere after docs/research/heldout/setup.sh.
-# usage: run.sh NAME SKY_ROTATIONS   (SKY_ROTATIONS = 0: the base recipe)
+# usage: run.sh NAME SKY_ROTATIONS [SED]   (SKY_ROTATIONS = 0: the base recipe's maps;
+# SED: one more change of the config, e.g. 's/^light_ridge = 3.0/light_ridge = 10.0/')
 set -e
 cd "$(dirname "$0")/../../.."; D=target/research; NBF=target/release/nbf; name=$1; rot=$2
 if [ ! -d $D/skies_train ]; then
@@ -16,6 +17,7 @@ if [ "$rot" -gt 0 ]; then
 else
   cp $D/val_coded.toml $D/tod_$name.toml
 fi
+if [ -n "${3:-}" ]; then sed -i "$3" $D/tod_$name.toml; fi
 $NBF train --config $D/tod_$name.toml --out $D/tod_$name > $D/tod_$name.train.log 2>&1
 TRAIN6="$D/bunny.bake $D/bull.bake $D/camel.bake $D/homer.bake $D/bear.bake $D/man.bake"
 for m in lion diplodocus; do
