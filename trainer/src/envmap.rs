@@ -37,15 +37,19 @@ impl EquirectImage {
         self.pixels[(y * self.width + x) as usize]
     }
 
+    /// The exact solid angle of a pixel of row `y`.
+    pub fn pixel_solid_angle(&self, y: usize) -> f64 {
+        let h = f64::from(self.height);
+        let (t0, t1) = (std::f64::consts::PI * y as f64 / h, std::f64::consts::PI * (y + 1) as f64 / h);
+        std::f64::consts::TAU / f64::from(self.width) * (t0.cos() - t1.cos())
+    }
+
     /// Each channel's integral over the sphere, `sum L dw`, from the pixels' exact
     /// solid angles.
     pub fn energy(&self) -> [f64; 3] {
-        let (w, h) = (self.width as usize, self.height as usize);
         let mut e = [0.0f64; 3];
-        for (y, row) in self.pixels.chunks_exact(w).enumerate() {
-            let (t0, t1) =
-                (std::f64::consts::PI * y as f64 / h as f64, std::f64::consts::PI * (y + 1) as f64 / h as f64);
-            let dw = std::f64::consts::TAU / w as f64 * (t0.cos() - t1.cos());
+        for (y, row) in self.pixels.chunks_exact(self.width as usize).enumerate() {
+            let dw = self.pixel_solid_angle(y);
             for p in row {
                 for c in 0..3 {
                     e[c] += f64::from(p[c]) * dw;

@@ -45,12 +45,6 @@ pub fn render_equirect(sky: &Sky, width: u32) -> anyhow::Result<EquirectImage> {
     Ok(image)
 }
 
-/// The pixel solid angle of row `y`.
-fn pixel_solid_angle(y: usize, h: usize, w: usize) -> f64 {
-    let (t0, t1) = (std::f64::consts::PI * y as f64 / h as f64, std::f64::consts::PI * (y + 1) as f64 / h as f64);
-    std::f64::consts::TAU / w as f64 * (t0.cos() - t1.cos())
-}
-
 fn add_sun_disc(image: &mut EquirectImage, sky: &Sky) {
     let sun = sky.sun();
     let (w, h) = (image.width as usize, image.height as usize);
@@ -89,7 +83,7 @@ fn add_sun_disc(image: &mut EquirectImage, sky: &Sky) {
                 }
             }
             if hits > 0 {
-                covered.push((y, x, f64::from(hits) / (s * s) * pixel_solid_angle(y, h, w)));
+                covered.push((y, x, f64::from(hits) / (s * s) * image.pixel_solid_angle(y)));
             }
         }
     }
@@ -99,7 +93,7 @@ fn add_sun_disc(image: &mut EquirectImage, sky: &Sky) {
     let total: f64 = covered.iter().map(|c| c.2).sum();
     let energy = sun.energy();
     for (y, x, weight) in covered {
-        let dw = pixel_solid_angle(y, h, w);
+        let dw = image.pixel_solid_angle(y);
         let pixel = &mut image.pixels[y * w + x];
         for c in 0..3 {
             pixel[c] += (energy[c] * weight / total / dw) as f32;

@@ -426,13 +426,18 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
         model.vertex_count(),
         scene.positions.len()
     );
-    let map = match &settings.lighting {
+    // What each frame's light is made from: the map's pixels, read once, or the sky.
+    enum Source {
+        Map(u32, u32, Vec<[f32; 3]>),
+        Sky(f32),
+    }
+    let source = match &settings.lighting {
         Lighting::Map(path) => {
             let image = image::open(path).with_context(|| format!("cannot read {}", path.display()))?.into_rgb32f();
             let (width, height) = image.dimensions();
-            Some((width, height, image.pixels().map(|p| p.0).collect::<Vec<[f32; 3]>>()))
+            Source::Map(width, height, image.pixels().map(|p| p.0).collect())
         }
-        Lighting::TimeOfDay { .. } => None,
+        Lighting::TimeOfDay { turbidity } => Source::Sky(*turbidity),
     };
     let gpu = Gpu::new().map_err(gpu_error)?;
     // The latents from the mesh's attributes, as an engine streams them with the
@@ -457,18 +462,17 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
     for frame in 0..settings.frames {
         let mut t = FrameTimes::default();
         let start = Instant::now();
-        match (&settings.lighting, &map) {
-            (Lighting::TimeOfDay { turbidity }, _) => {
-                let sky = nbf_runtime::sky::Sky::new(sun_of_frame(frame, settings.frames, *turbidity)).map_err(nbf)?;
-                sky.octahedral_into(n, 1, &mut octahedral).map_err(nbf)?;
-            }
-            (Lighting::Map(_), Some((width, height, pixels))) => {
+        match &source {
+            Source::Map(width, height, pixels) => {
                 let sky = nbf_runtime::resample::Equirect { width: *width, height: *height, pixels };
                 let angle = std::f32::consts::TAU * frame as f32 / settings.frames as f32;
                 nbf_runtime::resample::resample_equirect(&sky, glam::Quat::from_rotation_y(angle), n, &mut octahedral)
                     .map_err(nbf)?;
             }
-            (Lighting::Map(path), None) => anyhow::bail!("{}: not loaded", path.display()),
+            Source::Sky(turbidity) => {
+                let sky = nbf_runtime::sky::Sky::new(sun_of_frame(frame, settings.frames, *turbidity)).map_err(nbf)?;
+                sky.octahedral_into(n, 1, &mut octahedral).map_err(nbf)?;
+            }
         }
         t.environment = ms(start);
         let start = Instant::now();
@@ -493,7 +497,7 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
         // The first frame fixes the exposure, as an engine's auto-exposure settles:
         // its 99th-percentile vertex luminance maps to 1. Under a moving sun it
         // follows the light, every frame.
-        if matches!(settings.lighting, Lighting::TimeOfDay { .. }) {
+        if matches!(source, Source::Sky(_)) {
             exposure = Some(auto_exposure(&cpu_radiance));
         }
         let frame_exposure = match exposure {

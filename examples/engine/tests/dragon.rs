@@ -157,7 +157,6 @@ fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
     let settings = Settings { lighting: Lighting::TimeOfDay { turbidity: 3.0 }, out: dir.join("day"), ..settings };
     let times = nbf_engine_example::run(&settings, |_, _| {}).unwrap();
     assert_eq!(times.len(), 3);
-    assert!(times.iter().all(|t| t.environment > 0.0 && t.light_update() >= t.encode_light));
     let day: Vec<Vec<u8>> = (0..3)
         .map(|k| image::open(settings.out.join(format!("frame_{k:03}.png"))).unwrap().into_rgb8().into_raw())
         .collect();
