@@ -282,5 +282,16 @@ fn shade_blob(bytes: &[u8], mode: u8) {
             Err(e) => panic!("every vertex of the model shades: {e}"),
         }
         std::hint::black_box(&out);
+        // Coded latents by the light's lookup table too (its unchecked reads).
+        if model.light_table_len() > 0 {
+            let mut entries = vec![nbf_runtime::TableEntry::default(); model.light_table_len()];
+            let table = model.light_table(&light, &mut entries).expect("a coded model's light has a table");
+            match model.shade_table(&table, 0, [0.8; 3], &mut out) {
+                Ok(()) => assert!(out.iter().flatten().all(|v| v.is_finite()), "Ok with a non-finite radiance"),
+                Err(e) if overflow(&e) => {}
+                Err(e) => panic!("every vertex of the model shades by table: {e}"),
+            }
+            std::hint::black_box(&out);
+        }
     }
 }

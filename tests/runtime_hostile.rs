@@ -3,7 +3,7 @@
 //! its output.
 
 use nbf_runtime::resample::{Equirect, resample_equirect};
-use nbf_runtime::{Error, Light, Model, Scratch};
+use nbf_runtime::{Error, Light, Model, Scratch, TableEntry};
 use nbf_tests::reference::test_environment;
 use nbf_tests::samples::{Recipe, Storage};
 
@@ -72,6 +72,11 @@ fn parse_encode_and_shade_run_on_a_32_kb_stack() {
                 let mut again = vec![[0.0f32; 3]; 203];
                 model.shade(&light, 0, [0.8; 3], &mut again).unwrap();
                 assert_eq!(again, out, "Model::shade without a DPI network needs no scratch");
+                let mut entries = vec![TableEntry::default(); model.light_table_len()];
+                let table = model.light_table(&light, &mut entries).unwrap();
+                model.shade_table(&table, 0, [0.8; 3], &mut again).unwrap();
+                let peak = out.iter().flatten().fold(0.0f32, |m, x| m.max(x.abs()));
+                assert!(again.iter().flatten().zip(out.iter().flatten()).all(|(a, b)| (a - b).abs() <= 1e-5 * peak));
             }
             out
         });

@@ -7,7 +7,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use nbf_runtime::{Model, Scratch};
+use nbf_runtime::{Model, Scratch, TableEntry};
 use nbf_tests::reference::test_environment;
 use nbf_tests::samples::{Recipe, Storage};
 
@@ -64,4 +64,31 @@ fn parse_encode_and_shade_do_not_allocate() {
         assert_eq!(after, before, "{weights:?}: the runtime allocated {} times", after - before);
         assert!(out.iter().all(|b| b.iter().all(|c| c.is_finite() && *c > 0.0)));
     }
+}
+
+#[test]
+fn light_tables_do_not_allocate() {
+    let recipe = Recipe {
+        resolution: 8,
+        latent_dim: 64,
+        vertices: 100,
+        encoder_hidden: vec![],
+        dpi_hidden: vec![],
+        dot_product: true,
+        coded: Some((4, 64)),
+        ..Recipe::default()
+    };
+    let bytes = recipe.build().write().unwrap();
+    let model = Model::parse(&bytes).unwrap();
+    let light = model.encode_light(&test_environment(8, 1)).unwrap();
+    let mut entries = vec![TableEntry::default(); model.light_table_len()];
+    let mut out = vec![[0.0f32; 3]; 100];
+    COUNTING.with(|c| c.set(true));
+    let before = ALLOCATIONS.with(Cell::get);
+    let table = model.light_table(&light, &mut entries).unwrap();
+    model.shade_table(&table, 0, [0.8; 3], &mut out).unwrap();
+    let after = ALLOCATIONS.with(Cell::get);
+    COUNTING.with(|c| c.set(false));
+    assert_eq!(after, before, "light_table and shade_table allocated {} times", after - before);
+    assert!(out.iter().flatten().any(|c| *c != 0.0));
 }

@@ -1,6 +1,7 @@
 //! Shading throughput: vertices per second for D = 64 and hidden widths 64 and 128,
 //! for a naive f32 forward pass, every kernel and weight dtype, and this core's FMA
-//! peak; then nbf's recipe (coded latents, no DPI layers, blob format 1.2) and a
+//! peak; then nbf's recipe (coded latents, no DPI layers, blob format 1.2), decoded
+//! and by the light's lookup table, on one thread and on two, and a
 //! dot-product-only blob of 64 int8 latents against the SH order-8 dot product (64
 //! f32 coefficients) measured beside them; then a table
 //! of ratios from this one run (this machine is noisy: compare ratios, not absolute
@@ -13,7 +14,7 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput};
 use nbf_format::{Activation, Blob, Network};
 use nbf_runtime::kernel::{fma_probe, fma_probe_flops};
-use nbf_runtime::{Kernel, Model, Scratch};
+use nbf_runtime::{Kernel, Lighting, Model, Scratch, TableEntry};
 use nbf_tests::reference::test_environment;
 use nbf_tests::samples::{Recipe, Storage};
 
@@ -21,6 +22,9 @@ const BATCH: usize = 4096;
 const LATENT: u32 = 64;
 const WIDTHS: [u32; 2] = [64, 128];
 const PROBE_ITERATIONS: u64 = 1 << 20;
+/// Vertices of the threads comparison.
+const PARALLEL_BATCH: usize = 65536;
+const THREADS_GROUP: &str = "shade_threads";
 
 fn recipe(width: u32, weights: Storage) -> Recipe {
     Recipe {
@@ -102,11 +106,11 @@ fn flops_per_vertex(blob: &Blob<'_>) -> f64 {
 /// A blob shaped like nbf's reference model: 4 clusters of 235 directions, the bit
 /// allocation of a trained model (2.1 bits per direction on average, 1 to 8), records
 /// of 64 bytes, f16 light projection, no DPI layers.
-fn coded_blob() -> Vec<u8> {
+fn coded_blob(vertices: usize) -> Vec<u8> {
     let mut recipe = Recipe {
         resolution: 16,
         latent_dim: 4 * 236,
-        vertices: BATCH as u32,
+        vertices: vertices as u32,
         encoder_hidden: vec![],
         dpi_hidden: vec![],
         dot_product: true,
@@ -121,8 +125,8 @@ fn coded_blob() -> Vec<u8> {
     let widths: Vec<u8> = (0..4).flat_map(|_| block.iter().copied()).collect();
     let codebook: Vec<f32> = widths.iter().flat_map(|&w| (0..1u32 << w).map(|i| i as f32 * 0.01 - 0.5)).collect();
     let mut rng = nbf_tests::samples::Rng::new(9);
-    let clusters: Vec<u32> = (0..BATCH).map(|_| (rng.next_u64() % 4) as u32).collect();
-    let codes: Vec<u32> = (0..BATCH)
+    let clusters: Vec<u32> = (0..vertices).map(|_| (rng.next_u64() % 4) as u32).collect();
+    let codes: Vec<u32> = (0..vertices)
         .flat_map(|_| block.iter().map(|&w| (rng.next_u64() % (1 << w)) as u32).collect::<Vec<_>>())
         .collect();
     recipe.latents = nbf_format::TensorBuf::coded(&clusters, &codes, 4, widths, codebook, 64).unwrap();
@@ -227,13 +231,21 @@ fn main() {
     }
     let mut group = c.benchmark_group("shade_coded");
     group.throughput(Throughput::Elements(BATCH as u64));
-    let bytes = nbf_format::AlignedBytes::from_slice(&coded_blob());
+    let bytes = nbf_format::AlignedBytes::from_slice(&coded_blob(BATCH));
     let model = Model::parse(&bytes).unwrap();
     let light = model.encode_light(&test_environment(16, 1)).unwrap();
     let mut out = vec![[0.0f32; 3]; BATCH];
     let mut scratch = Box::new(Scratch::new());
     group.bench_function("nbf_coded", |b| {
         b.iter(|| model.shade_with(&mut scratch, black_box(&light), 0, [0.8; 3], &mut out).unwrap())
+    });
+    let mut entries = vec![TableEntry::default(); model.light_table_len()];
+    let table = model.light_table(&light, &mut entries).unwrap();
+    group.bench_function("nbf_coded_table", |b| {
+        b.iter(|| model.shade_table(black_box(&table), 0, [0.8; 3], &mut out).unwrap())
+    });
+    group.bench_function("nbf_coded_table_build", |b| {
+        b.iter(|| model.light_table(black_box(&light), &mut entries).map(|t| t.energy()).unwrap())
     });
     let bytes = nbf_format::AlignedBytes::from_slice(&dot_i8_blob());
     let dot_model = Model::parse(&bytes).unwrap();
@@ -257,8 +269,28 @@ fn main() {
     let sh_light: [[f32; 64]; 3] = std::array::from_fn(|_| std::array::from_fn(|_| rng.signed()));
     group.bench_function("sh8_f32", |b| b.iter(|| sh8(black_box(&coefficients), black_box(&sh_light), &mut out)));
     group.finish();
+    threads(&mut c);
     c.final_summary();
     report();
+}
+
+/// The coded table path on 1 and 2 threads (`Model::shade_parallel`), over a range
+/// long enough that starting a thread is noise.
+fn threads(c: &mut Criterion) {
+    let mut group = c.benchmark_group(THREADS_GROUP);
+    group.throughput(Throughput::Elements(PARALLEL_BATCH as u64));
+    let bytes = nbf_format::AlignedBytes::from_slice(&coded_blob(PARALLEL_BATCH));
+    let model = Model::parse(&bytes).unwrap();
+    let light = model.encode_light(&test_environment(16, 1)).unwrap();
+    let mut entries = vec![TableEntry::default(); model.light_table_len()];
+    let table = model.light_table(&light, &mut entries).unwrap();
+    let mut out = vec![[0.0f32; 3]; PARALLEL_BATCH];
+    for threads in [1, 2] {
+        group.bench_function(format!("nbf_coded_table_{threads}_threads"), |b| {
+            b.iter(|| model.shade_parallel(Lighting::Table(black_box(&table)), 0, [0.8; 3], &mut out, threads).unwrap())
+        });
+    }
+    group.finish();
 }
 
 fn report() {
@@ -267,7 +299,22 @@ fn report() {
         nbf_tests::criterion_mean_seconds("shade_coded", "sh8_f32"),
     ) {
         println!("\nnbf's recipe (coded, 4 x 235 directions, 64-byte records), one thread, three channels:");
-        println!("  nbf coded   {:>8.0} ns per vertex", coded / BATCH as f64 * 1e9);
+        println!("  nbf coded   {:>8.0} ns per vertex, decoded (Model::shade)", coded / BATCH as f64 * 1e9);
+        if let Some(table) = nbf_tests::criterion_mean_seconds("shade_coded", "nbf_coded_table") {
+            println!(
+                "  nbf coded   {:>8.0} ns per vertex, by the light's table (Model::shade_table): {:.2} x decoded, {:.2} x SH order 8",
+                table / BATCH as f64 * 1e9,
+                table / coded,
+                table / sh
+            );
+        }
+        if let Some(build) = nbf_tests::criterion_mean_seconds("shade_coded", "nbf_coded_table_build") {
+            println!(
+                "  the table    {:>8.1} us per light (Model::light_table), the time of {:.0} vertices decoded",
+                build * 1e6,
+                build / (coded / BATCH as f64)
+            );
+        }
         println!("  SH order 8  {:>8.0} ns per vertex (64 f32 dot products)", sh / BATCH as f64 * 1e9);
         println!("  ratio       {:>8.2} x SH order 8", coded / sh);
         if let Some(dot) = nbf_tests::criterion_mean_seconds("shade_coded", "nbf_dot_i8") {
@@ -291,6 +338,18 @@ fn report() {
                 }
             }
         }
+    }
+    if let (Some(one), Some(two)) = (
+        nbf_tests::criterion_mean_seconds(THREADS_GROUP, "nbf_coded_table_1_threads"),
+        nbf_tests::criterion_mean_seconds(THREADS_GROUP, "nbf_coded_table_2_threads"),
+    ) {
+        println!("\nnbf coded by table, {PARALLEL_BATCH} vertices, Model::shade_parallel:");
+        println!("  1 thread    {:>8.0} ns per vertex", one / PARALLEL_BATCH as f64 * 1e9);
+        println!(
+            "  2 threads   {:>8.0} ns per vertex, {:.2}x the speed of one",
+            two / PARALLEL_BATCH as f64 * 1e9,
+            one / two
+        );
     }
     let best = *kernels().last().unwrap();
     let Some(peak_time) = nbf_tests::criterion_mean_seconds("peak", best.name()) else { return };

@@ -9,8 +9,11 @@ pub mod kernel;
 mod model;
 pub mod network;
 pub mod octahedral;
+#[cfg(feature = "std")]
+mod parallel;
 pub mod resample;
 pub mod sky;
+mod table;
 
 pub use error::Error;
 pub use gpu::GpuLight;
@@ -20,3 +23,6 @@ pub use model::{
     radiance_scale,
 };
 pub use nbf_format::{self as format, Activation};
+#[cfg(feature = "std")]
+pub use parallel::Lighting;
+pub use table::{LightTable, MAX_GROUP_BITS, TableEntry};

@@ -34,7 +34,7 @@ pub struct Model<'a> {
 #[derive(Debug, Clone)]
 pub struct Light {
     energy: [f32; 3],
-    latent: [[f32; MAX_LATENT]; 3],
+    pub(crate) latent: [[f32; MAX_LATENT]; 3],
     first_layer: [[f32; MAX_HIDDEN]; 3],
     latent_dim: usize,
     width: usize,
@@ -396,10 +396,27 @@ impl<'a> Model<'a> {
 
     /// Checks a shading call's arguments; returns each channel's `albedo / pi * E`.
     fn check_shade(&self, light: &Light, first_vertex: u32, albedo: [f32; 3], count: usize) -> Result<[f32; 3], Error> {
-        let width = self.first_layer_width();
-        if light.model == NO_MODEL || light.model != self.id || light.width != width {
+        self.check_light(light)?;
+        self.check_shade_range(light.energy, first_vertex, albedo, count)
+    }
+
+    /// A light encoded by this parse of the model, for its first layer.
+    pub(crate) fn check_light(&self, light: &Light) -> Result<(), Error> {
+        if light.model == NO_MODEL || light.model != self.id || light.width != self.first_layer_width() {
             return Err(Error::LightMismatch);
         }
+        Ok(())
+    }
+
+    /// Checks the vertex range and albedo of a shading call under a light of
+    /// `energy`; returns each channel's `albedo / pi * E`.
+    pub(crate) fn check_shade_range(
+        &self,
+        energy: [f32; 3],
+        first_vertex: u32,
+        albedo: [f32; 3],
+        count: usize,
+    ) -> Result<[f32; 3], Error> {
         let vertex_count = self.vertex_count();
         let range_error = Error::VertexRange { first: first_vertex, count, vertex_count };
         let end = (first_vertex as usize).checked_add(count).ok_or(range_error)?;
@@ -409,11 +426,16 @@ impl<'a> Model<'a> {
         if !albedo.iter().all(|a| a.is_finite() && *a >= 0.0) {
             return Err(Error::OutOfRange { what: "albedo: each channel finite and at least 0" });
         }
-        let radiance_scale = radiance_scale(albedo, light.energy);
+        let radiance_scale = radiance_scale(albedo, energy);
         if !radiance_scale.iter().all(|s| s.is_finite()) {
             return Err(Error::Overflow { what: "albedo / pi x the light's energy" });
         }
         Ok(radiance_scale)
+    }
+
+    /// This parse's id, to which its lights are bound.
+    pub(crate) fn id(&self) -> u32 {
+        self.id
     }
 
     /// [`Model::shade`] with caller-provided scratch (and the kernel it selects):
@@ -553,7 +575,7 @@ pub fn radiance_scale(albedo: [f32; 3], energy: [f32; 3]) -> [f32; 3] {
 
 /// NaN or infinity in a result is an error: the format does not bound the network's
 /// hidden values, so the output is checked instead (the activations keep NaN).
-fn check_radiance(out: &[[f32; 3]]) -> Result<(), Error> {
+pub(crate) fn check_radiance(out: &[[f32; 3]]) -> Result<(), Error> {
     if out.iter().all(|r| r.iter().all(|c| c.is_finite())) {
         Ok(())
     } else {

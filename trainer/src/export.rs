@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::Context as _;
 use nbf_format::writer::{ModelBuf, TensorBuf};
 use nbf_format::{Dtype, ModelKind};
-use nbf_runtime::Model;
+use nbf_runtime::{Lighting, Model, TableEntry};
 
 use crate::bake::Bake;
 use crate::float_model::{FloatModel, HostNetworks};
@@ -302,13 +302,20 @@ pub fn write_gltf(scene: &Bake, blob: &[u8], out: &Path) -> anyhow::Result<()> {
     write_atomically(out, &glb)
 }
 
-/// The runtime's radiance of every vertex of `model` under `env`, in parallel blocks.
+/// The runtime's radiance of every vertex of `model` under `env`, in parallel blocks
+/// (coded latents by the light's lookup table, as an engine shades them).
 pub fn shade_all(model: &Model<'_>, env: &[[f32; 3]], albedo: [f32; 3]) -> anyhow::Result<Vec<[f32; 3]>> {
     use rayon::prelude::*;
     let light = model.encode_light(env).map_err(|e| anyhow::anyhow!("encoding the light: {e}"))?;
+    let mut entries = vec![TableEntry::default(); model.light_table_len()];
+    let table = match entries.is_empty() {
+        true => None,
+        false => Some(model.light_table(&light, &mut entries).map_err(|e| anyhow::anyhow!("the light's table: {e}"))?),
+    };
+    let lighting = table.as_ref().map_or(Lighting::Light(&light), Lighting::Table);
     let mut out = vec![[0.0f32; 3]; model.vertex_count() as usize];
     out.par_chunks_mut(4096).enumerate().try_for_each(|(i, chunk)| {
-        model.shade(&light, (i * 4096) as u32, albedo, chunk).map_err(|e| anyhow::anyhow!("shading: {e}"))
+        model.shade_lit(lighting, (i * 4096) as u32, albedo, chunk).map_err(|e| anyhow::anyhow!("shading: {e}"))
     })?;
     Ok(out)
 }

@@ -395,8 +395,8 @@ pub struct FrameTimes {
     pub draw: f64,
     /// The picture read back and written as PNG (a real engine presents it instead).
     pub read_back: f64,
-    /// For scale, not part of the frame: the same shading by `Model::shade` on one
-    /// CPU thread.
+    /// For scale, not part of the frame: the same shading on one CPU thread
+    /// (`Model::shade`, or for coded latents `Model::light_table` and `shade_table`).
     pub cpu_shade: f64,
 }
 
@@ -457,6 +457,7 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
     let mut light = Box::new(nbf_runtime::Light::new());
     let mut scratch = Box::new(nbf_runtime::Scratch::new());
     let mut cpu_radiance = vec![[0.0f32; 3]; scene.positions.len()];
+    let mut table_entries = vec![nbf_runtime::TableEntry::default(); model.light_table_len()];
     let mut exposure = None;
     let mut times = Vec::new();
     for frame in 0..settings.frames {
@@ -492,7 +493,13 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
         // For scale, and for the exposure under a moving sun: the same radiance on
         // one CPU thread.
         let start = Instant::now();
-        model.shade(&light, 0, settings.albedo, &mut cpu_radiance).map_err(nbf)?;
+        if table_entries.is_empty() {
+            model.shade(&light, 0, settings.albedo, &mut cpu_radiance).map_err(nbf)?;
+        } else {
+            // Coded latents: by the light's lookup table, built in this time too.
+            let table = model.light_table(&light, &mut table_entries).map_err(nbf)?;
+            model.shade_table(&table, 0, settings.albedo, &mut cpu_radiance).map_err(nbf)?;
+        }
         t.cpu_shade = ms(start);
         // The first frame fixes the exposure, as an engine's auto-exposure settles:
         // its 99th-percentile vertex luminance maps to 1. Under a moving sun it

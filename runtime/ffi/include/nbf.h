@@ -75,7 +75,8 @@ typedef enum NbfStatus {
 } NbfStatus;
 
 /**
- * An encoded environment (opaque), for the model that encoded it.
+ * An encoded environment (opaque), for the model that encoded it. For a model with
+ * coded latents it holds the light's lookup table too, which nbf_shade reads.
  */
 typedef struct NbfLight NbfLight;
 
@@ -177,7 +178,9 @@ enum NbfStatus nbf_model_info(const struct NbfModel *model, struct NbfModelInfo 
  * and to free with nbf_light_free; on failure NULL. The light is bound to this
  * `model` (not to another parse of the same bytes). Cost: once per lighting change,
  * about a millisecond for N = 64; two heap allocations (the light and 110 KB of
- * working memory), under 32 KB of stack; thread-safe.
+ * working memory), and for a model with coded latents a third, the light's lookup
+ * table (16 bytes per entry: 178 KB for nbf's reference model), which makes
+ * nbf_shade 3.6 to 5.9 times faster; under 32 KB of stack; thread-safe.
  *
  * # Safety
  * `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.
@@ -209,8 +212,10 @@ enum NbfStatus nbf_light_energy(const struct NbfLight *light, float *out_rgb);
  * `out_rgb`. `albedo_rgb` is finite and at least 0 (else NBF_STATUS_OUT_OF_RANGE);
  * a result that would not be finite gives NBF_STATUS_OVERFLOW. Uses under 32 KB of
  * stack; a model with a DPI network allocates 110 KB of working memory per call
- * (nbf_shade_with_scratch reuses the caller's). Thread-safe: shade disjoint ranges
- * from many threads with one model and one light.
+ * (nbf_shade_with_scratch reuses the caller's); one with coded latents (nbf's
+ * recipe) reads the light's lookup table and allocates nothing. Thread-safe: shade
+ * disjoint ranges from many threads with one model and one light (one contiguous
+ * range per thread; the result is the same bit for bit as one call's).
  *
  * # Safety
  * `model`, `light` are live; `albedo_rgb` points to 3 floats; `out_rgb` to

@@ -9,7 +9,7 @@ use nbf_runtime::format::{FormatError, ModelKind};
 use nbf_runtime::octahedral::Octahedral;
 use nbf_runtime::resample::{Cubemap, Equirect, resample_cubemap, resample_equirect};
 use nbf_runtime::sky::{Sky, SkyParams};
-use nbf_runtime::{Error, Light, Model, Scratch};
+use nbf_runtime::{Error, Light, LightTable, Model, Scratch, TableEntry};
 
 /// Result of every fallible function.
 #[repr(C)]
@@ -62,9 +62,24 @@ pub struct NbfModelInfo {
 /// A parsed model (opaque). It borrows the blob bytes given to nbf_model_parse.
 pub struct NbfModel(Model<'static>);
 
-/// An encoded environment (opaque), for the model that encoded it.
-#[derive(bytemuck::Zeroable)]
-pub struct NbfLight(Light);
+/// An encoded environment (opaque), for the model that encoded it. For a model with
+/// coded latents it holds the light's lookup table too, which nbf_shade reads.
+pub struct NbfLight {
+    light: Box<Light>,
+    /// Entries leaked from a `Box<[TableEntry]>`, given back in `drop`.
+    table: Option<LightTable<'static>>,
+}
+
+impl Drop for NbfLight {
+    fn drop(&mut self) {
+        if let Some(table) = self.table.take() {
+            let entries = std::ptr::from_ref(table.entries()).cast_mut();
+            // SAFETY: the entries came from Box::leak in nbf_light_encode, and the
+            // table, dropped here, was their only borrower.
+            drop(unsafe { Box::from_raw(entries) });
+        }
+    }
+}
 
 /// Working memory for nbf_shade_with_scratch (opaque, about 110 KB on the heap):
 /// one per thread that shades.
@@ -327,7 +342,9 @@ pub unsafe extern "C" fn nbf_model_info(model: *const NbfModel, out_info: *mut N
 /// and to free with nbf_light_free; on failure NULL. The light is bound to this
 /// `model` (not to another parse of the same bytes). Cost: once per lighting change,
 /// about a millisecond for N = 64; two heap allocations (the light and 110 KB of
-/// working memory), under 32 KB of stack; thread-safe.
+/// working memory), and for a model with coded latents a third, the light's lookup
+/// table (16 bytes per entry: 178 KB for nbf's reference model), which makes
+/// nbf_shade 3.6 to 5.9 times faster; under 32 KB of stack; thread-safe.
 ///
 /// # Safety
 /// `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.
@@ -351,10 +368,25 @@ pub unsafe extern "C" fn nbf_light_encode(
         // SAFETY: the caller promises texel_count triples.
         let env = unsafe { rgb(env_rgb, texel_count) }?;
         // Zeroed on the heap: a Light is 15 KB, too much to pass through a small stack.
-        let mut light: Box<NbfLight> = bytemuck::zeroed_box();
-        model.0.encode_light_into(env, &mut boxed_scratch(), &mut light.0)?;
+        let mut light: Box<Light> = bytemuck::zeroed_box();
+        model.0.encode_light_into(env, &mut boxed_scratch(), &mut light)?;
+        let table = match model.0.light_table_len() {
+            0 => None,
+            len => {
+                let entries = Box::into_raw(vec![TableEntry::default(); len].into_boxed_slice());
+                // SAFETY: from Box::into_raw just above; given back in NbfLight's drop.
+                match model.0.light_table(&light, unsafe { &mut *entries }) {
+                    Ok(table) => Some(table),
+                    Err(e) => {
+                        // SAFETY: from Box::into_raw, and the failed call kept no borrow.
+                        drop(unsafe { Box::from_raw(entries) });
+                        return Err(e.into());
+                    }
+                }
+            }
+        };
         // SAFETY: non-null, writable.
-        unsafe { *out_light = Box::into_raw(light) };
+        unsafe { *out_light = Box::into_raw(Box::new(NbfLight { light, table })) };
         Ok(())
     })
 }
@@ -383,7 +415,7 @@ pub unsafe extern "C" fn nbf_light_energy(light: *const NbfLight, out_rgb: *mut 
         if out_rgb.is_null() {
             return Err(NbfStatus::NullPointer);
         }
-        for (c, e) in light.0.energy().into_iter().enumerate() {
+        for (c, e) in light.light.energy().into_iter().enumerate() {
             // SAFETY: 3 writable floats; write_unaligned needs no alignment.
             unsafe { out_rgb.add(c).write_unaligned(e) };
         }
@@ -396,8 +428,10 @@ pub unsafe extern "C" fn nbf_light_energy(light: *const NbfLight, out_rgb: *mut 
 /// `out_rgb`. `albedo_rgb` is finite and at least 0 (else NBF_STATUS_OUT_OF_RANGE);
 /// a result that would not be finite gives NBF_STATUS_OVERFLOW. Uses under 32 KB of
 /// stack; a model with a DPI network allocates 110 KB of working memory per call
-/// (nbf_shade_with_scratch reuses the caller's). Thread-safe: shade disjoint ranges
-/// from many threads with one model and one light.
+/// (nbf_shade_with_scratch reuses the caller's); one with coded latents (nbf's
+/// recipe) reads the light's lookup table and allocates nothing. Thread-safe: shade
+/// disjoint ranges from many threads with one model and one light (one contiguous
+/// range per thread; the result is the same bit for bit as one call's).
 ///
 /// # Safety
 /// `model`, `light` are live; `albedo_rgb` points to 3 floats; `out_rgb` to
@@ -474,10 +508,11 @@ pub unsafe extern "C" fn nbf_shade_with_scratch(
         let (model, light) = (model.ok_or(NbfStatus::NullPointer)?, light.ok_or(NbfStatus::NullPointer)?);
         // SAFETY: the caller promises 3 albedo floats and vertex_count output triples.
         let (albedo, out) = unsafe { (triple(albedo_rgb)?, rgb_mut(out_rgb, vertex_count)?) };
-        match scratch {
-            Some(scratch) => model.0.shade_with(&mut scratch.0, &light.0, first_vertex, albedo, out)?,
-            None if model.0.dot_product_only() => model.0.shade(&light.0, first_vertex, albedo, out)?,
-            None => model.0.shade_with(&mut boxed_scratch(), &light.0, first_vertex, albedo, out)?,
+        match (&light.table, scratch) {
+            (Some(table), _) => model.0.shade_table(table, first_vertex, albedo, out)?,
+            (None, Some(scratch)) => model.0.shade_with(&mut scratch.0, &light.light, first_vertex, albedo, out)?,
+            (None, None) if model.0.dot_product_only() => model.0.shade(&light.light, first_vertex, albedo, out)?,
+            (None, None) => model.0.shade_with(&mut boxed_scratch(), &light.light, first_vertex, albedo, out)?,
         }
         Ok(())
     })

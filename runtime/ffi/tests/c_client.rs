@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use nbf_runtime::Model;
+use nbf_runtime::{Model, TableEntry};
 use nbf_tests::reference::test_environment;
 use nbf_tests::samples::{Recipe, Storage};
 
@@ -41,19 +41,23 @@ fn c_client_matches_the_rust_api_bit_for_bit() {
     let dir = std::env::temp_dir().join(format!("nbf-c-client-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let exe = compile(&dir);
-    // The last: the neural recipe's feature head (format 1.3), its light D + H + 1 wide.
+    // The neural recipe's feature head (format 1.3), its light D + H + 1 wide; last,
+    // nbf's recipe: coded latents, which nbf_shade shades by the light's table.
     let cases = [
-        (Storage::F32, "separate", None),
-        (Storage::I8, "separate", None),
-        (Storage::F16, "shared", None),
-        (Storage::F16, "separate", Some(96)),
+        (Storage::F32, "separate", None, false),
+        (Storage::I8, "separate", None, false),
+        (Storage::F16, "shared", None, false),
+        (Storage::F16, "separate", Some(96), false),
+        (Storage::F16, "separate", None, true),
     ];
-    for (weights, kind, feature_head) in cases {
+    for (weights, kind, feature_head, coded) in cases {
         let recipe = Recipe {
             resolution: 8,
             latent_dim: 32,
             vertices: 203,
-            dpi_hidden: if feature_head.is_some() { vec![] } else { vec![64, 64] },
+            dpi_hidden: if feature_head.is_some() || coded { vec![] } else { vec![64, 64] },
+            dot_product: coded,
+            coded: coded.then_some((4, 64)),
             feature_head,
             weights,
             kind: if kind == "shared" { nbf_format::ModelKind::Shared } else { nbf_format::ModelKind::Separate },
@@ -74,7 +78,13 @@ fn c_client_matches_the_rust_api_bit_for_bit() {
         let model = Model::parse(&blob).unwrap();
         let light = model.encode_light(&env).unwrap();
         let mut expected = vec![[0.0f32; 3]; 203];
-        model.shade(&light, 0, [0.8; 3], &mut expected).unwrap();
+        let mut entries = vec![TableEntry::default(); model.light_table_len()];
+        if coded {
+            let table = model.light_table(&light, &mut entries).unwrap();
+            model.shade_table(&table, 0, [0.8; 3], &mut expected).unwrap();
+        } else {
+            model.shade(&light, 0, [0.8; 3], &mut expected).unwrap();
+        }
         let got: Vec<u32> = std::fs::read(&out_path)
             .unwrap()
             .chunks_exact(4)

@@ -14,7 +14,7 @@ use std::time::Instant;
 use anyhow::Context as _;
 use glam::Quat;
 use nbf_runtime::resample::{energy, resample_equirect};
-use nbf_runtime::{Model, Scratch};
+use nbf_runtime::{Model, Scratch, TableEntry};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -408,13 +408,25 @@ pub fn method_radiance(
         Method::Blob { name, bytes } => {
             let model = blob_of_scene(name, bytes, vertices)?;
             let light = model.encode_light(&env.texels).map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
+            // Coded latents by the light's table, built once per light (outside the
+            // time per vertex, as the light's encoding is).
+            let mut entries = vec![TableEntry::default(); model.light_table_len()];
+            let table = match entries.is_empty() {
+                true => None,
+                false => {
+                    Some(model.light_table(&light, &mut entries).map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?)
+                }
+            };
             let mut out = vec![[0.0f32; 3]; vertices];
             let mut scratch = Scratch::new();
             let start = Instant::now();
             for (i, chunk) in out.chunks_mut(4096).enumerate() {
-                model
-                    .shade_with(&mut scratch, &light, (i * 4096) as u32, albedo, chunk)
-                    .map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
+                let first = (i * 4096) as u32;
+                match &table {
+                    Some(table) => model.shade_table(table, first, albedo, chunk),
+                    None => model.shade_with(&mut scratch, &light, first, albedo, chunk),
+                }
+                .map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
             }
             Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))
         }
