@@ -304,21 +304,35 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> anyhow::Result<()> {
     let mut bakes: Vec<Bake> = shards.iter().map(|p| Bake::open(p)).collect::<anyhow::Result<_>>()?;
     bakes.sort_by_key(|b| b.info.first_vertex);
     let Some(first) = bakes.first() else { bail!("no shards to merge") };
+    // Each shard must start where the one before it ends: a farm's lost or repeated
+    // task shows here, named by its file and vertex range.
     let mut expected = 0;
+    let mut previous: Option<&Bake> = None;
     for b in &bakes {
         let name = b.file.path().display();
         ensure!(b.info.mesh_crc == first.info.mesh_crc, "{name} is a bake of a different mesh");
         ensure!(b.info.settings == first.info.settings, "{name} was baked with different settings");
-        ensure!(
-            b.info.first_vertex == expected,
-            "shards leave vertices {expected}..{} unbaked (or overlap)",
-            b.info.first_vertex
-        );
-        expected += b.info.vertex_count;
+        let (start, end) = (b.info.first_vertex, b.info.first_vertex + b.info.vertex_count);
+        match previous {
+            Some(p) if start < expected => {
+                let (p_start, p_end) = (p.info.first_vertex, p.info.first_vertex + p.info.vertex_count);
+                let what = if (p_start, p_end) == (start, end) { "duplicates" } else { "overlaps" };
+                bail!(
+                    "shard {name} (vertices {start}..{end}) {what} {} (vertices {p_start}..{p_end})",
+                    p.file.path().display()
+                )
+            }
+            _ => ensure!(
+                start == expected,
+                "vertices {expected}..{start} are in no shard: a shard is missing before {name} (vertices {start}..{end})"
+            ),
+        }
+        expected = end;
+        previous = Some(b);
     }
     ensure!(
         expected == first.info.total_vertices,
-        "shards cover vertices 0..{expected} of {}",
+        "vertices {expected}..{} of the mesh are in no shard: the last shard is missing",
         first.info.total_vertices
     );
     let mesh = first.mesh()?;

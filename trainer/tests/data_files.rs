@@ -35,9 +35,19 @@ fn shards_merge_into_the_full_bake() {
     assert_eq!(full.transfer().unwrap(), merged.transfer().unwrap());
     assert_eq!(full.mesh().unwrap(), mesh);
     assert_eq!(full.info().floor_first_vertex, Some(100));
-    // A gap is refused.
+    // A missing shard, first or last, and a repeated one are refused by name.
     let err = merge(&[d.join("b.bake")], &d.join("bad.bake")).unwrap_err().to_string();
-    assert!(err.contains("unbaked"), "{err}");
+    assert!(err.contains("vertices 0..40 are in no shard") && err.contains("b.bake"), "{err}");
+    let err = merge(&[d.join("a.bake")], &d.join("bad.bake")).unwrap_err().to_string();
+    assert!(err.contains(&format!("vertices 40..{total} of the mesh are in no shard")), "{err}");
+    std::fs::copy(d.join("a.bake"), d.join("a-again.bake")).unwrap();
+    let shards = [d.join("a.bake"), d.join("b.bake"), d.join("a-again.bake")];
+    let err = merge(&shards, &d.join("bad.bake")).unwrap_err().to_string();
+    assert!(err.contains("duplicates") && err.contains("a-again.bake") && err.contains("vertices 0..40"), "{err}");
+    let overlapping = d.join("overlap.bake");
+    bake_to_file(&mesh, Some(floor), "bumpy", &settings, Some(30..total), &overlapping).unwrap();
+    let err = merge(&[d.join("a.bake"), overlapping], &d.join("bad.bake")).unwrap_err().to_string();
+    assert!(err.contains("overlap.bake (vertices 30..") && err.contains("overlaps"), "{err}");
     assert!(!d.join("bad.bake").exists() && !d.join("bad.bake.tmp").exists());
 }
 
