@@ -13,7 +13,7 @@ pub mod octahedral;
 mod parallel;
 pub mod resample;
 pub mod sky;
-mod table;
+pub mod table;
 
 pub use error::Error;
 pub use gpu::GpuLight;

@@ -16,9 +16,9 @@ use crate::model::{Light, MAX_LATENT, Model, check_radiance};
 
 /// Consecutive codes are read as one field of at most this many bits (a code wider
 /// than this is a group of its own). Wider groups mean fewer lookups per vertex and
-/// larger tables; at 6 bits the reference recipe's two tables are 92 KB, which stay
-/// in a core's L2 cache (the `table_group_bits` rows of `cargo bench -p nbf-runtime
-/// --bench shade`).
+/// larger tables; at 6 bits the reference dragon's table is 178 KB and the shade
+/// bench's 4-cluster model's 358 KB, both within a 512 KB L2 cache (`nbf inspect`
+/// prints a blob's; docs/RESULTS.md, "Coded latents by the light's table").
 pub const MAX_GROUP_BITS: u8 = 6;
 
 /// One table entry: what a group's bit pattern adds to the three channels of `y`,
@@ -125,6 +125,17 @@ fn coded<'m, 'a>(model: &'m Model<'a>) -> Result<&'m Codes<'a>, Error> {
     }
 }
 
+/// Entries of the light table of coded latents `codes` ([`Model::light_table_len`]
+/// for a parsed model; `nbf inspect` prints it for any blob).
+pub fn table_len(codes: &Codes<'_>) -> usize {
+    let first_bit = usize::from(codes.cluster_bits());
+    (0..codes.clusters)
+        .filter_map(|c| cluster_widths(codes, c))
+        .flat_map(|widths| spans(widths, first_bit))
+        .map(|span| 1usize << span.bits)
+        .sum()
+}
+
 /// Records of at most this many bytes are read from a zero-padded copy (every field
 /// read in bounds without a check); longer ones field by field.
 const FAST_RECORD: usize = 64;
@@ -137,13 +148,7 @@ impl Model<'_> {
     /// Entries of this model's light table (what [`Model::light_table`] fills), 0 for
     /// a model without coded latents.
     pub fn light_table_len(&self) -> usize {
-        let Ok(codes) = coded(self) else { return 0 };
-        let first_bit = usize::from(codes.cluster_bits());
-        (0..codes.clusters)
-            .filter_map(|c| cluster_widths(codes, c))
-            .flat_map(|widths| spans(widths, first_bit))
-            .map(|span| 1usize << span.bits)
-            .sum()
+        coded(self).map_or(0, table_len)
     }
 
     /// Builds `light`'s lookup tables into `entries` (exactly
@@ -197,6 +202,7 @@ impl Model<'_> {
     /// [`Model::shade`] for a coded model, by table lookup: radiance of vertices
     /// `first_vertex .. first_vertex + out.len()` under the light `table` was built
     /// from. Runs on a 32 KB stack, no heap.
+    #[allow(unsafe_code)]
     pub fn shade_table(
         &self,
         table: &LightTable<'_>,
@@ -240,7 +246,9 @@ impl Model<'_> {
                 }
                 let c = usize::from(padded[1]) & cluster_mask;
                 let groups = groups.get(starts[c]..starts[c + 1]).ok_or_else(fail)?;
-                sum_groups(groups, &padded, table.entries)
+                // SAFETY: the groups' `2^bits` entries tile `0..base`, and `base` is the
+                // table's length (checked above).
+                unsafe { sum_groups(groups, &padded, table.entries) }
             } else {
                 // Long records (no shipped recipe writes them): field by field, checked.
                 let c = code_at(record, 0, codes.cluster_bits()).ok_or_else(fail)? as usize;
@@ -264,15 +272,17 @@ impl Model<'_> {
 /// `y` of one record: four independent sums (one add's latency would otherwise
 /// bound the loop), each entry one four-lane add. Not inlined: the loop keeps its
 /// place relative to the function's aligned start, whatever code grows around it.
+///
+/// # Safety
+/// Every group's entries (`2^bits` from its offset) lie inside `entries`.
 #[inline(never)]
 #[allow(unsafe_code)]
-fn sum_groups(groups: &[Group], record: &Padded, entries: &[TableEntry]) -> [f32; 3] {
+unsafe fn sum_groups(groups: &[Group], record: &Padded, entries: &[TableEntry]) -> [f32; 3] {
     let lookup = |g: &Group| {
         let offset = g.entry_offset(record);
         debug_assert!(offset.is_multiple_of(16) && offset / 16 < entries.len());
-        // SAFETY: the field is below `2^bits`, and the groups' `2^bits` entries tile
-        // `entries` (`shade_table` checked that their sum is its length), so the
-        // offset is a multiple of 16 inside it.
+        // SAFETY: the field is below `2^bits`, so the offset is a multiple of 16 inside
+        // the group's entries, which the caller promises are inside `entries`.
         unsafe { entries.as_ptr().cast::<u8>().add(offset).cast::<TableEntry>().read() }
     };
     let mut acc = [Lanes::zero(); 4];

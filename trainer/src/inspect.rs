@@ -252,6 +252,12 @@ pub fn describe(blob: &Blob<'_>) -> String {
                 codes.clusters,
                 codes.block
             );
+            let entries = nbf_runtime::table::table_len(codes);
+            let _ = writeln!(
+                out,
+                "light table (Model::light_table, per lighting change): {entries} entries, {:.0} KB",
+                (entries * size_of::<nbf_runtime::TableEntry>()) as f64 / 1024.0
+            );
         }
         nbf_format::Latents::Matrix(_) => {
             let per_vertex = latents.cols() * latents.dtype().size();
