@@ -12,6 +12,8 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 export NBF_FARM_SCRIPTS=$here
+# shellcheck source=task.bash
+source "$here/task.bash"
 shards=
 out=
 extra=
@@ -35,15 +37,14 @@ dir=$(cd "$dir" && pwd)
 # shellcheck disable=SC2086 # --sbatch holds several options
 array=$(sbatch --parsable $extra --array="0-$((shards - 1))" --output="$dir/logs/bake-%A_%a.out" \
   "$here/bake-shard.sbatch" "$dir" "$@")
+array=${array%%;*} # "ID;CLUSTER" on a multi-cluster setup
 echo "bake: array job $array, $shards shards in $dir"
 # shellcheck disable=SC2086
 merge=$(sbatch --parsable --wait $extra --dependency="afterok:$array" --kill-on-invalid-dep=yes \
   --output="$dir/logs/merge-%j.out" "$here/merge.sbatch" "$out" "$dir" "$shards") || true
-# sbatch --wait says 0 for a job cancelled before it ran: ask Slurm how each ended.
-state() { scontrol show job "$1" -o 2>/dev/null | grep -o 'JobState=[A-Z_]*' | cut -d= -f2; }
-if [ "$(state "$merge")" != COMPLETED ]; then
-  failed=$(scontrol show job "$array" -o 2>/dev/null | grep -v 'JobState=COMPLETED' | grep -o 'ArrayTaskId=[0-9]*' | cut -d= -f2 | tr '\n' ' ' || true)
-  echo "scripts/slurm/bake.sh: no merge (job $merge: $(state "$merge")); shards that did not complete: ${failed:-none}; logs in $dir/logs/" >&2
+if [ "$(farm_job_state "$merge")" != COMPLETED ]; then
+  failed=$(farm_incomplete_tasks "$array")
+  echo "scripts/slurm/bake.sh: no merge (job $merge: $(farm_job_state "$merge")); shards that did not complete: ${failed:-none}; logs in $dir/logs/" >&2
   exit 1
 fi
 echo "bake: merged into $out"

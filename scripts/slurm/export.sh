@@ -12,6 +12,8 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 export NBF_FARM_SCRIPTS=$here
+# shellcheck source=task.bash
+source "$here/task.bash"
 list=
 out_dir=
 extra=
@@ -40,8 +42,7 @@ list=$(cd "$(dirname "$list")" && pwd)/$(basename "$list")
 # shellcheck disable=SC2086 # --sbatch holds several options
 array=$(sbatch --parsable --wait $extra --array="0-$((objects - 1))" --output="$out_dir/logs/export-%A_%a.out" \
   "$here/export-object.sbatch" "$list" "$out_dir" "$@") || true
-array=${array%%;*}
-failed=$(scontrol show job "$array" -o 2>/dev/null | grep -v 'JobState=COMPLETED' | grep -o 'ArrayTaskId=[0-9]*' | cut -d= -f2 | tr '\n' ' ' || true)
+failed=$(farm_incomplete_tasks "$array")
 if [ -z "$array" ] || [ -n "$failed" ]; then
   echo "scripts/slurm/export.sh: objects (tasks) that did not complete: ${failed:-all}; logs in $out_dir/logs/" >&2
   exit 1

@@ -1,7 +1,9 @@
-# Sourced by the array tasks (bake-shard.sbatch, export-object.sbatch): runs one
-# task's command and, when it fails, requeues the task through Slurm, up to
-# NBF_FARM_ATTEMPTS runs in all (default 3). NBF_FARM_FAIL_TASK=I makes task I fail
-# on its first run: the tests' fault injection.
+# Sourced by the array tasks (bake-shard.sbatch, export-object.sbatch) and by the
+# submitters (bake.sh, export.sh). farm_task runs one task's command and, when it
+# fails, requeues the task through Slurm, up to NBF_FARM_ATTEMPTS runs in all
+# (default 3); NBF_FARM_FAIL_TASK=I makes task I fail on its first run: the tests'
+# fault injection. farm_job_state and farm_incomplete_tasks say how a job ended
+# (sbatch --wait says 0 for a job cancelled before it ran).
 #
 #   farm_task WHAT COMMAND...
 farm_task() {
@@ -24,4 +26,15 @@ farm_task() {
     fi
   fi
   return "$status"
+}
+
+# The state of job `$1` (`sbatch --parsable` output: "ID" or "ID;CLUSTER").
+farm_job_state() {
+  scontrol show job "${1%%;*}" -o 2>/dev/null | grep -o 'JobState=[A-Z_]*' | head -1 | cut -d= -f2 || true
+}
+
+# The tasks of array job `$1` that did not complete, space-separated.
+farm_incomplete_tasks() {
+  scontrol show job "${1%%;*}" -o 2>/dev/null | grep -v 'JobState=COMPLETED' | grep -o 'ArrayTaskId=[0-9]*' |
+    cut -d= -f2 | tr '\n' ' ' || true
 }
