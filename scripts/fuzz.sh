@@ -24,7 +24,8 @@ while [ $# -gt 0 ]; do
   esac
 done
 if ! command -v cargo-fuzz >/dev/null 2>&1; then
-  cargo install cargo-fuzz --locked
+  # --debug: it only drives cargo, so a quicker unoptimized build is enough.
+  cargo install cargo-fuzz --locked --debug
 fi
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then

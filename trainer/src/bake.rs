@@ -19,6 +19,7 @@ use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_re
 use crate::mesh::Mesh;
 use crate::raycast::Scene;
 use crate::rng::mix;
+use crate::scene_list::{Assembled, Part};
 
 /// How to bake.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -193,8 +194,46 @@ pub fn bake_to_file(
     range: Option<Range<u32>>,
     out: &Path,
 ) -> anyhow::Result<BakeStats> {
+    let scene = Scene::new(&mesh.positions, &mesh.triangles);
+    let whole = Placed { world: mesh, scene: &scene, stored: mesh, first: 0 };
+    bake_placed(&whole, floor_first_vertex, source, settings, range, out)
+}
+
+/// One part of a scene list (`Assembled::parts`) baked against the whole scene into
+/// the bake file `out`: the part's own mesh, `range` of its vertices (all of them
+/// when `None`). `scene` is the ray caster over `assembled.mesh`, shared by the parts.
+pub fn bake_part_to_file(
+    assembled: &Assembled,
+    scene: &Scene,
+    part: &Part,
+    settings: &BakeSettings,
+    range: Option<Range<u32>>,
+    out: &Path,
+) -> anyhow::Result<BakeStats> {
+    let stored = assembled.part_mesh(part);
+    let placed = Placed { world: &assembled.mesh, scene, stored: &stored, first: part.vertices.start };
+    bake_placed(&placed, part.floor.then_some(0), &part.source, settings, range, out)
+}
+
+/// A mesh whose vertex `i` is vertex `first + i` of the `world` the rays see.
+struct Placed<'a> {
+    world: &'a Mesh,
+    scene: &'a Scene,
+    stored: &'a Mesh,
+    first: u32,
+}
+
+fn bake_placed(
+    placed: &Placed<'_>,
+    floor_first_vertex: Option<u32>,
+    source: &str,
+    settings: &BakeSettings,
+    range: Option<Range<u32>>,
+    out: &Path,
+) -> anyhow::Result<BakeStats> {
     ensure!((1..=256).contains(&settings.resolution), "--res must be 1..=256");
     ensure!(settings.rays_per_texel >= 1, "--rays-per-texel must be at least 1");
+    let mesh = placed.stored;
     let total = mesh.positions.len() as u32;
     let range = range.unwrap_or(0..total);
     ensure!(range.start < range.end && range.end <= total, "--vertices {range:?} is outside the mesh's 0..{total}");
@@ -208,13 +247,14 @@ pub fn bake_to_file(
         source: source.into(),
         mesh_crc: mesh_crc(mesh),
     };
-    let scene = Scene::new(&mesh.positions, &mesh.triangles);
     let mut writer =
         DataFileWriter::create(out, Kind::Bake, &serde_json::to_value(&info)?, specs(mesh, info.vertex_count, texels))?;
     write_mesh(&mut writer, mesh)?;
     let progress = crate::progress::bar(u64::from(info.vertex_count), "baking");
-    let stats =
-        bake_range(mesh, &scene, settings, range, &progress, |values| writer.write(bytemuck::cast_slice(values)))?;
+    let world_range = placed.first + range.start..placed.first + range.end;
+    let stats = bake_range(placed.world, placed.scene, settings, world_range, &progress, |values| {
+        writer.write(bytemuck::cast_slice(values))
+    })?;
     progress.finish_and_clear();
     writer.finish()?;
     Ok(stats)

@@ -96,7 +96,7 @@ pub fn run(out: &Path) -> anyhow::Result<Vec<Row>> {
     // f32 ones (4x the bytes) and SH order 8 (8x) for scale. All fitted on the scene.
     let baselines = Baselines { sh_orders: vec![4, 8], pca_k: vec![32], pca_int8_k: vec![32], ..Baselines::default() };
     let mut methods = baselines.methods(&bake)?;
-    methods.push(Method::Blob { name: "nbf".into(), bytes: std::fs::read(&blob_path)? });
+    methods.push(Method::Blob { name: "nbf".into(), bytes: std::fs::read(&blob_path)?, first_vertex: None });
     let eval_dir = out.join("eval");
     let settings = EvalSettings {
         camera: CameraSettings::default(),
@@ -152,7 +152,7 @@ fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, dir: &Path) -> anyhow::Result<P
     // PCA with 32 int8 coefficients: the blob's bytes.
     let baselines = Baselines { sh_orders: vec![], pca_k: vec![], pca_int8_k: vec![32], ..Baselines::default() };
     let mut methods = baselines.methods(bake)?;
-    methods.push(Method::Blob { name: "nbf".into(), bytes: blob });
+    methods.push(Method::Blob { name: "nbf".into(), bytes: blob, first_vertex: None });
     evaluate(bake, &envs, &methods, &settings)?;
     let sheets = envs
         .iter()

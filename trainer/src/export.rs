@@ -182,13 +182,33 @@ pub fn build_blob(
     settings: &ExportSettings,
     description: &str,
 ) -> anyhow::Result<Vec<u8>> {
+    let positions: Vec<[f32; 3]> = scene.mesh()?.positions.iter().map(|p| p.to_array()).collect();
+    blob_of(model, positions, latents, settings, description)
+}
+
+/// The blob of `model` for vertices at `positions` whose float latents are `latents`
+/// (`[V, D]`): one object's, or several objects' one after another.
+pub fn blob_of(
+    model: &FloatModel,
+    positions: Vec<[f32; 3]>,
+    latents: &[f32],
+    settings: &ExportSettings,
+    description: &str,
+) -> anyhow::Result<Vec<u8>> {
+    anyhow::ensure!(
+        latents.len() == positions.len() * model.latent_dim,
+        "{} latent values for {} vertices of D = {}",
+        latents.len(),
+        positions.len(),
+        model.latent_dim
+    );
+    let vertex_count = u32::try_from(positions.len()).context("more than 2^32 vertices in one blob")?;
     let HostNetworks { light_encoder: light, transfer_encoder: transfer, dpi } = &model.networks;
-    let mesh = scene.mesh()?;
     let buf = ModelBuf {
         model_kind: model.kind,
         resolution: model.resolution,
         latent_dim: model.latent_dim as u32,
-        vertex_count: scene.info().vertex_count,
+        vertex_count,
         light_input: model.light_input,
         light_encoder: light.to_layer_bufs(settings.weights)?,
         dpi: dpi.to_layer_bufs(settings.weights)?,
@@ -216,7 +236,7 @@ pub fn build_blob(
             }
             None => TensorBuf::quantize_latents(latents, model.latent_dim),
         },
-        positions: Some(mesh.positions.iter().map(|p| p.to_array()).collect()),
+        positions: Some(positions),
         producer: concat!("nbf-trainer ", env!("CARGO_PKG_VERSION")).into(),
         description: description.chars().take(256).collect(),
     };
@@ -236,9 +256,21 @@ pub fn export(
     let latents = scene_latents(model, scene)?;
     let description = format!("scene {}", scene.info().source);
     let blob = build_blob(model, scene, &latents, settings, &description)?;
-    write_atomically(out, &blob)?;
-    let runtime = Model::parse(&blob).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
-    let float = model.radiance(check_env, &latents, [1.0; 3])?;
+    write_and_check(model, &blob, &latents, check_env, out)
+}
+
+/// Writes `blob` (of `model`, with float latents `latents`) to `out` atomically and
+/// measures what quantization adds under `check_env`.
+pub fn write_and_check(
+    model: &FloatModel,
+    blob: &[u8],
+    latents: &[f32],
+    check_env: &[[f32; 3]],
+    out: &Path,
+) -> anyhow::Result<ExportReport> {
+    write_atomically(out, blob)?;
+    let runtime = Model::parse(blob).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+    let float = model.radiance(check_env, latents, [1.0; 3])?;
     let quantized = shade_all(&runtime, check_env, [1.0; 3])?;
     let (mut err, mut reference, mut max_diff, mut peak) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for (f, q) in float.iter().zip(&quantized) {
@@ -252,7 +284,7 @@ pub fn export(
     }
     Ok(ExportReport {
         bytes: blob.len(),
-        vertices: scene.info().vertex_count,
+        vertices: runtime.vertex_count(),
         latent_bytes_per_vertex: model.codes.as_ref().map_or(model.latent_dim, |c| c.record_len as usize),
         quantization_relative_rmse: (err / reference.max(f64::MIN_POSITIVE)).sqrt(),
         quantization_max_relative: max_diff / peak.max(f64::MIN_POSITIVE),

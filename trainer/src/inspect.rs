@@ -12,6 +12,7 @@ use serde_json::{Value, json};
 use crate::bake::Bake;
 use crate::datafile::{self, DataFile, Kind};
 use crate::envmap::EnvSet;
+use crate::scene_list::SceneList;
 use crate::train::checkpoint::Checkpoint;
 
 /// Reads and validates the file at `path`, whichever nbf file it is (by its magic),
@@ -38,7 +39,66 @@ pub fn inspect_file(path: &Path, json: bool) -> anyhow::Result<String> {
         };
         return Ok(if json { pretty(&data_file_json(path, &file)) } else { describe_data_file(&file, &summary) });
     }
-    bail!("{name} is not a file nbf writes (an .nbf blob, a .bake, an .envs or a .ckpt)")
+    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("toml")) {
+        let list = SceneList::load(path)?;
+        return Ok(if json { pretty(&scene_list_json(&list)) } else { describe_scene_list(&list) });
+    }
+    bail!(
+        "{name} is not a file nbf writes or reads as a whole (an .nbf blob, a .bake, an .envs, a .ckpt or a scene list .toml)"
+    )
+}
+
+/// A scene list: one line per part (`part I NAME: ...`, what the farm's scripts count).
+fn describe_scene_list(list: &SceneList) -> String {
+    let mut s = format!(
+        "scene list {}: {} objects{}\n",
+        list.path.display(),
+        list.objects.len(),
+        list.floor.map_or(String::new(), |f| format!(
+            " and a floor ({} times their larger horizontal extent, {} x {} vertices)",
+            f.size, f.resolution, f.resolution
+        ))
+    );
+    for (k, o) in list.objects.iter().enumerate() {
+        let t = o.transform;
+        let _ = writeln!(
+            s,
+            "part {k} {}: {} (up {}), scale {}, rotation {:?} (quaternion), translation {:?}",
+            o.name,
+            o.mesh.display(),
+            format!("{:?}", o.up).to_lowercase(),
+            t.scale,
+            t.rotation.to_array(),
+            t.translation.to_array()
+        );
+    }
+    if list.floor.is_some() {
+        let _ = writeln!(s, "part {} {}: the floor", list.objects.len(), crate::scene_list::FLOOR);
+    }
+    s
+}
+
+fn scene_list_json(list: &SceneList) -> Value {
+    let objects: Vec<Value> = list
+        .objects
+        .iter()
+        .map(|o| {
+            json!({
+                "name": o.name,
+                "mesh": o.mesh.display().to_string(),
+                "up": o.up,
+                "scale": o.transform.scale,
+                "rotation_quaternion": o.transform.rotation.to_array(),
+                "translation": o.transform.translation.to_array(),
+            })
+        })
+        .collect();
+    json!({
+        "scene_list": list.path.display().to_string(),
+        "objects": objects,
+        "floor": list.floor.map(|f| json!({ "size": f.size, "resolution": f.resolution })),
+        "parts": list.part_names(),
+    })
 }
 
 fn pretty(value: &Value) -> String {

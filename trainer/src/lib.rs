@@ -21,6 +21,7 @@ pub mod progress;
 pub mod raycast;
 pub mod render;
 pub mod rng;
+pub mod scene_list;
 pub mod sky;
 pub mod train;
 pub mod truth;

@@ -248,7 +248,7 @@ fn a_blob_of_another_scene_is_refused_before_any_picture() {
         ..nbf_tests::samples::Recipe::default()
     };
     let bytes = recipe.build().write().unwrap().to_vec();
-    let methods = [nbf_trainer::eval::Method::Blob { name: "other".into(), bytes }];
+    let methods = [nbf_trainer::eval::Method::Blob { name: "other".into(), bytes, first_vertex: None }];
     let out = d.join("eval");
     let eval_settings = nbf_trainer::eval::EvalSettings {
         camera: Default::default(),

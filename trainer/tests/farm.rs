@@ -2,7 +2,8 @@
 //! baked as an array job of 4 shards and merged is the single-process bake bit for
 //! bit, with one shard failing once and retried by Slurm; 3 objects exported as an
 //! array job (fine-tuned, each on its own bake) are the blobs a local `nbf export`
-//! writes. Needs a running cluster (`scripts/slurm/cluster.sh`, which `.ci/run`
+//! writes; a level (a scene list of 3 objects and a floor) submitted once is baked and
+//! exported as `nbf bake --scene-list` and `nbf export --scene-list` do here. Needs a running cluster (`scripts/slurm/cluster.sh`, which `.ci/run`
 //! starts): skipped with a message without one, an error with NBF_REQUIRE_SLURM=1.
 
 mod common;
@@ -75,6 +76,23 @@ fn task_log(logs: &Path, prefix: &str, task: u32) -> String {
     std::fs::read_to_string(entry).unwrap()
 }
 
+/// A small coded model trained on `bake` (N = 8), in `dir`/run.
+fn coded_model(dir: &Path, bake: &Path) -> PathBuf {
+    let demo = repository().join("trainer/demo");
+    let maps = ["pmndrs_sky.exr", "pmndrs_city.exr", "blender_sunset.exr"].map(|m| demo.join(m));
+    let envs = dir.join("train.envs");
+    let env_settings = EnvSettings { resolution: 8, rotations: 2, max_tilt_degrees: 5.0, seed: 3, sun_fraction: 0.0 };
+    prepare(&maps, &env_settings, &envs).unwrap();
+    let mut config = TrainConfig { latent_dim: 16, seed: 9, val_fraction: 0.1, ..TrainConfig::default() };
+    config.transfer = vec![bake.to_path_buf()];
+    config.envs = vec![envs];
+    config.codes.clusters = 2;
+    config.codes.bits_per_vertex = 64;
+    config.codes.samples = 200;
+    Run::new(config, &dir.join("run")).unwrap().train(None).unwrap();
+    dir.join("run/model.ckpt")
+}
+
 #[test]
 fn the_dragon_baked_in_shards_on_slurm_is_the_single_bake() {
     if !slurm_ready() {
@@ -117,19 +135,7 @@ fn objects_exported_on_slurm_are_the_local_exports() {
         bake_to_file(&mesh, Some(floor), &format!("object {k}"), &settings, None, &bake).unwrap();
         bakes.push(bake);
     }
-    let demo = repository().join("trainer/demo");
-    let maps = ["pmndrs_sky.exr", "pmndrs_city.exr", "blender_sunset.exr"].map(|m| demo.join(m));
-    let envs = dir.join("train.envs");
-    let env_settings = EnvSettings { resolution: 8, rotations: 2, max_tilt_degrees: 5.0, seed: 3, sun_fraction: 0.0 };
-    prepare(&maps, &env_settings, &envs).unwrap();
-    let mut config = TrainConfig { latent_dim: 16, seed: 9, val_fraction: 0.1, ..TrainConfig::default() };
-    config.transfer = vec![bakes[0].clone()];
-    config.envs = vec![envs];
-    config.codes.clusters = 2;
-    config.codes.bits_per_vertex = 64;
-    config.codes.samples = 200;
-    Run::new(config, &dir.join("run")).unwrap().train(None).unwrap();
-    let model = dir.join("run/model.ckpt");
+    let model = coded_model(&dir, &bakes[0]);
     let model = model.to_str().unwrap();
 
     let list = dir.join("objects.txt");
@@ -155,5 +161,54 @@ fn objects_exported_on_slurm_are_the_local_exports() {
     }
     let retried = task_log(&blobs.join("logs"), "export-", 1);
     assert!(retried.contains("fault injected") && retried.contains("run 2"), "object 1 was not retried:\n{retried}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_level_submitted_once_is_the_local_bake_and_export() {
+    if !slurm_ready() {
+        return;
+    }
+    let dir = scratch("level");
+    let mut list = String::from("[floor]\nsize = 2.0\nresolution = 6\n");
+    for (k, (amplitude, fx)) in [(0.15, 11.0), (0.25, 7.0), (0.1, 17.0)].into_iter().enumerate() {
+        common::write_obj(&common::bumpy_grid(12, 0.0, amplitude, fx, 5.0), &dir.join(format!("object{k}.obj")));
+        list += &format!(
+            "\n[[object]]\nname = \"object{k}\"\nmesh = \"object{k}.obj\"\ntranslation = [{}, 0.0, 0.0]\n",
+            1.2 * k as f32
+        );
+    }
+    let list_path = dir.join("level.toml");
+    std::fs::write(&list_path, list).unwrap();
+    let list = list_path.to_str().unwrap();
+    let bake = ["--res", "8", "--rays-per-texel", "2"];
+    let local = dir.join("local");
+    let local_bakes = local.join("bakes");
+    nbf(&[&["bake", "--scene-list", list, "--out", local_bakes.to_str().unwrap()][..], &bake].concat());
+    let model = coded_model(&dir, &local_bakes.join("object0.bake"));
+    let export = ["--model", model.to_str().unwrap(), "--directions", "12"];
+    let (bakes, blobs) = (local_bakes.to_str().unwrap(), local.join("blobs"));
+    nbf(&[&["export", "--scene-list", list, "--bakes", bakes, "--out", blobs.to_str().unwrap()][..], &export].concat());
+
+    let farmed = dir.join("farm");
+    let bake_options = bake.join(" ");
+    let args =
+        [&["--scene-list", list, "--out-dir", farmed.to_str().unwrap(), "--bake", &bake_options, "--"][..], &export]
+            .concat();
+    farm("level.sh", &args, Some(2));
+    for part in ["object0", "object1", "object2", "floor"] {
+        for file in [format!("bakes/{part}.bake"), format!("blobs/{part}.nbf")] {
+            let same = std::fs::read(local.join(&file)).unwrap() == std::fs::read(farmed.join(&file)).unwrap();
+            assert!(same, "{file}: the farm's differs from the local one");
+        }
+    }
+    let logs = farmed.join("logs");
+    for step in ["bake-", "export-"] {
+        let retried = task_log(&logs, step, 2);
+        assert!(
+            retried.contains("fault injected") && retried.contains("run 2"),
+            "{step}task 2 was not retried:\n{retried}"
+        );
+    }
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -1,17 +1,29 @@
-//! `nbf bake`: a mesh's transfer images, by ray casting.
+//! `nbf bake`: a mesh's transfer images, or every part's of a scene list, by ray casting.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
 
 use super::{Low, float_in};
-use crate::bake::{BakeSettings, bake_to_file};
+use crate::bake::{BakeSettings, BakeStats, bake_part_to_file, bake_to_file};
 use crate::mesh::{self, UpAxis};
 use crate::progress::count;
+use crate::raycast::Scene;
+use crate::scene_list::SceneList;
 
 #[derive(clap::Args)]
 pub(super) struct Args {
-    /// Mesh file: .ply, .obj or .off, optionally .gz.
-    #[arg(long)]
-    mesh: PathBuf,
+    /// Mesh file: .ply, .obj, .off, .gltf or .glb, optionally .gz.
+    #[arg(long, required_unless_present = "scene_list", conflicts_with = "scene_list")]
+    mesh: Option<PathBuf>,
+    /// A level instead of one mesh: a scene list (TOML, docs/SCENES.md) whose every
+    /// object (and floor) is baked against the whole scene into `--out`/NAME.bake.
+    #[arg(long, conflicts_with_all = ["floor", "floor_size", "floor_resolution", "up", "vertices"])]
+    scene_list: Option<PathBuf>,
+    /// With --scene-list: bake only this object (a name, `floor`, or an index from 0),
+    /// what a farm's array task bakes; --shard then splits the object.
+    #[arg(long, requires = "scene_list")]
+    object: Option<String>,
     /// Add a floor under the mesh to receive its shadow.
     #[arg(long)]
     floor: bool,
@@ -42,13 +54,32 @@ pub(super) struct Args {
     /// Seed of the jitter.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Output bake file.
+    /// Output bake file (with --scene-list: the folder the bakes go to).
     #[arg(long)]
     out: PathBuf,
 }
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
-    let Args { mesh, floor, floor_size, floor_resolution, up, res, rays_per_texel, vertices, shard, seed, out } = args;
+    let Args {
+        mesh,
+        scene_list,
+        object,
+        floor,
+        floor_size,
+        floor_resolution,
+        up,
+        res,
+        rays_per_texel,
+        vertices,
+        shard,
+        seed,
+        out,
+    } = args;
+    let settings = BakeSettings { resolution: res, rays_per_texel, seed, ..BakeSettings::default() };
+    let Some(mesh) = mesh else {
+        let list = SceneList::load(scene_list.as_deref().context("--mesh or --scene-list is required")?)?;
+        return bake_scene_list(&list, object.as_deref(), shard, &settings, &out);
+    };
     let (mut m, report) = mesh::load(&mesh, up)?;
     eprintln!(
         "{}: {}, {}; {report}",
@@ -61,17 +92,53 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         Some((i, n)) => Some(shard_range(i, n, m.positions.len() as u32)?),
         None => vertices,
     };
-    let settings = BakeSettings { resolution: res, rays_per_texel, seed, ..BakeSettings::default() };
     let stats = bake_to_file(&m, floor_first, &mesh.display().to_string(), &settings, vertices, &out)?;
+    report_stats(&stats, &out);
+    Ok(())
+}
+
+/// Every part of `list` (or the one named), each into `out`/NAME.bake.
+fn bake_scene_list(
+    list: &SceneList,
+    object: Option<&str>,
+    shard: Option<(u32, u32)>,
+    settings: &BakeSettings,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let only = object.map(|name| list.find_part(name)).transpose()?;
+    anyhow::ensure!(
+        shard.is_none() || only.is_some(),
+        "--shard with --scene-list splits one object: name it with --object"
+    );
+    let assembled = list.assemble()?;
+    let scene = Scene::new(&assembled.mesh.positions, &assembled.mesh.triangles);
+    eprintln!(
+        "{}: {} in {}, {}",
+        list.path.display(),
+        count(assembled.mesh.positions.len(), "vertex", "vertices"),
+        count(assembled.parts.len(), "part", "parts"),
+        count(assembled.mesh.triangles.len(), "triangle", "triangles")
+    );
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create the folder {}", out.display()))?;
+    for part in assembled.parts.iter().filter(|p| only.is_none_or(|name| p.name == name)) {
+        let vertices = part.vertices.end - part.vertices.start;
+        let range = shard.map(|(i, n)| shard_range(i, n, vertices)).transpose()?;
+        let path = out.join(format!("{}.bake", part.name));
+        let stats = bake_part_to_file(&assembled, &scene, part, settings, range, &path)?;
+        report_stats(&stats, &path);
+    }
+    Ok(())
+}
+
+fn report_stats(stats: &BakeStats, out: &Path) {
     eprintln!(
         "baked {} ({} rays) in {:.1} s: {:.2} M rays/s; wrote {}",
-        count(stats.vertices as usize, "vertex", "vertices"),
+        count(stats.vertices, "vertex", "vertices"),
         stats.rays,
         stats.seconds,
         stats.rays as f64 / stats.seconds / 1e6,
         out.display()
     );
-    Ok(())
 }
 
 fn parse_range(s: &str) -> Result<std::ops::Range<u32>, String> {

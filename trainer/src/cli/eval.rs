@@ -1,17 +1,32 @@
-//! `nbf eval`: SH, PCA, CPCA and blobs compared on a baked scene.
+//! `nbf eval`: SH, PCA, CPCA and blobs compared on a baked scene, or on every part of a scene list.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
 
 use super::{ViewArgs, name_and_path, print_rows, read_blob};
 use crate::bake::Bake;
 use crate::envmap::collect_files;
-use crate::eval::{Baselines, Environment, Method, evaluate};
+use crate::eval::{Baselines, Environment, Method, Row, evaluate};
+use crate::scene_list::{SceneBlobManifest, SceneList};
 
 #[derive(clap::Args)]
 pub(super) struct Args {
     /// Bake of the scene.
-    #[arg(long)]
-    scene: PathBuf,
+    #[arg(long, required_unless_present = "scene_list")]
+    scene: Option<PathBuf>,
+    /// A level instead of one bake: every object of this scene list (docs/SCENES.md)
+    /// from its bake in --bakes, with its blob from --blobs, each into --out/NAME/,
+    /// and --out/scene.md, the table of every object.
+    #[arg(long, conflicts_with_all = ["scene", "blob", "bake"], requires = "bakes")]
+    scene_list: Option<PathBuf>,
+    /// With --scene-list: the folder of its bakes (`nbf bake --scene-list`'s --out).
+    #[arg(long, requires = "scene_list")]
+    bakes: Option<PathBuf>,
+    /// With --scene-list: the folder `nbf export --scene-list` wrote (NAME.nbf per
+    /// object, or scene.nbf with scene.json); its blobs are the rows "nbf".
+    #[arg(long, requires = "scene_list")]
+    blobs: Option<PathBuf>,
     /// Environment maps: equirectangular .hdr or .exr files, or folders of them
     /// (not .envs sets, which `train` and `export` take as --envs).
     #[arg(long, required = true, num_args = 1..)]
@@ -58,6 +73,9 @@ pub(super) struct Args {
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let Args {
         scene,
+        scene_list,
+        bakes,
+        blobs,
         maps,
         blob,
         sh_orders,
@@ -71,22 +89,27 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         view,
         out,
     } = args;
+    let baselines = Baselines { sh_orders, pca_k, pca_int8_k, cpca, train: pca_train, scene_pca_int8_k, scene_cpca };
+    let files = collect_files(&maps)?;
+    let Some(scene) = scene else {
+        let list = SceneList::load(scene_list.as_deref().context("--scene or --scene-list is required")?)?;
+        let bakes = bakes.context("--scene-list needs --bakes")?;
+        return eval_scene_list(&list, &bakes, blobs.as_deref(), &files, &baselines, &view, &out);
+    };
     let scene_bake = Bake::open(&scene)?;
     let n = scene_bake.info().settings.resolution;
-    let files = collect_files(&maps)?;
     let environments: Vec<Environment> =
         files.iter().map(|f| Environment::load(f, n)).collect::<anyhow::Result<_>>()?;
     // Every input is read before anything is fitted: a bad one fails at once.
     let mut inputs = Vec::new();
     for value in &blob {
         let (name, path) = name_and_path(value, "--blob")?;
-        inputs.push(Method::Blob { name: name.to_string(), bytes: read_blob(&path)?.0 });
+        inputs.push(Method::Blob { name: name.to_string(), bytes: read_blob(&path)?.0, first_vertex: None });
     }
     for value in &bake {
         let (name, path) = name_and_path(value, "--bake")?;
         inputs.push(Method::Bake { name: name.to_string(), bake: Box::new(Bake::open(&path)?) });
     }
-    let baselines = Baselines { sh_orders, pca_k, pca_int8_k, cpca, train: pca_train, scene_pca_int8_k, scene_cpca };
     let mut methods = baselines.methods(&scene_bake)?;
     methods.extend(inputs);
     let rows = evaluate(&scene_bake, &environments, &methods, &view.settings(&out))?;
@@ -99,6 +122,150 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     }
     eprintln!("table: {}", out.join("results.md").display());
     Ok(())
+}
+
+/// `nbf eval --scene-list`: each part as `nbf eval --scene` would, into `out`/NAME/,
+/// then `out`/scene.md, every method's mean over the maps for every part.
+fn eval_scene_list(
+    list: &SceneList,
+    bakes: &Path,
+    blobs: Option<&Path>,
+    files: &[PathBuf],
+    baselines: &Baselines,
+    view: &ViewArgs,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let names = list.part_names();
+    let bake_of = |name: &str| Bake::open(&bakes.join(format!("{name}.bake")));
+    // Checked first, then opened again in turn: a part's pages leave memory with it.
+    for name in &names {
+        bake_of(name)?;
+    }
+    let blobs = blobs.map(|dir| SceneBlobs::open(dir, &names)).transpose()?;
+    let mut table = SceneTable::default();
+    for name in &names {
+        let scene = &bake_of(name)?;
+        let n = scene.info().settings.resolution;
+        let environments: Vec<Environment> =
+            files.iter().map(|f| Environment::load(f, n)).collect::<anyhow::Result<_>>()?;
+        let mut methods = baselines.methods(scene)?;
+        if let Some(blobs) = &blobs {
+            methods.push(blobs.method(name)?);
+        }
+        let mut settings = view.settings(&out.join(name));
+        if scene.info().floor_first_vertex == Some(0) {
+            // The floor alone: there is no object to frame.
+            settings.camera.frame = crate::render::Frame::Scene;
+        }
+        eprintln!("{name}:");
+        let rows = evaluate(scene, &environments, &methods, &settings)?;
+        print_rows(&rows);
+        table.add(name, scene.info().vertex_count, &rows);
+    }
+    let path = out.join("scene.md");
+    crate::output::write_atomically(&path, table.markdown(list).as_bytes())?;
+    eprintln!("table: {}", path.display());
+    Ok(())
+}
+
+/// The blobs `nbf export --scene-list` wrote: one per part, or one for the scene.
+enum SceneBlobs {
+    PerPart(PathBuf),
+    Shared { bytes: Vec<u8>, manifest: SceneBlobManifest },
+}
+
+impl SceneBlobs {
+    fn open(dir: &Path, names: &[&str]) -> anyhow::Result<Self> {
+        if !dir.join(SceneBlobManifest::FILE).exists() {
+            for name in names {
+                let path = dir.join(format!("{name}.nbf"));
+                anyhow::ensure!(
+                    path.is_file(),
+                    "{} is missing: --blobs has neither it nor {}",
+                    path.display(),
+                    SceneBlobManifest::FILE
+                );
+            }
+            return Ok(Self::PerPart(dir.to_path_buf()));
+        }
+        let manifest = SceneBlobManifest::load(dir)?;
+        Ok(Self::Shared { bytes: read_blob(&dir.join(&manifest.blob))?.0, manifest })
+    }
+
+    fn method(&self, name: &str) -> anyhow::Result<Method> {
+        Ok(match self {
+            Self::PerPart(dir) => Method::Blob {
+                name: "nbf".into(),
+                bytes: read_blob(&dir.join(format!("{name}.nbf")))?.0,
+                first_vertex: None,
+            },
+            Self::Shared { bytes, manifest } => Method::Blob {
+                name: "nbf".into(),
+                bytes: bytes.clone(),
+                first_vertex: Some(manifest.part(name)?.first_vertex),
+            },
+        })
+    }
+}
+
+/// A method's means over the maps on one part: (8-bit RMSE, relative RMSE).
+type PartMeans = Option<(f64, f64)>;
+
+/// Every part's mean over the maps, by method.
+#[derive(Default)]
+struct SceneTable {
+    parts: Vec<(String, u32)>,
+    /// Method label, then its means on every part.
+    methods: Vec<(String, Vec<PartMeans>)>,
+}
+
+impl SceneTable {
+    fn add(&mut self, part: &str, vertices: u32, rows: &[Row]) {
+        let k = self.parts.len();
+        self.parts.push((part.into(), vertices));
+        for row in rows {
+            if !self.methods.iter().any(|(m, _)| *m == row.method) {
+                self.methods.push((row.method.clone(), Vec::new()));
+            }
+        }
+        for (method, means) in &mut self.methods {
+            let mine: Vec<&Row> = rows.iter().filter(|r| r.method == *method).collect();
+            means.resize(k, None);
+            means.push((!mine.is_empty()).then(|| {
+                let n = mine.len() as f64;
+                (mine.iter().map(|r| r.rmse).sum::<f64>() / n, mine.iter().map(|r| r.relative_rmse).sum::<f64>() / n)
+            }));
+        }
+    }
+
+    fn markdown(&self, list: &SceneList) -> String {
+        let mut s = format!(
+            "# {}\n\nEvery part's mean over the maps: 8-bit RMSE / relative RMSE of per-vertex radiance; \"scene\": their means weighted by vertices. Per map: NAME/results.md.\n\n| method |",
+            list.path.display()
+        );
+        for (name, vertices) in &self.parts {
+            s += &format!(" {name} ({vertices} vertices) |");
+        }
+        s += " scene |\n|---|";
+        s += &"---|".repeat(self.parts.len() + 1);
+        s += "\n";
+        for (method, means) in &self.methods {
+            s += &format!("| {method} |");
+            let (mut weight, mut rmse, mut relative) = (0.0, 0.0, 0.0);
+            for (k, (_, vertices)) in self.parts.iter().enumerate() {
+                match means.get(k).copied().flatten() {
+                    Some((a, b)) => {
+                        s += &format!(" {a:.2} / {b:.4} |");
+                        let w = f64::from(*vertices);
+                        (weight, rmse, relative) = (weight + w, rmse + w * a, relative + w * b);
+                    }
+                    None => s += " |",
+                }
+            }
+            s += &format!(" {:.2} / {:.4} |\n", rmse / weight.max(1.0), relative / weight.max(1.0));
+        }
+        s
+    }
 }
 
 fn parse_sh_order(s: &str) -> Result<usize, String> {

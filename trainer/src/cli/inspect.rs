@@ -5,7 +5,7 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub(super) struct Args {
     /// Any file nbf writes: a blob (.nbf), a bake, an environment set (.envs) or a
-    /// checkpoint (.ckpt).
+    /// checkpoint (.ckpt); or a scene list (.toml), one line per part.
     file: PathBuf,
     /// One JSON object instead of text: the header or metadata, and every section or
     /// array with its shape, offset and bytes.

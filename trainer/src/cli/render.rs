@@ -31,7 +31,7 @@ pub(super) fn run(Args { scene, env, blob, view, out }: Args) -> anyhow::Result<
         Some(path) => {
             // Pictures are named after the model kind: separate.png, shared.png.
             let (bytes, kind) = read_blob(&path)?;
-            vec![Method::Blob { name: format!("{kind:?}").to_lowercase(), bytes }]
+            vec![Method::Blob { name: format!("{kind:?}").to_lowercase(), bytes, first_vertex: None }]
         }
         None => Vec::new(),
     };

@@ -126,6 +126,9 @@ pub enum Method {
         name: String,
         /// Its bytes.
         bytes: Vec<u8>,
+        /// None for a blob of the scene alone; for a scene list's one blob
+        /// (`scene.json`), the blob's vertex that is the scene's vertex 0.
+        first_vertex: Option<u32>,
     },
 }
 
@@ -210,8 +213,9 @@ fn latent_bytes(model: &Model<'_>) -> usize {
     }
 }
 
-/// Everything in a blob but its per-vertex latents and positions.
-fn network_bytes(model: &Model<'_>) -> usize {
+/// Everything in a blob but its per-vertex latents and positions: the model that
+/// its vertices share (what issue 11's budgets bound).
+pub fn network_bytes(model: &Model<'_>) -> usize {
     let latents = model.vertex_count() as usize * latent_bytes(model);
     let positions = model.blob().positions().map_or(0, |p| p.len() * 12);
     model.blob().container().bytes().len().saturating_sub(latents + positions)
@@ -244,7 +248,6 @@ impl Baselines {
     /// there are none), and the scene-fitted rows on the scene.
     pub fn methods(&self, scene: &Bake) -> anyhow::Result<Vec<Method>> {
         let mut methods: Vec<Method> = self.sh_orders.iter().map(|&order| Method::Sh { order }).collect();
-        let transfer: Vec<f32> = scene.transfer()?.iter().map(|t| t.to_f32()).collect();
         let fits = [
             (self.train.clone(), self.pca_k.clone(), self.pca_int8_k.clone(), self.cpca.clone()),
             (Vec::new(), Vec::new(), self.scene_pca_int8_k.clone(), self.scene_cpca.clone()),
@@ -261,7 +264,11 @@ impl Baselines {
                 if int8 {
                     pca.round_to_f16();
                 }
-                let mut coefficients = pca.project(&transfer)?;
+                let mut coefficients = Vec::new();
+                each_rows_chunk(scene, |rows| {
+                    coefficients.extend(pca.project(rows)?);
+                    Ok(())
+                })?;
                 if int8 {
                     coefficients = as_stored_int8(&coefficients, k);
                 }
@@ -273,7 +280,13 @@ impl Baselines {
                 let progress = crate::progress::spinner(&what);
                 let mut cpca = cpca::Cpca::fit(&samples, texels, clusters, k, 11)?;
                 cpca.clusters.iter_mut().for_each(pca::Pca::round_to_f16);
-                let (assignment, coefficients) = cpca.encode(&transfer)?;
+                let (mut assignment, mut coefficients) = (Vec::new(), Vec::new());
+                each_rows_chunk(scene, |rows| {
+                    let (a, c) = cpca.encode(rows)?;
+                    assignment.extend(a);
+                    coefficients.extend(c);
+                    Ok(())
+                })?;
                 progress.finish_and_clear();
                 methods.push(Method::Cpca {
                     cpca: Box::new(cpca),
@@ -285,6 +298,16 @@ impl Baselines {
         }
         Ok(methods)
     }
+}
+
+/// The scene's transfer images as f32, 4096 rows at a time: a whole scene in f32 is
+/// twice its bake (1.8 GB for the full dragon).
+fn each_rows_chunk(scene: &Bake, mut f: impl FnMut(&[f32]) -> anyhow::Result<()>) -> anyhow::Result<()> {
+    for chunk in scene.transfer()?.chunks(4096 * scene.texels()) {
+        let rows: Vec<f32> = chunk.iter().map(|t| t.to_f32()).collect();
+        f(&rows)?;
+    }
+    Ok(())
 }
 
 /// `[rows, k]` values quantized to int8 per column and back, exactly as nbf stores
@@ -405,8 +428,8 @@ pub fn method_radiance(
             let out = reference_radiance(bake, env, albedo)?;
             Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))
         }
-        Method::Blob { name, bytes } => {
-            let model = blob_of_scene(name, bytes, vertices)?;
+        Method::Blob { name, bytes, first_vertex } => {
+            let model = blob_of_scene(name, bytes, *first_vertex, vertices)?;
             let light = model.encode_light(&env.texels).map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
             // Coded latents by the light's table, built once per light (outside the
             // time per vertex, as the light's encoding is).
@@ -421,7 +444,7 @@ pub fn method_radiance(
             let mut scratch = Scratch::new();
             let start = Instant::now();
             for (i, chunk) in out.chunks_mut(4096).enumerate() {
-                let first = (i * 4096) as u32;
+                let first = first_vertex.unwrap_or(0) + (i * 4096) as u32;
                 match &table {
                     Some(table) => model.shade_table(table, first, albedo, chunk),
                     None => model.shade_with(&mut scratch, &light, first, albedo, chunk),
@@ -470,14 +493,20 @@ pub struct EvalSettings {
     pub folder_per_environment: bool,
 }
 
-/// The model of blob `name`, if it holds `vertices` vertices.
-fn blob_of_scene<'a>(name: &str, bytes: &'a [u8], vertices: usize) -> anyhow::Result<Model<'a>> {
+/// The model of blob `name`, if it holds the scene's `vertices` vertices from `first`.
+fn blob_of_scene<'a>(name: &str, bytes: &'a [u8], first: Option<u32>, vertices: usize) -> anyhow::Result<Model<'a>> {
     let model = Model::parse(bytes).map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
-    anyhow::ensure!(
-        model.vertex_count() as usize == vertices,
-        "blob {name} holds {} vertices, the scene {vertices}: export it for this scene",
-        model.vertex_count()
-    );
+    let holds = model.vertex_count() as usize;
+    match first {
+        None => anyhow::ensure!(
+            holds == vertices,
+            "blob {name} holds {holds} vertices, the scene {vertices}: export it for this scene"
+        ),
+        Some(first) => anyhow::ensure!(
+            first as usize + vertices <= holds,
+            "blob {name} holds {holds} vertices, not the scene's {vertices} from vertex {first}"
+        ),
+    }
     Ok(model)
 }
 
@@ -492,9 +521,10 @@ fn check_methods(scene: &Bake, positions: &[glam::Vec3], methods: &[Method]) -> 
                 bake.info().vertex_count as usize == vertices && bake.texels() == scene.texels(),
                 "bake {name} is not of the scene's mesh and resolution"
             ),
-            Method::Blob { name, bytes } => {
-                let model = blob_of_scene(name, bytes, vertices)?;
+            Method::Blob { name, bytes, first_vertex } => {
+                let model = blob_of_scene(name, bytes, *first_vertex, vertices)?;
                 if let Some(stored) = model.blob().positions() {
+                    let stored = &stored[first_vertex.unwrap_or(0) as usize..];
                     let scale = positions.iter().map(|p| p.abs().max_element()).fold(1e-30f32, f32::max);
                     if let Some(v) = stored
                         .iter()

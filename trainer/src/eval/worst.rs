@@ -97,8 +97,11 @@ mod tests {
 
     #[test]
     fn the_worst_map_is_found_and_other_sizes_are_left_out() {
-        let methods =
-            vec![Method::Sh { order: 4 }, Method::Sh { order: 2 }, Method::Blob { name: "nbf".into(), bytes: vec![] }];
+        let methods = vec![
+            Method::Sh { order: 4 },
+            Method::Sh { order: 2 },
+            Method::Blob { name: "nbf".into(), bytes: vec![], first_vertex: None },
+        ];
         let (sh4, sh2) = (methods[0].label(), methods[1].label());
         let mut rows = Vec::new();
         for (env, blob, base) in [("a", 1.0, 2.0), ("b", 2.0, 1.0), ("c", 3.0, 3.0)] {

@@ -52,6 +52,7 @@ impl fmt::Display for LoadReport {
 
 /// Which axis of the file points up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum UpAxis {
     /// +Y up (the Stanford dragon, glTF): unchanged.
     #[default]

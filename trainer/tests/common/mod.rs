@@ -22,3 +22,18 @@ pub(crate) fn bumpy_grid(side: u32, lift: f32, amplitude: f32, fx: f32, fz: f32)
     let normals = area_weighted_normals(&positions, &triangles);
     Mesh { positions, normals, triangles }
 }
+
+/// Writes `mesh` as a Wavefront OBJ file (positions and triangles; nbf recomputes the
+/// normals when it loads it).
+#[allow(dead_code)]
+pub(crate) fn write_obj(mesh: &Mesh, path: &std::path::Path) {
+    use std::fmt::Write as _;
+    let mut text = String::new();
+    for p in &mesh.positions {
+        let _ = writeln!(text, "v {} {} {}", p.x, p.y, p.z);
+    }
+    for t in &mesh.triangles {
+        let _ = writeln!(text, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1);
+    }
+    std::fs::write(path, text).unwrap();
+}
