@@ -143,11 +143,16 @@ fn eval_scene_list(
     }
     let blobs = blobs.map(|dir| SceneBlobs::open(dir, &names)).transpose()?;
     let mut table = SceneTable::default();
+    // The maps resampled once per resolution, not once per part.
+    let mut environments: Option<(u32, Vec<Environment>)> = None;
     for name in &names {
         let scene = &bake_of(name)?;
         let n = scene.info().settings.resolution;
-        let environments: Vec<Environment> =
-            files.iter().map(|f| Environment::load(f, n)).collect::<anyhow::Result<_>>()?;
+        if environments.as_ref().is_none_or(|(at, _)| *at != n) {
+            let loaded = files.iter().map(|f| Environment::load(f, n)).collect::<anyhow::Result<_>>()?;
+            environments = Some((n, loaded));
+        }
+        let environments = &environments.as_ref().context("the maps were not loaded")?.1;
         let mut methods = baselines.methods(scene)?;
         if let Some(blobs) = &blobs {
             methods.push(blobs.method(name)?);
@@ -158,7 +163,7 @@ fn eval_scene_list(
             settings.camera.frame = crate::render::Frame::Scene;
         }
         eprintln!("{name}:");
-        let rows = evaluate(scene, &environments, &methods, &settings)?;
+        let rows = evaluate(scene, environments, &methods, &settings)?;
         print_rows(&rows);
         table.add(name, scene.info().vertex_count, &rows);
     }

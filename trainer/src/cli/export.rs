@@ -241,10 +241,11 @@ fn export_scene_list(
         );
         return Ok(());
     };
+    // Every part's refit keeps the checkpoint's N: one check environment for all.
+    let env = check.environment(&FloatModel::new(checkpoint)?)?;
     for name in &names {
         let scene = &bake_of(name)?;
         let float = FloatModel::new(&fine_tune(checkpoint, scene, tune)?)?;
-        let env = check.environment(&float)?;
         let path = out.join(format!("{name}.nbf"));
         let r = export(&float, scene, settings, &env, &path)?;
         check.report(&float, &r, &path);
