@@ -18,8 +18,11 @@ use nbf_trainer::float_model::FloatModel;
 use nbf_trainer::mesh::{Mesh, UpAxis, area_weighted_normals};
 use nbf_trainer::train::checkpoint::Checkpoint;
 use nbf_trainer::train::coded::decode;
-use nbf_trainer::train::config::{LightInputName, Mode, TrainConfig};
-use nbf_trainer::train::{Run, checkpoint_path};
+use nbf_trainer::train::config::{
+    AutoencoderTraining, CodedRecipe, DpiConfig, DpiTraining, LightInputName, LinearRecipe, MlpConfig, Mode,
+    NetworksRecipe, NeuralRecipe, Recipe, Stage, TrainConfig,
+};
+use nbf_trainer::train::{NetId, Run, checkpoint_path};
 
 #[path = "gpu_check.rs"]
 mod gpu_check;
@@ -108,42 +111,59 @@ fn data(dir: &Path) -> Data {
     Data { bake, envs }
 }
 
+/// The paper's networks in small: MLP autoencoders trained by Adam, an MLP DPI.
 fn config(d: &Data, mode: Mode) -> TrainConfig {
-    let mut c = TrainConfig { mode, latent_dim: 8, seed: 9, ..TrainConfig::default() };
-    c.transfer = vec![d.bake.clone()];
-    c.envs = vec![d.envs.clone()];
-    c.val_fraction = 0.1;
-    // The paper's networks: MLP autoencoders trained by Adam, an MLP DPI.
-    c.light_input = LightInputName::Log1p;
-    c.encoder.hidden = vec![32];
-    c.dpi.hidden = vec![32, 32];
-    c.dpi.dot_product = false;
-    c.stage1.principal = false;
-    c.stage1.light_weighted = false;
-    c.codes.bits_per_vertex = 0;
-    c.stage1.epochs = 3;
-    c.stage1.batch_size = 32;
-    c.stage1.env_batch_size = 8;
-    c.stage1.env_passes_per_epoch = 4;
-    c.stage2.epochs = 3;
-    c.stage2.steps_per_epoch = 40;
-    c.stage2.vertices_per_step = 32;
-    c.stage2.channels_per_step = 8;
-    c
+    let recipe = NetworksRecipe {
+        mode,
+        latent_dim: 8,
+        light_input: LightInputName::Log1p,
+        sun_probability: None,
+        encoder: MlpConfig { hidden: vec![32], ..MlpConfig::default() },
+        encoder_training: AutoencoderTraining {
+            epochs: 3,
+            batch_size: 32,
+            env_batch_size: 8,
+            env_passes_per_epoch: 4,
+            ..AutoencoderTraining::default()
+        },
+        dpi: DpiConfig { hidden: vec![32, 32], dot_product: false, ..DpiConfig::default() },
+        dpi_training: small_dpi_training(),
+    };
+    TrainConfig { recipe: Recipe::Networks(recipe), ..data_config(d) }
 }
 
-/// `configs/reference.toml` in small: linear encoders solved in closed form and the
-/// dot-product head.
+fn small_dpi_training() -> DpiTraining {
+    DpiTraining {
+        epochs: 3,
+        steps_per_epoch: 40,
+        vertices_per_step: 32,
+        channels_per_step: 8,
+        ..DpiTraining::default()
+    }
+}
+
+/// Seed 9 and a tenth held out, on the test's data; nbf's recipe by default.
+fn data_config(d: &Data) -> TrainConfig {
+    TrainConfig {
+        seed: 9,
+        transfer: vec![d.bake.clone()],
+        envs: vec![d.envs.clone()],
+        val_fraction: 0.1,
+        ..TrainConfig::default()
+    }
+}
+
+/// `configs/linear.toml` in small: linear encoders solved in closed form and the
+/// dot-product head with an MLP's correction.
 fn principal_config(d: &Data, mode: Mode, latent_dim: usize) -> TrainConfig {
-    let mut c = config(d, mode);
-    c.latent_dim = latent_dim;
-    c.light_input = LightInputName::Linear;
-    c.light_mix_sun_probability = 0.5;
-    c.encoder.hidden = vec![];
-    c.dpi.dot_product = true;
-    c.stage1.principal = true;
-    c.stage1.epochs = 1;
-    c
+    let recipe = LinearRecipe {
+        mode,
+        latent_dim,
+        sun_probability: Some(0.5),
+        dpi: MlpConfig { hidden: vec![32, 32], ..MlpConfig::default() },
+        dpi_training: small_dpi_training(),
+    };
+    TrainConfig { recipe: Recipe::Linear(recipe), ..data_config(d) }
 }
 
 /// The runtime on the blob against the f32 model, with its float latents (for coded
@@ -176,7 +196,11 @@ fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Dty
         }
     }
     let relative = (err / norm).sqrt();
-    eprintln!("{:?} {weights:?}: worst {:.2e} of peak, relative RMSE {relative:.2e}", model.config.mode, worst / peak);
+    eprintln!(
+        "{:?} {weights:?}: worst {:.2e} of peak, relative RMSE {relative:.2e}",
+        model.config.recipe.mode(),
+        worst / peak
+    );
     assert!(worst <= 0.02 * peak, "{weights:?}: runtime differs by {worst} (peak {peak})");
     assert!(relative <= 0.01, "{weights:?}: relative RMSE {relative}");
     // The GPU shader on the same blob: what the CPU runtime shades, within 1e-3.
@@ -185,7 +209,7 @@ fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Dty
         let on_gpu = nbf_gpu::GpuModel::new(&gpu, &runtime).unwrap();
         let block = runtime.gpu_light(&light).unwrap();
         let shaded = gpu.shade(&on_gpu, &block, 0, runtime.vertex_count(), [0.8; 3]).unwrap();
-        let what = format!("{:?} {weights:?} on the GPU", model.config.mode);
+        let what = format!("{:?} {weights:?} on the GPU", model.config.recipe.mode());
         gpu_check::assert_gpu_agrees(&what, &shaded, &actual);
     }
 }
@@ -198,10 +222,10 @@ fn trained_models_export_to_blobs_the_runtime_shades_like_the_trainer() {
     let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(5).unwrap();
     for mode in [Mode::Separate, Mode::Shared] {
         let model = Run::new(config(&d, mode), &dir.join(format!("{mode:?}"))).unwrap().train(None).unwrap();
-        assert_eq!(model.progress.stage, 3);
+        assert_eq!(model.progress.stage, Stage::Finished);
         assert_eq!(model.history.len(), 6, "3 + 3 epochs reported");
         let first = &model.history[0];
-        let last = model.history.iter().rfind(|r| r.stage == 1).unwrap();
+        let last = model.history.iter().rfind(|r| r.stage == Stage::Representation).unwrap();
         assert!(last.train_loss < first.train_loss, "stage 1 does not learn: {first:?} -> {last:?}");
         for weights in [Dtype::F32, Dtype::F16] {
             assert_parity(&model, &bake, &env, weights);
@@ -220,8 +244,8 @@ fn principal_encoders_and_the_dot_product_head_are_exact_in_a_full_basis_and_exp
         // D = N^2: the basis holds every image, so before any DPI step y = z_L . z_T,
         // exactly (up to f32), on held-out vertices under held-out maps.
         let mut c = principal_config(&d, mode, (N * N) as usize);
-        c.stage2.epochs = 1;
-        c.stage2.steps_per_epoch = 0;
+        let Recipe::Linear(recipe) = &mut c.recipe else { unreachable!() };
+        (recipe.dpi_training.epochs, recipe.dpi_training.steps_per_epoch) = (1, 0);
         let model = Run::new(c, &dir.join(format!("{mode:?}-full"))).unwrap().train(None).unwrap();
         let solved = &model.history[0];
         assert!(solved.train_loss < 1e-9 && solved.val_loss < 1e-9, "a full basis reconstructs: {solved:?}");
@@ -248,14 +272,9 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     let d = data(&dir);
     let bake = Bake::open(&d.bake).unwrap();
     let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(5).unwrap();
-    let coded = |latent_dim: usize, clusters: u32, bits: u32| {
-        let mut c = TrainConfig { latent_dim, seed: 9, val_fraction: 0.1, ..TrainConfig::default() };
-        c.transfer = vec![d.bake.clone()];
-        c.envs = vec![d.envs.clone()];
-        c.codes.clusters = clusters;
-        c.codes.bits_per_vertex = bits;
-        c.codes.samples = 400;
-        c
+    let coded = |directions: usize, clusters: u32, bits_per_vertex: u32| {
+        let recipe = CodedRecipe { directions, clusters, bits_per_vertex, samples: 400, ..CodedRecipe::default() };
+        TrainConfig { recipe: Recipe::Coded(recipe), ..data_config(&d) }
     };
     // Every direction of N^2 = 64 (63 and the mean) at up to 8 bits: uncoded, the basis
     // is complete and y exact on held-out vertices under held-out maps; coded, close.
@@ -265,8 +284,8 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     assert!(report.val_loss < 0.05, "64 directions at 8 bits: held-out y error {}", report.val_loss);
     // 24 directions, 2 clusters, 16 bytes: worse, and it still exports.
     let model = Run::new(coded(24, 2, 128), &dir.join("small")).unwrap().train(None).unwrap();
-    assert_eq!(model.progress.stage, 3);
-    assert!(!model.networks.contains_key("dpi"), "the recipe has no DPI network");
+    assert_eq!(model.progress.stage, Stage::Finished);
+    assert!(!model.networks.contains_key(&NetId::Dpi), "the recipe has no DPI network");
     let small = &model.history[0];
     assert!(small.val_loss > report.val_loss, "16 bytes code as well as 64: {small:?} vs {report:?}");
     for weights in [Dtype::F32, Dtype::F16] {
@@ -297,31 +316,28 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
 /// scene; an interrupted run resumes to the same model.
 #[test]
 fn the_neural_recipe_learns_exports_as_a_feature_head_fine_tunes_and_resumes() {
-    use nbf_trainer::train::config::NeuralConfig;
     let dir = scratch("neural");
     let d = data(&dir);
     let bake = Bake::open(&d.bake).unwrap();
     let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(5).unwrap();
-    let mut c = TrainConfig { latent_dim: 8, seed: 9, val_fraction: 0.1, ..TrainConfig::default() };
-    c.transfer = vec![d.bake.clone()];
-    c.envs = vec![d.envs.clone()];
-    c.stage1.light_weighted = false;
-    c.codes.bits_per_vertex = 0;
-    c.neural = Some(NeuralConfig {
+    let recipe = NeuralRecipe {
+        latent_dim: 8,
         directions: 32,
         features: 16,
         epochs: 8,
         fine_tune_steps: 40,
         batch_size: 64,
-        ..NeuralConfig::default()
-    });
+        ..NeuralRecipe::default()
+    };
+    let c = TrainConfig { recipe: Recipe::Neural(recipe.clone()), ..data_config(&d) };
     // Shared mode (Xu et al.): one basis for both kinds, the light through its encoder.
-    let shared = Run::new(TrainConfig { mode: Mode::Shared, ..c.clone() }, &dir.join("shared")).unwrap().train(None);
+    let shared = TrainConfig { recipe: Recipe::Neural(NeuralRecipe { mode: Mode::Shared, ..recipe }), ..c.clone() };
+    let shared = Run::new(shared, &dir.join("shared")).unwrap().train(None);
     let shared = shared.unwrap();
     assert_parity(&shared, &bake, &env, Dtype::F16);
     let model = Run::new(c.clone(), &dir.join("whole")).unwrap().train(None).unwrap();
     for m in [&model, &shared] {
-        assert_eq!(m.progress.stage, 3);
+        assert_eq!(m.progress.stage, Stage::Finished);
         assert_eq!(m.history.len(), 9, "the basis, then 8 decoder epochs");
         let linear = &m.history[0];
         let trained = m.history.last().unwrap();
@@ -329,7 +345,7 @@ fn the_neural_recipe_learns_exports_as_a_feature_head_fine_tunes_and_resumes() {
         assert!(
             trained.train_loss < linear.train_loss && trained.val_secondary < 1.0,
             "{:?}: the decoder does not improve on the linear model: {linear:?} -> {trained:?}",
-            m.config.mode
+            m.config.recipe.mode()
         );
     }
     for weights in [Dtype::F32, Dtype::F16] {
@@ -346,7 +362,7 @@ fn the_neural_recipe_learns_exports_as_a_feature_head_fine_tunes_and_resumes() {
     // Fine-tuned on the scene: its own basis and decoder.
     let tuned = fine_tune(&model, &bake, FineTune::default()).unwrap();
     assert!(
-        tuned.neural != model.neural && tuned.networks["dpi"] != model.networks["dpi"],
+        tuned.neural != model.neural && tuned.networks[&NetId::Dpi] != model.networks[&NetId::Dpi],
         "fine-tuning changed nothing"
     );
     assert_parity(&tuned, &bake, &env, Dtype::F16);
@@ -357,7 +373,7 @@ fn the_neural_recipe_learns_exports_as_a_feature_head_fine_tunes_and_resumes() {
     // Stopped inside stage 2 and resumed: the same model, bit for bit.
     let parts = dir.join("parts");
     let stopped = Run::new(c, &parts).unwrap().train(Some(4)).unwrap();
-    assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (2, 3));
+    assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (Stage::Dpi, 3));
     let resumed = Run::resume(&parts).unwrap().train(None).unwrap();
     assert_eq!(resumed.networks, model.networks, "resumed weights differ from the uninterrupted run");
     assert!(resumed.neural == model.neural);
@@ -369,15 +385,17 @@ fn an_interrupted_run_resumes_to_the_same_model() {
     let dir = scratch("resume");
     let d = data(&dir);
     // With lights made on the fly too: they come from the same per-epoch generator.
-    let c = TrainConfig { light_mix_sun_probability: 0.5, ..config(&d, Mode::Separate) };
+    let mut c = config(&d, Mode::Separate);
+    let Recipe::Networks(recipe) = &mut c.recipe else { unreachable!() };
+    recipe.sun_probability = Some(0.5);
     let whole = Run::new(c.clone(), &dir.join("whole")).unwrap().train(None).unwrap();
     // Stop after 2 epochs (inside stage 1), then after 2 more (inside stage 2).
     let parts = dir.join("parts");
     let stopped = Run::new(c, &parts).unwrap().train(Some(2)).unwrap();
-    assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (1, 2));
+    assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (Stage::Representation, 2));
     assert!(checkpoint_path(&parts).exists());
     let stopped = Run::resume(&parts).unwrap().train(Some(2)).unwrap();
-    assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (2, 1));
+    assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (Stage::Dpi, 1));
     let resumed = Run::resume(&parts).unwrap().train(None).unwrap();
     assert_eq!(resumed.networks, whole.networks, "resumed weights differ from the uninterrupted run");
     let losses = |c: &Checkpoint| c.history.iter().map(|r| (r.train_loss, r.val_loss)).collect::<Vec<_>>();
@@ -407,7 +425,7 @@ fn a_run_with_nothing_held_out_resumes_and_exports() {
         let out = dir.join(name);
         Run::new(c, &out).unwrap().train(Some(1)).unwrap();
         let model = Run::resume(&out).unwrap().train(None).unwrap();
-        assert_eq!(model.progress.stage, 3, "{name}: training finishes");
+        assert_eq!(model.progress.stage, Stage::Finished, "{name}: training finishes");
         assert!(model.history.iter().all(|r| r.val_loss.is_nan()), "{name}: nothing was held out to validate on");
         let saved = Checkpoint::load(&checkpoint_path(&out)).unwrap();
         assert_eq!(saved.networks, model.networks, "{name}: the saved checkpoint is the model");
@@ -443,10 +461,9 @@ fn exported_scenes_become_gltf_that_carries_the_latents_and_passes_the_validator
     let bake = Bake::open(&d.bake).unwrap();
     let principal =
         Run::new(principal_config(&d, Mode::Separate, 8), &dir.join("principal")).unwrap().train(None).unwrap();
-    let mut c = TrainConfig { latent_dim: 24, seed: 9, ..TrainConfig::default() };
-    c.transfer = vec![d.bake.clone()];
-    c.envs = vec![d.envs.clone()];
-    (c.codes.clusters, c.codes.bits_per_vertex, c.codes.samples) = (2, 128, 400);
+    let recipe =
+        CodedRecipe { directions: 24, clusters: 2, bits_per_vertex: 128, samples: 400, ..CodedRecipe::default() };
+    let c = TrainConfig { recipe: Recipe::Coded(recipe), val_fraction: 0.05, ..data_config(&d) };
     let coded = Run::new(c, &dir.join("coded")).unwrap().train(None).unwrap();
     for (name, model, prefix) in [("int8", &principal, "_NBF_LATENT_"), ("coded", &coded, "_NBF_RECORD_")] {
         let float = FloatModel::new(model).unwrap();

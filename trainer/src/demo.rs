@@ -17,7 +17,7 @@ use crate::export::{ExportSettings, export, write_gltf};
 use crate::float_model::FloatModel;
 use crate::mesh::{self, UpAxis};
 use crate::render::{CameraSettings, Frame};
-use crate::train::config::{Mode, TrainConfig};
+use crate::train::config::{CodedRecipe, Recipe, TrainConfig};
 use crate::train::{Run, model_path};
 
 const MESH: (&str, &[u8]) = ("dragon_vrip_res4.ply.gz", include_bytes!("../demo/dragon_vrip_res4.ply.gz"));
@@ -40,12 +40,13 @@ fn unpack(dir: &Path, (name, bytes): (&str, &[u8])) -> anyhow::Result<PathBuf> {
 /// vertex in 2 clusters, fitted on the demo dragon's own bake (a fine-tuned model, as
 /// `nbf export` makes by default) in seconds.
 pub fn config(bake: &Path, envs: &Path) -> TrainConfig {
-    let mut c = TrainConfig { mode: Mode::Separate, latent_dim: 160, ..TrainConfig::default() };
-    c.transfer = vec![bake.to_path_buf()];
-    c.envs = vec![envs.to_path_buf()];
-    c.codes.bits_per_vertex = 256;
-    c.codes.clusters = 2;
-    c
+    let recipe = CodedRecipe { directions: 160, bits_per_vertex: 256, clusters: 2, ..CodedRecipe::default() };
+    TrainConfig {
+        transfer: vec![bake.to_path_buf()],
+        envs: vec![envs.to_path_buf()],
+        recipe: Recipe::Coded(recipe),
+        ..TrainConfig::default()
+    }
 }
 
 /// Runs the demo into `out`; returns the table rows.

@@ -12,7 +12,9 @@ use nbf_runtime::{Lighting, Model, TableEntry};
 use crate::bake::Bake;
 use crate::float_model::{FloatModel, HostNetworks};
 use crate::output::write_atomically;
+use crate::train::NetId;
 use crate::train::checkpoint::Checkpoint;
+use crate::train::config::{CodedRecipe, NeuralRecipe, Recipe};
 
 /// How to store the networks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -72,27 +74,30 @@ impl Default for FineTune {
 /// target). nbf's coded recipe and its neural recipe can be refitted; the paper's and
 /// the linear recipe's networks cannot.
 pub fn fine_tune(checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> anyhow::Result<Checkpoint> {
-    if checkpoint.neural.is_some() {
-        return fine_tune_neural(checkpoint, scene, settings.decoder_steps);
-    }
-    let code = checkpoint.codes.as_ref().context(
-        "--fine-tune refits nbf's coded basis (configs/reference.toml) or the neural recipe (configs/neural.toml); this checkpoint has networks instead",
-    )?;
+    let recipe = match &checkpoint.config.recipe {
+        Recipe::Coded(recipe) => recipe,
+        Recipe::Neural(recipe) => return fine_tune_neural(checkpoint, recipe, scene, settings.decoder_steps),
+        Recipe::Linear(_) | Recipe::Networks(_) => anyhow::bail!(
+            "--fine-tune refits nbf's coded basis (configs/reference.toml) or the neural recipe (configs/neural.toml); this checkpoint is of the {} recipe",
+            checkpoint.config.recipe.kind()
+        ),
+    };
+    let code = checkpoint.codes.as_ref().context("a coded model without its coded basis")?;
     anyhow::ensure!(
         scene.texels() == code.texels,
         "{} was baked at another resolution than the model's",
         scene.info().source
     );
     let mut config = checkpoint.config.clone();
-    config.codes.clusters = settings.clusters;
-    config.latent_dim = settings.directions;
+    let refitted = CodedRecipe { clusters: settings.clusters, directions: settings.directions, ..recipe.clone() };
+    config.recipe = Recipe::Coded(refitted.clone());
     config.validate().context("fine-tune settings")?;
     let progress = crate::progress::spinner(&format!("fine-tuning on {}", scene.info().source));
     let refit =
-        with_scene_rows(scene, &code.light_moment, |data| crate::train::coded::fit(data, &config, config.seed))?;
+        with_scene_rows(scene, &code.light_moment, |data| crate::train::coded::fit(data, &refitted, config.seed))?;
     progress.finish_and_clear();
     let mut tuned = checkpoint.clone();
-    tuned.networks.insert(crate::train::names::LIGHT_ENCODER.into(), refit.light_encoder(checkpoint.resolution));
+    tuned.networks.insert(NetId::LightEncoder, refit.light_encoder(checkpoint.resolution));
     tuned.codes = Some(refit);
     tuned.config = config;
     Ok(tuned)
@@ -103,11 +108,14 @@ pub fn fine_tune(checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> a
 /// as training does (`train/neural.rs`), the latents rounded as the blob stores them.
 /// A shared model's basis is the scene's alone (there are no maps to pool with); its
 /// light still passes through that encoder.
-fn fine_tune_neural(checkpoint: &Checkpoint, scene: &Bake, steps: Option<u32>) -> anyhow::Result<Checkpoint> {
-    use crate::train::names::{DPI, LIGHT_ENCODER, TRANSFER_DECODER, TRANSFER_ENCODER};
+fn fine_tune_neural(
+    checkpoint: &Checkpoint,
+    config: &NeuralRecipe,
+    scene: &Bake,
+    steps: Option<u32>,
+) -> anyhow::Result<Checkpoint> {
     use crate::train::neural::{NeuralBasis, light_encoder, train_decoder};
-    let pretrained = checkpoint.neural.as_ref().context("not a neural model")?;
-    let config = checkpoint.config.neural.clone().context("the checkpoint's configuration has no [neural]")?;
+    let pretrained = checkpoint.neural.as_ref().context("a neural model without its basis")?;
     let texels = scene.texels();
     anyhow::ensure!(
         texels == pretrained.basis.texels,
@@ -115,23 +123,22 @@ fn fine_tune_neural(checkpoint: &Checkpoint, scene: &Bake, steps: Option<u32>) -
         scene.info().source
     );
     let progress = crate::progress::spinner(&format!("fitting a basis to {}", scene.info().source));
-    let d = checkpoint.config.latent_dim;
+    let d = config.latent_dim;
     let (basis, decoder_data) = with_scene_rows(scene, &pretrained.light_moment, |data| {
-        let basis = NeuralBasis::fit(data, config.directions, checkpoint.config.stage1.light_ridge)?;
+        let basis = NeuralBasis::fit(data, config.directions, config.light_ridge)?;
         let decoder_data = basis.decoder_data(data, d)?;
         Ok((basis, decoder_data))
     })?;
     progress.finish_and_clear();
     let label = format!("fine-tuning the decoder on {}", scene.info().source);
     let steps = steps.unwrap_or(config.fine_tune_steps);
-    let (features, output) =
-        train_decoder(&decoder_data, &basis.scale, &config, steps, checkpoint.config.seed, &label)?;
+    let (features, output) = train_decoder(&decoder_data, &basis.scale, config, steps, checkpoint.config.seed, &label)?;
     let mut tuned = checkpoint.clone();
-    let light = light_encoder(checkpoint.config.mode, &basis, &output, checkpoint.resolution, d)?;
-    tuned.networks.insert(LIGHT_ENCODER.into(), light);
-    tuned.networks.insert(TRANSFER_ENCODER.into(), basis.transfer_encoder(d));
-    tuned.networks.insert(DPI.into(), features);
-    tuned.networks.insert(TRANSFER_DECODER.into(), output);
+    let light = light_encoder(config.mode, &basis, &output, checkpoint.resolution, d)?;
+    tuned.networks.insert(NetId::LightEncoder, light);
+    tuned.networks.insert(NetId::TransferEncoder, basis.transfer_encoder(d));
+    tuned.networks.insert(NetId::Dpi, features);
+    tuned.networks.insert(NetId::TransferDecoder, output);
     tuned.neural = Some(basis);
     tuned.optimizers.clear();
     Ok(tuned)

@@ -2,18 +2,18 @@
 //! export` encodes vertices with it and measures what quantization adds; the parity
 //! test holds the runtime to it.
 
+use anyhow::Context as _;
 use burn::tensor::Device;
 use half::f16;
 use nbf_format::{LightInput, ModelKind};
 use nbf_runtime::resample::energy;
 
-use crate::train::Roles;
 use crate::train::checkpoint::Checkpoint;
 use crate::train::coded::ClusteredCode;
-use crate::train::config::Mode;
+use crate::train::config::{Mode, Recipe};
 use crate::train::data::channel_rows;
-use crate::train::names::DPI;
 use crate::train::nets::{Network, Trainable, dpi_pairs, rows_tensor, to_vec};
+use crate::train::{NetId, Roles};
 use crate::truth::solid_angles;
 
 /// A model's networks as the blob writer takes them.
@@ -57,22 +57,28 @@ impl FloatModel {
     /// The model of a (finished) checkpoint.
     pub fn new(checkpoint: &Checkpoint) -> anyhow::Result<Self> {
         let device = Device::flex();
-        let mode = checkpoint.config.mode;
+        let recipe = &checkpoint.config.recipe;
+        let mode = recipe.mode();
         // The neural recipe keeps separate networks in both modes: its shared mode
         // factors the light encoder through the transfer encoder instead.
-        let roles = Roles::of(if checkpoint.neural.is_some() { Mode::Separate } else { mode });
+        let roles = Roles::of(if matches!(recipe, Recipe::Neural(_)) { Mode::Separate } else { mode });
         let Roles { light_encoder: light, transfer_encoder: transfer, .. } = roles;
-        // No DPI network: y = z_L . z_T (format 1.2).
-        let codes = checkpoint.codes.clone();
         let empty = || Network { layers: Vec::new() };
-        let (l, t, d) = (
-            checkpoint.network(light)?.clone(),
-            if codes.is_some() { empty() } else { checkpoint.network(transfer)?.clone() },
-            checkpoint.networks.get(DPI).cloned().unwrap_or_else(empty),
-        );
+        let dpi = || checkpoint.networks.get(&NetId::Dpi).cloned().unwrap_or_else(empty);
+        // (transfer encoder, DPI network, y adds z_L . z_T, the DPI is a feature head).
+        let (t, d, dot_product, feature_head) = match recipe {
+            // The clusters encode; no DPI network: y = z_L . z_T (format 1.2).
+            Recipe::Coded(_) => (empty(), empty(), true, false),
+            Recipe::Neural(_) => (checkpoint.network(transfer)?.clone(), dpi(), false, true),
+            Recipe::Linear(_) => (checkpoint.network(transfer)?.clone(), dpi(), true, false),
+            Recipe::Networks(r) => (checkpoint.network(transfer)?.clone(), dpi(), r.dpi.dot_product, false),
+        };
+        let l = checkpoint.network(light)?.clone();
+        let codes = match recipe {
+            Recipe::Coded(_) => Some(checkpoint.codes.clone().context("a coded model without its coded basis")?),
+            _ => None,
+        };
         let latent_dim = codes.as_ref().map_or(t.outputs(), ClusteredCode::latent_dim);
-        let feature_head = checkpoint.neural.is_some();
-        let dot_product = !feature_head && (checkpoint.config.dpi.dot_product || d.layers.is_empty());
         Ok(Self {
             light_encoder: Trainable::new(&l, &device, false),
             transfer_encoder: Trainable::new(&t, &device, false),
@@ -82,7 +88,7 @@ impl FloatModel {
                 Mode::Separate => ModelKind::Separate,
                 Mode::Shared => ModelKind::Shared,
             },
-            light_input: checkpoint.config.light_input.light_input(),
+            light_input: recipe.light_input(),
             dot_product,
             feature_head,
             resolution: checkpoint.resolution,

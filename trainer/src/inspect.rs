@@ -234,13 +234,19 @@ fn envs_summary(set: &EnvSet) -> String {
 }
 
 fn checkpoint_summary(c: &Checkpoint) -> String {
-    let stage = match c.progress.stage {
-        1 | 2 => format!("stage {}, {} epochs done", c.progress.stage, c.progress.epochs_done),
-        _ => "complete".into(),
+    let stage = if c.progress.is_finished() {
+        "complete".into()
+    } else {
+        format!("stage {}, {} epochs done", c.progress.stage, c.progress.epochs_done)
     };
+    let recipe = &c.config.recipe;
     let mut out = format!(
-        "{:?} model, octahedral {}x{}, latent D = {}; training {stage}\n",
-        c.config.mode, c.resolution, c.resolution, c.config.latent_dim
+        "{} recipe, {:?}, octahedral {}x{}, latent D = {}; training {stage}\n",
+        recipe.kind(),
+        recipe.mode(),
+        c.resolution,
+        c.resolution,
+        recipe.latent_dim()
     );
     for (name, net) in &c.networks {
         let mut widths = net.layers.first().map(|l| l.inputs.to_string()).unwrap_or_default();

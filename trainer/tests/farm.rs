@@ -14,7 +14,7 @@ use std::process::Command;
 use nbf_trainer::bake::{BakeSettings, bake_to_file};
 use nbf_trainer::envmap::{EnvSettings, prepare};
 use nbf_trainer::train::Run;
-use nbf_trainer::train::config::TrainConfig;
+use nbf_trainer::train::config::{CodedRecipe, Recipe, TrainConfig};
 
 const NBF: &str = env!("CARGO_BIN_EXE_nbf");
 
@@ -83,12 +83,12 @@ fn coded_model(dir: &Path, bake: &Path) -> PathBuf {
     let envs = dir.join("train.envs");
     let env_settings = EnvSettings { resolution: 8, rotations: 2, max_tilt_degrees: 5.0, seed: 3, sun_fraction: 0.0 };
     prepare(&maps, &env_settings, &envs).unwrap();
-    let mut config = TrainConfig { latent_dim: 16, seed: 9, val_fraction: 0.1, ..TrainConfig::default() };
+    let recipe =
+        CodedRecipe { directions: 16, clusters: 2, bits_per_vertex: 64, samples: 200, ..CodedRecipe::default() };
+    let mut config =
+        TrainConfig { seed: 9, val_fraction: 0.1, recipe: Recipe::Coded(recipe), ..TrainConfig::default() };
     config.transfer = vec![bake.to_path_buf()];
     config.envs = vec![envs];
-    config.codes.clusters = 2;
-    config.codes.bits_per_vertex = 64;
-    config.codes.samples = 200;
     Run::new(config, &dir.join("run")).unwrap().train(None).unwrap();
     dir.join("run/model.ckpt")
 }

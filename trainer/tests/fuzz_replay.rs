@@ -14,8 +14,9 @@ use nbf_trainer::envmap::{EnvSettings, prepare};
 use nbf_trainer::fuzz_harness;
 use nbf_trainer::mesh::Mesh;
 use nbf_trainer::rng::SplitMix;
+use nbf_trainer::train::NetId;
 use nbf_trainer::train::checkpoint::{Checkpoint, Progress};
-use nbf_trainer::train::config::TrainConfig;
+use nbf_trainer::train::config::{NeuralRecipe, Recipe, Stage, TrainConfig};
 use nbf_trainer::train::nets::Network;
 
 /// A target's body: the input's bytes in, nothing out but a panic.
@@ -120,13 +121,13 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
     let ckpt = d.join("run.ckpt");
     let rng = &mut SplitMix::new(3);
     let networks = BTreeMap::from([
-        ("light_encoder".to_string(), Network::new(&[48, 8, 4], Activation::Relu, Activation::Identity, rng)),
-        ("dpi".to_string(), Network::new(&[8, 6, 1], Activation::Relu, Activation::Identity, rng)),
+        (NetId::LightEncoder, Network::new(&[48, 8, 4], Activation::Relu, Activation::Identity, rng)),
+        (NetId::Dpi, Network::new(&[8, 6, 1], Activation::Relu, Activation::Identity, rng)),
     ]);
     let checkpoint = Checkpoint {
         config: TrainConfig::default(),
         resolution: 4,
-        progress: Progress { stage: 1, epochs_done: 0 },
+        progress: Progress { stage: Stage::Representation, epochs_done: 0 },
         networks,
         optimizers: BTreeMap::new(),
         history: Vec::new(),
@@ -150,17 +151,16 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
         light_moment: (0..t * t).map(|i| if i / t == i % t { 1.0 } else { 0.0 }).collect(),
     };
     let neural_networks = BTreeMap::from([
-        ("light_encoder".to_string(), Network::new(&[t, 2 + 4 + 1], Activation::Identity, Activation::Identity, rng)),
-        ("transfer_encoder".to_string(), Network::new(&[t, 2], Activation::Identity, Activation::Identity, rng)),
-        ("dpi".to_string(), Network::new(&[2, 4], Activation::Relu, Activation::Relu, rng)),
-        ("transfer_decoder".to_string(), Network::new(&[6, k], Activation::Identity, Activation::Identity, rng)),
+        (NetId::LightEncoder, Network::new(&[t, 2 + 4 + 1], Activation::Identity, Activation::Identity, rng)),
+        (NetId::TransferEncoder, Network::new(&[t, 2], Activation::Identity, Activation::Identity, rng)),
+        (NetId::Dpi, Network::new(&[2, 4], Activation::Relu, Activation::Relu, rng)),
+        (NetId::TransferDecoder, Network::new(&[6, k], Activation::Identity, Activation::Identity, rng)),
     ]);
-    let mut config = TrainConfig { latent_dim: 2, ..TrainConfig::default() };
-    config.neural = Some(nbf_trainer::train::config::NeuralConfig { directions: k, features: 4, ..Default::default() });
+    let recipe = NeuralRecipe { latent_dim: 2, directions: k, features: 4, ..Default::default() };
     Checkpoint {
-        config,
+        config: TrainConfig { recipe: Recipe::Neural(recipe), ..TrainConfig::default() },
         networks: neural_networks,
-        progress: Progress { stage: Progress::FINISHED, epochs_done: 0 },
+        progress: Progress { stage: Stage::Finished, epochs_done: 0 },
         neural: Some(neural),
         ..checkpoint
     }
@@ -219,6 +219,20 @@ fn loader_seeds_and_crashes_replay() {
             harness(&std::fs::read(&path).unwrap());
         }
     }
+}
+
+/// Checkpoints of before the recipe was a type (their configuration flat) still load,
+/// as the recipe they trained: the seeds committed then, kept as `flat_*.ckpt`.
+#[test]
+fn checkpoints_of_the_flat_configuration_still_load() {
+    let dir = fuzz_dir().join("seeds/load_ckpt");
+    let run = Checkpoint::load(&dir.join("flat_run.ckpt")).unwrap();
+    assert_eq!(run.config.recipe, Recipe::default(), "the defaults of then are nbf's coded recipe");
+    assert_eq!(run.progress.stage, Stage::Representation);
+    let neural = Checkpoint::load(&dir.join("flat_neural.ckpt")).unwrap();
+    let Recipe::Neural(recipe) = &neural.config.recipe else { panic!("{:?}", neural.config.recipe) };
+    assert_eq!((recipe.latent_dim, recipe.directions, recipe.features), (2, 3, 4));
+    assert!(neural.progress.is_finished() && neural.neural.is_some());
 }
 
 /// The seeds are valid files: each loads (a fuzzer starting from errors only would

@@ -15,7 +15,7 @@ use nbf_trainer::envmap::{EnvSettings, prepare};
 use nbf_trainer::eval::network_bytes;
 use nbf_trainer::mesh::{self, UpAxis};
 use nbf_trainer::train::Run;
-use nbf_trainer::train::config::TrainConfig;
+use nbf_trainer::train::config::{CodedRecipe, Recipe, TrainConfig};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("nbf-scene-list-{name}-{}", std::process::id()));
@@ -144,12 +144,12 @@ fn a_scene_list_exports_and_evaluates_object_by_object_or_as_one_blob() {
     let envs = dir.join("train.envs");
     let env_settings = EnvSettings { resolution: 8, rotations: 2, max_tilt_degrees: 5.0, seed: 3, sun_fraction: 0.0 };
     prepare(&maps, &env_settings, &envs).unwrap();
-    let mut config = TrainConfig { latent_dim: 16, seed: 9, val_fraction: 0.1, ..TrainConfig::default() };
+    let recipe =
+        CodedRecipe { directions: 16, clusters: 2, bits_per_vertex: 64, samples: 200, ..CodedRecipe::default() };
+    let mut config =
+        TrainConfig { seed: 9, val_fraction: 0.1, recipe: Recipe::Coded(recipe), ..TrainConfig::default() };
     config.transfer = vec![bakes.join("grid.bake")];
     config.envs = vec![envs];
-    config.codes.clusters = 2;
-    config.codes.bits_per_vertex = 64;
-    config.codes.samples = 200;
     Run::new(config, &dir.join("run")).unwrap().train(None).unwrap();
     let model = dir.join("run/model.ckpt");
 

@@ -35,6 +35,7 @@ use nbf_trainer::float_model::FloatModel;
 use nbf_trainer::mesh::{self, UpAxis};
 use nbf_trainer::render::{BACKGROUND, Camera, CameraSettings, Coverage, Frame, Picture, exposure};
 use nbf_trainer::train::Run;
+use nbf_trainer::train::config::Recipe;
 
 const N: u32 = 16;
 const ALBEDO: [f32; 3] = [0.8; 3];
@@ -56,7 +57,8 @@ fn dragon(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let env_settings = EnvSettings { resolution: N, rotations: 8, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.0 };
     prepare(&maps, &env_settings, &envs).unwrap();
     let mut config = nbf_trainer::demo::config(&bake, &envs);
-    config.latent_dim = 96;
+    let Recipe::Coded(recipe) = &mut config.recipe else { panic!("the demo's recipe is nbf's coded one") };
+    recipe.directions = 96;
     let model = Run::new(config, &dir.join("run")).unwrap().train(None).unwrap();
     let scene = Bake::open(&bake).unwrap();
     let sunset = Environment::load(&demo_file("blender_sunset.exr"), N).unwrap();

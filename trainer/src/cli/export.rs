@@ -15,6 +15,7 @@ use crate::float_model::FloatModel;
 use crate::output::write_atomically;
 use crate::scene_list::{PartRange, SceneBlobManifest, SceneList};
 use crate::train::checkpoint::Checkpoint;
+use crate::train::config::Recipe;
 
 #[derive(clap::Args)]
 pub(super) struct Args {
@@ -105,11 +106,11 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         checkpoint.progress.stage
     );
     anyhow::ensure!(
-        !(with_transfer_encoder && checkpoint.codes.is_some()),
+        !(with_transfer_encoder && matches!(checkpoint.config.recipe, Recipe::Coded(_))),
         "--with-transfer-encoder: {} is nbf's coded recipe, whose clusters encode vertices; it has no transfer encoder network to ship",
         model.display()
     );
-    let refittable = checkpoint.codes.is_some() || checkpoint.neural.is_some();
+    let refittable = matches!(checkpoint.config.recipe, Recipe::Coded(_) | Recipe::Neural(_));
     let tune = (refit || (!pretrained && refittable)).then_some(FineTune { clusters, directions, decoder_steps });
     let settings = ExportSettings { weights, include_transfer_encoder: with_transfer_encoder };
     let check = Check { envs: envs.as_deref(), weights };

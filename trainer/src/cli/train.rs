@@ -2,7 +2,9 @@
 
 use std::path::PathBuf;
 
-use crate::train::config::{Mode, TrainConfig};
+use anyhow::bail;
+
+use crate::train::config::{Mode, Recipe, TrainConfig};
 use crate::train::{Run, model_path};
 
 #[derive(clap::Args)]
@@ -16,7 +18,8 @@ pub(super) struct Args {
     /// Continue the run in `--out` from its last checkpoint (its configuration wins).
     #[arg(long)]
     resume: bool,
-    /// Separate (the paper) or shared (Xu et al.) representation networks.
+    /// Separate (the paper) or shared (Xu et al.) representations (not the coded
+    /// recipe, whose are separate).
     #[arg(long, value_enum)]
     mode: Option<Mode>,
     /// Bake files of the training objects (replace the configuration's).
@@ -25,13 +28,14 @@ pub(super) struct Args {
     /// Environment set files (replace the configuration's).
     #[arg(long, num_args = 1..)]
     envs: Vec<PathBuf>,
-    /// Stage 1 epochs.
+    /// Stage 1 epochs of the paper's autoencoders (`networks`; the other recipes solve
+    /// stage 1).
     #[arg(long)]
     epochs: Option<u32>,
-    /// Stage 2 epochs (the DPI network; the decoder of the neural recipe).
+    /// Stage 2 epochs: the DPI network (`linear`, `networks`), the decoder (`neural`).
     #[arg(long)]
     dpi_epochs: Option<u32>,
-    /// Latent size D.
+    /// Latent size D (the coded recipe's directions per cluster).
     #[arg(long)]
     latent_dim: Option<usize>,
     /// Seed.
@@ -52,19 +56,41 @@ impl Args {
             Some(path) => TrainConfig::load(path)?,
             None => TrainConfig::default(),
         };
-        c.mode = self.mode.unwrap_or(c.mode);
         if !self.transfer.is_empty() {
             c.transfer.clone_from(&self.transfer);
         }
         if !self.envs.is_empty() {
             c.envs.clone_from(&self.envs);
         }
-        c.stage1.epochs = self.epochs.unwrap_or(c.stage1.epochs);
-        c.stage2.epochs = self.dpi_epochs.unwrap_or(c.stage2.epochs);
-        if let Some(neural) = c.neural.as_mut() {
-            neural.epochs = self.dpi_epochs.unwrap_or(neural.epochs);
+        let kind = c.recipe.kind();
+        match (&mut c.recipe, self.mode) {
+            (_, None) => {}
+            (Recipe::Coded(_), Some(Mode::Separate)) => {}
+            (Recipe::Coded(_), Some(Mode::Shared)) => bail!("--mode shared: the coded recipe's basis is separate"),
+            (Recipe::Neural(r), Some(mode)) => r.mode = mode,
+            (Recipe::Linear(r), Some(mode)) => r.mode = mode,
+            (Recipe::Networks(r), Some(mode)) => r.mode = mode,
         }
-        c.latent_dim = self.latent_dim.unwrap_or(c.latent_dim);
+        match (&mut c.recipe, self.epochs) {
+            (_, None) => {}
+            (Recipe::Networks(r), Some(epochs)) => r.encoder_training.epochs = epochs,
+            (_, Some(_)) => bail!("--epochs: the {kind} recipe solves stage 1; only `networks` trains it in epochs"),
+        }
+        match (&mut c.recipe, self.dpi_epochs) {
+            (_, None) => {}
+            (Recipe::Neural(r), Some(epochs)) => r.epochs = epochs,
+            (Recipe::Linear(r), Some(epochs)) => r.dpi_training.epochs = epochs,
+            (Recipe::Networks(r), Some(epochs)) => r.dpi_training.epochs = epochs,
+            (Recipe::Coded(_), Some(_)) => bail!("--dpi-epochs: the coded recipe has no DPI network"),
+        }
+        if let Some(d) = self.latent_dim {
+            match &mut c.recipe {
+                Recipe::Coded(r) => r.directions = d,
+                Recipe::Neural(r) => r.latent_dim = d,
+                Recipe::Linear(r) => r.latent_dim = d,
+                Recipe::Networks(r) => r.latent_dim = d,
+            }
+        }
         c.seed = self.seed.unwrap_or(c.seed);
         c.max_training_images = self.max_training_images.or(c.max_training_images);
         Ok(c)

@@ -3,12 +3,10 @@
 //! together, each leaf one packet of eight triangles tested together
 //! (Möller-Trumbore), stopping at the first hit. Plain Rust on fixed-size arrays,
 //! which the compiler vectorizes: SSE on any x86-64, AVX2 + FMA where the CPU has
-//! them (one `target_feature` copy of the loop, chosen at construction).
-//!
-//! Measured (`benches/rays.rs`, trainer/README.md): four-wide nodes and packets ran
-//! at 0.47x Embree's `rtcOccluded1`, eight-wide ones at 0.70x; sorting children front
-//! to back made it slower (the nearest box holds the surface the ray leaves, which
-//! rarely blocks it).
+//! them (one `target_feature` copy of the loop, chosen at construction). Children
+//! are tested in stored order: the nearest box holds the surface the ray leaves,
+//! which rarely blocks it (the widths and orders tried against Embree:
+//! docs/RESULTS.md, "Shadow-ray throughput", `benches/rays.rs`).
 
 use glam::{Vec3, Vec3A};
 use obvhs::bvh2::Bvh2;

@@ -8,8 +8,9 @@ use std::path::Path;
 use anyhow::{Context as _, ensure};
 use serde::{Deserialize, Serialize};
 
+use super::NetId;
 use super::coded::{Cluster, ClusteredCode};
-use super::config::TrainConfig;
+use super::config::{Stage, TrainConfig};
 use super::nets::Network;
 use super::neural::NeuralBasis;
 use crate::basis::LinearBasis;
@@ -26,8 +27,8 @@ const MAX_CHECKPOINT_WIDTH: usize =
 /// What one epoch measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpochReport {
-    /// 1: autoencoders, 2: DPI.
-    pub stage: u32,
+    /// The stage it belongs to.
+    pub stage: Stage,
     /// 1-based within the stage.
     pub epoch: u32,
     /// Mean training loss (MSE) over the epoch's steps; for a light-weighted basis
@@ -65,20 +66,16 @@ mod finite_or_null {
 /// Where a run stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Progress {
-    /// The stage in progress: 1 (the autoencoders or the basis), 2 (the DPI network),
-    /// or [`Progress::FINISHED`].
-    pub stage: u32,
+    /// The stage in progress, or [`Stage::Finished`].
+    pub stage: Stage,
     /// Epochs of that stage completed.
     pub epochs_done: u32,
 }
 
 impl Progress {
-    /// The stage after the last: training is complete (stored as 3 in checkpoints).
-    pub const FINISHED: u32 = 3;
-
     /// Whether training is complete.
     pub fn is_finished(&self) -> bool {
-        self.stage == Self::FINISHED
+        self.stage == Stage::Finished
     }
 }
 
@@ -102,24 +99,27 @@ pub struct Checkpoint {
     pub resolution: u32,
     /// Where it stands.
     pub progress: Progress,
-    /// Networks by name (`light_encoder`, `transfer_decoder`, `shared_encoder`, `dpi`, ...).
-    pub networks: BTreeMap<String, Network>,
+    /// Networks by role.
+    pub networks: BTreeMap<NetId, Network>,
     /// Optimizers of the stage in progress, by group name.
     pub optimizers: BTreeMap<String, OptimizerState>,
     /// Every epoch so far.
     pub history: Vec<EpochReport>,
-    /// The clustered coded basis of nbf's recipe (`stage1.light_weighted`).
+    /// The clustered coded basis of nbf's recipe (`Recipe::Coded`), once stage 1 has solved it.
     pub codes: Option<ClusteredCode>,
-    /// The basis of the neural recipe (`[neural]`), once stage 1 has solved it.
+    /// The basis of the neural recipe (`Recipe::Neural`), once stage 1 has solved it.
     pub neural: Option<NeuralBasis>,
 }
 
+/// The checkpoint's JSON header, written with the configuration and read with it as
+/// JSON (`C = serde_json::Value`) until [`TrainConfig::from_checkpoint_json`] has read
+/// it, since it may be of an older layout.
 #[derive(Serialize, Deserialize)]
-struct Header {
-    config: TrainConfig,
+struct Header<C> {
+    config: C,
     resolution: u32,
     progress: Progress,
-    networks: BTreeMap<String, Network>,
+    networks: BTreeMap<NetId, Network>,
     optimizer_steps: BTreeMap<String, u64>,
     history: Vec<EpochReport>,
     /// Record bytes and cluster count of the coded basis, when there is one.
@@ -180,15 +180,11 @@ impl Checkpoint {
         let file = DataFile::open(path)?;
         file.expect_kind(Kind::Checkpoint)?;
         let name = path.display();
-        let header: Header = serde_json::from_value(file.metadata().clone())
+        let header: Header<serde_json::Value> = serde_json::from_value(file.metadata().clone())
             .with_context(|| format!("{name}: bad checkpoint header"))?;
         check_resolution(path, header.resolution)?;
-        ensure!(
-            (1..=Progress::FINISHED).contains(&header.progress.stage),
-            "{name}: stage {} is not 1, 2 or {} (finished)",
-            header.progress.stage,
-            Progress::FINISHED
-        );
+        let config = TrainConfig::from_checkpoint_json(&header.config)
+            .with_context(|| format!("{name}: bad training configuration in the checkpoint"))?;
         let mut networks = header.networks;
         for (net_name, net) in &mut networks {
             let widths_ok = net.layers.len() <= MAX_CHECKPOINT_LAYERS
@@ -220,7 +216,7 @@ impl Checkpoint {
             Some(k) => Some(read_neural(&file, k, header.resolution).with_context(|| format!("{name}: neural basis"))?),
         };
         Ok(Self {
-            config: header.config,
+            config,
             resolution: header.resolution,
             progress: header.progress,
             networks,
@@ -232,8 +228,8 @@ impl Checkpoint {
     }
 
     /// A network that must be there.
-    pub fn network(&self, name: &str) -> anyhow::Result<&Network> {
-        self.networks.get(name).with_context(|| format!("the checkpoint has no network {name}"))
+    pub fn network(&self, name: NetId) -> anyhow::Result<&Network> {
+        self.networks.get(&name).with_context(|| format!("the checkpoint has no network {name}"))
     }
 }
 

@@ -18,10 +18,10 @@ use std::time::Instant;
 use anyhow::{Context as _, ensure};
 use nbf_format::Activation;
 
+use super::NetId;
 use super::Run;
 use super::checkpoint::EpochReport;
-use super::config::TrainConfig;
-use super::names;
+use super::config::{CodedRecipe, Stage};
 use super::nets::{Layer, Network};
 use crate::basis::{LinearBasis, Moments, light_weighted};
 use crate::codebook::{Codebook, LatentCode, weighted_sample};
@@ -220,26 +220,26 @@ pub struct FitData<'a> {
     pub texels: usize,
 }
 
-/// Fits the clustered coded model to `data` as `config` says (`codes.clusters`,
+/// Fits the clustered coded model to `data` as `recipe` says (`clusters`,
 /// `latent_dim` directions per cluster before the bit allocation).
-pub fn fit(data: &FitData<'_>, config: &TrainConfig, seed: u64) -> anyhow::Result<ClusteredCode> {
+pub fn fit(data: &FitData<'_>, recipe: &CodedRecipe, seed: u64) -> anyhow::Result<ClusteredCode> {
     let t = data.texels;
     let count = data.areas.len();
     ensure!(count > 0, "no transfer images to fit");
-    let clusters = config.codes.clusters as usize;
-    let record_bits = config.codes.bits_per_vertex as usize;
+    let clusters = recipe.clusters as usize;
+    let record_bits = recipe.bits_per_vertex as usize;
     let code_bits = record_bits - clusters.trailing_zeros() as usize;
-    let k = config.latent_dim;
-    let ridge = config.stage1.light_ridge;
+    let k = recipe.directions;
+    let ridge = recipe.light_ridge;
     // The rows the codebooks and the first clustering see, drawn by area.
-    let sample_rows = weighted_sample(data.areas, config.codes.samples, mix(seed ^ 0xc0de));
+    let sample_rows = weighted_sample(data.areas, recipe.samples, mix(seed ^ 0xc0de));
     let samples = gather(data, &sample_rows)?;
     let light_moment_f32: Vec<f32> = data.light_moment.iter().map(|&v| v as f32).collect();
     let fit_cluster = |moments: &Moments, samples: &[f32], member: &dyn Fn(usize) -> bool| -> anyhow::Result<Cluster> {
         let (mean, covariance) = moments.mean_and_covariance()?;
         let basis = light_weighted(&mean, &covariance, data.light_moment, k, ridge)?;
         let (coefficients, weights) = with_outliers(data, &basis, basis.encode(samples), sample_rows.len(), member)?;
-        let code = LatentCode::allocate(&coefficients, &weights, basis.k(), code_bits, config.codes.max_bits);
+        let code = LatentCode::allocate(&coefficients, &weights, basis.k(), code_bits, recipe.max_bits);
         ensure!(!code.dims.is_empty(), "no basis coefficient varies: nothing to code");
         let basis = basis.select(&code.dims);
         // The score is in the metric the basis was fitted in: M plus its ridge.
@@ -291,7 +291,7 @@ pub fn fit(data: &FitData<'_>, config: &TrainConfig, seed: u64) -> anyhow::Resul
         }
         let code = ClusteredCode {
             clusters: fitted,
-            record_len: config.codes.bits_per_vertex / 8,
+            record_len: recipe.bits_per_vertex / 8,
             light_moment: light_moment_f32.clone(),
             texels: t,
         };
@@ -322,7 +322,7 @@ pub fn fit(data: &FitData<'_>, config: &TrainConfig, seed: u64) -> anyhow::Resul
 /// outside the sample's range, weighted by its area in sample units. The basis comes
 /// from every row's moments, so it may hold a direction that only a few rows use;
 /// a sample that missed them gets a codebook that clamps them to its end level
-/// (before this, 34 fully lit dragon vertices were coded at 40% of their radiance).
+/// (what that did to the dragon: trainer/README.md, "Codes").
 fn with_outliers(
     data: &FitData<'_>,
     basis: &LinearBasis,
@@ -398,24 +398,21 @@ fn moments_of(data: &FitData<'_>, assignment: &[u32], clusters: usize) -> anyhow
 }
 
 impl Run {
-    /// Stage 1 of nbf's recipe (`stage1.light_weighted`): the light metric of the
-    /// training channels, then the clustered coded basis of the training transfer
-    /// images. The solve stands for every stage-1 epoch.
-    pub(super) fn stage1_light_weighted(&mut self) -> anyhow::Result<()> {
+    /// Stage 1 of nbf's recipe: the light metric of the training channels, then the
+    /// clustered coded basis of the training transfer images, solved (one epoch).
+    pub(super) fn stage1_coded(&mut self, recipe: &CodedRecipe) -> anyhow::Result<()> {
         let start = Instant::now();
-        let config = self.state.config.clone();
-        let passes = if config.codes.clusters > 1 { 2 + 2 * ROUNDS } else { 2 };
+        let seed = self.state.config.seed;
+        let passes = if recipe.clusters > 1 { 2 + 2 * ROUNDS } else { 2 };
         let model = self
-            .fit_training_rows("stage 1 (clustered light-weighted basis)", passes, |data| {
-                fit(data, &config, config.seed)
-            })
+            .fit_training_rows("stage 1 (clustered light-weighted basis)", passes, |data| fit(data, recipe, seed))
             .context("fitting the light-weighted basis")?;
         let train = self.transfer_split.train.clone();
         let n = self.state.resolution;
         // The coded basis encodes transfer images itself; the light encoder is its
         // projection. No other network takes part.
         self.state.networks.clear();
-        self.state.networks.insert(names::LIGHT_ENCODER.into(), model.light_encoder(n));
+        self.state.networks.insert(NetId::LightEncoder, model.light_encoder(n));
         let kept: Vec<usize> = model.clusters.iter().map(|c| c.books.len()).collect();
         self.state.codes = Some(model);
         let (coded, float) =
@@ -424,12 +421,11 @@ impl Run {
         eprintln!(
             "light-weighted basis: {} clusters keeping {kept:?} directions, {} bits per vertex; relative error of y: training {train_coded:.4}, held out {coded:.4} ({float:.4} uncoded)",
             kept.len(),
-            config.codes.bits_per_vertex
+            recipe.bits_per_vertex
         );
-        self.state.progress.epochs_done = config.stage1.epochs.saturating_sub(1);
         self.finish_epoch(EpochReport {
-            stage: 1,
-            epoch: config.stage1.epochs,
+            stage: Stage::Representation,
+            epoch: 1,
             train_loss: train_coded,
             val_loss: coded,
             val_secondary: float,

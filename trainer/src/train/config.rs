@@ -1,9 +1,19 @@
 //! The training configuration: a TOML file (`trainer/configs/*.toml`), every field
-//! optional with the defaults below, unknown fields rejected. The defaults are nbf's
-//! recipe (`configs/reference.toml`): a clustered light-weighted basis solved in
-//! closed form, coded latents and no DPI network; `configs/linear.toml` is the
-//! previous recipe (a principal subspace and an MLP's correction), `configs/paper.toml`
-//! the paper's networks.
+//! optional with the defaults below, unknown fields rejected. What a run trains is its
+//! [`Recipe`], the `[recipe]` table tagged by `kind`, each kind with only the settings it
+//! uses, so that a combination that cannot train cannot be written:
+//!
+//! - `coded` (the default, `configs/reference.toml`): nbf's clustered light-weighted
+//!   basis solved in closed form, coded latents, `y = z_L . z_T`;
+//! - `neural` (`configs/neural.toml`): a light-weighted basis and a nonlinear decoder
+//!   whose features are the DPI network (the feature head);
+//! - `linear` (`configs/linear.toml`): a principal subspace, int8 latents and an MLP's
+//!   correction to `z_L . z_T`;
+//! - `networks` (`configs/paper.toml`): the paper's autoencoders trained on
+//!   reconstruction and an MLP DPI network.
+//!
+//! Checkpoints written before the recipe was a type hold the flat configuration of
+//! that time; [`TrainConfig::from_checkpoint_json`] reads both.
 
 use std::path::{Path, PathBuf};
 
@@ -74,30 +84,41 @@ impl LightInputName {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MlpConfig {
-    /// Hidden widths (the encoder's, mirrored by the decoder).
+    /// Hidden widths (an encoder's, mirrored by its decoder).
     pub hidden: Vec<usize>,
     /// After every hidden layer.
     pub activation: ActivationName,
 }
 
-/// Shape of the DPI network and its output.
+impl Default for MlpConfig {
+    fn default() -> Self {
+        Self { hidden: Vec::new(), activation: ActivationName::LeakyRelu }
+    }
+}
+
+/// The paper's DPI network: an MLP on `[z_L; z_T]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DpiConfig {
-    /// Hidden widths.
+    /// Hidden widths (at least one layer).
     pub hidden: Vec<usize>,
     /// After every hidden layer.
     pub activation: ActivationName,
-    /// `y = MLP([z_L; z_T]) + z_L . z_T` (blob format 1.1): the exact double product
-    /// integral when both latents are coordinates in one linear basis, so the MLP only
-    /// learns what the basis misses. Its last layer starts at zero.
+    /// `y = MLP([z_L; z_T]) + z_L . z_T` (blob format 1.1), the MLP's last layer
+    /// starting at zero; otherwise `y = MLP([z_L; z_T])`.
     pub dot_product: bool,
 }
 
-/// Stage 1: the autoencoders on reconstruction.
+impl Default for DpiConfig {
+    fn default() -> Self {
+        Self { hidden: vec![128, 128, 128], activation: ActivationName::LeakyRelu, dot_product: false }
+    }
+}
+
+/// Adam on the autoencoders' reconstruction (the `networks` recipe's stage 1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Stage1Config {
+pub struct AutoencoderTraining {
     /// Passes over the training transfer images.
     pub epochs: u32,
     /// Transfer images per step.
@@ -110,93 +131,25 @@ pub struct Stage1Config {
     pub learning_rate: f64,
     /// At the last step.
     pub final_learning_rate: f64,
-    /// Linear autoencoders (`encoder.hidden = []`) solved in closed form instead of by
-    /// Adam: the principal subspace of the training images, which is what such an
-    /// autoencoder converges to. The encoders are then set up for `dpi.dot_product`.
-    pub principal: bool,
-    /// With `principal`: the basis that minimizes the expected error of `y` over the
-    /// training lights (`basis::light_weighted`), with a mean, vertices weighted by
-    /// their surface area, instead of the images' plain principal subspace.
-    pub light_weighted: bool,
-    /// Ridge of the light metric, relative to its mean diagonal (`light_weighted`).
-    pub light_ridge: f64,
 }
 
-/// How the per-vertex latents are stored.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CodesConfig {
-    /// Bits of a vertex's coded record (blob format 1.2), shared out among the basis
-    /// coefficients with a Lloyd-Max codebook each (`codebook.rs`); a multiple of 8.
-    /// 0: int8 per dimension (format 1.0/1.1).
-    pub bits_per_vertex: u32,
-    /// The most bits one coefficient gets, 1..=8.
-    pub max_bits: u8,
-    /// Training coefficients the codebooks are fitted on (drawn by surface area).
-    pub samples: usize,
-    /// Clusters, each with its own basis and codebooks (a power of two, 1..=16); a
-    /// vertex's record starts with its cluster's index.
-    pub clusters: u32,
-}
-
-impl Default for CodesConfig {
-    fn default() -> Self {
-        Self { bits_per_vertex: 512, max_bits: 8, samples: 20_000, clusters: 4 }
-    }
-}
-
-/// nbf's neural recipe (`configs/neural.toml`): the transfer images in a
-/// light-weighted basis of `directions` coefficients (the metric of the training
-/// lights, `stage1.light_ridge`), a vertex's latent its first `latent_dim`
-/// coefficients (int8), and a nonlinear decoder that predicts every coefficient from
-/// the latent and `features` functions of it: `c = W [z; act(A z + a)] + b`. The DPI
-/// network is that feature layer (blob format 1.3, the feature head): the light
-/// projects onto the decoder's outputs, so `y` stays linear in the light and the
-/// network runs once per vertex. Stage 1 solves the basis, stage 2 trains the decoder
-/// on the int8-rounded latents, in the light metric.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct NeuralConfig {
-    /// Coefficients K of the basis the decoder predicts (at least `latent_dim`).
-    pub directions: usize,
-    /// Features H of the decoder's hidden layer (the feature head's width).
-    pub features: usize,
-    /// After the hidden layer.
-    pub activation: ActivationName,
-    /// Passes over the training transfer images (stage 2). More fit the training
-    /// objects better and unseen ones worse (docs/RESULTS.md).
-    pub epochs: u32,
-    /// Steps (batches) of training when `nbf export` fine-tunes the decoder on a
-    /// scene's own transfer images: a budget in steps, so that small and large
-    /// objects get the same training (more keep helping on one object).
-    pub fine_tune_steps: u32,
-    /// Transfer images per step.
-    pub batch_size: usize,
-    /// Adam's learning rate at the start; cosine decay to `final_learning_rate`.
-    pub learning_rate: f64,
-    /// At the last step.
-    pub final_learning_rate: f64,
-}
-
-impl Default for NeuralConfig {
+impl Default for AutoencoderTraining {
     fn default() -> Self {
         Self {
-            directions: 384,
-            features: 256,
-            activation: ActivationName::LeakyRelu,
-            epochs: 20,
-            fine_tune_steps: 4000,
-            batch_size: 2048,
+            epochs: 12,
+            batch_size: 256,
+            env_batch_size: 64,
+            env_passes_per_epoch: 8,
             learning_rate: 1e-3,
-            final_learning_rate: 2e-5,
+            final_learning_rate: 5e-5,
         }
     }
 }
 
-/// Stage 2: the DPI network on frozen latents.
+/// Adam on the DPI network with the encoders frozen (stage 2 of `linear` and `networks`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Stage2Config {
+pub struct DpiTraining {
     /// Epochs.
     pub epochs: u32,
     /// Steps per epoch.
@@ -212,14 +165,317 @@ pub struct Stage2Config {
     pub final_learning_rate: f64,
 }
 
+impl Default for DpiTraining {
+    fn default() -> Self {
+        Self {
+            epochs: 24,
+            steps_per_epoch: 500,
+            vertices_per_step: 128,
+            channels_per_step: 32,
+            learning_rate: 1e-3,
+            final_learning_rate: 2e-5,
+        }
+    }
+}
+
+/// nbf's recipe: the transfer images fall into `clusters`; each has the basis that
+/// minimizes the expected error of `y` over the training lights (`basis::light_weighted`,
+/// vertices weighted by area), its coefficients coded in `bits_per_vertex` bits with a
+/// Lloyd-Max codebook each (blob format 1.2). No DPI network: `y = z_L . z_T`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CodedRecipe {
+    /// Directions of each cluster's basis before the bit allocation drops some.
+    pub directions: usize,
+    /// Ridge of the light metric, relative to its mean diagonal.
+    pub light_ridge: f64,
+    /// Bits of a vertex's record, shared out among the coefficients; a multiple of 8.
+    pub bits_per_vertex: u32,
+    /// The most bits one coefficient gets, 1..=8.
+    pub max_bits: u8,
+    /// Training coefficients the codebooks are fitted on (drawn by surface area).
+    pub samples: usize,
+    /// Clusters, each with its own basis and codebooks (a power of two, 1..=16); a
+    /// vertex's record starts with its cluster's index.
+    pub clusters: u32,
+}
+
+impl Default for CodedRecipe {
+    fn default() -> Self {
+        Self { directions: 255, light_ridge: 3.0, bits_per_vertex: 512, max_bits: 8, samples: 20_000, clusters: 4 }
+    }
+}
+
+/// nbf's neural recipe: the transfer images in a light-weighted basis of `directions`
+/// coefficients, a vertex's latent its first `latent_dim` coefficients (int8), and a
+/// nonlinear decoder that predicts every coefficient from the latent and `features`
+/// functions of it: `c = W [z; act(A z + a)] + b`. The DPI network is that feature layer
+/// (blob format 1.3, the feature head): the light projects onto the decoder's outputs,
+/// so `y` stays linear in the light and the network runs once per vertex. Stage 1
+/// solves the basis, stage 2 trains the decoder on the int8-rounded latents, in the
+/// light metric.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NeuralRecipe {
+    /// Separate, or one basis of transfer images and lights (shared).
+    pub mode: Mode,
+    /// Latent size D: the basis coefficients a vertex stores.
+    pub latent_dim: usize,
+    /// Ridge of the light metric, relative to its mean diagonal.
+    pub light_ridge: f64,
+    /// Coefficients K of the basis the decoder predicts (at least `latent_dim`).
+    pub directions: usize,
+    /// Features H of the decoder's hidden layer (the feature head's width).
+    pub features: usize,
+    /// After the hidden layer.
+    pub activation: ActivationName,
+    /// Passes over the training transfer images (stage 2). More fit the training
+    /// objects better and unseen ones worse (docs/RESULTS.md).
+    pub epochs: u32,
+    /// Steps (batches) of training when `nbf export` fine-tunes the decoder on a
+    /// scene's own transfer images: a budget in steps, so that small and large
+    /// objects get the same training.
+    pub fine_tune_steps: u32,
+    /// Transfer images per step.
+    pub batch_size: usize,
+    /// Adam's learning rate at the start; cosine decay to `final_learning_rate`.
+    pub learning_rate: f64,
+    /// At the last step.
+    pub final_learning_rate: f64,
+}
+
+impl Default for NeuralRecipe {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Separate,
+            latent_dim: 64,
+            light_ridge: 3.0,
+            directions: 384,
+            features: 256,
+            activation: ActivationName::LeakyRelu,
+            epochs: 20,
+            fine_tune_steps: 4000,
+            batch_size: 2048,
+            learning_rate: 1e-3,
+            final_learning_rate: 2e-5,
+        }
+    }
+}
+
+/// The linear recipe: linear representation networks solved in closed form (the
+/// principal subspace, what a linear autoencoder converges to), int8 latents and a DPI
+/// network `y = z_L . z_T + MLP([z_L; z_T])` (blob format 1.1) trained on the frozen
+/// latents; no hidden layers is the dot product alone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinearRecipe {
+    /// Separate, or one subspace of transfer images and lights (shared).
+    pub mode: Mode,
+    /// Latent size D.
+    pub latent_dim: usize,
+    /// Train the DPI network on new lights made on the fly from the training maps
+    /// (`LightSet::augmented`): mixtures of two maps, and suns with this probability.
+    pub sun_probability: Option<f32>,
+    /// The MLP's correction (its last layer starts at zero).
+    pub dpi: MlpConfig,
+    /// Stage 2.
+    pub dpi_training: DpiTraining,
+}
+
+impl Default for LinearRecipe {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Separate,
+            latent_dim: 64,
+            sun_probability: None,
+            dpi: MlpConfig { hidden: vec![128, 128, 128], activation: ActivationName::LeakyRelu },
+            dpi_training: DpiTraining::default(),
+        }
+    }
+}
+
+/// The paper's networks: MLP autoencoders trained by Adam on reconstruction (stage 1),
+/// then an MLP DPI network on the frozen latents (stage 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetworksRecipe {
+    /// Separate (the paper) or one autoencoder for both (Xu et al.).
+    pub mode: Mode,
+    /// Latent size D.
+    pub latent_dim: usize,
+    /// What the light encoder reads.
+    pub light_input: LightInputName,
+    /// As [`LinearRecipe::sun_probability`], in both stages.
+    pub sun_probability: Option<f32>,
+    /// Encoder shape (mirrored by the decoder).
+    pub encoder: MlpConfig,
+    /// Stage 1.
+    pub encoder_training: AutoencoderTraining,
+    /// The DPI network.
+    pub dpi: DpiConfig,
+    /// Stage 2.
+    pub dpi_training: DpiTraining,
+}
+
+impl Default for NetworksRecipe {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Separate,
+            latent_dim: 64,
+            light_input: LightInputName::Log1p,
+            sun_probability: None,
+            encoder: MlpConfig { hidden: vec![256], activation: ActivationName::LeakyRelu },
+            encoder_training: AutoencoderTraining::default(),
+            dpi: DpiConfig::default(),
+            dpi_training: DpiTraining::default(),
+        }
+    }
+}
+
+/// What a run trains (the module docs list the kinds).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Recipe {
+    /// nbf's recipe.
+    Coded(CodedRecipe),
+    /// A light-weighted basis and a nonlinear decoder.
+    Neural(NeuralRecipe),
+    /// A principal subspace and an MLP's correction.
+    Linear(LinearRecipe),
+    /// The paper's networks.
+    Networks(NetworksRecipe),
+}
+
+impl Default for Recipe {
+    fn default() -> Self {
+        Self::Coded(CodedRecipe::default())
+    }
+}
+
+impl Recipe {
+    /// The `kind` of the TOML.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Coded(_) => "coded",
+            Self::Neural(_) => "neural",
+            Self::Linear(_) => "linear",
+            Self::Networks(_) => "networks",
+        }
+    }
+
+    /// Separate or shared representations (the coded recipe's are separate).
+    pub fn mode(&self) -> Mode {
+        match self {
+            Self::Coded(_) => Mode::Separate,
+            Self::Neural(r) => r.mode,
+            Self::Linear(r) => r.mode,
+            Self::Networks(r) => r.mode,
+        }
+    }
+
+    /// Latent size D of the light encoder's basis: the coded recipe's directions per
+    /// cluster before the bit allocation.
+    pub fn latent_dim(&self) -> usize {
+        match self {
+            Self::Coded(r) => r.directions,
+            Self::Neural(r) => r.latent_dim,
+            Self::Linear(r) => r.latent_dim,
+            Self::Networks(r) => r.latent_dim,
+        }
+    }
+
+    /// What the light encoder reads: linear wherever `y` is a dot product in the light.
+    pub fn light_input(&self) -> LightInput {
+        match self {
+            Self::Networks(r) => r.light_input.light_input(),
+            _ => LightInput::Linear,
+        }
+    }
+
+    /// Lights made on the fly for the DPI network's training, when the recipe trains one.
+    pub fn sun_probability(&self) -> Option<f32> {
+        match self {
+            Self::Linear(r) => r.sun_probability,
+            Self::Networks(r) => r.sun_probability,
+            Self::Coded(_) | Self::Neural(_) => None,
+        }
+    }
+
+    /// Epochs of `stage`: a solve counts as one.
+    pub fn epochs(&self, stage: Stage) -> u32 {
+        match (self, stage) {
+            (_, Stage::Finished) => 0,
+            (Self::Networks(r), Stage::Representation) => r.encoder_training.epochs,
+            (_, Stage::Representation) => 1,
+            (Self::Coded(_), Stage::Dpi) => 0,
+            (Self::Neural(r), Stage::Dpi) => r.epochs,
+            (Self::Linear(r), Stage::Dpi) if r.dpi.hidden.is_empty() => 0,
+            (Self::Linear(r), Stage::Dpi) => r.dpi_training.epochs,
+            (Self::Networks(r), Stage::Dpi) => r.dpi_training.epochs,
+        }
+    }
+}
+
+/// A run's stages, in order; checkpoints store them as 1, 2 and 3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(into = "u32", try_from = "u32")]
+pub enum Stage {
+    /// The representations: autoencoders trained, or a basis solved.
+    Representation,
+    /// The DPI network (the neural recipe's decoder), on frozen latents.
+    Dpi,
+    /// Training is complete.
+    Finished,
+}
+
+impl Stage {
+    /// 1, 2 or 3, as checkpoints and the epoch seeds use it.
+    pub fn number(self) -> u32 {
+        match self {
+            Self::Representation => 1,
+            Self::Dpi => 2,
+            Self::Finished => 3,
+        }
+    }
+
+    /// The stage after this one.
+    pub fn next(self) -> Self {
+        match self {
+            Self::Representation => Self::Dpi,
+            Self::Dpi | Self::Finished => Self::Finished,
+        }
+    }
+}
+
+impl From<Stage> for u32 {
+    fn from(stage: Stage) -> u32 {
+        stage.number()
+    }
+}
+
+impl TryFrom<u32> for Stage {
+    type Error = String;
+
+    fn try_from(number: u32) -> Result<Self, String> {
+        match number {
+            1 => Ok(Self::Representation),
+            2 => Ok(Self::Dpi),
+            3 => Ok(Self::Finished),
+            _ => Err(format!("stage {number} is not 1, 2 or 3 (finished)")),
+        }
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.number())
+    }
+}
+
 /// Everything `nbf train` needs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// Separate or shared.
-    pub mode: Mode,
-    /// Latent size D.
-    pub latent_dim: usize,
     /// Seed of initialization, splits and batches.
     pub seed: u64,
     /// Bake files of the training objects (relative paths: to the working directory).
@@ -232,84 +488,19 @@ pub struct TrainConfig {
     /// split (all of them when unset): a larger set of objects in the time of a
     /// smaller one.
     pub max_training_images: Option<usize>,
-    /// What the light encoder reads.
-    pub light_input: LightInputName,
-    /// Encoder (and mirrored decoder) shape.
-    pub encoder: MlpConfig,
-    /// DPI network.
-    pub dpi: DpiConfig,
-    /// Train on new lights made on the fly from the training maps (`LightSet::augmented`):
-    /// mixtures of two maps, and suns with this probability; negative: off.
-    pub light_mix_sun_probability: f32,
-    /// Stage 1.
-    pub stage1: Stage1Config,
-    /// Stage 2.
-    pub stage2: Stage2Config,
-    /// Latent storage.
-    pub codes: CodesConfig,
-    /// nbf's neural recipe instead of the networks above (`[neural]`).
-    pub neural: Option<NeuralConfig>,
-}
-
-impl Default for MlpConfig {
-    fn default() -> Self {
-        Self { hidden: Vec::new(), activation: ActivationName::LeakyRelu }
-    }
-}
-
-impl Default for DpiConfig {
-    fn default() -> Self {
-        Self { hidden: Vec::new(), activation: ActivationName::LeakyRelu, dot_product: true }
-    }
-}
-
-impl Default for Stage1Config {
-    fn default() -> Self {
-        Self {
-            epochs: 1,
-            batch_size: 256,
-            env_batch_size: 64,
-            env_passes_per_epoch: 20,
-            learning_rate: 1e-3,
-            final_learning_rate: 5e-5,
-            principal: true,
-            light_weighted: true,
-            light_ridge: 3.0,
-        }
-    }
-}
-
-impl Default for Stage2Config {
-    fn default() -> Self {
-        Self {
-            epochs: 10,
-            steps_per_epoch: 500,
-            vertices_per_step: 128,
-            channels_per_step: 32,
-            learning_rate: 1e-3,
-            final_learning_rate: 2e-5,
-        }
-    }
+    /// What it trains.
+    pub recipe: Recipe,
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
-            mode: Mode::Separate,
-            latent_dim: 255,
             seed: 1,
             transfer: Vec::new(),
             envs: Vec::new(),
             val_fraction: 0.05,
             max_training_images: None,
-            light_input: LightInputName::Linear,
-            light_mix_sun_probability: -1.0,
-            encoder: MlpConfig::default(),
-            dpi: DpiConfig::default(),
-            stage1: Stage1Config::default(),
-            stage2: Stage2Config::default(),
-            codes: CodesConfig::default(),
-            neural: None,
+            recipe: Recipe::default(),
         }
     }
 }
@@ -321,89 +512,168 @@ impl TrainConfig {
         toml::from_str(&text).with_context(|| format!("{} is not a valid training configuration", path.display()))
     }
 
-    /// Rejects values that cannot train.
+    /// The configuration a checkpoint's header holds: today's, or the flat one of
+    /// checkpoints written before the recipe was a type (`legacy::upgrade`).
+    pub fn from_checkpoint_json(value: &serde_json::Value) -> anyhow::Result<Self> {
+        if value.get("recipe").is_some() {
+            return Ok(serde_json::from_value(value.clone())?);
+        }
+        Ok(serde_json::from_value(legacy::upgrade(value)?)?)
+    }
+
+    /// Rejects values that cannot train: ranges and the runtime's limits (the recipe's
+    /// type already rules out settings that do not go together).
     pub fn validate(&self) -> anyhow::Result<()> {
         use anyhow::ensure;
+        use nbf_runtime::{MAX_DPI_LATENT, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
         ensure!(!self.transfer.is_empty(), "no transfer training data: set `transfer` (bake files)");
         ensure!(!self.envs.is_empty(), "no environment training data: set `envs` (environment set files)");
-        let max_latent = nbf_runtime::MAX_DPI_LATENT;
-        ensure!(
-            (1..=max_latent).contains(&self.latent_dim),
-            "latent_dim must be 1..={max_latent} (the runtime's limit)"
-        );
         ensure!((0.0..0.5).contains(&self.val_fraction), "val_fraction must be in [0, 0.5)");
         ensure!(self.max_training_images != Some(0), "max_training_images must be at least 1");
-        if let Some(neural) = &self.neural {
-            ensure!(
-                !self.stage1.light_weighted && self.codes.bits_per_vertex == 0,
-                "[neural] stores int8 latents of its own basis: set stage1.light_weighted = false, codes.bits_per_vertex = 0"
-            );
-            ensure!(
-                self.encoder.hidden.is_empty() && self.dpi.hidden.is_empty(),
-                "[neural] makes its own networks: set encoder.hidden = [] and dpi.hidden = []"
-            );
-            let texels = nbf_format::metadata::MAX_RESOLUTION as usize;
-            ensure!(
-                (self.latent_dim..=texels * texels).contains(&neural.directions),
-                "neural.directions must be at least latent_dim"
-            );
-            ensure!(
-                (1..=nbf_runtime::MAX_HIDDEN).contains(&neural.features)
-                    && self.latent_dim <= nbf_runtime::MAX_DPI_LATENT
-                    && self.latent_dim + neural.features < nbf_runtime::MAX_LATENT,
-                "neural.features must be 1..={} and latent_dim at most {} (the runtime's limits)",
-                nbf_runtime::MAX_HIDDEN,
-                nbf_runtime::MAX_DPI_LATENT
-            );
-            ensure!(neural.batch_size > 0, "neural.batch_size must be positive");
+        let d = self.recipe.latent_dim();
+        let what = match self.recipe {
+            Recipe::Coded(_) => "recipe.directions",
+            _ => "recipe.latent_dim",
+        };
+        ensure!((1..=MAX_DPI_LATENT).contains(&d), "{what} must be 1..={MAX_DPI_LATENT} (the runtime's limit)");
+        if let Some(p) = self.recipe.sun_probability() {
+            ensure!((0.0..=1.0).contains(&p), "recipe.sun_probability must be in [0, 1]");
         }
-        ensure!(
-            self.encoder.hidden.iter().all(|&w| (1..=nbf_runtime::MAX_ENCODER_WIDTH).contains(&w)),
-            "encoder widths must be 1..={} (the runtime's light encoder limit)",
-            nbf_runtime::MAX_ENCODER_WIDTH
-        );
-        ensure!(
-            self.dpi.hidden.iter().all(|&w| (1..=nbf_runtime::MAX_HIDDEN).contains(&w)),
-            "DPI hidden layers must be of width 1..={} (the runtime's limit)",
-            nbf_runtime::MAX_HIDDEN
-        );
-        ensure!(
-            !self.dpi.hidden.is_empty() || self.dpi.dot_product,
-            "a DPI network without hidden layers is the dot product alone: set dpi.dot_product = true"
-        );
-        ensure!(
-            !self.stage1.light_weighted || (self.stage1.principal && self.mode == Mode::Separate),
-            "stage1.light_weighted is a closed-form separate-mode basis: set stage1.principal = true, mode = separate"
-        );
-        ensure!(self.stage1.light_ridge >= 0.0, "stage1.light_ridge must be >= 0");
-        let codes = &self.codes;
-        ensure!(
-            codes.bits_per_vertex.is_multiple_of(8) && codes.bits_per_vertex <= 8 * 256,
-            "codes.bits_per_vertex must be a multiple of 8, at most 2048"
-        );
-        ensure!(
-            self.stage1.light_weighted == (codes.bits_per_vertex > 0),
-            "stage1.light_weighted and coded latents (codes.bits_per_vertex > 0) go together"
-        );
-        ensure!((1..=8).contains(&codes.max_bits), "codes.max_bits must be 1..=8");
-        ensure!(codes.samples >= 16, "codes.samples must be at least 16");
-        ensure!(codes.clusters.is_power_of_two() && codes.clusters <= 16, "codes.clusters must be 1, 2, 4, 8 or 16");
-        ensure!(
-            !self.stage1.light_weighted || (self.latent_dim + 1) * codes.clusters as usize <= nbf_runtime::MAX_LATENT,
-            "a light-weighted basis needs (latent_dim + 1) * codes.clusters <= {} (the runtime's latent limit)",
-            nbf_runtime::MAX_LATENT
-        );
-        ensure!(self.encoder.hidden.len() < 8 && self.dpi.hidden.len() < 8, "at most 7 hidden layers (format limit)");
-        let s1 = &self.stage1;
-        ensure!(
-            !s1.principal || self.encoder.hidden.is_empty(),
-            "stage1.principal solves linear autoencoders: set encoder.hidden = []"
-        );
-        ensure!(!s1.principal || s1.epochs >= 1, "stage1.principal needs stage1.epochs >= 1 (the solve is one)");
-        ensure!(s1.batch_size > 0 && s1.env_batch_size > 0, "stage1 batch sizes must be positive");
-        let s2 = &self.stage2;
-        ensure!(s2.vertices_per_step > 0 && s2.channels_per_step > 0, "stage2 batch sizes must be positive");
+        let widths_ok =
+            |hidden: &[usize], max: usize| hidden.len() < 8 && hidden.iter().all(|&w| (1..=max).contains(&w));
+        match &self.recipe {
+            Recipe::Coded(r) => {
+                ensure!(r.light_ridge >= 0.0, "recipe.light_ridge must be >= 0");
+                ensure!(
+                    r.bits_per_vertex > 0 && r.bits_per_vertex.is_multiple_of(8) && r.bits_per_vertex <= 8 * 256,
+                    "recipe.bits_per_vertex must be a multiple of 8, 8 to 2048"
+                );
+                ensure!((1..=8).contains(&r.max_bits), "recipe.max_bits must be 1..=8");
+                ensure!(r.samples >= 16, "recipe.samples must be at least 16");
+                ensure!(r.clusters.is_power_of_two() && r.clusters <= 16, "recipe.clusters must be 1, 2, 4, 8 or 16");
+                ensure!(
+                    (d + 1) * r.clusters as usize <= MAX_LATENT,
+                    "the coded recipe needs (directions + 1) * clusters <= {MAX_LATENT} (the runtime's latent limit)"
+                );
+            }
+            Recipe::Neural(r) => {
+                ensure!(r.light_ridge >= 0.0, "recipe.light_ridge must be >= 0");
+                let texels = nbf_format::metadata::MAX_RESOLUTION as usize;
+                ensure!(
+                    (d..=texels * texels).contains(&r.directions),
+                    "recipe.directions must be at least recipe.latent_dim"
+                );
+                ensure!(
+                    (1..=MAX_HIDDEN).contains(&r.features) && d + r.features < MAX_LATENT,
+                    "recipe.features must be 1..={MAX_HIDDEN} and latent_dim + features below {MAX_LATENT} (the runtime's limits)"
+                );
+                ensure!(r.batch_size > 0, "recipe.batch_size must be positive");
+            }
+            Recipe::Linear(r) => {
+                ensure!(
+                    widths_ok(&r.dpi.hidden, MAX_HIDDEN),
+                    "recipe.dpi: at most 7 hidden layers of width 1..={MAX_HIDDEN} (the runtime's limit)"
+                );
+                let t = &r.dpi_training;
+                ensure!(
+                    t.vertices_per_step > 0 && t.channels_per_step > 0,
+                    "recipe.dpi_training batch sizes must be positive"
+                );
+            }
+            Recipe::Networks(r) => {
+                ensure!(
+                    widths_ok(&r.encoder.hidden, MAX_ENCODER_WIDTH),
+                    "recipe.encoder: at most 7 hidden layers of width 1..={MAX_ENCODER_WIDTH} (the runtime's light encoder limit)"
+                );
+                ensure!(
+                    !r.dpi.hidden.is_empty() && widths_ok(&r.dpi.hidden, MAX_HIDDEN),
+                    "recipe.dpi: 1 to 7 hidden layers of width 1..={MAX_HIDDEN} (the runtime's limit); the dot product alone is the linear recipe"
+                );
+                let s1 = &r.encoder_training;
+                ensure!(
+                    s1.batch_size > 0 && s1.env_batch_size > 0,
+                    "recipe.encoder_training batch sizes must be positive"
+                );
+                let t = &r.dpi_training;
+                ensure!(
+                    t.vertices_per_step > 0 && t.channels_per_step > 0,
+                    "recipe.dpi_training batch sizes must be positive"
+                );
+            }
+        }
         Ok(())
+    }
+}
+
+/// The flat configuration of checkpoints written before the recipe was a type: which
+/// model it trained was `neural` present, else `stage1.light_weighted`, else
+/// `stage1.principal`, else the paper's networks.
+mod legacy {
+    use anyhow::Context as _;
+    use serde_json::{Map, Value, json};
+
+    /// Today's configuration (as JSON) of a flat one.
+    pub(super) fn upgrade(old: &Value) -> anyhow::Result<Value> {
+        let at = |path: &[&str]| -> anyhow::Result<Value> {
+            let mut v = old;
+            for key in path {
+                v = v.get(*key).with_context(|| format!("the configuration has no {}", path.join(".")))?;
+            }
+            Ok(v.clone())
+        };
+        let flag = |path: &[&str]| at(path).map(|v| v.as_bool().unwrap_or(false));
+        let sun = || -> anyhow::Result<Value> {
+            let p = at(&["light_mix_sun_probability"])?.as_f64().unwrap_or(-1.0);
+            Ok(if p >= 0.0 { json!(p) } else { Value::Null })
+        };
+        let recipe = if let Some(neural) = old.get("neural").filter(|v| !v.is_null()) {
+            let mut r = neural.as_object().cloned().context("`neural` is not a table")?;
+            r.insert("kind".into(), json!("neural"));
+            r.insert("mode".into(), at(&["mode"])?);
+            r.insert("latent_dim".into(), at(&["latent_dim"])?);
+            r.insert("light_ridge".into(), at(&["stage1", "light_ridge"])?);
+            Value::Object(r)
+        } else if flag(&["stage1", "light_weighted"])? {
+            let mut r = at(&["codes"])?.as_object().cloned().context("`codes` is not a table")?;
+            r.insert("kind".into(), json!("coded"));
+            r.insert("directions".into(), at(&["latent_dim"])?);
+            r.insert("light_ridge".into(), at(&["stage1", "light_ridge"])?);
+            Value::Object(r)
+        } else if flag(&["stage1", "principal"])? {
+            json!({
+                "kind": "linear",
+                "mode": at(&["mode"])?,
+                "latent_dim": at(&["latent_dim"])?,
+                "sun_probability": sun()?,
+                "dpi": { "hidden": at(&["dpi", "hidden"])?, "activation": at(&["dpi", "activation"])? },
+                "dpi_training": at(&["stage2"])?,
+            })
+        } else {
+            let mut training: Map<String, Value> =
+                at(&["stage1"])?.as_object().cloned().context("`stage1` is not a table")?;
+            for key in ["principal", "light_weighted", "light_ridge"] {
+                training.remove(key);
+            }
+            json!({
+                "kind": "networks",
+                "mode": at(&["mode"])?,
+                "latent_dim": at(&["latent_dim"])?,
+                "light_input": at(&["light_input"])?,
+                "sun_probability": sun()?,
+                "encoder": at(&["encoder"])?,
+                "encoder_training": training,
+                "dpi": at(&["dpi"])?,
+                "dpi_training": at(&["stage2"])?,
+            })
+        };
+        let mut out = Map::new();
+        for key in ["seed", "transfer", "envs", "val_fraction", "max_training_images"] {
+            if let Some(v) = old.get(key) {
+                out.insert(key.into(), v.clone());
+            }
+        }
+        out.insert("recipe".into(), recipe);
+        Ok(Value::Object(out))
     }
 }
 
@@ -418,51 +688,118 @@ mod tests {
     #[test]
     fn the_committed_recipes_load_as_described() {
         let nbf = committed("reference.toml");
-        assert!(nbf.stage1.principal && nbf.stage1.light_weighted && nbf.dpi.hidden.is_empty());
-        assert_eq!((nbf.codes.bits_per_vertex, nbf.codes.clusters), (512, 4));
         nbf.validate().unwrap();
+        let Recipe::Coded(coded) = &nbf.recipe else { panic!("reference.toml is not the coded recipe") };
+        assert_eq!((coded.bits_per_vertex, coded.clusters, coded.directions), (512, 4, 255));
         let linear = committed("linear.toml");
-        assert!(linear.stage1.principal && !linear.stage1.light_weighted && linear.dpi.dot_product);
-        assert_eq!((linear.codes.bits_per_vertex, linear.latent_dim), (0, 64));
+        let Recipe::Linear(lin) = &linear.recipe else { panic!("linear.toml is not the linear recipe") };
+        assert_eq!((lin.latent_dim, lin.sun_probability), (64, Some(0.5)));
         let paper = committed("paper.toml");
-        assert!(!paper.stage1.principal && !paper.dpi.dot_product && paper.codes.bits_per_vertex == 0);
-        assert_eq!((paper.encoder.hidden.as_slice(), paper.light_input), (&[256][..], LightInputName::Log1p));
+        let Recipe::Networks(net) = &paper.recipe else { panic!("paper.toml is not the networks recipe") };
+        assert!(!net.dpi.dot_product);
+        assert_eq!((net.encoder.hidden.as_slice(), net.light_input), (&[256][..], LightInputName::Log1p));
         // The two network recipes: the same data, DPI shape and stage-2 budget.
-        assert_eq!(
-            (&linear.transfer, &linear.envs, &linear.dpi.hidden),
-            (&paper.transfer, &paper.envs, &paper.dpi.hidden)
-        );
-        assert_eq!(linear.stage2, paper.stage2);
+        assert_eq!((&linear.transfer, &linear.envs, &lin.dpi.hidden), (&paper.transfer, &paper.envs, &net.dpi.hidden));
+        assert_eq!(lin.dpi_training, net.dpi_training);
         assert_eq!(nbf.transfer, paper.transfer);
         let neural = committed("neural.toml");
         neural.validate().unwrap();
-        let n = neural.neural.as_ref().unwrap();
-        assert_eq!((neural.latent_dim, n.directions, n.features), (64, 384, 256));
-        assert!(!neural.stage1.light_weighted && neural.codes.bits_per_vertex == 0);
+        let Recipe::Neural(n) = &neural.recipe else { panic!("neural.toml is not the neural recipe") };
+        assert_eq!((n.latent_dim, n.directions, n.features), (64, 384, 256));
         assert_eq!((&neural.transfer, &neural.envs), (&nbf.transfer, &nbf.envs));
-        assert_eq!(neural.stage1.light_ridge, nbf.stage1.light_ridge);
+        assert_eq!(n.light_ridge, coded.light_ridge);
         // The defaults are nbf's recipe, all but its data.
         let d = TrainConfig { transfer: nbf.transfer.clone(), envs: nbf.envs.clone(), ..TrainConfig::default() };
         assert_eq!(d, nbf, "the defaults differ from configs/reference.toml");
     }
 
     #[test]
-    fn the_neural_recipe_refuses_what_it_does_not_use() {
-        let mut c = committed("neural.toml");
-        c.codes.bits_per_vertex = 512;
-        assert!(c.validate().unwrap_err().to_string().contains("int8 latents"));
-        let mut c = committed("neural.toml");
-        c.dpi.hidden = vec![32];
-        assert!(c.validate().unwrap_err().to_string().contains("its own networks"));
-        let mut c = committed("neural.toml");
-        c.neural.as_mut().unwrap().directions = 10;
-        assert!(c.validate().unwrap_err().to_string().contains("at least latent_dim"));
+    fn a_recipe_refuses_settings_of_another() {
+        let with_recipe = |recipe: &str| {
+            toml::from_str::<TrainConfig>(&format!("transfer = [\"a.bake\"]\nenvs = [\"a.envs\"]\n[recipe]\n{recipe}"))
+                .map_err(|e| e.to_string())
+        };
+        assert!(with_recipe("kind = \"coded\"\nclusters = 2").is_ok());
+        let e = with_recipe("kind = \"coded\"\nmode = \"shared\"").unwrap_err();
+        assert!(e.contains("unknown field `mode`"), "{e}");
+        let e = with_recipe("kind = \"neural\"\nbits_per_vertex = 512").unwrap_err();
+        assert!(e.contains("unknown field `bits_per_vertex`"), "{e}");
+        let e = with_recipe("kind = \"linear\"\nlight_input = \"log1p\"").unwrap_err();
+        assert!(e.contains("unknown field `light_input`"), "{e}");
+        let e = with_recipe("kind = \"pca\"").unwrap_err();
+        assert!(e.contains("unknown variant `pca`"), "{e}");
     }
 
     #[test]
-    fn principal_stage_1_needs_linear_encoders() {
-        let mut c = committed("linear.toml");
-        c.encoder.hidden = vec![64];
-        assert!(c.validate().unwrap_err().to_string().contains("encoder.hidden = []"));
+    fn out_of_range_values_are_refused() {
+        let mut c = committed("neural.toml");
+        let Recipe::Neural(n) = &mut c.recipe else { unreachable!() };
+        n.directions = 10;
+        assert!(c.validate().unwrap_err().to_string().contains("at least recipe.latent_dim"));
+        let mut c = committed("paper.toml");
+        let Recipe::Networks(n) = &mut c.recipe else { unreachable!() };
+        n.dpi.hidden.clear();
+        assert!(c.validate().unwrap_err().to_string().contains("the dot product alone is the linear recipe"));
+        let mut c = committed("reference.toml");
+        let Recipe::Coded(r) = &mut c.recipe else { unreachable!() };
+        r.bits_per_vertex = 0;
+        assert!(c.validate().unwrap_err().to_string().contains("multiple of 8"));
+    }
+
+    /// A checkpoint's flat configuration of before the recipe was a type reads as the
+    /// recipe it trained: the four committed configurations as they were then.
+    #[test]
+    fn flat_configurations_of_old_checkpoints_read_as_their_recipe() {
+        let flat = |recipe: &str| -> serde_json::Value {
+            let old: serde_json::Value = serde_json::from_str(&format!(
+                r#"{{"mode":"separate","latent_dim":64,"seed":1,"transfer":["a.bake"],"envs":["a.envs"],
+                "val_fraction":0.05,"max_training_images":null,"light_input":"linear","light_mix_sun_probability":-1.0,
+                "encoder":{{"hidden":[],"activation":"leaky_relu"}},
+                "dpi":{{"hidden":[128,128,128],"activation":"leaky_relu","dot_product":true}},
+                "stage1":{{"epochs":1,"batch_size":256,"env_batch_size":64,"env_passes_per_epoch":20,
+                  "learning_rate":0.001,"final_learning_rate":5e-5,"principal":true,"light_weighted":false,"light_ridge":3.0}},
+                "stage2":{{"epochs":24,"steps_per_epoch":500,"vertices_per_step":128,"channels_per_step":32,
+                  "learning_rate":0.001,"final_learning_rate":2e-5}},
+                "codes":{{"bits_per_vertex":0,"max_bits":8,"samples":20000,"clusters":4}},"neural":null{recipe}}}"#
+            ))
+            .unwrap();
+            old
+        };
+        let read = |v: &serde_json::Value| TrainConfig::from_checkpoint_json(v).unwrap();
+        let linear = read(&flat(""));
+        let Recipe::Linear(r) = &linear.recipe else { panic!("{linear:?}") };
+        assert_eq!((r.latent_dim, r.sun_probability, r.dpi.hidden.len(), r.dpi_training.epochs), (64, None, 3, 24));
+        let mut coded = flat("");
+        coded["stage1"]["light_weighted"] = true.into();
+        coded["codes"]["bits_per_vertex"] = 512.into();
+        coded["latent_dim"] = 255.into();
+        assert_eq!(read(&coded).recipe, Recipe::default());
+        let mut paper = flat("");
+        paper["stage1"]["principal"] = false.into();
+        paper["light_mix_sun_probability"] = 0.5.into();
+        let Recipe::Networks(r) = read(&paper).recipe else { panic!() };
+        assert_eq!(
+            (r.sun_probability, r.encoder_training.env_passes_per_epoch, r.dpi.dot_product),
+            (Some(0.5), 20, true)
+        );
+        let mut neural = flat("");
+        neural["neural"] = serde_json::to_value(NeuralRecipe::default()).unwrap();
+        for key in ["mode", "latent_dim", "light_ridge"] {
+            neural["neural"].as_object_mut().unwrap().remove(key);
+        }
+        assert_eq!(read(&neural).recipe, Recipe::Neural(NeuralRecipe::default()));
+        // Today's layout reads as itself.
+        let today = serde_json::to_value(&linear).unwrap();
+        assert_eq!(read(&today), linear);
+    }
+
+    #[test]
+    fn stages_are_stored_as_numbers() {
+        for stage in [Stage::Representation, Stage::Dpi, Stage::Finished] {
+            let json = serde_json::to_string(&stage).unwrap();
+            assert_eq!(json, stage.number().to_string());
+            assert_eq!(serde_json::from_str::<Stage>(&json).unwrap(), stage);
+        }
+        assert!(serde_json::from_str::<Stage>("4").unwrap_err().to_string().contains("not 1, 2 or 3"));
     }
 }

@@ -24,28 +24,51 @@ use burn::tensor::{Device, Tensor};
 use nbf_format::Activation;
 
 use self::checkpoint::{Checkpoint, EpochReport, OptimizerState, Progress};
-use self::config::{Mode, TrainConfig};
+use self::config::{DpiTraining, MlpConfig, Mode, NetworksRecipe, Recipe, Stage, TrainConfig};
 use self::data::{LightSet, Split, TransferSet, shuffle, split};
 use self::nets::{Adam, Network, Trainable, dpi_pairs, rows_tensor, to_vec};
 use crate::principal::{leading_subspace, second_moment, transpose_times};
 use crate::rng::{SplitMix, mix};
 
-/// Names of the networks of each mode, as checkpoints store them.
-pub mod names {
+/// A network of a run, by its role; checkpoints store it by [`NetId::name`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NetId {
     /// Environment encoder (separate).
-    pub const LIGHT_ENCODER: &str = "light_encoder";
+    LightEncoder,
     /// Environment decoder (separate).
-    pub const LIGHT_DECODER: &str = "light_decoder";
+    LightDecoder,
     /// Transfer encoder (separate).
-    pub const TRANSFER_ENCODER: &str = "transfer_encoder";
+    TransferEncoder,
     /// Transfer decoder (separate).
-    pub const TRANSFER_DECODER: &str = "transfer_decoder";
+    TransferDecoder,
     /// The one encoder of a shared model.
-    pub const SHARED_ENCODER: &str = "shared_encoder";
+    SharedEncoder,
     /// The one decoder of a shared model.
-    pub const SHARED_DECODER: &str = "shared_decoder";
-    /// The DPI network.
-    pub const DPI: &str = "dpi";
+    SharedDecoder,
+    /// The DPI network (the neural recipe's feature layer).
+    Dpi,
+}
+
+impl NetId {
+    /// The name checkpoints store it under.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::LightEncoder => "light_encoder",
+            Self::LightDecoder => "light_decoder",
+            Self::TransferEncoder => "transfer_encoder",
+            Self::TransferDecoder => "transfer_decoder",
+            Self::SharedEncoder => "shared_encoder",
+            Self::SharedDecoder => "shared_decoder",
+            Self::Dpi => "dpi",
+        }
+    }
+}
+
+impl std::fmt::Display for NetId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Which network plays each role in a mode: the one home of that mapping (in shared
@@ -53,13 +76,13 @@ pub mod names {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Roles {
     /// Makes environment latents.
-    pub light_encoder: &'static str,
+    pub light_encoder: NetId,
     /// Reconstructs environments from their latents (stage 1 only).
-    pub light_decoder: &'static str,
+    pub light_decoder: NetId,
     /// Makes transfer latents.
-    pub transfer_encoder: &'static str,
+    pub transfer_encoder: NetId,
     /// Reconstructs transfer images from their latents (stage 1 only).
-    pub transfer_decoder: &'static str,
+    pub transfer_decoder: NetId,
 }
 
 impl Roles {
@@ -67,22 +90,22 @@ impl Roles {
     pub fn of(mode: Mode) -> Self {
         match mode {
             Mode::Separate => Self {
-                light_encoder: names::LIGHT_ENCODER,
-                light_decoder: names::LIGHT_DECODER,
-                transfer_encoder: names::TRANSFER_ENCODER,
-                transfer_decoder: names::TRANSFER_DECODER,
+                light_encoder: NetId::LightEncoder,
+                light_decoder: NetId::LightDecoder,
+                transfer_encoder: NetId::TransferEncoder,
+                transfer_decoder: NetId::TransferDecoder,
             },
             Mode::Shared => Self {
-                light_encoder: names::SHARED_ENCODER,
-                light_decoder: names::SHARED_DECODER,
-                transfer_encoder: names::SHARED_ENCODER,
-                transfer_decoder: names::SHARED_DECODER,
+                light_encoder: NetId::SharedEncoder,
+                light_decoder: NetId::SharedDecoder,
+                transfer_encoder: NetId::SharedEncoder,
+                transfer_decoder: NetId::SharedDecoder,
             },
         }
     }
 
     /// The autoencoders stage 1 trains: (optimizer group, encoder, decoder).
-    fn autoencoders(self) -> Vec<(&'static str, &'static str, &'static str)> {
+    fn autoencoders(self) -> Vec<(&'static str, NetId, NetId)> {
         if self.light_encoder == self.transfer_encoder {
             vec![("shared", self.light_encoder, self.light_decoder)]
         } else {
@@ -94,36 +117,43 @@ impl Roles {
     }
 }
 
-/// Fresh networks for `config` at resolution `n`.
-fn initial_networks(config: &TrainConfig, n: u32) -> BTreeMap<String, Network> {
+/// Fresh networks for `recipe` at resolution `n`. The coded and neural recipes make
+/// theirs in stage 1; until then they hold linear autoencoders as the others do, so
+/// that the random stream of every recipe stays what it was.
+fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Network> {
     let texels = (n * n) as usize;
-    let d = config.latent_dim;
-    let hidden = config.encoder.activation.activation();
+    let d = recipe.latent_dim();
+    let (encoder, dpi) = match recipe {
+        Recipe::Networks(r) => (r.encoder.clone(), Some((r.dpi.hidden.clone(), r.dpi.activation, r.dpi.dot_product))),
+        Recipe::Linear(r) => (MlpConfig::default(), Some((r.dpi.hidden.clone(), r.dpi.activation, true))),
+        Recipe::Coded(_) | Recipe::Neural(_) => (MlpConfig::default(), None),
+    };
+    let hidden = encoder.activation.activation();
     let mut enc_widths = vec![texels];
-    enc_widths.extend(&config.encoder.hidden);
+    enc_widths.extend(&encoder.hidden);
     enc_widths.push(d);
     let dec_widths: Vec<usize> = enc_widths.iter().rev().copied().collect();
-    let mut rng = SplitMix::new(mix(config.seed ^ 0x1417));
+    let mut rng = SplitMix::new(mix(seed ^ 0x1417));
     let mut nets = BTreeMap::new();
-    for (_, enc, dec) in Roles::of(config.mode).autoencoders() {
-        nets.insert(enc.to_string(), Network::new(&enc_widths, hidden, Activation::Identity, &mut rng));
-        nets.insert(dec.to_string(), Network::new(&dec_widths, hidden, Activation::Identity, &mut rng));
+    for (_, enc, dec) in Roles::of(recipe.mode()).autoencoders() {
+        nets.insert(enc, Network::new(&enc_widths, hidden, Activation::Identity, &mut rng));
+        nets.insert(dec, Network::new(&dec_widths, hidden, Activation::Identity, &mut rng));
     }
-    if config.dpi.hidden.is_empty() {
+    let Some((dpi_hidden, activation, dot_product)) = dpi.filter(|(hidden, ..)| !hidden.is_empty()) else {
         // No DPI network: y = z_L . z_T (blob format 1.2).
         return nets;
-    }
+    };
     let mut dpi_widths = vec![2 * d];
-    dpi_widths.extend(&config.dpi.hidden);
+    dpi_widths.extend(&dpi_hidden);
     dpi_widths.push(1);
-    let mut dpi = Network::new(&dpi_widths, config.dpi.activation.activation(), Activation::Identity, &mut rng);
-    if config.dpi.dot_product {
+    let mut dpi = Network::new(&dpi_widths, activation.activation(), Activation::Identity, &mut rng);
+    if dot_product {
         // The MLP learns a correction to z_L . z_T, which starts at nothing.
         if let Some(last) = dpi.layers.last_mut() {
             last.weight.fill(0.0);
         }
     }
-    nets.insert(names::DPI.to_string(), dpi);
+    nets.insert(NetId::Dpi, dpi);
     nets
 }
 
@@ -144,7 +174,7 @@ fn scalar(t: Tensor<1>) -> anyhow::Result<f64> {
 /// A stage-1 autoencoder on the training device with its optimizer.
 struct Autoencoder {
     group: &'static str,
-    names: (&'static str, &'static str),
+    names: (NetId, NetId),
     encoder: Trainable,
     decoder: Trainable,
     adam: Adam,
@@ -194,10 +224,10 @@ impl Run {
         let n = (transfer.texels() as f64).sqrt() as u32;
         ensure!(!transfer.is_empty(), "the transfer training set is empty");
         let state = Checkpoint {
-            networks: initial_networks(&config, n),
+            networks: initial_networks(&config.recipe, config.seed, n),
             config,
             resolution: n,
-            progress: Progress { stage: 1, epochs_done: 0 },
+            progress: Progress { stage: Stage::Representation, epochs_done: 0 },
             optimizers: BTreeMap::new(),
             history: Vec::new(),
             codes: None,
@@ -216,7 +246,7 @@ impl Run {
 
     fn with_state(state: Checkpoint, transfer: TransferSet, out_dir: &Path) -> anyhow::Result<Self> {
         let config = &state.config;
-        let lights = LightSet::open(&config.envs, config.light_input.light_input())?;
+        let lights = LightSet::open(&config.envs, config.recipe.light_input())?;
         ensure!(
             lights.texels == transfer.texels(),
             "environment maps ({} texels) and bakes ({} texels) differ in resolution",
@@ -256,41 +286,35 @@ impl Run {
         let mut budget = max_epochs.unwrap_or(u32::MAX);
         let config = self.state.config.clone();
         eprintln!(
-            "training {:?}: {} transfer images ({} held out), {} environment channels ({} held out), N = {}, D = {}",
-            config.mode,
+            "training the {} recipe ({:?}): {} transfer images ({} held out), {} environment channels ({} held out), N = {}, D = {}",
+            config.recipe.kind(),
+            config.recipe.mode(),
             self.transfer.len(),
             self.transfer_split.validation.len(),
             self.lights.len(),
             self.light_split.validation.len(),
             self.state.resolution,
-            config.latent_dim
+            config.recipe.latent_dim()
         );
         loop {
             let Progress { stage, epochs_done } = self.state.progress;
-            let epochs = match stage {
-                1 => config.stage1.epochs,
-                2 if config.neural.is_some() => config.neural.as_ref().map_or(0, |n| n.epochs),
-                2 if config.dpi.hidden.is_empty() => 0,
-                2 => config.stage2.epochs,
-                _ => break,
-            };
-            if epochs_done >= epochs {
+            if stage == Stage::Finished {
+                break;
+            }
+            if epochs_done >= config.recipe.epochs(stage) {
                 self.next_stage();
             } else if budget == 0 {
                 break;
             } else {
-                if stage == 1 && config.neural.is_some() {
-                    self.stage1_neural()?
-                } else if stage == 2 && config.neural.is_some() {
-                    self.neural_epoch()?
-                } else if stage == 1 && config.stage1.light_weighted {
-                    self.stage1_light_weighted()?
-                } else if stage == 1 && config.stage1.principal {
-                    self.stage1_principal()?
-                } else if stage == 1 {
-                    self.stage1_epoch()?
-                } else {
-                    self.stage2_epoch()?
+                match (&config.recipe, stage) {
+                    (Recipe::Coded(r), Stage::Representation) => self.stage1_coded(r)?,
+                    (Recipe::Neural(r), Stage::Representation) => self.stage1_neural(r)?,
+                    (Recipe::Neural(r), _) => self.neural_epoch(r)?,
+                    (Recipe::Linear(_), Stage::Representation) => self.stage1_principal()?,
+                    (Recipe::Networks(r), Stage::Representation) => self.stage1_epoch(r)?,
+                    (Recipe::Linear(r), _) => self.stage2_epoch(&r.dpi_training, true)?,
+                    (Recipe::Networks(r), _) => self.stage2_epoch(&r.dpi_training, r.dpi.dot_product)?,
+                    (Recipe::Coded(_), _) => anyhow::bail!("the coded recipe has no stage {stage}"),
                 }
                 budget -= 1;
             }
@@ -303,16 +327,16 @@ impl Run {
     }
 
     fn next_stage(&mut self) {
-        self.state.progress = Progress { stage: self.state.progress.stage + 1, epochs_done: 0 };
+        self.state.progress = Progress { stage: self.state.progress.stage.next(), epochs_done: 0 };
         self.state.optimizers.clear();
     }
 
     fn epoch_rng(&self) -> SplitMix {
         let p = self.state.progress;
-        SplitMix::new(mix(self.state.config.seed ^ (u64::from(p.stage) << 40) ^ u64::from(p.epochs_done)))
+        SplitMix::new(mix(self.state.config.seed ^ (u64::from(p.stage.number()) << 40) ^ u64::from(p.epochs_done)))
     }
 
-    fn trainable(&self, name: &str) -> anyhow::Result<Trainable> {
+    fn trainable(&self, name: NetId) -> anyhow::Result<Trainable> {
         Ok(Trainable::new(self.state.network(name)?, &self.device, true))
     }
 
@@ -324,9 +348,9 @@ impl Run {
         }
     }
 
-    fn store(&mut self, group: &str, adam: &Adam, nets: &[(&str, &Trainable)]) -> anyhow::Result<()> {
+    fn store(&mut self, group: &str, adam: &Adam, nets: &[(NetId, &Trainable)]) -> anyhow::Result<()> {
         for (name, t) in nets {
-            self.state.networks.insert((*name).to_string(), t.to_network()?);
+            self.state.networks.insert(*name, t.to_network()?);
         }
         let (m, v) = adam.moments()?;
         self.state.optimizers.insert(group.to_string(), OptimizerState { step: adam.step, m, v });
@@ -334,26 +358,18 @@ impl Run {
     }
 
     fn finish_epoch(&mut self, report: EpochReport) -> anyhow::Result<()> {
-        let neural = self.state.config.neural.as_ref();
-        let what = match (report.stage, neural) {
-            (1, Some(_)) => "light-weighted basis",
-            (_, Some(_)) => "decoder",
-            (1, None) => "autoencoders",
-            _ => "DPI",
-        };
-        let total = match (report.stage, neural) {
-            (1, _) => self.state.config.stage1.epochs,
-            (_, Some(n)) => n.epochs,
-            _ => self.state.config.stage2.epochs,
-        };
-        let (a, b) = if neural.is_some() {
-            ("val error of y (light metric)", "relative to the linear model")
-        } else if self.state.config.stage1.light_weighted {
-            ("val y relative error (coded latents)", "with float latents")
-        } else if report.stage == 1 {
-            ("val transfer MSE", "val env MSE")
-        } else {
-            ("val y MSE", "val y relative error")
+        let recipe = &self.state.config.recipe;
+        let total = recipe.epochs(report.stage);
+        let (what, a, b) = match (recipe, report.stage) {
+            (Recipe::Neural(_), Stage::Representation) => {
+                ("light-weighted basis", "val error of y (light metric)", "relative to the linear model")
+            }
+            (Recipe::Neural(_), _) => ("decoder", "val error of y (light metric)", "relative to the linear model"),
+            (Recipe::Coded(_), _) => {
+                ("clustered light-weighted basis", "val y relative error (coded latents)", "with float latents")
+            }
+            (_, Stage::Representation) => ("autoencoders", "val transfer MSE", "val env MSE"),
+            _ => ("DPI", "val y MSE", "val y relative error"),
         };
         eprintln!(
             "stage {} ({what}) epoch {}/{total}: train {:.3e}, {a} {:.3e}, {b} {:.4} ({:.1} s)",
@@ -364,10 +380,9 @@ impl Run {
         self.state.save(&checkpoint_path(&self.out_dir))
     }
 
-    fn stage1_epoch(&mut self) -> anyhow::Result<()> {
+    fn stage1_epoch(&mut self, recipe: &NetworksRecipe) -> anyhow::Result<()> {
         let start = Instant::now();
-        let config = self.state.config.clone();
-        let s1 = &config.stage1;
+        let s1 = &recipe.encoder_training;
         let mut rng = self.epoch_rng();
         let mut transfer_rows = self.transfer_split.train.clone();
         shuffle(&mut transfer_rows, &mut rng);
@@ -382,7 +397,7 @@ impl Run {
         let first_step = steps * u64::from(self.state.progress.epochs_done);
 
         let mut aes = Vec::new();
-        for (group, enc, dec) in Roles::of(config.mode).autoencoders() {
+        for (group, enc, dec) in Roles::of(recipe.mode).autoencoders() {
             let encoder = self.trainable(enc)?;
             let decoder = self.trainable(dec)?;
             let params: Vec<&Tensor<2>> = encoder.params.iter().chain(&decoder.params).collect();
@@ -420,7 +435,7 @@ impl Run {
         }
         let (val_transfer, val_light) = self.validation_reconstruction()?;
         self.finish_epoch(EpochReport {
-            stage: 1,
+            stage: Stage::Representation,
             epoch: self.state.progress.epochs_done + 1,
             train_loss: loss_sum / nt.max(1) as f64,
             val_loss: val_transfer,
@@ -429,11 +444,11 @@ impl Run {
         })
     }
 
-    fn inference(&self, name: &str) -> anyhow::Result<Trainable> {
+    fn inference(&self, name: NetId) -> anyhow::Result<Trainable> {
         Ok(Trainable::new(self.state.network(name)?, &self.device.clone().inner(), false))
     }
 
-    fn reconstruction_mse(&self, encoder: &str, decoder: &str, rows: Vec<f32>) -> anyhow::Result<f64> {
+    fn reconstruction_mse(&self, encoder: NetId, decoder: NetId, rows: Vec<f32>) -> anyhow::Result<f64> {
         if rows.is_empty() {
             return Ok(f64::NAN);
         }
@@ -450,15 +465,17 @@ impl Run {
     /// basis holds the transfer image. The separate light encoder is the projection
     /// onto the transfer basis: for the dot product that is the least-squares optimum
     /// given the transfer latents, while an environment map's own 64-dimensional
-    /// subspace cannot hold a sun at an arbitrary place (tried: 6x the error of y).
+    /// subspace cannot hold a sun at an arbitrary place (docs/RESULTS.md, "The
+    /// linear recipe's DPI correction").
     /// The solve stands for every stage-1 epoch.
     fn stage1_principal(&mut self) -> anyhow::Result<()> {
         let start = Instant::now();
         let config = self.state.config.clone();
-        let (d, texels) = (config.latent_dim, self.transfer.texels());
+        let mode = config.recipe.mode();
+        let (d, texels) = (config.recipe.latent_dim(), self.transfer.texels());
         let n = f64::from(self.state.resolution) as f32;
         let chunk = 2048;
-        let light_chunks = if config.mode == Mode::Shared { self.light_split.train.len().div_ceil(chunk) } else { 0 };
+        let light_chunks = if mode == Mode::Shared { self.light_split.train.len().div_ceil(chunk) } else { 0 };
         let progress = crate::progress::bar(
             (self.transfer_split.train.len().div_ceil(chunk) + light_chunks) as u64,
             "stage 1 (principal subspace)",
@@ -483,16 +500,16 @@ impl Run {
         let encoder =
             |b: &[f32]| -> Vec<f32> { (0..d * texels).map(|i| b[(i % texels) * d + i / texels] / n).collect() };
         let decoder = |b: &[f32]| -> Vec<f32> { b.iter().map(|v| v * n).collect() };
-        fn set(networks: &mut BTreeMap<String, Network>, name: &str, weight: Vec<f32>) -> anyhow::Result<()> {
-            let net = networks.get_mut(name).context("a network is missing from the run")?;
-            ensure!(net.layers.len() == 1, "stage1.principal needs one-layer encoders and decoders");
+        fn set(networks: &mut BTreeMap<NetId, Network>, name: NetId, weight: Vec<f32>) -> anyhow::Result<()> {
+            let net = networks.get_mut(&name).with_context(|| format!("network {name} is missing from the run"))?;
+            ensure!(net.layers.len() == 1, "the linear recipe needs one-layer encoders and decoders");
             net.layers[0].weight = weight;
             net.layers[0].bias.fill(0.0);
             Ok(())
         }
-        let roles = Roles::of(config.mode);
+        let roles = Roles::of(mode);
         let networks = [roles.transfer_encoder, roles.light_encoder, roles.transfer_decoder, roles.light_decoder];
-        let moment = match config.mode {
+        let moment = match mode {
             Mode::Separate => transfer_moment.clone(),
             Mode::Shared => transfer_moment.iter().zip(&light_moment()?).map(|(a, b)| a + b).collect(),
         };
@@ -508,10 +525,9 @@ impl Run {
             transpose_times(&basis, &transpose_times(&transfer_moment, &basis, texels, texels, d), texels, d, d);
         let trace = (0..texels).map(|t| f64::from(transfer_moment[t * texels + t])).sum::<f64>();
         let train_loss = (trace - (0..d).map(|j| f64::from(captured[j * d + j])).sum::<f64>()) / texels as f64;
-        self.state.progress.epochs_done = config.stage1.epochs.saturating_sub(1);
         self.finish_epoch(EpochReport {
-            stage: 1,
-            epoch: config.stage1.epochs,
+            stage: Stage::Representation,
+            epoch: 1,
             train_loss,
             val_loss: val_transfer,
             val_secondary: val_light,
@@ -521,7 +537,7 @@ impl Run {
 
     /// Reconstruction MSE of held-out transfer images and environment channels.
     fn validation_reconstruction(&self) -> anyhow::Result<(f64, f64)> {
-        let roles = Roles::of(self.state.config.mode);
+        let roles = Roles::of(self.state.config.recipe.mode());
         let val_t = sample(&self.transfer_split.validation, 2048);
         let transfer_rows = self.transfer.rows(&val_t)?;
         let val_transfer = self.reconstruction_mse(roles.transfer_encoder, roles.transfer_decoder, transfer_rows)?;
@@ -533,22 +549,19 @@ impl Run {
     /// Encoder inputs and integration weights of `channels`, or of new lights made from
     /// them when the config makes lights on the fly.
     fn light_batch(&self, channels: &[usize], rng: &mut SplitMix) -> (Vec<f32>, Vec<f32>) {
-        let config = &self.state.config;
-        if config.light_mix_sun_probability >= 0.0 {
-            let p = config.light_mix_sun_probability;
-            self.lights.augmented(channels, &self.light_split.train, p, config.light_input.light_input(), rng)
+        let recipe = &self.state.config.recipe;
+        if let Some(p) = recipe.sun_probability() {
+            self.lights.augmented(channels, &self.light_split.train, p, recipe.light_input(), rng)
         } else {
             (self.lights.gather(&self.lights.inputs, channels), self.lights.gather(&self.lights.weights, channels))
         }
     }
 
-    fn stage2_epoch(&mut self) -> anyhow::Result<()> {
+    fn stage2_epoch(&mut self, s2: &DpiTraining, dot: bool) -> anyhow::Result<()> {
         let start = Instant::now();
-        let config = self.state.config.clone();
-        let s2 = &config.stage2;
-        let dot = config.dpi.dot_product;
-        let Roles { light_encoder: light_name, transfer_encoder: transfer_name, .. } = Roles::of(config.mode);
-        let mut dpi = self.trainable(names::DPI)?;
+        let Roles { light_encoder: light_name, transfer_encoder: transfer_name, .. } =
+            Roles::of(self.state.config.recipe.mode());
+        let mut dpi = self.trainable(NetId::Dpi)?;
         let mut adam = self.adam("dpi", &dpi.params.iter().collect::<Vec<_>>())?;
         // Frozen: the principal encoders are already what y wants (trained along on y
         // with Adam, they only got worse: trainer/README.md).
@@ -583,7 +596,7 @@ impl Run {
             progress.inc(1);
         }
         progress.finish_and_clear();
-        self.store("dpi", &adam, &[(names::DPI, &dpi)])?;
+        self.store("dpi", &adam, &[(NetId::Dpi, &dpi)])?;
         // Validation: held-out vertices under held-out maps (every channel).
         let val_vertices = sample(&self.transfer_split.validation, 1024);
         let (mut sq_err, mut sq_ref) = (0.0, 0.0);
@@ -597,7 +610,7 @@ impl Run {
             let target = to_vec(t.clone().matmul(w.transpose()))?;
             let zl = self.inference(light_name)?.forward(x);
             let zt = self.inference(transfer_name)?.forward(t);
-            let predicted = to_vec(dpi_pairs(&self.inference(names::DPI)?, zl, zt, dot))?;
+            let predicted = to_vec(dpi_pairs(&self.inference(NetId::Dpi)?, zl, zt, dot))?;
             for (p, t) in predicted.iter().zip(&target) {
                 sq_err += f64::from(p - t).powi(2);
                 sq_ref += f64::from(*t).powi(2);
@@ -605,7 +618,7 @@ impl Run {
             val_loss = sq_err / target.len() as f64;
         }
         self.finish_epoch(EpochReport {
-            stage: 2,
+            stage: Stage::Dpi,
             epoch: self.state.progress.epochs_done + 1,
             train_loss: loss_sum / steps.max(1) as f64,
             val_loss,

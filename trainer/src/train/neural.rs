@@ -17,9 +17,10 @@ use anyhow::{Context as _, ensure};
 use burn::tensor::{Device, Tensor};
 use nbf_format::Activation;
 
+use super::NetId;
 use super::checkpoint::OptimizerState;
 use super::coded::FitData;
-use super::config::{Mode, NeuralConfig};
+use super::config::{Mode, NeuralRecipe, Stage};
 use super::data::shuffle;
 use super::nets::{Adam, Layer, Network, Trainable, rows_tensor, to_vec};
 use crate::basis::{LinearBasis, Moments, light_weighted};
@@ -224,7 +225,7 @@ pub fn int8_rounded(values: &[f32], cols: usize) -> Vec<f32> {
 
 /// The decoder before training: `H` features of the D latents, and the output layer
 /// `[I 0]` (the linear model).
-pub fn initial_decoder(d: usize, config: &NeuralConfig, k: usize, rng: &mut SplitMix) -> (Network, Network) {
+pub fn initial_decoder(d: usize, config: &NeuralRecipe, k: usize, rng: &mut SplitMix) -> (Network, Network) {
     let h = config.features;
     let activation = config.activation.activation();
     let features = Network::new(&[d, h], activation, activation, rng);
@@ -381,7 +382,7 @@ pub fn evaluate(features: &Network, output: &Network, data: &DecoderData, scale:
 pub fn train_decoder(
     data: &DecoderData,
     scale: &[f32],
-    config: &NeuralConfig,
+    config: &NeuralRecipe,
     steps: u32,
     seed: u64,
     label: &str,
@@ -429,14 +430,12 @@ const VALIDATION_ROWS: usize = 8192;
 impl super::Run {
     /// Stage 1 of the neural recipe: the light metric of the training channels and the
     /// light-weighted basis of the training transfer images; the decoder starts as the
-    /// linear model. The solve stands for every stage-1 epoch.
-    pub(super) fn stage1_neural(&mut self) -> anyhow::Result<()> {
+    /// linear model. The solve is one epoch.
+    pub(super) fn stage1_neural(&mut self, neural: &NeuralRecipe) -> anyhow::Result<()> {
         let start = Instant::now();
-        let config = self.state.config.clone();
-        let neural = config.neural.clone().context("stage1_neural without [neural]")?;
-        let ridge = config.stage1.light_ridge;
+        let ridge = neural.light_ridge;
         let basis = self
-            .fit_training_rows("stage 1 (light-weighted basis)", 1, |data| match config.mode {
+            .fit_training_rows("stage 1 (light-weighted basis)", 1, |data| match neural.mode {
                 Mode::Separate => NeuralBasis::fit(data, neural.directions, ridge),
                 Mode::Shared => {
                     let lights = self.lights.gather(&self.lights.inputs, &self.light_split.train);
@@ -444,15 +443,15 @@ impl super::Run {
                 }
             })
             .context("fitting the light-weighted basis")?;
-        let d = config.latent_dim;
-        let mut rng = SplitMix::new(crate::rng::mix(config.seed ^ 0x6e75));
-        let (features, output) = initial_decoder(d, &neural, basis.directions(), &mut rng);
+        let d = neural.latent_dim;
+        let mut rng = SplitMix::new(crate::rng::mix(self.state.config.seed ^ 0x6e75));
+        let (features, output) = initial_decoder(d, neural, basis.directions(), &mut rng);
         self.state.networks.clear();
-        self.state.networks.insert(super::names::TRANSFER_ENCODER.into(), basis.transfer_encoder(d));
-        let light = light_encoder(config.mode, &basis, &output, self.state.resolution, d)?;
-        self.state.networks.insert(super::names::LIGHT_ENCODER.into(), light);
-        self.state.networks.insert(super::names::DPI.into(), features.clone());
-        self.state.networks.insert(super::names::TRANSFER_DECODER.into(), output.clone());
+        self.state.networks.insert(NetId::TransferEncoder, basis.transfer_encoder(d));
+        let light = light_encoder(neural.mode, &basis, &output, self.state.resolution, d)?;
+        self.state.networks.insert(NetId::LightEncoder, light);
+        self.state.networks.insert(NetId::Dpi, features.clone());
+        self.state.networks.insert(NetId::TransferDecoder, output.clone());
         self.state.neural = Some(basis);
         self.neural_data = None;
         let [train_data, val_data] = self.take_neural_data()?;
@@ -464,10 +463,9 @@ impl super::Run {
             "light-weighted basis of {} directions; the linear model (its first {d}, int8): error of y {train_loss:.4e} on the training rows, {val_loss:.4e} held out",
             neural.directions
         );
-        self.state.progress.epochs_done = config.stage1.epochs.saturating_sub(1);
         self.finish_epoch(super::checkpoint::EpochReport {
-            stage: 1,
-            epoch: config.stage1.epochs,
+            stage: Stage::Representation,
+            epoch: 1,
             train_loss,
             val_loss,
             val_secondary: 1.0,
@@ -476,14 +474,12 @@ impl super::Run {
     }
 
     /// One epoch of the neural recipe's decoder (stage 2), checkpointed.
-    pub(super) fn neural_epoch(&mut self) -> anyhow::Result<()> {
+    pub(super) fn neural_epoch(&mut self, neural: &NeuralRecipe) -> anyhow::Result<()> {
         let start = Instant::now();
-        let config = self.state.config.clone();
-        let neural = config.neural.clone().context("neural_epoch without [neural]")?;
         let basis = self.state.neural.clone().context("the checkpoint has no neural basis")?;
         let data = self.take_neural_data()?;
-        let features = self.state.network(super::names::DPI)?.clone();
-        let output = self.state.network(super::names::TRANSFER_DECODER)?.clone();
+        let features = self.state.network(NetId::Dpi)?.clone();
+        let output = self.state.network(NetId::TransferDecoder)?.clone();
         let mut trainer =
             DecoderTrainer::new(&features, &output, &basis.scale, self.state.optimizers.get("decoder"), &self.device)?;
         let steps = data[0].len().div_ceil(neural.batch_size.max(1)) as u64;
@@ -500,14 +496,15 @@ impl super::Run {
         let (features, output, optimizer) = trainer.download()?;
         let val_loss = evaluate(&features, &output, &data[1], &basis.scale)?;
         self.neural_data = Some(data);
-        let light = light_encoder(config.mode, &basis, &output, self.state.resolution, config.latent_dim)?;
-        self.state.networks.insert(super::names::LIGHT_ENCODER.into(), light);
-        self.state.networks.insert(super::names::DPI.into(), features);
-        self.state.networks.insert(super::names::TRANSFER_DECODER.into(), output);
+        let light = light_encoder(neural.mode, &basis, &output, self.state.resolution, neural.latent_dim)?;
+        self.state.networks.insert(NetId::LightEncoder, light);
+        self.state.networks.insert(NetId::Dpi, features);
+        self.state.networks.insert(NetId::TransferDecoder, output);
         self.state.optimizers.insert("decoder".into(), optimizer);
-        let linear = self.state.history.iter().find(|r| r.stage == 1).map_or(f64::NAN, |r| r.val_loss);
+        let linear =
+            self.state.history.iter().find(|r| r.stage == Stage::Representation).map_or(f64::NAN, |r| r.val_loss);
         self.finish_epoch(super::checkpoint::EpochReport {
-            stage: 2,
+            stage: Stage::Dpi,
             epoch: self.state.progress.epochs_done + 1,
             train_loss,
             val_loss,
@@ -522,7 +519,7 @@ impl super::Run {
             return Ok(data);
         }
         let basis = self.state.neural.as_ref().context("the run has no neural basis yet")?;
-        let d = self.state.config.latent_dim;
+        let d = self.state.config.recipe.latent_dim();
         let make = |rows: &[usize], label: &str| self.fit_rows(rows, label, 1, &[], |data| basis.decoder_data(data, d));
         let validation = super::sample(&self.transfer_split.validation, VALIDATION_ROWS);
         Ok([make(&self.transfer_split.train, "coefficients")?, make(&validation, "held-out coefficients")?])
@@ -546,7 +543,7 @@ mod tests {
             |at: usize| -> anyhow::Result<Option<Vec<f32>>> { Ok((at < 200).then(|| rows[at * t..200 * t].to_vec())) };
         let data = FitData { rows: &chunk, areas: &areas, light_moment: &identity, texels: t };
         let fit = NeuralBasis::fit(&data, k, 0.0).unwrap();
-        let config = NeuralConfig { features: 4, ..NeuralConfig::default() };
+        let config = NeuralRecipe { features: 4, ..NeuralRecipe::default() };
         let (features, output) = initial_decoder(d, &config, k, &mut rng);
         let light = fit.light_encoder(&output, 4).unwrap();
         let encoder = fit.transfer_encoder(d);
@@ -583,7 +580,7 @@ mod tests {
         let data = FitData { rows: &chunk, areas: &areas, light_moment: &moment, texels: t };
         let lights: Vec<f32> = (0..40 * t).map(|_| rng.uniform()).collect();
         let fit = NeuralBasis::fit_shared(&data, &lights, t, 0.5).unwrap();
-        let config = NeuralConfig { features: 3, ..NeuralConfig::default() };
+        let config = NeuralRecipe { features: 3, ..NeuralRecipe::default() };
         let (_, mut output) = initial_decoder(t, &config, t, &mut rng);
         output.layers[0].weight.iter_mut().for_each(|w| *w += 0.1 * (rng.uniform() - 0.5));
         let free = fit.light_encoder(&output, 3).unwrap();
