@@ -10,49 +10,32 @@
 //                                                      network f of z_T alone)
 //   B_c = albedo_c * E_c / pi * y_c
 //
+// The constants and `Params` come first, from the host's one copy of them
+// (runtime/gpu/src/contract.rs, `shader_source`); this file is the shader's body.
+//
 // Buffers (`nbf-gpu` builds them from the blob once):
 //   latents   the transfer latents, per `params.kind`:
-//             0: f32 rows of `dim` words; 1: int8 codes packed 4 to a word, rows of
-//             `row_words` words (dequantized with `latent_table`: scale[k], then
-//             zero_point[k] as f32 at dim + k); 2: coded records, `row_words` words
-//             each (FORMAT.md, "Coded latents": bit i of the record is bit i % 32 of
-//             word i / 32), decoded with `code_table` (width | codebook base << 8 per
-//             cluster and column) and `latent_table` (the codebook)
-//   layers    the DPI network after the light half of its first layer: per layer 6
-//             words (inputs, outputs, weight offset, bias offset or 0xffffffff,
-//             activation, leaky slope as f32 bits); layer 0 is the transfer half of
-//             the first layer (its bias is in the light block), or for a feature
-//             head the whole first layer
+//             LATENT_F32: rows of `dim` words; LATENT_INT8: int8 codes packed 4 to
+//             a word, rows of `row_words` words (dequantized with `latent_table`:
+//             scale[k], then zero_point[k] as f32 at dim + k); LATENT_CODED: coded
+//             records, `row_words` words each (FORMAT.md, "Coded latents": bit i of
+//             the record is bit i % 32 of word i / 32), decoded with `code_table`
+//             (width | codebook base << 8 per cluster and column) and `latent_table`
+//             (the codebook)
+//   layers    the DPI network after the light half of its first layer: per layer
+//             LAYER_WORDS words (inputs, outputs, weight offset, bias offset or
+//             NO_BIAS, activation code, leaky slope as f32 bits); layer 0 is the
+//             transfer half of the first layer (its bias is in the light block), or
+//             for a feature head the whole first layer
 //   weights   their weights (row-major [outputs, inputs]) and biases, f32
 //   radiance  the output: RGB f32 of vertex v at 3 v, for the whole model (a
 //             dispatch writes vertices first_vertex .. first_vertex + vertex_count),
 //             so that a vertex stage can read it as a float32x3 attribute
 
-const MAX_LATENT: u32 = 1024u;
-const MAX_HIDDEN: u32 = 256u;
-const MAX_DPI_LATENT: u32 = 256u;
-const NO_BIAS: u32 = 0xffffffffu;
-
 struct Light {
     energy_over_pi: vec4<f32>,
     latent: array<vec4<f32>, 768>,      // 3 * MAX_LATENT / 4
     first_layer: array<vec4<f32>, 192>, // 3 * MAX_HIDDEN / 4
-}
-
-struct Params {
-    albedo: vec4<f32>,
-    first_vertex: u32,
-    vertex_count: u32,
-    kind: u32,
-    dim: u32,
-    row_words: u32,
-    cluster_bits: u32,
-    block: u32,
-    layer_count: u32,
-    dot_product: u32,
-    feature_head: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> light: Light;
@@ -94,9 +77,19 @@ fn int8_code(v: u32, k: u32) -> i32 {
     return bitcast<i32>(word << (24u - 8u * (k % 4u))) >> 24u;
 }
 
-// z_T of vertex v, dimension k (kinds 0 and 1).
+// Coefficient k of `cluster`'s block in the coded record at word `base`; its bits
+// start at `*bit`, which moves past them.
+fn coded_latent(base: u32, cluster: u32, k: u32, bit: ptr<function, u32>) -> f32 {
+    let entry = code_table[cluster * params.block + k];
+    let width = entry & 0xffu;
+    let value = latent_table[(entry >> 8u) + record_bits(base, *bit, width)];
+    *bit += width;
+    return value;
+}
+
+// z_T of vertex v, dimension k (LATENT_F32 and LATENT_INT8).
 fn matrix_latent(v: u32, k: u32) -> f32 {
-    if (params.kind == 0u) {
+    if (params.kind == LATENT_F32) {
         return bitcast<f32>(latents[v * params.dim + k]);
     }
     return latent_table[k] * (f32(int8_code(v, k)) - latent_table[params.dim + k]);
@@ -104,12 +97,12 @@ fn matrix_latent(v: u32, k: u32) -> f32 {
 
 fn activate(x: f32, activation: u32, slope: f32) -> f32 {
     switch activation {
-        case 1u: { return select(x, 0.0, x < 0.0); }          // ReLU (NaN passes)
-        case 2u: { return select(x, slope * x, x < 0.0); }    // leaky ReLU
-        case 3u: { return 1.0 / (1.0 + exp(-x)); }            // sigmoid
-        case 4u: { return tanh(x); }
-        case 5u: { return max(x, 0.0) + log(1.0 + exp(-abs(x))); } // softplus
-        default: { return x; }                                // identity
+        case ACTIVATION_RELU: { return select(x, 0.0, x < 0.0); }        // NaN passes
+        case ACTIVATION_LEAKY_RELU: { return select(x, slope * x, x < 0.0); }
+        case ACTIVATION_SIGMOID: { return 1.0 / (1.0 + exp(-x)); }
+        case ACTIVATION_TANH: { return tanh(x); }
+        case ACTIVATION_SOFTPLUS: { return max(x, 0.0) + log(1.0 + exp(-abs(x))); }
+        default: { return x; }                                         // ACTIVATION_IDENTITY
     }
 }
 
@@ -123,7 +116,7 @@ var<private> b: array<f32, MAX_HIDDEN>;
 fn layers_from(first: u32, width: u32) -> u32 {
     var outputs = width;
     for (var l = first; l < params.layer_count; l++) {
-        let at = l * 6u;
+        let at = l * LAYER_WORDS;
         let inputs = layers[at];
         outputs = layers[at + 1u];
         let w = layers[at + 2u];
@@ -207,15 +200,12 @@ fn shade(@builtin(global_invocation_id) id: vec3<u32>) {
     var y = vec3<f32>(0.0);
     if (params.layer_count == 0u) {
         // The dot product alone, streamed.
-        if (params.kind == 2u) {
+        if (params.kind == LATENT_CODED) {
             let base = v * params.row_words;
             let cluster = record_bits(base, 0u, params.cluster_bits);
             var bit = params.cluster_bits;
             for (var k = 0u; k < params.block; k++) {
-                let entry = code_table[cluster * params.block + k];
-                let width = entry & 0xffu;
-                let value = latent_table[(entry >> 8u) + record_bits(base, bit, width)];
-                bit += width;
+                let value = coded_latent(base, cluster, k, &bit);
                 let j = cluster * params.block + k;
                 y += value * vec3<f32>(light_latent(0u, j), light_latent(1u, j), light_latent(2u, j));
             }
@@ -230,15 +220,12 @@ fn shade(@builtin(global_invocation_id) id: vec3<u32>) {
         for (var k = 0u; k < params.dim; k++) {
             z[k] = 0.0;
         }
-        if (params.kind == 2u) {
+        if (params.kind == LATENT_CODED) {
             let base = v * params.row_words;
             let cluster = record_bits(base, 0u, params.cluster_bits);
             var bit = params.cluster_bits;
             for (var k = 0u; k < params.block; k++) {
-                let entry = code_table[cluster * params.block + k];
-                let width = entry & 0xffu;
-                z[cluster * params.block + k] = latent_table[(entry >> 8u) + record_bits(base, bit, width)];
-                bit += width;
+                z[cluster * params.block + k] = coded_latent(base, cluster, k, &bit);
             }
         } else {
             for (var k = 0u; k < params.dim; k++) {

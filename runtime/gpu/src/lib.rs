@@ -6,17 +6,15 @@ use nbf_runtime::format::{Activation, Latents, Matrix, MatrixData, QuantAxis};
 use nbf_runtime::{GpuLight, Model};
 use wgpu::util::DeviceExt as _;
 
-/// The shader: `runtime/gpu/shade.wgsl`.
-pub const SHADER: &str = include_str!("../shade.wgsl");
+pub mod contract;
+
+pub use contract::shader_source;
+use contract::{LATENT_CODED, LATENT_F32, LATENT_INT8, LAYER_WORDS, NO_BIAS, Params, activation_code};
 
 /// Invocations per workgroup (`@workgroup_size` in the shader).
 const WORKGROUP: u32 = 64;
 /// Vertices per dispatch: 16,384 workgroups, within every adapter's 65,535.
 const VERTICES_PER_DISPATCH: u32 = 1 << 20;
-/// `layers` words per layer.
-const LAYER_WORDS: usize = 6;
-/// A layer without a bias.
-const NO_BIAS: u32 = u32::MAX;
 
 /// Why the GPU path cannot run.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -76,7 +74,7 @@ impl Gpu {
             pollster::block_on(adapter.request_device(&descriptor)).map_err(|e| GpuError::NoDevice(e.to_string()))?;
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("shade.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source().into()),
         });
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some("nbf shade"),
@@ -206,24 +204,6 @@ impl Gpu {
     }
 }
 
-/// `shade.wgsl`'s `Params`, 64 bytes.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    albedo: [f32; 4],
-    first_vertex: u32,
-    vertex_count: u32,
-    kind: u32,
-    dim: u32,
-    row_words: u32,
-    cluster_bits: u32,
-    block: u32,
-    layer_count: u32,
-    dot_product: u32,
-    feature_head: u32,
-    pad: [u32; 2],
-}
-
 /// A model's buffers and bindings on the device, made once from the parsed blob.
 pub struct GpuModel {
     light: wgpu::Buffer,
@@ -271,24 +251,17 @@ impl GpuModel {
         let blob = model.blob();
         let dim = model.latent_dim();
         let mut params = Params {
-            albedo: [0.0; 4],
-            first_vertex: 0,
-            vertex_count: 0,
-            kind: 0,
+            kind: LATENT_F32,
             dim: dim as u32,
-            row_words: 0,
-            cluster_bits: 0,
-            block: 0,
-            layer_count: 0,
             dot_product: u32::from(model.dot_product_only() || blob.dpi_adds_dot_product()),
             feature_head: u32::from(model.feature_head()),
-            pad: [0; 2],
+            ..Params::default()
         };
         let rows = blob.latents().rows();
         let (latents, latent_table, code_table) = match blob.latents() {
             Latents::Matrix(m) => match m.data {
                 MatrixData::I8(q) if q.axis == QuantAxis::Cols => {
-                    params.kind = 1;
+                    params.kind = LATENT_INT8;
                     params.row_words = dim.div_ceil(4) as u32;
                     let mut words = vec![0u32; rows * dim.div_ceil(4)];
                     for (v, row) in q.values.chunks_exact(dim.max(1)).enumerate() {
@@ -310,7 +283,7 @@ impl GpuModel {
                 }
             },
             Latents::Coded { codes, .. } => {
-                params.kind = 2;
+                params.kind = LATENT_CODED;
                 let row_words = codes.record_len.div_ceil(4);
                 params.row_words = row_words as u32;
                 params.cluster_bits = u32::from(codes.cluster_bits());
@@ -335,14 +308,16 @@ impl GpuModel {
         };
         let latents = match external {
             None => latents,
-            Some(_) if params.kind == 0 => return Err(GpuError::Unsupported("float latents from outside the blob")),
+            Some(_) if params.kind == LATENT_F32 => {
+                return Err(GpuError::Unsupported("float latents from outside the blob"));
+            }
             Some(words) if words.len() != latents.len() => {
                 return Err(GpuError::Unsupported("latents of another length than the blob's"));
             }
             Some(words) => words.to_vec(),
         };
         let (layers, weights) = network(model, dim)?;
-        params.layer_count = (layers.len() / LAYER_WORDS) as u32;
+        params.layer_count = (layers.len() / LAYER_WORDS as usize) as u32;
         let storage = wgpu::BufferUsages::STORAGE;
         let latents = gpu.buffer("latents", bytemuck::cast_slice(&latents), storage);
         let latent_table = gpu.buffer("latent table", bytemuck::cast_slice(&latent_table), storage);
@@ -427,14 +402,7 @@ fn network(model: &Model<'_>, dim: usize) -> Result<(Vec<u32>, Vec<f32>), GpuErr
             }
             None => NO_BIAS,
         };
-        let (code, slope) = match activation {
-            Activation::Identity => (0, 0.0),
-            Activation::Relu => (1, 0.0),
-            Activation::LeakyRelu(slope) => (2, slope),
-            Activation::Sigmoid => (3, 0.0),
-            Activation::Tanh => (4, 0.0),
-            Activation::Softplus => (5, 0.0),
-        };
+        let (code, slope) = activation_code(activation);
         layers.extend_from_slice(&[inputs as u32, m.rows as u32, offset, bias_offset, code, f32::to_bits(slope)]);
         Ok::<(), GpuError>(())
     };
