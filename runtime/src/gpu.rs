@@ -28,7 +28,7 @@ impl GpuLight {
     pub const SIZE: usize = core::mem::size_of::<Self>();
 }
 
-// Filled by `Model::gpu_light` (model.rs, beside the `Light` whose fields it reads).
+// Filled by `Model::gpu_light` (model/light.rs, beside the `Light` whose fields it reads).
 
 #[cfg(test)]
 mod tests {

@@ -1,6 +1,6 @@
 //! The forward pass of a dense layer over a block of columns: weights fetched as f32
 //! panels, the kernel, then bias and activation. Used for the DPI network per vertex
-//! block; `model.rs` drives it.
+//! block; `model/` drives it.
 
 use nbf_format::{Activation, DenseLayer, Matrix, MatrixData};
 
