@@ -1,5 +1,6 @@
 //! Every numeric flag of `nbf` has a documented range; a value outside it (NaN and
-//! infinity included) is refused before any work, with the flag's name.
+//! infinity included) is refused before any work, with the flag's name; so is a
+//! `nbf train` flag that the configuration's recipe has no setting for.
 
 use std::process::Command;
 
@@ -63,5 +64,28 @@ fn each_range_is_in_the_help() {
     let help = String::from_utf8_lossy(&out.stdout);
     for range in ["in (0, 100]", "2 to 1024", "1 to 4096"] {
         assert!(help.contains(range), "bake --help lacks {range}:\n{help}");
+    }
+}
+
+/// A flag that sets what the configuration's recipe does not have is refused, with the
+/// flag and the recipe named (a config file's stray keys are refused by the TOML
+/// reader: `train/config.rs`'s tests).
+#[test]
+fn train_flags_of_another_recipe_are_refused() {
+    let configs = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
+    let coded = format!("{configs}/reference.toml");
+    let neural = format!("{configs}/neural.toml");
+    for (config, flag, value, says) in [
+        (&coded, "--epochs", "3", "the coded recipe solves stage 1"),
+        (&coded, "--dpi-epochs", "3", "the coded recipe has no DPI network"),
+        (&coded, "--mode", "shared", "the coded recipe's basis is separate"),
+        (&neural, "--epochs", "3", "the neural recipe solves stage 1"),
+    ] {
+        let args = ["train", "--config", config.as_str(), "--out", "never", flag, value];
+        refused(&args, flag);
+        let out = Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().expect("nbf runs");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(says), "nbf {args:?}:\n{stderr}");
+        assert!(!std::path::Path::new("never").exists(), "nbf {args:?} made its run folder");
     }
 }

@@ -117,9 +117,9 @@ impl Roles {
     }
 }
 
-/// Fresh networks for `recipe` at resolution `n`. The coded and neural recipes make
-/// theirs in stage 1; until then they hold linear autoencoders as the others do, so
-/// that the random stream of every recipe stays what it was.
+/// Fresh networks for `recipe` at resolution `n`: autoencoders (linear ones but for
+/// the paper's networks) and the DPI network where the recipe trains one. The coded
+/// and neural recipes replace them with their own in stage 1.
 fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Network> {
     let texels = (n * n) as usize;
     let d = recipe.latent_dim();
@@ -467,7 +467,7 @@ impl Run {
     /// given the transfer latents, while an environment map's own 64-dimensional
     /// subspace cannot hold a sun at an arbitrary place (docs/RESULTS.md, "The
     /// linear recipe's DPI correction").
-    /// The solve stands for every stage-1 epoch.
+    /// The solve is stage 1's one epoch.
     fn stage1_principal(&mut self) -> anyhow::Result<()> {
         let start = Instant::now();
         let config = self.state.config.clone();
