@@ -2,7 +2,7 @@
 //! `runtime/gpu/shade.wgsl` reads (`nbf-gpu` uploads it). The layout is fixed and
 //! documented byte by byte, so that an engine can bind it from any graphics API.
 
-use crate::model::{MAX_HIDDEN, MAX_LATENT};
+use crate::limits::{MAX_HIDDEN, MAX_LATENT};
 
 /// The per-lighting-change uniform block of `runtime/gpu/shade.wgsl`, 15,376 bytes,
 /// little-endian f32 throughout:

@@ -6,6 +6,7 @@
 mod error;
 pub mod gpu;
 pub mod kernel;
+mod limits;
 mod model;
 pub mod network;
 pub mod octahedral;
@@ -18,10 +19,8 @@ pub mod table;
 pub use error::Error;
 pub use gpu::GpuLight;
 pub use kernel::Kernel;
-pub use model::{
-    Light, MAX_DPI_LATENT, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT, Model, Scratch, light_encoder_input,
-    radiance_scale,
-};
+pub use limits::{MAX_DPI_LATENT, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
+pub use model::{Light, Model, Scratch, light_encoder_input, radiance_scale};
 pub use nbf_format::{self as format, Activation};
 #[cfg(feature = "std")]
 pub use parallel::Lighting;

@@ -12,7 +12,8 @@ use nbf_format::quant::code_at;
 use nbf_format::{Codes, Latents, MAX_CLUSTERS};
 
 use crate::error::Error;
-use crate::model::{Light, MAX_LATENT, Model, check_radiance};
+use crate::limits::MAX_LATENT;
+use crate::model::{Light, Model, check_radiance};
 
 /// Consecutive codes are read as one field of at most this many bits (a code wider
 /// than this is a group of its own). Wider groups mean fewer lookups per vertex and

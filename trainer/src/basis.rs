@@ -8,8 +8,8 @@
 //! `|R (T - T_hat)|^2` averaged, `R = M^(1/2)`. Its rank-k optimum (reduced-rank
 //! regression) is PCA in that metric: with `V` the top-k eigenvectors of `R C R`,
 //! a vertex stores `c = V^T R (T - mean)` and a light projects onto `R^-1 V`:
-//! `y ~ w . mean + (V^T R^-1 w) . c`. Measured on held-out training objects and maps
-//! it halves the error of plain PCA at equal k (trainer/README.md).
+//! `y ~ w . mean + (V^T R^-1 w) . c` (what it gains over plain PCA on held-out
+//! training objects and maps: trainer/README.md).
 
 use nalgebra::{DMatrix, SymmetricEigen};
 

@@ -6,10 +6,11 @@ use core::f32::consts::FRAC_1_PI;
 
 use nbf_format::{LightInput, Matrix, Network};
 
-use super::{MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT, Model, NO_MODEL, Scratch, dot, unsupported};
+use super::{Model, NO_MODEL, Scratch, dot, unsupported};
 use crate::error::Error;
 use crate::gpu::GpuLight;
 use crate::kernel::{BLOCK3, Kernel};
+use crate::limits::{MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
 use crate::network::activate;
 use crate::octahedral::Octahedral;
 

@@ -15,16 +15,8 @@ use nbf_format::{Blob, ModelKind};
 
 use crate::error::Error;
 use crate::kernel::{BLOCK3, Kernel};
+use crate::limits::{MAX_DPI_LATENT, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
 use crate::network::PANEL_ROWS;
-
-/// The widest DPI layer this runtime evaluates (fixed-capacity scratch).
-pub const MAX_HIDDEN: usize = 256;
-/// The largest latent size D of a model without DPI layers (`y = z_L . z_T`).
-pub const MAX_LATENT: usize = 1024;
-/// The largest latent size D of a model with a DPI network.
-pub const MAX_DPI_LATENT: usize = 256;
-/// The widest hidden layer of the light encoder.
-pub const MAX_ENCODER_WIDTH: usize = 1024;
 
 /// A validated model, borrowing its tensors from the blob's bytes.
 #[derive(Debug, Clone)]

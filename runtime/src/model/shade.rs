@@ -5,9 +5,10 @@ use core::f32::consts::FRAC_1_PI;
 
 use nbf_format::Latents;
 
-use super::{Light, MAX_LATENT, Model, NO_MODEL, Scratch, dot, unsupported};
+use super::{Light, Model, NO_MODEL, Scratch, dot, unsupported};
 use crate::error::Error;
 use crate::kernel::{BLOCK, BLOCK3};
+use crate::limits::MAX_LATENT;
 use crate::network::{activate, dense, dense_chain};
 
 impl Model<'_> {
