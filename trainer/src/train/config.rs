@@ -607,7 +607,10 @@ impl TrainConfig {
 
 /// The flat configuration of checkpoints written before the recipe was a type: which
 /// model it trained was `neural` present, else `stage1.light_weighted`, else
-/// `stage1.principal`, else the paper's networks.
+/// `stage1.principal` (the linear recipe, when with the dot product and linear light
+/// input, as every committed one was), else the paper's networks. A principal run
+/// outside the linear recipe reads as `networks`, whose float model and export are
+/// the same for its networks.
 mod legacy {
     use anyhow::Context as _;
     use serde_json::{Map, Value, json};
@@ -639,7 +642,10 @@ mod legacy {
             r.insert("directions".into(), at(&["latent_dim"])?);
             r.insert("light_ridge".into(), at(&["stage1", "light_ridge"])?);
             Value::Object(r)
-        } else if flag(&["stage1", "principal"])? {
+        } else if flag(&["stage1", "principal"])?
+            && flag(&["dpi", "dot_product"])?
+            && at(&["light_input"])? == json!("linear")
+        {
             json!({
                 "kind": "linear",
                 "mode": at(&["mode"])?,
@@ -769,6 +775,10 @@ mod tests {
         let linear = read(&flat(""));
         let Recipe::Linear(r) = &linear.recipe else { panic!("{linear:?}") };
         assert_eq!((r.latent_dim, r.sun_probability, r.dpi.hidden.len(), r.dpi_training.epochs), (64, None, 3, 24));
+        let mut principal_without_dot = flat("");
+        principal_without_dot["dpi"]["dot_product"] = false.into();
+        let Recipe::Networks(r) = read(&principal_without_dot).recipe else { panic!() };
+        assert!(!r.dpi.dot_product && r.encoder.hidden.is_empty());
         let mut coded = flat("");
         coded["stage1"]["light_weighted"] = true.into();
         coded["codes"]["bits_per_vertex"] = 512.into();
