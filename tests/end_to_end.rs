@@ -11,17 +11,17 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 use nbf_format::Dtype;
 use nbf_runtime::Model;
-use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file};
-use nbf_trainer::envmap::{EnvSet, EnvSettings, prepare};
-use nbf_trainer::export::{ExportSettings, FineTune, build_blob, fine_tune, scene_latents, shade_all, write_gltf};
-use nbf_trainer::float_model::FloatModel;
-use nbf_trainer::mesh::{Mesh, UpAxis, area_weighted_normals};
-use nbf_trainer::train::checkpoint::Checkpoint;
-use nbf_trainer::train::coded::decode;
-use nbf_trainer::train::config::{
+use nbf_trainer::config::{
     AutoencoderTraining, CodedRecipe, DpiConfig, DpiTraining, LightInputName, LinearRecipe, MlpConfig, Mode,
     NetworksRecipe, NeuralRecipe, Recipe, Stage, TrainConfig,
 };
+use nbf_trainer::export::float_model::FloatModel;
+use nbf_trainer::export::{ExportSettings, FineTune, build_blob, fine_tune, scene_latents, shade_all, write_gltf};
+use nbf_trainer::fit::coded::decode;
+use nbf_trainer::io::mesh::{Mesh, UpAxis, area_weighted_normals};
+use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
+use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
+use nbf_trainer::train::checkpoint::Checkpoint;
 use nbf_trainer::train::{NetId, Run, checkpoint_path};
 
 #[path = "gpu_check.rs"]
@@ -472,7 +472,7 @@ fn exported_scenes_become_gltf_that_carries_the_latents_and_passes_the_validator
         let path = dir.join(format!("{name}.glb"));
         write_gltf(&bake, &blob, &path).unwrap();
         // nbf's own loader reads the baked mesh back.
-        let (mesh, report) = nbf_trainer::mesh::load(&path, UpAxis::Y).unwrap();
+        let (mesh, report) = nbf_trainer::io::mesh::load(&path, UpAxis::Y).unwrap();
         let baked = bake.mesh().unwrap();
         assert_eq!((&mesh.positions, &mesh.triangles), (&baked.positions, &baked.triangles), "{name}");
         assert!(report.normals_from_file, "{name}: {report}");

@@ -193,6 +193,8 @@ pub enum FormatError {
 }
 
 impl fmt::Display for FormatError {
+    // Over 80 lines: one arm per error, in the enum's order, so that the messages stay
+    // in one place, where they are read against the variants they explain.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         use FormatError::*;
         match *self {

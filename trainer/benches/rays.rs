@@ -10,8 +10,8 @@ use std::time::Instant;
 
 use glam::Vec2;
 use nbf_runtime::octahedral::Octahedral;
-use nbf_trainer::mesh::{UpAxis, load};
-use nbf_trainer::raycast::Scene;
+use nbf_trainer::io::mesh::{UpAxis, load};
+use nbf_trainer::scene::raycast::Scene;
 
 #[cfg(feature = "embree")]
 #[allow(unsafe_code)]

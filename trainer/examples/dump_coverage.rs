@@ -11,12 +11,12 @@ use std::io::Write;
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     anyhow::ensure!(args.len() == 4, "usage: dump_coverage SCENE.bake OUT.cov SIZE");
-    let bake = nbf_trainer::bake::Bake::open(std::path::Path::new(&args[1]))?;
+    let bake = nbf_trainer::scene::bake::Bake::open(std::path::Path::new(&args[1]))?;
     let size: u32 = args[3].parse()?;
     let mesh = bake.mesh()?;
     let object = bake.info().floor_first_vertex.map_or(mesh.positions.len(), |f| f as usize);
-    let cam = nbf_trainer::render::CameraSettings { width: size, height: size, ..Default::default() };
-    let cov = nbf_trainer::render::Coverage::new(&mesh, object, &cam);
+    let cam = nbf_trainer::eval::render::CameraSettings { width: size, height: size, ..Default::default() };
+    let cov = nbf_trainer::eval::render::Coverage::new(&mesh, object, &cam);
     let mut out = std::io::BufWriter::new(std::fs::File::create(&args[2])?);
     out.write_all(&size.to_le_bytes())?;
     out.write_all(&size.to_le_bytes())?;

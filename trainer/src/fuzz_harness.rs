@@ -7,10 +7,11 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use crate::bake::Bake;
-use crate::datafile::seal;
-use crate::envmap::{EnvSet, load_equirect};
-use crate::mesh::{UpAxis, load};
+use crate::io::datafile::seal;
+use crate::io::image::load_equirect;
+use crate::io::mesh::{UpAxis, load};
+use crate::light::envs::EnvSet;
+use crate::scene::bake::Bake;
 use crate::train::checkpoint::Checkpoint;
 
 /// A fresh file named `input.EXT` holding `data`, removed when dropped: the loaders

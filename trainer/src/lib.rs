@@ -1,27 +1,14 @@
 #![doc = include_str!("../README.md")]
-pub mod bake;
-pub mod basis;
+// Layers, each using only those above it in this list (checked by
+// `tests/architecture.rs`): files, the recipe's types, maths, lights, scenes,
+// training, export, evaluation, the command line.
 pub mod cli;
-pub mod codebook;
-pub mod datafile;
-pub mod demo;
-pub mod envmap;
+pub mod config;
 pub mod eval;
 pub mod export;
-pub mod float_model;
+pub mod fit;
 pub mod fuzz_harness;
-pub mod glb;
-pub mod inspect;
-pub mod kmeans;
-pub mod mesh;
-pub mod metrics;
-pub mod output;
-pub mod principal;
-pub mod progress;
-pub mod raycast;
-pub mod render;
-pub mod rng;
-pub mod scene_list;
-pub mod sky;
+pub mod io;
+pub mod light;
+pub mod scene;
 pub mod train;
-pub mod truth;

@@ -7,7 +7,7 @@ use clap::Parser as _;
 use nbf_trainer::cli::Cli;
 
 fn main() -> ExitCode {
-    nbf_trainer::output::remove_temporaries_on_interrupt();
+    nbf_trainer::io::output::remove_temporaries_on_interrupt();
     match Cli::parse().run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(error) => {

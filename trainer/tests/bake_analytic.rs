@@ -3,10 +3,10 @@
 mod common;
 
 use glam::Vec3;
-use nbf_trainer::bake::{BakeSettings, bake_range, bake_vertex};
-use nbf_trainer::mesh::{Mesh, area_weighted_normals};
-use nbf_trainer::raycast::Scene;
-use nbf_trainer::truth::solid_angles;
+use nbf_trainer::io::mesh::{Mesh, area_weighted_normals};
+use nbf_trainer::scene::bake::{BakeSettings, bake_range, bake_vertex};
+use nbf_trainer::scene::raycast::Scene;
+use nbf_trainer::scene::truth::solid_angles;
 
 /// A mesh of triangles plus extra isolated vertices (the points we bake).
 fn scene(positions: Vec<Vec3>, triangles: Vec<[u32; 3]>) -> Mesh {

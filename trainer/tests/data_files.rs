@@ -5,9 +5,10 @@ mod common;
 
 use std::path::PathBuf;
 
-use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file, merge};
-use nbf_trainer::envmap::{EnvSet, EnvSettings, load_equirect, prepare};
-use nbf_trainer::mesh::Mesh;
+use nbf_trainer::io::image::load_equirect;
+use nbf_trainer::io::mesh::Mesh;
+use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
+use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file, merge};
 
 fn dir() -> PathBuf {
     let d = std::env::temp_dir().join(format!("nbf-data-{}", std::process::id()));
@@ -83,7 +84,7 @@ fn corrupted_and_truncated_files_are_rejected() {
 /// A bake written as `bake` holds it, with `info` and `mesh` edited: what a file
 /// that passes its checksum may still say.
 fn rewrite_bake(bake: &Bake, path: &std::path::Path, edit: impl FnOnce(&mut serde_json::Value, &mut Mesh)) -> String {
-    use nbf_trainer::datafile::{ArraySpec, DataFileWriter, Dtype, Kind};
+    use nbf_trainer::io::datafile::{ArraySpec, DataFileWriter, Dtype, Kind};
     let mut info = serde_json::to_value(bake.info()).unwrap();
     let mut mesh = bake.mesh().unwrap();
     edit(&mut info, &mut mesh);
@@ -180,7 +181,7 @@ fn hdr_and_exr_keep_their_energy() {
                     "{}: map {m}: {e:?} vs {exact:?}",
                     path.display()
                 );
-                let w = nbf_trainer::truth::solid_angles(16);
+                let w = nbf_trainer::scene::truth::solid_angles(16);
                 let sum: f64 = set.radiance_hat(m, c).unwrap().iter().zip(&w).map(|(&l, &w)| f64::from(l * w)).sum();
                 assert!((sum - 1.0).abs() < 1e-4, "normalized image sums to {sum}");
             }
@@ -191,7 +192,7 @@ fn hdr_and_exr_keep_their_energy() {
 #[test]
 fn real_environment_maps_keep_their_energy() {
     let Some(assets) = nbf_tests::shared_assets() else { return };
-    let files = nbf_trainer::envmap::collect_files(&[assets.join("env/train"), assets.join("env/test")]).unwrap();
+    let files = nbf_trainer::io::image::collect_files(&[assets.join("env/train"), assets.join("env/test")]).unwrap();
     assert_eq!(files.len(), 21);
     let out = dir().join("real.envs");
     let settings = EnvSettings { resolution: 32, rotations: 1, max_tilt_degrees: 0.0, seed: 0, sun_fraction: 0.0 };
@@ -248,7 +249,8 @@ fn a_blob_of_another_scene_is_refused_before_any_picture() {
         ..nbf_tests::samples::Recipe::default()
     };
     let bytes = recipe.build().write().unwrap().to_vec();
-    let methods = [nbf_trainer::eval::Method::Blob { name: "other".into(), bytes, first_vertex: None }];
+    let methods: Vec<Box<dyn nbf_trainer::eval::method::Method>> =
+        vec![Box::new(nbf_trainer::eval::blob::Blob::new("other", bytes))];
     let out = d.join("eval");
     let eval_settings = nbf_trainer::eval::EvalSettings {
         camera: Default::default(),

@@ -11,10 +11,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use nbf_trainer::bake::{BakeSettings, bake_to_file};
-use nbf_trainer::envmap::{EnvSettings, prepare};
+use nbf_trainer::config::{CodedRecipe, Recipe, TrainConfig};
+use nbf_trainer::light::envs::{EnvSettings, prepare};
+use nbf_trainer::scene::bake::{BakeSettings, bake_to_file};
 use nbf_trainer::train::Run;
-use nbf_trainer::train::config::{CodedRecipe, Recipe, TrainConfig};
 
 const NBF: &str = env!("CARGO_BIN_EXE_nbf");
 

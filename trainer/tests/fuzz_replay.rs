@@ -9,15 +9,15 @@ use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 use nbf_format::Activation;
-use nbf_trainer::bake::{BakeSettings, bake_to_file};
-use nbf_trainer::envmap::{EnvSettings, prepare};
+use nbf_trainer::config::{NeuralRecipe, Recipe, Stage, TrainConfig};
+use nbf_trainer::fit::nets::Network;
+use nbf_trainer::fit::rng::SplitMix;
 use nbf_trainer::fuzz_harness;
-use nbf_trainer::mesh::Mesh;
-use nbf_trainer::rng::SplitMix;
+use nbf_trainer::io::mesh::Mesh;
+use nbf_trainer::light::envs::{EnvSettings, prepare};
+use nbf_trainer::scene::bake::{BakeSettings, bake_to_file};
 use nbf_trainer::train::NetId;
 use nbf_trainer::train::checkpoint::{Checkpoint, Progress};
-use nbf_trainer::train::config::{NeuralRecipe, Recipe, Stage, TrainConfig};
-use nbf_trainer::train::nets::Network;
 
 /// A target's body: the input's bytes in, nothing out but a panic.
 type Harness = fn(&[u8]);
@@ -109,7 +109,7 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
     exr::prelude::write_rgb_file(&exr, w, h, |x, y| (px[y * w + x][0], px[y * w + x][1], px[y * w + x][2])).unwrap();
 
     let (positions, triangles) = tetrahedron();
-    let normals = nbf_trainer::mesh::area_weighted_normals(&positions, &triangles);
+    let normals = nbf_trainer::io::mesh::area_weighted_normals(&positions, &triangles);
     let mut mesh = Mesh { positions, normals, triangles };
     let floor = mesh.add_floor(3.0, 2);
     let bake = d.join("tetra.bake");
@@ -138,14 +138,14 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
     // A finished neural-recipe model (format 1.3's feature head): its basis arrays too.
     let neural_ckpt = d.join("neural.ckpt");
     let (t, k) = (16usize, 3usize);
-    let basis = nbf_trainer::basis::LinearBasis {
+    let basis = nbf_trainer::fit::basis::LinearBasis {
         mean: vec![0.25; t],
         encoder: (0..k * t).map(|i| (i % 5) as f32 * 0.1).collect(),
         decoder: (0..k * t).map(|i| (i % 3) as f32 * 0.2).collect(),
         variances: vec![1.0, 0.5, 0.25],
         texels: t,
     };
-    let neural = nbf_trainer::train::neural::NeuralBasis {
+    let neural = nbf_trainer::fit::neural::NeuralBasis {
         basis,
         scale: vec![1.0, 0.7, 0.5],
         light_moment: (0..t * t).map(|i| if i / t == i % t { 1.0 } else { 0.0 }).collect(),
@@ -168,7 +168,7 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
     .unwrap();
 
     let read = |p: &Path| std::fs::read(p).unwrap();
-    let glb = nbf_trainer::glb::write(&mesh, &[], &[0; 8], serde_json::json!({})).unwrap();
+    let glb = nbf_trainer::io::mesh::gltf::write(&mesh, &[], &[0; 8], serde_json::json!({})).unwrap();
     let obj = b"# a tetrahedron\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvn 0 1 0\nf 1//1 3//1 2//1\nf 1 2 4\nf -4 -1 -2\nf 2 3 4\n";
     let off = b"OFF\n4 4 6\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n4 1 2 3 1\n";
     // Colour and normals per vertex (the variants of meshes/extra/dino.off.gz and others).
@@ -246,11 +246,11 @@ fn loader_seeds_load() {
             std::fs::write(&path, &bytes).unwrap();
             let loaded = match target {
                 "load_ply" | "load_ply_gz" | "load_obj" | "load_off" | "load_glb" => {
-                    nbf_trainer::mesh::load(&path, Default::default()).map(drop)
+                    nbf_trainer::io::mesh::load(&path, Default::default()).map(drop)
                 }
-                "load_hdr" | "load_exr" => nbf_trainer::envmap::load_equirect(&path).map(drop),
-                "load_bake" => nbf_trainer::bake::Bake::open(&path).map(drop),
-                "load_envs" => nbf_trainer::envmap::EnvSet::open(&path).map(drop),
+                "load_hdr" | "load_exr" => nbf_trainer::io::image::load_equirect(&path).map(drop),
+                "load_bake" => nbf_trainer::scene::bake::Bake::open(&path).map(drop),
+                "load_envs" => nbf_trainer::light::envs::EnvSet::open(&path).map(drop),
                 "load_ckpt" => Checkpoint::load(&path).map(drop),
                 other => panic!("no loader for {other}"),
             };

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use glam::{Mat4, Quat, Vec3};
-use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file};
-use nbf_trainer::mesh::{Mesh, UpAxis, load};
+use nbf_trainer::io::mesh::{Mesh, UpAxis, load};
+use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
 use serde_json::json;
 
 fn scratch(name: &str) -> PathBuf {
@@ -149,7 +149,7 @@ fn a_gltf_with_nodes_and_every_index_width_loads_as_its_source_transformed() {
 fn a_glb_bakes_like_the_mesh_it_was_written_from() {
     let dir = scratch("bake");
     let source = dragon();
-    let glb = nbf_trainer::glb::write(&source, &[], &[0u8; 64], json!({})).unwrap();
+    let glb = nbf_trainer::io::mesh::gltf::write(&source, &[], &[0u8; 64], json!({})).unwrap();
     let path = dir.join("dragon.glb");
     std::fs::write(&path, &glb).unwrap();
     let (mesh, _) = load(&path, UpAxis::Y).unwrap();
@@ -199,7 +199,7 @@ fn bad_gltf_files_are_clear_errors() {
     });
     assert!(e.contains("no triangles"), "{e}");
     let truncated = dir.join("truncated.glb");
-    let glb = nbf_trainer::glb::write(&source, &[], &[], json!({})).unwrap();
+    let glb = nbf_trainer::io::mesh::gltf::write(&source, &[], &[], json!({})).unwrap();
     std::fs::write(&truncated, &glb[..glb.len() / 2]).unwrap();
     let e = format!("{:#}", load(&truncated, UpAxis::Y).unwrap_err());
     assert!(e.contains("truncated.glb"), "{e}");

@@ -4,11 +4,11 @@
 mod common;
 
 use nbf_runtime::resample::resample_equirect;
-use nbf_trainer::bake::{BakeSettings, bake_vertex};
-use nbf_trainer::envmap::{EquirectImage, load_equirect};
-use nbf_trainer::mesh::{Mesh, UpAxis};
-use nbf_trainer::raycast::Scene;
-use nbf_trainer::truth::{monte_carlo, solid_angles};
+use nbf_trainer::io::image::{EquirectImage, load_equirect};
+use nbf_trainer::io::mesh::{Mesh, UpAxis};
+use nbf_trainer::scene::bake::{BakeSettings, bake_vertex};
+use nbf_trainer::scene::raycast::Scene;
+use nbf_trainer::scene::truth::{monte_carlo, solid_angles};
 
 /// Relative difference between `sum_t L_t T'_t dw_t` and the Monte Carlo estimate,
 /// over the vertices and channels: `sum |baked - mc| / sum mc` (dim vertices in deep
@@ -70,10 +70,10 @@ fn baked_integrals_match_monte_carlo_on_a_self_shadowing_scene() {
 #[test]
 fn baked_integrals_match_monte_carlo_on_the_dragon() {
     let Some(assets) = nbf_tests::shared_assets() else { return };
-    let (mut mesh, _) = nbf_trainer::mesh::load(&assets.join("meshes/dragon_vrip_res4.ply.gz"), UpAxis::Y).unwrap();
+    let (mut mesh, _) = nbf_trainer::io::mesh::load(&assets.join("meshes/dragon_vrip_res4.ply.gz"), UpAxis::Y).unwrap();
     let floor = mesh.add_floor(3.0, 16);
     let vertices: Vec<u32> = (0..floor).step_by(173).chain((floor..floor + 256).step_by(41)).collect();
-    let files = nbf_trainer::envmap::collect_files(&[assets.join("env/train"), assets.join("env/test")]).unwrap();
+    let files = nbf_trainer::io::image::collect_files(&[assets.join("env/train"), assets.join("env/test")]).unwrap();
     let mut worst = 0.0f64;
     for file in &files {
         let d = difference(&mesh, &load_equirect(file).unwrap(), &vertices, 32);

@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use glam::Vec3;
-use nbf_trainer::mesh::{UpAxis, load};
+use nbf_trainer::io::mesh::{UpAxis, load};
 
 fn temp(name: &str, bytes: &[u8]) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("nbf-mesh-{}", std::process::id()));

@@ -10,12 +10,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use nbf_runtime::Model;
-use nbf_trainer::bake::{Bake, BakeSettings, bake_to_file};
-use nbf_trainer::envmap::{EnvSettings, prepare};
-use nbf_trainer::eval::network_bytes;
-use nbf_trainer::mesh::{self, UpAxis};
+use nbf_trainer::config::{CodedRecipe, Recipe, TrainConfig};
+use nbf_trainer::eval::blob::network_bytes;
+use nbf_trainer::io::mesh::{self, UpAxis};
+use nbf_trainer::light::envs::{EnvSettings, prepare};
+use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
 use nbf_trainer::train::Run;
-use nbf_trainer::train::config::{CodedRecipe, Recipe, TrainConfig};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("nbf-scene-list-{name}-{}", std::process::id()));

@@ -6,8 +6,9 @@ use std::path::PathBuf;
 
 use nbf_runtime::resample::energy;
 use nbf_runtime::sky::{Sky, SkyParams};
-use nbf_trainer::envmap::{EnvSet, EnvSettings, EquirectImage, load_equirect, prepare};
-use nbf_trainer::sky::{render_equirect, write_hdr};
+use nbf_trainer::io::image::{EquirectImage, load_equirect, write_hdr};
+use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
+use nbf_trainer::light::sky::render_equirect;
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("nbf-sky-{name}-{}", std::process::id()));

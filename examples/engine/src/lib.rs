@@ -114,7 +114,7 @@ struct View {
     exposure: [f32; 4],
 }
 
-/// The clear colour: nbf's picture background (`nbf_trainer::render::BACKGROUND`).
+/// The clear colour: nbf's picture background (`nbf_trainer::eval::render::BACKGROUND`).
 pub const BACKGROUND: [u8; 3] = [110, 110, 110];
 
 /// A headless draw of a scene: its mesh on the device, a colour and a depth target,
@@ -138,60 +138,66 @@ pub struct Renderer {
 const COLOR: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 const DEPTH: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
+/// The draw pipeline: positions and the shade pass's radiance per vertex in, colour
+/// and depth out.
+fn draw_pipeline(device: &wgpu::Device) -> wgpu::RenderPipeline {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("draw.wgsl"),
+        source: wgpu::ShaderSource::Wgsl(DRAW_SHADER.into()),
+    });
+    let attribute = |location, offset| wgpu::VertexAttribute {
+        format: wgpu::VertexFormat::Float32x3,
+        offset,
+        shader_location: location,
+    };
+    let buffers = [
+        Some(wgpu::VertexBufferLayout {
+            array_stride: 12,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &[attribute(0, 0)],
+        }),
+        // The radiance nbf-gpu's shade pass wrote: RGB f32 per vertex.
+        Some(wgpu::VertexBufferLayout {
+            array_stride: 12,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &[attribute(1, 0)],
+        }),
+    ];
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("nbf draw"),
+        layout: None,
+        vertex: wgpu::VertexState {
+            module: &module,
+            entry_point: Some("vertex"),
+            compilation_options: Default::default(),
+            buffers: &buffers,
+        },
+        // Both faces: nbf's ray-cast pictures see back faces too.
+        primitive: wgpu::PrimitiveState { cull_mode: None, ..Default::default() },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: DEPTH,
+            depth_write_enabled: Some(true),
+            depth_compare: Some(wgpu::CompareFunction::Less),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: Default::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: &module,
+            entry_point: Some("fragment"),
+            compilation_options: Default::default(),
+            targets: &[Some(COLOR.into())],
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
 impl Renderer {
     /// Uploads `scene`'s mesh and makes `width` x `height` targets.
     pub fn new(gpu: &Gpu, scene: &Scene, width: u32, height: u32) -> Self {
         let device = gpu.device();
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("draw.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(DRAW_SHADER.into()),
-        });
-        let attribute = |location, offset| wgpu::VertexAttribute {
-            format: wgpu::VertexFormat::Float32x3,
-            offset,
-            shader_location: location,
-        };
-        let buffers = [
-            Some(wgpu::VertexBufferLayout {
-                array_stride: 12,
-                step_mode: wgpu::VertexStepMode::Vertex,
-                attributes: &[attribute(0, 0)],
-            }),
-            // The radiance nbf-gpu's shade pass wrote: RGB f32 per vertex.
-            Some(wgpu::VertexBufferLayout {
-                array_stride: 12,
-                step_mode: wgpu::VertexStepMode::Vertex,
-                attributes: &[attribute(1, 0)],
-            }),
-        ];
-        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("nbf draw"),
-            layout: None,
-            vertex: wgpu::VertexState {
-                module: &module,
-                entry_point: Some("vertex"),
-                compilation_options: Default::default(),
-                buffers: &buffers,
-            },
-            // Both faces: nbf's ray-cast pictures see back faces too.
-            primitive: wgpu::PrimitiveState { cull_mode: None, ..Default::default() },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &module,
-                entry_point: Some("fragment"),
-                compilation_options: Default::default(),
-                targets: &[Some(COLOR.into())],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let pipeline = draw_pipeline(device);
         let positions = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("positions"),
             contents: bytemuck::cast_slice(&scene.positions),
@@ -410,6 +416,8 @@ impl FrameTimes {
 
 /// The frame loop of an engine that relights an nbf scene every frame; returns each
 /// frame's stage times.
+// Over 80 lines on purpose: it is the example's frame, read top to bottom as an engine
+// runs it, every stage timed where it happens.
 pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> anyhow::Result<Vec<FrameTimes>> {
     use std::time::Instant;
     let ms = |start: Instant| start.elapsed().as_secs_f64() * 1e3;

@@ -257,55 +257,7 @@ impl GpuModel {
             feature_head: u32::from(model.feature_head()),
             ..Params::default()
         };
-        let rows = blob.latents().rows();
-        let (latents, latent_table, code_table) = match blob.latents() {
-            Latents::Matrix(m) => match m.data {
-                MatrixData::I8(q) if q.axis == QuantAxis::Cols => {
-                    params.kind = LATENT_INT8;
-                    params.row_words = dim.div_ceil(4) as u32;
-                    let mut words = vec![0u32; rows * dim.div_ceil(4)];
-                    for (v, row) in q.values.chunks_exact(dim.max(1)).enumerate() {
-                        for (k, &code) in row.iter().enumerate() {
-                            words[v * dim.div_ceil(4) + k / 4] |= u32::from(code as u8) << (8 * (k % 4));
-                        }
-                    }
-                    let table: Vec<f32> =
-                        q.scale.iter().copied().chain(q.zero_point.iter().map(|&z| f32::from(z))).collect();
-                    (words, table, Vec::new())
-                }
-                MatrixData::I8(_) => return Err(GpuError::Unsupported("latents quantized per row")),
-                _ => {
-                    let mut values = vec![0f32; rows * dim];
-                    for (v, row) in values.chunks_exact_mut(dim.max(1)).enumerate() {
-                        m.row_into(v, row).ok_or(GpuError::Unsupported("a latent matrix of another shape"))?;
-                    }
-                    (values.iter().map(|x| x.to_bits()).collect(), Vec::new(), Vec::new())
-                }
-            },
-            Latents::Coded { codes, .. } => {
-                params.kind = LATENT_CODED;
-                let row_words = codes.record_len.div_ceil(4);
-                params.row_words = row_words as u32;
-                params.cluster_bits = u32::from(codes.cluster_bits());
-                params.block = codes.block as u32;
-                let mut words = vec![0u32; rows * row_words];
-                for v in 0..rows {
-                    let record = codes.record(v).ok_or(GpuError::Unsupported("a record past the latents"))?;
-                    for (i, &byte) in record.iter().enumerate() {
-                        words[v * row_words + i / 4] |= u32::from(byte) << (8 * (i % 4));
-                    }
-                }
-                let mut table = Vec::with_capacity(codes.widths.len());
-                for c in 0..codes.clusters {
-                    let mut base = codes.cluster_base[c];
-                    for &width in &codes.widths[c * codes.block..(c + 1) * codes.block] {
-                        table.push(u32::from(width) | (base as u32) << 8);
-                        base += 1 << width;
-                    }
-                }
-                (words, codes.codebook.to_vec(), table)
-            }
-        };
+        let (latents, latent_table, code_table) = latent_words(model, &mut params)?;
         let latents = match external {
             None => latents,
             Some(_) if params.kind == LATENT_F32 => {
@@ -347,38 +299,105 @@ impl GpuModel {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let layout = gpu.pipeline.get_bind_group_layout(0);
+        let window = |slot: u64| wgpu::BufferBinding {
+            buffer: &dispatches,
+            offset: slot * dispatch_stride,
+            size: std::num::NonZeroU64::new(params_size),
+        };
         let bind_groups = (0..u64::from(slots))
             .map(|slot| {
-                let params = wgpu::BufferBinding {
-                    buffer: &dispatches,
-                    offset: slot * dispatch_stride,
-                    size: std::num::NonZeroU64::new(params_size),
-                };
-                let resources = [
-                    light.as_entire_binding(),
-                    wgpu::BindingResource::Buffer(params),
-                    latents.as_entire_binding(),
-                    latent_table.as_entire_binding(),
-                    code_table.as_entire_binding(),
-                    layers.as_entire_binding(),
-                    weights.as_entire_binding(),
-                    radiance.as_entire_binding(),
-                ];
-                let entries: Vec<wgpu::BindGroupEntry<'_>> = resources
-                    .into_iter()
-                    .enumerate()
-                    .map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource })
-                    .collect();
-                gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some("nbf shade"),
-                    layout: &layout,
-                    entries: &entries,
-                })
+                bind_group(
+                    gpu,
+                    [
+                        light.as_entire_binding(),
+                        wgpu::BindingResource::Buffer(window(slot)),
+                        latents.as_entire_binding(),
+                        latent_table.as_entire_binding(),
+                        code_table.as_entire_binding(),
+                        layers.as_entire_binding(),
+                        weights.as_entire_binding(),
+                        radiance.as_entire_binding(),
+                    ],
+                )
             })
             .collect();
         Ok(Self { light, radiance, dispatches, dispatch_stride, bind_groups, params, vertex_count })
     }
+}
+
+/// Latent words, their table, the coded field table (see [`latent_words`]).
+type LatentWords = (Vec<u32>, Vec<f32>, Vec<u32>);
+
+/// The latents as the shader reads them (`row_words` words per vertex), the table of
+/// their dequantization or of the codebook's levels, and a coded record's field
+/// table; `params` gets the latent kind and the row layout.
+fn latent_words(model: &Model<'_>, params: &mut Params) -> Result<LatentWords, GpuError> {
+    let blob = model.blob();
+    let dim = model.latent_dim();
+    let rows = blob.latents().rows();
+    Ok(match blob.latents() {
+        Latents::Matrix(m) => match m.data {
+            MatrixData::I8(q) if q.axis == QuantAxis::Cols => {
+                params.kind = LATENT_INT8;
+                params.row_words = dim.div_ceil(4) as u32;
+                let mut words = vec![0u32; rows * dim.div_ceil(4)];
+                for (v, row) in q.values.chunks_exact(dim.max(1)).enumerate() {
+                    for (k, &code) in row.iter().enumerate() {
+                        words[v * dim.div_ceil(4) + k / 4] |= u32::from(code as u8) << (8 * (k % 4));
+                    }
+                }
+                let table: Vec<f32> =
+                    q.scale.iter().copied().chain(q.zero_point.iter().map(|&z| f32::from(z))).collect();
+                (words, table, Vec::new())
+            }
+            MatrixData::I8(_) => return Err(GpuError::Unsupported("latents quantized per row")),
+            _ => {
+                let mut values = vec![0f32; rows * dim];
+                for (v, row) in values.chunks_exact_mut(dim.max(1)).enumerate() {
+                    m.row_into(v, row).ok_or(GpuError::Unsupported("a latent matrix of another shape"))?;
+                }
+                (values.iter().map(|x| x.to_bits()).collect(), Vec::new(), Vec::new())
+            }
+        },
+        Latents::Coded { codes, .. } => {
+            params.kind = LATENT_CODED;
+            let row_words = codes.record_len.div_ceil(4);
+            params.row_words = row_words as u32;
+            params.cluster_bits = u32::from(codes.cluster_bits());
+            params.block = codes.block as u32;
+            let mut words = vec![0u32; rows * row_words];
+            for v in 0..rows {
+                let record = codes.record(v).ok_or(GpuError::Unsupported("a record past the latents"))?;
+                for (i, &byte) in record.iter().enumerate() {
+                    words[v * row_words + i / 4] |= u32::from(byte) << (8 * (i % 4));
+                }
+            }
+            let mut table = Vec::with_capacity(codes.widths.len());
+            for c in 0..codes.clusters {
+                let mut base = codes.cluster_base[c];
+                for &width in &codes.widths[c * codes.block..(c + 1) * codes.block] {
+                    table.push(u32::from(width) | (base as u32) << 8);
+                    base += 1 << width;
+                }
+            }
+            (words, codes.codebook.to_vec(), table)
+        }
+    })
+}
+
+/// The bind group of one dispatch: the shader's bindings 0 to 7, in order.
+fn bind_group(gpu: &Gpu, resources: [wgpu::BindingResource<'_>; 8]) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry<'_>> = resources
+        .into_iter()
+        .enumerate()
+        .map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource })
+        .collect();
+    let layout = gpu.pipeline.get_bind_group_layout(0);
+    gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("nbf shade"),
+        layout: &layout,
+        entries: &entries,
+    })
 }
 
 /// The DPI network as the shader reads it: the transfer half of the first layer

@@ -166,18 +166,8 @@ impl<'a> Model<'a> {
             let channel = current.get(c * MAX_ENCODER_WIDTH..c * MAX_ENCODER_WIDTH + d).ok_or_else(fail)?;
             light.latent[c].get_mut(..d).ok_or_else(fail)?.copy_from_slice(channel);
         }
-        // The light half of the first DPI layer, with its bias: W[:, :D] z_L + b.
         let width = self.first_layer_width();
-        if let Some(dpi0) = self.blob.dpi().first().filter(|_| width > 0) {
-            for o in 0..width {
-                let w = &mut weights[..d];
-                dpi0.weight.row_segment_into(o, 0, w).ok_or(unsupported("dpi weights"))?;
-                let b = dpi0.bias.get(o).copied().unwrap_or(0.0);
-                for c in 0..3 {
-                    light.first_layer[c][o] = dot(w, &light.latent[c][..d]) + b;
-                }
-            }
-        }
+        self.light_half_of_first_layer(weights, light, d, width)?;
         let values =
             light.latent.iter().flat_map(|l| &l[..d]).chain(light.first_layer.iter().flat_map(|l| &l[..width]));
         if values.into_iter().any(|v| !v.is_finite()) {
@@ -187,6 +177,27 @@ impl<'a> Model<'a> {
         light.latent_dim = d;
         light.width = width;
         light.model = self.id;
+        Ok(())
+    }
+
+    /// The light half of the first DPI layer, with its bias: `W[:, :D] z_L + b` for
+    /// each of its `width` outputs, per channel, from `light.latent`.
+    fn light_half_of_first_layer(
+        &self,
+        weights: &mut [f32],
+        light: &mut Light,
+        d: usize,
+        width: usize,
+    ) -> Result<(), Error> {
+        let Some(dpi0) = self.blob.dpi().first().filter(|_| width > 0) else { return Ok(()) };
+        for o in 0..width {
+            let w = weights.get_mut(..d).ok_or(unsupported("scratch too small"))?;
+            dpi0.weight.row_segment_into(o, 0, w).ok_or(unsupported("dpi weights"))?;
+            let b = dpi0.bias.get(o).copied().unwrap_or(0.0);
+            for c in 0..3 {
+                light.first_layer[c][o] = dot(w, &light.latent[c][..d]) + b;
+            }
+        }
         Ok(())
     }
 }

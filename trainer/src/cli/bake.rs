@@ -5,11 +5,11 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 
 use super::{Low, float_in};
-use crate::bake::{BakeSettings, BakeStats, bake_part_to_file, bake_to_file};
-use crate::mesh::{self, UpAxis};
-use crate::progress::count;
-use crate::raycast::Scene;
-use crate::scene_list::SceneList;
+use crate::io::mesh::{self, UpAxis};
+use crate::io::progress::count;
+use crate::scene::bake::{BakeSettings, BakeStats, bake_part_to_file, bake_to_file};
+use crate::scene::list::SceneList;
+use crate::scene::raycast::Scene;
 
 #[derive(clap::Args)]
 pub(super) struct Args {

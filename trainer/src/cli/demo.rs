@@ -1,6 +1,183 @@
-//! `nbf demo`: the whole pipeline on built-in data.
+//! `nbf demo`: the whole pipeline on data built into the binary (`trainer/demo/`):
+//! bake a small dragon on a floor, prepare four training environment maps, fit nbf's
+//! recipe (a clustered light-weighted basis, coded latents), export its blob, and
+//! compare it with SH and PCA under a sunset it never saw, then under a sun that
+//! rises (a time-of-day strip of `nbf sky`'s skies).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context as _;
+use nbf_runtime::sky::{Sky, SkyParams};
+
+use crate::config::{CodedRecipe, Recipe, TrainConfig};
+use crate::eval::blob::Blob;
+use crate::eval::render::{CameraSettings, Frame};
+use crate::eval::{Baselines, Environment, EvalSettings, Row, evaluate};
+use crate::export::float_model::FloatModel;
+use crate::export::{ExportSettings, export, write_gltf};
+use crate::io::mesh::{self, UpAxis};
+use crate::light::envs::{EnvSettings, prepare};
+use crate::scene::bake::{Bake, BakeSettings, bake_to_file};
+use crate::train::{Run, model_path};
+
+const MESH: (&str, &[u8]) = ("dragon_vrip_res4.ply.gz", include_bytes!("../../demo/dragon_vrip_res4.ply.gz"));
+const TRAIN_MAPS: [(&str, &[u8]); 4] = [
+    ("pmndrs_apartment.exr", include_bytes!("../../demo/pmndrs_apartment.exr")),
+    ("pmndrs_sky.exr", include_bytes!("../../demo/pmndrs_sky.exr")),
+    ("pmndrs_studio.exr", include_bytes!("../../demo/pmndrs_studio.exr")),
+    ("pmndrs_city.exr", include_bytes!("../../demo/pmndrs_city.exr")),
+];
+const TEST_MAP: (&str, &[u8]) = ("blender_sunset.exr", include_bytes!("../../demo/blender_sunset.exr"));
+const N: u32 = 32;
+
+fn unpack(dir: &Path, (name, bytes): (&str, &[u8])) -> anyhow::Result<PathBuf> {
+    let path = dir.join(name);
+    crate::io::output::write_atomically(&path, bytes)?;
+    Ok(path)
+}
+
+/// The demo's training configuration: nbf's recipe (the defaults), 32 bytes per
+/// vertex in 2 clusters, fitted on the demo dragon's own bake (a fine-tuned model, as
+/// `nbf export` makes by default) in seconds.
+pub fn config(bake: &Path, envs: &Path) -> TrainConfig {
+    let recipe = CodedRecipe { directions: 160, bits_per_vertex: 256, clusters: 2, ..CodedRecipe::default() };
+    TrainConfig {
+        transfer: vec![bake.to_path_buf()],
+        envs: vec![envs.to_path_buf()],
+        recipe: Recipe::Coded(recipe),
+        ..TrainConfig::default()
+    }
+}
+
+/// Runs the demo into `out`; returns the table rows.
+pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
+    let start = Instant::now();
+    let data = out.join("data");
+    std::fs::create_dir_all(&data).with_context(|| format!("cannot create {}", data.display()))?;
+    let step = |k: u32, what: &str| eprintln!("[{k}/6 at {:.0} s] {what}", start.elapsed().as_secs_f64());
+
+    step(1, "baking the dragon (5,205 vertices) and its floor at N = 32, 2 rays per texel");
+    let mesh_path = unpack(&data, MESH)?;
+    let (mut m, _) = mesh::load(&mesh_path, UpAxis::Y)?;
+    let floor = m.add_floor(3.0, 64);
+    let bake_path = out.join("dragon.bake");
+    let settings = BakeSettings { resolution: N, rays_per_texel: 2, ..BakeSettings::default() };
+    bake_to_file(&m, Some(floor), MESH.0, &settings, None, &bake_path)?;
+
+    step(2, "resampling 4 training maps, 32 rotations each");
+    let maps: Vec<PathBuf> = TRAIN_MAPS.iter().map(|&f| unpack(&data, f)).collect::<anyhow::Result<_>>()?;
+    let envs_path = out.join("train.envs");
+    prepare(
+        &maps,
+        &EnvSettings { resolution: N, rotations: 32, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.0 },
+        &envs_path,
+    )?;
+
+    step(3, "fitting nbf's recipe: 2 clusters, each a light-weighted basis coded in 32 bytes per vertex");
+    let run_dir = out.join("run");
+    let model = Run::new(config(&bake_path, &envs_path), &run_dir)?.train(None)?;
+
+    step(4, "exporting the blob");
+    let float = FloatModel::new(&model)?;
+    let bake = Bake::open(&bake_path)?;
+    let test_path = unpack(&data, TEST_MAP)?;
+    let test = Environment::load(&test_path, N)?;
+    let blob_path = out.join("dragon.nbf");
+    let report = export(&float, &bake, &ExportSettings::default(), &test.texels, &blob_path)?;
+    eprintln!(
+        "  {} bytes, {} vertices; quantization adds {:.2e} relative RMSE",
+        report.bytes, report.vertices, report.quantization_relative_rmse
+    );
+    // The scene for an engine (examples/engine): the mesh, its latents, the blob.
+    let glb_path = out.join("dragon.glb");
+    write_gltf(&bake, &std::fs::read(&blob_path)?, &glb_path)?;
+
+    step(5, "rendering under blender_sunset (never trained on): reference, methods, errors x5");
+    // At the blob's 32 bytes per vertex: PCA with 32 int8 coefficients; PCA with 32
+    // f32 ones (4x the bytes) and SH order 8 (8x) for scale. All fitted on the scene.
+    let baselines = Baselines { sh_orders: vec![4, 8], pca_k: vec![32], pca_int8_k: vec![32], ..Baselines::default() };
+    let mut methods = baselines.methods(&bake)?;
+    methods.push(Box::new(Blob::new("nbf", std::fs::read(&blob_path)?)));
+    let eval_dir = out.join("eval");
+    let settings = EvalSettings {
+        camera: CameraSettings::default(),
+        albedo: [0.8; 3],
+        out: eval_dir.clone(),
+        pictures: true,
+        folder_per_environment: true,
+    };
+    let rows = evaluate(&bake, &[test], &methods, &settings)?;
+    println!("\n{}", std::fs::read_to_string(eval_dir.join("results.md"))?);
+
+    step(6, "time of day: the dragon under a rising sun (nbf sky), nbf and PCA beside the reference");
+    let strip = time_of_day_strip(&bake, std::fs::read(&blob_path)?, &out.join("time_of_day"))?;
+    println!("done in {:.0} s.", start.elapsed().as_secs_f64());
+    println!(
+        "images: {}/blender_sunset/ (reference.png, <method>.png, <method>_error_x5.png, sheet.png)",
+        eval_dir.display()
+    );
+    println!("time of day: {} (one column per sun elevation)", strip.display());
+    println!(
+        "blob: {}   model: {}   glTF: {}",
+        blob_path.display(),
+        model_path(&run_dir).display(),
+        glb_path.display()
+    );
+    Ok(rows)
+}
+
+/// Sun elevations of the demo's time-of-day strip, degrees.
+const SUN_ELEVATIONS: [f32; 4] = [3.0, 10.0, 25.0, 60.0];
+
+/// The scene under [`SUN_ELEVATIONS`] skies (sun at azimuth 120, turbidity 3),
+/// evaluated like the sunset (nbf against PCA-32 int8) with the dragon framed into
+/// `dir`, and the contact sheets side by side in `dir` with `.png` added (the
+/// strip). Returns the strip's path.
+fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, dir: &Path) -> anyhow::Result<PathBuf> {
+    let mut envs = Vec::new();
+    for elevation_degrees in SUN_ELEVATIONS {
+        let params = SkyParams { elevation_degrees, azimuth_degrees: 120.0, ..SkyParams::default() };
+        let sky = Sky::new(params).map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
+        let mut texels = vec![[0.0f32; 3]; (N * N) as usize];
+        sky.octahedral_into(N, 2, &mut texels)
+            .map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
+        envs.push(Environment::from_texels(format!("sun_{elevation_degrees}_degrees"), texels, N));
+    }
+    let settings = EvalSettings {
+        camera: CameraSettings { frame: Frame::Object, width: 256, height: 256, ..CameraSettings::default() },
+        albedo: [0.8; 3],
+        out: dir.to_path_buf(),
+        pictures: false,
+        folder_per_environment: true,
+    };
+    // PCA with 32 int8 coefficients: the blob's bytes.
+    let baselines = Baselines { sh_orders: vec![], pca_k: vec![], pca_int8_k: vec![32], ..Baselines::default() };
+    let mut methods = baselines.methods(bake)?;
+    methods.push(Box::new(Blob::new("nbf", blob)));
+    evaluate(bake, &envs, &methods, &settings)?;
+    let sheets = envs
+        .iter()
+        .map(|env| {
+            let path = dir.join(&env.name).join("sheet.png");
+            image::open(&path).with_context(|| format!("cannot read {}", path.display())).map(|i| i.into_rgb8())
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let (w, h) = (sheets.iter().map(|s| s.width()).sum::<u32>(), sheets.iter().map(|s| s.height()).max().unwrap_or(1));
+    let mut strip = image::RgbImage::from_pixel(w, h, image::Rgb([128, 128, 128]));
+    let mut x = 0;
+    for sheet in &sheets {
+        image::imageops::replace(&mut strip, sheet, i64::from(x), 0);
+        x += sheet.width();
+    }
+    let path = dir.with_extension("png");
+    let mut png = Vec::new();
+    strip
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .with_context(|| format!("cannot encode {}", path.display()))?;
+    crate::io::output::write_atomically(&path, &png)?;
+    Ok(path)
+}
 
 #[derive(clap::Args)]
 pub(super) struct Args {
@@ -10,6 +187,6 @@ pub(super) struct Args {
 }
 
 pub(super) fn run(Args { out }: Args) -> anyhow::Result<()> {
-    crate::demo::run(&out)?;
+    demo(&out)?;
     Ok(())
 }

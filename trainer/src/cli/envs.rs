@@ -5,8 +5,9 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 
 use super::{Low, float_in};
-use crate::envmap::{EnvSettings, collect_files, prepare};
-use crate::progress::count;
+use crate::io::image::collect_files;
+use crate::io::progress::count;
+use crate::light::envs::{EnvSettings, prepare};
 
 #[derive(clap::Args)]
 pub(super) struct Args {

@@ -5,10 +5,13 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 
 use super::{ViewArgs, name_and_path, print_rows, read_blob};
-use crate::bake::Bake;
-use crate::envmap::collect_files;
-use crate::eval::{Baselines, Environment, Method, Row, evaluate};
-use crate::scene_list::{SceneBlobManifest, SceneList};
+use crate::eval::blob::Blob;
+use crate::eval::exact::OtherBake;
+use crate::eval::method::Method;
+use crate::eval::{Baselines, Environment, Row, evaluate};
+use crate::io::image::collect_files;
+use crate::scene::bake::Bake;
+use crate::scene::list::{SceneBlobManifest, SceneList};
 
 #[derive(clap::Args)]
 pub(super) struct Args {
@@ -101,14 +104,14 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let environments: Vec<Environment> =
         files.iter().map(|f| Environment::load(f, n)).collect::<anyhow::Result<_>>()?;
     // Every input is read before anything is fitted: a bad one fails at once.
-    let mut inputs = Vec::new();
+    let mut inputs: Vec<Box<dyn Method>> = Vec::new();
     for value in &blob {
         let (name, path) = name_and_path(value, "--blob")?;
-        inputs.push(Method::Blob { name: name.to_string(), bytes: read_blob(&path)?.0, first_vertex: None });
+        inputs.push(Box::new(Blob::new(name, read_blob(&path)?.0)));
     }
     for value in &bake {
         let (name, path) = name_and_path(value, "--bake")?;
-        inputs.push(Method::Bake { name: name.to_string(), bake: Box::new(Bake::open(&path)?) });
+        inputs.push(Box::new(OtherBake { name: name.to_string(), bake: Box::new(Bake::open(&path)?) }));
     }
     let mut methods = baselines.methods(&scene_bake)?;
     methods.extend(inputs);
@@ -160,7 +163,7 @@ fn eval_scene_list(
         let mut settings = view.settings(&out.join(name));
         if scene.info().floor_first_vertex == Some(0) {
             // The floor alone: there is no object to frame.
-            settings.camera.frame = crate::render::Frame::Scene;
+            settings.camera.frame = crate::eval::render::Frame::Scene;
         }
         eprintln!("{name}:");
         let rows = evaluate(scene, environments, &methods, &settings)?;
@@ -168,7 +171,7 @@ fn eval_scene_list(
         table.add(name, scene.info().vertex_count, &rows);
     }
     let path = out.join("scene.md");
-    crate::output::write_atomically(&path, table.markdown(list).as_bytes())?;
+    crate::io::output::write_atomically(&path, table.markdown(list).as_bytes())?;
     eprintln!("table: {}", path.display());
     Ok(())
 }
@@ -197,18 +200,14 @@ impl SceneBlobs {
         Ok(Self::Shared { bytes: read_blob(&dir.join(&manifest.blob))?.0, manifest })
     }
 
-    fn method(&self, name: &str) -> anyhow::Result<Method> {
+    fn method(&self, name: &str) -> anyhow::Result<Box<dyn Method>> {
         Ok(match self {
-            Self::PerPart(dir) => Method::Blob {
-                name: "nbf".into(),
-                bytes: read_blob(&dir.join(format!("{name}.nbf")))?.0,
-                first_vertex: None,
-            },
-            Self::Shared { bytes, manifest } => Method::Blob {
+            Self::PerPart(dir) => Box::new(Blob::new("nbf", read_blob(&dir.join(format!("{name}.nbf")))?.0)),
+            Self::Shared { bytes, manifest } => Box::new(Blob {
                 name: "nbf".into(),
                 bytes: bytes.clone(),
                 first_vertex: Some(manifest.part(name)?.first_vertex),
-            },
+            }),
         })
     }
 }
@@ -220,7 +219,8 @@ type PartMeans = Option<(f64, f64)>;
 #[derive(Default)]
 struct SceneTable {
     parts: Vec<(String, u32)>,
-    /// Method label, then its means on every part.
+    /// Method label, then its means on every part. Each part has its own methods,
+    /// fitted on it: a label names the same method across parts.
     methods: Vec<(String, Vec<PartMeans>)>,
 }
 

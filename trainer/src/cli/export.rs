@@ -5,17 +5,17 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use nbf_format::Dtype;
 
-use crate::bake::Bake;
-use crate::envmap::EnvSet;
-use crate::eval::network_bytes;
+use crate::config::Recipe;
+use crate::eval::blob::network_bytes;
+use crate::export::float_model::FloatModel;
 use crate::export::{
     ExportReport, ExportSettings, FineTune, blob_of, export, fine_tune, scene_latents, write_and_check,
 };
-use crate::float_model::FloatModel;
-use crate::output::write_atomically;
-use crate::scene_list::{PartRange, SceneBlobManifest, SceneList};
+use crate::io::output::write_atomically;
+use crate::light::envs::EnvSet;
+use crate::scene::bake::Bake;
+use crate::scene::list::{PartRange, SceneBlobManifest, SceneList};
 use crate::train::checkpoint::Checkpoint;
-use crate::train::config::Recipe;
 
 #[derive(clap::Args)]
 pub(super) struct Args {

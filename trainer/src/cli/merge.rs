@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
-use crate::bake::merge;
-use crate::progress::count;
+use crate::io::progress::count;
+use crate::scene::bake::merge;
 
 #[derive(clap::Args)]
 pub(super) struct Args {

@@ -7,11 +7,11 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 
 mod bake;
-mod demo;
+pub mod demo;
 mod envs;
 mod eval;
 mod export;
-mod inspect;
+pub mod inspect;
 mod merge;
 mod render;
 mod sky;
@@ -81,8 +81,8 @@ struct ViewArgs {
     azimuth: f32,
     /// What the camera fits into its view: the whole scene (object and floor) or the
     /// object alone, larger (the framing of docs/RESULTS.md).
-    #[arg(long, value_enum, default_value_t = crate::render::Frame::Scene)]
-    frame: crate::render::Frame,
+    #[arg(long, value_enum, default_value_t = crate::eval::render::Frame::Scene)]
+    frame: crate::eval::render::Frame,
     /// Camera elevation, degrees, -90 to 90.
     #[arg(long, default_value_t = 25.0, allow_negative_numbers = true,
           value_parser = |s: &str| float_in(s, -90.0, 90.0, Low::Closed))]
@@ -109,7 +109,7 @@ struct ViewArgs {
 impl ViewArgs {
     fn settings(&self, out: &std::path::Path) -> crate::eval::EvalSettings {
         crate::eval::EvalSettings {
-            camera: crate::render::CameraSettings {
+            camera: crate::eval::render::CameraSettings {
                 azimuth: self.azimuth,
                 elevation: self.elevation,
                 fov: self.fov,

@@ -3,8 +3,10 @@
 use std::path::PathBuf;
 
 use super::{ViewArgs, print_rows, read_blob};
-use crate::bake::Bake;
-use crate::eval::{Environment, EvalSettings, Method, evaluate};
+use crate::eval::blob::Blob;
+use crate::eval::method::Method;
+use crate::eval::{Environment, EvalSettings, evaluate};
+use crate::scene::bake::Bake;
 
 #[derive(clap::Args)]
 pub(super) struct Args {
@@ -27,11 +29,11 @@ pub(super) struct Args {
 pub(super) fn run(Args { scene, env, blob, view, out }: Args) -> anyhow::Result<()> {
     let bake = Bake::open(&scene)?;
     let environment = Environment::load(&env, bake.info().settings.resolution)?;
-    let methods = match blob {
+    let methods: Vec<Box<dyn Method>> = match blob {
         Some(path) => {
             // Pictures are named after the model kind: separate.png, shared.png.
             let (bytes, kind) = read_blob(&path)?;
-            vec![Method::Blob { name: format!("{kind:?}").to_lowercase(), bytes, first_vertex: None }]
+            vec![Box::new(Blob::new(format!("{kind:?}").to_lowercase(), bytes))]
         }
         None => Vec::new(),
     };

@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use super::{Low, float_in};
-use crate::progress::count;
-use crate::sky::{Sweep, write_sweep};
+use crate::io::progress::count;
+use crate::light::sky::{Sweep, write_sweep};
 
 #[derive(clap::Args)]
 pub(super) struct Args {

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::bail;
 
-use crate::train::config::{Mode, Recipe, TrainConfig};
+use crate::config::{Mode, Recipe, TrainConfig};
 use crate::train::{Run, model_path};
 
 #[derive(clap::Args)]
@@ -99,7 +99,7 @@ impl Args {
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let run = if args.resume { Run::resume(&args.out)? } else { Run::new(args.config()?, &args.out)? };
-    eprintln!("backend: {}", crate::train::device::backend_name());
+    eprintln!("backend: {}", crate::fit::device::backend_name());
     let started = std::time::Instant::now();
     let state = run.train(args.max_epochs)?;
     let seconds = started.elapsed().as_secs_f64();

@@ -4,9 +4,14 @@
 //! coefficients. Fitting alternates per-cluster PCA and moving every image to the
 //! cluster that reconstructs it best, from a k-means start.
 
-use crate::eval::pca::Pca;
-use crate::kmeans::kmeans;
-use crate::rng::SplitMix;
+use std::time::Instant;
+
+use super::method::{Method, Role, Storage};
+use super::pca::Pca;
+use super::{Environment, as_stored_int8, each_rows_chunk, fit_suffix};
+use crate::fit::kmeans::kmeans;
+use crate::fit::rng::SplitMix;
+use crate::scene::bake::Bake;
 
 /// Alternations of fitting and reassignment.
 const ROUNDS: usize = 8;
@@ -99,5 +104,79 @@ impl Cpca {
     /// Per cluster, what a light contributes: `(w . mean, [w . b_j])`.
     pub fn light(&self, weights: &[f32]) -> Vec<(f32, Vec<f32>)> {
         self.clusters.iter().map(|p| p.light(weights)).collect()
+    }
+}
+/// Clustered PCA as a baseline: a cluster index (one byte) and `k` int8 coefficients
+/// per vertex, f16 bases.
+pub struct CpcaBaseline {
+    /// The clusters.
+    pub cpca: Cpca,
+    /// `[V]`.
+    pub assignment: Vec<usize>,
+    /// `[V, k]`, dequantized.
+    pub coefficients: Vec<f32>,
+    /// Where the bases were fitted.
+    pub fitted_on: String,
+}
+
+impl CpcaBaseline {
+    /// Fits `clusters` clusters of k directions to `samples` and codes every vertex of
+    /// `scene` in them.
+    pub fn fit(scene: &Bake, samples: &[f32], fitted_on: &str, clusters: usize, k: usize) -> anyhow::Result<Self> {
+        let what = format!("fitting CPCA, {clusters} clusters of k = {k}, on {fitted_on}");
+        let progress = crate::io::progress::spinner(&what);
+        let mut cpca = Cpca::fit(samples, scene.texels(), clusters, k, 11)?;
+        cpca.clusters.iter_mut().for_each(Pca::round_to_f16);
+        let (mut assignment, mut coefficients) = (Vec::new(), Vec::new());
+        each_rows_chunk(scene, |rows| {
+            let (a, c) = cpca.encode(rows)?;
+            assignment.extend(a);
+            coefficients.extend(c);
+            Ok(())
+        })?;
+        progress.finish_and_clear();
+        let coefficients = as_stored_int8(&coefficients, k);
+        Ok(Self { cpca, assignment, coefficients, fitted_on: fitted_on.to_string() })
+    }
+}
+
+impl Method for CpcaBaseline {
+    fn label(&self) -> String {
+        format!("CPCA {} clusters, k = {} int8 (fit on {})", self.cpca.clusters.len(), self.cpca.k, self.fitted_on)
+    }
+
+    fn slug(&self) -> String {
+        format!("cpca{}x{}{}", self.cpca.clusters.len(), self.cpca.k, fit_suffix(&self.fitted_on))
+    }
+
+    fn storage(&self) -> Storage {
+        Storage {
+            bytes_per_vertex: (self.cpca.k + 1) as f64,
+            stored_as: format!("index + {} x int8", self.cpca.k),
+            shared_bytes: 2 * self.cpca.clusters.iter().map(Pca::shared_values).sum::<usize>(),
+        }
+    }
+
+    fn role(&self) -> Role {
+        Role::Baseline
+    }
+
+    fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
+        // Once per lighting change: the light on every cluster's mean and basis.
+        let lights: [Vec<(f32, Vec<f32>)>; 3] = std::array::from_fn(|c| self.cpca.light(&env.weights[c]));
+        let scale = nbf_runtime::radiance_scale(albedo, env.energy);
+        let start = Instant::now();
+        let out: Vec<[f32; 3]> = self
+            .coefficients
+            .chunks_exact(self.cpca.k)
+            .zip(&self.assignment)
+            .map(|(row, &a)| {
+                std::array::from_fn(|c| {
+                    let (offset, l) = &lights[c][a];
+                    scale[c] * (offset + row.iter().zip(l).map(|(x, y)| x * y).sum::<f32>())
+                })
+            })
+            .collect();
+        Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))
     }
 }

@@ -6,10 +6,11 @@ use std::path::PathBuf;
 
 use burn::tensor::Device;
 
-use crate::bake::Bake;
-
-use crate::principal::{leading_subspace, second_moment};
-use crate::train::nets::{rows_tensor, to_vec};
+use super::method::{Method, Role, Storage};
+use super::{Environment, as_stored_int8, dot_rows, each_rows_chunk, fit_suffix};
+use crate::fit::nets::{rows_tensor, to_vec};
+use crate::fit::principal::{leading_subspace, second_moment};
+use crate::scene::bake::Bake;
 
 /// A mean image and k orthonormal basis images.
 pub struct Pca {
@@ -81,6 +82,78 @@ impl Pca {
     }
 }
 
+/// PCA as a baseline: the scene's k coefficients per vertex in a fitted basis, f32, or
+/// int8 quantized as nbf quantizes latents (per dimension, `nbf_format::quant`) with
+/// the basis in f16.
+pub struct PcaBaseline {
+    /// The basis.
+    pub pca: Pca,
+    /// `[V, k]`, dequantized when int8.
+    pub coefficients: Vec<f32>,
+    /// Where the basis was fitted.
+    pub fitted_on: String,
+    /// Int8 coefficients and an f16 basis.
+    pub int8: bool,
+}
+
+impl PcaBaseline {
+    /// Fits k directions to `samples` and codes every vertex of `scene` in them.
+    pub fn fit(scene: &Bake, samples: &[f32], fitted_on: &str, k: usize, int8: bool) -> anyhow::Result<Self> {
+        let progress = crate::io::progress::spinner(&format!("fitting PCA k = {k} on {fitted_on}"));
+        let mut pca = Pca::fit(samples, scene.texels(), k, 7)?;
+        if int8 {
+            pca.round_to_f16();
+        }
+        let mut coefficients = Vec::new();
+        each_rows_chunk(scene, |rows| {
+            coefficients.extend(pca.project(rows)?);
+            Ok(())
+        })?;
+        if int8 {
+            coefficients = as_stored_int8(&coefficients, k);
+        }
+        progress.finish_and_clear();
+        Ok(Self { pca, coefficients, fitted_on: fitted_on.to_string(), int8 })
+    }
+}
+
+impl Method for PcaBaseline {
+    fn label(&self) -> String {
+        let int8 = if self.int8 { " int8" } else { "" };
+        format!("PCA k = {}{int8} (fit on {})", self.pca.k, self.fitted_on)
+    }
+
+    fn slug(&self) -> String {
+        format!("pca{}{}{}", self.pca.k, if self.int8 { "_int8" } else { "" }, fit_suffix(&self.fitted_on))
+    }
+
+    fn storage(&self) -> Storage {
+        let (k, shared) = (self.pca.k, self.pca.shared_values());
+        match self.int8 {
+            false => {
+                Storage { bytes_per_vertex: (4 * k) as f64, stored_as: format!("{k} x f32"), shared_bytes: 4 * shared }
+            }
+            true => Storage { bytes_per_vertex: k as f64, stored_as: format!("{k} x int8"), shared_bytes: 2 * shared },
+        }
+    }
+
+    fn role(&self) -> Role {
+        Role::Baseline
+    }
+
+    fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
+        let mut offset = [0.0; 3];
+        let light: [Vec<f32>; 3] = std::array::from_fn(|c| {
+            let (o, l) = self.pca.light(&env.weights[c]);
+            offset[c] = o;
+            l
+        });
+        let scale = nbf_runtime::radiance_scale(albedo, env.energy);
+        let k = self.pca.k;
+        Ok(dot_rows(&self.coefficients, k, k, &light, offset, scale, vertices))
+    }
+}
+
 /// Up to `count` transfer images, evenly spaced over `bakes` (or over the scene when
 /// `bakes` is empty), and what they came from.
 pub fn samples(scene: &Bake, bakes: &[PathBuf], count: usize) -> anyhow::Result<(Vec<f32>, String)> {
@@ -109,7 +182,7 @@ pub fn samples(scene: &Bake, bakes: &[PathBuf], count: usize) -> anyhow::Result<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::SplitMix;
+    use crate::fit::rng::SplitMix;
 
     #[test]
     fn recovers_a_low_rank_set_exactly() {

@@ -2,8 +2,16 @@
 //! transfer image and the lighting are projected onto the real SH basis on the
 //! octahedral map's texels, and `y` is their dot product.
 
+use std::sync::Arc;
+
 use glam::Vec3;
 use nbf_runtime::octahedral::Octahedral;
+use rayon::prelude::*;
+
+use super::method::{Method, Role, Storage};
+use super::{Environment, dot_rows};
+use crate::scene::bake::Bake;
+use crate::scene::truth::solid_angles;
 
 /// Real orthonormal SH of bands `0..order` (`order^2` values, index `l^2 + l + m`)
 /// at unit direction `d`, with Y up as the pole.
@@ -71,6 +79,72 @@ pub fn project(image: impl Iterator<Item = f32>, projection: &[f64], coefficient
         }
     }
     c
+}
+
+/// Every vertex's transfer projected on SH up to the largest order asked for; lower
+/// orders read the first `order^2` coefficients of each row.
+pub struct ShData {
+    /// Bands 0..max_order.
+    pub max_order: usize,
+    /// `[V, max_order^2]`, row-major.
+    pub coefficients: Vec<f32>,
+    /// The projection of an octahedral map on those SH functions (`projection_matrix`).
+    pub projection: Vec<f64>,
+}
+
+impl ShData {
+    /// Projects the scene's transfer onto SH up to `max_order`.
+    pub fn new(scene: &Bake, max_order: usize) -> anyhow::Result<Self> {
+        let n = scene.info().settings.resolution;
+        let k = max_order * max_order;
+        let projection = projection_matrix(n, max_order);
+        let coefficients: Vec<f32> = scene
+            .transfer()?
+            .par_chunks_exact(scene.texels())
+            .flat_map_iter(|t| project(t.iter().map(|v| v.to_f32()), &projection, k).into_iter().map(|c| c as f32))
+            .collect();
+        Ok(Self { max_order, coefficients, projection })
+    }
+}
+
+/// SH PRT with `order^2` coefficients per vertex (f32); SH bases are analytic, so
+/// nothing is shared.
+pub struct Sh {
+    /// Bands 0..order.
+    pub order: usize,
+    /// The scene's coefficients, shared by every order.
+    pub data: Arc<ShData>,
+}
+
+impl Method for Sh {
+    fn label(&self) -> String {
+        format!("SH order {} ({} coeff.)", self.order, self.order * self.order)
+    }
+
+    fn slug(&self) -> String {
+        format!("sh{}", self.order)
+    }
+
+    fn storage(&self) -> Storage {
+        let k = self.order * self.order;
+        Storage { bytes_per_vertex: (4 * k) as f64, stored_as: format!("{k} x f32"), shared_bytes: 0 }
+    }
+
+    fn role(&self) -> Role {
+        Role::Baseline
+    }
+
+    fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
+        let ShData { max_order, coefficients, projection } = &*self.data;
+        anyhow::ensure!(self.order <= *max_order, "SH order {} was not projected (up to {max_order})", self.order);
+        let stride = max_order * max_order;
+        let dw = solid_angles((env.texels.len() as f64).sqrt() as u32);
+        let light: [Vec<f32>; 3] = std::array::from_fn(|c| {
+            project(env.lhat(c, &dw).into_iter(), projection, stride).into_iter().map(|v| v as f32).collect()
+        });
+        let scale = nbf_runtime::radiance_scale(albedo, env.energy);
+        Ok(dot_rows(coefficients, self.order * self.order, stride, &light, [0.0; 3], scale, vertices))
+    }
 }
 
 #[cfg(test)]

@@ -1,7 +1,8 @@
 //! The worst map of each blob against each baseline of the same bytes per vertex: a
 //! mean over maps hides the maps where a method loses (a low sun, most often).
 
-use super::{Method, Row};
+use super::Row;
+use super::method::{Method, Role};
 
 /// One blob against one baseline, over the maps both were shaded under.
 #[derive(Debug, Clone, PartialEq)]
@@ -20,19 +21,19 @@ pub struct WorstMap {
     pub maps: usize,
 }
 
-/// Every blob of `methods` against every SH, PCA and CPCA baseline whose rows store
-/// as many bytes per vertex.
-pub fn worst_maps(rows: &[Row], methods: &[Method]) -> Vec<WorstMap> {
-    let baseline = |m: &Method| matches!(m, Method::Sh { .. } | Method::Pca { .. } | Method::Cpca { .. });
+/// Every blob of `methods` against every baseline (`Role::Baseline`) whose rows store
+/// as many bytes per vertex; `rows` name their method by its place in `methods`.
+pub fn worst_maps(rows: &[Row], methods: &[Box<dyn Method>]) -> Vec<WorstMap> {
+    let of_role = |role: Role| methods.iter().enumerate().filter(move |(_, m)| m.role() == role);
     let mut out = Vec::new();
-    for blob in methods.iter().filter(|m| matches!(m, Method::Blob { .. })) {
+    for (blob_index, blob) in of_role(Role::Blob) {
         let name = blob.label();
-        for base in methods.iter().filter(|m| baseline(m)) {
+        for (base_index, base) in of_role(Role::Baseline) {
             let base_name = base.label();
             let mut worst: Option<WorstMap> = None;
             let (mut lost, mut maps) = (0, 0);
-            for r in rows.iter().filter(|r| r.method == name) {
-                let Some(b) = rows.iter().find(|b| b.method == base_name && b.env == r.env) else { continue };
+            for r in rows.iter().filter(|r| r.method_index == blob_index) {
+                let Some(b) = rows.iter().find(|b| b.method_index == base_index && b.env == r.env) else { continue };
                 if b.bytes_per_vertex != r.bytes_per_vertex || b.rmse <= 0.0 {
                     continue;
                 }
@@ -80,11 +81,35 @@ pub fn markdown(worst: &[WorstMap]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::Environment;
+    use crate::eval::method::Storage;
 
-    fn row(env: &str, method: &str, bytes: f64, rmse: f64) -> Row {
+    /// A method of a role and a name, shading nothing.
+    struct Named(&'static str, Role);
+
+    impl Method for Named {
+        fn label(&self) -> String {
+            self.0.into()
+        }
+        fn slug(&self) -> String {
+            self.0.into()
+        }
+        fn storage(&self) -> Storage {
+            Storage { bytes_per_vertex: 0.0, stored_as: String::new(), shared_bytes: 0 }
+        }
+        fn role(&self) -> Role {
+            self.1
+        }
+        fn radiance(&self, _: &Environment, _: usize, _: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
+            Ok((Vec::new(), 0.0))
+        }
+    }
+
+    fn row(env: &str, method_index: usize, bytes: f64, rmse: f64) -> Row {
         Row {
             env: env.into(),
-            method: method.into(),
+            method_index,
+            method: String::new(),
             bytes_per_vertex: bytes,
             storage: String::new(),
             shared_bytes: 0,
@@ -97,22 +122,24 @@ mod tests {
 
     #[test]
     fn the_worst_map_is_found_and_other_sizes_are_left_out() {
-        let methods = vec![
-            Method::Sh { order: 4 },
-            Method::Sh { order: 2 },
-            Method::Blob { name: "nbf".into(), bytes: vec![], first_vertex: None },
+        // Two methods share a label: rows are joined by place, not by name.
+        let methods: Vec<Box<dyn Method>> = vec![
+            Box::new(Named("SH order 4 (16 coeff.)", Role::Baseline)),
+            Box::new(Named("SH order 2 (4 coeff.)", Role::Baseline)),
+            Box::new(Named("nbf", Role::Blob)),
+            Box::new(Named("nbf", Role::Reference)),
         ];
-        let (sh4, sh2) = (methods[0].label(), methods[1].label());
         let mut rows = Vec::new();
         for (env, blob, base) in [("a", 1.0, 2.0), ("b", 2.0, 1.0), ("c", 3.0, 3.0)] {
-            rows.push(row(env, &sh4, 64.0, base));
-            rows.push(row(env, &sh2, 16.0, 0.1));
-            rows.push(row(env, "nbf", 64.0, blob));
+            rows.push(row(env, 0, 64.0, base));
+            rows.push(row(env, 1, 16.0, 0.1));
+            rows.push(row(env, 2, 64.0, blob));
+            rows.push(row(env, 3, 64.0, 100.0));
         }
         let worst = worst_maps(&rows, &methods);
         assert_eq!(worst.len(), 1, "{worst:?}");
         let w = &worst[0];
-        assert_eq!((w.baseline.as_str(), w.map.as_str(), w.lost, w.maps), (sh4.as_str(), "b", 1, 3));
+        assert_eq!((w.baseline.as_str(), w.map.as_str(), w.lost, w.maps), ("SH order 4 (16 coeff.)", "b", 1, 3));
         assert!((w.ratio - 2.0).abs() < 1e-12);
         assert!(markdown(&worst).contains("| nbf | SH order 4 (16 coeff.) | 2.00 | b | 1 of 3 |"));
     }

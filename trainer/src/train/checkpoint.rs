@@ -9,13 +9,13 @@ use anyhow::{Context as _, ensure};
 use serde::{Deserialize, Serialize};
 
 use super::NetId;
-use super::coded::{Cluster, ClusteredCode};
-use super::config::{Stage, TrainConfig};
-use super::nets::Network;
-use super::neural::NeuralBasis;
-use crate::basis::LinearBasis;
-use crate::codebook::Codebook;
-use crate::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
+use crate::config::{Stage, TrainConfig};
+use crate::fit::basis::LinearBasis;
+use crate::fit::codebook::Codebook;
+use crate::fit::coded::{Cluster, ClusteredCode};
+use crate::fit::nets::{Network, OptimizerState};
+use crate::fit::neural::NeuralBasis;
+use crate::io::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
 
 /// The most layers a checkpoint's network may have.
 const MAX_CHECKPOINT_LAYERS: usize = 64;
@@ -77,17 +77,6 @@ impl Progress {
     pub fn is_finished(&self) -> bool {
         self.stage == Stage::Finished
     }
-}
-
-/// Adam's state for one group of networks.
-#[derive(Debug, Clone, PartialEq)]
-pub struct OptimizerState {
-    /// Steps taken.
-    pub step: u64,
-    /// First moments, flat in parameter order.
-    pub m: Vec<f32>,
-    /// Second moments.
-    pub v: Vec<f32>,
 }
 
 /// A training run's complete state.

@@ -8,10 +8,10 @@ use anyhow::ensure;
 use nbf_format::LightInput;
 use nbf_runtime::light_encoder_input;
 
-use crate::bake::Bake;
-use crate::envmap::EnvSet;
-use crate::rng::{SplitMix, mix};
-use crate::truth::solid_angles;
+use crate::fit::rng::{SplitMix, mix};
+use crate::light::envs::EnvSet;
+use crate::scene::bake::Bake;
+use crate::scene::truth::solid_angles;
 
 /// The transfer images of several bakes, as one list of rows.
 pub struct TransferSet {
@@ -199,14 +199,6 @@ pub fn split(len: usize, val_fraction: f64, seed: u64) -> Split {
     let threshold = (val_fraction * u64::MAX as f64) as u64;
     let (train, validation) = (0..len).partition(|&i| mix(seed ^ mix(i as u64)) >= threshold);
     Split { train, validation }
-}
-
-/// Fisher-Yates with the trainer's generator.
-pub fn shuffle(values: &mut [usize], rng: &mut SplitMix) {
-    for i in (1..values.len()).rev() {
-        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
-        values.swap(i, j);
-    }
 }
 
 #[cfg(test)]

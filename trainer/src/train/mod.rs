@@ -8,12 +8,9 @@
 //! run resumed from a checkpoint continues exactly as if it had never stopped.
 
 pub mod checkpoint;
-pub mod coded;
-pub mod config;
+mod coded;
 pub mod data;
-pub mod device;
-pub mod nets;
-pub mod neural;
+mod neural;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -23,12 +20,13 @@ use anyhow::{Context as _, ensure};
 use burn::tensor::{Device, Tensor};
 use nbf_format::Activation;
 
-use self::checkpoint::{Checkpoint, EpochReport, OptimizerState, Progress};
-use self::config::{DpiTraining, MlpConfig, Mode, NetworksRecipe, Recipe, Stage, TrainConfig};
-use self::data::{LightSet, Split, TransferSet, shuffle, split};
-use self::nets::{Adam, Network, Trainable, dpi_pairs, rows_tensor, to_vec};
-use crate::principal::{leading_subspace, second_moment, transpose_times};
-use crate::rng::{SplitMix, mix};
+use self::checkpoint::{Checkpoint, EpochReport, Progress};
+use self::data::{LightSet, Split, TransferSet, split};
+use crate::config::{DpiTraining, MlpConfig, Mode, NetworksRecipe, Recipe, Stage, TrainConfig};
+use crate::fit::nets::{Adam, Network, OptimizerState, Trainable, cosine, dpi_pairs, rows_tensor, scalar, to_vec};
+use crate::fit::neural::DecoderData;
+use crate::fit::principal::{leading_subspace, second_moment, transpose_times};
+use crate::fit::rng::{SplitMix, mix, shuffle};
 
 /// A network of a run, by its role; checkpoints store it by [`NetId::name`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
@@ -157,18 +155,8 @@ fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Netwo
     nets
 }
 
-/// Learning rate at `step` of `total`: cosine from `start` to `end`.
-fn cosine(start: f64, end: f64, step: u64, total: u64) -> f64 {
-    let t = step as f64 / total.max(1) as f64;
-    end + 0.5 * (start - end) * (1.0 + (std::f64::consts::PI * t).cos())
-}
-
 fn mse(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
     (a - b).powf_scalar(2.0).mean()
-}
-
-fn scalar(t: Tensor<1>) -> anyhow::Result<f64> {
-    Ok(f64::from(to_vec(t)?.first().copied().unwrap_or(f32::NAN)))
 }
 
 /// A stage-1 autoencoder on the training device with its optimizer.
@@ -203,7 +191,7 @@ pub struct Run {
     light_split: Split,
     device: Device,
     /// The neural recipe's decoder data (training rows, held-out rows), made once.
-    neural_data: Option<[neural::DecoderData; 2]>,
+    neural_data: Option<[DecoderData; 2]>,
 }
 
 /// The latest checkpoint of a run in `dir` (rewritten after every epoch).
@@ -275,7 +263,7 @@ impl Run {
             lights,
             transfer_split,
             light_split,
-            device: device::training_device(),
+            device: crate::fit::device::training_device(),
             neural_data: None,
         })
     }
@@ -408,7 +396,7 @@ impl Run {
         // the second. Shared: both train the one.
         let (light_ae, transfer_ae) = (0, aes.len() - 1);
         let texels = self.transfer.texels();
-        let progress = crate::progress::bar(steps, "stage 1");
+        let progress = crate::io::progress::bar(steps, "stage 1");
         let (mut done_t, mut done_l, mut loss_sum) = (0u64, 0u64, 0.0);
         for s in 0..steps {
             let lr = cosine(s1.learning_rate, s1.final_learning_rate, first_step + s, total_steps);
@@ -476,7 +464,7 @@ impl Run {
         let n = f64::from(self.state.resolution) as f32;
         let chunk = 2048;
         let light_chunks = if mode == Mode::Shared { self.light_split.train.len().div_ceil(chunk) } else { 0 };
-        let progress = crate::progress::bar(
+        let progress = crate::io::progress::bar(
             (self.transfer_split.train.len().div_ceil(chunk) + light_chunks) as u64,
             "stage 1 (principal subspace)",
         );
@@ -571,7 +559,7 @@ impl Run {
         let steps = u64::from(s2.steps_per_epoch);
         let total_steps = steps * u64::from(s2.epochs);
         let first_step = steps * u64::from(self.state.progress.epochs_done);
-        let progress = crate::progress::bar(steps, "stage 2");
+        let progress = crate::io::progress::bar(steps, "stage 2");
         let mut loss_sum = 0.0;
         let pick = |from: &[usize], count: usize, rng: &mut SplitMix| -> Vec<usize> {
             (0..count).map(|_| from[(rng.next_u64() % from.len() as u64) as usize]).collect()

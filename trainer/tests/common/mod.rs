@@ -1,7 +1,7 @@
 //! Scenes shared by the trainer's tests.
 
 use glam::Vec3;
-use nbf_trainer::mesh::{Mesh, area_weighted_normals};
+use nbf_trainer::io::mesh::{Mesh, area_weighted_normals};
 
 /// A `side x side` grid over [-0.5, 0.5]^2 at height `y = lift + amplitude *
 /// sin(fx x) cos(fz z)`: a surface whose bumps shadow each other.

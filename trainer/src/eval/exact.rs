@@ -1,0 +1,80 @@
+//! The exact integral of a bake, `y_c = sum_t Lhat_c,t T'_t dw_t` per vertex: the
+//! reference every method is scored against, and another bake of the same mesh (another
+//! seed or ray count) as a method, which says how far the reference is from converged.
+
+use std::time::Instant;
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::Environment;
+use super::method::{Method, Role, Storage};
+use crate::scene::bake::Bake;
+use crate::scene::truth::{radiance, solid_angles, y};
+
+/// The exact radiance of every vertex of `scene` under `env` (the reference).
+pub fn reference_radiance(scene: &Bake, env: &Environment, albedo: [f32; 3]) -> anyhow::Result<Vec<[f32; 3]>> {
+    let n = scene.info().settings.resolution;
+    let dw = solid_angles(n);
+    let lhat: [Vec<f32>; 3] = std::array::from_fn(|c| env.lhat(c, &dw));
+    let transfer = scene.transfer()?;
+    let texels = scene.texels();
+    Ok(transfer
+        .par_chunks_exact(texels)
+        .map(|t| {
+            let yv = std::array::from_fn(|c| y(&lhat[c], t, &dw));
+            radiance(albedo, env.energy, yv).map(|b| b as f32)
+        })
+        .collect())
+}
+
+/// Another bake of the scene's mesh, integrated exactly.
+pub struct OtherBake {
+    /// Name in tables and file names.
+    pub name: String,
+    /// The bake.
+    pub bake: Box<Bake>,
+}
+
+impl Method for OtherBake {
+    fn label(&self) -> String {
+        self.name.clone()
+    }
+
+    fn slug(&self) -> String {
+        super::slug_of(&self.name)
+    }
+
+    fn storage(&self) -> Storage {
+        let texels = self.bake.texels();
+        Storage {
+            bytes_per_vertex: (2 * texels) as f64,
+            stored_as: format!("{texels} x f16 (the bake)"),
+            shared_bytes: 0,
+        }
+    }
+
+    fn role(&self) -> Role {
+        Role::Reference
+    }
+
+    fn check_scene(&self, scene: &Bake, positions: &[Vec3]) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.bake.info().vertex_count as usize == positions.len() && self.bake.texels() == scene.texels(),
+            "bake {} is not of the scene's mesh and resolution",
+            self.name
+        );
+        Ok(())
+    }
+
+    fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
+        anyhow::ensure!(
+            self.bake.info().vertex_count as usize == vertices && self.bake.texels() == env.texels.len(),
+            "bake {} is not of the scene's mesh and resolution",
+            self.name
+        );
+        let start = Instant::now();
+        let out = reference_radiance(&self.bake, env, albedo)?;
+        Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))
+    }
+}

@@ -1,0 +1,362 @@
+//! `nbf export`: a trained model and a baked scene (seen in training or not) become a
+//! blob. Every vertex is encoded by the transfer encoder, its latent quantized to int8
+//! per dimension; the environment encoder and the DPI network are stored as asked.
+
+pub mod float_model;
+
+use std::path::Path;
+
+use anyhow::Context as _;
+use nbf_format::writer::{ModelBuf, TensorBuf};
+use nbf_format::{Dtype, ModelKind};
+use nbf_runtime::{Lighting, Model, TableEntry};
+
+use crate::config::{CodedRecipe, NeuralRecipe, Recipe};
+use crate::export::float_model::{FloatModel, HostNetworks};
+use crate::io::output::write_atomically;
+use crate::scene::bake::Bake;
+use crate::train::NetId;
+use crate::train::checkpoint::Checkpoint;
+
+/// How to store the networks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ExportSettings {
+    /// Environment encoder and DPI weights: one of [`Dtype::WEIGHTS`].
+    pub weights: Dtype,
+    /// Ship the transfer encoder too (separate models), so the blob can encode new
+    /// vertices later.
+    pub include_transfer_encoder: bool,
+}
+
+impl Default for ExportSettings {
+    fn default() -> Self {
+        Self { weights: Dtype::F16, include_transfer_encoder: false }
+    }
+}
+
+/// What an export made and what its quantization costs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExportReport {
+    /// Blob size.
+    pub bytes: usize,
+    /// Vertices stored.
+    pub vertices: u32,
+    /// Bytes of one vertex's latent (D int8 codes).
+    pub latent_bytes_per_vertex: usize,
+    /// Relative RMSE of the blob's radiance (runtime, int8 latents, stored weights)
+    /// against the f32 model with float latents, over every vertex and channel.
+    pub quantization_relative_rmse: f64,
+    /// Largest absolute difference, relative to the largest float radiance.
+    pub quantization_max_relative: f64,
+}
+
+/// What `nbf export --fine-tune` refits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FineTune {
+    /// Clusters of the refit basis.
+    pub clusters: u32,
+    /// Directions per cluster before the bit allocation.
+    pub directions: usize,
+    /// The neural recipe: steps of its decoder's training on the scene (default: the
+    /// checkpoint's `neural.fine_tune_steps`; 0 keeps the linear model).
+    pub decoder_steps: Option<u32>,
+}
+
+impl Default for FineTune {
+    /// Two clusters of 240 directions: their f16 light projection (2 x 241 x N^2
+    /// values at N = 32, 964 KB) and codebooks stay within the 1 MiB a model fitted
+    /// to one object may take (trainer/README.md).
+    fn default() -> Self {
+        Self { clusters: 2, directions: 240, decoder_steps: None }
+    }
+}
+
+/// The model of `checkpoint` refitted to `scene`'s own transfer images, in the light
+/// metric of its training lights (the paper's future work: fine-tuning on the
+/// target). nbf's coded recipe and its neural recipe can be refitted; the paper's and
+/// the linear recipe's networks cannot.
+pub fn fine_tune(checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> anyhow::Result<Checkpoint> {
+    let recipe = match &checkpoint.config.recipe {
+        Recipe::Coded(recipe) => recipe,
+        Recipe::Neural(recipe) => return fine_tune_neural(checkpoint, recipe, scene, settings.decoder_steps),
+        Recipe::Linear(_) | Recipe::Networks(_) => anyhow::bail!(
+            "--fine-tune refits nbf's coded basis (configs/reference.toml) or the neural recipe (configs/neural.toml); this checkpoint is of the {} recipe",
+            checkpoint.config.recipe.kind()
+        ),
+    };
+    let code = checkpoint.codes.as_ref().context("a coded model without its coded basis")?;
+    anyhow::ensure!(
+        scene.texels() == code.texels,
+        "{} was baked at another resolution than the model's",
+        scene.info().source
+    );
+    let mut config = checkpoint.config.clone();
+    let refitted = CodedRecipe { clusters: settings.clusters, directions: settings.directions, ..recipe.clone() };
+    config.recipe = Recipe::Coded(refitted.clone());
+    config.validate().context("fine-tune settings")?;
+    let progress = crate::io::progress::spinner(&format!("fine-tuning on {}", scene.info().source));
+    let refit =
+        with_scene_rows(scene, &code.light_moment, |data| crate::fit::coded::fit(data, &refitted, config.seed))?;
+    progress.finish_and_clear();
+    let mut tuned = checkpoint.clone();
+    tuned.networks.insert(NetId::LightEncoder, refit.light_encoder(checkpoint.resolution));
+    tuned.codes = Some(refit);
+    tuned.config = config;
+    Ok(tuned)
+}
+
+/// The neural recipe refitted to `scene`: its own light-weighted basis (in the light
+/// metric of the training lights) and a decoder trained on its own transfer images,
+/// as training does (`fit::neural`), the latents rounded as the blob stores them.
+/// A shared model's basis is the scene's alone (there are no maps to pool with); its
+/// light still passes through that encoder.
+fn fine_tune_neural(
+    checkpoint: &Checkpoint,
+    config: &NeuralRecipe,
+    scene: &Bake,
+    steps: Option<u32>,
+) -> anyhow::Result<Checkpoint> {
+    use crate::fit::neural::{NeuralBasis, light_encoder, train_decoder};
+    let pretrained = checkpoint.neural.as_ref().context("a neural model without its basis")?;
+    let texels = scene.texels();
+    anyhow::ensure!(
+        texels == pretrained.basis.texels,
+        "{} was baked at another resolution than the model's",
+        scene.info().source
+    );
+    let progress = crate::io::progress::spinner(&format!("fitting a basis to {}", scene.info().source));
+    let d = config.latent_dim;
+    let (basis, decoder_data) = with_scene_rows(scene, &pretrained.light_moment, |data| {
+        let basis = NeuralBasis::fit(data, config.directions, config.light_ridge)?;
+        let decoder_data = basis.decoder_data(data, d)?;
+        Ok((basis, decoder_data))
+    })?;
+    progress.finish_and_clear();
+    let label = format!("fine-tuning the decoder on {}", scene.info().source);
+    let steps = steps.unwrap_or(config.fine_tune_steps);
+    let (features, output) = train_decoder(&decoder_data, &basis.scale, config, steps, checkpoint.config.seed, &label)?;
+    let mut tuned = checkpoint.clone();
+    let light = light_encoder(config.mode, &basis, &output, checkpoint.resolution, d)?;
+    tuned.networks.insert(NetId::LightEncoder, light);
+    tuned.networks.insert(NetId::TransferEncoder, basis.transfer_encoder(d));
+    tuned.networks.insert(NetId::Dpi, features);
+    tuned.networks.insert(NetId::TransferDecoder, output);
+    tuned.neural = Some(basis);
+    tuned.optimizers.clear();
+    Ok(tuned)
+}
+
+/// `fit` on the transfer images of `scene` (streamed 2048 rows at a time), their area
+/// weights and the light metric `light_moment` (`[N^2, N^2]`): what fine-tuning reads.
+fn with_scene_rows<T>(
+    scene: &Bake,
+    light_moment: &[f32],
+    fit: impl FnOnce(&crate::fit::coded::FitData<'_>) -> anyhow::Result<T>,
+) -> anyhow::Result<T> {
+    let texels = scene.texels();
+    let transfer = scene.transfer()?;
+    let vertices = scene.info().vertex_count as usize;
+    let rows = |at: usize| -> anyhow::Result<Option<Vec<f32>>> {
+        if at >= vertices {
+            return Ok(None);
+        }
+        let end = (at + 2048).min(vertices);
+        Ok(Some(transfer[at * texels..end * texels].iter().map(|t| t.to_f32()).collect()))
+    };
+    let areas = crate::train::data::relative_areas(scene)?;
+    let light_moment: Vec<f64> = light_moment.iter().map(|&v| f64::from(v)).collect();
+    fit(&crate::fit::coded::FitData { rows: &rows, areas: &areas, light_moment: &light_moment, texels })
+}
+
+/// The float transfer latents `[V, D]` of every vertex of `scene`.
+pub fn scene_latents(model: &FloatModel, scene: &Bake) -> anyhow::Result<Vec<f32>> {
+    anyhow::ensure!(
+        scene.texels() == (model.resolution * model.resolution) as usize,
+        "{} was baked at another resolution than the model's N = {}",
+        scene.info().source,
+        model.resolution
+    );
+    anyhow::ensure!(
+        scene.info().vertex_count == scene.info().total_vertices,
+        "the scene bake is a shard; merge it first"
+    );
+    model.encode_transfer(scene.transfer()?)
+}
+
+/// The blob of `model` for `scene`.
+pub fn build_blob(
+    model: &FloatModel,
+    scene: &Bake,
+    latents: &[f32],
+    settings: &ExportSettings,
+    description: &str,
+) -> anyhow::Result<Vec<u8>> {
+    let positions: Vec<[f32; 3]> = scene.mesh()?.positions.iter().map(|p| p.to_array()).collect();
+    blob_of(model, positions, latents, settings, description)
+}
+
+/// The blob of `model` for vertices at `positions` whose float latents are `latents`
+/// (`[V, D]`): one object's, or several objects' one after another.
+pub fn blob_of(
+    model: &FloatModel,
+    positions: Vec<[f32; 3]>,
+    latents: &[f32],
+    settings: &ExportSettings,
+    description: &str,
+) -> anyhow::Result<Vec<u8>> {
+    anyhow::ensure!(
+        latents.len() == positions.len() * model.latent_dim,
+        "{} latent values for {} vertices of D = {}",
+        latents.len(),
+        positions.len(),
+        model.latent_dim
+    );
+    let vertex_count = u32::try_from(positions.len()).context("more than 2^32 vertices in one blob")?;
+    let HostNetworks { light_encoder: light, transfer_encoder: transfer, dpi } = &model.networks;
+    let buf = ModelBuf {
+        model_kind: model.kind,
+        resolution: model.resolution,
+        latent_dim: model.latent_dim as u32,
+        vertex_count,
+        light_input: model.light_input,
+        light_encoder: light.to_layer_bufs(settings.weights)?,
+        dpi: dpi.to_layer_bufs(settings.weights)?,
+        dot_product: model.dot_product,
+        feature_head: model.feature_head,
+        // A coded model has no transfer encoder network: its clusters encode.
+        transfer_encoder: (settings.include_transfer_encoder
+            && model.kind == ModelKind::Separate
+            && !transfer.layers.is_empty())
+        .then(|| transfer.to_layer_bufs(Dtype::F16))
+        .transpose()?,
+        latents: match &model.codes {
+            Some(code) => {
+                let coded = code.codes_of_latents(latents, model.resolution)?;
+                let (widths, levels) = code.tables(model.resolution);
+                TensorBuf::coded(
+                    &coded.clusters,
+                    &coded.codes,
+                    code.clusters.len() as u32,
+                    widths,
+                    levels,
+                    code.record_len,
+                )
+                .context("coding the latents")?
+            }
+            None => TensorBuf::quantize_latents(latents, model.latent_dim),
+        },
+        positions: Some(positions),
+        producer: concat!("nbf-trainer ", env!("CARGO_PKG_VERSION")).into(),
+        description: description.chars().take(256).collect(),
+    };
+    Ok(buf.write().context("encoding the blob")?.to_vec())
+}
+
+/// Writes the blob of `model` for `scene` to `out` (atomically) and measures what
+/// quantization adds under the environment `check_env` (octahedral RGB at the
+/// model's resolution).
+pub fn export(
+    model: &FloatModel,
+    scene: &Bake,
+    settings: &ExportSettings,
+    check_env: &[[f32; 3]],
+    out: &Path,
+) -> anyhow::Result<ExportReport> {
+    let latents = scene_latents(model, scene)?;
+    let description = format!("scene {}", scene.info().source);
+    let blob = build_blob(model, scene, &latents, settings, &description)?;
+    write_and_check(model, &blob, &latents, check_env, out)
+}
+
+/// Writes `blob` (of `model`, with float latents `latents`) to `out` atomically and
+/// measures what quantization adds under `check_env`.
+pub fn write_and_check(
+    model: &FloatModel,
+    blob: &[u8],
+    latents: &[f32],
+    check_env: &[[f32; 3]],
+    out: &Path,
+) -> anyhow::Result<ExportReport> {
+    write_atomically(out, blob)?;
+    let runtime = Model::parse(blob).map_err(|e| anyhow::anyhow!("{}: {e}", out.display()))?;
+    let float = model.radiance(check_env, latents, [1.0; 3])?;
+    let quantized = shade_all(&runtime, check_env, [1.0; 3])?;
+    let (mut err, mut reference, mut max_diff, mut peak) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for (f, q) in float.iter().zip(&quantized) {
+        for c in 0..3 {
+            let diff = f64::from(f[c] - q[c]);
+            err += diff * diff;
+            reference += f64::from(f[c]).powi(2);
+            max_diff = max_diff.max(diff.abs());
+            peak = peak.max(f64::from(f[c]).abs());
+        }
+    }
+    Ok(ExportReport {
+        bytes: blob.len(),
+        vertices: runtime.vertex_count(),
+        latent_bytes_per_vertex: model.codes.as_ref().map_or(model.latent_dim, |c| c.record_len as usize),
+        quantization_relative_rmse: (err / reference.max(f64::MIN_POSITIVE)).sqrt(),
+        quantization_max_relative: max_diff / peak.max(f64::MIN_POSITIVE),
+    })
+}
+
+/// The `.glb` of the scene (`nbf export --gltf`): the bake's mesh, each vertex's
+/// latents as the blob stores them (int8 codes as BYTE VEC4s `_NBF_LATENT_k`,
+/// coded records as UNSIGNED_BYTE VEC4s `_NBF_RECORD_k`) and the blob itself, written
+/// atomically. The layout is in docs/GLTF.md.
+pub fn write_gltf(scene: &Bake, blob: &[u8], out: &Path) -> anyhow::Result<()> {
+    use nbf_format::{Latents, Matrix, MatrixData, QuantAxis};
+    let mesh = scene.mesh()?;
+    let parsed = nbf_format::Blob::parse(blob).map_err(|e| anyhow::anyhow!("the blob for {}: {e}", out.display()))?;
+    let vertices = mesh.positions.len();
+    anyhow::ensure!(
+        parsed.latents().rows() == vertices,
+        "the blob for {} has latents for {} vertices, the scene {vertices}",
+        out.display(),
+        parsed.latents().rows()
+    );
+    let (name, stride, signed, bytes, nbf) = match parsed.latents() {
+        Latents::Matrix(Matrix { cols, data: MatrixData::I8(q), .. }) if q.axis == QuantAxis::Cols => {
+            let stride = cols.div_ceil(4) * 4;
+            let mut bytes = vec![0u8; stride * vertices];
+            for (row, stored) in bytes.chunks_exact_mut(stride).zip(q.values.chunks_exact((*cols).max(1))) {
+                row[..*cols].copy_from_slice(bytemuck::cast_slice(stored));
+            }
+            let nbf = serde_json::json!({
+                "latents": "int8", "dimensions": cols, "scale": q.scale, "zero_point": q.zero_point,
+            });
+            ("LATENT", stride, true, bytes, nbf)
+        }
+        Latents::Coded { cols, codes, .. } => {
+            let stride = codes.record_len.div_ceil(4) * 4;
+            let mut bytes = vec![0u8; stride * vertices];
+            for (v, row) in bytes.chunks_exact_mut(stride).enumerate() {
+                row[..codes.record_len].copy_from_slice(codes.record(v).context("a record past the latents")?);
+            }
+            let nbf = serde_json::json!({ "latents": "coded", "dimensions": cols, "record_bytes": codes.record_len });
+            ("RECORD", stride, false, bytes, nbf)
+        }
+        _ => anyhow::bail!("--gltf: the blob's latents are not int8 or coded; glTF carries only those"),
+    };
+    let attribute = crate::io::mesh::gltf::VertexBytes { name, stride, bytes: &bytes, signed };
+    let glb = crate::io::mesh::gltf::write(&mesh, &[attribute], blob, nbf)?;
+    write_atomically(out, &glb)
+}
+
+/// The runtime's radiance of every vertex of `model` under `env`, in parallel blocks
+/// (coded latents by the light's lookup table, as an engine shades them).
+pub fn shade_all(model: &Model<'_>, env: &[[f32; 3]], albedo: [f32; 3]) -> anyhow::Result<Vec<[f32; 3]>> {
+    use rayon::prelude::*;
+    let light = model.encode_light(env).map_err(|e| anyhow::anyhow!("encoding the light: {e}"))?;
+    let mut entries = vec![TableEntry::default(); model.light_table_len()];
+    let table = match entries.is_empty() {
+        true => None,
+        false => Some(model.light_table(&light, &mut entries).map_err(|e| anyhow::anyhow!("the light's table: {e}"))?),
+    };
+    let lighting = table.as_ref().map_or(Lighting::Light(&light), Lighting::Table);
+    let mut out = vec![[0.0f32; 3]; model.vertex_count() as usize];
+    out.par_chunks_mut(4096).enumerate().try_for_each(|(i, chunk)| {
+        model.shade_lit(lighting, (i * 4096) as u32, albedo, chunk).map_err(|e| anyhow::anyhow!("shading: {e}"))
+    })?;
+    Ok(out)
+}

@@ -1,0 +1,492 @@
+//! nbf's neural recipe (`[neural]`, `configs/neural.toml`): the transfer images in a
+//! light-weighted basis of K coefficients (`fit::basis`: orthonormal in the metric of the
+//! training lights); a vertex stores its first D, int8; a nonlinear decoder predicts
+//! all K from them, `c = W [z; act(A z + a)] + b`. The light projects onto what the
+//! decoder outputs, so the blob's DPI network is the feature layer `act(A z + a)`
+//! alone (format 1.3, the feature head): `y` stays linear in the light, and the
+//! network runs once per vertex for the three channels.
+//!
+//! Units: coefficient k is divided by its spread `S_k` over the fitting rows, so one
+//! learning rate suits every parameter; the loss weighs output k by `S_k^2`, which is
+//! the light metric. The decoder starts as the identity on the first D coefficients
+//! (`W = [I 0]`, `b = 0`): the linear model, which training can only improve on.
+
+use std::time::Instant;
+
+use anyhow::{Context as _, ensure};
+use burn::tensor::{Device, Tensor};
+use nbf_format::Activation;
+
+use crate::config::{Mode, NeuralRecipe};
+use crate::fit::basis::{LinearBasis, Moments, light_weighted};
+use crate::fit::coded::FitData;
+use crate::fit::nets::{Adam, Layer, Network, OptimizerState, Trainable, cosine, rows_tensor, scalar, to_vec};
+use crate::fit::principal::times_transpose;
+use crate::fit::rng::{SplitMix, shuffle};
+
+/// The solved half of the recipe: the basis, the spread of its coefficients and the
+/// light metric it was fitted in (kept for fine-tuning on a scene).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NeuralBasis {
+    /// K directions, coefficient `k = encoder_k . (T - mean)`.
+    pub basis: LinearBasis,
+    /// `S_k`: the weighted standard deviation of coefficient k over the fitting rows.
+    pub scale: Vec<f32>,
+    /// `E[w w^T]` of the training lights, `[N^2, N^2]`.
+    pub light_moment: Vec<f32>,
+}
+
+/// What the decoder learns from: per row its int8-rounded latent, its coefficients
+/// (both in units of `S`) and its area weight.
+pub struct DecoderData {
+    /// `[rows, D]`.
+    pub inputs: Vec<f32>,
+    /// `[rows, K]`.
+    pub targets: Vec<f32>,
+    /// `[rows]`.
+    pub weights: Vec<f32>,
+}
+
+impl DecoderData {
+    /// Rows held.
+    pub fn len(&self) -> usize {
+        self.weights.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.weights.is_empty()
+    }
+}
+
+impl NeuralBasis {
+    /// The light-weighted basis of `directions` coefficients of the rows of `data`.
+    pub fn fit(data: &FitData<'_>, directions: usize, ridge: f64) -> anyhow::Result<Self> {
+        Self::fit_moments(data, &transfer_moments(data)?, directions, ridge)
+    }
+
+    /// Shared mode (Xu et al.): one representation of transfer images and
+    /// environment maps, the basis of both kinds pooled with equal weight (`lights`:
+    /// the light encoder's inputs of the training channels, `[rows, N^2]`).
+    pub fn fit_shared(data: &FitData<'_>, lights: &[f32], directions: usize, ridge: f64) -> anyhow::Result<Self> {
+        let mut pooled = transfer_moments(data)?;
+        let mut light = Moments::new(data.texels);
+        light.add(lights, &vec![1.0; lights.len() / data.texels.max(1)]);
+        ensure!(light.weight() > 0.0, "no environment maps to share the basis with");
+        pooled.merge(&light, pooled.weight() / light.weight());
+        Self::fit_moments(data, &pooled, directions, ridge)
+    }
+
+    fn fit_moments(data: &FitData<'_>, moments: &Moments, directions: usize, ridge: f64) -> anyhow::Result<Self> {
+        let (mean, covariance) = moments.mean_and_covariance()?;
+        let mut basis = light_weighted(&mean, &covariance, data.light_moment, directions, ridge)?;
+        // As a checkpoint stores them (f32), so that a saved basis equals the fitted one.
+        basis.variances.iter_mut().for_each(|v| *v = f64::from(*v as f32));
+        let scale = basis.variances.iter().map(|&v| (v.sqrt() as f32).max(1e-12)).collect();
+        Ok(Self { basis, scale, light_moment: data.light_moment.iter().map(|&v| v as f32).collect() })
+    }
+
+    /// Directions K.
+    pub fn directions(&self) -> usize {
+        self.basis.k()
+    }
+
+    /// The decoder's training data for `rows` (`[rows, N^2]`, streamed by `data`): the
+    /// coefficients in units of `S`, and the first `d` of them rounded as the blob
+    /// stores latents (int8 per dimension over all these rows).
+    pub fn decoder_data(&self, data: &FitData<'_>, d: usize) -> anyhow::Result<DecoderData> {
+        let k = self.directions();
+        let mut targets = Vec::with_capacity(data.areas.len() * k);
+        let mut at = 0;
+        while let Some(rows) = (data.rows)(at)? {
+            at += rows.len() / data.texels;
+            let c = self.basis.encode(&rows);
+            targets.extend(c.chunks_exact(k).flat_map(|row| row.iter().zip(&self.scale).map(|(x, s)| x / s)));
+        }
+        ensure!(at == data.areas.len(), "the rows and their areas differ in number");
+        let latents: Vec<f32> = targets.chunks_exact(k).flat_map(|row| row[..d].iter().copied()).collect();
+        Ok(DecoderData { inputs: int8_rounded(&latents, d), targets, weights: data.areas.to_vec() })
+    }
+
+    /// The transfer encoder, `N^2 -> D`: the first D coefficients in units of `S`.
+    pub fn transfer_encoder(&self, d: usize) -> Network {
+        let (t, basis) = (self.basis.texels, &self.basis);
+        let mut weight = Vec::with_capacity(d * t);
+        let mut bias = Vec::with_capacity(d);
+        for (row, &s) in basis.encoder.chunks_exact(t).zip(&self.scale).take(d) {
+            weight.extend(row.iter().map(|w| w / s));
+            bias.push(-row.iter().zip(&basis.mean).map(|(w, m)| w * m).sum::<f32>() / s);
+        }
+        Network { layers: vec![Layer { inputs: t, outputs: d, activation: Activation::Identity, weight, bias }] }
+    }
+
+    /// The light encoder of the feature head, `N^2 -> D + H + 1`: the light's weight of
+    /// each decoder input (`z`, then the features) and its constant term, from the
+    /// decoder's output layer `output` (`D + H -> K`, in units of `S`). The encoder reads
+    /// `x_t = N^2 w_t` (FORMAT.md), hence the `1 / N^2`.
+    pub fn light_encoder(&self, output: &Network, n: u32) -> anyhow::Result<Network> {
+        let layer = output.layers.first().context("the decoder has no output layer")?;
+        let (t, k, inputs) = (self.basis.texels, self.directions(), layer.inputs);
+        ensure!(layer.outputs == k && output.layers.len() == 1, "the decoder's output layer does not fit the basis");
+        // rows j < inputs: sum_k S_k W[k, j] decoder_k; the last: mean + sum_k S_k b_k decoder_k.
+        let mut weighted = vec![0.0f32; (inputs + 1) * k];
+        for kk in 0..k {
+            let s = self.scale[kk];
+            for j in 0..inputs {
+                weighted[j * k + kk] = s * layer.weight[kk * inputs + j];
+            }
+            weighted[inputs * k + kk] = s * layer.bias[kk];
+        }
+        let decoder_t: Vec<f32> = (0..t * k).map(|i| self.basis.decoder[(i % k) * t + i / k]).collect();
+        let mut weight = times_transpose(&weighted, &decoder_t, k);
+        for (w, m) in weight[inputs * t..].iter_mut().zip(&self.basis.mean) {
+            *w += m;
+        }
+        let scale = 1.0 / (n as f32 * n as f32);
+        weight.iter_mut().for_each(|w| *w *= scale);
+        let outputs = inputs + 1;
+        Ok(Network {
+            layers: vec![Layer {
+                inputs: t,
+                outputs,
+                activation: Activation::Identity,
+                weight,
+                bias: vec![0.0; outputs],
+            }],
+        })
+    }
+}
+
+/// Area-weighted moments of the rows of `data`.
+fn transfer_moments(data: &FitData<'_>) -> anyhow::Result<Moments> {
+    let t = data.texels;
+    let mut moments = Moments::new(t);
+    let mut at = 0;
+    while let Some(rows) = (data.rows)(at)? {
+        let n = rows.len() / t;
+        moments.add(&rows, &data.areas[at..at + n]);
+        at += n;
+    }
+    Ok(moments)
+}
+
+impl NeuralBasis {
+    /// The light encoder of shared mode: the light encoded by the one representation
+    /// network (the transfer encoder's projection, `E`, D values), then mapped to the
+    /// feature head's `D + H + 1` weights by the matrix `G` that best reproduces the
+    /// free light encoder `R` of separate mode over the training lights: `G^T = R M E^T
+    /// (E M E^T)^-1` (least squares in the light moment `M`). The blob's light
+    /// encoder is `G^T E`: a light path of rank D, where separate mode's has D + H + 1.
+    pub fn shared_light_encoder(&self, separate: &Network, d: usize) -> anyhow::Result<Network> {
+        use nalgebra::DMatrix;
+        let t = self.basis.texels;
+        let free = separate.layers.first().context("the light encoder has no layer")?;
+        ensure!(free.inputs == t && separate.layers.len() == 1, "the light encoder is not one linear layer");
+        let encoder = self.transfer_encoder(d);
+        let e = DMatrix::from_row_slice(d, t, &encoder.layers[0].weight).cast::<f64>();
+        let r = DMatrix::from_row_slice(free.outputs, t, &free.weight).cast::<f64>();
+        let m = DMatrix::from_row_slice(t, t, &self.light_moment).cast::<f64>();
+        let me = &m * e.transpose();
+        let a = &e * &me;
+        let b = &r * &me;
+        let lift = a.trace() / d.max(1) as f64 * 1e-9;
+        let inverse = (a + DMatrix::identity(d, d) * lift)
+            .try_inverse()
+            .context("the light's projection onto the shared encoder is singular")?;
+        let shared = b * inverse * e;
+        let weight: Vec<f32> = shared.transpose().iter().map(|&v| v as f32).collect();
+        Ok(Network {
+            layers: vec![Layer {
+                inputs: t,
+                outputs: free.outputs,
+                activation: Activation::Identity,
+                weight,
+                bias: vec![0.0; free.outputs],
+            }],
+        })
+    }
+}
+
+/// Values `[rows, cols]` as the blob's int8 latents dequantize them (one scale and zero
+/// point per column over all rows, `nbf_format::quant`).
+pub fn int8_rounded(values: &[f32], cols: usize) -> Vec<f32> {
+    let (codes, scale, zero_point) = nbf_format::quant::quantize_cols(values, cols);
+    codes
+        .iter()
+        .enumerate()
+        .map(|(i, &q)| {
+            nbf_format::quant::QuantParams { scale: scale[i % cols], zero_point: zero_point[i % cols] }.dequantize(q)
+        })
+        .collect()
+}
+
+/// The decoder before training: `H` features of the D latents, and the output layer
+/// `[I 0]` (the linear model).
+pub fn initial_decoder(d: usize, config: &NeuralRecipe, k: usize, rng: &mut SplitMix) -> (Network, Network) {
+    let h = config.features;
+    let activation = config.activation.activation();
+    let features = Network::new(&[d, h], activation, activation, rng);
+    let mut weight = vec![0.0f32; k * (d + h)];
+    for j in 0..d.min(k) {
+        weight[j * (d + h) + j] = 1.0;
+    }
+    let output = Network {
+        layers: vec![Layer { inputs: d + h, outputs: k, activation: Activation::Identity, weight, bias: vec![0.0; k] }],
+    };
+    (features, output)
+}
+
+/// The decoder on the training device with its optimizer.
+pub struct DecoderTrainer {
+    features: Trainable,
+    output: Trainable,
+    adam: Adam,
+    scale2: Tensor<2>,
+    device: Device,
+    d: usize,
+    k: usize,
+}
+
+impl DecoderTrainer {
+    /// Uploads the two networks; `state` continues an optimizer (a resumed run).
+    pub fn new(
+        features: &Network,
+        output: &Network,
+        scale: &[f32],
+        state: Option<&OptimizerState>,
+        device: &Device,
+    ) -> anyhow::Result<Self> {
+        let features_t = Trainable::new(features, device, true);
+        let output_t = Trainable::new(output, device, true);
+        let params: Vec<&Tensor<2>> = features_t.params.iter().chain(&output_t.params).collect();
+        let inner = device.clone().inner();
+        let adam = match state {
+            Some(o) => Adam::restore(&params, o.step, &o.m, &o.v, &inner)?,
+            None => Adam::new(&params, &inner),
+        };
+        let scale2: Vec<f32> = scale.iter().map(|s| s * s).collect();
+        Ok(Self {
+            features: features_t,
+            output: output_t,
+            adam,
+            scale2: rows_tensor(scale2, scale.len(), device),
+            device: device.clone(),
+            d: features.inputs(),
+            k: scale.len(),
+        })
+    }
+
+    /// One pass over `data` in batches of `batch` (order from `rng`), the learning rate
+    /// at `step` of `total` on `schedule` (start, end); returns the mean loss.
+    pub fn epoch(
+        &mut self,
+        data: &DecoderData,
+        batch: usize,
+        schedule: (f64, f64),
+        (first_step, total): (u64, u64),
+        rng: &mut SplitMix,
+        label: &str,
+    ) -> anyhow::Result<f64> {
+        let mut order: Vec<usize> = (0..data.len()).collect();
+        shuffle(&mut order, rng);
+        let batches: Vec<&[usize]> = order.chunks(batch.max(1)).collect();
+        let progress = crate::io::progress::bar(batches.len() as u64, label);
+        let (mut loss_sum, mut weight_sum) = (0.0, 0.0);
+        for (s, rows) in batches.iter().enumerate() {
+            let lr = cosine(schedule.0, schedule.1, first_step + s as u64, total);
+            let (u, target, w) = batch_tensors(data, rows, self.d, self.k, &self.device);
+            let batch_weight: f64 = rows.iter().map(|&r| f64::from(data.weights[r])).sum();
+            let loss = weighted_loss(&self.features, &self.output, u, target, w, self.scale2.clone());
+            let grads = loss.backward();
+            let value = scalar(loss)?;
+            ensure!(value.is_finite(), "training diverged (loss {value}); lower neural.learning_rate");
+            let mut params: Vec<&mut Tensor<2>> =
+                self.features.params.iter_mut().chain(self.output.params.iter_mut()).collect();
+            self.adam.update(&mut params, &grads, lr);
+            loss_sum += value * batch_weight;
+            weight_sum += batch_weight;
+            progress.set_message(format!("loss {value:.3e}"));
+            progress.inc(1);
+        }
+        progress.finish_and_clear();
+        Ok(loss_sum / weight_sum.max(f64::MIN_POSITIVE))
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.adam.step
+    }
+
+    /// The networks and the optimizer's state, on the host.
+    pub fn download(&self) -> anyhow::Result<(Network, Network, OptimizerState)> {
+        let (m, v) = self.adam.moments()?;
+        Ok((self.features.to_network()?, self.output.to_network()?, OptimizerState { step: self.adam.step, m, v }))
+    }
+}
+
+fn batch_tensors(
+    data: &DecoderData,
+    rows: &[usize],
+    d: usize,
+    k: usize,
+    device: &Device,
+) -> (Tensor<2>, Tensor<2>, Tensor<2>) {
+    let u: Vec<f32> = rows.iter().flat_map(|&r| data.inputs[r * d..(r + 1) * d].iter().copied()).collect();
+    let target: Vec<f32> = rows.iter().flat_map(|&r| data.targets[r * k..(r + 1) * k].iter().copied()).collect();
+    let w: Vec<f32> = rows.iter().map(|&r| data.weights[r]).collect();
+    (rows_tensor(u, d, device), rows_tensor(target, k, device), rows_tensor(w, 1, device))
+}
+
+/// `sum_r w_r sum_k S_k^2 (c_hat_rk - c_rk)^2 / sum_r w_r`: the area-weighted error of
+/// `y` over the training lights, in units of `S`.
+fn weighted_loss(
+    features: &Trainable,
+    output: &Trainable,
+    u: Tensor<2>,
+    target: Tensor<2>,
+    w: Tensor<2>,
+    scale2: Tensor<2>,
+) -> Tensor<1> {
+    let f = features.forward(u.clone());
+    let c_hat = output.forward(Tensor::cat(vec![u, f], 1));
+    let per_row = ((c_hat - target).powf_scalar(2.0) * scale2).sum_dim(1);
+    (per_row * w.clone()).sum() / w.sum()
+}
+
+/// The loss of the decoder `(features, output)` on `data`, evaluated in chunks.
+pub fn evaluate(features: &Network, output: &Network, data: &DecoderData, scale: &[f32]) -> anyhow::Result<f64> {
+    if data.is_empty() {
+        return Ok(f64::NAN);
+    }
+    let device = Device::flex();
+    let (f, o) = (Trainable::new(features, &device, false), Trainable::new(output, &device, false));
+    let scale2 = rows_tensor(scale.iter().map(|s| s * s).collect(), scale.len(), &device);
+    let (d, k) = (features.inputs(), scale.len());
+    let (mut total, mut weight) = (0.0, 0.0);
+    let all: Vec<usize> = (0..data.len()).collect();
+    for rows in all.chunks(4096) {
+        let (u, target, w) = batch_tensors(data, rows, d, k, &device);
+        let batch_weight: f64 = rows.iter().map(|&r| f64::from(data.weights[r])).sum();
+        let loss = to_vec(weighted_loss(&f, &o, u, target, w, scale2.clone()))?;
+        total += f64::from(loss.first().copied().unwrap_or(f32::NAN)) * batch_weight;
+        weight += batch_weight;
+    }
+    Ok(total / weight.max(f64::MIN_POSITIVE))
+}
+
+/// Trains a fresh decoder on `data` for at least `steps` steps, in whole epochs (what
+/// `nbf export` does when it fine-tunes on a scene); returns (features, output).
+pub fn train_decoder(
+    data: &DecoderData,
+    scale: &[f32],
+    config: &NeuralRecipe,
+    steps: u32,
+    seed: u64,
+    label: &str,
+) -> anyhow::Result<(Network, Network)> {
+    let d = data.inputs.len() / data.len().max(1);
+    let mut rng = SplitMix::new(crate::fit::rng::mix(seed ^ 0x6e75));
+    let (features, output) = initial_decoder(d, config, scale.len(), &mut rng);
+    let device = crate::fit::device::training_device();
+    let mut trainer = DecoderTrainer::new(&features, &output, scale, None, &device)?;
+    let per_epoch = data.len().div_ceil(config.batch_size.max(1)).max(1) as u64;
+    let epochs = u64::from(steps).div_ceil(per_epoch) as u32;
+    let total = per_epoch * u64::from(epochs);
+    for epoch in 0..epochs {
+        let start = Instant::now();
+        let mut epoch_rng = SplitMix::new(crate::fit::rng::mix(seed ^ u64::from(epoch) ^ 0x5eed));
+        let last = trainer.epoch(
+            data,
+            config.batch_size,
+            (config.learning_rate, config.final_learning_rate),
+            (per_epoch * u64::from(epoch), total),
+            &mut epoch_rng,
+            &format!("{label}, epoch {}/{epochs}", epoch + 1),
+        )?;
+        if epoch + 1 == epochs {
+            eprintln!("{label}: {epochs} epochs, loss {last:.4e} ({:.1} s per epoch)", start.elapsed().as_secs_f64());
+        }
+    }
+    let (features, output, _) = trainer.download()?;
+    Ok((features, output))
+}
+
+/// The light encoder of a model of `mode`: free in separate mode, through the shared
+/// encoder in shared mode ([`NeuralBasis::shared_light_encoder`]).
+pub fn light_encoder(mode: Mode, basis: &NeuralBasis, output: &Network, n: u32, d: usize) -> anyhow::Result<Network> {
+    let free = basis.light_encoder(output, n)?;
+    match mode {
+        Mode::Separate => Ok(free),
+        Mode::Shared => basis.shared_light_encoder(&free, d),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// At its start the decoder is the linear model, `c_hat = [z, 0...]`, and the light
+    /// encoder it makes gives `y = w . (mean + sum_j z_j S_j decoder_j)`.
+    #[test]
+    fn the_initial_decoder_is_the_linear_model() {
+        let (t, k, d) = (16usize, 6usize, 3usize);
+        let mut rng = SplitMix::new(3);
+        let rows: Vec<f32> = (0..200 * t).map(|_| rng.uniform()).collect();
+        let areas = vec![1.0f32; 200];
+        let identity: Vec<f64> = (0..t * t).map(|i| f64::from(u8::from(i / t == i % t))).collect();
+        let chunk =
+            |at: usize| -> anyhow::Result<Option<Vec<f32>>> { Ok((at < 200).then(|| rows[at * t..200 * t].to_vec())) };
+        let data = FitData { rows: &chunk, areas: &areas, light_moment: &identity, texels: t };
+        let fit = NeuralBasis::fit(&data, k, 0.0).unwrap();
+        let config = NeuralRecipe { features: 4, ..NeuralRecipe::default() };
+        let (features, output) = initial_decoder(d, &config, k, &mut rng);
+        let light = fit.light_encoder(&output, 4).unwrap();
+        let encoder = fit.transfer_encoder(d);
+        let row = &rows[..t];
+        let z: Vec<f32> = (0..d)
+            .map(|j| {
+                let l = &encoder.layers[0];
+                l.weight[j * t..(j + 1) * t].iter().zip(row).map(|(w, x)| w * x).sum::<f32>() + l.bias[j]
+            })
+            .collect();
+        // A light that sees texel 5 only: x = N^2 w, so y is the light latent times [z; f; 1].
+        let mut x = vec![0.0f32; t];
+        x[5] = 16.0;
+        let l = &light.layers[0];
+        let latent: Vec<f32> =
+            (0..l.outputs).map(|o| l.weight[o * t..(o + 1) * t].iter().zip(&x).map(|(a, b)| a * b).sum()).collect();
+        let y: f32 = z.iter().zip(&latent).map(|(a, b)| a * b).sum::<f32>() + latent[d + config.features];
+        let coefficients = fit.basis.encode(row);
+        let want: f32 = fit.basis.mean[5] + (0..d).map(|j| coefficients[j] * fit.basis.decoder[j * t + 5]).sum::<f32>();
+        assert!((y - want).abs() < 1e-4, "y {y} vs the linear model's {want}");
+        assert_eq!(features.outputs(), 4);
+    }
+
+    /// With as many latents as texels the shared encoder is invertible, and the light
+    /// path through it is the free one; with fewer it has rank D.
+    #[test]
+    fn the_shared_light_path_is_the_free_one_at_full_rank() {
+        let t = 9usize;
+        let mut rng = SplitMix::new(5);
+        let rows: Vec<f32> = (0..300 * t).map(|_| rng.uniform()).collect();
+        let areas = vec![1.0f32; 300];
+        let moment: Vec<f64> = (0..t * t).map(|i| if i / t == i % t { 2.0 } else { 0.3 }).collect();
+        let chunk = |at: usize| -> anyhow::Result<Option<Vec<f32>>> { Ok((at < 300).then(|| rows[at * t..].to_vec())) };
+        let data = FitData { rows: &chunk, areas: &areas, light_moment: &moment, texels: t };
+        let lights: Vec<f32> = (0..40 * t).map(|_| rng.uniform()).collect();
+        let fit = NeuralBasis::fit_shared(&data, &lights, t, 0.5).unwrap();
+        let config = NeuralRecipe { features: 3, ..NeuralRecipe::default() };
+        let (_, mut output) = initial_decoder(t, &config, t, &mut rng);
+        output.layers[0].weight.iter_mut().for_each(|w| *w += 0.1 * (rng.uniform() - 0.5));
+        let free = fit.light_encoder(&output, 3).unwrap();
+        let shared = fit.shared_light_encoder(&free, t).unwrap();
+        let (a, b) = (&free.layers[0].weight, &shared.layers[0].weight);
+        let scale = a.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() <= 1e-3 * scale, "{x} vs {y}");
+        }
+        let low = fit.shared_light_encoder(&free, 2).unwrap();
+        let m = nalgebra::DMatrix::from_row_slice(free.layers[0].outputs, t, &low.layers[0].weight);
+        assert_eq!(m.rank(1e-4 * scale), 2, "the light path of 2 shared latents has rank 2");
+    }
+}
