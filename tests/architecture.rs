@@ -7,6 +7,7 @@
 //!   work together, not an arrow back up. Paths are read from `crate::`, `super::`
 //!   and `self::` in code (comments skipped), so a dependency through a glob or a
 //!   re-export is not seen; the crates have none;
+//! - one module style: a folder holds its module's `mod.rs`;
 //! - no function of library code is over 80 lines without a comment above it that
 //!   starts "Over 80 lines" and says why.
 
@@ -290,6 +291,28 @@ fn no_long_function_without_a_reason() {
         "functions over {MAX_FUNCTION_LINES} lines; split them, or say why in a comment above that starts \"// Over 80 lines\":\n{}",
         problems.join("\n")
     );
+}
+
+/// One module style: a module with submodules is a folder with its `mod.rs`, never a
+/// file beside a folder of the same name.
+#[test]
+fn folders_hold_their_own_mod_rs() {
+    fn walk(dir: &Path, problems: &mut Vec<String>) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                if path.with_extension("rs").exists() {
+                    problems.push(format!("{} beside {}", shown(&path.with_extension("rs")), shown(&path)));
+                }
+                walk(&path, problems);
+            }
+        }
+    }
+    let mut problems = Vec::new();
+    for name in LIBRARY_SOURCES {
+        walk(&crate_src(name), &mut problems);
+    }
+    assert!(problems.is_empty(), "move the file into its folder as mod.rs:\n{}", problems.join("\n"));
 }
 
 /// The reader of functions counts to the closing brace and honours a reason.

@@ -18,6 +18,7 @@ pub fn touch(blob: &Blob<'_>) -> f64 {
             Values::F16(v) => sum += v.iter().map(|&x| f64::from(x.to_f32())).sum::<f64>(),
             Values::I8(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
             Values::U8(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
+            Values::U32(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
         }
     }
     let networks = [Some(blob.light_encoder()), Some(blob.dpi()), blob.transfer_encoder()];

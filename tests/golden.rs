@@ -145,6 +145,7 @@ fn describe(blob: &Blob<'_>) -> String {
             Values::F16(v) => v.iter().for_each(|x| write!(out, " {:?}", x.to_f32()).unwrap()),
             Values::I8(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
             Values::U8(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
+            Values::U32(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
         }
         writeln!(out).unwrap();
     }

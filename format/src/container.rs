@@ -4,6 +4,7 @@
 //! Everything here is checked before a single section byte is handed out.
 
 use crate::error::FormatError;
+use crate::layout::{self, U16Le, U32Le, U64Le};
 pub use crate::section::Values;
 use crate::section::{Dtype, ENTRY_LEN, MAX_RANK, SECTION_ALIGN, SectionInfo, SectionKey};
 
@@ -42,52 +43,48 @@ pub const FLAG_FEATURE_HEAD: u32 = 4;
 /// Required flags this version knows.
 pub const KNOWN_REQUIRED_FLAGS: u32 = FLAG_DOT_PRODUCT | FLAG_CODED_LATENTS | FLAG_FEATURE_HEAD;
 
-/// Where each header field lies (FORMAT.md, "Fixed header"): shared by the reader and
-/// the writer.
-pub(crate) mod header_field {
-    /// u16 major version.
-    pub(crate) const MAJOR: usize = 8;
-    /// u16 minor version.
-    pub(crate) const MINOR: usize = 10;
-    /// u32 flags.
-    pub(crate) const FLAGS: usize = 12;
-    /// u64 length of the whole blob.
-    pub(crate) const TOTAL_LEN: usize = 16;
-    /// u32 metadata length.
-    pub(crate) const METADATA_LEN: usize = 28;
-    /// u32 section count.
-    pub(crate) const SECTION_COUNT: usize = 32;
-    /// The reserved bytes, to the end of the header.
-    pub(crate) const RESERVED: usize = 36;
+/// The fixed header as stored (FORMAT.md, "Fixed header"), read and written whole by
+/// the reader and the writer.
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+pub(crate) struct RawHeader {
+    pub(crate) magic: [u8; 8],
+    pub(crate) major: U16Le,
+    pub(crate) minor: U16Le,
+    pub(crate) flags: U32Le,
+    pub(crate) total_len: U64Le,
+    pub(crate) checksum: U32Le,
+    pub(crate) metadata_len: U32Le,
+    pub(crate) section_count: U32Le,
+    /// Zero (a later version may use them).
+    pub(crate) reserved: [u8; 28],
 }
 
-/// Where each field of a section table entry lies (FORMAT.md, "Section table").
-pub(crate) mod entry_field {
-    /// u16 kind.
-    pub(crate) const KIND: usize = 0;
-    /// u16 index.
-    pub(crate) const INDEX: usize = 2;
-    /// u8 role.
-    pub(crate) const ROLE: usize = 4;
-    /// u8 dtype code.
-    pub(crate) const DTYPE: usize = 5;
-    /// u8 rank.
-    pub(crate) const RANK: usize = 6;
-    /// u8 reserved.
-    pub(crate) const RESERVED_BYTE: usize = 7;
-    /// u64 offset of the data.
-    pub(crate) const OFFSET: usize = 8;
-    /// u64 length of the data.
-    pub(crate) const LEN: usize = 16;
-    /// `u32 x 4` dimensions.
-    pub(crate) const SHAPE: usize = 24;
-    /// The reserved bytes, to the end of the entry.
-    pub(crate) const RESERVED: usize = 40;
+/// A section table entry as stored (FORMAT.md, "Section table").
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+pub(crate) struct RawEntry {
+    pub(crate) kind: U16Le,
+    pub(crate) index: U16Le,
+    pub(crate) role: u8,
+    pub(crate) dtype: u8,
+    pub(crate) rank: u8,
+    /// Zero.
+    pub(crate) reserved_byte: u8,
+    pub(crate) offset: U64Le,
+    pub(crate) len: U64Le,
+    /// Dimensions past the rank are 0.
+    pub(crate) shape: [U32Le; MAX_RANK],
+    /// Zero.
+    pub(crate) reserved: [u8; 8],
 }
+
+const _: () = assert!(core::mem::size_of::<RawHeader>() == HEADER_LEN);
+const _: () = assert!(core::mem::size_of::<RawEntry>() == ENTRY_LEN);
 
 /// Byte offset of the checksum field; the checksum covers everything but these 4 bytes.
-pub(crate) const CHECKSUM_OFFSET: usize = 24;
-const RESERVED_HEADER: core::ops::Range<usize> = header_field::RESERVED..HEADER_LEN;
+pub(crate) const CHECKSUM_OFFSET: usize = core::mem::offset_of!(RawHeader, checksum);
+const CHECKSUM: core::ops::Range<usize> = CHECKSUM_OFFSET..CHECKSUM_OFFSET + 4;
 
 /// The decoded fixed header.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -136,30 +133,14 @@ impl<'a> Section<'a> {
     }
 }
 
-pub(crate) fn read_u16(bytes: &[u8], at: usize) -> Option<u16> {
-    Some(u16::from_le_bytes(bytes.get(at..at.checked_add(2)?)?.try_into().ok()?))
-}
-
-pub(crate) fn read_u32(bytes: &[u8], at: usize) -> Option<u32> {
-    Some(u32::from_le_bytes(bytes.get(at..at.checked_add(4)?)?.try_into().ok()?))
-}
-
-pub(crate) fn read_u64(bytes: &[u8], at: usize) -> Option<u64> {
-    Some(u64::from_le_bytes(bytes.get(at..at.checked_add(8)?)?.try_into().ok()?))
-}
-
 /// CRC-32 (IEEE) of `bytes` without the checksum field itself.
 pub(crate) fn compute_checksum(bytes: &[u8]) -> u32 {
-    let mut hasher = crc32fast::Hasher::new();
-    hasher.update(bytes.get(..CHECKSUM_OFFSET).unwrap_or(&[]));
-    hasher.update(bytes.get(CHECKSUM_OFFSET + 4..).unwrap_or(&[]));
-    hasher.finalize()
+    layout::crc32_without(bytes, CHECKSUM)
 }
 
 /// Rounds `value` up to a multiple of [`SECTION_ALIGN`], `None` on overflow.
 pub(crate) fn align_up(value: u64) -> Option<u64> {
-    let align = SECTION_ALIGN as u64;
-    value.checked_add(align - 1).map(|v| v / align * align)
+    layout::align_up(value, SECTION_ALIGN as u64)
 }
 
 /// Where the section data area starts for this table and metadata size.
@@ -169,22 +150,23 @@ pub(crate) fn data_start(section_count: u32, metadata_len: u32) -> Option<u64> {
 }
 
 fn decode_header(bytes: &[u8]) -> Option<Header> {
+    let raw: RawHeader = layout::read(bytes, 0)?;
     Some(Header {
-        major: read_u16(bytes, header_field::MAJOR)?,
-        minor: read_u16(bytes, header_field::MINOR)?,
-        flags: read_u32(bytes, header_field::FLAGS)?,
-        total_len: read_u64(bytes, header_field::TOTAL_LEN)?,
-        checksum: read_u32(bytes, CHECKSUM_OFFSET)?,
-        metadata_len: read_u32(bytes, header_field::METADATA_LEN)?,
-        section_count: read_u32(bytes, header_field::SECTION_COUNT)?,
+        major: raw.major.get(),
+        minor: raw.minor.get(),
+        flags: raw.flags.get(),
+        total_len: raw.total_len.get(),
+        checksum: raw.checksum.get(),
+        metadata_len: raw.metadata_len.get(),
+        section_count: raw.section_count.get(),
     })
 }
 
-fn check_zero(bytes: &[u8], range: core::ops::Range<usize>) -> Result<(), FormatError> {
-    let start = range.start;
-    let slice = bytes.get(range).ok_or(FormatError::TableOutOfBounds)?;
-    match slice.iter().position(|&b| b != 0) {
-        Some(i) => Err(FormatError::ReservedNotZero { offset: start.saturating_add(i) }),
+/// `ReservedNotZero` at the first non-zero byte of `bytes[range]`, `offset` bytes into
+/// the blob.
+fn check_zero(bytes: &[u8], range: core::ops::Range<usize>, offset: usize) -> Result<(), FormatError> {
+    match layout::first_nonzero(bytes, range) {
+        Some(at) => Err(FormatError::ReservedNotZero { offset: offset.saturating_add(at) }),
         None => Ok(()),
     }
 }
@@ -228,7 +210,7 @@ impl<'a> Container<'a> {
         if unknown != 0 {
             return Err(FormatError::UnknownRequiredFlags { flags: unknown });
         }
-        check_zero(bytes, RESERVED_HEADER)?;
+        check_zero(bytes, core::mem::offset_of!(RawHeader, reserved)..HEADER_LEN, 0)?;
         if header.section_count > MAX_SECTIONS {
             return Err(FormatError::TooManySections { count: header.section_count, max: MAX_SECTIONS });
         }
@@ -305,50 +287,36 @@ impl<'a> Container<'a> {
         (end <= self.bytes.len()).then_some(start..end)
     }
 
-    fn entry_bytes(&self, position: u32) -> Option<&'a [u8]> {
+    /// The bytes of entry `position` and where they start in the blob.
+    fn entry_bytes(&self, position: u32) -> Option<(&'a [u8], usize)> {
         let start = usize::try_from(position).ok()?.checked_mul(ENTRY_LEN)?.checked_add(HEADER_LEN)?;
-        self.bytes.get(start..start.checked_add(ENTRY_LEN)?)
+        Some((self.bytes.get(start..start.checked_add(ENTRY_LEN)?)?, start))
     }
 
     fn entry_key(&self, position: u32) -> Option<SectionKey> {
-        let entry = self.entry_bytes(position)?;
-        Some(SectionKey {
-            kind: read_u16(entry, entry_field::KIND)?,
-            index: read_u16(entry, entry_field::INDEX)?,
-            role: *entry.get(entry_field::ROLE)?,
-        })
+        let raw: RawEntry = layout::read(self.entry_bytes(position)?.0, 0)?;
+        Some(SectionKey { kind: raw.kind.get(), index: raw.index.get(), role: raw.role })
     }
 
     fn decode_entry(&self, position: u32, data_start: u64) -> Result<Section<'a>, FormatError> {
-        let entry = self.entry_bytes(position).ok_or(FormatError::TableOutOfBounds)?;
-        let entry_start = (position as usize).saturating_mul(ENTRY_LEN).saturating_add(HEADER_LEN);
         let short = FormatError::TableOutOfBounds;
-        if *entry.get(entry_field::RESERVED_BYTE).ok_or(short)? != 0 {
-            return Err(FormatError::ReservedNotZero {
-                offset: entry_start.saturating_add(entry_field::RESERVED_BYTE),
-            });
-        }
-        check_zero(entry, entry_field::RESERVED..ENTRY_LEN).map_err(|e| match e {
-            FormatError::ReservedNotZero { offset } => {
-                FormatError::ReservedNotZero { offset: entry_start.saturating_add(offset) }
-            }
-            other => other,
-        })?;
-        let key = self.entry_key(position).ok_or(short)?;
-        let code = *entry.get(entry_field::DTYPE).ok_or(short)?;
-        let dtype = Dtype::from_code(code).ok_or(FormatError::UnknownDtype { section: position, code })?;
-        let rank = *entry.get(entry_field::RANK).ok_or(short)?;
-        let mut shape = [0u32; MAX_RANK];
-        for (d, slot) in shape.iter_mut().enumerate() {
-            *slot = read_u32(entry, entry_field::SHAPE + 4 * d).ok_or(short)?;
-        }
+        let (entry, entry_start) = self.entry_bytes(position).ok_or(short)?;
+        let raw: RawEntry = layout::read(entry, 0).ok_or(short)?;
+        let reserved_byte = core::mem::offset_of!(RawEntry, reserved_byte);
+        check_zero(entry, reserved_byte..reserved_byte + 1, entry_start)?;
+        check_zero(entry, core::mem::offset_of!(RawEntry, reserved)..ENTRY_LEN, entry_start)?;
+        let key = SectionKey { kind: raw.kind.get(), index: raw.index.get(), role: raw.role };
+        let code = raw.dtype;
+        let dtype = Dtype::from_code(code).filter(|d| Dtype::IN_BLOBS.contains(d));
+        let dtype = dtype.ok_or(FormatError::UnknownDtype { section: position, code })?;
+        let rank = raw.rank;
+        let shape = raw.shape.map(U32Le::get);
         let rank_ok = (1..=MAX_RANK).contains(&usize::from(rank));
         let dims_ok = shape.iter().enumerate().all(|(d, &n)| (d < usize::from(rank)) == (n != 0));
         if !rank_ok || !dims_ok {
             return Err(FormatError::BadShape { section: position });
         }
-        let offset = read_u64(entry, entry_field::OFFSET).ok_or(short)?;
-        let len = read_u64(entry, entry_field::LEN).ok_or(short)?;
+        let (offset, len) = (raw.offset.get(), raw.len.get());
         let info = SectionInfo { key, dtype, shape, rank, offset, len };
         let expected =
             shape.iter().take(usize::from(rank)).try_fold(dtype.size() as u64, |acc, &d| acc.checked_mul(u64::from(d)));

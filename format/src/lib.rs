@@ -12,6 +12,7 @@ mod aligned;
 #[deny(clippy::indexing_slicing)]
 pub mod container;
 mod error;
+pub mod layout;
 pub mod metadata;
 #[deny(clippy::indexing_slicing)]
 pub mod model;

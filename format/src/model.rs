@@ -651,7 +651,7 @@ fn matrix<'a>(
             check_finite(v, &section, f16::to_f32)?;
             MatrixData::F16(v)
         }
-        Values::U8(_) => return Err(FormatError::WrongDtype { key }),
+        Values::U8(_) | Values::U32(_) => return Err(FormatError::WrongDtype { key }),
         Values::I8(values) => {
             let channels = match axis {
                 QuantAxis::Rows => dims[0],

@@ -36,6 +36,11 @@ macro_rules! dtypes {
                 }
             }
 
+            /// The stored code.
+            pub const fn code(self) -> u8 {
+                self as u8
+            }
+
             /// Bytes per element.
             pub const fn size(self) -> usize {
                 match self {
@@ -86,11 +91,17 @@ dtypes! {
     /// Unsigned byte (1.2): bit-packed codes, decoded through the companion code
     /// widths and codebook (FORMAT.md, "Coded latents").
     U8 = 4, u8, "u8";
+    /// Unsigned 32-bit integer, little endian: the trainer's data files (triangles,
+    /// cluster indices); no section of a blob holds it.
+    U32 = 5, u32, "u32";
 }
 
 impl Dtype {
     /// The dtypes a network's weights may be stored in.
     pub const WEIGHTS: &[Dtype] = &[Dtype::F32, Dtype::F16, Dtype::I8];
+
+    /// The dtypes a blob's sections may hold; u32 is the trainer's data files' alone.
+    pub const IN_BLOBS: &[Dtype] = &[Dtype::F32, Dtype::F16, Dtype::I8, Dtype::U8];
 
     /// The dtype of this name (`"f16"`), as in FORMAT.md.
     pub fn from_name(name: &str) -> Option<Self> {
@@ -98,88 +109,43 @@ impl Dtype {
     }
 }
 
-/// What a section holds. Codes not listed are unknown kinds, which readers skip
-/// (a newer minor version may add optional sections).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u16)]
-pub enum SectionKind {
-    /// Weight matrix `[outputs, inputs]` of light (environment) encoder layer `index`.
-    LightEncoderWeight = 1,
-    /// Bias `[outputs]` of light encoder layer `index`.
-    LightEncoderBias = 2,
-    /// Weight matrix `[outputs, inputs]` of DPI layer `index`.
-    DpiWeight = 3,
-    /// Bias `[outputs]` of DPI layer `index`.
-    DpiBias = 4,
-    /// Per-vertex transfer latents `[vertex_count, latent_dim]`.
-    TransferLatents = 5,
-    /// Weight matrix of transfer encoder layer `index` (optional, separate models only).
-    TransferEncoderWeight = 6,
-    /// Bias of transfer encoder layer `index`.
-    TransferEncoderBias = 7,
-    /// Vertex positions `[vertex_count, 3]`, f32 (optional).
-    VertexPositions = 8,
-}
-
-impl SectionKind {
-    /// Decodes a kind code; `None` for kinds this version does not know.
-    pub const fn from_code(code: u16) -> Option<Self> {
-        Some(match code {
-            1 => Self::LightEncoderWeight,
-            2 => Self::LightEncoderBias,
-            3 => Self::DpiWeight,
-            4 => Self::DpiBias,
-            5 => Self::TransferLatents,
-            6 => Self::TransferEncoderWeight,
-            7 => Self::TransferEncoderBias,
-            8 => Self::VertexPositions,
-            _ => return None,
-        })
-    }
-
-    /// Name used in messages and FORMAT.md.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Self::LightEncoderWeight => "light_encoder.weight",
-            Self::LightEncoderBias => "light_encoder.bias",
-            Self::DpiWeight => "dpi.weight",
-            Self::DpiBias => "dpi.bias",
-            Self::TransferLatents => "transfer_latents",
-            Self::TransferEncoderWeight => "transfer_encoder.weight",
-            Self::TransferEncoderBias => "transfer_encoder.bias",
-            Self::VertexPositions => "vertex_positions",
-        }
+crate::code_table! {
+    /// What a section holds. Codes not listed are unknown kinds, which readers skip
+    /// (a newer minor version may add optional sections).
+    pub enum SectionKind: u16 {
+        /// Weight matrix `[outputs, inputs]` of light (environment) encoder layer `index`.
+        LightEncoderWeight = 1, "light_encoder.weight";
+        /// Bias `[outputs]` of light encoder layer `index`.
+        LightEncoderBias = 2, "light_encoder.bias";
+        /// Weight matrix `[outputs, inputs]` of DPI layer `index`.
+        DpiWeight = 3, "dpi.weight";
+        /// Bias `[outputs]` of DPI layer `index`.
+        DpiBias = 4, "dpi.bias";
+        /// Per-vertex transfer latents `[vertex_count, latent_dim]`.
+        TransferLatents = 5, "transfer_latents";
+        /// Weight matrix of transfer encoder layer `index` (optional, separate models only).
+        TransferEncoderWeight = 6, "transfer_encoder.weight";
+        /// Bias of transfer encoder layer `index`.
+        TransferEncoderBias = 7, "transfer_encoder.bias";
+        /// Vertex positions `[vertex_count, 3]`, f32 (optional).
+        VertexPositions = 8, "vertex_positions";
     }
 }
 
-/// Which part of a tensor a section holds: the values, or the quantization
-/// parameters of an int8 tensor with the same kind and index.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Role {
-    /// The tensor's values.
-    Data = 0,
-    /// f32 scales, one per channel of the quantization axis.
-    Scale = 1,
-    /// i8 zero points, one per channel of the quantization axis.
-    ZeroPoint = 2,
-    /// u8 code widths in bits, one per latent dimension, of coded (u8) latents (1.2).
-    CodeWidths = 3,
-    /// f32 codebook of coded latents: dimension k's `2^width_k` values, in order (1.2).
-    Codebook = 4,
-}
-
-impl Role {
-    /// Decodes a role code.
-    pub const fn from_code(code: u8) -> Option<Self> {
-        match code {
-            0 => Some(Self::Data),
-            1 => Some(Self::Scale),
-            2 => Some(Self::ZeroPoint),
-            3 => Some(Self::CodeWidths),
-            4 => Some(Self::Codebook),
-            _ => None,
-        }
+crate::code_table! {
+    /// Which part of a tensor a section holds: the values, or the quantization
+    /// parameters of an int8 tensor with the same kind and index.
+    pub enum Role: u8 {
+        /// The tensor's values.
+        Data = 0, "data";
+        /// f32 scales, one per channel of the quantization axis.
+        Scale = 1, "scale";
+        /// i8 zero points, one per channel of the quantization axis.
+        ZeroPoint = 2, "zero point";
+        /// u8 code widths in bits, one per latent dimension, of coded (u8) latents (1.2).
+        CodeWidths = 3, "code widths";
+        /// f32 codebook of coded latents: dimension k's `2^width_k` values, in order (1.2).
+        Codebook = 4, "codebook";
     }
 }
 
@@ -210,10 +176,7 @@ impl fmt::Display for SectionKey {
         write!(f, "[{}]", self.index)?;
         match Role::from_code(self.role) {
             Some(Role::Data) => Ok(()),
-            Some(Role::Scale) => f.write_str(" scale"),
-            Some(Role::ZeroPoint) => f.write_str(" zero point"),
-            Some(Role::CodeWidths) => f.write_str(" code widths"),
-            Some(Role::Codebook) => f.write_str(" codebook"),
+            Some(role) => write!(f, " {}", role.name()),
             None => write!(f, " role#{}", self.role),
         }
     }

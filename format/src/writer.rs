@@ -10,9 +10,10 @@ use half::f16;
 use crate::aligned::AlignedBytes;
 use crate::container::{
     CHECKSUM_OFFSET, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, FLAG_FEATURE_HEAD, HEADER_LEN, MAGIC, MAJOR_VERSION,
-    MAX_METADATA_LEN, MAX_SECTIONS, align_up, compute_checksum, data_start, entry_field, header_field,
+    MAX_METADATA_LEN, MAX_SECTIONS, RawEntry, RawHeader, align_up, compute_checksum, data_start,
 };
 use crate::error::FormatError;
+use crate::layout::U32Le;
 use crate::metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
 use crate::model::Blob;
 use crate::quant::{pack_codes, quantize_cols, quantize_rows};
@@ -69,6 +70,9 @@ fn write_container_minor(
         if s.shape.is_empty() || s.shape.len() > MAX_RANK || s.shape.contains(&0) {
             return Err(FormatError::Unrepresentable { what: "section rank must be 1..=4 with non-zero dimensions" });
         }
+        if !Dtype::IN_BLOBS.contains(&s.dtype) {
+            return Err(FormatError::Unrepresentable { what: "a section of a dtype blobs do not hold (u32)" });
+        }
         let expected = s.shape.iter().try_fold(s.dtype.size() as u64, |a, &d| a.checked_mul(u64::from(d)));
         if expected != Some(s.bytes.len() as u64) {
             return Err(FormatError::Unrepresentable { what: "section bytes do not match its shape and dtype" });
@@ -79,27 +83,37 @@ fn write_container_minor(
     }
     let total = if sections.is_empty() { (HEADER_LEN + metadata.len()) as u64 } else { end };
     let mut out = AlignedBytes::zeroed(usize::try_from(total).map_err(|_| overflow)?);
-    out[..8].copy_from_slice(&MAGIC);
-    let put = |out: &mut [u8], at: usize, bytes: &[u8]| out[at..at + bytes.len()].copy_from_slice(bytes);
-    put(&mut out, header_field::MAJOR, &MAJOR_VERSION.to_le_bytes());
-    put(&mut out, header_field::MINOR, &minor.to_le_bytes());
-    put(&mut out, header_field::FLAGS, &flags.to_le_bytes());
-    put(&mut out, header_field::TOTAL_LEN, &total.to_le_bytes());
-    put(&mut out, header_field::METADATA_LEN, &metadata_len.to_le_bytes());
-    put(&mut out, header_field::SECTION_COUNT, &count.to_le_bytes());
+    let header = RawHeader {
+        magic: MAGIC,
+        major: MAJOR_VERSION.into(),
+        minor: minor.into(),
+        flags: flags.into(),
+        total_len: total.into(),
+        checksum: 0.into(),
+        metadata_len: metadata_len.into(),
+        section_count: count.into(),
+        reserved: [0; 28],
+    };
+    out[..HEADER_LEN].copy_from_slice(bytemuck::bytes_of(&header));
     for (i, (s, &offset)) in sections.iter().zip(&offsets).enumerate() {
-        let e = HEADER_LEN + i * ENTRY_LEN;
-        let entry = &mut out[e..e + ENTRY_LEN];
-        put(entry, entry_field::KIND, &s.key.kind.to_le_bytes());
-        put(entry, entry_field::INDEX, &s.key.index.to_le_bytes());
-        entry[entry_field::ROLE] = s.key.role;
-        entry[entry_field::DTYPE] = s.dtype as u8;
-        entry[entry_field::RANK] = s.shape.len() as u8;
-        put(entry, entry_field::OFFSET, &offset.to_le_bytes());
-        put(entry, entry_field::LEN, &(s.bytes.len() as u64).to_le_bytes());
-        for (d, &dim) in s.shape.iter().enumerate() {
-            put(entry, entry_field::SHAPE + 4 * d, &dim.to_le_bytes());
+        let mut shape = [U32Le::new(0); MAX_RANK];
+        for (slot, &dim) in shape.iter_mut().zip(s.shape) {
+            *slot = dim.into();
         }
+        let entry = RawEntry {
+            kind: s.key.kind.into(),
+            index: s.key.index.into(),
+            role: s.key.role,
+            dtype: s.dtype.code(),
+            rank: s.shape.len() as u8,
+            reserved_byte: 0,
+            offset: offset.into(),
+            len: (s.bytes.len() as u64).into(),
+            shape,
+            reserved: [0; 8],
+        };
+        let e = HEADER_LEN + i * ENTRY_LEN;
+        out[e..e + ENTRY_LEN].copy_from_slice(bytemuck::bytes_of(&entry));
         let start = offset as usize;
         out[start..start + s.bytes.len()].copy_from_slice(s.bytes);
     }
@@ -163,6 +177,7 @@ impl TensorBuf {
             Dtype::F16 => Ok(Self::f16(values)),
             Dtype::I8 => Ok(Self::quantize_weights(values, cols)),
             Dtype::U8 => Err(FormatError::Unrepresentable { what: "weights cannot be stored as u8 codes" }),
+            Dtype::U32 => Err(FormatError::Unrepresentable { what: "weights cannot be stored as u32" }),
         }
     }
 

@@ -235,6 +235,51 @@ fn checkpoints_of_the_flat_configuration_still_load() {
     assert!(neural.progress.is_finished() && neural.neural.is_some());
 }
 
+/// Data files of version 1 (u32 arrays under code 3), the seeds committed then as
+/// `v1_*`, read as the same arrays and metadata as the version 2 files written today.
+#[test]
+fn data_files_of_version_1_read_as_today() {
+    use nbf_trainer::io::datafile::{DataFile, Dtype};
+    let d = scratch("v1");
+    let today = seeds("v1");
+    for (target, name) in [("load_bake", "tetra.bake"), ("load_envs", "sky.envs"), ("load_ckpt", "run.ckpt")] {
+        let (_, bytes) = today[target].iter().find(|(n, _)| *n == name).unwrap();
+        let path = d.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        let new = DataFile::open(&path).unwrap();
+        let old = DataFile::open(&fuzz_dir().join("seeds").join(target).join(format!("v1_{name}"))).unwrap();
+        assert_eq!((old.major(), new.major()), (1, 2), "{name}");
+        assert_eq!(without_scratch(old.metadata()), without_scratch(new.metadata()), "{name}");
+        let specs = |f: &DataFile| f.arrays().map(|(s, _)| s.clone()).collect::<Vec<_>>();
+        assert_eq!(specs(&old), specs(&new), "{name}");
+        let mut u32_arrays = 0;
+        for (spec, _) in new.arrays() {
+            let (n, c) = (spec.name.as_str(), spec.cols);
+            match spec.dtype {
+                Dtype::F32 => assert_eq!(old.f32(n, c).unwrap(), new.f32(n, c).unwrap(), "{name}: {n}"),
+                Dtype::F16 => assert_eq!(old.f16(n, c).unwrap(), new.f16(n, c).unwrap(), "{name}: {n}"),
+                Dtype::U32 => {
+                    assert_eq!(old.u32(n, c).unwrap(), new.u32(n, c).unwrap(), "{name}: {n}");
+                    u32_arrays += 1;
+                }
+                other => panic!("{name}: array {n} of {other:?}"),
+            }
+        }
+        assert!(target != "load_bake" || u32_arrays == 1, "the bake's triangles are its u32 array");
+    }
+}
+
+/// `metadata` with the scratch folders of the runs that wrote it left out of its paths.
+fn without_scratch(metadata: &serde_json::Value) -> serde_json::Value {
+    use serde_json::Value;
+    match metadata {
+        Value::String(s) if s.contains("nbf-fuzz-seeds-") => Value::String(s.rsplit('/').next().unwrap_or("").into()),
+        Value::Array(a) => Value::Array(a.iter().map(without_scratch).collect()),
+        Value::Object(o) => Value::Object(o.iter().map(|(k, v)| (k.clone(), without_scratch(v))).collect()),
+        other => other.clone(),
+    }
+}
+
 /// The seeds are valid files: each loads (a fuzzer starting from errors only would
 /// spend its time in the first check).
 #[test]

@@ -167,7 +167,7 @@ fn data_file_json(path: &Path, file: &DataFile) -> Value {
     json!({
         "file": path.display().to_string(),
         "kind": file.kind().map_or("unknown", Kind::name),
-        "version": datafile::MAJOR,
+        "version": file.major(),
         "bytes": file.len(),
         "metadata": file.metadata(),
         "arrays": arrays,
@@ -179,7 +179,7 @@ fn describe_data_file(file: &DataFile, summary: &str) -> String {
     let mut out = format!(
         "nbf {} file (data format {}), {}, {count} array{}\n{summary}",
         file.kind().map_or("unknown", Kind::name),
-        datafile::MAJOR,
+        file.major(),
         plural_bytes(file.len() as usize),
         if count == 1 { "" } else { "s" }
     );

@@ -128,7 +128,7 @@ fn latent_bytes(model: &Model<'_>) -> usize {
 }
 
 /// Everything in a blob but its per-vertex latents and positions: the model that
-/// its vertices share (what issue 11's budgets bound).
+/// its vertices share (what the shared-bytes budgets bound).
 pub fn network_bytes(model: &Model<'_>) -> usize {
     let latents = model.vertex_count() as usize * latent_bytes(model);
     let positions = model.blob().positions().map_or(0, |p| p.len() * 12);

@@ -1,83 +1,84 @@
-//! The trainer's data files (bakes and environment sets): named arrays at 64-byte
+//! The trainer's data files (bakes, environment sets, checkpoints): named arrays at 64-byte
 //! aligned offsets behind a small header, written as a stream (never held in memory
 //! whole), atomically (temporary file, then rename), and read memory-mapped.
-//! `trainer/DATASET.md` is the specification.
+//! `trainer/DATASET.md` is the specification. The header, the table entries, the
+//! element types and the checksum are the blob's layout kit (`nbf_format::layout`,
+//! `nbf_format::Dtype`).
 
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, bail, ensure};
+use nbf_format::layout::{self, U16Le, U32Le, U64Le};
 
 /// First 8 bytes of every data file.
 pub const MAGIC: [u8; 8] = *b"NBFDATA\0";
-/// Major version written and read.
-pub const MAJOR: u16 = 1;
+/// Version written: 2, whose element types are the blob's dtype codes.
+pub const MAJOR: u16 = 2;
+/// The oldest version read: 1, whose code 3 is u32 (the blob's i8).
+pub const OLDEST_MAJOR: u16 = 1;
 const HEADER_LEN: usize = 64;
-/// Byte offset of the CRC-32 of everything after the header.
-const CHECKSUM_OFFSET: usize = 24;
 const ENTRY_LEN: usize = 64;
 const NAME_LEN: usize = 32;
 const MAX_ARRAYS: u32 = 64;
 const MAX_METADATA: u32 = 1 << 20;
 
-/// Element type of an array.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Dtype {
-    /// f32.
-    F32 = 1,
-    /// f16.
-    F16 = 2,
-    /// u32.
-    U32 = 3,
+/// The header as stored (`DATASET.md`, "Layout"), with the blob's field types.
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+struct Header {
+    magic: [u8; 8],
+    major: U16Le,
+    /// Zero.
+    minor: U16Le,
+    kind: U32Le,
+    total_len: U64Le,
+    /// CRC-32 of everything after the header.
+    checksum: U32Le,
+    array_count: U32Le,
+    metadata_len: U32Le,
+    reserved: [u8; 28],
 }
 
-impl Dtype {
-    /// Its name in tables: `f32`, `f16`, `u32`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Dtype::F32 => "f32",
-            Dtype::F16 => "f16",
-            Dtype::U32 => "u32",
-        }
-    }
+/// An array's table entry as stored.
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+struct Entry {
+    /// UTF-8, NUL-padded.
+    name: [u8; NAME_LEN],
+    dtype: U32Le,
+    reserved: [u8; 4],
+    rows: U64Le,
+    cols: U64Le,
+    offset: U64Le,
+}
 
-    fn size(self) -> u64 {
-        match self {
-            Dtype::F32 | Dtype::U32 => 4,
-            Dtype::F16 => 2,
-        }
-    }
+const _: () = assert!(std::mem::size_of::<Header>() == HEADER_LEN && std::mem::size_of::<Entry>() == ENTRY_LEN);
+/// Byte offset of the checksum, stored when the file is complete.
+const CHECKSUM_OFFSET: usize = std::mem::offset_of!(Header, checksum);
 
-    fn from_code(code: u32) -> Option<Self> {
-        match code {
-            1 => Some(Dtype::F32),
-            2 => Some(Dtype::F16),
-            3 => Some(Dtype::U32),
-            _ => None,
-        }
+/// Element type of an array: the blob's dtype table, one for both kinds of file.
+pub use nbf_format::Dtype;
+
+/// The element type of a stored code, in a file of version `major`.
+fn dtype_of_code(major: u16, code: u32) -> Option<Dtype> {
+    match (major, code) {
+        (1, 3) => Some(Dtype::U32),
+        (1, 1 | 2) | (2, _) => Dtype::from_code(u8::try_from(code).ok()?),
+        _ => None,
     }
 }
 
-/// Which schema a file follows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Kind {
-    /// A bake: mesh and transfer images.
-    Bake = 1,
-    /// A set of environment maps.
-    Envs = 2,
-    /// A training checkpoint.
-    Checkpoint = 3,
-}
-
-impl Kind {
-    /// What files of this kind hold, in words.
-    pub fn name(self) -> &'static str {
-        match self {
-            Kind::Bake => "bake",
-            Kind::Envs => "environment set",
-            Kind::Checkpoint => "checkpoint",
-        }
+nbf_format::code_table! {
+    /// Which schema a file follows.
+    pub enum Kind: u32 {
+        /// A bake: mesh and transfer images.
+        Bake = 1, "bake";
+        /// A set of environment maps.
+        Envs = 2, "environment set";
+        /// A training checkpoint.
+        Checkpoint = 3, "checkpoint";
     }
 }
 
@@ -104,13 +105,13 @@ impl ArraySpec {
     pub fn byte_len(&self) -> anyhow::Result<u64> {
         self.rows
             .checked_mul(self.cols)
-            .and_then(|n| n.checked_mul(self.dtype.size()))
+            .and_then(|n| n.checked_mul(self.dtype.size() as u64))
             .with_context(|| format!("array {} is too large", self.name))
     }
 }
 
 fn align64(x: u64) -> u64 {
-    x.div_ceil(64) * 64
+    layout::align_up(x, 64).unwrap_or(u64::MAX)
 }
 
 /// Writes a data file array by array, in the order of the specs given to `create`.
@@ -147,23 +148,31 @@ impl DataFileWriter {
             offsets.push(at);
             at = align64(at + spec.byte_len()?);
         }
-        let total = at;
-        let mut header = vec![0u8; HEADER_LEN];
-        header[..8].copy_from_slice(&MAGIC);
-        header[8..10].copy_from_slice(&MAJOR.to_le_bytes());
-        header[12..16].copy_from_slice(&(kind as u32).to_le_bytes());
-        header[16..24].copy_from_slice(&total.to_le_bytes());
-        header[28..32].copy_from_slice(&(specs.len() as u32).to_le_bytes());
-        header[32..36].copy_from_slice(&(metadata.len() as u32).to_le_bytes());
+        let header = Header {
+            magic: MAGIC,
+            major: MAJOR.into(),
+            minor: 0.into(),
+            kind: kind.code().into(),
+            total_len: at.into(),
+            checksum: 0.into(),
+            array_count: (specs.len() as u32).into(),
+            metadata_len: (metadata.len() as u32).into(),
+            reserved: [0; 28],
+        };
+        let header = bytemuck::bytes_of(&header).to_vec();
         let mut rest = Vec::new();
         for (spec, &offset) in specs.iter().zip(&offsets) {
-            let mut entry = [0u8; ENTRY_LEN];
-            entry[..spec.name.len()].copy_from_slice(spec.name.as_bytes());
-            entry[32..36].copy_from_slice(&(spec.dtype as u32).to_le_bytes());
-            entry[40..48].copy_from_slice(&spec.rows.to_le_bytes());
-            entry[48..56].copy_from_slice(&spec.cols.to_le_bytes());
-            entry[56..64].copy_from_slice(&offset.to_le_bytes());
-            rest.extend_from_slice(&entry);
+            let mut name = [0u8; NAME_LEN];
+            name[..spec.name.len()].copy_from_slice(spec.name.as_bytes());
+            let entry = Entry {
+                name,
+                dtype: u32::from(spec.dtype.code()).into(),
+                reserved: [0; 4],
+                rows: spec.rows.into(),
+                cols: spec.cols.into(),
+                offset: offset.into(),
+            };
+            rest.extend_from_slice(bytemuck::bytes_of(&entry));
         }
         rest.extend_from_slice(&metadata);
         crate::io::output::check_output_file(path)?;
@@ -254,7 +263,7 @@ impl DataFileWriter {
 /// the checksum); shorter than a header, they are left as they are.
 pub fn seal(bytes: &mut [u8]) {
     if bytes.len() >= HEADER_LEN {
-        let crc = crc32fast::hash(&bytes[HEADER_LEN..]);
+        let crc = layout::crc32_without(bytes, 0..HEADER_LEN);
         bytes[CHECKSUM_OFFSET..CHECKSUM_OFFSET + 4].copy_from_slice(&crc.to_le_bytes());
     }
 }
@@ -272,6 +281,7 @@ pub struct DataFile {
     map: memmap2::Mmap,
     path: PathBuf,
     kind: u32,
+    major: u16,
     metadata: serde_json::Value,
     arrays: Vec<(ArraySpec, u64)>,
 }
@@ -287,45 +297,40 @@ impl DataFile {
         #[allow(unsafe_code)]
         let map = unsafe { memmap2::Mmap::map(&file) }.with_context(|| format!("cannot map {name}"))?;
         let b = &map[..];
-        ensure!(b.len() >= HEADER_LEN && b[..8] == MAGIC, "{name} is not an nbf data file");
-        let u32_at = |at: usize| u32::from_le_bytes(b[at..at + 4].try_into().unwrap_or_default());
-        let u64_at = |at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap_or_default());
-        let major = u16::from_le_bytes([b[8], b[9]]);
-        ensure!(major == MAJOR, "{name}: data file version {major} is not supported (this build reads {MAJOR})");
+        let header = layout::read::<Header>(b, 0).filter(|h| h.magic == MAGIC);
+        let header = header.with_context(|| format!("{name} is not an nbf data file"))?;
+        let major = header.major.get();
         ensure!(
-            u64_at(16) == b.len() as u64,
-            "{name}: truncated or padded ({} bytes, header says {})",
-            b.len(),
-            u64_at(16)
+            (OLDEST_MAJOR..=MAJOR).contains(&major),
+            "{name}: data file version {major} is not supported (this build reads {OLDEST_MAJOR} to {MAJOR})"
         );
-        let count = u32_at(28);
-        let metadata_len = u32_at(32);
+        let total_len = header.total_len.get();
+        ensure!(
+            total_len == b.len() as u64,
+            "{name}: truncated or padded ({} bytes, header says {total_len})",
+            b.len()
+        );
+        let (count, metadata_len) = (header.array_count.get(), header.metadata_len.get());
         ensure!(count <= MAX_ARRAYS && metadata_len <= MAX_METADATA, "{name}: corrupt header");
         let table_end = HEADER_LEN + ENTRY_LEN * count as usize;
         let metadata_end = table_end + metadata_len as usize;
         ensure!(metadata_end <= b.len(), "{name}: corrupt header");
-        let computed = crc32fast::hash(&b[HEADER_LEN..]);
-        ensure!(computed == u32_at(CHECKSUM_OFFSET), "{name}: checksum mismatch, the file is corrupted");
+        let computed = layout::crc32_without(b, 0..HEADER_LEN);
+        ensure!(computed == header.checksum.get(), "{name}: checksum mismatch, the file is corrupted");
         let mut arrays = Vec::new();
         let mut previous_end = align64(metadata_end as u64);
         for i in 0..count as usize {
-            let e = &b[HEADER_LEN + i * ENTRY_LEN..HEADER_LEN + (i + 1) * ENTRY_LEN];
-            let name_bytes = &e[..NAME_LEN];
-            let end = name_bytes.iter().position(|&c| c == 0).unwrap_or(NAME_LEN);
-            let array_name =
-                std::str::from_utf8(&name_bytes[..end]).with_context(|| format!("{name}: bad array name"))?;
-            let dtype = Dtype::from_code(u32::from_le_bytes(e[32..36].try_into()?))
+            let e: Entry =
+                layout::read(b, HEADER_LEN + i * ENTRY_LEN).with_context(|| format!("{name}: corrupt table"))?;
+            let end = e.name.iter().position(|&c| c == 0).unwrap_or(NAME_LEN);
+            let array_name = std::str::from_utf8(&e.name[..end]).with_context(|| format!("{name}: bad array name"))?;
+            let dtype = dtype_of_code(major, e.dtype.get())
                 .with_context(|| format!("{name}: array {array_name} has an unknown dtype"))?;
-            let spec = ArraySpec::new(
-                array_name,
-                dtype,
-                u64::from_le_bytes(e[40..48].try_into()?),
-                u64::from_le_bytes(e[48..56].try_into()?),
-            );
-            let offset = u64::from_le_bytes(e[56..64].try_into()?);
+            let spec = ArraySpec::new(array_name, dtype, e.rows.get(), e.cols.get());
+            let offset = e.offset.get();
             let len = spec.byte_len()?;
             ensure!(
-                offset % 64 == 0
+                offset.is_multiple_of(64)
                     && offset >= previous_end
                     && offset.checked_add(len).is_some_and(|e| e <= b.len() as u64),
                 "{name}: array {array_name} lies outside the file"
@@ -335,7 +340,7 @@ impl DataFile {
         }
         let metadata =
             serde_json::from_slice(&b[table_end..metadata_end]).with_context(|| format!("{name}: bad metadata"))?;
-        Ok(Self { kind: u32_at(12), map, path: path.to_path_buf(), metadata, arrays })
+        Ok(Self { kind: header.kind.get(), major, map, path: path.to_path_buf(), metadata, arrays })
     }
 
     /// The file's path.
@@ -345,7 +350,12 @@ impl DataFile {
 
     /// The kind its header names, when this build knows it.
     pub fn kind(&self) -> Option<Kind> {
-        [Kind::Bake, Kind::Envs, Kind::Checkpoint].into_iter().find(|&k| k as u32 == self.kind)
+        Kind::from_code(self.kind)
+    }
+
+    /// The version it was written in (`OLDEST_MAJOR..=MAJOR`).
+    pub fn major(&self) -> u16 {
+        self.major
     }
 
     /// Checks the file's kind.
