@@ -1,4 +1,4 @@
-//! nbf's neural recipe (`[neural]`, `configs/neural.toml`): the transfer images in a
+//! nbf's neural recipe (`Recipe::Neural`, `configs/neural.toml`): the transfer images in a
 //! light-weighted basis of K coefficients (`fit::basis`: orthonormal in the metric of the
 //! training lights); a vertex stores its first D, int8; a nonlinear decoder predicts
 //! all K from them, `c = W [z; act(A z + a)] + b`. The light projects onto what the

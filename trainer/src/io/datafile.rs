@@ -24,7 +24,7 @@ const NAME_LEN: usize = 32;
 const MAX_ARRAYS: u32 = 64;
 const MAX_METADATA: u32 = 1 << 20;
 
-/// The header as stored (`DATASET.md`, "Layout"), with the blob's field types.
+/// The header as stored (`DATASET.md`, "Container"), of the blob's field types.
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
 struct Header {
