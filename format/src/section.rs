@@ -10,48 +10,26 @@ pub const SECTION_ALIGN: usize = 64;
 /// The largest rank of a section.
 pub const MAX_RANK: usize = 4;
 
-/// The dtype table: one line per element type, from which [`Dtype`] (its code, size
-/// and name) and [`Values`] (a section's elements, typed) are made. A new dtype is a
+/// The dtype table: one line per element type, from which [`Dtype`] (a code table, see
+/// `code_table!`, with each element's size) and [`Values`] (a section's elements,
+/// typed) are made. A new dtype is a
 /// new line here, a `MatrixData` variant if weights may use it (`model.rs`), a kernel
 /// arm in the runtime and a `TensorBuf::weights` arm in the writer; FORMAT.md's
 /// "Compatibility" says which version and flag it needs.
 macro_rules! dtypes {
     ($($(#[$doc:meta])* $variant:ident = $code:literal, $ty:ty, $name:literal;)+) => {
-        /// Element type of a section.
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-        #[repr(u8)]
-        pub enum Dtype {
-            $($(#[$doc])* $variant = $code,)+
+        crate::code_table! {
+            /// Element type of a section (or of a data file's array).
+            pub enum Dtype: u8 {
+                $($(#[$doc])* $variant = $code, $name;)+
+            }
         }
 
         impl Dtype {
-            /// Every dtype, in code order.
-            pub const ALL: &[Dtype] = &[$(Self::$variant),+];
-
-            /// Decodes a dtype code.
-            pub const fn from_code(code: u8) -> Option<Self> {
-                match code {
-                    $($code => Some(Self::$variant),)+
-                    _ => None,
-                }
-            }
-
-            /// The stored code.
-            pub const fn code(self) -> u8 {
-                self as u8
-            }
-
             /// Bytes per element.
             pub const fn size(self) -> usize {
                 match self {
                     $(Self::$variant => core::mem::size_of::<$ty>(),)+
-                }
-            }
-
-            /// Lower-case name, as in FORMAT.md.
-            pub const fn name(self) -> &'static str {
-                match self {
-                    $(Self::$variant => $name,)+
                 }
             }
         }

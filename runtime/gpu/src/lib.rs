@@ -304,10 +304,12 @@ impl GpuModel {
             offset: slot * dispatch_stride,
             size: std::num::NonZeroU64::new(params_size),
         };
+        let layout = gpu.pipeline.get_bind_group_layout(0);
         let bind_groups = (0..u64::from(slots))
             .map(|slot| {
                 bind_group(
                     gpu,
+                    &layout,
                     [
                         light.as_entire_binding(),
                         wgpu::BindingResource::Buffer(window(slot)),
@@ -386,18 +388,13 @@ fn latent_words(model: &Model<'_>, params: &mut Params) -> Result<LatentWords, G
 }
 
 /// The bind group of one dispatch: the shader's bindings 0 to 7, in order.
-fn bind_group(gpu: &Gpu, resources: [wgpu::BindingResource<'_>; 8]) -> wgpu::BindGroup {
+fn bind_group(gpu: &Gpu, layout: &wgpu::BindGroupLayout, resources: [wgpu::BindingResource<'_>; 8]) -> wgpu::BindGroup {
     let entries: Vec<wgpu::BindGroupEntry<'_>> = resources
         .into_iter()
         .enumerate()
         .map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource })
         .collect();
-    let layout = gpu.pipeline.get_bind_group_layout(0);
-    gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("nbf shade"),
-        layout: &layout,
-        entries: &entries,
-    })
+    gpu.device.create_bind_group(&wgpu::BindGroupDescriptor { label: Some("nbf shade"), layout, entries: &entries })
 }
 
 /// The DPI network as the shader reads it: the transfer half of the first layer

@@ -190,8 +190,8 @@ impl<'a> Model<'a> {
         width: usize,
     ) -> Result<(), Error> {
         let Some(dpi0) = self.blob.dpi().first().filter(|_| width > 0) else { return Ok(()) };
+        let w = weights.get_mut(..d).ok_or(unsupported("scratch too small"))?;
         for o in 0..width {
-            let w = weights.get_mut(..d).ok_or(unsupported("scratch too small"))?;
             dpi0.weight.row_segment_into(o, 0, w).ok_or(unsupported("dpi weights"))?;
             let b = dpi0.bias.get(o).copied().unwrap_or(0.0);
             for c in 0..3 {

@@ -36,6 +36,18 @@ pub struct OtherBake {
     pub bake: Box<Bake>,
 }
 
+impl OtherBake {
+    /// That the bake has `vertices` vertices of `texels` texels each.
+    fn check_shape(&self, vertices: usize, texels: usize) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.bake.info().vertex_count as usize == vertices && self.bake.texels() == texels,
+            "bake {} is not of the scene's mesh and resolution",
+            self.name
+        );
+        Ok(())
+    }
+}
+
 impl Method for OtherBake {
     fn label(&self) -> String {
         self.name.clone()
@@ -59,20 +71,11 @@ impl Method for OtherBake {
     }
 
     fn check_scene(&self, scene: &Bake, positions: &[Vec3]) -> anyhow::Result<()> {
-        anyhow::ensure!(
-            self.bake.info().vertex_count as usize == positions.len() && self.bake.texels() == scene.texels(),
-            "bake {} is not of the scene's mesh and resolution",
-            self.name
-        );
-        Ok(())
+        self.check_shape(positions.len(), scene.texels())
     }
 
     fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
-        anyhow::ensure!(
-            self.bake.info().vertex_count as usize == vertices && self.bake.texels() == env.texels.len(),
-            "bake {} is not of the scene's mesh and resolution",
-            self.name
-        );
+        self.check_shape(vertices, env.texels.len())?;
         let start = Instant::now();
         let out = reference_radiance(&self.bake, env, albedo)?;
         Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))

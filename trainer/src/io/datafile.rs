@@ -61,13 +61,17 @@ const CHECKSUM_OFFSET: usize = std::mem::offset_of!(Header, checksum);
 /// Element type of an array: the blob's dtype table, one for both kinds of file.
 pub use nbf_format::Dtype;
 
+/// The element types data files hold.
+const DATA_FILE_DTYPES: &[Dtype] = &[Dtype::F32, Dtype::F16, Dtype::U32];
+
 /// The element type of a stored code, in a file of version `major`.
 fn dtype_of_code(major: u16, code: u32) -> Option<Dtype> {
-    match (major, code) {
-        (1, 3) => Some(Dtype::U32),
-        (1, 1 | 2) | (2, _) => Dtype::from_code(u8::try_from(code).ok()?),
-        _ => None,
-    }
+    let dtype = match (major, code) {
+        (1, 3) => Dtype::U32,
+        (1, 1 | 2) | (2, _) => Dtype::from_code(u8::try_from(code).ok()?)?,
+        _ => return None,
+    };
+    DATA_FILE_DTYPES.contains(&dtype).then_some(dtype)
 }
 
 nbf_format::code_table! {
@@ -145,6 +149,12 @@ impl DataFileWriter {
         let mut at = align64((HEADER_LEN + ENTRY_LEN * specs.len() + metadata.len()) as u64);
         for spec in &specs {
             ensure!(spec.name.len() < NAME_LEN, "array name {} is longer than 31 bytes", spec.name);
+            ensure!(
+                DATA_FILE_DTYPES.contains(&spec.dtype),
+                "array {} of {}: data files hold f32, f16 and u32",
+                spec.name,
+                spec.dtype.name()
+            );
             offsets.push(at);
             at = align64(at + spec.byte_len()?);
         }
@@ -422,5 +432,36 @@ impl DataFile {
     pub fn u32(&self, name: &str, cols: u64) -> anyhow::Result<(&[u32], u64)> {
         let (b, rows) = self.bytes(name, Dtype::U32, Some(cols))?;
         Ok((bytemuck::try_cast_slice(b).map_err(|e| anyhow::anyhow!("{e:?}"))?, rows))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The blob's i8 and u8 are in the shared dtype table, but no data file holds them:
+    /// the writer refuses them, and so does the reader (version 2's code 3 is i8).
+    #[test]
+    fn data_files_hold_only_their_own_element_types() {
+        let dir = std::env::temp_dir().join(format!("nbf-datafile-dtypes-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let i8_array = vec![ArraySpec::new("codes", Dtype::I8, 1, 4)];
+        let refused = DataFileWriter::create(&dir.join("i8.bake"), Kind::Bake, &serde_json::json!({}), i8_array);
+        assert!(refused.err().unwrap().to_string().contains("data files hold f32, f16 and u32"));
+
+        let path = dir.join("f32.bake");
+        let spec = vec![ArraySpec::new("values", Dtype::F32, 1, 1)];
+        let mut writer = DataFileWriter::create(&path, Kind::Bake, &serde_json::json!({}), spec).unwrap();
+        writer.write(&1.0f32.to_le_bytes()).unwrap();
+        writer.finish().unwrap();
+        assert_eq!(DataFile::open(&path).unwrap().arrays().next().unwrap().0.dtype, Dtype::F32);
+        let mut bytes = std::fs::read(&path).unwrap();
+        let dtype_at = HEADER_LEN + std::mem::offset_of!(Entry, dtype);
+        bytes[dtype_at] = Dtype::I8.code();
+        seal(&mut bytes);
+        std::fs::write(&path, &bytes).unwrap();
+        let error = DataFile::open(&path).err().unwrap().to_string();
+        assert!(error.contains("array values has an unknown dtype"), "{error}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
