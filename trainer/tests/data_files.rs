@@ -255,6 +255,7 @@ fn a_blob_of_another_scene_is_refused_before_any_picture() {
     let eval_settings = nbf_trainer::eval::EvalSettings {
         camera: Default::default(),
         albedo: [0.8; 3],
+        highlight: 1.0,
         out: out.clone(),
         pictures: true,
         folder_per_environment: true,

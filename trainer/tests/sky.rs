@@ -144,5 +144,73 @@ fn a_sweep_is_a_folder_of_maps_and_one_sky_a_file() {
         nbf().args(["sky", "--elevation", "5", "--width", "64", "--out"]).arg(dir.join("one.hdr")).output().unwrap();
     assert!(one.status.success(), "{}", String::from_utf8_lossy(&one.stderr));
     assert_eq!(load_equirect(&dir.join("one.hdr")).unwrap().width, 64);
+    // A sweep straight into an environment set: the skies' energies, no image.
+    let set = nbf()
+        .args(["sky", "--elevations", "2,40", "--azimuths", "0,90,180", "--res", "16", "--out"])
+        .arg(dir.join("sweep.envs"))
+        .output()
+        .unwrap();
+    assert!(set.status.success(), "{}", String::from_utf8_lossy(&set.stderr));
+    let set = EnvSet::open(&dir.join("sweep.envs")).unwrap();
+    assert_eq!((set.len(), set.texels()), (6, 256));
+    assert_eq!(set.info().maps[1].source, "sky-e2-a90-t3.hdr");
+    for (m, elevation) in [(0, 2.0), (5, 40.0)] {
+        let azimuth = [0.0, 90.0, 180.0][m % 3];
+        let params = SkyParams { elevation_degrees: elevation, azimuth_degrees: azimuth, ..SkyParams::default() };
+        let mut texels = vec![[0.0f32; 3]; 256];
+        Sky::new(params).unwrap().octahedral_into(16, 2, &mut texels).unwrap();
+        let (expected, stored) = (energy(&texels, 16), set.energy(m).unwrap());
+        for c in 0..3 {
+            assert!(within(f64::from(stored[c]), expected[c], 1e-5), "map {m}: {stored:?} against {expected:?}");
+        }
+    }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn eval_scores_a_coarser_bake_against_a_finer_one_and_frames_the_shadow() {
+    let dir = scratch("resolutions");
+    let nbf = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().unwrap();
+        assert!(out.status.success(), "nbf {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    };
+    let mesh = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("demo/dragon_vrip_res4.ply.gz");
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    for (name, n) in [("n8.bake", "8"), ("n16.bake", "16")] {
+        let mesh = mesh.to_str().unwrap();
+        nbf(&["bake", "--mesh", mesh, "--floor", "--res", n, "--rays-per-texel", "1", "--out", &path(name)]);
+    }
+    nbf(&["sky", "--elevation", "20", "--azimuth", "60", "--out", &path("sky.hdr")]);
+    let n8 = format!("n8={}", path("n8.bake"));
+    let other = format!("other={}", path("n16.bake"));
+    nbf(&[
+        "eval",
+        "--scene",
+        &path("n16.bake"),
+        "--maps",
+        &path("sky.hdr"),
+        "--sh-orders",
+        "--pca-k",
+        "--pca-int8-k",
+        "--bake",
+        &n8,
+        &other,
+        "--frame",
+        "shadow",
+        "--highlight",
+        "0.6",
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "--out",
+        &path("eval"),
+    ]);
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(dir.join("eval/results.json")).unwrap()).unwrap();
+    let rmse = |method: &str| rows.iter().find(|r| r["method"] == method).unwrap()["rmse"].as_f64().unwrap();
+    // The scene's own bake is its reference exactly; the coarser one is not, but close.
+    assert_eq!(rmse("other"), 0.0);
+    assert!(rmse("n8") > 0.1 && rmse("n8") < 20.0, "N = 8 against N = 16: {}", rmse("n8"));
+    assert!(dir.join("eval/sky/reference.png").is_file());
 }

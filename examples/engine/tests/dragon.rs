@@ -56,7 +56,7 @@ fn dragon(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let envs = dir.join("train.envs");
     let env_settings = EnvSettings { resolution: N, rotations: 8, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.0 };
     prepare(&maps, &env_settings, &envs).unwrap();
-    let mut config = nbf_trainer::cli::demo::config(&bake, &envs);
+    let mut config = nbf_trainer::cli::demo::config(&bake, &[envs]);
     let Recipe::Coded(recipe) = &mut config.recipe else { panic!("the demo's recipe is nbf's coded one") };
     recipe.directions = 96;
     let model = Run::new(config, &dir.join("run")).unwrap().train(None).unwrap();

@@ -18,6 +18,7 @@ use crate::export::float_model::FloatModel;
 use crate::export::{ExportSettings, export, write_gltf};
 use crate::io::mesh::{self, UpAxis};
 use crate::light::envs::{EnvSettings, prepare};
+use crate::light::sky::{Sweep, write_sweep_set};
 use crate::scene::bake::{Bake, BakeSettings, bake_to_file};
 use crate::train::{Run, model_path};
 
@@ -30,6 +31,10 @@ const TRAIN_MAPS: [(&str, &[u8]); 4] = [
 ];
 const TEST_MAP: (&str, &[u8]) = ("blender_sunset.exr", include_bytes!("../../demo/blender_sunset.exr"));
 const N: u32 = 32;
+/// The demo's exposure (`nbf eval --highlight`): the brightest percent of the
+/// reference a little under white, so that a sunlit floor stays grey and the dragon's
+/// shadow reads.
+const HIGHLIGHT: f32 = 0.6;
 
 fn unpack(dir: &Path, (name, bytes): (&str, &[u8])) -> anyhow::Result<PathBuf> {
     let path = dir.join(name);
@@ -39,12 +44,14 @@ fn unpack(dir: &Path, (name, bytes): (&str, &[u8])) -> anyhow::Result<PathBuf> {
 
 /// The demo's training configuration: nbf's recipe (the defaults), 32 bytes per
 /// vertex in 2 clusters, fitted on the demo dragon's own bake (a fine-tuned model, as
-/// `nbf export` makes by default) in seconds.
-pub fn config(bake: &Path, envs: &Path) -> TrainConfig {
+/// `nbf export` makes by default) in seconds, its light metric from `envs` (with the
+/// skies of [`training_skies`]: the smallest worst ratio to PCA on held-out maps,
+/// docs/research/timeofday/README.md).
+pub fn config(bake: &Path, envs: &[PathBuf]) -> TrainConfig {
     let recipe = CodedRecipe { directions: 160, bits_per_vertex: 256, clusters: 2, ..CodedRecipe::default() };
     TrainConfig {
         transfer: vec![bake.to_path_buf()],
-        envs: vec![envs.to_path_buf()],
+        envs: envs.to_vec(),
         recipe: Recipe::Coded(recipe),
         ..TrainConfig::default()
     }
@@ -65,7 +72,7 @@ pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
     let settings = BakeSettings { resolution: N, rays_per_texel: 2, ..BakeSettings::default() };
     bake_to_file(&m, Some(floor), MESH.0, &settings, None, &bake_path)?;
 
-    step(2, "resampling 4 training maps, 32 rotations each");
+    step(2, "resampling 4 training maps, 32 rotations each, and 256 skies with a sun (nbf sky)");
     let maps: Vec<PathBuf> = TRAIN_MAPS.iter().map(|&f| unpack(&data, f)).collect::<anyhow::Result<_>>()?;
     let envs_path = out.join("train.envs");
     prepare(
@@ -73,10 +80,12 @@ pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
         &EnvSettings { resolution: N, rotations: 32, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.0 },
         &envs_path,
     )?;
+    let skies_path = out.join("skies.envs");
+    write_sweep_set(&training_skies(), N, &skies_path)?;
 
     step(3, "fitting nbf's recipe: 2 clusters, each a light-weighted basis coded in 32 bytes per vertex");
     let run_dir = out.join("run");
-    let model = Run::new(config(&bake_path, &envs_path), &run_dir)?.train(None)?;
+    let model = Run::new(config(&bake_path, &[envs_path, skies_path]), &run_dir)?.train(None)?;
 
     step(4, "exporting the blob");
     let float = FloatModel::new(&model)?;
@@ -101,8 +110,9 @@ pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
     methods.push(Box::new(Blob::new("nbf", std::fs::read(&blob_path)?)));
     let eval_dir = out.join("eval");
     let settings = EvalSettings {
-        camera: CameraSettings::default(),
+        camera: CameraSettings { frame: Frame::Shadow, ..CameraSettings::default() },
         albedo: [0.8; 3],
+        highlight: HIGHLIGHT,
         out: eval_dir.clone(),
         pictures: true,
         folder_per_environment: true,
@@ -127,6 +137,19 @@ pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
     Ok(rows)
 }
 
+/// The skies the demo's light metric learns besides its 4 maps, which hold no low
+/// sun: a game's time of day lights with such skies all day. 8 sun elevations, 16
+/// azimuths, 2 turbidities, none of them the strip's or the reference sweep's
+/// (chosen on held-out skies and maps: docs/research/timeofday/demo.sh).
+fn training_skies() -> Sweep {
+    Sweep {
+        elevations: vec![1.0, 2.5, 5.0, 8.0, 13.0, 20.0, 35.0, 60.0],
+        azimuths: (0..16).map(|k| (k as f32 + 0.5) * 22.5).collect(),
+        turbidities: vec![2.5, 4.0],
+        ground_albedo: SkyParams::default().ground_albedo,
+    }
+}
+
 /// Sun elevations of the demo's time-of-day strip, degrees.
 const SUN_ELEVATIONS: [f32; 4] = [3.0, 10.0, 25.0, 60.0];
 
@@ -140,13 +163,14 @@ fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, dir: &Path) -> anyhow::Result<P
         let params = SkyParams { elevation_degrees, azimuth_degrees: 120.0, ..SkyParams::default() };
         let sky = Sky::new(params).map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
         let mut texels = vec![[0.0f32; 3]; (N * N) as usize];
-        sky.octahedral_into(N, 2, &mut texels)
+        sky.octahedral_into(N, crate::light::sky::OCTAHEDRAL_SAMPLES, &mut texels)
             .map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
         envs.push(Environment::from_texels(format!("sun_{elevation_degrees}_degrees"), texels, N));
     }
     let settings = EvalSettings {
-        camera: CameraSettings { frame: Frame::Object, width: 256, height: 256, ..CameraSettings::default() },
+        camera: CameraSettings { frame: Frame::Shadow, width: 256, height: 256, ..CameraSettings::default() },
         albedo: [0.8; 3],
+        highlight: HIGHLIGHT,
         out: dir.to_path_buf(),
         pictures: false,
         folder_per_environment: true,

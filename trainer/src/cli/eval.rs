@@ -63,7 +63,9 @@ pub(super) struct Args {
     #[arg(long, value_delimiter = ',', value_parser = parse_cpca)]
     scene_cpca: Vec<(usize, usize)>,
     /// Other bakes of the scene's mesh as NAME=FILE, shaded exactly: how far the
-    /// reference is from converged (another seed) or what a cheaper bake loses.
+    /// reference is from converged (another seed, more rays, a finer resolution) or
+    /// what a cheaper bake loses. One at another resolution sees the maps resampled
+    /// to its own.
     #[arg(long, num_args = 1..)]
     bake: Vec<String>,
     #[command(flatten)]
@@ -111,7 +113,14 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     }
     for value in &bake {
         let (name, path) = name_and_path(value, "--bake")?;
-        inputs.push(Box::new(OtherBake { name: name.to_string(), bake: Box::new(Bake::open(&path)?) }));
+        let other = Bake::open(&path)?;
+        let own_n = other.info().settings.resolution;
+        let environments = if own_n == n {
+            Vec::new()
+        } else {
+            files.iter().map(|f| Environment::load(f, own_n)).collect::<anyhow::Result<_>>()?
+        };
+        inputs.push(Box::new(OtherBake { name: name.to_string(), bake: Box::new(other), environments }));
     }
     let mut methods = baselines.methods(&scene_bake)?;
     methods.extend(inputs);

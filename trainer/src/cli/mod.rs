@@ -79,8 +79,9 @@ struct ViewArgs {
     #[arg(long, default_value_t = 35.0, allow_negative_numbers = true,
           value_parser = |s: &str| float_in(s, -360.0, 360.0, Low::Closed))]
     azimuth: f32,
-    /// What the camera fits into its view: the whole scene (object and floor) or the
-    /// object alone, larger (the framing of docs/RESULTS.md).
+    /// What the camera fits into its view: the whole scene (object and floor), the
+    /// object alone, larger (the framing of docs/RESULTS.md), or the object and its
+    /// shadow on the floor under each map.
     #[arg(long, value_enum, default_value_t = crate::eval::render::Frame::Scene)]
     frame: crate::eval::render::Frame,
     /// Camera elevation, degrees, -90 to 90.
@@ -101,6 +102,12 @@ struct ViewArgs {
     #[arg(long, default_value_t = 0.8, allow_negative_numbers = true,
           value_parser = |s: &str| float_in(s, 0.0, 1.0, Low::Closed))]
     albedo: f32,
+    /// The linear value the reference's 99th-percentile luminance maps to, in (0, 1]:
+    /// 1 puts it at white (every table of docs/); less keeps a sunlit floor grey so
+    /// that shadows read. It changes the pictures and so their 8-bit RMSE.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true,
+          value_parser = |s: &str| float_in(s, 0.0, 1.0, Low::Open))]
+    highlight: f32,
     /// Write only the contact sheets and tables, not every image.
     #[arg(long)]
     sheet_only: bool,
@@ -118,6 +125,7 @@ impl ViewArgs {
                 frame: self.frame,
             },
             albedo: [self.albedo; 3],
+            highlight: self.highlight,
             out: out.to_path_buf(),
             pictures: !self.sheet_only,
             folder_per_environment: true,

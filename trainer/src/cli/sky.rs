@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use super::{Low, float_in};
 use crate::io::progress::count;
-use crate::light::sky::{Sweep, write_sweep};
+use crate::light::sky::{Sweep, write_sweep, write_sweep_set};
 
 #[derive(clap::Args)]
 pub(super) struct Args {
@@ -28,16 +28,25 @@ pub(super) struct Args {
     /// Width of each map in pixels (height is half), even, 2 to 16384.
     #[arg(long, default_value_t = 1024, value_parser = even_width)]
     width: u32,
-    /// An .hdr file for one sky; a folder for a sweep (files `sky-e<elevation>-a<azimuth>-t<turbidity>.hdr`).
+    /// Octahedral side N of an environment set (`--out` ending in .envs), 1 to 256.
+    #[arg(long, visible_alias = "resolution", default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=256))]
+    res: u32,
+    /// An .hdr file for one sky; a folder for a sweep (files
+    /// `sky-e<elevation>-a<azimuth>-t<turbidity>.hdr`); or an .envs file: the skies
+    /// evaluated straight into an environment set of side --res, for `nbf train`.
     #[arg(long)]
     out: PathBuf,
 }
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
-    let Args { elevations, azimuths, turbidity, ground_albedo, width, out } = args;
+    let Args { elevations, azimuths, turbidity, ground_albedo, width, res, out } = args;
     let sweep = Sweep { elevations, azimuths, turbidities: turbidity, ground_albedo };
-    let written = write_sweep(&sweep, width, &out)?;
-    eprintln!("wrote {} to {}", count(written.len(), "sky", "skies"), out.display());
+    let written = if out.extension().is_some_and(|e| e.eq_ignore_ascii_case("envs")) {
+        write_sweep_set(&sweep, res, &out)?.maps.len()
+    } else {
+        write_sweep(&sweep, width, &out)?.len()
+    };
+    eprintln!("wrote {} to {}", count(written, "sky", "skies"), out.display());
     Ok(())
 }
 

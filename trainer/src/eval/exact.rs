@@ -1,8 +1,11 @@
 //! The exact integral of a bake, `y_c = sum_t Lhat_c,t T'_t dw_t` per vertex: the
 //! reference every method is scored against, and another bake of the same mesh (another
-//! seed or ray count) as a method, which says how far the reference is from converged.
+//! seed, ray count or resolution) as a method, which says how far the reference is
+//! from converged.
 
 use std::time::Instant;
+
+use anyhow::Context as _;
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -34,17 +37,31 @@ pub struct OtherBake {
     pub name: String,
     /// The bake.
     pub bake: Box<Bake>,
+    /// The maps resampled to this bake's resolution, by name, where it is not the
+    /// scene's: a bake at N = 32 scored against an N = 64 reference.
+    pub environments: Vec<Environment>,
 }
 
 impl OtherBake {
-    /// That the bake has `vertices` vertices of `texels` texels each.
-    fn check_shape(&self, vertices: usize, texels: usize) -> anyhow::Result<()> {
+    /// That the bake has `vertices` vertices.
+    fn check_vertices(&self, vertices: usize) -> anyhow::Result<()> {
         anyhow::ensure!(
-            self.bake.info().vertex_count as usize == vertices && self.bake.texels() == texels,
-            "bake {} is not of the scene's mesh and resolution",
-            self.name
+            self.bake.info().vertex_count as usize == vertices,
+            "bake {} is not of the scene's mesh ({} vertices, the scene has {vertices})",
+            self.name,
+            self.bake.info().vertex_count
         );
         Ok(())
+    }
+
+    /// `env` if it is at this bake's resolution, else this bake's map of its name.
+    fn environment<'a>(&'a self, env: &'a Environment) -> anyhow::Result<&'a Environment> {
+        if env.texels.len() == self.bake.texels() {
+            return Ok(env);
+        }
+        self.environments.iter().find(|e| e.name == env.name && e.texels.len() == self.bake.texels()).with_context(
+            || format!("bake {} is at another resolution and has no map {} at its own", self.name, env.name),
+        )
     }
 }
 
@@ -70,12 +87,13 @@ impl Method for OtherBake {
         Role::Reference
     }
 
-    fn check_scene(&self, scene: &Bake, positions: &[Vec3]) -> anyhow::Result<()> {
-        self.check_shape(positions.len(), scene.texels())
+    fn check_scene(&self, _scene: &Bake, positions: &[Vec3]) -> anyhow::Result<()> {
+        self.check_vertices(positions.len())
     }
 
     fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
-        self.check_shape(vertices, env.texels.len())?;
+        self.check_vertices(vertices)?;
+        let env = self.environment(env)?;
         let start = Instant::now();
         let out = reference_radiance(&self.bake, env, albedo)?;
         Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))

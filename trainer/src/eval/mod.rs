@@ -27,7 +27,7 @@ use self::exact::reference_radiance;
 use self::method::Method;
 use self::metrics::{image_rmse, psnr, relative_rmse};
 use self::pca::PcaBaseline;
-use self::render::{CameraSettings, Coverage, Picture, exposure};
+use self::render::{Camera, CameraSettings, Coverage, Frame, Picture, exposure};
 use self::sh::{Sh, ShData};
 use crate::io::image::load_equirect;
 use crate::io::output::write_atomically;
@@ -220,6 +220,10 @@ pub struct EvalSettings {
     pub camera: CameraSettings,
     /// Diffuse albedo.
     pub albedo: [f32; 3],
+    /// The linear value the reference's 99th-percentile luminance maps to before the
+    /// sRGB curve, for every method alike: 1.0 (white) is the exposure of every table
+    /// in docs/; less leaves a sunlit floor grey, so that a shadow on it reads.
+    pub highlight: f32,
     /// Where images and tables go.
     pub out: PathBuf,
     /// Write every method's image and error image, not only the contact sheets.
@@ -241,16 +245,26 @@ pub fn evaluate(
         method.check_scene(scene, &mesh.positions)?;
     }
     let object = scene.info().floor_first_vertex.map_or(mesh.positions.len(), |f| f as usize);
-    let coverage = Coverage::new(&mesh, object, &settings.camera);
+    // One view for every environment, unless it frames each one's shadow.
+    let shared_coverage =
+        (settings.camera.frame != Frame::Shadow).then(|| Coverage::new(&mesh, object, &settings.camera));
     let vertices = mesh.positions.len();
-    let (w, h) = (coverage.width, coverage.height);
+    let (w, h) = (settings.camera.width, settings.camera.height);
     let mut rows = Vec::new();
     let progress = crate::io::progress::bar((envs.len() * methods.len()) as u64, "shading");
     for env in envs {
         let dir = if settings.folder_per_environment { settings.out.join(&env.name) } else { settings.out.clone() };
         let reference = reference_radiance(scene, env, settings.albedo)?;
+        let own_coverage;
+        let coverage = match &shared_coverage {
+            Some(c) => c,
+            None => {
+                own_coverage = Coverage::from_camera(&mesh, &Camera::lit(&mesh, object, &reference, &settings.camera));
+                &own_coverage
+            }
+        };
         let reference_pixels = coverage.shade(&reference);
-        let exposure = exposure(&reference_pixels);
+        let exposure = exposure(&reference_pixels) * settings.highlight;
         let reference_picture = Picture::tone_map(&reference_pixels, exposure, w, h);
         if settings.pictures {
             reference_picture.save_png(&dir.join("reference.png"))?;
@@ -283,10 +297,7 @@ pub fn evaluate(
             sheet_rows.push((caption, picture, error));
             progress.inc(1);
         }
-        let blank = Picture::tone_map(&vec![None; (w * h) as usize], 1.0, w, h);
-        let mut sheet = vec![(format!("{}: reference (the bake, exact)", env.name), vec![&reference_picture, &blank])];
-        sheet.extend(sheet_rows.iter().map(|(caption, p, e)| (caption.clone(), vec![p, e])));
-        Picture::labelled_sheet(&sheet).save_png(&dir.join("sheet.png"))?;
+        write_sheet(&env.name, &reference_picture, &sheet_rows, &dir.join("sheet.png"))?;
         progress.suspend(|| {
             eprintln!(
                 "{}: {} rendered into {}",
@@ -300,6 +311,20 @@ pub fn evaluate(
     write_atomically(&settings.out.join("results.json"), serde_json::to_string_pretty(&rows)?.as_bytes())?;
     write_atomically(&settings.out.join("results.md"), markdown(&rows, methods, scene).as_bytes())?;
     Ok(rows)
+}
+
+/// The contact sheet of one environment: the reference, then each method's picture
+/// and error under its caption.
+fn write_sheet(
+    env: &str,
+    reference: &Picture,
+    rows: &[(String, Picture, Picture)],
+    path: &std::path::Path,
+) -> anyhow::Result<()> {
+    let blank = Picture::tone_map(&vec![None; reference.rgb.len()], 1.0, reference.width, reference.height);
+    let mut sheet = vec![(format!("{env}: reference (the bake, exact)"), vec![reference, &blank])];
+    sheet.extend(rows.iter().map(|(caption, p, e)| (caption.clone(), vec![p, e])));
+    Picture::labelled_sheet(&sheet).save_png(path)
 }
 
 /// The table: mean over environments per method, then every environment.

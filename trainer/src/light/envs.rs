@@ -105,16 +105,8 @@ pub fn prepare(files: &[PathBuf], settings: &EnvSettings, out: &Path) -> anyhow:
         }
     }
     let info = EnvSetInfo { settings: *settings, maps };
-    let count = info.maps.len() as u64;
-    let specs = vec![
-        ArraySpec::new("energy", Dtype::F32, count, 3),
-        ArraySpec::new("radiance_hat", Dtype::F32, count * 3, texels as u64),
-    ];
-    // Energies come first in the file but last from the work: keep the (small)
-    // images of one file at a time, and the energies of all.
-    let progress = crate::io::progress::bar(count, "resampling");
-    let mut energies = Vec::new();
-    let mut images: Vec<f32> = Vec::with_capacity(count as usize * 3 * texels);
+    let progress = crate::io::progress::bar(info.maps.len() as u64, "resampling");
+    let mut writer = SetBuilder::new(info.maps.len(), n);
     let mut rotations = info.maps.iter().map(|m| Quat::from_array(m.rotation));
     for (f, file) in files.iter().enumerate() {
         let source = load_equirect(file)?;
@@ -130,21 +122,55 @@ pub fn prepare(files: &[PathBuf], settings: &EnvSettings, out: &Path) -> anyhow:
                     crate::fit::rng::mix(settings.seed ^ 0x5011 ^ ((f as u64) << 32) ^ r as u64),
                 );
             }
-            let e = checked_energy(&octahedral, n).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-            energies.extend(e.map(|x| x as f32));
-            for c in 0..3 {
-                let scale = if e[c] > 0.0 { 1.0 / e[c] } else { 0.0 };
-                images.extend(octahedral.iter().map(|t| (f64::from(t[c]) * scale) as f32));
-            }
+            writer.push(&octahedral).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             progress.inc(1);
         }
     }
     progress.finish_and_clear();
-    let mut writer = DataFileWriter::create(out, Kind::Envs, &serde_json::to_value(&info)?, specs)?;
-    writer.write(bytemuck::cast_slice(&energies))?;
-    writer.write(bytemuck::cast_slice(&images))?;
-    writer.finish()?;
+    writer.finish(&info, out)?;
     Ok(info)
+}
+
+/// The arrays of an environment set, map by map: energies come first in the file
+/// but last from the work, so the (small) normalized images wait in memory.
+pub struct SetBuilder {
+    n: u32,
+    energies: Vec<f32>,
+    images: Vec<f32>,
+}
+
+impl SetBuilder {
+    /// For `maps` maps of side `n`.
+    pub fn new(maps: usize, n: u32) -> Self {
+        Self { n, energies: Vec::with_capacity(maps * 3), images: Vec::with_capacity(maps * 3 * (n * n) as usize) }
+    }
+
+    /// Adds one octahedral map: its energy, checked to fit in f32, and per channel
+    /// its image over that energy.
+    pub fn push(&mut self, octahedral: &[[f32; 3]]) -> anyhow::Result<()> {
+        let e = checked_energy(octahedral, self.n).map_err(|e| anyhow::anyhow!("{e}"))?;
+        self.energies.extend(e.map(|x| x as f32));
+        for c in 0..3 {
+            let scale = if e[c] > 0.0 { 1.0 / e[c] } else { 0.0 };
+            self.images.extend(octahedral.iter().map(|t| (f64::from(t[c]) * scale) as f32));
+        }
+        Ok(())
+    }
+
+    /// Writes the set file `out` with `info`, whose maps are those pushed.
+    pub fn finish(self, info: &EnvSetInfo, out: &Path) -> anyhow::Result<()> {
+        let count = self.energies.len() as u64 / 3;
+        ensure!(count == info.maps.len() as u64, "{} maps pushed for {} in the metadata", count, info.maps.len());
+        let specs = vec![
+            ArraySpec::new("energy", Dtype::F32, count, 3),
+            ArraySpec::new("radiance_hat", Dtype::F32, count * 3, u64::from(self.n * self.n)),
+        ];
+        let mut writer = DataFileWriter::create(out, Kind::Envs, &serde_json::to_value(info)?, specs)?;
+        writer.write(bytemuck::cast_slice(&self.energies))?;
+        writer.write(bytemuck::cast_slice(&self.images))?;
+        writer.finish()?;
+        Ok(())
+    }
 }
 
 /// An environment set file, memory-mapped.

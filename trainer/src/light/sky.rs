@@ -1,6 +1,7 @@
 //! Skies with a sun as files: the runtime's Preetham sky ([`nbf_runtime::sky`])
 //! rendered into an equirectangular .hdr, its sun disc splatted with its exact
-//! energy, one map or a sweep of sun positions.
+//! energy, one map or a sweep of sun positions; or a sweep straight into an
+//! environment set, as a time-of-day engine lights (no image, no resample).
 
 use std::path::{Path, PathBuf};
 
@@ -9,6 +10,7 @@ use nbf_runtime::resample::equirect_direction;
 use nbf_runtime::sky::{SUN_ANGULAR_RADIUS, Sky, SkyParams};
 
 use crate::io::image::{EquirectImage, write_hdr};
+use crate::light::envs::{EnvSetInfo, EnvSettings, MapInfo, SetBuilder};
 
 /// Sub-samples per pixel axis that find the sun disc's share of a pixel.
 const DISC_SAMPLES: u32 = 16;
@@ -156,4 +158,31 @@ pub fn write_sweep(sweep: &Sweep, width: u32, out: &Path) -> anyhow::Result<Vec<
     }
     progress.finish_and_clear();
     Ok(written)
+}
+
+/// Points per texel side where the sky is evaluated into an octahedral map (the sun
+/// goes whole into its texel): 2 x 2 keep the horizon's texels within 0.2%.
+pub const OCTAHEDRAL_SAMPLES: u32 = 2;
+
+/// Writes the sweep's skies as the environment set file `out` at side `n`, each
+/// evaluated straight into the octahedral map ([`Sky::octahedral_into`]): what an
+/// engine's time of day lights with, for training on it. A map's `source` is the
+/// name its .hdr file would have.
+pub fn write_sweep_set(sweep: &Sweep, n: u32, out: &Path) -> anyhow::Result<EnvSetInfo> {
+    ensure!((1..=256).contains(&n), "--res must be 1..=256");
+    let skies = sweep.skies();
+    ensure!(!skies.is_empty(), "no sky to write: give at least one elevation, azimuth and turbidity");
+    let mut builder = SetBuilder::new(skies.len(), n);
+    let mut maps = Vec::with_capacity(skies.len());
+    let mut texels = vec![[0.0f32; 3]; (n * n) as usize];
+    for (name, params) in skies {
+        let sky = Sky::new(params).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        sky.octahedral_into(n, OCTAHEDRAL_SAMPLES, &mut texels).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        builder.push(&texels).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        maps.push(MapInfo { source: name, rotation: glam::Quat::IDENTITY.to_array() });
+    }
+    let settings = EnvSettings { resolution: n, rotations: 1, max_tilt_degrees: 0.0, seed: 0, sun_fraction: 0.0 };
+    let info = EnvSetInfo { settings, maps };
+    builder.finish(&info, out)?;
+    Ok(info)
 }

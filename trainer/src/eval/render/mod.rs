@@ -5,5 +5,5 @@
 mod camera;
 mod picture;
 
-pub use camera::{Camera, CameraSettings, Coverage, Frame};
+pub use camera::{Camera, CameraSettings, Coverage, Frame, SHADOW_LEVEL};
 pub use picture::{BACKGROUND, CAPTION_HEIGHT, Picture, exposure};
