@@ -99,7 +99,8 @@ impl Camera {
 
     /// The camera of `camera.frame` under the radiance `vertex_radiance`: for
     /// [`Frame::Shadow`] it fits the object and the floor vertices in its shadow
-    /// (the object alone when the floor has none); otherwise as [`Camera::new`].
+    /// (the object alone when the floor has none, the scene when there is neither);
+    /// otherwise as [`Camera::new`].
     pub fn lit(mesh: &Mesh, object_vertices: usize, vertex_radiance: &[[f32; 3]], camera: &CameraSettings) -> Self {
         if camera.frame != Frame::Shadow || object_vertices >= mesh.positions.len() {
             return Self::new(mesh, object_vertices, camera);
@@ -121,6 +122,10 @@ impl Camera {
                 .filter(|&(_, &l)| l < SHADOW_LEVEL * lit)
                 .map(|(&p, _)| p),
         );
+        // A floor alone, unshaded: there is nothing to frame but the scene.
+        if framed.is_empty() {
+            return Self::fitting(mesh, &mesh.positions, camera);
+        }
         Self::fitting(mesh, &framed, camera)
     }
 
@@ -325,5 +330,8 @@ mod tests {
         let lit = vec![[1.0; 3]; mesh.positions.len()];
         let bare = Camera::lit(&mesh, object, &lit, &settings);
         assert!(!in_view(&bare, Vec3::new(2.5, 0.0, 0.0)));
+        // A floor alone and unshaded frames the scene.
+        let floor_only = Camera::lit(&mesh, 0, &lit, &settings);
+        assert!(floor_only.eye.is_finite() && mesh.positions.iter().all(|&p| in_view(&floor_only, p)));
     }
 }
