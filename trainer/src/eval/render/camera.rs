@@ -105,10 +105,9 @@ impl Camera {
         if camera.frame != Frame::Shadow || object_vertices >= mesh.positions.len() {
             return Self::new(mesh, object_vertices, camera);
         }
-        let luminance = |c: [f32; 3]| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
         let floor: Vec<f32> = vertex_radiance[object_vertices.min(vertex_radiance.len())..]
             .iter()
-            .map(|&c| luminance(c))
+            .map(|&c| super::picture::luminance(c))
             .filter(|l| l.is_finite())
             .collect();
         let mut sorted = floor.clone();

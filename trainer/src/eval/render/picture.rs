@@ -12,7 +12,7 @@ use crate::io::output::write_atomically;
 pub const BACKGROUND: [u8; 3] = [110, 110, 110];
 
 /// Rec. 709 luminance.
-fn luminance(c: [f32; 3]) -> f32 {
+pub(super) fn luminance(c: [f32; 3]) -> f32 {
     0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 }
 
