@@ -106,7 +106,7 @@ impl<'a> Model<'a> {
     }
 
     /// [`Model::encode_light`] into caller-owned memory: runs on a 32 KB stack
-    /// (`tests/runtime_hostile.rs`), no heap.
+    /// (`runtime/tests/runtime_hostile.rs`), no heap.
     /// On error `light` is left empty (no model accepts it).
     pub fn encode_light_into(&self, env: &[[f32; 3]], scratch: &mut Scratch, light: &mut Light) -> Result<(), Error> {
         light.model = NO_MODEL;
