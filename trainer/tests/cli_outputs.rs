@@ -75,12 +75,11 @@ fn ctrl_c_during_a_bake_removes_its_temporary() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let temporary = dir.join("dragon.bake.tmp");
     let started = std::time::Instant::now();
-    while !temporary.exists() && started.elapsed().as_secs() < 60 {
+    while leftovers(&dir).is_empty() && started.elapsed().as_secs() < 60 {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    assert!(temporary.exists(), "the bake never started writing");
+    let temporary = leftovers(&dir).pop().expect("the bake never started writing");
     let killed = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(killed.success());
     let status = child.wait().unwrap();

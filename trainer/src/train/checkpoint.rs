@@ -120,7 +120,7 @@ struct Header<C> {
 }
 
 impl Checkpoint {
-    /// Writes the checkpoint to `path` (atomically: `path.tmp`, then rename).
+    /// Writes the checkpoint to `path` (atomically: a temporary beside it, then rename).
     pub fn save(&self, path: &Path) -> anyhow::Result<()> {
         let header = Header {
             config: self.config.clone(),
