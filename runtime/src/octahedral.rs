@@ -79,17 +79,38 @@ impl Octahedral {
     /// projection is a spherical polygon, measured exactly by Van Oosterom and
     /// Strackee's formula on a fan of triangles.
     pub fn solid_angle(&self, i: u32, j: u32) -> f64 {
+        let mut total = 0.0;
+        self.texel_pieces(i, j, |piece| total += piece.solid_angle());
+        total
+    }
+
+    /// The mean direction of texel `(i, j)`, `(1 / dw) * integral of w dw` over the
+    /// texel: for a normal `n` whose horizon leaves the texel whole, `n . mean` is the
+    /// texel's mean cosine, exactly, whatever point sample would be drawn in it. Not a
+    /// unit vector (shorter by the texel's spread). Exact, like [`Self::solid_angle`]:
+    /// the texel's pieces are spherical polygons, whose first moment is half the sum
+    /// over their edges of each arc's angle times its plane's unit normal (Arvo 1995).
+    pub fn mean_direction(&self, i: u32, j: u32) -> Vec3 {
+        let (mut moment, mut weight) = (DVec3::ZERO, 0.0);
+        self.texel_pieces(i, j, |piece| {
+            moment += piece.moment();
+            weight += piece.solid_angle();
+        });
+        if weight > 0.0 { (moment / weight).as_vec3() } else { Vec3::ZERO }
+    }
+
+    /// Calls `f` with each piece of texel `(i, j)` that lies in one of the 8
+    /// triangles of the unfolding (most texels are one piece).
+    fn texel_pieces(&self, i: u32, j: u32, mut f: impl FnMut(&Polygon)) {
         let n = f64::from(self.n);
         let (x0, x1) = (f64::from(i) / n * 2.0 - 1.0, f64::from(i + 1) / n * 2.0 - 1.0);
         let (z0, z1) = (f64::from(j) / n * 2.0 - 1.0, f64::from(j + 1) / n * 2.0 - 1.0);
         let square = Polygon::square(x0, x1, z0, z1);
-        // Most texels lie in one of the 8 triangles: one spherical quad, no clipping.
         let one_quadrant = (x0 >= 0.0 || x1 <= 0.0) && (z0 >= 0.0 || z1 <= 0.0);
         let l1 = [x0.abs() + z0.abs(), x1.abs() + z0.abs(), x1.abs() + z1.abs(), x0.abs() + z1.abs()];
         if one_quadrant && (l1.iter().all(|&c| c <= 1.0) || l1.iter().all(|&c| c >= 1.0)) {
-            return square.solid_angle();
+            return f(&square);
         }
-        let mut total = 0.0;
         for sx in [-1.0, 1.0] {
             for sz in [-1.0, 1.0] {
                 // The quadrant of signs (sx, sz), then its inner and outer triangle.
@@ -98,11 +119,13 @@ impl Octahedral {
                     continue;
                 }
                 let diagonal = DVec2::new(sx, sz);
-                total += quadrant.clip(-diagonal, -1.0).solid_angle();
-                total += quadrant.clip(diagonal, 1.0).solid_angle();
+                for piece in [quadrant.clip(-diagonal, -1.0), quadrant.clip(diagonal, 1.0)] {
+                    if piece.len >= 3 {
+                        f(&piece);
+                    }
+                }
             }
         }
-        total
     }
 
     /// Fills `out` (N * N values) with every texel's solid angle.
@@ -167,14 +190,12 @@ impl Polygon {
         out
     }
 
-    /// Solid angle of the polygon unfolded onto the octahedron. Every vertex lies in
-    /// one closed triangle of the unfolding, where it is affine, so unfolding the
-    /// vertices and joining them by straight lines is exact.
-    fn solid_angle(&self) -> f64 {
-        if self.len < 3 {
-            return 0.0;
-        }
-        let centre = self.points[..self.len].iter().copied().sum::<DVec2>() / self.len as f64;
+    /// The vertices unfolded onto the octahedron. Every vertex lies in one closed
+    /// triangle of the unfolding, where it is affine, so unfolding the vertices and
+    /// joining them by straight lines is exact; each straight edge projects onto an
+    /// arc of a great circle.
+    fn lifted(&self) -> [DVec3; 12] {
+        let centre = self.points[..self.len].iter().copied().sum::<DVec2>() / self.len.max(1) as f64;
         // Unfold by the centre's triangle, so that vertices on a fold get the side of
         // this piece (the two sides agree there anyway).
         let c = unfold(centre);
@@ -187,12 +208,46 @@ impl Polygon {
                 DVec3::new(p.x, 1.0 - sx * p.x - sz * p.y, p.y)
             }
         };
-        let a = lift(self.points[0]);
+        let mut out = [DVec3::ZERO; 12];
+        for (slot, &p) in out.iter_mut().zip(&self.points[..self.len]) {
+            *slot = lift(p);
+        }
+        out
+    }
+
+    /// Solid angle of the polygon unfolded onto the octahedron.
+    fn solid_angle(&self) -> f64 {
+        if self.len < 3 {
+            return 0.0;
+        }
+        let v = self.lifted();
         let mut total = 0.0;
         for k in 1..self.len - 1 {
-            total += triangle_solid_angle(a, lift(self.points[k]), lift(self.points[k + 1]));
+            total += triangle_solid_angle(v[0], v[k], v[k + 1]);
         }
         total.abs()
+    }
+
+    /// `integral of w dw` over the polygon unfolded onto the sphere: half the sum of
+    /// `angle(a, b) * normalize(a x b)` over its edges `ab`, turned outwards.
+    fn moment(&self) -> DVec3 {
+        if self.len < 3 {
+            return DVec3::ZERO;
+        }
+        let v = self.lifted();
+        let mut sum = DVec3::ZERO;
+        for k in 0..self.len {
+            let (a, b) = (v[k].normalize(), v[(k + 1) % self.len].normalize());
+            let cross = a.cross(b);
+            let sine = cross.length();
+            if sine > 0.0 {
+                sum += cross / sine * libm::atan2(sine, a.dot(b));
+            }
+        }
+        // The sum points inwards or outwards with the winding: the moment of a small
+        // polygon points to it.
+        let centre: DVec3 = v[..self.len].iter().copied().sum();
+        if sum.dot(centre) < 0.0 { -0.5 * sum } else { 0.5 * sum }
     }
 }
 
@@ -251,6 +306,37 @@ mod tests {
                 }
             }
             assert!((w - numeric).abs() < 1e-4 * w, "({i}, {j}): exact {w}, numeric {numeric}");
+        }
+    }
+
+    /// Against a fine Riemann sum of `w dw` (the Jacobian of the unfolding), on
+    /// texels inside one face and across the folds, at N = 16 (texels of 13 degrees),
+    /// where a midpoint rule of 16 x 16 sub-texels is still 7e-5 off.
+    #[test]
+    fn mean_directions_match_a_fine_numerical_integral() {
+        let map = Octahedral::new(16);
+        for (i, j) in [(0, 0), (7, 7), (1, 12), (8, 4), (0, 7), (15, 8)] {
+            let m = 200;
+            let h = 2.0 / 16.0 / f64::from(m);
+            let (mut sum, mut weight) = (DVec3::ZERO, 0.0);
+            for b in 0..m {
+                for a in 0..m {
+                    let p = DVec2::new(
+                        f64::from(i) * 0.125 - 1.0 + (f64::from(a) + 0.5) * h,
+                        f64::from(j) * 0.125 - 1.0 + (f64::from(b) + 0.5) * h,
+                    );
+                    let e = 1e-6;
+                    let d = |q: DVec2| unfold(q).normalize();
+                    let du = (d(p + DVec2::new(e, 0.0)) - d(p - DVec2::new(e, 0.0))) / (2.0 * e);
+                    let dv = (d(p + DVec2::new(0.0, e)) - d(p - DVec2::new(0.0, e))) / (2.0 * e);
+                    let dw = du.cross(dv).length() * h * h;
+                    sum += d(p) * dw;
+                    weight += dw;
+                }
+            }
+            let (exact, numeric) = (map.mean_direction(i, j), (sum / weight).as_vec3());
+            assert!(exact.length() < 1.0 && exact.length() > 0.99, "({i}, {j}): {exact}");
+            assert!(exact.abs_diff_eq(numeric, 1e-6), "({i}, {j}): {exact} against {numeric}");
         }
     }
 

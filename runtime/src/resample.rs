@@ -4,7 +4,8 @@
 //! Each source pixel is split into sub-pixels no larger than 1/32 of an
 //! octahedral texel; each sub-pixel's radiance times its exact solid angle is added to
 //! the texel its centre falls in, and each texel is divided by its own exact solid
-//! angle. Energy `sum L dw` is therefore kept exactly (a sun keeps its energy
+//! angle. (An equirect pixel's blocks of sub-pixels that lie inside one texel are
+//! added whole: the same sum, without splatting what cannot straddle an edge.) Energy `sum L dw` is therefore kept exactly (a sun keeps its energy
 //! however small it is), which point sampling cannot promise.
 
 use core::f64::consts::PI;
@@ -62,8 +63,14 @@ pub fn cube_direction(face: usize, s: f64, t: f64) -> DVec3 {
 /// per texel along the horizon at 1/4, 2% at 1/32, on a constant map).
 fn subdivision(extent: f64, map: &Octahedral) -> u32 {
     let texel = 2.0 * libm::sqrt(PI) / f64::from(map.n());
-    libm::ceil(extent * 32.0 / texel).clamp(1.0, 16.0) as u32
+    libm::ceil(extent * 32.0 / texel).clamp(1.0, f64::from(MAX_SUBDIVISION)) as u32
 }
+
+/// The most sub-pixels per axis of a source pixel.
+const MAX_SUBDIVISION: u32 = 16;
+
+/// Blocks per axis of an equirect pixel, each tested whole against the texels.
+const BLOCKS: u32 = 4;
 
 fn radiance(pixel: [f32; 3], at: usize) -> Result<[f32; 3], Error> {
     if pixel.iter().all(|c| c.is_finite()) {
@@ -74,8 +81,11 @@ fn radiance(pixel: [f32; 3], at: usize) -> Result<[f32; 3], Error> {
 }
 
 fn splat(out: &mut [[f32; 3]], map: &Octahedral, rotation: Quat, dir: DVec3, l: [f32; 3], weight: f64) {
-    let d = rotation * dir.as_vec3();
-    if let Some(texel) = out.get_mut(map.index_of(d)) {
+    splat_at(out, map.index_of(rotation * dir.as_vec3()), l, weight);
+}
+
+fn splat_at(out: &mut [[f32; 3]], index: usize, l: [f32; 3], weight: f64) {
+    if let Some(texel) = out.get_mut(index) {
         for (t, c) in texel.iter_mut().zip(l) {
             *t += c * weight as f32;
         }
@@ -114,25 +124,76 @@ pub fn resample_equirect(src: &Equirect<'_>, rotation: Quat, n: u32, out: &mut [
         return Err(Error::WrongLength { expected: w.saturating_mul(h), actual: src.pixels.len() });
     }
     out.fill([0.0; 3]);
+    let locate = |dir: DVec3| map.index_of(rotation * dir.as_vec3());
     let (dtheta, dphi) = (PI / h as f64, 2.0 * PI / w as f64);
     for (y, row) in src.pixels.chunks_exact(w).enumerate() {
         let (theta0, theta1) = (dtheta * y as f64, dtheta * (y + 1) as f64);
         let widest =
             if (theta0..=theta1).contains(&(PI / 2.0)) { 1.0 } else { libm::sin(theta0).max(libm::sin(theta1)) };
+        // The pixel is cut into BLOCKS x BLOCKS blocks of m x m sub-pixels. A block
+        // whose corners fall in one texel goes there whole, with its exact solid
+        // angle; only a block that a texel's edge crosses is splatted sub-pixel by
+        // sub-pixel. At N = 128 a 512 x 256 map has 16 x 16 sub-pixels per pixel, and
+        // most blocks lie inside one texel.
         let s = subdivision(dtheta.max(dphi * widest), &map);
+        let blocks = if s >= BLOCKS { BLOCKS } else { 1 };
+        let m = s.div_ceil(blocks);
+        let s = m * blocks;
         let (sub_theta, sub_phi) = (dtheta / f64::from(s), dphi / f64::from(s));
+        // Per sub-row: its centre's (sin, cos) of theta and its solid angle per unit
+        // of phi; per block edge: (sin, cos) of theta.
+        let mut rows = [(0.0, 0.0, 0.0); MAX_SUBDIVISION as usize];
+        for (b, r) in rows.iter_mut().enumerate().take(s as usize) {
+            let ta = theta0 + sub_theta * b as f64;
+            let mid = ta + sub_theta * 0.5;
+            *r = (libm::sin(mid), libm::cos(mid), libm::cos(ta) - libm::cos(ta + sub_theta));
+        }
+        let mut edges_theta = [(0.0, 0.0); BLOCKS as usize + 1];
+        for (b, e) in edges_theta.iter_mut().enumerate().take(blocks as usize + 1) {
+            let t = theta0 + sub_theta * f64::from(m) * b as f64;
+            *e = (libm::sin(t), libm::cos(t));
+        }
+        let (step_sin, step_cos) = (libm::sin(sub_phi), libm::cos(sub_phi));
+        let (half_sin, half_cos) = (libm::sin(sub_phi * 0.5), libm::cos(sub_phi * 0.5));
         for (x, &pixel) in row.iter().enumerate() {
             let l = radiance(pixel, y * w + x)?;
             if l == [0.0; 3] {
                 continue;
             }
-            for b in 0..s {
-                let ta = theta0 + sub_theta * f64::from(b);
-                let tb = ta + sub_theta;
-                let weight = sub_phi * (libm::cos(ta) - libm::cos(tb));
-                for a in 0..s {
-                    let phi = dphi * x as f64 + sub_phi * (f64::from(a) + 0.5);
-                    splat(out, &map, rotation, equirect_direction((ta + tb) * 0.5, phi), l, weight);
+            let mut edges_phi = [(0.0, 0.0); BLOCKS as usize + 1];
+            for (a, e) in edges_phi.iter_mut().enumerate().take(blocks as usize + 1) {
+                let p = dphi * x as f64 + sub_phi * f64::from(m) * a as f64;
+                *e = (libm::sin(p), libm::cos(p));
+            }
+            let at = |(st, ct): (f64, f64), (sp, cp): (f64, f64)| DVec3::new(st * cp, ct, st * sp);
+            let mut corners = [[0usize; BLOCKS as usize + 1]; BLOCKS as usize + 1];
+            for (b, line) in corners.iter_mut().enumerate().take(blocks as usize + 1) {
+                for (a, corner) in line.iter_mut().enumerate().take(blocks as usize + 1) {
+                    *corner = locate(at(edges_theta[b], edges_phi[a]));
+                }
+            }
+            for bj in 0..blocks as usize {
+                for bi in 0..blocks as usize {
+                    let texel = corners[bj][bi];
+                    let sub_rows = &rows[bj * m as usize..(bj + 1) * m as usize];
+                    if corners[bj][bi + 1] == texel && corners[bj + 1][bi] == texel && corners[bj + 1][bi + 1] == texel {
+                        let weight = sub_phi * f64::from(m) * sub_rows.iter().map(|r| r.2).sum::<f64>();
+                        splat_at(out, texel, l, weight);
+                        continue;
+                    }
+                    // Sub-column centres from the block's edge by the angle-addition
+                    // rule: no trigonometric call per sub-pixel.
+                    let (sp, cp) = edges_phi[bi];
+                    let first = (sp * half_cos + cp * half_sin, cp * half_cos - sp * half_sin);
+                    for &(sin_theta, cos_theta, band) in sub_rows {
+                        let (mut sin_phi, mut cos_phi) = first;
+                        for _ in 0..m {
+                            let dir = DVec3::new(sin_theta * cos_phi, cos_theta, sin_theta * sin_phi);
+                            splat_at(out, locate(dir), l, sub_phi * band);
+                            (sin_phi, cos_phi) =
+                                (sin_phi * step_cos + cos_phi * step_sin, cos_phi * step_cos - sin_phi * step_sin);
+                        }
+                    }
                 }
             }
         }
@@ -202,5 +263,66 @@ pub fn checked_energy(texels: &[[f32; 3]], n: u32) -> Result<[f64; 3], Error> {
         Ok(e)
     } else {
         Err(Error::Overflow { what: "the environment's energy (sum of radiance x solid angle)" })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use std::vec;
+    use std::vec::Vec;
+
+    use super::*;
+
+    /// [`resample_equirect`] without blocks: every sub-pixel splatted by its centre.
+    fn every_sub_pixel(src: &Equirect<'_>, rotation: Quat, n: u32) -> Vec<[f32; 3]> {
+        let map = Octahedral::new(n);
+        let mut out = vec![[0.0f32; 3]; map.texel_count()];
+        let (w, h) = (src.width as usize, src.height as usize);
+        let (dtheta, dphi) = (PI / h as f64, 2.0 * PI / w as f64);
+        for (y, row) in src.pixels.chunks_exact(w).enumerate() {
+            let (theta0, theta1) = (dtheta * y as f64, dtheta * (y + 1) as f64);
+            let widest =
+                if (theta0..=theta1).contains(&(PI / 2.0)) { 1.0 } else { libm::sin(theta0).max(libm::sin(theta1)) };
+            let s = subdivision(dtheta.max(dphi * widest), &map);
+            let s = if s >= BLOCKS { s.div_ceil(BLOCKS) * BLOCKS } else { s };
+            let (sub_theta, sub_phi) = (dtheta / f64::from(s), dphi / f64::from(s));
+            for (x, &l) in row.iter().enumerate() {
+                for b in 0..s {
+                    let ta = theta0 + sub_theta * f64::from(b);
+                    for a in 0..s {
+                        let phi = dphi * x as f64 + sub_phi * (f64::from(a) + 0.5);
+                        let weight = sub_phi * (libm::cos(ta) - libm::cos(ta + sub_theta));
+                        splat(&mut out, &map, rotation, equirect_direction(ta + sub_theta * 0.5, phi), l, weight);
+                    }
+                }
+            }
+        }
+        finish(&mut out, &map).unwrap();
+        out
+    }
+
+    /// The blocks change where no sub-pixel lands: every texel as splatting each
+    /// sub-pixel gives it, to float rounding, rotated or not, at the N the bakes use.
+    #[test]
+    fn whole_blocks_give_what_every_sub_pixel_gives() {
+        let (w, h) = (96u32, 48u32);
+        let pixels: Vec<[f32; 3]> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                [1.0 + (x * 0.37).sin() * (y * 0.21).cos(), 0.5 + (i % 7) as f32 * 0.1, if i == 1000 { 500.0 } else { 0.2 }]
+            })
+            .collect();
+        let src = Equirect { width: w, height: h, pixels: &pixels };
+        for (n, rotation) in [(16, Quat::IDENTITY), (32, Quat::from_rotation_y(0.7)), (64, Quat::from_rotation_x(0.3))] {
+            let mut fast = vec![[0.0f32; 3]; (n * n) as usize];
+            resample_equirect(&src, rotation, n, &mut fast).unwrap();
+            let slow = every_sub_pixel(&src, rotation, n);
+            for (t, (a, b)) in fast.iter().zip(&slow).enumerate() {
+                for c in 0..3 {
+                    assert!((a[c] - b[c]).abs() <= 1e-4 * b[c].abs().max(1e-3), "N = {n}, texel {t}: {a:?} against {b:?}");
+                }
+            }
+        }
     }
 }

@@ -42,12 +42,43 @@ fn equirect_keeps_energy_even_for_a_one_pixel_sun() {
     let mut px = equirect(w, h, sky);
     px[40 * w as usize + 100] = [30000.0, 25000.0, 20000.0];
     px[3] = [-0.5, 0.0, 0.0]; // lossy compression left a negative: clamped
-    for n in [8, 32, 64] {
+    for n in [8, 32, 64, 128] {
         let mut out = vec![[0.0; 3]; (n * n) as usize];
         resample_equirect(&Equirect { width: w, height: h, pixels: &px }, Quat::IDENTITY, n, &mut out).unwrap();
         let (src, dst) = (source_energy(w, h, &px), energy(&out, n));
         for c in 0..3 {
             assert!((src[c] - dst[c]).abs() < 1e-4 * src[c], "N = {n}, channel {c}: {} vs {}", src[c], dst[c]);
+        }
+    }
+}
+
+/// The sun (0.53 degrees) is a third of a texel at N = 128: rotated, it keeps its
+/// energy, and the energy stays where the sun is, in the texels around its direction.
+#[test]
+fn a_sun_smaller_than_a_texel_keeps_its_energy_where_it_is_at_128() {
+    let (w, h) = (2048u32, 1024u32);
+    let sun = equirect_direction(1.1, 2.0).as_vec3();
+    let radius = 0.265f32.to_radians();
+    let px = equirect(w, h, |d| if d.angle_between(sun) < radius { [6.0e4, 5.0e4, 4.0e4] } else { [0.0; 3] });
+    let src = source_energy(w, h, &px);
+    assert!(src[0] > 0.0);
+    let n = 128;
+    let map = Octahedral::new(n);
+    for rotation in [Quat::IDENTITY, Quat::from_rotation_y(0.7) * Quat::from_rotation_x(0.1)] {
+        let mut out = vec![[0.0; 3]; (n * n) as usize];
+        resample_equirect(&Equirect { width: w, height: h, pixels: &px }, rotation, n, &mut out).unwrap();
+        let all = energy(&out, n);
+        // Within 2.5 degrees of the sun: its texel and the neighbours its disc reaches.
+        let near: Vec<[f32; 3]> = (0..n * n)
+            .map(|t| {
+                let d = map.texel_direction(t % n, t / n);
+                if d.angle_between(rotation * sun) < 2.5f32.to_radians() { out[t as usize] } else { [0.0; 3] }
+            })
+            .collect();
+        let near = energy(&near, n);
+        for c in 0..3 {
+            assert!((all[c] - src[c]).abs() < 0.01 * src[c], "{rotation}: channel {c}: {} vs {}", all[c], src[c]);
+            assert!(near[c] > 0.99 * src[c], "{rotation}: channel {c}: {} of {} near the sun", near[c], src[c]);
         }
     }
 }

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, ensure};
 use glam::{Quat, Vec3};
 use nbf_runtime::resample::{checked_energy, energy, resample_equirect};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::io::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
@@ -107,23 +108,26 @@ pub fn prepare(files: &[PathBuf], settings: &EnvSettings, out: &Path) -> anyhow:
     let info = EnvSetInfo { settings: *settings, maps };
     let progress = crate::io::progress::bar(info.maps.len() as u64, "resampling");
     let mut writer = SetBuilder::new(info.maps.len(), n);
-    let mut rotations = info.maps.iter().map(|m| Quat::from_array(m.rotation));
-    for (f, file) in files.iter().enumerate() {
+    for (f, (file, maps)) in files.iter().zip(info.maps.chunks(settings.rotations as usize)).enumerate() {
         let source = load_equirect(file)?;
-        for (r, q) in rotations.by_ref().take(settings.rotations as usize).enumerate() {
-            let mut octahedral = vec![[0.0f32; 3]; texels];
-            resample_equirect(&source.view(), q, n, &mut octahedral)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-            if r > 0 && settings.sun_fraction > 0.0 {
-                add_sun(
-                    &mut octahedral,
-                    n,
-                    settings.sun_fraction,
-                    crate::fit::rng::mix(settings.seed ^ 0x5011 ^ ((f as u64) << 32) ^ r as u64),
-                );
-            }
-            writer.push(&octahedral).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-            progress.inc(1);
+        // A file's rotations in parallel, kept in order (N = 128: 192 KiB a map).
+        let resampled: Vec<Vec<[f32; 3]>> = maps
+            .par_iter()
+            .enumerate()
+            .map(|(r, map)| {
+                let mut octahedral = vec![[0.0f32; 3]; texels];
+                resample_equirect(&source.view(), Quat::from_array(map.rotation), n, &mut octahedral)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+                if r > 0 && settings.sun_fraction > 0.0 {
+                    let seed = crate::fit::rng::mix(settings.seed ^ 0x5011 ^ ((f as u64) << 32) ^ r as u64);
+                    add_sun(&mut octahedral, n, settings.sun_fraction, seed);
+                }
+                progress.inc(1);
+                Ok(octahedral)
+            })
+            .collect::<anyhow::Result<_>>()?;
+        for octahedral in &resampled {
+            writer.push(octahedral).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
         }
     }
     progress.finish_and_clear();
