@@ -67,9 +67,11 @@ pub fn bake(data: &[u8]) {
     if let Ok(mesh) = bake.mesh() {
         std::hint::black_box((mesh.vertex_areas(), mesh.bounds()));
     }
-    let first = bake.info().first_vertex;
-    let _ = std::hint::black_box(bake.transfer_of(first));
-    let _ = std::hint::black_box(bake.transfer_of(first.saturating_add(bake.info().vertex_count).saturating_sub(1)));
+    if let Ok(rows) = bake.rows()
+        && !rows.is_empty()
+    {
+        std::hint::black_box((rows.row(0), rows.row(rows.len() - 1)));
+    }
 }
 
 /// An `.envs` set: opened, then its first maps read as training does.

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use nbf_trainer::io::image::load_equirect;
 use nbf_trainer::io::mesh::Mesh;
 use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
-use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file, merge};
+use nbf_trainer::scene::bake::{Bake, BakeSettings, Storage, bake_to_file, merge, visibility_words};
 
 fn dir() -> PathBuf {
     let d = std::env::temp_dir().join(format!("nbf-data-{}", std::process::id()));
@@ -20,12 +20,21 @@ fn bumpy() -> Mesh {
     common::bumpy_grid(10, 0.0, 0.15, 11.0, 7.0)
 }
 
+/// Shards merge into what one bake of the whole mesh writes, byte for byte in its
+/// rows: with images (2 rays per texel) and with visibility bits (one ray).
 #[test]
 fn shards_merge_into_the_full_bake() {
-    let d = dir();
+    for rays_per_texel in [2, 1] {
+        shards_merge(&BakeSettings { resolution: 8, rays_per_texel, ..BakeSettings::default() });
+    }
+}
+
+fn shards_merge(settings: &BakeSettings) {
+    let d = dir().join(format!("merge{}", settings.rays_per_texel));
+    std::fs::create_dir_all(&d).unwrap();
+    let settings = *settings;
     let mut mesh = bumpy();
     let floor = mesh.add_floor(2.0, 4);
-    let settings = BakeSettings { resolution: 8, rays_per_texel: 2, ..BakeSettings::default() };
     let total = mesh.positions.len() as u32;
     bake_to_file(&mesh, Some(floor), "bumpy", &settings, None, &d.join("full.bake")).unwrap();
     bake_to_file(&mesh, Some(floor), "bumpy", &settings, Some(40..total), &d.join("b.bake")).unwrap();
@@ -33,7 +42,10 @@ fn shards_merge_into_the_full_bake() {
     merge(&[d.join("b.bake"), d.join("a.bake")], &d.join("merged.bake")).unwrap();
     let (full, merged) = (Bake::open(&d.join("full.bake")).unwrap(), Bake::open(&d.join("merged.bake")).unwrap());
     assert_eq!(full.info(), merged.info());
-    assert_eq!(full.transfer().unwrap(), merged.transfer().unwrap());
+    assert_eq!(full.stored_bytes().unwrap(), merged.stored_bytes().unwrap());
+    assert_eq!(full.rows().unwrap().all(), merged.rows().unwrap().all());
+    let storage = if settings.rays_per_texel == 1 { Storage::Visibility } else { Storage::Images };
+    assert_eq!(merged.storage(), storage);
     assert_eq!(full.mesh().unwrap(), mesh);
     assert_eq!(full.info().floor_first_vertex, Some(100));
     // A missing shard, first or last, and a repeated one are refused by name.
@@ -49,7 +61,8 @@ fn shards_merge_into_the_full_bake() {
     bake_to_file(&mesh, Some(floor), "bumpy", &settings, Some(30..total), &overlapping).unwrap();
     let err = merge(&[d.join("a.bake"), overlapping], &d.join("bad.bake")).unwrap_err().to_string();
     assert!(err.contains("overlap.bake (vertices 30..") && err.contains("overlaps"), "{err}");
-    assert!(!d.join("bad.bake").exists() && !d.join("bad.bake.tmp").exists());
+    let left: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert!(!d.join("bad.bake").exists() && left.iter().all(|n| !n.to_string_lossy().ends_with(".tmp")), "{left:?}");
 }
 
 #[test]
@@ -88,18 +101,22 @@ fn rewrite_bake(bake: &Bake, path: &std::path::Path, edit: impl FnOnce(&mut serd
     let mut info = serde_json::to_value(bake.info()).unwrap();
     let mut mesh = bake.mesh().unwrap();
     edit(&mut info, &mut mesh);
-    let texels = bake.texels() as u64;
+    let (stored, rows) = bake.stored_bytes().unwrap();
+    let (dtype, cols) = match bake.storage() {
+        Storage::Images => (Dtype::F16, bake.texels() as u64),
+        Storage::Visibility => (Dtype::U32, visibility_words(bake.info().settings.resolution) as u64),
+    };
     let specs = vec![
         ArraySpec::new("positions", Dtype::F32, mesh.positions.len() as u64, 3),
         ArraySpec::new("normals", Dtype::F32, mesh.normals.len() as u64, 3),
         ArraySpec::new("triangles", Dtype::U32, mesh.triangles.len() as u64, 3),
-        ArraySpec::new("transfer", Dtype::F16, u64::from(bake.info().vertex_count), texels),
+        ArraySpec::new(bake.storage().array(), dtype, rows, cols),
     ];
     let mut writer = DataFileWriter::create(path, Kind::Bake, &info, specs).unwrap();
     writer.write(bytemuck::cast_slice(&mesh.positions)).unwrap();
     writer.write(bytemuck::cast_slice(&mesh.normals)).unwrap();
     writer.write(bytemuck::cast_slice(&mesh.triangles)).unwrap();
-    writer.write(bytemuck::cast_slice(bake.transfer().unwrap())).unwrap();
+    writer.write(stored).unwrap();
     writer.finish().unwrap();
     Bake::open(path).err().map(|e| e.to_string()).unwrap_or_default()
 }
@@ -115,8 +132,9 @@ fn inconsistent_bakes_are_refused() {
     let bake = Bake::open(&path).unwrap();
     let bad = d.join("inconsistent.bake");
     type Edit = Box<dyn FnOnce(&mut serde_json::Value, &mut Mesh)>;
-    let cases: [(&str, Edit); 5] = [
+    let cases: [(&str, Edit); 6] = [
         ("resolution 0 is outside 1..=1024", Box::new(|i, _| i["settings"]["resolution"] = 0.into())),
+        ("visibility bits of a bake of 2 rays per texel", Box::new(|i, _| i["settings"]["rays_per_texel"] = 2.into())),
         ("resolution 70000 is outside 1..=1024", Box::new(|i, _| i["settings"]["resolution"] = 70000.into())),
         ("vertex ranges of the metadata lie outside", Box::new(|i, _| i["first_vertex"] = u32::MAX.into())),
         ("names vertex 100, of 100 vertices", Box::new(|_, m| m.triangles[3][1] = 100)),

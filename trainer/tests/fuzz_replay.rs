@@ -235,37 +235,58 @@ fn checkpoints_of_the_flat_configuration_still_load() {
     assert!(neural.progress.is_finished() && neural.neural.is_some());
 }
 
-/// Data files of version 1 (u32 arrays under code 3), the seeds committed then as
-/// `v1_*`, read as the same arrays and metadata as the version 2 files written today.
+/// Data files of versions 1 (u32 arrays under code 3) and 2, the seeds committed then
+/// as `v1_*` and `v2_*`, read as the same arrays and metadata as the files written
+/// today; the bakes of one ray per texel then stored images, nonzero exactly where
+/// today's visibility bits of the same rays are set.
 #[test]
-fn data_files_of_version_1_read_as_today() {
-    use nbf_trainer::io::datafile::{DataFile, Dtype};
+fn data_files_of_versions_1_and_2_read_as_today() {
+    use nbf_trainer::io::datafile::{DataFile, Dtype, MAJOR};
+    use nbf_trainer::scene::bake::{Bake, Storage};
     let d = scratch("v1");
     let today = seeds("v1");
+    let seed = |target: &str, name: &str| fuzz_dir().join("seeds").join(target).join(name);
     for (target, name) in [("load_bake", "tetra.bake"), ("load_envs", "sky.envs"), ("load_ckpt", "run.ckpt")] {
         let (_, bytes) = today[target].iter().find(|(n, _)| *n == name).unwrap();
         let path = d.join(name);
         std::fs::write(&path, bytes).unwrap();
         let new = DataFile::open(&path).unwrap();
-        let old = DataFile::open(&fuzz_dir().join("seeds").join(target).join(format!("v1_{name}"))).unwrap();
-        assert_eq!((old.major(), new.major()), (1, 2), "{name}");
+        let v2 = DataFile::open(&seed(target, &format!("v2_{name}"))).unwrap();
+        let old = DataFile::open(&seed(target, &format!("v1_{name}"))).unwrap();
+        assert_eq!((old.major(), v2.major(), new.major()), (1, 2, MAJOR), "{name}");
         assert_eq!(without_scratch(old.metadata()), without_scratch(new.metadata()), "{name}");
+        assert_eq!(without_scratch(v2.metadata()), without_scratch(new.metadata()), "{name}");
         let specs = |f: &DataFile| f.arrays().map(|(s, _)| s.clone()).collect::<Vec<_>>();
-        assert_eq!(specs(&old), specs(&new), "{name}");
+        assert_eq!(specs(&old), specs(&v2), "{name}");
+        if target != "load_bake" {
+            assert_eq!(specs(&old), specs(&new), "{name}");
+        }
         let mut u32_arrays = 0;
-        for (spec, _) in new.arrays() {
+        for (spec, _) in v2.arrays() {
             let (n, c) = (spec.name.as_str(), spec.cols);
             match spec.dtype {
-                Dtype::F32 => assert_eq!(old.f32(n, c).unwrap(), new.f32(n, c).unwrap(), "{name}: {n}"),
-                Dtype::F16 => assert_eq!(old.f16(n, c).unwrap(), new.f16(n, c).unwrap(), "{name}: {n}"),
+                Dtype::F32 => assert_eq!(old.f32(n, c).unwrap(), v2.f32(n, c).unwrap(), "{name}: {n}"),
+                Dtype::F16 => assert_eq!(old.f16(n, c).unwrap(), v2.f16(n, c).unwrap(), "{name}: {n}"),
                 Dtype::U32 => {
-                    assert_eq!(old.u32(n, c).unwrap(), new.u32(n, c).unwrap(), "{name}: {n}");
+                    assert_eq!(old.u32(n, c).unwrap(), v2.u32(n, c).unwrap(), "{name}: {n}");
                     u32_arrays += 1;
                 }
                 other => panic!("{name}: array {n} of {other:?}"),
             }
         }
         assert!(target != "load_bake" || u32_arrays == 1, "the bake's triangles are its u32 array");
+    }
+    let (v2, new) =
+        (Bake::open(&seed("load_bake", "v2_tetra.bake")).unwrap(), Bake::open(&d.join("tetra.bake")).unwrap());
+    assert_eq!((v2.storage(), new.storage()), (Storage::Images, Storage::Visibility));
+    let images = v2.rows().unwrap().all();
+    assert!(images.iter().any(|&t| t > 0.0) && images.contains(&0.0));
+    let (bits, _) = new.stored_bytes().unwrap();
+    let bits: &[u32] = bytemuck::cast_slice(bits);
+    for (i, &image) in images.iter().enumerate() {
+        // N = 4: 16 texels, one word per vertex.
+        let (vertex, texel) = (i / 16, i % 16);
+        assert_eq!(image > 0.0, bits[vertex] >> texel & 1 == 1, "vertex {vertex}, texel {texel}");
     }
 }
 

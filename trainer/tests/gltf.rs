@@ -163,9 +163,12 @@ fn a_glb_bakes_like_the_mesh_it_was_written_from() {
     let bake = |mesh: &Mesh, name: &str| {
         let out = dir.join(name);
         bake_to_file(mesh, None, name, &settings, Some(0..300), &out).unwrap();
-        Bake::open(&out).unwrap().transfer().unwrap().to_vec()
+        // The stored rays (visibility bits at one ray per texel), which the normals'
+        // last bit does not change.
+        Bake::open(&out).unwrap().stored_bytes().unwrap().0.to_vec()
     };
-    assert_eq!(bake(&mesh, "glb.bake"), bake(&source, "ply.bake"), "the same mesh bakes the same");
+    let (glb, ply) = (bake(&mesh, "glb.bake"), bake(&source, "ply.bake"));
+    assert!(glb.iter().any(|&b| b != 0) && glb == ply, "the same mesh bakes the same");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -43,6 +43,9 @@ fn every_kind_of_file_is_described_as_text_and_json() {
     // What each kind's text says besides its arrays.
     let (_, bake) = inspect(&seed("load_bake/tetra.bake"), false);
     assert!(bake.contains("vertices 0..") && bake.contains("octahedral 4x4"), "{bake}");
+    assert!(bake.contains("stores visibility bits") && bake.contains(": 4 bytes per vertex"), "{bake}");
+    let (_, v2) = inspect(&seed("load_bake/v2_tetra.bake"), false);
+    assert!(v2.contains("stores transfer images (f16): 32 bytes per vertex"), "{v2}");
     let (_, envs) = inspect(&seed("load_envs/sky.envs"), false);
     assert!(envs.contains("2 maps at 4x4 from 1 file"), "{envs}");
     let (_, ckpt) = inspect(&seed("load_ckpt/run.ckpt"), false);

@@ -77,8 +77,9 @@ fn a_one_object_scene_list_is_the_single_bake() {
     let single = Bake::open(&single).unwrap();
     let (grid, floor) = (Bake::open(&out.join("grid.bake")).unwrap(), Bake::open(&out.join("floor.bake")).unwrap());
     let split = single.texels() * object_vertices;
-    assert!(grid.transfer().unwrap() == &single.transfer().unwrap()[..split], "the object's transfer differs");
-    assert!(floor.transfer().unwrap() == &single.transfer().unwrap()[split..], "the floor's transfer differs");
+    let all = |b: &Bake| b.rows().unwrap().all();
+    assert!(all(&grid) == all(&single)[..split], "the object's transfer differs");
+    assert!(all(&floor) == all(&single)[split..], "the floor's transfer differs");
     assert_eq!(grid.mesh().unwrap().positions, mesh.positions[..object_vertices]);
     assert_eq!((grid.info().floor_first_vertex, floor.info().floor_first_vertex), (None, Some(0)));
     assert_eq!(floor.info().vertex_count, 36);
@@ -90,7 +91,7 @@ fn a_one_object_scene_list_is_the_single_bake() {
     assert!(!one.join("grid.bake").exists());
     let shard = Bake::open(&one.join("floor.bake")).unwrap();
     assert_eq!((shard.info().first_vertex, shard.info().vertex_count), (18, 18));
-    assert!(shard.transfer().unwrap() == &floor.transfer().unwrap()[18 * floor.texels()..]);
+    assert!(all(&shard) == all(&floor)[18 * floor.texels()..]);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -106,9 +107,8 @@ fn objects_shadow_each_other_and_stand_where_the_list_puts_them() {
     for (list, out) in [(&alone, "alone"), (&together, "together")] {
         nbf(&[&["bake", "--scene-list", s(list), "--out", s(&dir.join(out))][..], &BAKE].concat());
     }
-    let sum = |path: PathBuf| -> f64 {
-        Bake::open(&path).unwrap().transfer().unwrap().iter().map(|v| f64::from(v.to_f32())).sum()
-    };
+    let sum =
+        |path: PathBuf| -> f64 { Bake::open(&path).unwrap().rows().unwrap().all().iter().map(|&v| f64::from(v)).sum() };
     let (lit, shadowed) = (sum(dir.join("alone/grid.bake")), sum(dir.join("together/grid.bake")));
     assert!(shadowed < 0.97 * lit, "the object above casts no shadow: {shadowed} against {lit}");
 

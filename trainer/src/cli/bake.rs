@@ -40,9 +40,14 @@ pub(super) struct Args {
     /// Octahedral map side N, 1 to 1024.
     #[arg(long, visible_alias = "resolution", default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=1024))]
     res: u32,
-    /// Jittered rays per texel, 1 to 4096.
+    /// Jittered rays per texel, 1 to 4096. One ray per texel (and no --edge-rays)
+    /// stores a bit per texel (trainer/DATASET.md).
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=4096))]
     rays_per_texel: u32,
+    /// Rays added to each texel on a shadow edge or the horizon, 0 to 4096: a truth
+    /// that converges where rays disagree and takes the exact mean cosine elsewhere.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=4096))]
+    edge_rays: u32,
     /// Bake only vertices A..B (a shard; join shards with `nbf merge`).
     #[arg(long, value_parser = parse_range, conflicts_with = "shard")]
     vertices: Option<std::ops::Range<u32>>,
@@ -70,12 +75,13 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         up,
         res,
         rays_per_texel,
+        edge_rays,
         vertices,
         shard,
         seed,
         out,
     } = args;
-    let settings = BakeSettings { resolution: res, rays_per_texel, seed, ..BakeSettings::default() };
+    let settings = BakeSettings { resolution: res, rays_per_texel, seed, edge_rays, ..BakeSettings::default() };
     let Some(mesh) = mesh else {
         let list = SceneList::load(scene_list.as_deref().context("--mesh or --scene-list is required")?)?;
         return bake_scene_list(&list, object.as_deref(), shard, &settings, &out);

@@ -11,7 +11,7 @@ use serde_json::{Value, json};
 
 use crate::io::datafile::{self, DataFile, Kind};
 use crate::light::envs::EnvSet;
-use crate::scene::bake::Bake;
+use crate::scene::bake::{Bake, Storage};
 use crate::scene::list::SceneList;
 use crate::train::checkpoint::Checkpoint;
 
@@ -205,15 +205,20 @@ fn bake_summary(bake: &Bake) -> String {
     let i = bake.info();
     let floor = i.floor_first_vertex.map_or(String::new(), |f| format!(", floor from vertex {f}"));
     let s = &i.settings;
+    let stored = match bake.storage() {
+        Storage::Images => "transfer images (f16)",
+        Storage::Visibility => "visibility bits (one ray per texel; the cosine follows from the normal)",
+    };
     format!(
-        "source: {}\nvertices {}..{} of {}{floor}\noctahedral {}x{}, settings {}\n",
+        "source: {}\nvertices {}..{} of {}{floor}\noctahedral {}x{}, settings {}\nstores {stored}: {} bytes per vertex\n",
         i.source,
         i.first_vertex,
         i.first_vertex + i.vertex_count,
         i.total_vertices,
         s.resolution,
         s.resolution,
-        serde_json::to_string(s).unwrap_or_default()
+        serde_json::to_string(s).unwrap_or_default(),
+        bake.storage().bytes_per_vertex(s.resolution),
     )
 }
 

@@ -20,14 +20,17 @@ pub fn reference_radiance(scene: &Bake, env: &Environment, albedo: [f32; 3]) -> 
     let n = scene.info().settings.resolution;
     let dw = solid_angles(n);
     let lhat: [Vec<f32>; 3] = std::array::from_fn(|c| env.lhat(c, &dw));
-    let transfer = scene.transfer()?;
-    let texels = scene.texels();
-    Ok(transfer
-        .par_chunks_exact(texels)
-        .map(|t| {
-            let yv = std::array::from_fn(|c| y(&lhat[c], t, &dw));
-            radiance(albedo, env.energy, yv).map(|b| b as f32)
-        })
+    let transfer = scene.rows()?;
+    Ok((0..transfer.len())
+        .into_par_iter()
+        .map_init(
+            || vec![0.0; transfer.texels()],
+            |t, r| {
+                transfer.row_into(r, t);
+                let yv = std::array::from_fn(|c| y(&lhat[c], t, &dw));
+                radiance(albedo, env.energy, yv).map(|b| b as f32)
+            },
+        )
         .collect())
 }
 

@@ -143,9 +143,9 @@ impl Baselines {
 /// The scene's transfer images as f32, 4096 rows at a time: a whole scene in f32 is
 /// twice its bake (1.8 GB for the full dragon).
 fn each_rows_chunk(scene: &Bake, mut f: impl FnMut(&[f32]) -> anyhow::Result<()>) -> anyhow::Result<()> {
-    for chunk in scene.transfer()?.chunks(4096 * scene.texels()) {
-        let rows: Vec<f32> = chunk.iter().map(|t| t.to_f32()).collect();
-        f(&rows)?;
+    let transfer = scene.rows()?;
+    for at in (0..transfer.len()).step_by(4096) {
+        f(&transfer.rows_f32(at..(at + 4096).min(transfer.len())))?;
     }
     Ok(())
 }

@@ -169,11 +169,11 @@ pub fn samples(scene: &Bake, bakes: &[PathBuf], count: usize) -> anyhow::Result<
             "{}: PCA training bakes must have the scene's resolution",
             path.map_or("the scene".into(), |p| p.display().to_string())
         );
-        let t = b.transfer()?;
-        let rows = b.info().vertex_count as usize;
+        let t = b.rows()?;
+        let rows = t.len();
         for i in 0..per.min(rows) {
             let r = i * rows / per.min(rows);
-            samples.extend(t[r * b.texels()..(r + 1) * b.texels()].iter().map(|v| v.to_f32()));
+            t.extend_rows(r..r + 1, &mut samples);
         }
     }
     Ok((samples, label))

@@ -98,10 +98,17 @@ impl ShData {
         let n = scene.info().settings.resolution;
         let k = max_order * max_order;
         let projection = projection_matrix(n, max_order);
-        let coefficients: Vec<f32> = scene
-            .transfer()?
-            .par_chunks_exact(scene.texels())
-            .flat_map_iter(|t| project(t.iter().map(|v| v.to_f32()), &projection, k).into_iter().map(|c| c as f32))
+        let transfer = scene.rows()?;
+        let coefficients: Vec<f32> = (0..transfer.len())
+            .into_par_iter()
+            .map_init(
+                || vec![0.0; transfer.texels()],
+                |row, r| {
+                    transfer.row_into(r, row);
+                    project(row.iter().copied(), &projection, k)
+                },
+            )
+            .flat_map_iter(|c| c.into_iter().map(|c| c as f32))
             .collect();
         Ok(Self { max_order, coefficients, projection })
     }

@@ -4,13 +4,13 @@
 
 use anyhow::Context as _;
 use burn::tensor::Device;
-use half::f16;
 use nbf_format::{LightInput, ModelKind};
 use nbf_runtime::resample::energy;
 
 use crate::config::{Mode, Recipe};
 use crate::fit::coded::ClusteredCode;
 use crate::fit::nets::{Network, Trainable, dpi_pairs, rows_tensor, to_vec};
+use crate::scene::bake::TransferRows;
 use crate::scene::truth::solid_angles;
 use crate::train::checkpoint::Checkpoint;
 use crate::train::data::channel_rows;
@@ -102,12 +102,12 @@ impl FloatModel {
         (self.resolution * self.resolution) as usize
     }
 
-    /// Transfer latents `[rows, D]` of transfer images `[rows, N^2]` as baked (f16),
+    /// Transfer latents `[rows, D]` of a bake's transfer images,
     /// converted 2048 rows at a time so a large scene never exists in f32 whole.
-    pub fn encode_transfer(&self, transfer: &[f16]) -> anyhow::Result<Vec<f32>> {
-        let mut out = Vec::with_capacity(transfer.len() / self.texels().max(1) * self.latent_dim);
-        for chunk in transfer.chunks(2048 * self.texels()) {
-            let rows: Vec<f32> = chunk.iter().map(|t| t.to_f32()).collect();
+    pub fn encode_transfer(&self, transfer: &TransferRows<'_>) -> anyhow::Result<Vec<f32>> {
+        let mut out = Vec::with_capacity(transfer.len() * self.latent_dim);
+        for at in (0..transfer.len()).step_by(2048) {
+            let rows = transfer.rows_f32(at..(at + 2048).min(transfer.len()));
             match &self.codes {
                 Some(code) => out.extend(code.float_latents(&rows, self.resolution)),
                 None => {

@@ -154,14 +154,13 @@ fn with_scene_rows<T>(
     fit: impl FnOnce(&crate::fit::coded::FitData<'_>) -> anyhow::Result<T>,
 ) -> anyhow::Result<T> {
     let texels = scene.texels();
-    let transfer = scene.transfer()?;
-    let vertices = scene.info().vertex_count as usize;
+    let transfer = scene.rows()?;
+    let vertices = transfer.len();
     let rows = |at: usize| -> anyhow::Result<Option<Vec<f32>>> {
         if at >= vertices {
             return Ok(None);
         }
-        let end = (at + 2048).min(vertices);
-        Ok(Some(transfer[at * texels..end * texels].iter().map(|t| t.to_f32()).collect()))
+        Ok(Some(transfer.rows_f32(at..(at + 2048).min(vertices))))
     };
     let areas = crate::train::data::relative_areas(scene)?;
     let light_moment: Vec<f64> = light_moment.iter().map(|&v| f64::from(v)).collect();
@@ -180,7 +179,7 @@ pub fn scene_latents(model: &FloatModel, scene: &Bake) -> anyhow::Result<Vec<f32
         scene.info().vertex_count == scene.info().total_vertices,
         "the scene bake is a shard; merge it first"
     );
-    model.encode_transfer(scene.transfer()?)
+    model.encode_transfer(&scene.rows()?)
 }
 
 /// The blob of `model` for `scene`.

@@ -14,8 +14,9 @@ use nbf_format::layout::{self, U16Le, U32Le, U64Le};
 
 /// First 8 bytes of every data file.
 pub const MAGIC: [u8; 8] = *b"NBFDATA\0";
-/// Version written: 2, whose element types are the blob's dtype codes.
-pub const MAJOR: u16 = 2;
+/// Version written: 3, whose bakes may store visibility bits (`trainer/DATASET.md`);
+/// 2 and 3 share the blob's dtype codes.
+pub const MAJOR: u16 = 3;
 /// The oldest version read: 1, whose code 3 is u32 (the blob's i8).
 pub const OLDEST_MAJOR: u16 = 1;
 const HEADER_LEN: usize = 64;
@@ -68,7 +69,7 @@ const DATA_FILE_DTYPES: &[Dtype] = &[Dtype::F32, Dtype::F16, Dtype::U32];
 fn dtype_of_code(major: u16, code: u32) -> Option<Dtype> {
     let dtype = match (major, code) {
         (1, 3) => Dtype::U32,
-        (1, 1 | 2) | (2, _) => Dtype::from_code(u8::try_from(code).ok()?)?,
+        (1, 1 | 2) | (2 | 3, _) => Dtype::from_code(u8::try_from(code).ok()?)?,
         _ => return None,
     };
     DATA_FILE_DTYPES.contains(&dtype).then_some(dtype)
@@ -133,7 +134,8 @@ pub struct DataFileWriter {
 }
 
 impl DataFileWriter {
-    /// Starts `path` (as `path.tmp` until `finish`) with these arrays and metadata.
+    /// Starts `path` (as a temporary beside it until `finish`) with these arrays and
+    /// metadata.
     pub fn create(
         path: &Path,
         kind: Kind,
@@ -186,9 +188,7 @@ impl DataFileWriter {
         }
         rest.extend_from_slice(&metadata);
         crate::io::output::check_output_file(path)?;
-        let temporary = crate::io::output::Temporary::for_target(path);
-        let file =
-            File::create(temporary.path()).with_context(|| format!("cannot create {}", temporary.path().display()))?;
+        let (temporary, file) = crate::io::output::Temporary::create(path)?;
         let mut writer = Self {
             file: BufWriter::with_capacity(1 << 20, file),
             temporary,

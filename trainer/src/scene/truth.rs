@@ -1,7 +1,6 @@
 //! Ground truth: the exact double product `y_c = sum_t Lhat_c,t T'_t dw_t` of a
 //! normalized environment channel and a transfer image, and the radiance it gives.
 
-use half::f16;
 use nbf_runtime::octahedral::Octahedral;
 
 /// Every texel's solid angle for side `n`, in texel order.
@@ -12,13 +11,17 @@ pub fn solid_angles(n: u32) -> Vec<f32> {
     out
 }
 
+/// Every texel's mean direction for side `n` (`Octahedral::mean_direction`), in
+/// texel order: `n . m_t` is a texel's mean cosine.
+pub fn mean_directions(n: u32) -> Vec<glam::Vec3> {
+    use rayon::prelude::*;
+    let map = Octahedral::new(n);
+    (0..n * n).into_par_iter().map(|t| map.mean_direction(t % n, t / n)).collect()
+}
+
 /// `sum_t lhat_t T'_t dw_t`, summed in f64.
-pub fn y(lhat: &[f32], transfer: &[f16], solid_angles: &[f32]) -> f64 {
-    lhat.iter()
-        .zip(transfer)
-        .zip(solid_angles)
-        .map(|((&l, &t), &w)| f64::from(l) * f64::from(t.to_f32()) * f64::from(w))
-        .sum()
+pub fn y(lhat: &[f32], transfer: &[f32], solid_angles: &[f32]) -> f64 {
+    lhat.iter().zip(transfer).zip(solid_angles).map(|((&l, &t), &w)| f64::from(l) * f64::from(t) * f64::from(w)).sum()
 }
 
 /// Radiance `B_c = albedo_c / pi * E_c * y_c`.

@@ -54,8 +54,7 @@ impl TransferSet {
         let b = self.starts.partition_point(|&s| s <= i) - 1;
         let bake = &self.bakes[b];
         let row = i - self.starts[b];
-        let all = bake.transfer()?;
-        out.extend(all[row * self.texels..(row + 1) * self.texels].iter().map(|t| t.to_f32()));
+        bake.rows()?.extend_rows(row..row + 1, out);
         Ok(())
     }
 
