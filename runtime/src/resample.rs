@@ -127,21 +127,45 @@ pub fn resample_equirect(src: &Equirect<'_>, rotation: Quat, n: u32, out: &mut [
     let locate = |dir: DVec3| map.index_of(rotation * dir.as_vec3());
     let (dtheta, dphi) = (PI / h as f64, 2.0 * PI / w as f64);
     for (y, row) in src.pixels.chunks_exact(w).enumerate() {
-        let (theta0, theta1) = (dtheta * y as f64, dtheta * (y + 1) as f64);
+        let sampling = RowSampling::new(dtheta * y as f64, dtheta, dphi, &map);
+        for (x, &pixel) in row.iter().enumerate() {
+            let l = radiance(pixel, y * w + x)?;
+            if l != [0.0; 3] {
+                sampling.splat_pixel(out, &locate, dphi * x as f64, l);
+            }
+        }
+    }
+    finish(out, &map)
+}
+
+/// How one row of equirect pixels is cut. A pixel is cut into `blocks x blocks`
+/// blocks of `m x m` sub-pixels. A block whose corners fall in one texel goes there
+/// whole, with its exact solid angle; only a block that a texel's edge crosses is
+/// splatted sub-pixel by sub-pixel. At N = 128 a 512 x 256 map has 16 x 16
+/// sub-pixels per pixel, and most blocks lie inside one texel.
+struct RowSampling {
+    blocks: usize,
+    m: usize,
+    sub_phi: f64,
+    /// Per sub-row: its centre's (sin, cos) of theta and its solid angle per unit of phi.
+    rows: [(f64, f64, f64); MAX_SUBDIVISION as usize],
+    /// (sin, cos) of theta at each block edge.
+    edges_theta: [(f64, f64); BLOCKS as usize + 1],
+    /// (sin, cos) of a sub-pixel's step in phi, and of half of it.
+    step: (f64, f64),
+    half: (f64, f64),
+}
+
+impl RowSampling {
+    fn new(theta0: f64, dtheta: f64, dphi: f64, map: &Octahedral) -> Self {
+        let theta1 = theta0 + dtheta;
         let widest =
             if (theta0..=theta1).contains(&(PI / 2.0)) { 1.0 } else { libm::sin(theta0).max(libm::sin(theta1)) };
-        // The pixel is cut into BLOCKS x BLOCKS blocks of m x m sub-pixels. A block
-        // whose corners fall in one texel goes there whole, with its exact solid
-        // angle; only a block that a texel's edge crosses is splatted sub-pixel by
-        // sub-pixel. At N = 128 a 512 x 256 map has 16 x 16 sub-pixels per pixel, and
-        // most blocks lie inside one texel.
-        let s = subdivision(dtheta.max(dphi * widest), &map);
+        let s = subdivision(dtheta.max(dphi * widest), map);
         let blocks = if s >= BLOCKS { BLOCKS } else { 1 };
         let m = s.div_ceil(blocks);
         let s = m * blocks;
         let (sub_theta, sub_phi) = (dtheta / f64::from(s), dphi / f64::from(s));
-        // Per sub-row: its centre's (sin, cos) of theta and its solid angle per unit
-        // of phi; per block edge: (sin, cos) of theta.
         let mut rows = [(0.0, 0.0, 0.0); MAX_SUBDIVISION as usize];
         for (b, r) in rows.iter_mut().enumerate().take(s as usize) {
             let ta = theta0 + sub_theta * b as f64;
@@ -153,52 +177,59 @@ pub fn resample_equirect(src: &Equirect<'_>, rotation: Quat, n: u32, out: &mut [
             let t = theta0 + sub_theta * f64::from(m) * b as f64;
             *e = (libm::sin(t), libm::cos(t));
         }
-        let (step_sin, step_cos) = (libm::sin(sub_phi), libm::cos(sub_phi));
-        let (half_sin, half_cos) = (libm::sin(sub_phi * 0.5), libm::cos(sub_phi * 0.5));
-        for (x, &pixel) in row.iter().enumerate() {
-            let l = radiance(pixel, y * w + x)?;
-            if l == [0.0; 3] {
-                continue;
+        let sincos = |a: f64| (libm::sin(a), libm::cos(a));
+        Self {
+            blocks: blocks as usize,
+            m: m as usize,
+            sub_phi,
+            rows,
+            edges_theta,
+            step: sincos(sub_phi),
+            half: sincos(sub_phi * 0.5),
+        }
+    }
+
+    /// Splats radiance `l` of the pixel whose azimuth starts at `phi0`.
+    fn splat_pixel(&self, out: &mut [[f32; 3]], locate: &impl Fn(DVec3) -> usize, phi0: f64, l: [f32; 3]) {
+        let (blocks, m) = (self.blocks, self.m);
+        let mut edges_phi = [(0.0, 0.0); BLOCKS as usize + 1];
+        for (a, e) in edges_phi.iter_mut().enumerate().take(blocks + 1) {
+            let p = phi0 + self.sub_phi * (m * a) as f64;
+            *e = (libm::sin(p), libm::cos(p));
+        }
+        let at = |(st, ct): (f64, f64), (sp, cp): (f64, f64)| DVec3::new(st * cp, ct, st * sp);
+        let mut corners = [[0usize; BLOCKS as usize + 1]; BLOCKS as usize + 1];
+        for (b, line) in corners.iter_mut().enumerate().take(blocks + 1) {
+            for (a, corner) in line.iter_mut().enumerate().take(blocks + 1) {
+                *corner = locate(at(self.edges_theta[b], edges_phi[a]));
             }
-            let mut edges_phi = [(0.0, 0.0); BLOCKS as usize + 1];
-            for (a, e) in edges_phi.iter_mut().enumerate().take(blocks as usize + 1) {
-                let p = dphi * x as f64 + sub_phi * f64::from(m) * a as f64;
-                *e = (libm::sin(p), libm::cos(p));
-            }
-            let at = |(st, ct): (f64, f64), (sp, cp): (f64, f64)| DVec3::new(st * cp, ct, st * sp);
-            let mut corners = [[0usize; BLOCKS as usize + 1]; BLOCKS as usize + 1];
-            for (b, line) in corners.iter_mut().enumerate().take(blocks as usize + 1) {
-                for (a, corner) in line.iter_mut().enumerate().take(blocks as usize + 1) {
-                    *corner = locate(at(edges_theta[b], edges_phi[a]));
+        }
+        let ((step_sin, step_cos), (half_sin, half_cos)) = (self.step, self.half);
+        for bj in 0..blocks {
+            for bi in 0..blocks {
+                let texel = corners[bj][bi];
+                let sub_rows = &self.rows[bj * m..(bj + 1) * m];
+                if corners[bj][bi + 1] == texel && corners[bj + 1][bi] == texel && corners[bj + 1][bi + 1] == texel {
+                    let weight = self.sub_phi * m as f64 * sub_rows.iter().map(|r| r.2).sum::<f64>();
+                    splat_at(out, texel, l, weight);
+                    continue;
                 }
-            }
-            for bj in 0..blocks as usize {
-                for bi in 0..blocks as usize {
-                    let texel = corners[bj][bi];
-                    let sub_rows = &rows[bj * m as usize..(bj + 1) * m as usize];
-                    if corners[bj][bi + 1] == texel && corners[bj + 1][bi] == texel && corners[bj + 1][bi + 1] == texel {
-                        let weight = sub_phi * f64::from(m) * sub_rows.iter().map(|r| r.2).sum::<f64>();
-                        splat_at(out, texel, l, weight);
-                        continue;
-                    }
-                    // Sub-column centres from the block's edge by the angle-addition
-                    // rule: no trigonometric call per sub-pixel.
-                    let (sp, cp) = edges_phi[bi];
-                    let first = (sp * half_cos + cp * half_sin, cp * half_cos - sp * half_sin);
-                    for &(sin_theta, cos_theta, band) in sub_rows {
-                        let (mut sin_phi, mut cos_phi) = first;
-                        for _ in 0..m {
-                            let dir = DVec3::new(sin_theta * cos_phi, cos_theta, sin_theta * sin_phi);
-                            splat_at(out, locate(dir), l, sub_phi * band);
-                            (sin_phi, cos_phi) =
-                                (sin_phi * step_cos + cos_phi * step_sin, cos_phi * step_cos - sin_phi * step_sin);
-                        }
+                // Sub-column centres from the block's edge by the angle-addition rule:
+                // no trigonometric call per sub-pixel.
+                let (sp, cp) = edges_phi[bi];
+                let first = (sp * half_cos + cp * half_sin, cp * half_cos - sp * half_sin);
+                for &(sin_theta, cos_theta, band) in sub_rows {
+                    let (mut sin_phi, mut cos_phi) = first;
+                    for _ in 0..m {
+                        let dir = DVec3::new(sin_theta * cos_phi, cos_theta, sin_theta * sin_phi);
+                        splat_at(out, locate(dir), l, self.sub_phi * band);
+                        (sin_phi, cos_phi) =
+                            (sin_phi * step_cos + cos_phi * step_sin, cos_phi * step_cos - sin_phi * step_sin);
                     }
                 }
             }
         }
     }
-    finish(out, &map)
 }
 
 /// Solid angle of the cube face rectangle `[0, x] x [0, y]` (face at distance 1).
@@ -310,17 +341,25 @@ mod tests {
         let pixels: Vec<[f32; 3]> = (0..w * h)
             .map(|i| {
                 let (x, y) = ((i % w) as f32, (i / w) as f32);
-                [1.0 + (x * 0.37).sin() * (y * 0.21).cos(), 0.5 + (i % 7) as f32 * 0.1, if i == 1000 { 500.0 } else { 0.2 }]
+                [
+                    1.0 + (x * 0.37).sin() * (y * 0.21).cos(),
+                    0.5 + (i % 7) as f32 * 0.1,
+                    if i == 1000 { 500.0 } else { 0.2 },
+                ]
             })
             .collect();
         let src = Equirect { width: w, height: h, pixels: &pixels };
-        for (n, rotation) in [(16, Quat::IDENTITY), (32, Quat::from_rotation_y(0.7)), (64, Quat::from_rotation_x(0.3))] {
+        for (n, rotation) in [(16, Quat::IDENTITY), (32, Quat::from_rotation_y(0.7)), (64, Quat::from_rotation_x(0.3))]
+        {
             let mut fast = vec![[0.0f32; 3]; (n * n) as usize];
             resample_equirect(&src, rotation, n, &mut fast).unwrap();
             let slow = every_sub_pixel(&src, rotation, n);
             for (t, (a, b)) in fast.iter().zip(&slow).enumerate() {
                 for c in 0..3 {
-                    assert!((a[c] - b[c]).abs() <= 1e-4 * b[c].abs().max(1e-3), "N = {n}, texel {t}: {a:?} against {b:?}");
+                    assert!(
+                        (a[c] - b[c]).abs() <= 1e-4 * b[c].abs().max(1e-3),
+                        "N = {n}, texel {t}: {a:?} against {b:?}"
+                    );
                 }
             }
         }

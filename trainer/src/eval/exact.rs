@@ -8,7 +8,6 @@ use std::time::Instant;
 use anyhow::Context as _;
 
 use glam::Vec3;
-use rayon::prelude::*;
 
 use super::Environment;
 use super::method::{Method, Role, Storage};
@@ -20,18 +19,10 @@ pub fn reference_radiance(scene: &Bake, env: &Environment, albedo: [f32; 3]) -> 
     let n = scene.info().settings.resolution;
     let dw = solid_angles(n);
     let lhat: [Vec<f32>; 3] = std::array::from_fn(|c| env.lhat(c, &dw));
-    let transfer = scene.rows()?;
-    Ok((0..transfer.len())
-        .into_par_iter()
-        .map_init(
-            || vec![0.0; transfer.texels()],
-            |t, r| {
-                transfer.row_into(r, t);
-                let yv = std::array::from_fn(|c| y(&lhat[c], t, &dw));
-                radiance(albedo, env.energy, yv).map(|b| b as f32)
-            },
-        )
-        .collect())
+    scene.par_map_rows(|_, t| {
+        let yv = std::array::from_fn(|c| y(&lhat[c], t, &dw));
+        radiance(albedo, env.energy, yv).map(|b| b as f32)
+    })
 }
 
 /// Another bake of the scene's mesh, integrated exactly.

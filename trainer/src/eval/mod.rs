@@ -145,7 +145,9 @@ impl Baselines {
 fn each_rows_chunk(scene: &Bake, mut f: impl FnMut(&[f32]) -> anyhow::Result<()>) -> anyhow::Result<()> {
     let transfer = scene.rows()?;
     for at in (0..transfer.len()).step_by(4096) {
-        f(&transfer.rows_f32(at..(at + 4096).min(transfer.len())))?;
+        let rows = at..(at + 4096).min(transfer.len());
+        f(&transfer.rows_f32(rows.clone()))?;
+        scene.release(rows);
     }
     Ok(())
 }

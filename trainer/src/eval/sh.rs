@@ -6,7 +6,6 @@ use std::sync::Arc;
 
 use glam::Vec3;
 use nbf_runtime::octahedral::Octahedral;
-use rayon::prelude::*;
 
 use super::method::{Method, Role, Storage};
 use super::{Environment, dot_rows};
@@ -98,17 +97,10 @@ impl ShData {
         let n = scene.info().settings.resolution;
         let k = max_order * max_order;
         let projection = projection_matrix(n, max_order);
-        let transfer = scene.rows()?;
-        let coefficients: Vec<f32> = (0..transfer.len())
-            .into_par_iter()
-            .map_init(
-                || vec![0.0; transfer.texels()],
-                |row, r| {
-                    transfer.row_into(r, row);
-                    project(row.iter().copied(), &projection, k)
-                },
-            )
-            .flat_map_iter(|c| c.into_iter().map(|c| c as f32))
+        let coefficients: Vec<f32> = scene
+            .par_map_rows(|_, row| project(row.iter().copied(), &projection, k))?
+            .into_iter()
+            .flat_map(|c| c.into_iter().map(|c| c as f32))
             .collect();
         Ok(Self { max_order, coefficients, projection })
     }

@@ -7,6 +7,7 @@
 
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, bail, ensure};
@@ -286,6 +287,25 @@ pub fn check_resolution(path: &Path, resolution: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Bytes of a data file hashed between releases of its pages.
+const CHECKSUM_CHUNK: usize = 64 << 20;
+
+/// Drops the pages of `range` of `map` from the process's memory (see
+/// [`DataFile::release`]); off Unix, nothing.
+fn release(map: &memmap2::Mmap, range: Range<usize>) {
+    if range.is_empty() || range.end > map.len() {
+        return;
+    }
+    #[cfg(unix)]
+    {
+        // SAFETY: the map is read-only and its file is never written while mapped
+        // (writers rename complete files into place): dropping its pages only makes
+        // the next read fault them back from the file, with the same bytes.
+        #[allow(unsafe_code)]
+        let _ = unsafe { map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, range.start, range.len()) };
+    }
+}
+
 /// A validated data file, memory-mapped.
 pub struct DataFile {
     map: memmap2::Mmap,
@@ -297,6 +317,18 @@ pub struct DataFile {
 }
 
 impl DataFile {
+    /// Lets the system take the pages under `bytes` (a slice of this file) out of the
+    /// process's memory: they stay in the page cache and fault back in if read again.
+    /// A pass over a bake of the dragon at N = 128 (3.4 GB of images) then holds a
+    /// chunk of it resident, not all of it. No effect outside the map.
+    pub fn release(&self, bytes: &[u8]) {
+        let base = self.map.as_ptr() as usize;
+        let start = bytes.as_ptr() as usize;
+        if start >= base && start + bytes.len() <= base + self.map.len() {
+            release(&self.map, start - base..start - base + bytes.len());
+        }
+    }
+
     /// Maps and validates `path`: header, table, bounds and checksum.
     pub fn open(path: &Path) -> anyhow::Result<Self> {
         let name = path.display();
@@ -325,8 +357,15 @@ impl DataFile {
         let table_end = HEADER_LEN + ENTRY_LEN * count as usize;
         let metadata_end = table_end + metadata_len as usize;
         ensure!(metadata_end <= b.len(), "{name}: corrupt header");
-        let computed = layout::crc32_without(b, 0..HEADER_LEN);
-        ensure!(computed == header.checksum.get(), "{name}: checksum mismatch, the file is corrupted");
+        // The checksum covers everything after the header, read a chunk at a time and
+        // released: opening a file larger than memory does not make it resident.
+        let mut crc = crc32fast::Hasher::new();
+        for at in (HEADER_LEN..b.len()).step_by(CHECKSUM_CHUNK) {
+            let end = (at + CHECKSUM_CHUNK).min(b.len());
+            crc.update(&b[at..end]);
+            release(&map, at..end);
+        }
+        ensure!(crc.finalize() == header.checksum.get(), "{name}: checksum mismatch, the file is corrupted");
         let mut arrays = Vec::new();
         let mut previous_end = align64(metadata_end as u64);
         for i in 0..count as usize {

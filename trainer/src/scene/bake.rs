@@ -274,9 +274,12 @@ pub fn visibility_words(n: u32) -> usize {
     (n as usize * n as usize).div_ceil(32)
 }
 
-/// Vertices per parallel work item, and work items per batch kept in memory.
+/// Vertices per parallel work item, and at most work items per batch kept in memory.
 const CHUNK: usize = 128;
 const BATCH: usize = 64;
+/// Bytes of values a batch holds at most: at N = 128 a batch of 64 chunks of transfer
+/// images is 256 MiB; at N = 1024 a batch is only a few chunks.
+const BATCH_BYTES: usize = 256 << 20;
 
 /// Runs `per_vertex` (vertex, its `width` values; returns its rays) over `vertices`
 /// in parallel, handing the values to `sink` in vertex order, a batch at a time.
@@ -290,7 +293,9 @@ fn bake_batches<T: Copy + Default + Send>(
     let start = Instant::now();
     let vertices: Vec<u32> = vertices.collect();
     let mut stats = BakeStats::default();
-    for batch in vertices.chunks(CHUNK * BATCH) {
+    let row_bytes = (width * std::mem::size_of::<T>()).max(1);
+    let per_batch = (BATCH_BYTES / row_bytes / CHUNK).clamp(1, BATCH) * CHUNK;
+    for batch in vertices.chunks(per_batch) {
         let results: Vec<(Vec<T>, u64)> = batch
             .par_chunks(CHUNK)
             .map(|chunk| {
@@ -616,6 +621,37 @@ impl Bake {
         Ok((bytes, rows))
     }
 
+    /// Releases the mapped pages of `rows` (after a pass over them: [`DataFile::release`]).
+    pub fn release(&self, rows: Range<usize>) {
+        if let Ok((bytes, count)) = self.stored_bytes() {
+            let per_row = bytes.len() / (count as usize).max(1);
+            let (start, end) = (rows.start.min(count as usize) * per_row, rows.end.min(count as usize) * per_row);
+            self.file.release(&bytes[start..end.max(start)]);
+        }
+    }
+
+    /// Runs `f` on every row of the bake in parallel (its images decoded into a
+    /// buffer of each thread), chunk after chunk, releasing each chunk's pages once
+    /// done: a pass over a bake larger than memory keeps a chunk resident.
+    pub fn par_map_rows<T: Send>(&self, f: impl Fn(usize, &[f32]) -> T + Sync) -> anyhow::Result<Vec<T>> {
+        /// Rows per chunk: 4,096 rows of N = 128 images are 128 MiB.
+        const ROWS: usize = 4096;
+        let transfer = self.rows()?;
+        let mut out = Vec::with_capacity(transfer.len());
+        for at in (0..transfer.len()).step_by(ROWS) {
+            let end = (at + ROWS).min(transfer.len());
+            out.par_extend((at..end).into_par_iter().map_init(
+                || vec![0.0; transfer.texels()],
+                |row, r| {
+                    transfer.row_into(r, row);
+                    f(r, row)
+                },
+            ));
+            self.release(at..end);
+        }
+        Ok(out)
+    }
+
     /// The transfer images of the file's vertices, read row by row.
     pub fn rows(&self) -> anyhow::Result<TransferRows<'_>> {
         let n = self.info.settings.resolution;
@@ -847,5 +883,58 @@ mod tests {
         }
         // Half the sphere is above the horizon; the roof shades some of it.
         assert!(stats.rays > 12 * 100 && (lit as u64) < stats.rays && lit > 12 * 50, "{lit} of {} rays", stats.rays);
+    }
+
+    /// Bakes the floor vertices with `settings`; returns the images and the rays.
+    fn images(mesh: &Mesh, settings: &BakeSettings) -> (Vec<f32>, u64) {
+        let scene = Scene::new(&mesh.positions, &mesh.triangles);
+        let mut images = Vec::new();
+        let hidden = indicatif::ProgressBar::hidden();
+        let stats = bake_range(mesh, &scene, settings, 3..mesh.positions.len() as u32, &hidden, |v| {
+            images.extend(v.iter().map(|x| x.to_f32()));
+            Ok(())
+        })
+        .unwrap();
+        (images, stats.rays)
+    }
+
+    /// The adaptive bake spends its rays where they count: against 1,024 rays per
+    /// texel, one ray and 16 more on edges and the horizon is closer than a uniform
+    /// bake of at least as many rays; a texel it did not refine is the brute force's
+    /// unshadowed texel.
+    #[test]
+    fn edge_rays_converge_where_the_rays_disagree() {
+        let mesh = shaded_floor();
+        let n = 16;
+        let brute = |k: u32, seed: u64| {
+            images(&mesh, &BakeSettings { resolution: n, rays_per_texel: k, seed, ..BakeSettings::default() })
+        };
+        let (truth, _) = brute(1024, 1);
+        let adaptive_settings =
+            BakeSettings { resolution: n, rays_per_texel: 1, edge_rays: 16, seed: 2, ..BakeSettings::default() };
+        let (adaptive, adaptive_rays) = images(&mesh, &adaptive_settings);
+        let (_, rays_of_one) = brute(1, 2);
+        let k = adaptive_rays.div_ceil(rays_of_one) as u32;
+        let (uniform, uniform_rays) = brute(k, 2);
+        let error =
+            |a: &[f32]| a.iter().zip(&truth).map(|(x, y)| f64::from((x - y).abs())).sum::<f64>() / truth.len() as f64;
+        let (e_uniform, e_adaptive) = (error(&uniform), error(&adaptive));
+        eprintln!("adaptive {e_adaptive:.2e} in {adaptive_rays} rays, {k} per texel {e_uniform:.2e} in {uniform_rays}");
+        assert!(
+            uniform_rays >= adaptive_rays && e_adaptive < e_uniform,
+            "adaptive {e_adaptive:.2e} against {k} rays {e_uniform:.2e}"
+        );
+        let tables = TexelTables::new(n);
+        let normal = mesh.normals[3];
+        let mut exact = 0;
+        for t in 0..(n * n) as usize {
+            let mean = normal.dot(tables.mean[t]).max(0.0);
+            if adaptive[t] != 0.0 && (adaptive[t] - mean).abs() < 1e-3 {
+                // Unrefined and seen: the brute force agrees to its own noise.
+                assert!((truth[t] - mean).abs() < 0.02, "texel {t}: {} against {mean}", truth[t]);
+                exact += 1;
+            }
+        }
+        assert!(exact > 20, "{exact} texels took their exact mean cosine");
     }
 }
