@@ -29,11 +29,8 @@ mod gpu_check;
 
 const N: u32 = 8;
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("nbf-e2e-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn scratch(name: &str) -> nbf_tests::Scratch {
+    nbf_tests::Scratch::new(&format!("e2e-{name}"))
 }
 
 /// A UV sphere resting on a floor: it shadows the floor and itself.

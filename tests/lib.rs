@@ -6,20 +6,27 @@ pub mod fuzz_harness;
 pub mod reference;
 pub mod samples;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The workspace root (the folder holding `format/`, `runtime/`, `tests/`).
 pub fn workspace_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().map(PathBuf::from).unwrap_or_default()
 }
 
-/// `../shared/assets` beside the checkout, if present. Tests that need it print why
-/// they skip when it is absent (a user's fresh clone has no `shared/`).
+/// `../shared/assets` beside the checkout, if present. The tests that need it are
+/// ignored where it is absent (`tests/skips.rs`: a user's fresh clone has no
+/// `shared/`), and say why if run anyway; with `NBF_REQUIRE_ASSETS` set (CI) its
+/// absence fails them.
 pub fn shared_assets() -> Option<PathBuf> {
     let dir = workspace_root().join("../shared/assets");
     if dir.is_dir() {
         Some(dir)
     } else {
+        assert!(
+            std::env::var_os("NBF_REQUIRE_ASSETS").is_none(),
+            "NBF_REQUIRE_ASSETS is set but {} is absent",
+            dir.display()
+        );
         eprintln!("skipping: ../shared/assets is absent (only the project's CI and developers have it)");
         None
     }
@@ -55,4 +62,39 @@ pub fn gltf_validator_report(file: &std::path::Path) -> Option<serde_json::Value
         panic!("the validator printed no report ({e}): {}", String::from_utf8_lossy(&output.stderr))
     });
     Some(report)
+}
+
+/// A test's scratch folder under the system's temporary folder, named by `what` and
+/// the process, emptied on creation and removed when dropped: when the test passes
+/// and when it fails (a panic unwinds through the drop).
+pub struct Scratch(PathBuf);
+
+impl Scratch {
+    /// A fresh folder `nbf-WHAT-PID`.
+    pub fn new(what: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("nbf-{what}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+        Self(dir)
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }

@@ -8,11 +8,8 @@ fn nbf() -> Command {
     Command::new(env!("CARGO_BIN_EXE_nbf"))
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("nbf-cli-outputs-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn scratch(name: &str) -> nbf_tests::Scratch {
+    nbf_tests::Scratch::new(&format!("cli-outputs-{name}"))
 }
 
 fn demo_mesh() -> PathBuf {

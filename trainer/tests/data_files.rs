@@ -3,17 +3,14 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use nbf_trainer::io::image::load_equirect;
 use nbf_trainer::io::mesh::Mesh;
 use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
 use nbf_trainer::scene::bake::{Bake, BakeSettings, Storage, bake_to_file, merge, visibility_words};
 
-fn dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("nbf-data-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A test's own scratch folder, removed when the test ends, passed or failed.
+fn dir(test: &str) -> nbf_tests::Scratch {
+    nbf_tests::Scratch::new(&format!("data-{test}"))
 }
 
 fn bumpy() -> Mesh {
@@ -30,8 +27,7 @@ fn shards_merge_into_the_full_bake() {
 }
 
 fn shards_merge(settings: &BakeSettings) {
-    let d = dir().join(format!("merge{}", settings.rays_per_texel));
-    std::fs::create_dir_all(&d).unwrap();
+    let d = dir(&format!("merge{}", settings.rays_per_texel));
     let settings = *settings;
     let mut mesh = bumpy();
     let floor = mesh.add_floor(2.0, 4);
@@ -67,7 +63,7 @@ fn shards_merge(settings: &BakeSettings) {
 
 #[test]
 fn corrupted_and_truncated_files_are_rejected() {
-    let d = dir();
+    let d = dir("corrupted");
     let mesh = bumpy();
     let path = d.join("c.bake");
     bake_to_file(
@@ -125,7 +121,7 @@ fn rewrite_bake(bake: &Bake, path: &std::path::Path, edit: impl FnOnce(&mut serd
 /// its name and the reason, before anything indexes by it.
 #[test]
 fn inconsistent_bakes_are_refused() {
-    let d = dir();
+    let d = dir("inconsistent");
     let path = d.join("consistent.bake");
     let settings = BakeSettings { resolution: 4, rays_per_texel: 1, ..Default::default() };
     bake_to_file(&bumpy(), None, "bumpy", &settings, None, &path).unwrap();
@@ -169,7 +165,7 @@ fn sky(w: u32, h: u32) -> Vec<[f32; 3]> {
 
 #[test]
 fn hdr_and_exr_keep_their_energy() {
-    let d = dir();
+    let d = dir("hdr");
     let (w, h) = (256u32, 128u32);
     let px = sky(w, h);
     let hdr_path = d.join("sky.hdr");
@@ -208,11 +204,13 @@ fn hdr_and_exr_keep_their_energy() {
 }
 
 #[test]
+#[cfg_attr(nbf_no_assets, ignore = "needs ../shared/assets, which a fresh clone lacks")]
 fn real_environment_maps_keep_their_energy() {
     let Some(assets) = nbf_tests::shared_assets() else { return };
     let files = nbf_trainer::io::image::collect_files(&[assets.join("env/train"), assets.join("env/test")]).unwrap();
     assert_eq!(files.len(), 21);
-    let out = dir().join("real.envs");
+    let d = dir("real-envs");
+    let out = d.join("real.envs");
     let settings = EnvSettings { resolution: 32, rotations: 1, max_tilt_degrees: 0.0, seed: 0, sun_fraction: 0.0 };
     prepare(&files, &settings, &out).unwrap();
     let set = EnvSet::open(&out).unwrap();
@@ -227,7 +225,7 @@ fn real_environment_maps_keep_their_energy() {
 
 #[test]
 fn bad_environment_files_are_clear_errors_before_any_allocation() {
-    let d = dir();
+    let d = dir("bad");
     let write = |name: &str, bytes: &[u8]| {
         let path = d.join(name);
         std::fs::write(&path, bytes).unwrap();
@@ -253,8 +251,7 @@ fn bad_environment_files_are_clear_errors_before_any_allocation() {
 
 #[test]
 fn a_blob_of_another_scene_is_refused_before_any_picture() {
-    let d = dir().join("fingerprint");
-    std::fs::create_dir_all(&d).unwrap();
+    let d = dir("fingerprint");
     let mesh = bumpy();
     let settings = BakeSettings { resolution: 8, rays_per_texel: 1, ..BakeSettings::default() };
     bake_to_file(&mesh, None, "bumpy", &settings, None, &d.join("scene.bake")).unwrap();

@@ -22,11 +22,8 @@ fn repository() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("nbf-farm-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn scratch(name: &str) -> nbf_tests::Scratch {
+    nbf_tests::Scratch::new(&format!("farm-{name}"))
 }
 
 /// Whether a Slurm cluster answers with a usable node.
@@ -94,6 +91,7 @@ fn coded_model(dir: &Path, bake: &Path) -> PathBuf {
 }
 
 #[test]
+#[cfg_attr(nbf_no_slurm, ignore = "needs Slurm (scripts/slurm/cluster.sh starts a one-node cluster, as root)")]
 fn the_dragon_baked_in_shards_on_slurm_is_the_single_bake() {
     if !slurm_ready() {
         return;
@@ -120,6 +118,7 @@ fn the_dragon_baked_in_shards_on_slurm_is_the_single_bake() {
 }
 
 #[test]
+#[cfg_attr(nbf_no_slurm, ignore = "needs Slurm (scripts/slurm/cluster.sh starts a one-node cluster, as root)")]
 fn objects_exported_on_slurm_are_the_local_exports() {
     if !slurm_ready() {
         return;
@@ -165,6 +164,7 @@ fn objects_exported_on_slurm_are_the_local_exports() {
 }
 
 #[test]
+#[cfg_attr(nbf_no_slurm, ignore = "needs Slurm (scripts/slurm/cluster.sh starts a one-node cluster, as root)")]
 fn a_level_submitted_once_is_the_local_bake_and_export() {
     if !slurm_ready() {
         return;

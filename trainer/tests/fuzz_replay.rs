@@ -41,10 +41,8 @@ fn fuzz_dir() -> PathBuf {
 }
 
 /// A folder of this process for `test`: the tests run at once.
-fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("nbf-fuzz-seeds-{}-{test}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn scratch(test: &str) -> nbf_tests::Scratch {
+    nbf_tests::Scratch::new(&format!("fuzz-seeds-{test}"))
 }
 
 fn tetrahedron() -> (Vec<Vec3>, Vec<[u32; 3]>) {
@@ -243,7 +241,7 @@ fn checkpoints_of_the_flat_configuration_still_load() {
 fn data_files_of_versions_1_and_2_read_as_today() {
     use nbf_trainer::io::datafile::{DataFile, Dtype, MAJOR};
     use nbf_trainer::scene::bake::{Bake, Storage};
-    let d = scratch("v1");
+    let d = scratch("v1-read");
     let today = seeds("v1");
     let seed = |target: &str, name: &str| fuzz_dir().join("seeds").join(target).join(name);
     for (target, name) in [("load_bake", "tetra.bake"), ("load_envs", "sky.envs"), ("load_ckpt", "run.ckpt")] {

@@ -9,11 +9,8 @@ use nbf_trainer::io::mesh::{Mesh, UpAxis, load};
 use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
 use serde_json::json;
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("nbf-gltf-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn scratch(name: &str) -> nbf_tests::Scratch {
+    nbf_tests::Scratch::new(&format!("gltf-{name}"))
 }
 
 /// The demo's dragon (a real scan, 5,205 vertices), as nbf loads it.

@@ -68,6 +68,7 @@ fn baked_integrals_match_monte_carlo_on_a_self_shadowing_scene() {
 /// shrinks as N grows, 15% -> 12% -> 6% at N = 32, 64, 128 on the worst studio
 /// vertex). Every map's figure is printed.
 #[test]
+#[cfg_attr(nbf_no_assets, ignore = "needs ../shared/assets, which a fresh clone lacks")]
 fn baked_integrals_match_monte_carlo_on_the_dragon() {
     let Some(assets) = nbf_tests::shared_assets() else { return };
     let (mut mesh, _) = nbf_trainer::io::mesh::load(&assets.join("meshes/dragon_vrip_res4.ply.gz"), UpAxis::Y).unwrap();

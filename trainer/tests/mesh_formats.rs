@@ -155,6 +155,7 @@ fn the_floor_lies_under_the_mesh_facing_up() {
 }
 
 #[test]
+#[cfg_attr(nbf_no_assets, ignore = "needs ../shared/assets, which a fresh clone lacks")]
 fn real_meshes_load() {
     let Some(assets) = nbf_tests::shared_assets() else { return };
     for (name, vertices) in [("bunny.obj.gz", 34_835), ("bull.off.gz", 6_200), ("dragon_vrip_res4.ply.gz", 5_205)] {

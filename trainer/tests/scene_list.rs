@@ -17,11 +17,8 @@ use nbf_trainer::light::envs::{EnvSettings, prepare};
 use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
 use nbf_trainer::train::Run;
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("nbf-scene-list-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn scratch(name: &str) -> nbf_tests::Scratch {
+    nbf_tests::Scratch::new(&format!("scene-list-{name}"))
 }
 
 /// Runs `nbf`; its stdout and stderr, or a panic with them when it fails.

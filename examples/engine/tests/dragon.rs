@@ -70,6 +70,7 @@ fn dragon(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
 }
 
 #[test]
+#[cfg_attr(nbf_no_vulkan, ignore = "needs a Vulkan driver (Debian: mesa-vulkan-drivers)")]
 fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
     let Some(gpu) = gpu_check::gpu() else { return };
     eprintln!("GPU: {}", gpu.adapter);

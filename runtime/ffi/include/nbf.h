@@ -3,7 +3,8 @@
  *
  * Parse a blob once (nbf_model_parse), encode the environment once per lighting
  * change (nbf_light_encode), shade vertex ranges (nbf_shade) from any thread.
- * All arrays are owned by the caller; the library allocates only the two handles,
+ * All arrays are owned by the caller; the library allocates only its three handles
+ * (model, light, scratch),
  * which the matching _free function releases. No function panics or aborts: each
  * returns an NbfStatus, nbf_status_message() says what it means.
  *
@@ -180,7 +181,8 @@ enum NbfStatus nbf_model_info(const struct NbfModel *model, struct NbfModelInfo 
  * about a millisecond for N = 64; two heap allocations (the light and 110 KB of
  * working memory), and for a model with coded latents a third, the light's lookup
  * table (16 bytes per entry: 178 KB for nbf's reference model), which makes
- * nbf_shade 3.6 to 5.9 times faster; under 32 KB of stack; thread-safe.
+ * nbf_shade several times faster (docs/RESULTS.md, "Coded latents by the light's
+ * table"); under 32 KB of stack; thread-safe.
  *
  * # Safety
  * `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.

@@ -344,7 +344,8 @@ pub unsafe extern "C" fn nbf_model_info(model: *const NbfModel, out_info: *mut N
 /// about a millisecond for N = 64; two heap allocations (the light and 110 KB of
 /// working memory), and for a model with coded latents a third, the light's lookup
 /// table (16 bytes per entry: 178 KB for nbf's reference model), which makes
-/// nbf_shade 3.6 to 5.9 times faster; under 32 KB of stack; thread-safe.
+/// nbf_shade several times faster (docs/RESULTS.md, "Coded latents by the light's
+/// table"); under 32 KB of stack; thread-safe.
 ///
 /// # Safety
 /// `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.

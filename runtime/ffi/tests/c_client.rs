@@ -38,8 +38,7 @@ fn compile(dir: &Path) -> PathBuf {
 
 #[test]
 fn c_client_matches_the_rust_api_bit_for_bit() {
-    let dir = std::env::temp_dir().join(format!("nbf-c-client-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = nbf_tests::Scratch::new("c-client");
     let exe = compile(&dir);
     // The neural recipe's feature head (format 1.3), its light D + H + 1 wide; last,
     // nbf's recipe: coded latents, which nbf_shade shades by the light's table.

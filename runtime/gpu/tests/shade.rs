@@ -24,6 +24,7 @@ fn sky(n: u32) -> Vec<[f32; 3]> {
 }
 
 #[test]
+#[cfg_attr(nbf_no_vulkan, ignore = "needs a Vulkan driver (Debian: mesa-vulkan-drivers)")]
 fn every_golden_blob_shades_on_the_gpu_as_on_the_cpu() {
     let Some(gpu) = gpu_check::gpu() else { return };
     eprintln!("GPU: {}", gpu.adapter);
@@ -56,6 +57,7 @@ fn every_golden_blob_shades_on_the_gpu_as_on_the_cpu() {
 }
 
 #[test]
+#[cfg_attr(nbf_no_vulkan, ignore = "needs a Vulkan driver (Debian: mesa-vulkan-drivers)")]
 fn a_light_of_another_model_and_a_range_past_the_end_are_errors() {
     let Some(gpu) = gpu_check::gpu() else { return };
     let root = nbf_tests::workspace_root().join("tests/golden");

@@ -1,6 +1,6 @@
 //! The `nbf` command line: one module per subcommand, each with its arguments and
 //! its `run`. `main.rs` only parses and dispatches; the work itself lives in the
-//! library modules (`bake`, `envmap`, `train`, `export`, `eval`, ...).
+//! library modules (`scene`, `light`, `train`, `export`, `eval`, ...).
 
 use std::path::PathBuf;
 

@@ -1,6 +1,7 @@
 //! `nbf export`: a trained model and a baked scene (seen in training or not) become a
-//! blob. Every vertex is encoded by the transfer encoder, its latent quantized to int8
-//! per dimension; the environment encoder and the DPI network are stored as asked.
+//! blob. Every vertex is encoded by the transfer encoder and its latent stored as the
+//! recipe stores it (int8 codes per dimension, or the coded recipe's codebook
+//! codes); the environment encoder and the DPI network are stored as asked.
 
 pub mod float_model;
 
