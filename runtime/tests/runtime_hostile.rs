@@ -1,5 +1,5 @@
 //! The runtime under hostile but valid input and engine threads: parsing, encoding
-//! and shading run on a 32 KB stack, and no call returns Ok with NaN or infinity in
+//! and shading run on a 32 KB stack (optimized; 256 KB unoptimized), and no call returns Ok with NaN or infinity in
 //! its output.
 
 use nbf_runtime::resample::{Equirect, resample_equirect};
@@ -7,8 +7,11 @@ use nbf_runtime::{Error, Light, Model, Scratch, TableEntry};
 use nbf_tests::reference::test_environment;
 use nbf_tests::samples::{Recipe, Storage};
 
-/// Engines' smallest worker stacks; Rust's own default is 2 MB.
-const SMALL_STACK: usize = 32 * 1024;
+/// Engines' smallest worker stacks (Rust's own default is 2 MB): the bound of
+/// optimized builds, which engines ship. An unoptimized build (the fast tier's
+/// `cargo test -p nbf-runtime`) keeps every temporary in its own stack slot and gets
+/// 8 times as much.
+const SMALL_STACK: usize = if cfg!(debug_assertions) { 256 * 1024 } else { 32 * 1024 };
 
 fn dpi_recipe() -> Recipe {
     Recipe {
@@ -48,7 +51,7 @@ fn feature_head_recipe() -> Recipe {
 
 fn on_small_stack<T: Send>(body: impl FnOnce() -> T + Send) -> T {
     std::thread::scope(|s| std::thread::Builder::new().stack_size(SMALL_STACK).spawn_scoped(s, body).unwrap().join())
-        .expect("the call overflowed a 32 KB stack")
+        .expect("the call overflowed a small stack")
 }
 
 #[test]
