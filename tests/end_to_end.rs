@@ -200,15 +200,6 @@ fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Dty
     );
     assert!(worst <= 0.02 * peak, "{weights:?}: runtime differs by {worst} (peak {peak})");
     assert!(relative <= 0.01, "{weights:?}: relative RMSE {relative}");
-    // The GPU shader on the same blob: what the CPU runtime shades, within 1e-3.
-    if let Some(gpu) = gpu_check::gpu() {
-        let light = runtime.encode_light(env).unwrap();
-        let on_gpu = nbf_gpu::GpuModel::new(&gpu, &runtime).unwrap();
-        let block = runtime.gpu_light(&light).unwrap();
-        let shaded = gpu.shade(&on_gpu, &block, 0, runtime.vertex_count(), [0.8; 3]).unwrap();
-        let what = format!("{:?} {weights:?} on the GPU", model.config.recipe.mode());
-        gpu_check::assert_gpu_agrees(&what, &shaded, &actual);
-    }
 }
 
 #[test]
@@ -228,7 +219,6 @@ fn trained_models_export_to_blobs_the_runtime_shades_like_the_trainer() {
             assert_parity(&model, &bake, &env, weights);
         }
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -256,7 +246,6 @@ fn principal_encoders_and_the_dot_product_head_are_exact_in_a_full_basis_and_exp
             assert_parity(&model, &bake, &env, weights);
         }
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// nbf's recipe in small: a clustered light-weighted basis coded in 16 bytes per
@@ -303,7 +292,6 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     let path = dir.join("tuned.ckpt");
     tuned.save(&path).unwrap();
     assert!(Checkpoint::load(&path).unwrap().codes == tuned.codes, "the coded basis changed on disk");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// nbf's neural recipe in small (`configs/neural.toml`): a light-weighted basis, int8
@@ -374,7 +362,6 @@ fn the_neural_recipe_learns_exports_as_a_feature_head_fine_tunes_and_resumes() {
     let resumed = Run::resume(&parts).unwrap().train(None).unwrap();
     assert_eq!(resumed.networks, model.networks, "resumed weights differ from the uninterrupted run");
     assert!(resumed.neural == model.neural);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -405,7 +392,6 @@ fn an_interrupted_run_resumes_to_the_same_model() {
     std::fs::write(&path, bytes).unwrap();
     let error = Run::resume(&parts).err().expect("a corrupt checkpoint must not resume").to_string();
     assert!(error.contains("checkpoint.ckpt"), "{error}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// With nothing held out the validation measures are missing (NaN, null on disk): the
@@ -433,7 +419,6 @@ fn a_run_with_nothing_held_out_resumes_and_exports() {
         assert!(radiance.iter().flatten().all(|v| v.is_finite()), "{name}: the exported blob shades");
         assert!(radiance.iter().flatten().any(|&v| v > 0.0), "{name}: the exported blob shades something");
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// The JSON and binary chunks of a `.glb`.
@@ -452,22 +437,13 @@ fn view_bytes<'a>(json: &serde_json::Value, bin: &'a [u8], view: &serde_json::Va
 }
 
 #[test]
-fn exported_scenes_become_gltf_that_carries_the_latents_and_passes_the_validator() {
+fn exported_scenes_become_gltf_that_carries_the_latents() {
     let dir = scratch("gltf");
     let d = data(&dir);
     let bake = Bake::open(&d.bake).unwrap();
-    let principal =
-        Run::new(principal_config(&d, Mode::Separate, 8), &dir.join("principal")).unwrap().train(None).unwrap();
-    let recipe =
-        CodedRecipe { directions: 24, clusters: 2, bits_per_vertex: 128, samples: 400, ..CodedRecipe::default() };
-    let c = TrainConfig { recipe: Recipe::Coded(recipe), val_fraction: 0.05, ..data_config(&d) };
-    let coded = Run::new(c, &dir.join("coded")).unwrap().train(None).unwrap();
-    for (name, model, prefix) in [("int8", &principal, "_NBF_LATENT_"), ("coded", &coded, "_NBF_RECORD_")] {
-        let float = FloatModel::new(model).unwrap();
-        let latents = scene_latents(&float, &bake).unwrap();
-        let blob = build_blob(&float, &bake, &latents, &ExportSettings::default(), "gltf").unwrap();
+    for (name, model, prefix) in gltf_models(&d, &dir) {
         let path = dir.join(format!("{name}.glb"));
-        write_gltf(&bake, &blob, &path).unwrap();
+        let blob = export_gltf(&model, &bake, &path);
         // nbf's own loader reads the baked mesh back.
         let (mesh, report) = nbf_trainer::io::mesh::load(&path, UpAxis::Y).unwrap();
         let baked = bake.mesh().unwrap();
@@ -485,46 +461,136 @@ fn exported_scenes_become_gltf_that_carries_the_latents_and_passes_the_validator
             },
             nbf_format::Latents::Coded { codes, .. } => (codes.record_len, codes.records.to_vec()),
         };
-        let attributes = &json["meshes"][0]["primitives"][0]["attributes"];
-        let groups = row_len.div_ceil(4);
-        assert_eq!(attributes.as_object().unwrap().keys().filter(|k| k.starts_with(prefix)).count(), groups, "{name}");
         let vertices = baked.positions.len();
-        let mut words = vec![0u32; vertices * groups];
-        for k in 0..groups {
-            let accessor = &json["accessors"][attributes[format!("{prefix}{k}")].as_u64().unwrap() as usize];
-            assert_eq!(accessor["count"], vertices);
-            let column = view_bytes(&json, bin, &accessor["bufferView"]);
-            for v in 0..vertices {
-                words[v * groups + k] = u32::from_le_bytes(column[4 * v..4 * v + 4].try_into().unwrap());
+        let groups = row_len.div_ceil(4);
+        let words = attribute_words(&glb, prefix, vertices);
+        assert_eq!(words.len(), vertices * groups, "{name}: {groups} attributes of {vertices} vertices");
+        for v in 0..vertices {
+            for k in 0..groups {
+                let bytes = words[v * groups + k].to_le_bytes();
                 for b in 0..4.min(row_len - 4 * k) {
-                    assert_eq!(
-                        column[4 * v + b],
-                        stored[v * row_len + 4 * k + b],
-                        "{name}: vertex {v}, byte {}",
-                        4 * k + b
-                    );
+                    assert_eq!(bytes[b], stored[v * row_len + 4 * k + b], "{name}: vertex {v}, byte {}", 4 * k + b);
                 }
             }
         }
         assert_eq!(view_bytes(&json, bin, &json["extras"]["nbf"]["blob"]["bufferView"]), &blob[..], "{name}: the blob");
-        // A vertex's attributes, a word per VEC4, are its row of the shader's latents
-        // (docs/GLTF.md): shaded from them, the GPU agrees with the CPU runtime.
-        if let Some(gpu) = gpu_check::gpu() {
-            let runtime = Model::parse(&blob).unwrap();
-            let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(0).unwrap();
-            let block = runtime.gpu_light(&runtime.encode_light(&env).unwrap()).unwrap();
-            let on_gpu = nbf_gpu::GpuModel::with_latents(&gpu, &runtime, &words).unwrap();
-            let shaded = gpu.shade(&on_gpu, &block, 0, runtime.vertex_count(), [0.8; 3]).unwrap();
-            let cpu = shade_all(&runtime, &env, [0.8; 3]).unwrap();
-            gpu_check::assert_gpu_agrees(&format!("{name}: latents from the glTF attributes"), &shaded, &cpu);
+    }
+}
+
+/// The two small models whose scenes `exported_scenes_...` writes as glTF: int8
+/// latents (a principal basis) and coded ones, with the attribute names of each.
+fn gltf_models(d: &Data, dir: &Path) -> [(&'static str, Checkpoint, &'static str); 2] {
+    let principal =
+        Run::new(principal_config(d, Mode::Separate, 8), &dir.join("principal")).unwrap().train(None).unwrap();
+    let recipe =
+        CodedRecipe { directions: 24, clusters: 2, bits_per_vertex: 128, samples: 400, ..CodedRecipe::default() };
+    let c = TrainConfig { recipe: Recipe::Coded(recipe), val_fraction: 0.05, ..data_config(d) };
+    let coded = Run::new(c, &dir.join("coded")).unwrap().train(None).unwrap();
+    [("int8", principal, "_NBF_LATENT_"), ("coded", coded, "_NBF_RECORD_")]
+}
+
+/// The blob of `model` on `bake` and the `.glb` of both at `path`.
+fn export_gltf(model: &Checkpoint, bake: &Bake, path: &Path) -> Vec<u8> {
+    let float = FloatModel::new(model).unwrap();
+    let latents = scene_latents(&float, bake).unwrap();
+    let blob = build_blob(&float, bake, &latents, &ExportSettings::default(), "gltf").unwrap();
+    write_gltf(bake, &blob, path).unwrap();
+    blob
+}
+
+/// The `.glb`'s latent attributes `PREFIX0`, `PREFIX1`, ... read back as words, a row
+/// of one word per attribute for each vertex: the shader's latents (docs/GLTF.md).
+fn attribute_words(glb: &[u8], prefix: &str, vertices: usize) -> Vec<u32> {
+    let (json, bin) = glb_chunks(glb);
+    let attributes = &json["meshes"][0]["primitives"][0]["attributes"];
+    let groups = attributes.as_object().unwrap().keys().filter(|k| k.starts_with(prefix)).count();
+    let mut words = vec![0u32; vertices * groups];
+    for k in 0..groups {
+        let accessor = &json["accessors"][attributes[format!("{prefix}{k}")].as_u64().unwrap() as usize];
+        assert_eq!(accessor["count"], vertices);
+        let column = view_bytes(&json, bin, &accessor["bufferView"]);
+        for v in 0..vertices {
+            words[v * groups + k] = u32::from_le_bytes(column[4 * v..4 * v + 4].try_into().unwrap());
         }
-        if let Some(report) = nbf_tests::gltf_validator_report(&path) {
-            assert_eq!(report["issues"]["numErrors"], 0, "{name}: {report:#}");
-            eprintln!(
-                "{name}: the glTF validator: {} warnings, {} infos",
-                report["issues"]["numWarnings"], report["issues"]["numInfos"]
+    }
+    words
+}
+
+/// The GPU shader (`shade.wgsl`) against the CPU runtime, within 1e-3, on a blob of
+/// every kind: DPI networks (both modes), the dot-product head, coded latents and
+/// the feature head, with f32 and f16 weights; and from the latents of a `.glb`'s
+/// attributes, as an engine uploads them.
+#[test]
+#[cfg_attr(nbf_no_vulkan, ignore = "needs a Vulkan driver (Debian: mesa-vulkan-drivers)")]
+fn the_gpu_shades_every_kind_of_blob_like_the_cpu_runtime() {
+    let Some(gpu) = gpu_check::gpu() else { return };
+    let dir = scratch("gpu");
+    let d = data(&dir);
+    let bake = Bake::open(&d.bake).unwrap();
+    let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(5).unwrap();
+    let neural = NeuralRecipe { latent_dim: 8, directions: 32, features: 16, epochs: 2, ..NeuralRecipe::default() };
+    let configs = [
+        ("networks, separate", config(&d, Mode::Separate)),
+        ("networks, shared", config(&d, Mode::Shared)),
+        ("dot-product head", principal_config(&d, Mode::Separate, 8)),
+        ("neural, feature head", TrainConfig { recipe: Recipe::Neural(neural), ..data_config(&d) }),
+    ];
+    let mut models: Vec<(String, Checkpoint)> = configs
+        .into_iter()
+        .map(|(name, c)| (name.to_string(), Run::new(c, &dir.join(name)).unwrap().train(None).unwrap()))
+        .collect();
+    let shade_on_gpu = |runtime: &Model, on_gpu: &nbf_gpu::GpuModel| {
+        let block = runtime.gpu_light(&runtime.encode_light(&env).unwrap()).unwrap();
+        gpu.shade(on_gpu, &block, 0, runtime.vertex_count(), [0.8; 3]).unwrap()
+    };
+    for (name, model, prefix) in gltf_models(&d, &dir) {
+        // A vertex's attributes, a word per VEC4, are its row of the shader's latents.
+        let path = dir.join(format!("{name}.glb"));
+        let blob = export_gltf(&model, &bake, &path);
+        let runtime = Model::parse(&blob).unwrap();
+        let words = attribute_words(&std::fs::read(&path).unwrap(), prefix, runtime.vertex_count() as usize);
+        let on_gpu = nbf_gpu::GpuModel::with_latents(&gpu, &runtime, &words).unwrap();
+        let cpu = shade_all(&runtime, &env, [0.8; 3]).unwrap();
+        gpu_check::assert_gpu_agrees(
+            &format!("{name}: latents from the glTF attributes"),
+            &shade_on_gpu(&runtime, &on_gpu),
+            &cpu,
+        );
+        models.push((format!("{name} (glTF's model)"), model));
+    }
+    for (name, model) in &models {
+        let float = FloatModel::new(model).unwrap();
+        let latents = scene_latents(&float, &bake).unwrap();
+        for weights in [Dtype::F32, Dtype::F16] {
+            let settings = ExportSettings { weights, include_transfer_encoder: true };
+            let blob = build_blob(&float, &bake, &latents, &settings, "gpu test").unwrap();
+            let runtime = Model::parse(&blob).unwrap();
+            let on_gpu = nbf_gpu::GpuModel::new(&gpu, &runtime).unwrap();
+            let cpu = shade_all(&runtime, &env, [0.8; 3]).unwrap();
+            gpu_check::assert_gpu_agrees(
+                &format!("{name}, {weights:?} weights"),
+                &shade_on_gpu(&runtime, &on_gpu),
+                &cpu,
             );
         }
     }
-    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The Khronos glTF validator finds no error in the `.glb` of either kind of latents.
+#[test]
+#[cfg_attr(nbf_no_gltf_validator, ignore = "needs node and `npm ci` in tests/gltf_validator")]
+fn exported_gltf_passes_the_khronos_validator() {
+    let dir = scratch("gltf-validator");
+    let d = data(&dir);
+    let bake = Bake::open(&d.bake).unwrap();
+    for (name, model, _) in gltf_models(&d, &dir) {
+        let path = dir.join(format!("{name}.glb"));
+        export_gltf(&model, &bake, &path);
+        let Some(report) = nbf_tests::gltf_validator_report(&path) else { return };
+        assert_eq!(report["issues"]["numErrors"], 0, "{name}: {report:#}");
+        eprintln!(
+            "{name}: the glTF validator: {} warnings, {} infos",
+            report["issues"]["numWarnings"], report["issues"]["numInfos"]
+        );
+    }
 }

@@ -1,9 +1,10 @@
 //! Shared by the build scripts of the crates whose tests need what a fresh clone may
-//! lack: sets `nbf_no_assets`, `nbf_no_vulkan` or `nbf_no_slurm` when it is absent,
+//! lack: sets `nbf_no_assets`, `nbf_no_vulkan`, `nbf_no_slurm` or
+//! `nbf_no_gltf_validator` when it is absent,
 //! so that those tests are `#[cfg_attr(nbf_no_X, ignore = "why")]`: reported as
 //! ignored, with the reason, in the test runner's summary instead of passing
-//! empty. Where `NBF_REQUIRE_ASSETS`, `NBF_REQUIRE_GPU` or `NBF_REQUIRE_SLURM` is
-//! set (CI) nothing is ignored and a missing piece fails its test. Decided when the
+//! empty. Where `NBF_REQUIRE_ASSETS`, `NBF_REQUIRE_GPU`, `NBF_REQUIRE_SLURM` or
+//! `NBF_REQUIRE_GLTF_VALIDATOR` is set (CI) nothing is ignored and a missing piece fails its test. Decided when the
 //! crate builds: after installing one, `cargo clean -p CRATE` (or touch its
 //! build.rs) to run its tests.
 
@@ -20,6 +21,8 @@ pub(crate) enum Need {
     Vulkan,
     /// Slurm's `sinfo`.
     Slurm,
+    /// node and the Khronos glTF validator (`npm ci` in `tests/gltf_validator`).
+    GltfValidator,
 }
 
 fn workspace_root() -> PathBuf {
@@ -42,12 +45,20 @@ fn on_path(program: &str) -> bool {
 
 /// Emits the cfg of every need in `needs` that this machine lacks.
 pub(crate) fn probe(needs: &[Need]) {
-    println!("cargo::rustc-check-cfg=cfg(nbf_no_assets, nbf_no_vulkan, nbf_no_slurm)");
+    println!("cargo::rustc-check-cfg=cfg(nbf_no_assets, nbf_no_vulkan, nbf_no_slurm, nbf_no_gltf_validator)");
     for &need in needs {
         let (cfg, required, present) = match need {
             Need::Assets => ("nbf_no_assets", "NBF_REQUIRE_ASSETS", workspace_root().join("../shared/assets").is_dir()),
             Need::Vulkan => ("nbf_no_vulkan", "NBF_REQUIRE_GPU", vulkan_driver()),
             Need::Slurm => ("nbf_no_slurm", "NBF_REQUIRE_SLURM", on_path("sinfo")),
+            Need::GltfValidator => {
+                // The folder (committed) rather than node_modules, which a fresh clone lacks:
+                // a path that does not exist would rerun the build script every time.
+                let folder = workspace_root().join("tests/gltf_validator");
+                println!("cargo::rerun-if-changed={}", folder.display());
+                let installed = folder.join("node_modules/gltf-validator").is_dir();
+                ("nbf_no_gltf_validator", "NBF_REQUIRE_GLTF_VALIDATOR", on_path("node") && installed)
+            }
         };
         println!("cargo::rerun-if-env-changed={required}");
         if !present && std::env::var_os(required).is_none() {

@@ -35,7 +35,6 @@ fn a_directory_as_output_is_refused_before_baking() {
     assert!(stderr.contains("is a directory"), "{stderr}");
     assert!(!stderr.contains("baked"), "it baked before refusing:\n{stderr}");
     assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -55,7 +54,6 @@ fn merge_refuses_to_overwrite_one_of_its_shards() {
     assert!(!run.status.success());
     assert!(String::from_utf8_lossy(&run.stderr).contains("is one of the shards"));
     assert_eq!(std::fs::read(&shard).unwrap(), before, "the shard was touched");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[cfg(unix)]
@@ -63,11 +61,12 @@ fn merge_refuses_to_overwrite_one_of_its_shards() {
 fn ctrl_c_during_a_bake_removes_its_temporary() {
     let dir = scratch("sigint");
     let out = dir.join("dragon.bake");
-    // Long enough to be interrupted: many rays per texel.
+    // A bake that cannot end while the test waits, whatever the machine: 4096 rays in
+    // each of 128 x 128 texels of 100,000 vertices, over 10^12 rays.
     let mut child = nbf()
         .args(["bake", "--mesh"])
         .arg(demo_mesh())
-        .args(["--floor", "--res", "32", "--rays-per-texel", "4096", "--out"])
+        .args(["--floor", "--res", "128", "--rays-per-texel", "4096", "--out"])
         .arg(&out)
         .stderr(Stdio::null())
         .spawn()
@@ -82,5 +81,4 @@ fn ctrl_c_during_a_bake_removes_its_temporary() {
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "{status:?}");
     assert!(!temporary.exists() && !out.exists(), "{:?}", std::fs::read_dir(&dir).unwrap().collect::<Vec<_>>());
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -114,7 +114,6 @@ fn the_dragon_baked_in_shards_on_slurm_is_the_single_bake() {
     let retried = task_log(&logs, "bake-", 2);
     assert!(retried.contains("fault injected") && retried.contains("run 2"), "shard 2 was not retried:\n{retried}");
     assert!(!task_log(&logs, "bake-", 1).contains("run 2"), "a shard that succeeded ran twice");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -160,7 +159,6 @@ fn objects_exported_on_slurm_are_the_local_exports() {
     }
     let retried = task_log(&blobs.join("logs"), "export-", 1);
     assert!(retried.contains("fault injected") && retried.contains("run 2"), "object 1 was not retried:\n{retried}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -210,5 +208,4 @@ fn a_level_submitted_once_is_the_local_bake_and_export() {
             "{step}task 2 was not retried:\n{retried}"
         );
     }
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -139,7 +139,6 @@ fn a_gltf_with_nodes_and_every_index_width_loads_as_its_source_transformed() {
     let n0 = source.normals[source.triangles[0][0] as usize];
     let first = mesh.triangles[0][0] as usize;
     assert!(mesh.normals[first].distance(rotation * n0) < 1e-5, "{} against {}", mesh.normals[first], rotation * n0);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -166,7 +165,6 @@ fn a_glb_bakes_like_the_mesh_it_was_written_from() {
     };
     let (glb, ply) = (bake(&mesh, "glb.bake"), bake(&source, "ply.bake"));
     assert!(glb.iter().any(|&b| b != 0) && glb == ply, "the same mesh bakes the same");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -203,5 +201,4 @@ fn bad_gltf_files_are_clear_errors() {
     std::fs::write(&truncated, &glb[..glb.len() / 2]).unwrap();
     let e = format!("{:#}", load(&truncated, UpAxis::Y).unwrap_err());
     assert!(e.contains("truncated.glb"), "{e}");
-    std::fs::remove_dir_all(&dir).ok();
 }

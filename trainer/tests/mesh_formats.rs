@@ -1,14 +1,13 @@
 //! Mesh loading: every format and variant, the repairs it reports, and clear errors.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 use nbf_trainer::io::mesh::{UpAxis, load};
 
-fn temp(name: &str, bytes: &[u8]) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("nbf-mesh-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+/// `bytes` as file `name` in a test's scratch folder.
+fn temp(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
     let path = dir.join(name);
     std::fs::write(&path, bytes).unwrap();
     path
@@ -55,6 +54,7 @@ fn binary_ply(big_endian: bool) -> Vec<u8> {
 
 #[test]
 fn every_format_loads_the_same_square() {
+    let dir = nbf_tests::Scratch::new("mesh-formats");
     let cases: Vec<(&str, Vec<u8>)> = vec![
         ("square.obj", OBJ.into()),
         ("square.off", OFF.into()),
@@ -72,7 +72,7 @@ fn every_format_loads_the_same_square() {
         ("square.ply.gz", gz(&binary_ply(false))),
     ];
     for (name, bytes) in cases {
-        let (mesh, report) = load(&temp(name, &bytes), UpAxis::Y).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+        let (mesh, report) = load(&temp(&dir, name, &bytes), UpAxis::Y).unwrap_or_else(|e| panic!("{name}: {e:#}"));
         assert_eq!(mesh.positions.len(), 4, "{name}");
         assert_eq!(mesh.triangles.len(), 2, "{name}: the quad becomes two triangles");
         assert_eq!(report.polygons_triangulated, 1, "{name}");
@@ -89,21 +89,24 @@ fn every_format_loads_the_same_square() {
 
 #[test]
 fn z_up_files_are_turned_y_up() {
+    let dir = nbf_tests::Scratch::new("mesh-zup");
     let obj = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
-    let (mesh, _) = load(&temp("zup.obj", obj.as_bytes()), UpAxis::Z).unwrap();
+    let (mesh, _) = load(&temp(&dir, "zup.obj", obj.as_bytes()), UpAxis::Z).unwrap();
     assert!(mesh.normals[0].abs_diff_eq(Vec3::Y, 1e-6), "a +Z facing triangle faces +Y: {}", mesh.normals[0]);
 }
 
 #[test]
 fn obj_negative_indices_and_slashes() {
+    let dir = nbf_tests::Scratch::new("mesh-negative");
     let obj = "v 0 0 0\nv 1 0 0\nv 1 0 1\nvt 0 0\nvn 0 1 0\nf -3/1/1 -1/1/1 -2/1/1\n";
-    let (mesh, report) = load(&temp("neg.obj", obj.as_bytes()), UpAxis::Y).unwrap();
+    let (mesh, report) = load(&temp(&dir, "neg.obj", obj.as_bytes()), UpAxis::Y).unwrap();
     assert_eq!(mesh.triangles, vec![[0, 2, 1]]);
     assert!(report.normals_from_file);
 }
 
 #[test]
 fn bad_meshes_are_clear_errors() {
+    let dir = nbf_tests::Scratch::new("mesh-bad");
     let cases: Vec<(&str, &[u8], &str)> = vec![
         ("nan.obj", b"v 0 0 0\nv nan 0 0\nv 0 0 1\nf 1 2 3\n", "vertex 1 has a NaN"),
         ("range.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 0 1\n3 0 1 7\n", "uses vertex 7"),
@@ -123,15 +126,14 @@ fn bad_meshes_are_clear_errors() {
         ("far.obj", b"v 0 0 0\nv 1e20 0 0\nv 0 0 1\nf 1 2 3\n", "beyond 1e15"),
     ];
     for (name, bytes, expected) in cases {
-        let path = temp(name, bytes);
+        let path = temp(&dir, name, bytes);
         let message = format!("{:#}", load(&path, UpAxis::Y).unwrap_err());
         assert!(message.contains(expected) && message.contains(name), "{name}: {message}");
     }
     // 64 MiB of zeros in 64 KB of gzip: refused at its first bytes, not inflated whole.
-    let bomb = temp("bomb.ply.gz", &gz(&vec![0u8; 64 << 20]));
+    let bomb = temp(&dir, "bomb.ply.gz", &gz(&vec![0u8; 64 << 20]));
     let message = format!("{:#}", load(&bomb, UpAxis::Y).unwrap_err());
     assert!(message.contains("not a PLY file") && message.contains("bomb.ply.gz"), "{message}");
-    let dir = std::env::temp_dir();
     let message = format!("{:#}", load(&dir, UpAxis::Y).unwrap_err());
     assert!(message.contains("is a directory"), "{message}");
     let missing = format!("{:#}", load(&PathBuf::from("/nonexistent/mesh.ply"), UpAxis::Y).unwrap_err());
@@ -140,7 +142,8 @@ fn bad_meshes_are_clear_errors() {
 
 #[test]
 fn the_floor_lies_under_the_mesh_facing_up() {
-    let (mut mesh, _) = load(&temp("floor.obj", b"v 0 1 0\nv 1 2 0\nv 0 2 1\nf 1 2 3\n"), UpAxis::Y).unwrap();
+    let dir = nbf_tests::Scratch::new("mesh-floor");
+    let (mut mesh, _) = load(&temp(&dir, "floor.obj", b"v 0 1 0\nv 1 2 0\nv 0 2 1\nf 1 2 3\n"), UpAxis::Y).unwrap();
     let first = mesh.add_floor(3.0, 8);
     assert_eq!(first, 3);
     assert_eq!(mesh.positions.len(), 3 + 64);

@@ -89,7 +89,6 @@ fn a_one_object_scene_list_is_the_single_bake() {
     let shard = Bake::open(&one.join("floor.bake")).unwrap();
     assert_eq!((shard.info().first_vertex, shard.info().vertex_count), (18, 18));
     assert!(all(&shard) == all(&floor)[18 * floor.texels()..]);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -119,7 +118,6 @@ fn objects_shadow_each_other_and_stand_where_the_list_puts_them() {
     let normal = raw.normals[40];
     let turned = placed.normals[40];
     assert!((glam::Vec3::new(normal.z, normal.y, -normal.x) - turned).length() < 1e-5);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -239,7 +237,6 @@ fn a_scene_list_exports_and_evaluates_object_by_object_or_as_one_blob() {
     }
     assert_eq!(nbf_row(&eval(&dir.join("alone"), "eval_alone")), Some(shared));
     assert!(eval(&tuned, "eval_tuned").contains("| nbf |"));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -270,5 +267,4 @@ fn bad_scene_list_runs_say_what_is_wrong() {
     let parts: Vec<&str> = text.lines().filter(|l| l.starts_with("part ")).collect();
     assert_eq!(parts.len(), 2, "{text}");
     assert!(parts[1].starts_with("part 1 gone:"), "{text}");
-    std::fs::remove_dir_all(&dir).ok();
 }

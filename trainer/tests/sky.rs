@@ -54,7 +54,6 @@ fn a_sun_smaller_than_a_texel_keeps_its_energy_into_the_environment_set() {
             assert!(within(direct[c], total[c], 0.01), "{at}: the direct map holds {} of {}", direct[c], total[c]);
         }
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// What an engine calls every frame, one point per texel, against a 2048-wide
@@ -114,7 +113,6 @@ fn an_environment_too_bright_for_f32_is_refused_naming_the_file() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(!run.status.success() && stderr.contains("blinding.hdr"), "{stderr}");
     assert!(!out.exists());
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -161,7 +159,6 @@ fn a_sweep_is_a_folder_of_maps_and_one_sky_a_file() {
             assert!(within(f64::from(stored[c]), expected[c], 1e-5), "map {m}: {stored:?} against {expected:?}");
         }
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -74,8 +74,7 @@ fn dragon(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
 fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
     let Some(gpu) = gpu_check::gpu() else { return };
     eprintln!("GPU: {}", gpu.adapter);
-    let dir = std::env::temp_dir().join(format!("nbf-engine-dragon-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = nbf_tests::Scratch::new("engine-dragon");
     let (bake, _, glb) = dragon(&dir);
 
     // The CPU picture, as `nbf render --frame object` draws it.
