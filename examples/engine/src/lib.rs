@@ -414,132 +414,199 @@ impl FrameTimes {
     }
 }
 
-/// The frame loop of an engine that relights an nbf scene every frame; returns each
-/// frame's stage times.
-// Over 80 lines on purpose: it is the example's frame, read top to bottom as an engine
-// runs it, every stage timed where it happens.
+/// The frame loop of an engine that relights an nbf scene every frame: [`App::init`]
+/// once, then [`App::update`] and [`App::render`] each frame; returns each frame's
+/// stage times.
 pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> anyhow::Result<Vec<FrameTimes>> {
-    use std::time::Instant;
-    let ms = |start: Instant| start.elapsed().as_secs_f64() * 1e3;
-    let nbf = |e: nbf_runtime::Error| anyhow::anyhow!("{}: {e}", settings.scene.display());
-    let gpu_error = |e: GpuError| anyhow::anyhow!("{e}");
-
-    // Once per scene: the mesh and blob from the .glb, the model on the device.
     let scene = Scene::load(&settings.scene)?;
-    let model = nbf_runtime::Model::parse(scene.blob.as_slice()).map_err(nbf)?;
-    ensure!(
-        model.vertex_count() as usize == scene.positions.len(),
-        "{}: the blob shades {} vertices, the mesh has {}",
-        settings.scene.display(),
-        model.vertex_count(),
-        scene.positions.len()
-    );
-    // What each frame's light is made from: the map's pixels, read once, or the sky.
-    enum Source {
-        Map(u32, u32, Vec<[f32; 3]>),
-        Sky(f32),
-    }
-    let source = match &settings.lighting {
-        Lighting::Map(path) => {
-            let image = image::open(path).with_context(|| format!("cannot read {}", path.display()))?.into_rgb32f();
-            let (width, height) = image.dimensions();
-            Source::Map(width, height, image.pixels().map(|p| p.0).collect())
-        }
-        Lighting::TimeOfDay { turbidity } => Source::Sky(*turbidity),
-    };
-    let gpu = Gpu::new().map_err(gpu_error)?;
-    // The latents from the mesh's attributes, as an engine streams them with the
-    // mesh; the blob supplies the tables and the network.
-    let on_gpu = match &scene.latents {
-        Some(words) => GpuModel::with_latents(&gpu, &model, words),
-        None => GpuModel::new(&gpu, &model),
-    }
-    .map_err(gpu_error)?;
-    let renderer = Renderer::new(&gpu, &scene, settings.width, settings.height);
-    let view_projection = orbit_view(&scene.positions, settings.width, settings.height);
-    std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
-
-    // Caller-owned, reused every frame: the octahedral map, the light, its scratch.
-    let n = model.resolution();
-    let mut octahedral = vec![[0.0f32; 3]; (n * n) as usize];
-    let mut light = Box::new(nbf_runtime::Light::new());
-    let mut scratch = Box::new(nbf_runtime::Scratch::new());
-    let mut cpu_radiance = vec![[0.0f32; 3]; scene.positions.len()];
-    let mut table_entries = vec![nbf_runtime::TableEntry::default(); model.light_table_len()];
-    let mut exposure = None;
-    let mut times = Vec::new();
+    let mut app = App::init(&scene, settings)?;
+    let mut times = Vec::with_capacity(settings.frames as usize);
     for frame in 0..settings.frames {
         let mut t = FrameTimes::default();
-        let start = Instant::now();
-        match &source {
-            Source::Map(width, height, pixels) => {
-                let sky = nbf_runtime::resample::Equirect { width: *width, height: *height, pixels };
-                let angle = std::f32::consts::TAU * frame as f32 / settings.frames as f32;
-                nbf_runtime::resample::resample_equirect(&sky, glam::Quat::from_rotation_y(angle), n, &mut octahedral)
-                    .map_err(nbf)?;
-            }
-            Source::Sky(turbidity) => {
-                let sky = nbf_runtime::sky::Sky::new(sun_of_frame(frame, settings.frames, *turbidity)).map_err(nbf)?;
-                sky.octahedral_into(n, 1, &mut octahedral).map_err(nbf)?;
-            }
-        }
-        t.environment = ms(start);
-        let start = Instant::now();
-        model.encode_light_into(&octahedral, &mut scratch, &mut light).map_err(nbf)?;
-        t.encode_light = ms(start);
-        let start = Instant::now();
-        let block = model.gpu_light(&light).map_err(nbf)?;
-        t.gpu_light = ms(start);
-
-        let start = Instant::now();
-        gpu.set_light(&on_gpu, &block);
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.encode_shade(&on_gpu, 0, model.vertex_count(), settings.albedo, &mut encoder).map_err(gpu_error)?;
-        gpu.queue().submit([encoder.finish()]);
-        gpu.device().poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("{e}"))?;
-        t.shade = ms(start);
-        // For scale, and for the exposure under a moving sun: the same radiance on
-        // one CPU thread.
-        let start = Instant::now();
-        if table_entries.is_empty() {
-            model.shade(&light, 0, settings.albedo, &mut cpu_radiance).map_err(nbf)?;
-        } else {
-            // Coded latents: by the light's lookup table, built in this time too.
-            let table = model.light_table(&light, &mut table_entries).map_err(nbf)?;
-            model.shade_table(&table, 0, settings.albedo, &mut cpu_radiance).map_err(nbf)?;
-        }
-        t.cpu_shade = ms(start);
-        // The first frame fixes the exposure, as an engine's auto-exposure settles:
-        // its 99th-percentile vertex luminance maps to 1. Under a moving sun it
-        // follows the light, every frame.
-        if matches!(source, Source::Sky(_)) {
-            exposure = Some(auto_exposure(&cpu_radiance));
-        }
-        let frame_exposure = match exposure {
-            Some(e) => e,
-            None => *exposure.insert(auto_exposure(
-                &gpu.shade(&on_gpu, &block, 0, model.vertex_count(), settings.albedo).map_err(gpu_error)?,
-            )),
-        };
-
-        let start = Instant::now();
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        renderer.encode_draw(&gpu, &on_gpu, view_projection, frame_exposure, &mut encoder);
-        gpu.queue().submit([encoder.finish()]);
-        gpu.device().poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("{e}"))?;
-        t.draw = ms(start);
-
-        let start = Instant::now();
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        renderer.encode_read_back(&mut encoder);
-        gpu.queue().submit([encoder.finish()]);
-        let pixels = renderer.pixels(&gpu).map_err(gpu_error)?;
-        save_png(&settings.out.join(format!("frame_{frame:03}.png")), settings.width, settings.height, &pixels)?;
-        t.read_back = ms(start);
+        let light = app.update(frame, &mut t)?;
+        app.render(frame, &light, &mut t)?;
         on_frame(frame, &t);
         times.push(t);
     }
     Ok(times)
+}
+
+/// What each frame's light is made from: the map's pixels, read once, or the sky.
+enum LightSource {
+    Map { width: u32, height: u32, pixels: Vec<[f32; 3]> },
+    Sky { turbidity: f32 },
+}
+
+/// An engine's state for one nbf scene, as a wgpu example holds its own: what
+/// [`App::init`] creates once and every frame reuses.
+pub struct App<'a> {
+    settings: &'a Settings,
+    model: nbf_runtime::Model<'a>,
+    source: LightSource,
+    gpu: Gpu,
+    on_gpu: GpuModel,
+    renderer: Renderer,
+    view_projection: glam::Mat4,
+    // Caller-owned, reused every frame: the octahedral map, the light, its scratch.
+    octahedral: Vec<[f32; 3]>,
+    light: Box<nbf_runtime::Light>,
+    scratch: Box<nbf_runtime::Scratch>,
+    cpu_radiance: Vec<[f32; 3]>,
+    table_entries: Vec<nbf_runtime::TableEntry>,
+    exposure: Option<f32>,
+}
+
+fn runtime_error(settings: &Settings) -> impl Fn(nbf_runtime::Error) -> anyhow::Error + '_ {
+    |e| anyhow::anyhow!("{}: {e}", settings.scene.display())
+}
+
+fn gpu_error(e: GpuError) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
+/// Milliseconds since `start`.
+fn ms(start: std::time::Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e3
+}
+
+impl<'a> App<'a> {
+    /// Once per scene: the model from the `.glb`'s blob, the light's source, the
+    /// device, the model and the draw pipeline on it, the buffers each frame reuses.
+    pub fn init(scene: &'a Scene, settings: &'a Settings) -> anyhow::Result<Self> {
+        let model = nbf_runtime::Model::parse(scene.blob.as_slice()).map_err(runtime_error(settings))?;
+        ensure!(
+            model.vertex_count() as usize == scene.positions.len(),
+            "{}: the blob shades {} vertices, the mesh has {}",
+            settings.scene.display(),
+            model.vertex_count(),
+            scene.positions.len()
+        );
+        let source = match &settings.lighting {
+            Lighting::Map(path) => {
+                let image = image::open(path).with_context(|| format!("cannot read {}", path.display()))?.into_rgb32f();
+                let (width, height) = image.dimensions();
+                LightSource::Map { width, height, pixels: image.pixels().map(|p| p.0).collect() }
+            }
+            Lighting::TimeOfDay { turbidity } => LightSource::Sky { turbidity: *turbidity },
+        };
+        let gpu = Gpu::new().map_err(gpu_error)?;
+        // The latents from the mesh's attributes, as an engine streams them with the
+        // mesh; the blob supplies the tables and the network.
+        let on_gpu = match &scene.latents {
+            Some(words) => GpuModel::with_latents(&gpu, &model, words),
+            None => GpuModel::new(&gpu, &model),
+        }
+        .map_err(gpu_error)?;
+        let renderer = Renderer::new(&gpu, scene, settings.width, settings.height);
+        let view_projection = orbit_view(&scene.positions, settings.width, settings.height);
+        std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
+        let n = model.resolution();
+        Ok(Self {
+            settings,
+            source,
+            gpu,
+            on_gpu,
+            renderer,
+            view_projection,
+            octahedral: vec![[0.0f32; 3]; (n * n) as usize],
+            light: Box::new(nbf_runtime::Light::new()),
+            scratch: Box::new(nbf_runtime::Scratch::new()),
+            cpu_radiance: vec![[0.0f32; 3]; scene.positions.len()],
+            table_entries: vec![nbf_runtime::TableEntry::default(); model.light_table_len()],
+            exposure: None,
+            model,
+        })
+    }
+
+    /// The CPU's part of frame `frame`: its light (the map turned, or the sky of the
+    /// hour) made octahedral, encoded, and laid out as the GPU's light block.
+    pub fn update(&mut self, frame: u32, t: &mut FrameTimes) -> anyhow::Result<nbf_runtime::GpuLight> {
+        let nbf = runtime_error(self.settings);
+        let n = self.model.resolution();
+        let start = std::time::Instant::now();
+        match &self.source {
+            LightSource::Map { width, height, pixels } => {
+                let sky = nbf_runtime::resample::Equirect { width: *width, height: *height, pixels };
+                let angle = std::f32::consts::TAU * frame as f32 / self.settings.frames as f32;
+                let turn = glam::Quat::from_rotation_y(angle);
+                nbf_runtime::resample::resample_equirect(&sky, turn, n, &mut self.octahedral).map_err(&nbf)?;
+            }
+            LightSource::Sky { turbidity } => {
+                let sun = sun_of_frame(frame, self.settings.frames, *turbidity);
+                let sky = nbf_runtime::sky::Sky::new(sun).map_err(&nbf)?;
+                sky.octahedral_into(n, 1, &mut self.octahedral).map_err(&nbf)?;
+            }
+        }
+        t.environment = ms(start);
+        let start = std::time::Instant::now();
+        self.model.encode_light_into(&self.octahedral, &mut self.scratch, &mut self.light).map_err(&nbf)?;
+        t.encode_light = ms(start);
+        let start = std::time::Instant::now();
+        let block = self.model.gpu_light(&self.light).map_err(&nbf)?;
+        t.gpu_light = ms(start);
+        Ok(block)
+    }
+
+    /// The GPU's part of frame `frame` under `light`: the shade pass over every
+    /// vertex, the draw, and the picture read back to `out/frame_NNN.png`.
+    pub fn render(&mut self, frame: u32, light: &nbf_runtime::GpuLight, t: &mut FrameTimes) -> anyhow::Result<()> {
+        let (albedo, vertices) = (self.settings.albedo, self.model.vertex_count());
+        let start = std::time::Instant::now();
+        self.gpu.set_light(&self.on_gpu, light);
+        let mut encoder = self.gpu.device().create_command_encoder(&Default::default());
+        self.gpu.encode_shade(&self.on_gpu, 0, vertices, albedo, &mut encoder).map_err(gpu_error)?;
+        self.gpu.queue().submit([encoder.finish()]);
+        self.gpu.device().poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("{e}"))?;
+        t.shade = ms(start);
+        t.cpu_shade = self.shade_on_cpu()?;
+        // The first frame fixes the exposure, as an engine's auto-exposure settles:
+        // its 99th-percentile vertex luminance maps to 1. Under a moving sun it
+        // follows the light, every frame.
+        if matches!(self.source, LightSource::Sky { .. }) {
+            self.exposure = Some(auto_exposure(&self.cpu_radiance));
+        }
+        let exposure = match self.exposure {
+            Some(e) => e,
+            None => {
+                let radiance = self.gpu.shade(&self.on_gpu, light, 0, vertices, albedo).map_err(gpu_error)?;
+                *self.exposure.insert(auto_exposure(&radiance))
+            }
+        };
+
+        let gpu = &self.gpu;
+        let start = std::time::Instant::now();
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        self.renderer.encode_draw(gpu, &self.on_gpu, self.view_projection, exposure, &mut encoder);
+        gpu.queue().submit([encoder.finish()]);
+        gpu.device().poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("{e}"))?;
+        t.draw = ms(start);
+
+        let start = std::time::Instant::now();
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        self.renderer.encode_read_back(&mut encoder);
+        gpu.queue().submit([encoder.finish()]);
+        let pixels = self.renderer.pixels(gpu).map_err(gpu_error)?;
+        let (width, height) = (self.settings.width, self.settings.height);
+        save_png(&self.settings.out.join(format!("frame_{frame:03}.png")), width, height, &pixels)?;
+        t.read_back = ms(start);
+        Ok(())
+    }
+
+    /// For scale, and for the exposure under a moving sun: the frame's radiance on
+    /// one CPU thread; its milliseconds.
+    fn shade_on_cpu(&mut self) -> anyhow::Result<f64> {
+        let nbf = runtime_error(self.settings);
+        let albedo = self.settings.albedo;
+        let start = std::time::Instant::now();
+        if self.table_entries.is_empty() {
+            self.model.shade(&self.light, 0, albedo, &mut self.cpu_radiance).map_err(&nbf)?;
+        } else {
+            // Coded latents: by the light's lookup table, built in this time too.
+            let table = self.model.light_table(&self.light, &mut self.table_entries).map_err(&nbf)?;
+            self.model.shade_table(&table, 0, albedo, &mut self.cpu_radiance).map_err(&nbf)?;
+        }
+        Ok(ms(start))
+    }
 }
 
 /// The exposure that maps the 99th-percentile luminance of `radiance` to 1.
