@@ -33,6 +33,11 @@ impl AlignedBytes {
     }
 
     /// Reads a whole file into an aligned buffer.
+    ///
+    /// # Errors
+    ///
+    /// The file's I/O error: it cannot be opened or read, or it is larger than memory
+    /// can address.
     #[cfg(feature = "std")]
     pub fn read(path: impl AsRef<std::path::Path>) -> std::io::Result<Self> {
         use std::io::Read;

@@ -184,6 +184,13 @@ fn check_padding(bytes: &[u8], from: u64, to: u64) -> Result<(), FormatError> {
 
 impl<'a> Container<'a> {
     /// Validates the header, the checksum and every section table entry.
+    ///
+    /// # Errors
+    ///
+    /// The first [`FormatError`] found: too short for a header, another magic, major
+    /// version or required flag, a buffer not 64-byte aligned, a length or checksum
+    /// that does not match, metadata or a section table out of bounds, too many,
+    /// duplicate or overlapping sections.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, FormatError> {
         if bytes.len() < HEADER_LEN {
             return Err(FormatError::TooShortForHeader { len: bytes.len() });

@@ -1,5 +1,9 @@
 #![doc = include_str!("../README.md")]
 #![no_std]
+// Every public item documented, with `# Errors` where it returns one: these are the
+// crates an engine reads (the workspace only warns of a missing doc).
+#![deny(missing_docs)]
+#![warn(clippy::missing_errors_doc)]
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
 
 #[cfg(feature = "alloc")]

@@ -292,6 +292,12 @@ pub struct Blob<'a> {
 impl<'a> Blob<'a> {
     /// Validates `bytes` completely (FORMAT.md, "Validation") and borrows from them.
     /// Never panics and never allocates, whatever the bytes.
+    ///
+    /// # Errors
+    ///
+    /// The first [`FormatError`] found: a container
+    /// [`Container::parse`](crate::Container::parse) refuses, metadata that does not
+    /// decode, or sections whose kinds, dtypes or shapes disagree with the metadata.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, FormatError> {
         let container = Container::parse(bytes)?;
         let (metadata, rest) = postcard::take_from_bytes::<Metadata>(container.metadata_bytes())

@@ -49,6 +49,12 @@ pub fn minor_for_flags(flags: u32) -> u16 {
 /// Writes a container: header, table, metadata, then each section at the next
 /// 64-byte boundary, in the order given; then the checksum. The minor version is the
 /// lowest that holds `flags` ([`minor_for_flags`]).
+///
+/// # Errors
+///
+/// [`FormatError::Unrepresentable`] when the container cannot hold them: more than
+/// 256 sections, metadata over 4096 bytes, a section whose rank, dtype or byte count
+/// disagrees with its shape, or a blob larger than the address space.
 pub fn write_container(metadata: &[u8], sections: &[RawSection<'_>], flags: u32) -> Result<AlignedBytes, FormatError> {
     write_container_minor(metadata, sections, flags, minor_for_flags(flags))
 }
@@ -171,6 +177,11 @@ impl TensorBuf {
 
     /// A weight matrix `[rows, cols]` stored as `dtype` (one of [`Dtype::WEIGHTS`]):
     /// the one place that says how each dtype stores weights.
+    ///
+    /// # Errors
+    ///
+    /// [`FormatError::Unrepresentable`] for `Dtype::U8` and `Dtype::U32`, which hold
+    /// codes and words, not weights.
     pub fn weights(dtype: Dtype, values: &[f32], cols: usize) -> Result<Self, FormatError> {
         match dtype {
             Dtype::F32 => Ok(Self::F32(values.to_vec())),
@@ -196,6 +207,12 @@ impl TensorBuf {
     /// Coded latents (FORMAT.md, "Coded latents"): row `r` belongs to cluster
     /// `clusters_of[r]` and has the codes `codes[r * block ..][..block]` of its block,
     /// `block = widths.len() / clusters`; packed into records of `record_len` bytes.
+    ///
+    /// # Errors
+    ///
+    /// [`FormatError::Unrepresentable`] when the inputs disagree: `clusters_of`,
+    /// `codes` and `widths` of other lengths than the clusters and rows imply, a code
+    /// wider than its width, or a block of codes that does not fit `record_len` bytes.
     pub fn coded(
         clusters_of: &[u32],
         codes: &[u32],
@@ -329,6 +346,12 @@ fn describe(layers: &[LayerBuf]) -> Result<NetworkDesc, FormatError> {
 
 impl ModelBuf {
     /// The metadata record this model is stored with.
+    ///
+    /// # Errors
+    ///
+    /// [`FormatError::Unrepresentable`] when a field does not fit its fixed capacity:
+    /// more than 8 layers in a network, a producer over 64 bytes, a description over
+    /// 256.
     pub fn metadata(&self) -> Result<Metadata, FormatError> {
         Ok(Metadata {
             model_kind: self.model_kind,
@@ -347,6 +370,12 @@ impl ModelBuf {
     }
 
     /// Encodes the blob and checks it with the reader.
+    ///
+    /// # Errors
+    ///
+    /// [`FormatError::Unrepresentable`] when [`ModelBuf::metadata`] or the container
+    /// cannot hold the model; any error the reader (`Blob::parse`) finds in what was
+    /// written.
     pub fn write(&self) -> Result<AlignedBytes, FormatError> {
         let metadata = postcard::to_allocvec(&self.metadata()?)
             .map_err(|_| FormatError::Unrepresentable { what: "metadata does not encode" })?;

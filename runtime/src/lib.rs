@@ -1,5 +1,9 @@
 #![doc = include_str!("../README.md")]
 #![no_std]
+// Every public item documented, with `# Errors` where it returns one: these are the
+// crates an engine reads (the workspace only warns of a missing doc).
+#![deny(missing_docs)]
+#![warn(clippy::missing_errors_doc)]
 // Numeric code over channels and rows reads better with index loops.
 #![allow(clippy::needless_range_loop)]
 

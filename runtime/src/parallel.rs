@@ -24,6 +24,10 @@ pub enum Lighting<'l> {
 
 impl Model<'_> {
     /// Shades one range with `lighting`, on this thread.
+    ///
+    /// # Errors
+    ///
+    /// As [`Model::shade`], or for a table as [`Model::shade_table`].
     pub fn shade_lit(
         &self,
         lighting: Lighting<'_>,
@@ -42,6 +46,11 @@ impl Model<'_> {
     /// per call (tens of microseconds); an engine with its own pool hands disjoint
     /// ranges to [`Model::shade`] or [`Model::shade_table`] itself. The first range
     /// that fails gives the error.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::VertexRange`] when the range runs past the model's vertices; otherwise
+    /// the first failing range's error, as [`Model::shade_lit`].
     pub fn shade_parallel(
         &self,
         lighting: Lighting<'_>,

@@ -117,6 +117,11 @@ fn check_output(out: &[[f32; 3]], n: u32) -> Result<Octahedral, Error> {
 /// Resamples `src` into the N x N octahedral map `out`, rotating the environment by
 /// `rotation` (world direction = rotation * source direction; `Quat::IDENTITY` for
 /// none). Negative radiance (left by lossy HDR compression) is clamped to 0.
+///
+/// # Errors
+///
+/// [`Error::WrongLength`] when `out` is not N x N texels or `src.pixels` is not `width
+/// x height` (or either is 0).
 pub fn resample_equirect(src: &Equirect<'_>, rotation: Quat, n: u32, out: &mut [[f32; 3]]) -> Result<(), Error> {
     let map = check_output(out, n)?;
     let (w, h) = (src.width as usize, src.height as usize);
@@ -238,6 +243,11 @@ fn cube_area(x: f64, y: f64) -> f64 {
 }
 
 /// Resamples a cubemap into the N x N octahedral map `out`; see [`resample_equirect`].
+///
+/// # Errors
+///
+/// [`Error::WrongLength`] when `out` is not N x N texels or `src.pixels` is not six
+/// faces of `size x size` (or `size` is 0).
 pub fn resample_cubemap(src: &Cubemap<'_>, rotation: Quat, n: u32, out: &mut [[f32; 3]]) -> Result<(), Error> {
     let map = check_output(out, n)?;
     let size = src.size as usize;
@@ -288,6 +298,10 @@ pub fn energy(texels: &[[f32; 3]], n: u32) -> [f64; 3] {
 /// [`energy`], refused with [`Error::Overflow`] when a channel's does not fit in f32:
 /// texels near f32's maximum each fit, their integral need not, and an infinite
 /// energy would turn every normalized texel into 0 or NaN downstream.
+///
+/// # Errors
+///
+/// [`Error::Overflow`] when a channel's energy does not fit in f32.
 pub fn checked_energy(texels: &[[f32; 3]], n: u32) -> Result<[f64; 3], Error> {
     let e = energy(texels, n);
     if e.iter().all(|&x| (x as f32).is_finite()) {

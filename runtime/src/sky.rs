@@ -116,6 +116,12 @@ fn in_range(v: f32, lo: f32, hi: f32) -> bool {
 
 impl Sky {
     /// The sky of `params`; parameters outside their documented ranges are refused.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::OutOfRange`] for a sun elevation outside 0 to 90 degrees, an azimuth
+    /// outside -360 to 360, a turbidity outside 1.7 to 10 or a ground albedo outside 0
+    /// to 1.
     pub fn new(params: SkyParams) -> Result<Self, Error> {
         if !in_range(params.elevation_degrees, 0.0, 90.0) {
             return Err(Error::OutOfRange { what: "sun elevation (0 to 90 degrees)" });
@@ -276,6 +282,11 @@ impl Sky {
     /// within 0.2% at N = 32: the sky is smooth), and the sun's whole energy added to
     /// the texel holding its centre, so that a sun far smaller than a texel keeps its
     /// energy exactly.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::WrongLength`] when `out` is not N x N texels; [`Error::OutOfRange`] for
+    /// `samples` outside 1 to 16.
     pub fn octahedral_into(&self, n: u32, samples: u32, out: &mut [[f32; 3]]) -> Result<(), Error> {
         let map = Octahedral::new(n);
         if n == 0 || out.len() != map.texel_count() {

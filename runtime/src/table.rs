@@ -156,6 +156,12 @@ impl Model<'_> {
     /// [`Model::light_table_len`] long): once per lighting change, about as much work
     /// as shading a few hundred vertices the slow way. Results equal
     /// [`Model::shade`]'s up to f32 rounding: the same products, summed in another order.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::LightMismatch`] when another model encoded `light`;
+    /// [`Error::Unsupported`] for a model without coded latents or with DPI layers;
+    /// [`Error::WrongLength`] when `entries` is not [`Model::light_table_len`] long.
     pub fn light_table<'t>(&self, light: &Light, entries: &'t mut [TableEntry]) -> Result<LightTable<'t>, Error> {
         self.check_light(light)?;
         let codes = coded(self)?;
@@ -203,6 +209,12 @@ impl Model<'_> {
     /// [`Model::shade`] for a coded model, by table lookup: radiance of vertices
     /// `first_vertex .. first_vertex + out.len()` under the light `table` was built
     /// from. Runs on a 32 KB stack, no heap.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::LightMismatch`] when `table` was built for another model;
+    /// [`Error::Unsupported`] for a model without coded latents; as [`Model::shade`]
+    /// for the vertex range and the albedo.
     #[allow(unsafe_code)]
     pub fn shade_table(
         &self,

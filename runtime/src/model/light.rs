@@ -70,6 +70,11 @@ impl<'a> Model<'a> {
     /// (`runtime/gpu/shade.wgsl`) for `light`: its energies over pi, latents and the
     /// light half of the first DPI layer, at the offsets [`GpuLight`] documents.
     /// `Error::LightMismatch` when another model encoded `light`.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::LightMismatch`] when another model (or another parse of this blob)
+    /// encoded `light`.
     pub fn gpu_light(&self, light: &Light) -> Result<GpuLight, Error> {
         let width = self.first_layer_width();
         if light.model == NO_MODEL || light.model != self.id || light.width != width {
@@ -99,6 +104,10 @@ impl<'a> Model<'a> {
     ///
     /// Keeps a [`Scratch`] (110 KB) and the [`Light`] (15 KB) on the stack; small
     /// stacks call [`Model::encode_light_into`].
+    ///
+    /// # Errors
+    ///
+    /// As [`Model::encode_light_into`].
     pub fn encode_light(&self, env: &[[f32; 3]]) -> Result<Light, Error> {
         let mut light = Light::new();
         self.encode_light_into(env, &mut Scratch::new(), &mut light)?;
@@ -108,6 +117,12 @@ impl<'a> Model<'a> {
     /// [`Model::encode_light`] into caller-owned memory: runs on a 32 KB stack
     /// (`runtime/tests/runtime_hostile.rs`), no heap.
     /// On error `light` is left empty (no model accepts it).
+    ///
+    /// # Errors
+    ///
+    /// [`Error::WrongLength`] when `env` is not N x N texels; [`Error::NonFiniteTexel`]
+    /// for a NaN or infinite texel; [`Error::Overflow`] when the environment's energy
+    /// or the encoder's output does not fit in f32.
     pub fn encode_light_into(&self, env: &[[f32; 3]], scratch: &mut Scratch, light: &mut Light) -> Result<(), Error> {
         light.model = NO_MODEL;
         let map = Octahedral::new(self.resolution());

@@ -69,6 +69,10 @@ impl Scratch {
     }
 
     /// Scratch that runs `kernel`, if this CPU supports it.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::KernelUnavailable`] when this CPU lacks the features `kernel` needs.
     pub fn with_kernel(kernel: Kernel) -> Result<Self, Error> {
         if kernel.is_available() { Ok(Self::for_kernel(kernel)) } else { Err(Error::KernelUnavailable) }
     }
@@ -89,6 +93,11 @@ impl Scratch {
 
     /// Runs `kernel` from now on, if this CPU supports it (for a scratch made by
     /// `bytemuck::Zeroable`, which runs the portable kernel).
+    ///
+    /// # Errors
+    ///
+    /// [`Error::KernelUnavailable`] when this CPU lacks the features `kernel` needs;
+    /// the scratch keeps its kernel.
     pub fn use_kernel(&mut self, kernel: Kernel) -> Result<(), Error> {
         if !kernel.is_available() {
             return Err(Error::KernelUnavailable);
@@ -126,6 +135,12 @@ fn unsupported(what: &'static str) -> Error {
 
 impl<'a> Model<'a> {
     /// Validates the blob (see `nbf_format::Blob::parse`) and this runtime's limits.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::Format`] when the blob is invalid; [`Error::Unsupported`] when it is
+    /// valid but beyond this runtime's fixed capacities (latent or layer widths;
+    /// runtime/README.md lists them).
     pub fn parse(bytes: &'a [u8]) -> Result<Self, Error> {
         let blob = Blob::parse(bytes)?;
         let m = blob.metadata();

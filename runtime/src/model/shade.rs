@@ -20,6 +20,13 @@ impl Model<'_> {
     /// A model without DPI layers (nbf's recipe) runs on a 32 KB stack here; one with
     /// a DPI network keeps a [`Scratch`] (110 KB) on the stack: small stacks call
     /// [`Model::shade_with`].
+    ///
+    /// # Errors
+    ///
+    /// [`Error::LightMismatch`] when another model encoded `light`;
+    /// [`Error::VertexRange`] when the range runs past the model's vertices;
+    /// [`Error::OutOfRange`] for a negative or non-finite albedo; [`Error::Overflow`]
+    /// when the radiance would not fit in f32.
     pub fn shade(&self, light: &Light, first_vertex: u32, albedo: [f32; 3], out: &mut [[f32; 3]]) -> Result<(), Error> {
         if self.dot_product_only() {
             let radiance_scale = self.check_shade(light, first_vertex, albedo, out.len())?;
@@ -75,6 +82,10 @@ impl Model<'_> {
 
     /// [`Model::shade`] with caller-provided scratch (and the kernel it selects):
     /// runs on a 32 KB stack, no heap.
+    ///
+    /// # Errors
+    ///
+    /// As [`Model::shade`].
     pub fn shade_with(
         &self,
         scratch: &mut Scratch,
