@@ -134,4 +134,6 @@ timed "eval under the time-of-day sweep" $NBF eval --scene "$R/dragon.bake" --ma
 find docs/results/sweep -name sheet.png ! -path '*/sky-e2-a90-t3/*' ! -path '*/sky-e70-a90-t3/*' -delete
 find docs/results/sweep -type d -empty -delete
 python3 scripts/sweep_summary.py docs/results/sweep/results.json docs/results/sweep/elevation.png >docs/results/sweep/elevation.md
+# The sheets are scored at 384 x 384 per image and kept at half that (Pillow).
+python3 scripts/halve_sheets.py docs/results
 cat "$R/times.txt"
