@@ -172,7 +172,7 @@ fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Dty
     let blob = build_blob(&float, bake, &latents, &settings, "parity test").unwrap();
     let runtime = Model::parse(&blob).unwrap();
     assert_eq!(runtime.vertex_count(), bake.info().vertex_count);
-    let latents = match &model.codes {
+    let latents = match model.codes() {
         Some(code) => {
             let coded = code.codes_of_latents(&latents, N).unwrap();
             let (widths, levels) = code.tables(N);
@@ -285,13 +285,13 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     assert_eq!(blob[10], 2, "format 1.2");
     // Fine-tuned on the scene: one cluster of 16 directions, refitted.
     let tuned = fine_tune(&model, &bake, FineTune { clusters: 1, directions: 16, decoder_steps: None }).unwrap();
-    assert_eq!(tuned.codes.as_ref().unwrap().clusters.len(), 1);
-    assert!(tuned.codes != model.codes, "fine-tuning changed nothing");
+    assert_eq!(tuned.codes().unwrap().clusters.len(), 1);
+    assert!(tuned.codes() != model.codes(), "fine-tuning changed nothing");
     assert_parity(&tuned, &bake, &env, Dtype::F16);
     // Saved and loaded, the coded basis is the same.
     let path = dir.join("tuned.ckpt");
     tuned.save(&path).unwrap();
-    assert!(Checkpoint::load(&path).unwrap().codes == tuned.codes, "the coded basis changed on disk");
+    assert!(Checkpoint::load(&path).unwrap().codes() == tuned.codes(), "the coded basis changed on disk");
 }
 
 /// nbf's neural recipe in small (`configs/neural.toml`): a light-weighted basis, int8
@@ -347,21 +347,21 @@ fn the_neural_recipe_learns_exports_as_a_feature_head_fine_tunes_and_resumes() {
     // Fine-tuned on the scene: its own basis and decoder.
     let tuned = fine_tune(&model, &bake, FineTune::default()).unwrap();
     assert!(
-        tuned.neural != model.neural && tuned.networks[&NetId::Dpi] != model.networks[&NetId::Dpi],
+        tuned.neural() != model.neural() && tuned.networks[&NetId::Dpi] != model.networks[&NetId::Dpi],
         "fine-tuning changed nothing"
     );
     assert_parity(&tuned, &bake, &env, Dtype::F16);
     let path = dir.join("tuned.ckpt");
     tuned.save(&path).unwrap();
     let loaded = Checkpoint::load(&path).unwrap();
-    assert!(loaded.neural == tuned.neural && loaded.networks == tuned.networks, "the model changed on disk");
+    assert!(loaded.neural() == tuned.neural() && loaded.networks == tuned.networks, "the model changed on disk");
     // Stopped inside stage 2 and resumed: the same model, bit for bit.
     let parts = dir.join("parts");
     let stopped = Run::new(c, &parts).unwrap().train(Some(4)).unwrap();
     assert_eq!((stopped.progress.stage, stopped.progress.epochs_done), (Stage::Dpi, 3));
     let resumed = Run::resume(&parts).unwrap().train(None).unwrap();
     assert_eq!(resumed.networks, model.networks, "resumed weights differ from the uninterrupted run");
-    assert!(resumed.neural == model.neural);
+    assert!(resumed.neural() == model.neural());
 }
 
 #[test]

@@ -69,7 +69,7 @@ fn each_range_is_in_the_help() {
 
 /// A flag that sets what the configuration's recipe does not have is refused, with the
 /// flag and the recipe named (a config file's stray keys are refused by the TOML
-/// reader: `config.rs`'s tests).
+/// reader: `config`'s tests).
 #[test]
 fn train_flags_of_another_recipe_are_refused() {
     let configs = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");

@@ -17,7 +17,7 @@ use nbf_trainer::io::mesh::Mesh;
 use nbf_trainer::light::envs::{EnvSettings, prepare};
 use nbf_trainer::scene::bake::{BakeSettings, bake_to_file};
 use nbf_trainer::train::NetId;
-use nbf_trainer::train::checkpoint::{Checkpoint, Progress};
+use nbf_trainer::train::checkpoint::{Checkpoint, Progress, Solved};
 
 /// A target's body: the input's bytes in, nothing out but a panic.
 type Harness = fn(&[u8]);
@@ -129,8 +129,7 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
         networks,
         optimizers: BTreeMap::new(),
         history: Vec::new(),
-        codes: None,
-        neural: None,
+        solved: None,
     };
     checkpoint.save(&ckpt).unwrap();
     // A finished neural-recipe model (format 1.3's feature head): its basis arrays too.
@@ -159,7 +158,7 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
         config: TrainConfig { recipe: Recipe::Neural(recipe), ..TrainConfig::default() },
         networks: neural_networks,
         progress: Progress { stage: Stage::Finished, epochs_done: 0 },
-        neural: Some(neural),
+        solved: Some(Solved::Neural(neural)),
         ..checkpoint
     }
     .save(&neural_ckpt)
@@ -230,7 +229,10 @@ fn checkpoints_of_the_flat_configuration_still_load() {
     let neural = Checkpoint::load(&dir.join("flat_neural.ckpt")).unwrap();
     let Recipe::Neural(recipe) = &neural.config.recipe else { panic!("{:?}", neural.config.recipe) };
     assert_eq!((recipe.latent_dim, recipe.directions, recipe.features), (2, 3, 4));
-    assert!(neural.progress.is_finished() && neural.neural.is_some());
+    assert!(neural.progress.is_finished() && neural.neural().is_some());
+    // The header of before recipes were modules: a field per recipe's solved part.
+    let old = Checkpoint::load(&dir.join("fields_per_recipe_neural.ckpt")).unwrap();
+    assert_eq!(old.neural().map(|b| b.directions()), Some(3), "the neural basis of an older header");
 }
 
 /// Data files of versions 1 (u32 arrays under code 3) and 2, the seeds committed then
@@ -252,8 +254,11 @@ fn data_files_of_versions_1_and_2_read_as_today() {
         let v2 = DataFile::open(&seed(target, &format!("v2_{name}"))).unwrap();
         let old = DataFile::open(&seed(target, &format!("v1_{name}"))).unwrap();
         assert_eq!((old.major(), v2.major(), new.major()), (1, 2, MAJOR), "{name}");
-        assert_eq!(without_scratch(old.metadata()), without_scratch(new.metadata()), "{name}");
-        assert_eq!(without_scratch(v2.metadata()), without_scratch(new.metadata()), "{name}");
+        // The metadata as today's reader takes it (a checkpoint's header brought to
+        // today's layout first: `config::migrate`).
+        let metadata = |f: &DataFile| without_scratch(&nbf_trainer::config::migrate::checkpoint_header(f.metadata()));
+        assert_eq!(metadata(&old), metadata(&new), "{name}");
+        assert_eq!(metadata(&v2), metadata(&new), "{name}");
         let specs = |f: &DataFile| f.arrays().map(|(s, _)| s.clone()).collect::<Vec<_>>();
         assert_eq!(specs(&old), specs(&v2), "{name}");
         if target != "load_bake" {

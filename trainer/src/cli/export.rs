@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use nbf_format::Dtype;
 
-use crate::config::Recipe;
 use crate::eval::blob::network_bytes;
 use crate::export::float_model::FloatModel;
 use crate::export::{
@@ -106,11 +105,11 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         checkpoint.progress.stage
     );
     anyhow::ensure!(
-        !(with_transfer_encoder && matches!(checkpoint.config.recipe, Recipe::Coded(_))),
+        !(with_transfer_encoder && checkpoint.codes().is_some()),
         "--with-transfer-encoder: {} is nbf's coded recipe, whose clusters encode vertices; it has no transfer encoder network to ship",
         model.display()
     );
-    let refittable = matches!(checkpoint.config.recipe, Recipe::Coded(_) | Recipe::Neural(_));
+    let refittable = checkpoint.config.recipe.steps().refittable();
     let tune = (refit || (!pretrained && refittable)).then_some(FineTune { clusters, directions, decoder_steps });
     let settings = ExportSettings { weights, include_transfer_encoder: with_transfer_encoder };
     let check = Check { envs: envs.as_deref(), weights };

@@ -260,7 +260,7 @@ fn checkpoint_summary(c: &Checkpoint) -> String {
         }
         let _ = writeln!(out, "{name}: {widths}");
     }
-    if let Some(code) = &c.codes {
+    if let Some(code) = c.codes() {
         let _ = writeln!(out, "coded basis: {} clusters, {} bytes per vertex", code.clusters.len(), code.record_len);
     }
     if let Some(last) = c.history.last() {

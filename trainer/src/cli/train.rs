@@ -2,9 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
-
-use crate::config::{Mode, Recipe, TrainConfig};
+use crate::config::{Mode, Stage, TrainConfig};
 use crate::train::{Run, model_path};
 
 #[derive(clap::Args)]
@@ -62,34 +60,18 @@ impl Args {
         if !self.envs.is_empty() {
             c.envs.clone_from(&self.envs);
         }
-        let kind = c.recipe.kind();
-        match (&mut c.recipe, self.mode) {
-            (_, None) => {}
-            (Recipe::Coded(_), Some(Mode::Separate)) => {}
-            (Recipe::Coded(_), Some(Mode::Shared)) => bail!("--mode shared: the coded recipe's basis is separate"),
-            (Recipe::Neural(r), Some(mode)) => r.mode = mode,
-            (Recipe::Linear(r), Some(mode)) => r.mode = mode,
-            (Recipe::Networks(r), Some(mode)) => r.mode = mode,
+        let recipe = c.recipe.steps_mut();
+        if let Some(mode) = self.mode {
+            recipe.set_mode(mode)?;
         }
-        match (&mut c.recipe, self.epochs) {
-            (_, None) => {}
-            (Recipe::Networks(r), Some(epochs)) => r.encoder_training.epochs = epochs,
-            (_, Some(_)) => bail!("--epochs: the {kind} recipe solves stage 1; only `networks` trains it in epochs"),
+        if let Some(epochs) = self.epochs {
+            recipe.set_epochs(Stage::Representation, epochs)?;
         }
-        match (&mut c.recipe, self.dpi_epochs) {
-            (_, None) => {}
-            (Recipe::Neural(r), Some(epochs)) => r.epochs = epochs,
-            (Recipe::Linear(r), Some(epochs)) => r.dpi_training.epochs = epochs,
-            (Recipe::Networks(r), Some(epochs)) => r.dpi_training.epochs = epochs,
-            (Recipe::Coded(_), Some(_)) => bail!("--dpi-epochs: the coded recipe has no DPI network"),
+        if let Some(epochs) = self.dpi_epochs {
+            recipe.set_epochs(Stage::Dpi, epochs)?;
         }
         if let Some(d) = self.latent_dim {
-            match &mut c.recipe {
-                Recipe::Coded(r) => r.directions = d,
-                Recipe::Neural(r) => r.latent_dim = d,
-                Recipe::Linear(r) => r.latent_dim = d,
-                Recipe::Networks(r) => r.latent_dim = d,
-            }
+            recipe.set_latent_dim(d);
         }
         c.seed = self.seed.unwrap_or(c.seed);
         c.max_training_images = self.max_training_images.or(c.max_training_images);

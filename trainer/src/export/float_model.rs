@@ -2,19 +2,18 @@
 //! export` encodes vertices with it and measures what quantization adds; the parity
 //! test holds the runtime to it.
 
-use anyhow::Context as _;
 use burn::tensor::Device;
 use nbf_format::{LightInput, ModelKind};
 use nbf_runtime::resample::energy;
 
-use crate::config::{Mode, Recipe};
+use crate::config::Mode;
 use crate::fit::coded::ClusteredCode;
 use crate::fit::nets::{Network, Trainable, dpi_pairs, rows_tensor, to_vec};
 use crate::scene::bake::TransferRows;
 use crate::scene::truth::solid_angles;
 use crate::train::checkpoint::Checkpoint;
 use crate::train::data::channel_rows;
-use crate::train::{NetId, Roles};
+use crate::train::recipe::ModelParts;
 
 /// A model's networks as the blob writer takes them.
 #[derive(Debug, Clone)]
@@ -58,33 +57,15 @@ impl FloatModel {
     pub fn new(checkpoint: &Checkpoint) -> anyhow::Result<Self> {
         let device = Device::flex();
         let recipe = &checkpoint.config.recipe;
-        let mode = recipe.mode();
-        // The neural recipe keeps separate networks in both modes: its shared mode
-        // factors the light encoder through the transfer encoder instead.
-        let roles = Roles::of(if matches!(recipe, Recipe::Neural(_)) { Mode::Separate } else { mode });
-        let Roles { light_encoder: light, transfer_encoder: transfer, .. } = roles;
-        let empty = || Network { layers: Vec::new() };
-        let dpi = || checkpoint.networks.get(&NetId::Dpi).cloned().unwrap_or_else(empty);
-        // (transfer encoder, DPI network, y adds z_L . z_T, the DPI is a feature head).
-        let (t, d, dot_product, feature_head) = match recipe {
-            // The clusters encode; no DPI network: y = z_L . z_T (format 1.2).
-            Recipe::Coded(_) => (empty(), empty(), true, false),
-            Recipe::Neural(_) => (checkpoint.network(transfer)?.clone(), dpi(), false, true),
-            Recipe::Linear(_) => (checkpoint.network(transfer)?.clone(), dpi(), true, false),
-            Recipe::Networks(r) => (checkpoint.network(transfer)?.clone(), dpi(), r.dpi.dot_product, false),
-        };
-        let l = checkpoint.network(light)?.clone();
-        let codes = match recipe {
-            Recipe::Coded(_) => Some(checkpoint.codes.clone().context("a coded model without its coded basis")?),
-            _ => None,
-        };
+        let ModelParts { light_encoder: l, transfer_encoder: t, dpi: d, dot_product, feature_head, codes } =
+            recipe.steps().parts(checkpoint)?;
         let latent_dim = codes.as_ref().map_or(t.outputs(), ClusteredCode::latent_dim);
         Ok(Self {
             light_encoder: Trainable::new(&l, &device, false),
             transfer_encoder: Trainable::new(&t, &device, false),
             dpi: Trainable::new(&d, &device, false),
             networks: HostNetworks { light_encoder: l, transfer_encoder: t, dpi: d },
-            kind: match mode {
+            kind: match recipe.mode() {
                 Mode::Separate => ModelKind::Separate,
                 Mode::Shared => ModelKind::Shared,
             },

@@ -12,12 +12,11 @@ use nbf_format::writer::{ModelBuf, TensorBuf};
 use nbf_format::{Dtype, ModelKind};
 use nbf_runtime::{Lighting, Model, TableEntry};
 
-use crate::config::{CodedRecipe, NeuralRecipe, Recipe};
 use crate::export::float_model::{FloatModel, HostNetworks};
 use crate::io::output::write_atomically;
 use crate::scene::bake::Bake;
-use crate::train::NetId;
 use crate::train::checkpoint::Checkpoint;
+pub use crate::train::recipe::FineTune;
 
 /// How to store the networks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,121 +50,13 @@ pub struct ExportReport {
     pub quantization_max_relative: f64,
 }
 
-/// What `nbf export --fine-tune` refits.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FineTune {
-    /// Clusters of the refit basis.
-    pub clusters: u32,
-    /// Directions per cluster before the bit allocation.
-    pub directions: usize,
-    /// The neural recipe: steps of its decoder's training on the scene (default: the
-    /// checkpoint's `neural.fine_tune_steps`; 0 keeps the linear model).
-    pub decoder_steps: Option<u32>,
-}
-
-impl Default for FineTune {
-    /// Two clusters of 240 directions: their f16 light projection (2 x 241 x N^2
-    /// values at N = 32, 964 KB) and codebooks stay within the 1 MiB a model fitted
-    /// to one object may take (trainer/README.md).
-    fn default() -> Self {
-        Self { clusters: 2, directions: 240, decoder_steps: None }
-    }
-}
-
 /// The model of `checkpoint` refitted to `scene`'s own transfer images, in the light
 /// metric of its training lights (the paper's future work: fine-tuning on the
-/// target). nbf's coded recipe and its neural recipe can be refitted; the paper's and
-/// the linear recipe's networks cannot.
+/// target): each recipe's [`RecipeSteps::fine_tune`](crate::train::recipe::RecipeSteps::fine_tune).
+/// nbf's coded recipe and its neural recipe can be refitted; the paper's and the
+/// linear recipe's networks cannot.
 pub fn fine_tune(checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> anyhow::Result<Checkpoint> {
-    let recipe = match &checkpoint.config.recipe {
-        Recipe::Coded(recipe) => recipe,
-        Recipe::Neural(recipe) => return fine_tune_neural(checkpoint, recipe, scene, settings.decoder_steps),
-        Recipe::Linear(_) | Recipe::Networks(_) => anyhow::bail!(
-            "--fine-tune refits nbf's coded basis (configs/reference.toml) or the neural recipe (configs/neural.toml); this checkpoint is of the {} recipe",
-            checkpoint.config.recipe.kind()
-        ),
-    };
-    let code = checkpoint.codes.as_ref().context("a coded model without its coded basis")?;
-    anyhow::ensure!(
-        scene.texels() == code.texels,
-        "{} was baked at another resolution than the model's",
-        scene.info().source
-    );
-    let mut config = checkpoint.config.clone();
-    let refitted = CodedRecipe { clusters: settings.clusters, directions: settings.directions, ..recipe.clone() };
-    config.recipe = Recipe::Coded(refitted.clone());
-    config.validate().context("fine-tune settings")?;
-    let progress = crate::io::progress::spinner(&format!("fine-tuning on {}", scene.info().source));
-    let refit =
-        with_scene_rows(scene, &code.light_moment, |data| crate::fit::coded::fit(data, &refitted, config.seed))?;
-    progress.finish_and_clear();
-    let mut tuned = checkpoint.clone();
-    tuned.networks.insert(NetId::LightEncoder, refit.light_encoder(checkpoint.resolution));
-    tuned.codes = Some(refit);
-    tuned.config = config;
-    Ok(tuned)
-}
-
-/// The neural recipe refitted to `scene`: its own light-weighted basis (in the light
-/// metric of the training lights) and a decoder trained on its own transfer images,
-/// as training does (`fit::neural`), the latents rounded as the blob stores them.
-/// A shared model's basis is the scene's alone (there are no maps to pool with); its
-/// light still passes through that encoder.
-fn fine_tune_neural(
-    checkpoint: &Checkpoint,
-    config: &NeuralRecipe,
-    scene: &Bake,
-    steps: Option<u32>,
-) -> anyhow::Result<Checkpoint> {
-    use crate::fit::neural::{NeuralBasis, light_encoder, train_decoder};
-    let pretrained = checkpoint.neural.as_ref().context("a neural model without its basis")?;
-    let texels = scene.texels();
-    anyhow::ensure!(
-        texels == pretrained.basis.texels,
-        "{} was baked at another resolution than the model's",
-        scene.info().source
-    );
-    let progress = crate::io::progress::spinner(&format!("fitting a basis to {}", scene.info().source));
-    let d = config.latent_dim;
-    let (basis, decoder_data) = with_scene_rows(scene, &pretrained.light_moment, |data| {
-        let basis = NeuralBasis::fit(data, config.directions, config.light_ridge)?;
-        let decoder_data = basis.decoder_data(data, d)?;
-        Ok((basis, decoder_data))
-    })?;
-    progress.finish_and_clear();
-    let label = format!("fine-tuning the decoder on {}", scene.info().source);
-    let steps = steps.unwrap_or(config.fine_tune_steps);
-    let (features, output) = train_decoder(&decoder_data, &basis.scale, config, steps, checkpoint.config.seed, &label)?;
-    let mut tuned = checkpoint.clone();
-    let light = light_encoder(config.mode, &basis, &output, checkpoint.resolution, d)?;
-    tuned.networks.insert(NetId::LightEncoder, light);
-    tuned.networks.insert(NetId::TransferEncoder, basis.transfer_encoder(d));
-    tuned.networks.insert(NetId::Dpi, features);
-    tuned.networks.insert(NetId::TransferDecoder, output);
-    tuned.neural = Some(basis);
-    tuned.optimizers.clear();
-    Ok(tuned)
-}
-
-/// `fit` on the transfer images of `scene` (streamed 2048 rows at a time), their area
-/// weights and the light metric `light_moment` (`[N^2, N^2]`): what fine-tuning reads.
-fn with_scene_rows<T>(
-    scene: &Bake,
-    light_moment: &[f32],
-    fit: impl FnOnce(&crate::fit::coded::FitData<'_>) -> anyhow::Result<T>,
-) -> anyhow::Result<T> {
-    let texels = scene.texels();
-    let transfer = scene.rows()?;
-    let vertices = transfer.len();
-    let rows = |at: usize| -> anyhow::Result<Option<Vec<f32>>> {
-        if at >= vertices {
-            return Ok(None);
-        }
-        Ok(Some(transfer.rows_f32(at..(at + 2048).min(vertices))))
-    };
-    let areas = crate::train::data::relative_areas(scene)?;
-    let light_moment: Vec<f64> = light_moment.iter().map(|&v| f64::from(v)).collect();
-    fit(&crate::fit::coded::FitData { rows: &rows, areas: &areas, light_moment: &light_moment, texels })
+    checkpoint.config.recipe.steps().fine_tune(checkpoint, scene, settings)
 }
 
 /// The float transfer latents `[V, D]` of every vertex of `scene`.

@@ -11,7 +11,8 @@
 //! `y ~ w . mean + (V^T R^-1 w) . c` (what it gains over plain PCA on held-out
 //! training objects and maps: trainer/README.md).
 
-use nalgebra::{DMatrix, SymmetricEigen};
+use faer::linalg::solvers::SelfAdjointEigen;
+use faer::{Mat, MatRef, Side};
 
 /// A linear code of transfer images: `T ~ mean + sum_j c_j decoder_j`, `c_j =
 /// encoder_j . (T - mean)`, the directions ordered by the variance of `c_j`.
@@ -115,37 +116,45 @@ pub fn light_weighted(
     let t = mean.len();
     anyhow::ensure!(covariance.len() == t * t && light_moment.len() == t * t, "moments of different sizes");
     anyhow::ensure!((1..=t).contains(&k), "a basis of {k} directions must have 1..={t}");
-    let m = DMatrix::from_row_slice(t, t, light_moment);
+    let symmetric = |m: &dyn Fn(usize, usize) -> f64| Mat::<f64>::from_fn(t, t, |i, j| 0.5 * (m(i, j) + m(j, i)));
     let lift = ridge_lift(light_moment, ridge);
-    let m = (&m + &m.transpose()) * 0.5 + DMatrix::identity(t, t) * lift;
-    let eig = SymmetricEigen::new(m);
-    let (u, values) = (&eig.eigenvectors, &eig.eigenvalues);
+    let metric = symmetric(&|i, j| light_moment[i * t + j] + if i == j { lift } else { 0.0 });
+    let eig = eigen(&metric, "the light metric")?;
+    let (u, values) = (eig.U(), eig.S().column_vector());
     let scaled = |f: &dyn Fn(f64) -> f64| {
-        let mut s = u.clone();
-        for (j, mut col) in s.column_iter_mut().enumerate() {
-            col *= f(values[j].max(lift * 1e-6));
+        let mut s = u.to_owned();
+        for j in 0..t {
+            let c = f(values[j].max(lift * 1e-6));
+            s.col_mut(j).iter_mut().for_each(|x| *x *= c);
         }
         &s * u.transpose()
     };
     let root = scaled(&f64::sqrt);
     let root_inverse = scaled(&|x| 1.0 / x.sqrt());
-    let c = DMatrix::from_row_slice(t, t, covariance);
-    let a = &root * &c * &root;
-    let eig = SymmetricEigen::new((&a + &a.transpose()) * 0.5);
+    let c = MatRef::from_row_major_slice(covariance, t, t);
+    let a = &root * c * &root;
+    let eig = eigen(&symmetric(&|i, j| a[(i, j)]), "the covariance in the light metric")?;
+    let values = eig.S().column_vector();
     let mut order: Vec<usize> = (0..t).collect();
-    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    order.sort_by(|&i, &j| values[j].total_cmp(&values[i]));
     let mut encoder = Vec::with_capacity(k * t);
     let mut decoder = Vec::with_capacity(k * t);
     let mut variances = Vec::with_capacity(k);
     for &j in order.iter().take(k) {
-        let v = eig.eigenvectors.column(j);
+        let v = eig.U().col(j);
         let e = &root * v;
         let d = &root_inverse * v;
         encoder.extend(e.iter().map(|&x| x as f32));
         decoder.extend(d.iter().map(|&x| x as f32));
-        variances.push(eig.eigenvalues[j].max(0.0));
+        variances.push(values[j].max(0.0));
     }
     Ok(LinearBasis { mean: mean.iter().map(|&x| x as f32).collect(), encoder, decoder, variances, texels: t })
+}
+
+/// The eigendecomposition of the symmetric `m` (faer's), or an error naming `what`.
+fn eigen(m: &Mat<f64>, what: &str) -> anyhow::Result<SelfAdjointEigen<f64>> {
+    anyhow::ensure!(m.as_ref().is_all_finite(), "{what} has a NaN or infinite entry");
+    m.self_adjoint_eigen(Side::Lower).map_err(|e| anyhow::anyhow!("the eigendecomposition of {what} failed ({e:?})"))
 }
 
 /// What the ridge adds to the light metric's diagonal: `ridge` times its mean diagonal.

@@ -23,6 +23,7 @@ use crate::fit::kmeans::{kmeans, nearest};
 use crate::fit::nets::{Layer, Network};
 use crate::fit::principal::times_transpose;
 use crate::fit::rng::{SplitMix, mix};
+use crate::io::datafile::DataFile;
 
 /// Rows read per step when streaming the training set.
 pub const CHUNK: usize = 2048;
@@ -428,4 +429,62 @@ pub fn decode(coded: &Coded, block: usize, widths: &[u8], levels: &[f32], cluste
         }
     }
     out
+}
+
+impl ClusteredCode {
+    /// The arrays a checkpoint keeps of the basis: the light metric, then per cluster its mean,
+    /// encoder, decoder, score, code widths (small integers, exact in f32) and levels.
+    pub fn checkpoint_arrays(&self) -> Vec<(String, Vec<f32>)> {
+        let code = self;
+        let mut out = vec![("light_moment".to_string(), code.light_moment.clone())];
+        for (i, c) in code.clusters.iter().enumerate() {
+            let mut score = c.score.0.clone();
+            score.push(c.score.1);
+            out.push((format!("c{i}.mean"), c.mean.clone()));
+            out.push((format!("c{i}.encoder"), c.encoder.clone()));
+            out.push((format!("c{i}.decoder"), c.decoder.clone()));
+            out.push((format!("c{i}.score"), score));
+            out.push((format!("c{i}.widths"), c.books.iter().map(|b| f32::from(b.bits())).collect()));
+            out.push((format!("c{i}.levels"), c.books.iter().flat_map(|b| b.levels.clone()).collect()));
+        }
+        out
+    }
+
+    /// The coded basis a checkpoint's `file` holds, its sizes checked against
+    /// `clusters` and the resolution `n`.
+    pub fn from_checkpoint(file: &DataFile, record_len: u32, clusters: usize, n: u32) -> anyhow::Result<Self> {
+        ensure!((1..=nbf_format::MAX_CLUSTERS).contains(&clusters), "{clusters} clusters, where 1 to 16 are possible");
+        let t = (n * n) as usize;
+        let read = |name: &str| file.f32(name, 1).map(|(v, _)| v.to_vec());
+        let light_moment = read("light_moment")?;
+        ensure!(light_moment.len() == t * t, "the light metric is not {t} x {t}");
+        let mut out = Vec::with_capacity(clusters);
+        for i in 0..clusters {
+            let (mean, encoder, decoder) =
+                (read(&format!("c{i}.mean"))?, read(&format!("c{i}.encoder"))?, read(&format!("c{i}.decoder"))?);
+            let (mut score, widths, levels) =
+                (read(&format!("c{i}.score"))?, read(&format!("c{i}.widths"))?, read(&format!("c{i}.levels"))?);
+            let kept = widths.len();
+            ensure!(
+                mean.len() == t && encoder.len() == kept * t && decoder.len() == kept * t && score.len() == t + 1,
+                "cluster {i}'s arrays disagree in size"
+            );
+            ensure!(
+                widths.iter().all(|&w| (1.0..=8.0).contains(&w) && w.fract() == 0.0),
+                "cluster {i}: code widths must be 1..=8 bits"
+            );
+            let mut books = Vec::with_capacity(kept);
+            let mut at = 0;
+            for &w in &widths {
+                let len = 1usize << (w as u32);
+                ensure!(at + len <= levels.len(), "cluster {i}: too few codebook levels");
+                books.push(Codebook { levels: levels[at..at + len].to_vec() });
+                at += len;
+            }
+            ensure!(at == levels.len(), "cluster {i}: too many codebook levels");
+            let constant = score.pop().unwrap_or(0.0);
+            out.push(Cluster { mean, encoder, decoder, books, score: (score, constant) });
+        }
+        Ok(ClusteredCode { clusters: out, record_len, light_moment, texels: t })
+    }
 }

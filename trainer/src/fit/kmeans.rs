@@ -1,5 +1,5 @@
 //! Lloyd's k-means, the start of both clusterings: clustered PCA (`eval::cpca`) and
-//! nbf's clusters (`train::coded`), each of which then refits bases and reassigns.
+//! nbf's clusters (`fit::coded`), each of which then refits bases and reassigns.
 
 use rayon::prelude::*;
 

@@ -23,6 +23,7 @@ use crate::fit::coded::FitData;
 use crate::fit::nets::{Adam, Layer, Network, OptimizerState, Trainable, cosine, rows_tensor, scalar, to_vec};
 use crate::fit::principal::times_transpose;
 use crate::fit::rng::{SplitMix, shuffle};
+use crate::io::datafile::DataFile;
 
 /// The solved half of the recipe: the basis, the spread of its coefficients and the
 /// light metric it was fitted in (kept for fine-tuning on a scene).
@@ -178,23 +179,28 @@ impl NeuralBasis {
     /// (E M E^T)^-1` (least squares in the light moment `M`). The blob's light
     /// encoder is `G^T E`: a light path of rank D, where separate mode's has D + H + 1.
     pub fn shared_light_encoder(&self, separate: &Network, d: usize) -> anyhow::Result<Network> {
-        use nalgebra::DMatrix;
+        use faer::linalg::solvers::Solve as _;
+        use faer::{Mat, Side};
         let t = self.basis.texels;
         let free = separate.layers.first().context("the light encoder has no layer")?;
         ensure!(free.inputs == t && separate.layers.len() == 1, "the light encoder is not one linear layer");
         let encoder = self.transfer_encoder(d);
-        let e = DMatrix::from_row_slice(d, t, &encoder.layers[0].weight).cast::<f64>();
-        let r = DMatrix::from_row_slice(free.outputs, t, &free.weight).cast::<f64>();
-        let m = DMatrix::from_row_slice(t, t, &self.light_moment).cast::<f64>();
+        let f64_matrix =
+            |rows: usize, values: &[f32]| Mat::<f64>::from_fn(rows, t, |i, j| f64::from(values[i * t + j]));
+        let e = f64_matrix(d, &encoder.layers[0].weight);
+        let r = f64_matrix(free.outputs, &free.weight);
+        let m = f64_matrix(t, &self.light_moment);
         let me = &m * e.transpose();
-        let a = &e * &me;
+        let mut a = &e * &me;
         let b = &r * &me;
-        let lift = a.trace() / d.max(1) as f64 * 1e-9;
-        let inverse = (a + DMatrix::identity(d, d) * lift)
-            .try_inverse()
-            .context("the light's projection onto the shared encoder is singular")?;
-        let shared = b * inverse * e;
-        let weight: Vec<f32> = shared.transpose().iter().map(|&v| v as f32).collect();
+        let lift = (0..d).map(|i| a[(i, i)]).sum::<f64>() / d.max(1) as f64 * 1e-9;
+        (0..d).for_each(|i| a[(i, i)] += lift);
+        let cholesky = a
+            .llt(Side::Lower)
+            .map_err(|_| anyhow::anyhow!("the light's projection onto the shared encoder is singular"))?;
+        // G^T = R M E^T (E M E^T)^-1, the blob's light encoder G^T E; A is symmetric.
+        let shared = cholesky.solve(b.transpose()).transpose() * &e;
+        let weight: Vec<f32> = (0..free.outputs * t).map(|i| shared[(i / t, i % t)] as f32).collect();
         Ok(Network {
             layers: vec![Layer {
                 inputs: t,
@@ -421,6 +427,51 @@ pub fn light_encoder(mode: Mode, basis: &NeuralBasis, output: &Network, n: u32, 
     }
 }
 
+impl NeuralBasis {
+    /// The arrays a checkpoint keeps of the basis: its light metric, mean, encoder, decoder, the
+    /// variances and spreads of its coefficients.
+    pub fn checkpoint_arrays(&self) -> Vec<(String, Vec<f32>)> {
+        let (neural, b) = (self, &self.basis);
+        vec![
+            ("neural.light_moment".to_string(), neural.light_moment.clone()),
+            ("neural.mean".to_string(), b.mean.clone()),
+            ("neural.encoder".to_string(), b.encoder.clone()),
+            ("neural.decoder".to_string(), b.decoder.clone()),
+            ("neural.variances".to_string(), b.variances.iter().map(|&v| v as f32).collect()),
+            ("neural.scale".to_string(), neural.scale.clone()),
+        ]
+    }
+
+    /// The neural basis a checkpoint's `file` holds, its sizes checked against `k`
+    /// directions and the resolution `n`.
+    pub fn from_checkpoint(file: &DataFile, k: usize, n: u32) -> anyhow::Result<Self> {
+        let t = (n * n) as usize;
+        let read = |name: &str| file.f32(name, 1).map(|(v, _)| v.to_vec());
+        let light_moment = read("neural.light_moment")?;
+        let (mean, encoder, decoder) = (read("neural.mean")?, read("neural.encoder")?, read("neural.decoder")?);
+        let (variances, scale) = (read("neural.variances")?, read("neural.scale")?);
+        ensure!(
+            (1..=t).contains(&k)
+                && light_moment.len() == t * t
+                && mean.len() == t
+                && encoder.len() == k * t
+                && decoder.len() == k * t
+                && variances.len() == k
+                && scale.len() == k,
+            "its arrays disagree in size with {k} directions of {t} texels"
+        );
+        ensure!(scale.iter().all(|s| s.is_finite() && *s > 0.0), "a coefficient's spread is not finite and positive");
+        let basis = LinearBasis {
+            mean,
+            encoder,
+            decoder,
+            variances: variances.iter().map(|&v| f64::from(v)).collect(),
+            texels: t,
+        };
+        Ok(NeuralBasis { basis, scale, light_moment })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -486,7 +537,10 @@ mod tests {
             assert!((x - y).abs() <= 1e-3 * scale, "{x} vs {y}");
         }
         let low = fit.shared_light_encoder(&free, 2).unwrap();
-        let m = nalgebra::DMatrix::from_row_slice(free.layers[0].outputs, t, &low.layers[0].weight);
-        assert_eq!(m.rank(1e-4 * scale), 2, "the light path of 2 shared latents has rank 2");
+        let weight = &low.layers[0].weight;
+        let m = faer::Mat::<f64>::from_fn(free.layers[0].outputs, t, |i, j| f64::from(weight[i * t + j]));
+        let singular = m.singular_values().unwrap();
+        let rank = singular.iter().filter(|&&s| s > 1e-4 * f64::from(scale)).count();
+        assert_eq!(rank, 2, "the light path of 2 shared latents has rank 2: singular values {singular:?}");
     }
 }

@@ -1,16 +1,17 @@
 //! Principal subspaces: the optimum that a linear autoencoder trained on
 //! reconstruction (MSE) converges to (Baldi & Hornik 1989), found directly. Used by
 //! stage 1 of `nbf train` when the representation networks are linear, and by the
-//! PCA baseline of `nbf eval`.
+//! PCA baseline of `nbf eval`. Products and factorizations are faer's, on all
+//! threads: the trainer's one library for dense linear algebra outside its networks
+//! (burn), which reports a failure as an error rather than NaN.
 
-use burn::tensor::{Device, Tensor};
+use faer::{Mat, MatRef, Side};
 
-use crate::fit::nets::{rows_tensor, to_vec};
 use crate::fit::rng::SplitMix;
 
 /// Subspace-iteration steps: enough for the captured energy to settle at k = 64 of
 /// 1024 texels (the trailing directions may still rotate among themselves, which
-/// changes no projection).
+/// changes no projection; Rayleigh-Ritz then orders them).
 const ITERATIONS: usize = 60;
 
 /// `X^T X / rows` of the rows of `x` (`[rows, cols]`), accumulated over chunks that
@@ -19,7 +20,6 @@ pub fn second_moment(
     cols: usize,
     mut chunk: impl FnMut(usize) -> anyhow::Result<Option<Vec<f32>>>,
 ) -> anyhow::Result<Vec<f32>> {
-    let device = Device::flex();
     let mut sum = vec![0.0f64; cols * cols];
     let mut rows = 0usize;
     let mut i = 0;
@@ -29,8 +29,7 @@ pub fn second_moment(
             continue;
         }
         rows += values.len() / cols;
-        let x = rows_tensor(values, cols, &device);
-        for (s, v) in sum.iter_mut().zip(to_vec(x.clone().transpose().matmul(x))?) {
+        for (s, v) in sum.iter_mut().zip(gram(&values, cols)) {
             *s += f64::from(v);
         }
     }
@@ -39,90 +38,70 @@ pub fn second_moment(
 }
 
 /// The `k` leading eigenvectors of the symmetric `matrix` (`[n, n]`), as the
-/// orthonormal columns of `[n, k]` (row-major), by subspace iteration from `seed`.
+/// orthonormal columns of `[n, k]` (row-major), by subspace iteration from `seed`
+/// (faer's products and QR), then Rayleigh-Ritz (faer's eigendecomposition of
+/// the `k x k` projection), so that the columns are in order of their eigenvalues.
+/// Each step costs `n^2 k`, where a full eigendecomposition would cost `n^3`, which
+/// N = 128 (`n = 16384`) cannot afford (trainer/README.md, "Linear algebra").
 pub fn leading_subspace(matrix: &[f32], n: usize, k: usize, seed: u64) -> anyhow::Result<Vec<f32>> {
     anyhow::ensure!(matrix.len() == n * n, "the matrix is not {n} x {n}");
     anyhow::ensure!((1..=n).contains(&k), "a subspace of dimension {k} must be 1..={n}");
-    let device = Device::flex();
-    let m: Tensor<2> = rows_tensor(matrix.to_vec(), n, &device);
+    anyhow::ensure!(matrix.iter().all(|v| v.is_finite()), "the matrix has a NaN or infinite entry");
+    let m = MatRef::from_row_major_slice(matrix, n, n);
+    let times_m = |q: &[f32]| row_major(&(m * MatRef::from_row_major_slice(q, n, k)));
     let mut rng = SplitMix::new(seed);
-    let mut q: Vec<f32> = (0..n * k).map(|_| rng.uniform() - 0.5).collect();
-    orthonormalize(&mut q, n, k);
+    let start: Vec<f32> = (0..n * k).map(|_| rng.uniform() - 0.5).collect();
+    let mut q = orthonormalize(&start, n, k)?;
     for _ in 0..ITERATIONS {
-        q = to_vec(m.clone().matmul(rows_tensor(q, k, &device)))?;
-        orthonormalize(&mut q, n, k);
+        q = orthonormalize(&times_m(&q), n, k)?;
     }
-    Ok(q)
+    let projected = transpose_times(&q, &times_m(&q), n, k, k);
+    let small = Mat::<f64>::from_fn(k, k, |i, j| 0.5 * f64::from(projected[i * k + j] + projected[j * k + i]));
+    let eig = small
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|e| anyhow::anyhow!("the subspace's eigendecomposition did not converge ({e:?})"))?;
+    let values = eig.S().column_vector();
+    let mut order: Vec<usize> = (0..k).collect();
+    order.sort_by(|&i, &j| values[j].total_cmp(&values[i]));
+    let (u, q) = (eig.U(), Mat::<f64>::from_fn(n, k, |r, j| f64::from(q[r * k + j])));
+    let ritz = &q * u;
+    Ok((0..n * k).map(|i| ritz[(i / k, order[i % k])] as f32).collect())
 }
 
 /// Orthonormal columns spanning what the `k` columns of `q` (`[rows, k]`, row-major)
-/// span: modified Gram-Schmidt, each column orthogonalized twice ("twice is enough"
-/// in f32). A column that is (nearly) dependent on the ones before it, as happens
-/// when the matrix has rank below k, is replaced by a fixed pseudo-random direction
-/// orthogonal to them, so the result is always orthonormal.
-pub fn orthonormalize(q: &mut [f32], rows: usize, k: usize) {
-    let column_norm = |q: &[f32], j: usize| (0..rows).map(|r| f64::from(q[r * k + j]).powi(2)).sum::<f64>().sqrt();
-    for j in 0..k {
-        let mut fallback = SplitMix::new(0x5eed ^ j as u64);
-        for attempt in 0..4 {
-            let before = column_norm(q, j);
-            for _ in 0..2 {
-                for i in 0..j {
-                    let dot: f64 = (0..rows).map(|r| f64::from(q[r * k + i]) * f64::from(q[r * k + j])).sum();
-                    for r in 0..rows {
-                        q[r * k + j] -= (dot as f32) * q[r * k + i];
-                    }
-                }
-            }
-            let norm = column_norm(q, j);
-            if norm > 1e-4 * before && norm > 1e-30 || attempt == 3 {
-                for r in 0..rows {
-                    q[r * k + j] = (f64::from(q[r * k + j]) / norm.max(1e-30)) as f32;
-                }
-                break;
-            }
-            for r in 0..rows {
-                q[r * k + j] = fallback.uniform() - 0.5;
-            }
-        }
-    }
+/// span: the thin Q of faer's Householder QR, which is orthonormal even where the
+/// columns are dependent (a matrix of rank below k), in f64.
+pub fn orthonormalize(q: &[f32], rows: usize, k: usize) -> anyhow::Result<Vec<f32>> {
+    anyhow::ensure!(q.len() == rows * k && k <= rows, "{} values are not {rows} x {k}, k <= rows", q.len());
+    anyhow::ensure!(q.iter().all(|v| v.is_finite()), "a NaN or infinite value to orthonormalize");
+    let thin = Mat::<f64>::from_fn(rows, k, |r, j| f64::from(q[r * k + j])).qr().compute_thin_Q();
+    Ok((0..rows * k).map(|i| thin[(i / k, i % k)] as f32).collect())
 }
 
-/// `X^T X` of the rows of `x` (`[rows, cols]`), on all threads.
+/// `X^T X` of the rows of `x` (`[rows, cols]`, row-major), on all threads.
 pub fn gram(x: &[f32], cols: usize) -> Vec<f32> {
-    if x.is_empty() {
-        return vec![0.0; cols * cols];
-    }
-    let device = Device::flex();
-    let x = rows_tensor(x.to_vec(), cols, &device);
-    to_vec(x.clone().transpose().matmul(x)).unwrap_or_else(|_| vec![f32::NAN; cols * cols])
+    let x = MatRef::from_row_major_slice(x, x.len() / cols.max(1), cols);
+    row_major(&(x.transpose() * x))
 }
 
-/// `a b^T` for `a` `[n, t]` and `b` `[k, t]` (row-major): `[n, k]`, in blocks of rows.
+/// `a b^T` for `a` `[n, t]` and `b` `[k, t]` (row-major): `[n, k]`, on all threads.
 pub fn times_transpose(a: &[f32], b: &[f32], t: usize) -> Vec<f32> {
-    let device = Device::flex();
-    let k = b.len() / t.max(1);
-    let bt = rows_tensor(b.to_vec(), t, &device).transpose();
-    let mut out = Vec::with_capacity(a.len() / t.max(1) * k);
-    for chunk in a.chunks(4096 * t.max(1)) {
-        let y = rows_tensor(chunk.to_vec(), t, &device).matmul(bt.clone());
-        out.extend(to_vec(y).unwrap_or_else(|_| vec![f32::NAN; chunk.len() / t.max(1) * k]));
-    }
-    out
+    let t1 = t.max(1);
+    let (a, b) = (MatRef::from_row_major_slice(a, a.len() / t1, t), MatRef::from_row_major_slice(b, b.len() / t1, t));
+    row_major(&(a * b.transpose()))
 }
 
-/// `a^T b` for `a` `[n, p]` and `b` `[n, q]` (row-major): `[p, q]`.
+/// A matrix's values, row by row.
+fn row_major(m: &Mat<f32>) -> Vec<f32> {
+    (0..m.nrows()).flat_map(|r| (0..m.ncols()).map(move |c| m[(r, c)])).collect()
+}
+
+/// `a^T b` for `a` `[n, p]` and `b` `[n, q]` (row-major): `[p, q]`, in f64.
 pub fn transpose_times(a: &[f32], b: &[f32], n: usize, p: usize, q: usize) -> Vec<f32> {
-    let mut out = vec![0.0f64; p * q];
-    for r in 0..n {
-        for i in 0..p {
-            let x = f64::from(a[r * p + i]);
-            for j in 0..q {
-                out[i * q + j] += x * f64::from(b[r * q + j]);
-            }
-        }
-    }
-    out.into_iter().map(|v| v as f32).collect()
+    let a = Mat::<f64>::from_fn(n, p, |r, c| f64::from(a[r * p + c]));
+    let b = Mat::<f64>::from_fn(n, q, |r, c| f64::from(b[r * q + c]));
+    let product = a.transpose() * &b;
+    (0..p * q).map(|i| product[(i / q, i % q)] as f32).collect()
 }
 
 #[cfg(test)]

@@ -10,9 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::NetId;
 use crate::config::{Stage, TrainConfig};
-use crate::fit::basis::LinearBasis;
-use crate::fit::codebook::Codebook;
-use crate::fit::coded::{Cluster, ClusteredCode};
+use crate::fit::coded::ClusteredCode;
 use crate::fit::nets::{Network, OptimizerState};
 use crate::fit::neural::NeuralBasis;
 use crate::io::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
@@ -94,15 +92,15 @@ pub struct Checkpoint {
     pub optimizers: BTreeMap<String, OptimizerState>,
     /// Every epoch so far.
     pub history: Vec<EpochReport>,
-    /// The clustered coded basis of nbf's recipe (`Recipe::Coded`), once stage 1 has solved it.
-    pub codes: Option<ClusteredCode>,
-    /// The basis of the neural recipe (`Recipe::Neural`), once stage 1 has solved it.
-    pub neural: Option<NeuralBasis>,
+    /// What the recipe solved besides networks (nbf's coded basis, the neural
+    /// recipe's basis), once stage 1 has solved it.
+    pub solved: Option<Solved>,
 }
 
 /// The checkpoint's JSON header, written with the configuration and read with it as
 /// JSON (`C = serde_json::Value`) until [`TrainConfig::from_checkpoint_json`] has read
-/// it, since it may be of an older layout.
+/// it, since it may be of an older layout (the header itself is brought up to date by
+/// `config::migrate::checkpoint_header` first).
 #[derive(Serialize, Deserialize)]
 struct Header<C> {
     config: C,
@@ -111,17 +109,18 @@ struct Header<C> {
     networks: BTreeMap<NetId, Network>,
     optimizer_steps: BTreeMap<String, u64>,
     history: Vec<EpochReport>,
-    /// Record bytes and cluster count of the coded basis, when there is one.
-    #[serde(default)]
-    codes: Option<(u32, usize)>,
-    /// Directions of the neural recipe's basis, when there is one.
-    #[serde(default)]
-    neural: Option<usize>,
+    /// What names the solved part's arrays, when there is one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    solved: Option<SolvedHeader>,
 }
 
 impl Checkpoint {
     /// Writes the checkpoint to `path` (atomically: a temporary beside it, then rename).
     pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+        let (solved, solved_arrays) = match self.solved.as_ref().map(Solved::to_arrays) {
+            Some((header, arrays)) => (Some(header), arrays),
+            None => (None, Vec::new()),
+        };
         let header = Header {
             config: self.config.clone(),
             resolution: self.resolution,
@@ -129,8 +128,7 @@ impl Checkpoint {
             networks: self.networks.clone(),
             optimizer_steps: self.optimizers.iter().map(|(k, o)| (k.clone(), o.step)).collect(),
             history: self.history.clone(),
-            codes: self.codes.as_ref().map(|c| (c.record_len, c.clusters.len())),
-            neural: self.neural.as_ref().map(NeuralBasis::directions),
+            solved,
         };
         let mut specs = Vec::new();
         let mut arrays: Vec<Vec<f32>> = Vec::new();
@@ -144,17 +142,9 @@ impl Checkpoint {
             arrays.push(o.m.clone());
             arrays.push(o.v.clone());
         }
-        if let Some(code) = &self.codes {
-            for (name, values) in coded_arrays(code) {
-                specs.push(ArraySpec::new(&name, Dtype::F32, values.len() as u64, 1));
-                arrays.push(values);
-            }
-        }
-        if let Some(neural) = &self.neural {
-            for (name, values) in neural_arrays(neural) {
-                specs.push(ArraySpec::new(&name, Dtype::F32, values.len() as u64, 1));
-                arrays.push(values);
-            }
+        for (name, values) in solved_arrays {
+            specs.push(ArraySpec::new(&name, Dtype::F32, values.len() as u64, 1));
+            arrays.push(values);
         }
         let mut writer = DataFileWriter::create(path, Kind::Checkpoint, &serde_json::to_value(&header)?, specs)?;
         for a in &arrays {
@@ -169,8 +159,9 @@ impl Checkpoint {
         let file = DataFile::open(path)?;
         file.expect_kind(Kind::Checkpoint)?;
         let name = path.display();
-        let header: Header<serde_json::Value> = serde_json::from_value(file.metadata().clone())
-            .with_context(|| format!("{name}: bad checkpoint header"))?;
+        let header: Header<serde_json::Value> =
+            serde_json::from_value(crate::config::migrate::checkpoint_header(file.metadata()))
+                .with_context(|| format!("{name}: bad checkpoint header"))?;
         check_resolution(path, header.resolution)?;
         let config = TrainConfig::from_checkpoint_json(&header.config)
             .with_context(|| format!("{name}: bad training configuration in the checkpoint"))?;
@@ -193,16 +184,9 @@ impl Checkpoint {
             ensure!(m.len() == v.len(), "{name}: optimizer {group} is inconsistent");
             optimizers.insert(group, OptimizerState { step, m: m.to_vec(), v: v.to_vec() });
         }
-        let codes = match header.codes {
+        let solved = match header.solved {
             None => None,
-            Some((record_len, clusters)) => Some(
-                read_coded(&file, record_len, clusters, header.resolution)
-                    .with_context(|| format!("{name}: coded basis"))?,
-            ),
-        };
-        let neural = match header.neural {
-            None => None,
-            Some(k) => Some(read_neural(&file, k, header.resolution).with_context(|| format!("{name}: neural basis"))?),
+            Some(part) => Some(Solved::read(&file, part, header.resolution).with_context(|| format!("{name}"))?),
         };
         Ok(Self {
             config,
@@ -211,9 +195,24 @@ impl Checkpoint {
             networks,
             optimizers,
             history: header.history,
-            codes,
-            neural,
+            solved,
         })
+    }
+
+    /// nbf's clustered coded basis, where the recipe has solved one.
+    pub fn codes(&self) -> Option<&ClusteredCode> {
+        match &self.solved {
+            Some(Solved::Coded(code)) => Some(code),
+            _ => None,
+        }
+    }
+
+    /// The neural recipe's basis, where it has solved one.
+    pub fn neural(&self) -> Option<&NeuralBasis> {
+        match &self.solved {
+            Some(Solved::Neural(basis)) => Some(basis),
+            _ => None,
+        }
     }
 
     /// A network that must be there.
@@ -222,91 +221,55 @@ impl Checkpoint {
     }
 }
 
-/// The arrays that hold a coded basis: the light metric, then per cluster its mean,
-/// encoder, decoder, score, code widths (small integers, exact in f32) and levels.
-fn coded_arrays(code: &ClusteredCode) -> Vec<(String, Vec<f32>)> {
-    let mut out = vec![("light_moment".to_string(), code.light_moment.clone())];
-    for (i, c) in code.clusters.iter().enumerate() {
-        let mut score = c.score.0.clone();
-        score.push(c.score.1);
-        out.push((format!("c{i}.mean"), c.mean.clone()));
-        out.push((format!("c{i}.encoder"), c.encoder.clone()));
-        out.push((format!("c{i}.decoder"), c.decoder.clone()));
-        out.push((format!("c{i}.score"), score));
-        out.push((format!("c{i}.widths"), c.books.iter().map(|b| f32::from(b.bits())).collect()));
-        out.push((format!("c{i}.levels"), c.books.iter().flat_map(|b| b.levels.clone()).collect()));
-    }
-    out
+/// What a recipe solved that is not a network: a checkpoint keeps it beside them.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Solved {
+    /// nbf's clustered coded basis.
+    Coded(ClusteredCode),
+    /// The neural recipe's light-weighted basis.
+    Neural(NeuralBasis),
 }
 
-/// The arrays of a neural basis: its light metric, mean, encoder, decoder, the
-/// variances and spreads of its coefficients.
-fn neural_arrays(neural: &NeuralBasis) -> Vec<(String, Vec<f32>)> {
-    let b = &neural.basis;
-    vec![
-        ("neural.light_moment".to_string(), neural.light_moment.clone()),
-        ("neural.mean".to_string(), b.mean.clone()),
-        ("neural.encoder".to_string(), b.encoder.clone()),
-        ("neural.decoder".to_string(), b.decoder.clone()),
-        ("neural.variances".to_string(), b.variances.iter().map(|&v| v as f32).collect()),
-        ("neural.scale".to_string(), neural.scale.clone()),
-    ]
+/// How a checkpoint's header names its [`Solved`] part; its arrays hold the values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum SolvedHeader {
+    /// Record bytes and cluster count of a coded basis.
+    Coded {
+        /// Bytes of a vertex's record.
+        record_len: u32,
+        /// Clusters.
+        clusters: usize,
+    },
+    /// A neural basis.
+    Neural {
+        /// Directions of the basis.
+        directions: usize,
+    },
 }
 
-fn read_neural(file: &DataFile, k: usize, n: u32) -> anyhow::Result<NeuralBasis> {
-    let t = (n * n) as usize;
-    let read = |name: &str| file.f32(name, 1).map(|(v, _)| v.to_vec());
-    let light_moment = read("neural.light_moment")?;
-    let (mean, encoder, decoder) = (read("neural.mean")?, read("neural.encoder")?, read("neural.decoder")?);
-    let (variances, scale) = (read("neural.variances")?, read("neural.scale")?);
-    ensure!(
-        (1..=t).contains(&k)
-            && light_moment.len() == t * t
-            && mean.len() == t
-            && encoder.len() == k * t
-            && decoder.len() == k * t
-            && variances.len() == k
-            && scale.len() == k,
-        "its arrays disagree in size with {k} directions of {t} texels"
-    );
-    ensure!(scale.iter().all(|s| s.is_finite() && *s > 0.0), "a coefficient's spread is not finite and positive");
-    let basis =
-        LinearBasis { mean, encoder, decoder, variances: variances.iter().map(|&v| f64::from(v)).collect(), texels: t };
-    Ok(NeuralBasis { basis, scale, light_moment })
-}
-
-fn read_coded(file: &DataFile, record_len: u32, clusters: usize, n: u32) -> anyhow::Result<ClusteredCode> {
-    ensure!((1..=nbf_format::MAX_CLUSTERS).contains(&clusters), "{clusters} clusters, where 1 to 16 are possible");
-    let t = (n * n) as usize;
-    let read = |name: &str| file.f32(name, 1).map(|(v, _)| v.to_vec());
-    let light_moment = read("light_moment")?;
-    ensure!(light_moment.len() == t * t, "the light metric is not {t} x {t}");
-    let mut out = Vec::with_capacity(clusters);
-    for i in 0..clusters {
-        let (mean, encoder, decoder) =
-            (read(&format!("c{i}.mean"))?, read(&format!("c{i}.encoder"))?, read(&format!("c{i}.decoder"))?);
-        let (mut score, widths, levels) =
-            (read(&format!("c{i}.score"))?, read(&format!("c{i}.widths"))?, read(&format!("c{i}.levels"))?);
-        let kept = widths.len();
-        ensure!(
-            mean.len() == t && encoder.len() == kept * t && decoder.len() == kept * t && score.len() == t + 1,
-            "cluster {i}'s arrays disagree in size"
-        );
-        ensure!(
-            widths.iter().all(|&w| (1.0..=8.0).contains(&w) && w.fract() == 0.0),
-            "cluster {i}: code widths must be 1..=8 bits"
-        );
-        let mut books = Vec::with_capacity(kept);
-        let mut at = 0;
-        for &w in &widths {
-            let len = 1usize << (w as u32);
-            ensure!(at + len <= levels.len(), "cluster {i}: too few codebook levels");
-            books.push(Codebook { levels: levels[at..at + len].to_vec() });
-            at += len;
+impl Solved {
+    /// Its header and its named arrays, as a checkpoint stores them.
+    pub fn to_arrays(&self) -> (SolvedHeader, Vec<(String, Vec<f32>)>) {
+        match self {
+            Self::Coded(code) => (
+                SolvedHeader::Coded { record_len: code.record_len, clusters: code.clusters.len() },
+                code.checkpoint_arrays(),
+            ),
+            Self::Neural(basis) => (SolvedHeader::Neural { directions: basis.directions() }, basis.checkpoint_arrays()),
         }
-        ensure!(at == levels.len(), "cluster {i}: too many codebook levels");
-        let constant = score.pop().unwrap_or(0.0);
-        out.push(Cluster { mean, encoder, decoder, books, score: (score, constant) });
     }
-    Ok(ClusteredCode { clusters: out, record_len, light_moment, texels: t })
+
+    /// Reads it back from `file`, checking every size against `header` and the
+    /// resolution `n`.
+    pub fn read(file: &DataFile, header: SolvedHeader, n: u32) -> anyhow::Result<Self> {
+        match header {
+            SolvedHeader::Coded { record_len, clusters } => {
+                ClusteredCode::from_checkpoint(file, record_len, clusters, n).context("coded basis").map(Self::Coded)
+            }
+            SolvedHeader::Neural { directions } => {
+                NeuralBasis::from_checkpoint(file, directions, n).context("neural basis").map(Self::Neural)
+            }
+        }
+    }
 }

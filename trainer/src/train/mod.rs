@@ -1,16 +1,15 @@
-//! `nbf train`, in two stages whose meaning depends on the recipe: nbf's coded recipe
-//! solves its clustered basis in stage 1 and has no stage 2 (`coded.rs`); the neural
-//! recipe solves its basis in stage 1 and trains its nonlinear decoder in stage 2
-//! (`neural.rs`); the linear recipe and the paper's networks make their
+//! `nbf train`, in two stages whose meaning depends on the recipe (`recipe/`, one
+//! module each): nbf's coded recipe solves its clustered basis in stage 1 and has no
+//! stage 2; the neural recipe solves its basis in stage 1 and trains its nonlinear
+//! decoder in stage 2; the linear recipe and the paper's networks make their
 //! representation networks in stage 1 (solved, or autoencoders trained on
 //! reconstruction) and train the DPI network on `(z_L, z_T) -> y` in stage 2 with the
-//! encoders frozen. Everything random comes from the seed, per stage and epoch, so a
+//! encoders frozen (here, shared by both). Everything random comes from the seed, per stage and epoch, so a
 //! run resumed from a checkpoint continues exactly as if it had never stopped.
 
 pub mod checkpoint;
-mod coded;
 pub mod data;
-mod neural;
+pub mod recipe;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -22,11 +21,11 @@ use nbf_format::Activation;
 
 use self::checkpoint::{Checkpoint, EpochReport, Progress};
 use self::data::{LightSet, Split, TransferSet, split};
-use crate::config::{DpiTraining, MlpConfig, Mode, NetworksRecipe, Recipe, Stage, TrainConfig};
+use self::recipe::NetworkShapes;
+use crate::config::{DpiTraining, Mode, Recipe, Stage, TrainConfig};
 use crate::fit::nets::{Adam, Network, OptimizerState, Trainable, cosine, dpi_pairs, rows_tensor, scalar, to_vec};
 use crate::fit::neural::DecoderData;
-use crate::fit::principal::{leading_subspace, second_moment, transpose_times};
-use crate::fit::rng::{SplitMix, mix, shuffle};
+use crate::fit::rng::{SplitMix, mix};
 
 /// A network of a run, by its role; checkpoints store it by [`NetId::name`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
@@ -121,11 +120,7 @@ impl Roles {
 fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Network> {
     let texels = (n * n) as usize;
     let d = recipe.latent_dim();
-    let (encoder, dpi) = match recipe {
-        Recipe::Networks(r) => (r.encoder.clone(), Some((r.dpi.hidden.clone(), r.dpi.activation, r.dpi.dot_product))),
-        Recipe::Linear(r) => (MlpConfig::default(), Some((r.dpi.hidden.clone(), r.dpi.activation, true))),
-        Recipe::Coded(_) | Recipe::Neural(_) => (MlpConfig::default(), None),
-    };
+    let NetworkShapes { encoder, dpi } = recipe.steps().initial_networks();
     let hidden = encoder.activation.activation();
     let mut enc_widths = vec![texels];
     enc_widths.extend(&encoder.hidden);
@@ -137,14 +132,14 @@ fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Netwo
         nets.insert(enc, Network::new(&enc_widths, hidden, Activation::Identity, &mut rng));
         nets.insert(dec, Network::new(&dec_widths, hidden, Activation::Identity, &mut rng));
     }
-    let Some((dpi_hidden, activation, dot_product)) = dpi.filter(|(hidden, ..)| !hidden.is_empty()) else {
+    let Some((dpi, dot_product)) = dpi.filter(|(mlp, _)| !mlp.hidden.is_empty()) else {
         // No DPI network: y = z_L . z_T (blob format 1.2).
         return nets;
     };
     let mut dpi_widths = vec![2 * d];
-    dpi_widths.extend(&dpi_hidden);
+    dpi_widths.extend(&dpi.hidden);
     dpi_widths.push(1);
-    let mut dpi = Network::new(&dpi_widths, activation.activation(), Activation::Identity, &mut rng);
+    let mut dpi = Network::new(&dpi_widths, dpi.activation.activation(), Activation::Identity, &mut rng);
     if dot_product {
         // The MLP learns a correction to z_L . z_T, which starts at nothing.
         if let Some(last) = dpi.layers.last_mut() {
@@ -155,30 +150,9 @@ fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Netwo
     nets
 }
 
+/// The mean squared difference of two batches.
 fn mse(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
     (a - b).powf_scalar(2.0).mean()
-}
-
-/// A stage-1 autoencoder on the training device with its optimizer.
-struct Autoencoder {
-    group: &'static str,
-    names: (NetId, NetId),
-    encoder: Trainable,
-    decoder: Trainable,
-    adam: Adam,
-}
-
-impl Autoencoder {
-    fn step(&mut self, x: Tensor<2>, lr: f64) -> anyhow::Result<f64> {
-        let z = self.encoder.forward(x.clone());
-        let loss = mse(self.decoder.forward(z), x);
-        let grads = loss.backward();
-        let value = scalar(loss)?;
-        let mut params: Vec<&mut Tensor<2>> =
-            self.encoder.params.iter_mut().chain(self.decoder.params.iter_mut()).collect();
-        self.adam.update(&mut params, &grads, lr);
-        Ok(value)
-    }
 }
 
 /// A training run: its data, where it stands and its networks.
@@ -218,8 +192,7 @@ impl Run {
             progress: Progress { stage: Stage::Representation, epochs_done: 0 },
             optimizers: BTreeMap::new(),
             history: Vec::new(),
-            codes: None,
-            neural: None,
+            solved: None,
         };
         Self::with_state(state, transfer, out_dir)
     }
@@ -294,16 +267,7 @@ impl Run {
             } else if budget == 0 {
                 break;
             } else {
-                match (&config.recipe, stage) {
-                    (Recipe::Coded(r), Stage::Representation) => self.stage1_coded(r)?,
-                    (Recipe::Neural(r), Stage::Representation) => self.stage1_neural(r)?,
-                    (Recipe::Neural(r), _) => self.neural_epoch(r)?,
-                    (Recipe::Linear(_), Stage::Representation) => self.stage1_principal()?,
-                    (Recipe::Networks(r), Stage::Representation) => self.stage1_epoch(r)?,
-                    (Recipe::Linear(r), _) => self.stage2_epoch(&r.dpi_training, true)?,
-                    (Recipe::Networks(r), _) => self.stage2_epoch(&r.dpi_training, r.dpi.dot_product)?,
-                    (Recipe::Coded(_), _) => anyhow::bail!("the coded recipe has no stage {stage}"),
-                }
+                config.recipe.steps().epoch(&mut self, stage)?;
                 budget -= 1;
             }
         }
@@ -348,17 +312,7 @@ impl Run {
     fn finish_epoch(&mut self, report: EpochReport) -> anyhow::Result<()> {
         let recipe = &self.state.config.recipe;
         let total = recipe.epochs(report.stage);
-        let (what, a, b) = match (recipe, report.stage) {
-            (Recipe::Neural(_), Stage::Representation) => {
-                ("light-weighted basis", "val error of y (light metric)", "relative to the linear model")
-            }
-            (Recipe::Neural(_), _) => ("decoder", "val error of y (light metric)", "relative to the linear model"),
-            (Recipe::Coded(_), _) => {
-                ("clustered light-weighted basis", "val y relative error (coded latents)", "with float latents")
-            }
-            (_, Stage::Representation) => ("autoencoders", "val transfer MSE", "val env MSE"),
-            _ => ("DPI", "val y MSE", "val y relative error"),
-        };
+        let [what, a, b] = recipe.steps().report_labels(report.stage);
         eprintln!(
             "stage {} ({what}) epoch {}/{total}: train {:.3e}, {a} {:.3e}, {b} {:.4} ({:.1} s)",
             report.stage, report.epoch, report.train_loss, report.val_loss, report.val_secondary, report.seconds
@@ -366,70 +320,6 @@ impl Run {
         self.state.progress.epochs_done += 1;
         self.state.history.push(report);
         self.state.save(&checkpoint_path(&self.out_dir))
-    }
-
-    fn stage1_epoch(&mut self, recipe: &NetworksRecipe) -> anyhow::Result<()> {
-        let start = Instant::now();
-        let s1 = &recipe.encoder_training;
-        let mut rng = self.epoch_rng();
-        let mut transfer_rows = self.transfer_split.train.clone();
-        shuffle(&mut transfer_rows, &mut rng);
-        let mut light_rows: Vec<usize> =
-            (0..s1.env_passes_per_epoch).flat_map(|_| self.light_split.train.clone()).collect();
-        shuffle(&mut light_rows, &mut rng);
-        let transfer_batches: Vec<&[usize]> = transfer_rows.chunks(s1.batch_size).collect();
-        let light_batches: Vec<&[usize]> = light_rows.chunks(s1.env_batch_size).collect();
-        let (nt, nl) = (transfer_batches.len() as u64, light_batches.len() as u64);
-        let steps = nt + nl;
-        let total_steps = steps * u64::from(s1.epochs);
-        let first_step = steps * u64::from(self.state.progress.epochs_done);
-
-        let mut aes = Vec::new();
-        for (group, enc, dec) in Roles::of(recipe.mode).autoencoders() {
-            let encoder = self.trainable(enc)?;
-            let decoder = self.trainable(dec)?;
-            let params: Vec<&Tensor<2>> = encoder.params.iter().chain(&decoder.params).collect();
-            let adam = self.adam(group, &params)?;
-            aes.push(Autoencoder { group, names: (enc, dec), encoder, decoder, adam });
-        }
-        // Separate: environment batches train the first autoencoder, transfer batches
-        // the second. Shared: both train the one.
-        let (light_ae, transfer_ae) = (0, aes.len() - 1);
-        let texels = self.transfer.texels();
-        let progress = crate::io::progress::bar(steps, "stage 1");
-        let (mut done_t, mut done_l, mut loss_sum) = (0u64, 0u64, 0.0);
-        for s in 0..steps {
-            let lr = cosine(s1.learning_rate, s1.final_learning_rate, first_step + s, total_steps);
-            // Environment batches spread evenly among the transfer batches.
-            let light_turn = done_l < nl && (done_t >= nt || done_l * steps < (s + 1) * nl);
-            let loss = if light_turn {
-                let rows = self.light_batch(light_batches[done_l as usize], &mut rng).0;
-                done_l += 1;
-                aes[light_ae].step(rows_tensor(rows, texels, &self.device), lr)?
-            } else {
-                let rows = self.transfer.rows(transfer_batches[done_t as usize])?;
-                done_t += 1;
-                let l = aes[transfer_ae].step(rows_tensor(rows, texels, &self.device), lr)?;
-                loss_sum += l;
-                l
-            };
-            ensure!(loss.is_finite(), "training diverged (loss {loss}) at stage 1 step {s}; lower the learning rate");
-            progress.set_message(format!("loss {loss:.3e}"));
-            progress.inc(1);
-        }
-        progress.finish_and_clear();
-        for ae in &aes {
-            self.store(ae.group, &ae.adam, &[(ae.names.0, &ae.encoder), (ae.names.1, &ae.decoder)])?;
-        }
-        let (val_transfer, val_light) = self.validation_reconstruction()?;
-        self.finish_epoch(EpochReport {
-            stage: Stage::Representation,
-            epoch: self.state.progress.epochs_done + 1,
-            train_loss: loss_sum / nt.max(1) as f64,
-            val_loss: val_transfer,
-            val_secondary: val_light,
-            seconds: start.elapsed().as_secs_f64(),
-        })
     }
 
     fn inference(&self, name: NetId) -> anyhow::Result<Trainable> {
@@ -444,83 +334,6 @@ impl Run {
         let x = rows_tensor(rows, self.transfer.texels(), &device);
         let r = self.inference(decoder)?.forward(self.inference(encoder)?.forward(x.clone()));
         scalar(mse(r, x))
-    }
-
-    /// Stage 1 for linear autoencoders, solved: the principal subspace of the
-    /// training images (the transfer images in separate mode, both kinds weighted
-    /// equally in shared mode). Latents are coordinates divided by N, so that light
-    /// and transfer latents are both of order 1 and `z_L . z_T` is `y` wherever the
-    /// basis holds the transfer image. The separate light encoder is the projection
-    /// onto the transfer basis: for the dot product that is the least-squares optimum
-    /// given the transfer latents, while an environment map's own 64-dimensional
-    /// subspace cannot hold a sun at an arbitrary place (docs/RESULTS.md, "The
-    /// linear recipe's DPI correction").
-    /// The solve is stage 1's one epoch.
-    fn stage1_principal(&mut self) -> anyhow::Result<()> {
-        let start = Instant::now();
-        let config = self.state.config.clone();
-        let mode = config.recipe.mode();
-        let (d, texels) = (config.recipe.latent_dim(), self.transfer.texels());
-        let n = f64::from(self.state.resolution) as f32;
-        let chunk = 2048;
-        let light_chunks = if mode == Mode::Shared { self.light_split.train.len().div_ceil(chunk) } else { 0 };
-        let progress = crate::io::progress::bar(
-            (self.transfer_split.train.len().div_ceil(chunk) + light_chunks) as u64,
-            "stage 1 (principal subspace)",
-        );
-        let transfer_moment = second_moment(texels, |i| {
-            progress.inc(1);
-            self.transfer_split.train.chunks(chunk).nth(i).map(|rows| self.transfer.rows(rows)).transpose()
-        })?;
-        let light_moment = || {
-            second_moment(texels, |i| {
-                progress.inc(1);
-                Ok(self
-                    .light_split
-                    .train
-                    .chunks(chunk)
-                    .nth(i)
-                    .map(|rows| self.lights.gather(&self.lights.inputs, rows)))
-            })
-        };
-        let seed = mix(config.seed ^ 0x9c1);
-        // Encoder `B^T / N` (`[D, texels]`) and decoder `B N` of the basis `b` (`[texels, D]`).
-        let encoder =
-            |b: &[f32]| -> Vec<f32> { (0..d * texels).map(|i| b[(i % texels) * d + i / texels] / n).collect() };
-        let decoder = |b: &[f32]| -> Vec<f32> { b.iter().map(|v| v * n).collect() };
-        fn set(networks: &mut BTreeMap<NetId, Network>, name: NetId, weight: Vec<f32>) -> anyhow::Result<()> {
-            let net = networks.get_mut(&name).with_context(|| format!("network {name} is missing from the run"))?;
-            ensure!(net.layers.len() == 1, "the linear recipe needs one-layer encoders and decoders");
-            net.layers[0].weight = weight;
-            net.layers[0].bias.fill(0.0);
-            Ok(())
-        }
-        let roles = Roles::of(mode);
-        let networks = [roles.transfer_encoder, roles.light_encoder, roles.transfer_decoder, roles.light_decoder];
-        let moment = match mode {
-            Mode::Separate => transfer_moment.clone(),
-            Mode::Shared => transfer_moment.iter().zip(&light_moment()?).map(|(a, b)| a + b).collect(),
-        };
-        progress.finish_and_clear();
-        let basis = leading_subspace(&moment, texels, d, seed)?;
-        for (i, name) in networks.into_iter().enumerate() {
-            let weight = if i < 2 { encoder(&basis) } else { decoder(&basis) };
-            set(&mut self.state.networks, name, weight)?;
-        }
-        let (val_transfer, val_light) = self.validation_reconstruction()?;
-        // Training reconstruction MSE from the second moment: (tr G - tr B^T G B) / texels.
-        let captured =
-            transpose_times(&basis, &transpose_times(&transfer_moment, &basis, texels, texels, d), texels, d, d);
-        let trace = (0..texels).map(|t| f64::from(transfer_moment[t * texels + t])).sum::<f64>();
-        let train_loss = (trace - (0..d).map(|j| f64::from(captured[j * d + j])).sum::<f64>()) / texels as f64;
-        self.finish_epoch(EpochReport {
-            stage: Stage::Representation,
-            epoch: 1,
-            train_loss,
-            val_loss: val_transfer,
-            val_secondary: val_light,
-            seconds: start.elapsed().as_secs_f64(),
-        })
     }
 
     /// Reconstruction MSE of held-out transfer images and environment channels.
@@ -617,7 +430,7 @@ impl Run {
 }
 
 /// At most `count` of `rows`, evenly spaced (deterministic).
-fn sample(rows: &[usize], count: usize) -> Vec<usize> {
+pub(crate) fn sample(rows: &[usize], count: usize) -> Vec<usize> {
     if rows.len() <= count {
         return rows.to_vec();
     }

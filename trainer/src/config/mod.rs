@@ -12,8 +12,11 @@
 //! - `networks` (`configs/paper.toml`): the paper's autoencoders trained on
 //!   reconstruction and an MLP DPI network.
 //!
-//! Checkpoints written before the recipe was a type hold the flat configuration of
-//! that time; [`TrainConfig::from_checkpoint_json`] reads both.
+//! This is the schema alone: what each recipe does with its settings, checks of
+//! their ranges included, is its module in `train::recipe`; older checkpoints'
+//! layouts are brought up to this one by [`migrate`].
+
+pub mod migrate;
 
 use std::path::{Path, PathBuf};
 
@@ -352,70 +355,6 @@ impl Default for Recipe {
     }
 }
 
-impl Recipe {
-    /// The `kind` of the TOML.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Self::Coded(_) => "coded",
-            Self::Neural(_) => "neural",
-            Self::Linear(_) => "linear",
-            Self::Networks(_) => "networks",
-        }
-    }
-
-    /// Separate or shared representations (the coded recipe's are separate).
-    pub fn mode(&self) -> Mode {
-        match self {
-            Self::Coded(_) => Mode::Separate,
-            Self::Neural(r) => r.mode,
-            Self::Linear(r) => r.mode,
-            Self::Networks(r) => r.mode,
-        }
-    }
-
-    /// Latent size D of the light encoder's basis: the coded recipe's directions per
-    /// cluster before the bit allocation.
-    pub fn latent_dim(&self) -> usize {
-        match self {
-            Self::Coded(r) => r.directions,
-            Self::Neural(r) => r.latent_dim,
-            Self::Linear(r) => r.latent_dim,
-            Self::Networks(r) => r.latent_dim,
-        }
-    }
-
-    /// What the light encoder reads: linear wherever `y` is a dot product in the light.
-    pub fn light_input(&self) -> LightInput {
-        match self {
-            Self::Networks(r) => r.light_input.light_input(),
-            _ => LightInput::Linear,
-        }
-    }
-
-    /// Lights made on the fly for the DPI network's training, when the recipe trains one.
-    pub fn sun_probability(&self) -> Option<f32> {
-        match self {
-            Self::Linear(r) => r.sun_probability,
-            Self::Networks(r) => r.sun_probability,
-            Self::Coded(_) | Self::Neural(_) => None,
-        }
-    }
-
-    /// Epochs of `stage`: a solve counts as one.
-    pub fn epochs(&self, stage: Stage) -> u32 {
-        match (self, stage) {
-            (_, Stage::Finished) => 0,
-            (Self::Networks(r), Stage::Representation) => r.encoder_training.epochs,
-            (_, Stage::Representation) => 1,
-            (Self::Coded(_), Stage::Dpi) => 0,
-            (Self::Neural(r), Stage::Dpi) => r.epochs,
-            (Self::Linear(r), Stage::Dpi) if r.dpi.hidden.is_empty() => 0,
-            (Self::Linear(r), Stage::Dpi) => r.dpi_training.epochs,
-            (Self::Networks(r), Stage::Dpi) => r.dpi_training.epochs,
-        }
-    }
-}
-
 /// A run's stages, in order; checkpoints store them as 1, 2 and 3.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(into = "u32", try_from = "u32")]
@@ -513,173 +452,12 @@ impl TrainConfig {
     }
 
     /// The configuration a checkpoint's header holds: today's, or the flat one of
-    /// checkpoints written before the recipe was a type (`legacy::upgrade`).
+    /// checkpoints written before the recipe was a type (`migrate::flat_config`).
     pub fn from_checkpoint_json(value: &serde_json::Value) -> anyhow::Result<Self> {
         if value.get("recipe").is_some() {
             return Ok(serde_json::from_value(value.clone())?);
         }
-        Ok(serde_json::from_value(legacy::upgrade(value)?)?)
-    }
-
-    /// Rejects values that cannot train: ranges and the runtime's limits (the recipe's
-    /// type already rules out settings that do not go together).
-    pub fn validate(&self) -> anyhow::Result<()> {
-        use anyhow::ensure;
-        use nbf_runtime::{MAX_DPI_LATENT, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
-        ensure!(!self.transfer.is_empty(), "no transfer training data: set `transfer` (bake files)");
-        ensure!(!self.envs.is_empty(), "no environment training data: set `envs` (environment set files)");
-        ensure!((0.0..0.5).contains(&self.val_fraction), "val_fraction must be in [0, 0.5)");
-        ensure!(self.max_training_images != Some(0), "max_training_images must be at least 1");
-        let d = self.recipe.latent_dim();
-        let what = match self.recipe {
-            Recipe::Coded(_) => "recipe.directions",
-            _ => "recipe.latent_dim",
-        };
-        ensure!((1..=MAX_DPI_LATENT).contains(&d), "{what} must be 1..={MAX_DPI_LATENT} (the runtime's limit)");
-        if let Some(p) = self.recipe.sun_probability() {
-            ensure!((0.0..=1.0).contains(&p), "recipe.sun_probability must be in [0, 1]");
-        }
-        let widths_ok =
-            |hidden: &[usize], max: usize| hidden.len() < 8 && hidden.iter().all(|&w| (1..=max).contains(&w));
-        match &self.recipe {
-            Recipe::Coded(r) => {
-                ensure!(r.light_ridge >= 0.0, "recipe.light_ridge must be >= 0");
-                ensure!(
-                    r.bits_per_vertex > 0 && r.bits_per_vertex.is_multiple_of(8) && r.bits_per_vertex <= 8 * 256,
-                    "recipe.bits_per_vertex must be a multiple of 8, 8 to 2048"
-                );
-                ensure!((1..=8).contains(&r.max_bits), "recipe.max_bits must be 1..=8");
-                ensure!(r.samples >= 16, "recipe.samples must be at least 16");
-                ensure!(r.clusters.is_power_of_two() && r.clusters <= 16, "recipe.clusters must be 1, 2, 4, 8 or 16");
-                ensure!(
-                    (d + 1) * r.clusters as usize <= MAX_LATENT,
-                    "the coded recipe needs (directions + 1) * clusters <= {MAX_LATENT} (the runtime's latent limit)"
-                );
-            }
-            Recipe::Neural(r) => {
-                ensure!(r.light_ridge >= 0.0, "recipe.light_ridge must be >= 0");
-                let texels = nbf_format::metadata::MAX_RESOLUTION as usize;
-                ensure!(
-                    (d..=texels * texels).contains(&r.directions),
-                    "recipe.directions must be at least recipe.latent_dim"
-                );
-                ensure!(
-                    (1..=MAX_HIDDEN).contains(&r.features) && d + r.features < MAX_LATENT,
-                    "recipe.features must be 1..={MAX_HIDDEN} and latent_dim + features below {MAX_LATENT} (the runtime's limits)"
-                );
-                ensure!(r.batch_size > 0, "recipe.batch_size must be positive");
-            }
-            Recipe::Linear(r) => {
-                ensure!(
-                    widths_ok(&r.dpi.hidden, MAX_HIDDEN),
-                    "recipe.dpi: at most 7 hidden layers of width 1..={MAX_HIDDEN} (the runtime's limit)"
-                );
-                let t = &r.dpi_training;
-                ensure!(
-                    t.vertices_per_step > 0 && t.channels_per_step > 0,
-                    "recipe.dpi_training batch sizes must be positive"
-                );
-            }
-            Recipe::Networks(r) => {
-                ensure!(
-                    widths_ok(&r.encoder.hidden, MAX_ENCODER_WIDTH),
-                    "recipe.encoder: at most 7 hidden layers of width 1..={MAX_ENCODER_WIDTH} (the runtime's light encoder limit)"
-                );
-                ensure!(
-                    !r.dpi.hidden.is_empty() && widths_ok(&r.dpi.hidden, MAX_HIDDEN),
-                    "recipe.dpi: 1 to 7 hidden layers of width 1..={MAX_HIDDEN} (the runtime's limit); the dot product alone is the linear recipe"
-                );
-                let s1 = &r.encoder_training;
-                ensure!(
-                    s1.batch_size > 0 && s1.env_batch_size > 0,
-                    "recipe.encoder_training batch sizes must be positive"
-                );
-                let t = &r.dpi_training;
-                ensure!(
-                    t.vertices_per_step > 0 && t.channels_per_step > 0,
-                    "recipe.dpi_training batch sizes must be positive"
-                );
-            }
-        }
-        Ok(())
-    }
-}
-
-/// The flat configuration of checkpoints written before the recipe was a type: which
-/// model it trained was `neural` present, else `stage1.light_weighted`, else
-/// `stage1.principal` (the linear recipe, when with the dot product and linear light
-/// input, as every committed one was), else the paper's networks. A principal run
-/// outside the linear recipe reads as `networks`, whose float model and export are
-/// the same for its networks.
-mod legacy {
-    use anyhow::Context as _;
-    use serde_json::{Map, Value, json};
-
-    /// Today's configuration (as JSON) of a flat one.
-    pub(super) fn upgrade(old: &Value) -> anyhow::Result<Value> {
-        let at = |path: &[&str]| -> anyhow::Result<Value> {
-            let mut v = old;
-            for key in path {
-                v = v.get(*key).with_context(|| format!("the configuration has no {}", path.join(".")))?;
-            }
-            Ok(v.clone())
-        };
-        let flag = |path: &[&str]| at(path).map(|v| v.as_bool().unwrap_or(false));
-        let sun = || -> anyhow::Result<Value> {
-            let p = at(&["light_mix_sun_probability"])?.as_f64().unwrap_or(-1.0);
-            Ok(if p >= 0.0 { json!(p) } else { Value::Null })
-        };
-        let recipe = if let Some(neural) = old.get("neural").filter(|v| !v.is_null()) {
-            let mut r = neural.as_object().cloned().context("`neural` is not a table")?;
-            r.insert("kind".into(), json!("neural"));
-            r.insert("mode".into(), at(&["mode"])?);
-            r.insert("latent_dim".into(), at(&["latent_dim"])?);
-            r.insert("light_ridge".into(), at(&["stage1", "light_ridge"])?);
-            Value::Object(r)
-        } else if flag(&["stage1", "light_weighted"])? {
-            let mut r = at(&["codes"])?.as_object().cloned().context("`codes` is not a table")?;
-            r.insert("kind".into(), json!("coded"));
-            r.insert("directions".into(), at(&["latent_dim"])?);
-            r.insert("light_ridge".into(), at(&["stage1", "light_ridge"])?);
-            Value::Object(r)
-        } else if flag(&["stage1", "principal"])?
-            && flag(&["dpi", "dot_product"])?
-            && at(&["light_input"])? == json!("linear")
-        {
-            json!({
-                "kind": "linear",
-                "mode": at(&["mode"])?,
-                "latent_dim": at(&["latent_dim"])?,
-                "sun_probability": sun()?,
-                "dpi": { "hidden": at(&["dpi", "hidden"])?, "activation": at(&["dpi", "activation"])? },
-                "dpi_training": at(&["stage2"])?,
-            })
-        } else {
-            let mut training: Map<String, Value> =
-                at(&["stage1"])?.as_object().cloned().context("`stage1` is not a table")?;
-            for key in ["principal", "light_weighted", "light_ridge"] {
-                training.remove(key);
-            }
-            json!({
-                "kind": "networks",
-                "mode": at(&["mode"])?,
-                "latent_dim": at(&["latent_dim"])?,
-                "light_input": at(&["light_input"])?,
-                "sun_probability": sun()?,
-                "encoder": at(&["encoder"])?,
-                "encoder_training": training,
-                "dpi": at(&["dpi"])?,
-                "dpi_training": at(&["stage2"])?,
-            })
-        };
-        let mut out = Map::new();
-        for key in ["seed", "transfer", "envs", "val_fraction", "max_training_images"] {
-            if let Some(v) = old.get(key) {
-                out.insert(key.into(), v.clone());
-            }
-        }
-        out.insert("recipe".into(), recipe);
-        Ok(Value::Object(out))
+        Ok(serde_json::from_value(migrate::flat_config(value)?)?)
     }
 }
 

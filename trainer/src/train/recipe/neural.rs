@@ -1,0 +1,245 @@
+//! nbf's neural recipe (`kind = "neural"`, `configs/neural.toml`): the light-weighted
+//! basis of [`crate::fit::neural`] solved on the training rows in stage 1, then its
+//! decoder trained epoch by epoch in stage 2, resumable; refitted to a scene by
+//! `nbf export`; kept in a checkpoint as arrays.
+
+use std::time::Instant;
+
+use anyhow::{Context as _, bail, ensure};
+
+use super::{FineTune, ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, with_scene_rows};
+use crate::config::{MlpConfig, Mode, NeuralRecipe, Stage};
+use crate::fit::nets::Network;
+use crate::fit::neural::{
+    DecoderData, DecoderTrainer, NeuralBasis, evaluate, initial_decoder, light_encoder, train_decoder,
+};
+use crate::fit::rng::SplitMix;
+use crate::scene::bake::Bake;
+use crate::train::checkpoint::{Checkpoint, EpochReport, Solved};
+use crate::train::{NetId, Run};
+
+impl RecipeSteps for NeuralRecipe {
+    fn kind(&self) -> &'static str {
+        "neural"
+    }
+
+    fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    fn latent_dim(&self) -> usize {
+        self.latent_dim
+    }
+
+    fn epochs(&self, stage: Stage) -> u32 {
+        if stage == Stage::Representation { 1 } else { self.epochs }
+    }
+
+    fn validate(&self) -> anyhow::Result<()> {
+        use nbf_runtime::{MAX_HIDDEN, MAX_LATENT};
+        let d = self.latent_dim;
+        check_latent_dim(d, "recipe.latent_dim")?;
+        ensure!(self.light_ridge >= 0.0, "recipe.light_ridge must be >= 0");
+        let texels = nbf_format::metadata::MAX_RESOLUTION as usize;
+        ensure!(
+            (d..=texels * texels).contains(&self.directions),
+            "recipe.directions must be at least recipe.latent_dim"
+        );
+        ensure!(
+            (1..=MAX_HIDDEN).contains(&self.features) && d + self.features < MAX_LATENT,
+            "recipe.features must be 1..={MAX_HIDDEN} and latent_dim + features below {MAX_LATENT} (the runtime's limits)"
+        );
+        ensure!(self.batch_size > 0, "recipe.batch_size must be positive");
+        Ok(())
+    }
+
+    /// Stage 1 replaces them with the basis and the decoder.
+    fn initial_networks(&self) -> NetworkShapes {
+        NetworkShapes { encoder: MlpConfig::default(), dpi: None }
+    }
+
+    fn epoch(&self, run: &mut Run, stage: Stage) -> anyhow::Result<()> {
+        match stage {
+            Stage::Representation => run.stage1_neural(self),
+            Stage::Dpi => run.neural_epoch(self),
+            Stage::Finished => bail!("the run is finished"),
+        }
+    }
+
+    fn report_labels(&self, stage: Stage) -> [&'static str; 3] {
+        let what = if stage == Stage::Representation { "light-weighted basis" } else { "decoder" };
+        [what, "val error of y (light metric)", "relative to the linear model"]
+    }
+
+    /// Separate networks in both modes (its shared mode factors the light encoder
+    /// through the transfer encoder instead); the DPI network is a feature head.
+    fn parts(&self, checkpoint: &Checkpoint) -> anyhow::Result<ModelParts> {
+        let dpi = checkpoint.networks.get(&NetId::Dpi).cloned().unwrap_or(Network { layers: Vec::new() });
+        Ok(ModelParts {
+            light_encoder: checkpoint.network(NetId::LightEncoder)?.clone(),
+            transfer_encoder: checkpoint.network(NetId::TransferEncoder)?.clone(),
+            dpi,
+            dot_product: false,
+            feature_head: true,
+            codes: None,
+        })
+    }
+
+    fn refittable(&self) -> bool {
+        true
+    }
+
+    /// Its own light-weighted basis (in the light metric of the training lights) and
+    /// a decoder trained on `scene`'s own transfer images, as training does
+    /// (`fit::neural`), the latents rounded as the blob stores them. A shared model's
+    /// basis is the scene's alone (there are no maps to pool with); its light still
+    /// passes through that encoder.
+    fn fine_tune(&self, checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> anyhow::Result<Checkpoint> {
+        let pretrained = checkpoint.neural().context("a neural model without its basis")?;
+        ensure!(
+            scene.texels() == pretrained.basis.texels,
+            "{} was baked at another resolution than the model's",
+            scene.info().source
+        );
+        let progress = crate::io::progress::spinner(&format!("fitting a basis to {}", scene.info().source));
+        let d = self.latent_dim;
+        let (basis, decoder_data) = with_scene_rows(scene, &pretrained.light_moment, |data| {
+            let basis = NeuralBasis::fit(data, self.directions, self.light_ridge)?;
+            let decoder_data = basis.decoder_data(data, d)?;
+            Ok((basis, decoder_data))
+        })?;
+        progress.finish_and_clear();
+        let label = format!("fine-tuning the decoder on {}", scene.info().source);
+        let steps = settings.decoder_steps.unwrap_or(self.fine_tune_steps);
+        let (features, output) =
+            train_decoder(&decoder_data, &basis.scale, self, steps, checkpoint.config.seed, &label)?;
+        let mut tuned = checkpoint.clone();
+        let light = light_encoder(self.mode, &basis, &output, checkpoint.resolution, d)?;
+        tuned.networks.insert(NetId::LightEncoder, light);
+        tuned.networks.insert(NetId::TransferEncoder, basis.transfer_encoder(d));
+        tuned.networks.insert(NetId::Dpi, features);
+        tuned.networks.insert(NetId::TransferDecoder, output);
+        tuned.solved = Some(Solved::Neural(basis));
+        tuned.optimizers.clear();
+        Ok(tuned)
+    }
+
+    fn set_mode(&mut self, mode: Mode) -> anyhow::Result<()> {
+        self.mode = mode;
+        Ok(())
+    }
+
+    fn set_epochs(&mut self, stage: Stage, epochs: u32) -> anyhow::Result<()> {
+        match stage {
+            Stage::Dpi => self.epochs = epochs,
+            _ => bail!("--epochs: the neural recipe solves stage 1; only `networks` trains it in epochs"),
+        }
+        Ok(())
+    }
+
+    fn set_latent_dim(&mut self, latent_dim: usize) {
+        self.latent_dim = latent_dim;
+    }
+}
+
+/// Held-out rows the decoder is validated on.
+const VALIDATION_ROWS: usize = 8192;
+
+impl Run {
+    /// Stage 1 of the neural recipe: the light metric of the training channels and the
+    /// light-weighted basis of the training transfer images; the decoder starts as the
+    /// linear model. The solve is one epoch.
+    fn stage1_neural(&mut self, neural: &NeuralRecipe) -> anyhow::Result<()> {
+        let start = Instant::now();
+        let ridge = neural.light_ridge;
+        let basis = self
+            .fit_training_rows("stage 1 (light-weighted basis)", 1, |data| match neural.mode {
+                Mode::Separate => NeuralBasis::fit(data, neural.directions, ridge),
+                Mode::Shared => {
+                    let lights = self.lights.gather(&self.lights.inputs, &self.light_split.train);
+                    NeuralBasis::fit_shared(data, &lights, neural.directions, ridge)
+                }
+            })
+            .context("fitting the light-weighted basis")?;
+        let d = neural.latent_dim;
+        let mut rng = SplitMix::new(crate::fit::rng::mix(self.state.config.seed ^ 0x6e75));
+        let (features, output) = initial_decoder(d, neural, basis.directions(), &mut rng);
+        self.state.networks.clear();
+        self.state.networks.insert(NetId::TransferEncoder, basis.transfer_encoder(d));
+        let light = light_encoder(neural.mode, &basis, &output, self.state.resolution, d)?;
+        self.state.networks.insert(NetId::LightEncoder, light);
+        self.state.networks.insert(NetId::Dpi, features.clone());
+        self.state.networks.insert(NetId::TransferDecoder, output.clone());
+        self.state.solved = Some(Solved::Neural(basis));
+        self.neural_data = None;
+        let [train_data, val_data] = self.take_neural_data()?;
+        let scale = self.state.neural().map(|b| b.scale.clone()).unwrap_or_default();
+        let (train_loss, val_loss) =
+            (evaluate(&features, &output, &train_data, &scale)?, evaluate(&features, &output, &val_data, &scale)?);
+        self.neural_data = Some([train_data, val_data]);
+        eprintln!(
+            "light-weighted basis of {} directions; the linear model (its first {d}, int8): error of y {train_loss:.4e} on the training rows, {val_loss:.4e} held out",
+            neural.directions
+        );
+        self.finish_epoch(EpochReport {
+            stage: Stage::Representation,
+            epoch: 1,
+            train_loss,
+            val_loss,
+            val_secondary: 1.0,
+            seconds: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// One epoch of the neural recipe's decoder (stage 2), checkpointed.
+    fn neural_epoch(&mut self, neural: &NeuralRecipe) -> anyhow::Result<()> {
+        let start = Instant::now();
+        let basis = self.state.neural().cloned().context("the checkpoint has no neural basis")?;
+        let data = self.take_neural_data()?;
+        let features = self.state.network(NetId::Dpi)?.clone();
+        let output = self.state.network(NetId::TransferDecoder)?.clone();
+        let mut trainer =
+            DecoderTrainer::new(&features, &output, &basis.scale, self.state.optimizers.get("decoder"), &self.device)?;
+        let steps = data[0].len().div_ceil(neural.batch_size.max(1)) as u64;
+        let first = steps * u64::from(self.state.progress.epochs_done);
+        let mut rng = self.epoch_rng();
+        let train_loss = trainer.epoch(
+            &data[0],
+            neural.batch_size,
+            (neural.learning_rate, neural.final_learning_rate),
+            (first, steps * u64::from(neural.epochs)),
+            &mut rng,
+            "stage 2 (decoder)",
+        )?;
+        let (features, output, optimizer) = trainer.download()?;
+        let val_loss = evaluate(&features, &output, &data[1], &basis.scale)?;
+        self.neural_data = Some(data);
+        let light = light_encoder(neural.mode, &basis, &output, self.state.resolution, neural.latent_dim)?;
+        self.state.networks.insert(NetId::LightEncoder, light);
+        self.state.networks.insert(NetId::Dpi, features);
+        self.state.networks.insert(NetId::TransferDecoder, output);
+        self.state.optimizers.insert("decoder".into(), optimizer);
+        let linear =
+            self.state.history.iter().find(|r| r.stage == Stage::Representation).map_or(f64::NAN, |r| r.val_loss);
+        self.finish_epoch(EpochReport {
+            stage: Stage::Dpi,
+            epoch: self.state.progress.epochs_done + 1,
+            train_loss,
+            val_loss,
+            val_secondary: val_loss / linear,
+            seconds: start.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// The decoder's training and held-out data, made from the basis on first use.
+    fn take_neural_data(&mut self) -> anyhow::Result<[DecoderData; 2]> {
+        if let Some(data) = self.neural_data.take() {
+            return Ok(data);
+        }
+        let basis = self.state.neural().context("the run has no neural basis yet")?;
+        let d = self.state.config.recipe.latent_dim();
+        let make = |rows: &[usize], label: &str| self.fit_rows(rows, label, 1, &[], |data| basis.decoder_data(data, d));
+        let validation = crate::train::sample(&self.transfer_split.validation, VALIDATION_ROWS);
+        Ok([make(&self.transfer_split.train, "coefficients")?, make(&validation, "held-out coefficients")?])
+    }
+}
