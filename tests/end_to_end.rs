@@ -517,8 +517,8 @@ fn attribute_words(glb: &[u8], prefix: &str, vertices: usize) -> Vec<u32> {
 }
 
 /// The GPU shader (`shade.wgsl`) against the CPU runtime, within 1e-3, on a blob of
-/// every kind: DPI networks (both modes), the dot-product head, coded latents and
-/// the feature head, with f32 and f16 weights; and from the latents of a `.glb`'s
+/// every kind, in both modes: DPI networks, the dot-product head, the feature head,
+/// and coded latents, with f32 and f16 weights; and from the latents of a `.glb`'s
 /// attributes, as an engine uploads them.
 #[test]
 #[cfg_attr(nbf_no_vulkan, ignore = "needs a Vulkan driver (Debian: mesa-vulkan-drivers)")]
@@ -528,12 +528,18 @@ fn the_gpu_shades_every_kind_of_blob_like_the_cpu_runtime() {
     let d = data(&dir);
     let bake = Bake::open(&d.bake).unwrap();
     let env = EnvSet::open(&d.envs).unwrap().radiance_rgb(5).unwrap();
-    let neural = NeuralRecipe { latent_dim: 8, directions: 32, features: 16, epochs: 2, ..NeuralRecipe::default() };
+    let neural = |mode| {
+        let recipe =
+            NeuralRecipe { mode, latent_dim: 8, directions: 32, features: 16, epochs: 2, ..Default::default() };
+        TrainConfig { recipe: Recipe::Neural(recipe), ..data_config(&d) }
+    };
     let configs = [
         ("networks, separate", config(&d, Mode::Separate)),
         ("networks, shared", config(&d, Mode::Shared)),
-        ("dot-product head", principal_config(&d, Mode::Separate, 8)),
-        ("neural, feature head", TrainConfig { recipe: Recipe::Neural(neural), ..data_config(&d) }),
+        ("dot-product head, separate", principal_config(&d, Mode::Separate, 8)),
+        ("dot-product head, shared", principal_config(&d, Mode::Shared, 8)),
+        ("neural, feature head, separate", neural(Mode::Separate)),
+        ("neural, feature head, shared", neural(Mode::Shared)),
     ];
     let mut models: Vec<(String, Checkpoint)> = configs
         .into_iter()
