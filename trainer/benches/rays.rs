@@ -1,10 +1,10 @@
 //! Shadow-ray throughput of the bake's tracer on dragon_vrip_res2 with its floor, at
-//! N = 32 (one jittered ray per texel above the horizon, the bake's own rays, in the
-//! bake's order), on one thread; with `--features embree`, Intel Embree 3 on the same rays in the same run
+//! N = 32 or `NBF_RAYS_RES` (one jittered ray per texel above the horizon, the bake's
+//! own rays, in the bake's order), on one thread; with `--features embree`, Intel Embree 3 on the same rays in the same run
 //! (`rtcOccluded1`, and `rtcOccluded1M` coherent streams of one vertex's rays) and the
 //! ratios.
 //!
-//! `cargo bench -p nbf-trainer --bench rays [--features embree]`
+//! `[NBF_RAYS_RES=128] cargo bench -p nbf-trainer --bench rays [--features embree]`
 
 use std::time::Instant;
 
@@ -97,13 +97,16 @@ fn main() {
         scene.triangle_count(),
         build.elapsed().as_secs_f64()
     );
-    // The bake's rays for every 25th vertex: one per texel above the horizon.
-    let n = 32u32;
+    // The bake's rays for every 25th vertex: one per texel above the horizon. At
+    // another resolution (`NBF_RAYS_RES`, 32 by default) as many rays, from fewer
+    // vertices.
+    let n: u32 = std::env::var("NBF_RAYS_RES").ok().and_then(|v| v.parse().ok()).unwrap_or(32);
+    let stride = 25 * (n as usize * n as usize / 1024).max(1);
     let offset = 1e-4 * mesh.scale();
     let (mut origins, mut directions) = (Vec::new(), Vec::new());
     // Where each vertex's rays start (they share its origin), and the end.
     let mut starts = Vec::new();
-    for v in (0..mesh.positions.len()).step_by(25) {
+    for v in (0..mesh.positions.len()).step_by(stride) {
         starts.push(origins.len());
         let (p, normal) = (mesh.positions[v], mesh.normals[v]);
         for t in 0..n * n {
@@ -158,6 +161,7 @@ fn main() {
             single_rate / stream_rate,
             agree(&single, &theirs)
         );
+
         embree::release();
     }
     #[cfg(not(feature = "embree"))]
