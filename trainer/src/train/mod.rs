@@ -4,8 +4,9 @@
 //! decoder in stage 2; the linear recipe and the paper's networks make their
 //! representation networks in stage 1 (solved, or autoencoders trained on
 //! reconstruction) and train the DPI network on `(z_L, z_T) -> y` in stage 2 with the
-//! encoders frozen (here, shared by both). Everything random comes from the seed, per stage and epoch, so a
-//! run resumed from a checkpoint continues exactly as if it had never stopped.
+//! encoders frozen (here, shared by both). Everything random comes from the seed, per
+//! stage and epoch, so a run resumed from a checkpoint continues exactly as if it had
+//! never stopped.
 
 pub mod checkpoint;
 pub mod data;
