@@ -122,6 +122,22 @@ fn check_output(out: &[[f32; 3]], n: u32) -> Result<Octahedral, Error> {
 ///
 /// [`Error::WrongLength`] when `out` is not N x N texels or `src.pixels` is not `width
 /// x height` (or either is 0).
+///
+/// # Example
+///
+/// A lighting change from an equirectangular map, turned about +Y (a uniform white
+/// sky here, whose energy, 4 pi, the map keeps):
+///
+/// ```
+/// use nbf_runtime::resample::{Equirect, energy, resample_equirect};
+///
+/// let pixels = vec![[1.0f32; 3]; 64 * 32];
+/// let sky = Equirect { width: 64, height: 32, pixels: &pixels };
+/// let mut map = vec![[0.0f32; 3]; 32 * 32]; // N = 32, the model's `resolution()`
+/// resample_equirect(&sky, glam::Quat::from_rotation_y(0.5), 32, &mut map)?;
+/// assert!((energy(&map, 32)[0] - 4.0 * std::f64::consts::PI).abs() < 1e-3);
+/// # Ok::<(), nbf_runtime::Error>(())
+/// ```
 pub fn resample_equirect(src: &Equirect<'_>, rotation: Quat, n: u32, out: &mut [[f32; 3]]) -> Result<(), Error> {
     let map = check_output(out, n)?;
     let (w, h) = (src.width as usize, src.height as usize);

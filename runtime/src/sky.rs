@@ -287,6 +287,20 @@ impl Sky {
     ///
     /// [`Error::WrongLength`] when `out` is not N x N texels; [`Error::OutOfRange`] for
     /// `samples` outside 1 to 16.
+    ///
+    /// # Example
+    ///
+    /// The light of an hour of the day, straight into a model's octahedral map:
+    ///
+    /// ```
+    /// use nbf_runtime::sky::{Sky, SkyParams};
+    ///
+    /// let sky = Sky::new(SkyParams { elevation_degrees: 20.0, azimuth_degrees: 120.0, ..SkyParams::default() })?;
+    /// let mut map = vec![[0.0f32; 3]; 32 * 32]; // N = 32, the model's `resolution()`
+    /// sky.octahedral_into(32, 1, &mut map)?;
+    /// assert!(map.iter().flatten().all(|v| v.is_finite() && *v >= 0.0));
+    /// # Ok::<(), nbf_runtime::Error>(())
+    /// ```
     pub fn octahedral_into(&self, n: u32, samples: u32, out: &mut [[f32; 3]]) -> Result<(), Error> {
         let map = Octahedral::new(n);
         if n == 0 || out.len() != map.texel_count() {
