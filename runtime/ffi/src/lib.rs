@@ -1,5 +1,8 @@
 #![doc = include_str!("../README.md")]
-#![allow(unsafe_code)] // the C boundary: every block says why it is sound
+// The C boundary: every unsafe block says why it is sound.
+#![allow(unsafe_code)]
+// Every public item documented.
+#![deny(missing_docs)]
 
 use std::ffi::{c_char, c_int};
 use std::panic::{AssertUnwindSafe, catch_unwind};

@@ -1,4 +1,7 @@
 #![doc = include_str!("../README.md")]
+// Every public item documented, with `# Errors` where it returns one.
+#![deny(missing_docs)]
+#![warn(clippy::missing_errors_doc)]
 
 use std::fmt;
 
@@ -63,6 +66,11 @@ pub struct Gpu {
 impl Gpu {
     /// The first adapter wgpu finds (a software one too: Mesa's lavapipe in CI),
     /// headless.
+    ///
+    /// # Errors
+    ///
+    /// [`GpuError::NoDevice`] when wgpu finds no adapter or the adapter gives no
+    /// device.
     pub fn new() -> Result<Self, GpuError> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
@@ -112,6 +120,10 @@ impl Gpu {
     /// `model` for `albedo` under the light last set: their radiance lands in
     /// [`GpuModel::radiance`], on the device. The dispatch parameters go through the
     /// queue, so one call per model per submit.
+    ///
+    /// # Errors
+    ///
+    /// [`GpuError::VertexRange`] when the range runs past the model's vertices.
     pub fn encode_shade(
         &self,
         model: &GpuModel,
@@ -151,6 +163,11 @@ impl Gpu {
     /// Radiance of vertices `first .. first + count` of `model` under `light` for
     /// `albedo`, read back: what `Model::shade` returns, computed by the shader. An
     /// engine keeps it on the device instead ([`Gpu::encode_shade`]).
+    ///
+    /// # Errors
+    ///
+    /// [`GpuError::VertexRange`] when the range runs past the model's vertices;
+    /// [`GpuError::Device`] when the device fails while shading or reading back.
     pub fn shade(
         &self,
         model: &GpuModel,
@@ -179,6 +196,10 @@ impl Gpu {
     }
 
     /// The bytes of a `MAP_READ` buffer once the work submitted before is done.
+    ///
+    /// # Errors
+    ///
+    /// [`GpuError::Device`] when the device fails before the buffer maps.
     pub fn read_back(&self, staging: &wgpu::Buffer) -> Result<Vec<u8>, GpuError> {
         let slice = staging.slice(..);
         let (sender, receiver) = std::sync::mpsc::channel();
@@ -234,6 +255,12 @@ impl GpuModel {
 impl GpuModel {
     /// Uploads `model`: its latents as stored (int8 packed, coded records as words;
     /// f16 widened to f32) and its DPI network in f32.
+    ///
+    /// # Errors
+    ///
+    /// [`GpuError::Unsupported`] for what the shader does not evaluate: latents
+    /// quantized per row, or tables and layers of another shape than the blob's header
+    /// says.
     pub fn new(gpu: &Gpu, model: &Model<'_>) -> Result<Self, GpuError> {
         Self::build(gpu, model, None)
     }
@@ -243,6 +270,11 @@ impl GpuModel {
     /// (int8 codes 4 to a word, or a coded record's bytes, zero-padded), which are the
     /// bytes of the `.glb`'s `_NBF_LATENT_k` or `_NBF_RECORD_k` attributes of a vertex,
     /// k in order (docs/GLTF.md). The tables and the network still come from the blob.
+    ///
+    /// # Errors
+    ///
+    /// As [`GpuModel::new`], and [`GpuError::Unsupported`] for float latents or
+    /// `latents` of another length than the blob's.
     pub fn with_latents(gpu: &Gpu, model: &Model<'_>, latents: &[u32]) -> Result<Self, GpuError> {
         Self::build(gpu, model, Some(latents))
     }
