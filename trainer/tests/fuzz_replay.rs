@@ -145,7 +145,11 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
     let neural = nbf_trainer::fit::neural::NeuralBasis {
         basis,
         scale: vec![1.0, 0.7, 0.5],
-        light_moment: (0..t * t).map(|i| if i / t == i % t { 1.0 } else { 0.0 }).collect(),
+        metric: nbf_trainer::fit::metric::LightMetric {
+            directions: (0..t * t).map(|i| if i / t == i % t { 1.0 } else { 0.0 }).collect(),
+            values: vec![1.0; t],
+            texels: t,
+        },
     };
     let neural_networks = BTreeMap::from([
         (NetId::LightEncoder, Network::new(&[t, 2 + 4 + 1], Activation::Identity, Activation::Identity, rng)),
@@ -233,6 +237,18 @@ fn checkpoints_of_the_flat_configuration_still_load() {
     // The header of before recipes were modules: a field per recipe's solved part.
     let old = Checkpoint::load(&dir.join("fields_per_recipe_neural.ckpt")).unwrap();
     assert_eq!(old.neural().map(|b| b.directions()), Some(3), "the neural basis of an older header");
+}
+
+/// Checkpoints of before the light metric was kept low-rank (its dense N^4 moment,
+/// `neural.light_moment`) still load: the seed committed then, kept as
+/// `dense_metric_neural.ckpt`, its identity moment now a metric of full rank.
+#[test]
+fn checkpoints_with_a_dense_light_moment_still_load() {
+    let dir = fuzz_dir().join("seeds/load_ckpt");
+    let old = Checkpoint::load(&dir.join("dense_metric_neural.ckpt")).unwrap();
+    let metric = &old.neural().expect("a neural basis").metric;
+    assert_eq!((metric.rank(), metric.texels), (16, 16));
+    assert!(metric.values.iter().all(|&e| (e - 1.0).abs() < 1e-6), "the identity's eigenvalues: {:?}", metric.values);
 }
 
 /// Data files of versions 1 (u32 arrays under code 3) and 2, the seeds committed then

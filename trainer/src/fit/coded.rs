@@ -17,15 +17,18 @@ use anyhow::{Context as _, ensure};
 use nbf_format::Activation;
 
 use crate::config::CodedRecipe;
-use crate::fit::basis::{LinearBasis, Moments, light_weighted};
+use crate::fit::basis::{LinearBasis, Visit, fit_bases};
 use crate::fit::codebook::{Codebook, LatentCode, weighted_sample};
 use crate::fit::kmeans::{kmeans, nearest};
+use crate::fit::metric::LightMetric;
 use crate::fit::nets::{Layer, Network};
 use crate::fit::principal::times_transpose;
 use crate::fit::rng::{SplitMix, mix};
 use crate::io::datafile::DataFile;
 
-/// Rows read per step when streaming the training set.
+/// Rows read per step when streaming the training set. (At N = 128 a chunk is
+/// 128 MiB, which the allocator maps afresh each time; 128-row chunks, which it does
+/// not, made the training slower: its products are less efficient.)
 pub const CHUNK: usize = 2048;
 /// Basis coefficients that seed the clustering (k-means on them).
 const SEED_COEFFICIENTS: usize = 16;
@@ -55,8 +58,8 @@ pub struct ClusteredCode {
     pub clusters: Vec<Cluster>,
     /// Bytes of a vertex's record.
     pub record_len: u32,
-    /// `E[w w^T]` of the training lights, `[N^2, N^2]`: the metric of every fit.
-    pub light_moment: Vec<f32>,
+    /// `E[w w^T]` of the training lights: the metric of every fit.
+    pub metric: LightMetric,
     /// Texels.
     pub texels: usize,
 }
@@ -210,8 +213,8 @@ pub struct FitData<'a> {
     pub rows: &'a dyn Fn(usize) -> anyhow::Result<Option<Vec<f32>>>,
     /// Area weight of every row, in order.
     pub areas: &'a [f32],
-    /// `E[w w^T]`, `[N^2, N^2]`.
-    pub light_moment: &'a [f64],
+    /// `E[w w^T]` of the training lights.
+    pub metric: &'a LightMetric,
     /// Texels.
     pub texels: usize,
 }
@@ -230,48 +233,54 @@ pub fn fit(data: &FitData<'_>, recipe: &CodedRecipe, seed: u64) -> anyhow::Resul
     // The rows the codebooks and the first clustering see, drawn by area.
     let sample_rows = weighted_sample(data.areas, recipe.samples, mix(seed ^ 0xc0de));
     let samples = gather(data, &sample_rows)?;
-    let light_moment_f32: Vec<f32> = data.light_moment.iter().map(|&v| v as f32).collect();
-    let fit_cluster = |moments: &Moments, samples: &[f32], member: &dyn Fn(usize) -> bool| -> anyhow::Result<Cluster> {
-        let (mean, covariance) = moments.mean_and_covariance()?;
-        let basis = light_weighted(&mean, &covariance, data.light_moment, k, ridge)?;
-        let (coefficients, weights) = with_outliers(data, &basis, basis.encode(samples), sample_rows.len(), member)?;
-        let code = LatentCode::allocate(&coefficients, &weights, basis.k(), code_bits, recipe.max_bits);
-        ensure!(!code.dims.is_empty(), "no basis coefficient varies: nothing to code");
-        let basis = basis.select(&code.dims);
-        // The score is in the metric the basis was fitted in: M plus its ridge.
-        let lift = crate::fit::basis::ridge_lift(data.light_moment, ridge);
-        let m: Vec<f64> = basis.mean.iter().map(|&v| f64::from(v)).collect();
-        let mm: Vec<f64> =
-            (0..t).map(|i| lift * m[i] + (0..t).map(|j| data.light_moment[i * t + j] * m[j]).sum::<f64>()).collect();
-        let constant = m.iter().zip(&mm).map(|(a, b)| a * b).sum::<f64>() as f32;
-        Ok(Cluster {
-            mean: basis.mean,
-            encoder: basis.encoder,
-            decoder: basis.decoder,
-            books: code.books,
-            score: (mm.iter().map(|&v| (-2.0 * v) as f32).collect(), constant),
-        })
-    };
+    let lift = data.metric.lift(ridge);
+    let fit_cluster =
+        |basis: LinearBasis, samples: &[f32], member: &dyn Fn(usize) -> bool| -> anyhow::Result<Cluster> {
+            let (coefficients, weights) =
+                with_outliers(data, &basis, basis.encode(samples), sample_rows.len(), member)?;
+            let code = LatentCode::allocate(&coefficients, &weights, basis.k(), code_bits, recipe.max_bits);
+            ensure!(!code.dims.is_empty(), "no basis coefficient varies: nothing to code");
+            let basis = basis.select(&code.dims);
+            // The score is in the metric the basis was fitted in: M plus its ridge.
+            let m = faer::Mat::<f64>::from_fn(t, 1, |i, _| f64::from(basis.mean[i]));
+            let mm = data.metric.apply(m.as_ref(), lift, |x| x);
+            let constant = (0..t).map(|i| m[(i, 0)] * mm[(i, 0)]).sum::<f64>() as f32;
+            Ok(Cluster {
+                mean: basis.mean,
+                encoder: basis.encoder,
+                decoder: basis.decoder,
+                books: code.books,
+                score: ((0..t).map(|i| (-2.0 * mm[(i, 0)]) as f32).collect(), constant),
+            })
+        };
     let mut assignment = first_assignment(data, clusters, ridge, &samples, seed)?;
     let mut model = None;
     let rounds = if clusters > 1 { ROUNDS } else { 1 };
     for round in 0..rounds {
-        let moments = moments_of(data, &assignment, clusters)?;
+        let bases = bases_of(data, &assignment, clusters, k, ridge, mix(seed ^ round as u64))?;
+        let mut whole = None;
         let mut fitted = Vec::with_capacity(clusters);
-        for (c, m) in moments.iter().enumerate() {
+        for (c, basis) in bases.into_iter().enumerate() {
             let own: Vec<usize> = sample_rows.iter().copied().filter(|&r| assignment[r] == c as u32).collect();
             // A cluster that lost every sample keeps coding something: all rows.
-            let fitted_cluster = if own.len() >= 16 && m.weight() > 0.0 {
-                fit_cluster(m, &gather(data, &own)?, &|r| assignment[r] == c as u32)
-            } else {
-                fit_cluster(&moments_of(data, &vec![0; count], 1)?.remove(0), &samples, &|_| true)
+            let fitted_cluster = match basis {
+                Some(basis) if own.len() >= 16 => {
+                    fit_cluster(basis, &gather(data, &own)?, &|r| assignment[r] == c as u32)
+                }
+                _ => {
+                    if whole.is_none() {
+                        whole = bases_of(data, &vec![0; count], 1, k, ridge, mix(seed ^ 0x3e))?.remove(0);
+                    }
+                    let basis = whole.clone().context("no rows of any weight to fit")?;
+                    fit_cluster(basis, &samples, &|_| true)
+                }
             };
             fitted.push(fitted_cluster.with_context(|| format!("cluster {c}"))?);
         }
         let code = ClusteredCode {
             clusters: fitted,
             record_len: recipe.bits_per_vertex / 8,
-            light_moment: light_moment_f32.clone(),
+            metric: data.metric.clone(),
             texels: t,
         };
         if round + 1 < rounds {
@@ -298,9 +307,9 @@ fn first_assignment(
 ) -> anyhow::Result<Vec<u32>> {
     let mut assignment = vec![0u32; data.areas.len()];
     if clusters > 1 {
-        let whole = moments_of(data, &assignment, 1)?;
-        let (mean, covariance) = whole[0].mean_and_covariance()?;
-        let basis = light_weighted(&mean, &covariance, data.light_moment, SEED_COEFFICIENTS, ridge)?;
+        let basis = bases_of(data, &assignment, 1, SEED_COEFFICIENTS, ridge, mix(seed ^ 0x5eed))?
+            .remove(0)
+            .context("no rows of any weight to fit")?;
         let (centroids, _) =
             kmeans(&basis.encode(samples), SEED_COEFFICIENTS, clusters, 30, &mut SplitMix::new(mix(seed ^ 0x4b)));
         let mut at = 0;
@@ -392,24 +401,27 @@ fn gather(data: &FitData<'_>, rows: &[usize]) -> anyhow::Result<Vec<f32>> {
     Ok(out)
 }
 
-fn moments_of(data: &FitData<'_>, assignment: &[u32], clusters: usize) -> anyhow::Result<Vec<Moments>> {
+/// The light-weighted basis of each cluster of `assignment` (`fit_bases`, one pass
+/// or a few over the rows): `None` for a cluster without rows.
+fn bases_of(
+    data: &FitData<'_>,
+    assignment: &[u32],
+    clusters: usize,
+    k: usize,
+    ridge: f64,
+    seed: u64,
+) -> anyhow::Result<Vec<Option<LinearBasis>>> {
     let t = data.texels;
-    let mut moments = vec![Moments::new(t); clusters];
-    let mut at = 0;
-    while let Some(rows) = (data.rows)(at)? {
-        let n = rows.len() / t;
-        for (c, m) in moments.iter_mut().enumerate() {
-            let mine: Vec<usize> = (0..n).filter(|&r| assignment[at + r] == c as u32).collect();
-            if mine.is_empty() {
-                continue;
-            }
-            let own: Vec<f32> = mine.iter().flat_map(|&r| rows[r * t..(r + 1) * t].iter().copied()).collect();
-            let weights: Vec<f32> = mine.iter().map(|&r| data.areas[at + r]).collect();
-            m.add(&own, &weights);
+    let pass = |visit: &mut Visit<'_>| -> anyhow::Result<()> {
+        let mut at = 0;
+        while let Some(rows) = (data.rows)(at)? {
+            let n = rows.len() / t;
+            visit(&rows, &data.areas[at..at + n], &assignment[at..at + n])?;
+            at += n;
         }
-        at += n;
-    }
-    Ok(moments)
+        Ok(())
+    };
+    fit_bases(&pass, clusters, data.metric, k, ridge, seed)
 }
 
 /// What coded rows stand for, `[rows, clusters * block]` (as the runtime decodes them).
@@ -432,11 +444,11 @@ pub fn decode(coded: &Coded, block: usize, widths: &[u8], levels: &[f32], cluste
 }
 
 impl ClusteredCode {
-    /// The arrays a checkpoint keeps of the basis: the light metric, then per cluster its mean,
+    /// The arrays a checkpoint keeps of the basis: the light metric (`LightMetric`'s), then per cluster its mean,
     /// encoder, decoder, score, code widths (small integers, exact in f32) and levels.
     pub fn checkpoint_arrays(&self) -> Vec<(String, Vec<f32>)> {
         let code = self;
-        let mut out = vec![("light_moment".to_string(), code.light_moment.clone())];
+        let mut out = code.metric.checkpoint_arrays("light_metric.");
         for (i, c) in code.clusters.iter().enumerate() {
             let mut score = c.score.0.clone();
             score.push(c.score.1);
@@ -456,8 +468,7 @@ impl ClusteredCode {
         ensure!((1..=nbf_format::MAX_CLUSTERS).contains(&clusters), "{clusters} clusters, where 1 to 16 are possible");
         let t = (n * n) as usize;
         let read = |name: &str| file.f32(name, 1).map(|(v, _)| v.to_vec());
-        let light_moment = read("light_moment")?;
-        ensure!(light_moment.len() == t * t, "the light metric is not {t} x {t}");
+        let metric = LightMetric::from_checkpoint(&read, "light_metric.", "light_moment", t)?;
         let mut out = Vec::with_capacity(clusters);
         for i in 0..clusters {
             let (mean, encoder, decoder) =
@@ -485,6 +496,6 @@ impl ClusteredCode {
             let constant = score.pop().unwrap_or(0.0);
             out.push(Cluster { mean, encoder, decoder, books, score: (score, constant) });
         }
-        Ok(ClusteredCode { clusters: out, record_len, light_moment, texels: t })
+        Ok(ClusteredCode { clusters: out, record_len, metric, texels: t })
     }
 }

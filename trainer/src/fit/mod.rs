@@ -9,6 +9,7 @@ pub mod codebook;
 pub mod coded;
 pub mod device;
 pub mod kmeans;
+pub mod metric;
 pub mod nets;
 pub mod neural;
 pub mod principal;

@@ -18,8 +18,9 @@ use burn::tensor::{Device, Tensor};
 use nbf_format::Activation;
 
 use crate::config::{Mode, NeuralRecipe};
-use crate::fit::basis::{LinearBasis, Moments, light_weighted};
+use crate::fit::basis::{LinearBasis, Visit, fit_bases};
 use crate::fit::coded::FitData;
+use crate::fit::metric::LightMetric;
 use crate::fit::nets::{Adam, Layer, Network, OptimizerState, Trainable, cosine, rows_tensor, scalar, to_vec};
 use crate::fit::principal::times_transpose;
 use crate::fit::rng::{SplitMix, shuffle};
@@ -33,8 +34,8 @@ pub struct NeuralBasis {
     pub basis: LinearBasis,
     /// `S_k`: the weighted standard deviation of coefficient k over the fitting rows.
     pub scale: Vec<f32>,
-    /// `E[w w^T]` of the training lights, `[N^2, N^2]`.
-    pub light_moment: Vec<f32>,
+    /// `E[w w^T]` of the training lights.
+    pub metric: LightMetric,
 }
 
 /// What the decoder learns from: per row its int8-rounded latent, its coefficients
@@ -63,28 +64,44 @@ impl DecoderData {
 impl NeuralBasis {
     /// The light-weighted basis of `directions` coefficients of the rows of `data`.
     pub fn fit(data: &FitData<'_>, directions: usize, ridge: f64) -> anyhow::Result<Self> {
-        Self::fit_moments(data, &transfer_moments(data)?, directions, ridge)
+        Self::fit_pooled(data, &[], directions, ridge)
     }
 
     /// Shared mode (Xu et al.): one representation of transfer images and
     /// environment maps, the basis of both kinds pooled with equal weight (`lights`:
     /// the light encoder's inputs of the training channels, `[rows, N^2]`).
     pub fn fit_shared(data: &FitData<'_>, lights: &[f32], directions: usize, ridge: f64) -> anyhow::Result<Self> {
-        let mut pooled = transfer_moments(data)?;
-        let mut light = Moments::new(data.texels);
-        light.add(lights, &vec![1.0; lights.len() / data.texels.max(1)]);
-        ensure!(light.weight() > 0.0, "no environment maps to share the basis with");
-        pooled.merge(&light, pooled.weight() / light.weight());
-        Self::fit_moments(data, &pooled, directions, ridge)
+        ensure!(lights.len() >= data.texels, "no environment maps to share the basis with");
+        Self::fit_pooled(data, lights, directions, ridge)
     }
 
-    fn fit_moments(data: &FitData<'_>, moments: &Moments, directions: usize, ridge: f64) -> anyhow::Result<Self> {
-        let (mean, covariance) = moments.mean_and_covariance()?;
-        let mut basis = light_weighted(&mean, &covariance, data.light_moment, directions, ridge)?;
+    /// The basis of the rows of `data` (by area) pooled with `lights` (each of the
+    /// same weight, all of them together as much as every row).
+    fn fit_pooled(data: &FitData<'_>, lights: &[f32], directions: usize, ridge: f64) -> anyhow::Result<Self> {
+        let t = data.texels;
+        let light_rows = lights.len() / t.max(1);
+        let total_area: f64 = data.areas.iter().map(|&a| f64::from(a)).sum();
+        let per_light = (total_area / light_rows.max(1) as f64) as f32;
+        let pass = |visit: &mut Visit<'_>| -> anyhow::Result<()> {
+            let mut at = 0;
+            while let Some(rows) = (data.rows)(at)? {
+                let n = rows.len() / t;
+                visit(&rows, &data.areas[at..at + n], &vec![0; n])?;
+                at += n;
+            }
+            for chunk in lights.chunks(t * crate::fit::coded::CHUNK) {
+                let n = chunk.len() / t;
+                visit(chunk, &vec![per_light; n], &vec![0; n])?;
+            }
+            Ok(())
+        };
+        let mut basis = fit_bases(&pass, 1, data.metric, directions, ridge, 0x6e62)?
+            .remove(0)
+            .context("no transfer images of any weight to fit a basis to")?;
         // As a checkpoint stores them (f32), so that a saved basis equals the fitted one.
         basis.variances.iter_mut().for_each(|v| *v = f64::from(*v as f32));
         let scale = basis.variances.iter().map(|&v| (v.sqrt() as f32).max(1e-12)).collect();
-        Ok(Self { basis, scale, light_moment: data.light_moment.iter().map(|&v| v as f32).collect() })
+        Ok(Self { basis, scale, metric: data.metric.clone() })
     }
 
     /// Directions K.
@@ -158,19 +175,6 @@ impl NeuralBasis {
     }
 }
 
-/// Area-weighted moments of the rows of `data`.
-fn transfer_moments(data: &FitData<'_>) -> anyhow::Result<Moments> {
-    let t = data.texels;
-    let mut moments = Moments::new(t);
-    let mut at = 0;
-    while let Some(rows) = (data.rows)(at)? {
-        let n = rows.len() / t;
-        moments.add(&rows, &data.areas[at..at + n]);
-        at += n;
-    }
-    Ok(moments)
-}
-
 impl NeuralBasis {
     /// The light encoder of shared mode: the light encoded by the one representation
     /// network (the transfer encoder's projection, `E`, D values), then mapped to the
@@ -189,8 +193,7 @@ impl NeuralBasis {
             |rows: usize, values: &[f32]| Mat::<f64>::from_fn(rows, t, |i, j| f64::from(values[i * t + j]));
         let e = f64_matrix(d, &encoder.layers[0].weight);
         let r = f64_matrix(free.outputs, &free.weight);
-        let m = f64_matrix(t, &self.light_moment);
-        let me = &m * e.transpose();
+        let me = self.metric.apply(e.transpose(), 0.0, |x| x);
         let mut a = &e * &me;
         let b = &r * &me;
         let lift = (0..d).map(|i| a[(i, i)]).sum::<f64>() / d.max(1) as f64 * 1e-9;
@@ -432,14 +435,15 @@ impl NeuralBasis {
     /// variances and spreads of its coefficients.
     pub fn checkpoint_arrays(&self) -> Vec<(String, Vec<f32>)> {
         let (neural, b) = (self, &self.basis);
-        vec![
-            ("neural.light_moment".to_string(), neural.light_moment.clone()),
+        let mut arrays = neural.metric.checkpoint_arrays("neural.light_metric.");
+        arrays.extend([
             ("neural.mean".to_string(), b.mean.clone()),
             ("neural.encoder".to_string(), b.encoder.clone()),
             ("neural.decoder".to_string(), b.decoder.clone()),
             ("neural.variances".to_string(), b.variances.iter().map(|&v| v as f32).collect()),
             ("neural.scale".to_string(), neural.scale.clone()),
-        ]
+        ]);
+        arrays
     }
 
     /// The neural basis a checkpoint's `file` holds, its sizes checked against `k`
@@ -447,12 +451,11 @@ impl NeuralBasis {
     pub fn from_checkpoint(file: &DataFile, k: usize, n: u32) -> anyhow::Result<Self> {
         let t = (n * n) as usize;
         let read = |name: &str| file.f32(name, 1).map(|(v, _)| v.to_vec());
-        let light_moment = read("neural.light_moment")?;
+        let metric = LightMetric::from_checkpoint(&read, "neural.light_metric.", "neural.light_moment", t)?;
         let (mean, encoder, decoder) = (read("neural.mean")?, read("neural.encoder")?, read("neural.decoder")?);
         let (variances, scale) = (read("neural.variances")?, read("neural.scale")?);
         ensure!(
             (1..=t).contains(&k)
-                && light_moment.len() == t * t
                 && mean.len() == t
                 && encoder.len() == k * t
                 && decoder.len() == k * t
@@ -468,7 +471,7 @@ impl NeuralBasis {
             variances: variances.iter().map(|&v| f64::from(v)).collect(),
             texels: t,
         };
-        Ok(NeuralBasis { basis, scale, light_moment })
+        Ok(NeuralBasis { basis, scale, metric })
     }
 }
 
@@ -484,10 +487,11 @@ mod tests {
         let mut rng = SplitMix::new(3);
         let rows: Vec<f32> = (0..200 * t).map(|_| rng.uniform()).collect();
         let areas = vec![1.0f32; 200];
-        let identity: Vec<f64> = (0..t * t).map(|i| f64::from(u8::from(i / t == i % t))).collect();
+        let identity: Vec<f32> = (0..t * t).map(|i| f32::from(u8::from(i / t == i % t))).collect();
+        let identity = LightMetric::from_moment(&identity, t).unwrap();
         let chunk =
             |at: usize| -> anyhow::Result<Option<Vec<f32>>> { Ok((at < 200).then(|| rows[at * t..200 * t].to_vec())) };
-        let data = FitData { rows: &chunk, areas: &areas, light_moment: &identity, texels: t };
+        let data = FitData { rows: &chunk, areas: &areas, metric: &identity, texels: t };
         let fit = NeuralBasis::fit(&data, k, 0.0).unwrap();
         let config = NeuralRecipe { features: 4, ..NeuralRecipe::default() };
         let (features, output) = initial_decoder(d, &config, k, &mut rng);
@@ -521,9 +525,10 @@ mod tests {
         let mut rng = SplitMix::new(5);
         let rows: Vec<f32> = (0..300 * t).map(|_| rng.uniform()).collect();
         let areas = vec![1.0f32; 300];
-        let moment: Vec<f64> = (0..t * t).map(|i| if i / t == i % t { 2.0 } else { 0.3 }).collect();
+        let moment: Vec<f32> = (0..t * t).map(|i| if i / t == i % t { 2.0 } else { 0.3 }).collect();
+        let moment = LightMetric::from_moment(&moment, t).unwrap();
         let chunk = |at: usize| -> anyhow::Result<Option<Vec<f32>>> { Ok((at < 300).then(|| rows[at * t..].to_vec())) };
-        let data = FitData { rows: &chunk, areas: &areas, light_moment: &moment, texels: t };
+        let data = FitData { rows: &chunk, areas: &areas, metric: &moment, texels: t };
         let lights: Vec<f32> = (0..40 * t).map(|_| rng.uniform()).collect();
         let fit = NeuralBasis::fit_shared(&data, &lights, t, 0.5).unwrap();
         let config = NeuralRecipe { features: 3, ..NeuralRecipe::default() };

@@ -751,9 +751,10 @@ impl TransferRows<'_> {
         let texels = self.texels();
         let at = out.len();
         out.resize(at + rows.len() * texels, 0.0);
-        for (r, o) in rows.zip(out[at..].chunks_exact_mut(texels)) {
-            self.row_into(r, o);
-        }
+        // On all threads: at N = 128 decoding visibility bits costs a pass as much as
+        // its products.
+        let first = rows.start;
+        out[at..].par_chunks_exact_mut(texels.max(1)).enumerate().for_each(|(r, o)| self.row_into(first + r, o));
     }
 
     /// Rows `rows`, concatenated.

@@ -71,10 +71,14 @@ impl TransferSet {
 
     /// Rows `rows`, concatenated.
     pub fn rows(&self, rows: &[usize]) -> anyhow::Result<Vec<f32>> {
-        let mut out = Vec::with_capacity(rows.len() * self.texels);
-        for &i in rows {
-            self.push_row(i, &mut out)?;
-        }
+        use rayon::prelude::*;
+        let views = self.bakes.iter().map(|b| b.rows()).collect::<anyhow::Result<Vec<_>>>()?;
+        let mut out = vec![0.0; rows.len() * self.texels];
+        // On all threads, as `TransferRows::extend_rows`.
+        out.par_chunks_exact_mut(self.texels.max(1)).zip(rows.par_iter()).for_each(|(o, &i)| {
+            let b = self.starts.partition_point(|&s| s <= i) - 1;
+            views[b].row_into(i - self.starts[b], o);
+        });
         Ok(out)
     }
 }

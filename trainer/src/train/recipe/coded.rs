@@ -95,7 +95,7 @@ impl RecipeSteps for CodedRecipe {
         config.recipe = Recipe::Coded(refitted.clone());
         config.validate().context("fine-tune settings")?;
         let progress = crate::io::progress::spinner(&format!("fine-tuning on {}", scene.info().source));
-        let refit = with_scene_rows(scene, &code.light_moment, |data| fit(data, &refitted, config.seed))?;
+        let refit = with_scene_rows(scene, &code.metric, |data| fit(data, &refitted, config.seed))?;
         progress.finish_and_clear();
         let mut tuned = checkpoint.clone();
         tuned.networks.insert(NetId::LightEncoder, refit.light_encoder(checkpoint.resolution));
@@ -127,7 +127,10 @@ impl Run {
     fn stage1_coded(&mut self, recipe: &CodedRecipe) -> anyhow::Result<()> {
         let start = Instant::now();
         let seed = self.state.config.seed;
-        let passes = if recipe.clusters > 1 { 2 + 2 * ROUNDS } else { 2 };
+        // A basis fit's passes, then a pass that encodes every row (after the first
+        // clustering's fit and after each round's).
+        let fit_passes = crate::fit::basis::passes(self.transfer.texels()) + 1;
+        let passes = if recipe.clusters > 1 { fit_passes * (1 + ROUNDS) } else { fit_passes };
         let model = self
             .fit_training_rows("stage 1 (clustered light-weighted basis)", passes, |data| fit(data, recipe, seed))
             .context("fitting the light-weighted basis")?;

@@ -17,6 +17,7 @@ use super::Run;
 use super::checkpoint::Checkpoint;
 use crate::config::{MlpConfig, Mode, Recipe, Stage, TrainConfig};
 use crate::fit::coded::{CHUNK, ClusteredCode, FitData};
+use crate::fit::metric::LightMetric;
 use crate::fit::nets::Network;
 use crate::scene::bake::Bake;
 
@@ -226,18 +227,18 @@ impl Run {
         passes: usize,
         fit: impl FnOnce(&FitData<'_>) -> anyhow::Result<T>,
     ) -> anyhow::Result<T> {
-        let light_moment = self.training_light_moment()?;
-        self.fit_rows(&self.transfer_split.train, label, passes, &light_moment, fit)
+        let metric = self.training_light_metric()?;
+        self.fit_rows(&self.transfer_split.train, label, passes, &metric, fit)
     }
 
     /// `fit` on the transfer images `rows` of the training set (streamed by chunks, a
-    /// progress bar for `passes` passes), their area weights and `light_moment`.
+    /// progress bar for `passes` passes), their area weights and the light `metric`.
     fn fit_rows<T>(
         &self,
         rows: &[usize],
         label: &str,
         passes: usize,
-        light_moment: &[f64],
+        metric: &LightMetric,
         fit: impl FnOnce(&FitData<'_>) -> anyhow::Result<T>,
     ) -> anyhow::Result<T> {
         let all_areas = self.transfer.area_weights()?;
@@ -251,25 +252,23 @@ impl Run {
             self.transfer.rows(&rows[at..(at + CHUNK).min(rows.len())]).map(Some)
         };
         let texels = self.transfer.texels();
-        let out = fit(&FitData { rows: &chunk, areas: &areas, light_moment, texels });
+        let out = fit(&FitData { rows: &chunk, areas: &areas, metric, texels });
         progress.finish_and_clear();
         out
     }
 
     /// `E[w w^T]` of the training channels: the light metric every basis is fitted in.
-    fn training_light_moment(&self) -> anyhow::Result<Vec<f64>> {
-        let mut lights = crate::fit::basis::Moments::new(self.transfer.texels());
+    fn training_light_metric(&self) -> anyhow::Result<LightMetric> {
         let channels = &self.light_split.train;
-        lights.add(&self.lights.gather(&self.lights.weights, channels), &vec![1.0; channels.len()]);
-        lights.second_moment()
+        LightMetric::of_lights(&self.lights.gather(&self.lights.weights, channels), self.transfer.texels())
     }
 }
 
-/// `fit` on the transfer images of `scene` (streamed 2048 rows at a time), their area
-/// weights and the light metric `light_moment` (`[N^2, N^2]`): what fine-tuning reads.
+/// `fit` on the transfer images of `scene` (streamed by chunks), their area
+/// weights and the light `metric`: what fine-tuning reads.
 fn with_scene_rows<T>(
     scene: &Bake,
-    light_moment: &[f32],
+    metric: &LightMetric,
     fit: impl FnOnce(&FitData<'_>) -> anyhow::Result<T>,
 ) -> anyhow::Result<T> {
     let texels = scene.texels();
@@ -279,9 +278,8 @@ fn with_scene_rows<T>(
         if at >= vertices {
             return Ok(None);
         }
-        Ok(Some(transfer.rows_f32(at..(at + 2048).min(vertices))))
+        Ok(Some(transfer.rows_f32(at..(at + CHUNK).min(vertices))))
     };
     let areas = super::data::relative_areas(scene)?;
-    let light_moment: Vec<f64> = light_moment.iter().map(|&v| f64::from(v)).collect();
-    fit(&FitData { rows: &rows, areas: &areas, light_moment: &light_moment, texels })
+    fit(&FitData { rows: &rows, areas: &areas, metric, texels })
 }

@@ -103,7 +103,7 @@ impl RecipeSteps for NeuralRecipe {
         );
         let progress = crate::io::progress::spinner(&format!("fitting a basis to {}", scene.info().source));
         let d = self.latent_dim;
-        let (basis, decoder_data) = with_scene_rows(scene, &pretrained.light_moment, |data| {
+        let (basis, decoder_data) = with_scene_rows(scene, &pretrained.metric, |data| {
             let basis = NeuralBasis::fit(data, self.directions, self.light_ridge)?;
             let decoder_data = basis.decoder_data(data, d)?;
             Ok((basis, decoder_data))
@@ -152,8 +152,9 @@ impl Run {
     fn stage1_neural(&mut self, neural: &NeuralRecipe) -> anyhow::Result<()> {
         let start = Instant::now();
         let ridge = neural.light_ridge;
+        let passes = crate::fit::basis::passes(self.transfer.texels());
         let basis = self
-            .fit_training_rows("stage 1 (light-weighted basis)", 1, |data| match neural.mode {
+            .fit_training_rows("stage 1 (light-weighted basis)", passes, |data| match neural.mode {
                 Mode::Separate => NeuralBasis::fit(data, neural.directions, ridge),
                 Mode::Shared => {
                     let lights = self.lights.gather(&self.lights.inputs, &self.light_split.train);
@@ -238,7 +239,9 @@ impl Run {
         }
         let basis = self.state.neural().context("the run has no neural basis yet")?;
         let d = self.state.config.recipe.latent_dim();
-        let make = |rows: &[usize], label: &str| self.fit_rows(rows, label, 1, &[], |data| basis.decoder_data(data, d));
+        let make = |rows: &[usize], label: &str| {
+            self.fit_rows(rows, label, 1, &basis.metric, |data| basis.decoder_data(data, d))
+        };
         let validation = crate::train::sample(&self.transfer_split.validation, VALIDATION_ROWS);
         Ok([make(&self.transfer_split.train, "coefficients")?, make(&validation, "held-out coefficients")?])
     }
