@@ -208,23 +208,7 @@ fn streamed(
     anyhow::ensure!((1..=t).contains(&k), "a basis of {k} directions must have 1..={t}");
     let p = (k + OVERSAMPLE).min(t);
     let lift = metric.lift(ridge);
-    let (mut sums, mut total) = (vec![vec![0.0f64; t]; clusters], vec![0.0f64; clusters]);
-    pass(&mut |rows, weights, of| {
-        for ((row, &a), &c) in rows.chunks_exact(t).zip(weights).zip(of) {
-            let c = c as usize;
-            anyhow::ensure!(c < clusters, "a row of cluster {c} of {clusters}");
-            total[c] += f64::from(a);
-            for (s, &v) in sums[c].iter_mut().zip(row) {
-                *s += f64::from(a) * f64::from(v);
-            }
-        }
-        Ok(())
-    })?;
-    let means: Vec<Vec<f32>> = sums
-        .iter()
-        .zip(&total)
-        .map(|(s, &w)| s.iter().map(|&v| (v / w.max(f64::MIN_POSITIVE)) as f32).collect())
-        .collect();
+    let (means, total) = means_of(pass, clusters, t)?;
     let mut q: Vec<Mat<f64>> = (0..clusters)
         .map(|c| {
             let mut rng = SplitMix::new(mix(seed ^ (0x5b_0000 + c as u64)));
@@ -232,41 +216,7 @@ fn streamed(
         })
         .collect();
     let root = |x: MatRef<'_, f64>| metric.apply(x, lift, f64::sqrt);
-    // A Q for every cluster's block Q: one pass over the rows.
-    let times_a = |q: &[Mat<f64>]| -> anyhow::Result<Vec<Mat<f64>>> {
-        let z: Vec<Mat<f32>> =
-            q.iter().map(|q| root(q.as_ref())).map(|z| Mat::from_fn(t, p, |i, j| z[(i, j)] as f32)).collect();
-        let mut products: Vec<Mat<f64>> = vec![Mat::zeros(t, p); clusters];
-        pass(&mut |rows, weights, of| {
-            for c in 0..clusters {
-                let (own, w) = members(rows, weights, of, c as u32, t, Some(&means[c]));
-                if w.is_empty() {
-                    continue;
-                }
-                let x = MatRef::from_row_major_slice(&own, w.len(), t);
-                let mut projected = x * &z[c];
-                for (r, &a) in w.iter().enumerate() {
-                    projected.row_mut(r).iter_mut().for_each(|v| *v *= a.max(0.0));
-                }
-                let back = x.transpose() * projected;
-                for j in 0..p {
-                    for (s, &b) in products[c].col_mut(j).iter_mut().zip(back.col(j).iter()) {
-                        *s += f64::from(b);
-                    }
-                }
-            }
-            Ok(())
-        })?;
-        products
-            .iter()
-            .enumerate()
-            .map(|(c, sum)| {
-                let y = root((sum * faer::Scale(1.0 / total[c].max(f64::MIN_POSITIVE))).as_ref());
-                anyhow::ensure!(y.as_ref().is_all_finite(), "cluster {c}: a NaN or infinite value in the streamed fit");
-                Ok(y)
-            })
-            .collect()
-    };
+    let times_a = |q: &[Mat<f64>]| times_root_c_root(pass, q, &root, &means, &total);
     for _ in 0..POWER_STEPS {
         q = times_a(&q)?.into_iter().map(|y| y.qr().compute_thin_Q()).collect();
     }
@@ -282,6 +232,72 @@ fn streamed(
             let (u, values) = sorted_eigen(&small, "the streamed subspace's projection")?;
             let v = &q[c] * u.subcols(0, k);
             Ok(Some(from_metric_directions(means[c].clone(), v.as_ref(), &values[..k], metric, lift)))
+        })
+        .collect()
+}
+
+/// Each cluster's weighted mean row and total weight: one pass.
+fn means_of(pass: &Pass<'_>, clusters: usize, t: usize) -> anyhow::Result<(Vec<Vec<f32>>, Vec<f64>)> {
+    let (mut sums, mut total) = (vec![vec![0.0f64; t]; clusters], vec![0.0f64; clusters]);
+    pass(&mut |rows, weights, of| {
+        for ((row, &a), &c) in rows.chunks_exact(t).zip(weights).zip(of) {
+            let c = c as usize;
+            anyhow::ensure!(c < clusters, "a row of cluster {c} of {clusters}");
+            total[c] += f64::from(a);
+            for (s, &v) in sums[c].iter_mut().zip(row) {
+                *s += f64::from(a) * f64::from(v);
+            }
+        }
+        Ok(())
+    })?;
+    let means = sums
+        .iter()
+        .zip(&total)
+        .map(|(s, &w)| s.iter().map(|&v| (v / w.max(f64::MIN_POSITIVE)) as f32).collect())
+        .collect();
+    Ok((means, total))
+}
+
+/// `R C R Q` for every cluster's block `Q` (`[texels, p]`), `C` its rows' weighted
+/// covariance about `means`: one pass over the rows.
+fn times_root_c_root(
+    pass: &Pass<'_>,
+    q: &[Mat<f64>],
+    root: &dyn Fn(MatRef<'_, f64>) -> Mat<f64>,
+    means: &[Vec<f32>],
+    total: &[f64],
+) -> anyhow::Result<Vec<Mat<f64>>> {
+    let (t, p) = (q[0].nrows(), q[0].ncols());
+    let z: Vec<Mat<f32>> =
+        q.iter().map(|q| root(q.as_ref())).map(|z| Mat::from_fn(t, p, |i, j| z[(i, j)] as f32)).collect();
+    let mut products: Vec<Mat<f64>> = vec![Mat::zeros(t, p); q.len()];
+    pass(&mut |rows, weights, of| {
+        for (c, sum) in products.iter_mut().enumerate() {
+            let (own, w) = members(rows, weights, of, c as u32, t, Some(&means[c]));
+            if w.is_empty() {
+                continue;
+            }
+            let x = MatRef::from_row_major_slice(&own, w.len(), t);
+            let mut projected = x * &z[c];
+            for (r, &a) in w.iter().enumerate() {
+                projected.row_mut(r).iter_mut().for_each(|v| *v *= a.max(0.0));
+            }
+            let back = x.transpose() * projected;
+            for j in 0..p {
+                for (s, &b) in sum.col_mut(j).iter_mut().zip(back.col(j).iter()) {
+                    *s += f64::from(b);
+                }
+            }
+        }
+        Ok(())
+    })?;
+    products
+        .iter()
+        .enumerate()
+        .map(|(c, sum)| {
+            let y = root((sum * faer::Scale(1.0 / total[c].max(f64::MIN_POSITIVE))).as_ref());
+            anyhow::ensure!(y.as_ref().is_all_finite(), "cluster {c}: a NaN or infinite value in the streamed fit");
+            Ok(y)
         })
         .collect()
 }
