@@ -72,17 +72,6 @@ impl Moments {
         }
     }
 
-    /// Pools `other` into `self` with `other`'s weights scaled by `scale`.
-    pub fn merge(&mut self, other: &Moments, scale: f64) {
-        self.weight += other.weight * scale;
-        for (a, b) in self.sum.iter_mut().zip(&other.sum) {
-            *a += b * scale;
-        }
-        for (a, b) in self.outer.iter_mut().zip(&other.outer) {
-            *a += b * scale;
-        }
-    }
-
     /// Total weight so far.
     pub fn weight(&self) -> f64 {
         self.weight
@@ -95,12 +84,6 @@ impl Moments {
         let mean: Vec<f64> = self.sum.iter().map(|s| s / self.weight).collect();
         let cov = (0..t * t).map(|i| self.outer[i] / self.weight - mean[i / t] * mean[i % t]).collect();
         Ok((mean, cov))
-    }
-
-    /// `E[x x^T]` (no centring): for lights, where it is the metric.
-    pub fn second_moment(&self) -> anyhow::Result<Vec<f64>> {
-        anyhow::ensure!(self.weight > 0.0, "no rows to take a second moment of");
-        Ok(self.outer.iter().map(|o| o / self.weight).collect())
     }
 }
 
@@ -141,6 +124,7 @@ pub fn fit_bases(
     ridge: f64,
     seed: u64,
 ) -> anyhow::Result<Vec<Option<LinearBasis>>> {
+    anyhow::ensure!(clusters > 0, "a fit of no clusters");
     if metric.texels <= DENSE_TEXELS {
         dense(pass, clusters, metric, k, ridge)
     } else {

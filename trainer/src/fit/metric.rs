@@ -90,8 +90,8 @@ impl LightMetric {
 
     /// `f(M + lift I) x` for the columns of `x` (`[texels, p]`). Directions whose
     /// eigenvalue is below `NEGLIGIBLE` of `lift` count as `lift` alone (at N = 128
-    /// with the recipes' ridge, 1,334 of the 2,919 directions of the training lights
-    /// count); the low-rank part is multiplied in f32.
+    /// with the recipes' ridge, 1,334 of the 3,072 channels' directions count); the
+    /// low-rank part is multiplied in f32.
     pub fn apply(&self, x: MatRef<'_, f64>, lift: f64, f: impl Fn(f64) -> f64) -> Mat<f64> {
         let t = self.texels;
         let used = self.values.iter().take_while(|&&e| f64::from(e) > NEGLIGIBLE * lift).count();
