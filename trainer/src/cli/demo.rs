@@ -1,8 +1,9 @@
 //! `nbf demo`: the whole pipeline on data built into the binary (`trainer/demo/`):
-//! bake a small dragon on a floor, prepare four training environment maps, fit nbf's
-//! recipe (a clustered light-weighted basis, coded latents), export its blob, and
-//! compare it with SH and PCA under a sunset it never saw, then under a sun that
-//! rises (a time-of-day strip of `nbf sky`'s skies).
+//! bake a small dragon on a floor (at N = 128, and at 32 for "the truth at N = 32"),
+//! prepare four training environment maps, fit nbf's recipe (a clustered
+//! light-weighted basis, coded latents), export its blob, and compare it with SH, PCA
+//! and the truth at 32 under a sunset it never saw, then under a sun that rises (a
+//! time-of-day strip of `nbf sky`'s skies).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -12,6 +13,7 @@ use nbf_runtime::sky::{Sky, SkyParams};
 
 use crate::config::{CodedRecipe, Recipe, TrainConfig};
 use crate::eval::blob::Blob;
+use crate::eval::exact::OtherBake;
 use crate::eval::render::{CameraSettings, Frame};
 use crate::eval::{Baselines, Environment, EvalSettings, Row, evaluate};
 use crate::export::float_model::FloatModel;
@@ -30,7 +32,11 @@ const TRAIN_MAPS: [(&str, &[u8]); 4] = [
     ("pmndrs_city.exr", include_bytes!("../../demo/pmndrs_city.exr")),
 ];
 const TEST_MAP: (&str, &[u8]) = ("blender_sunset.exr", include_bytes!("../../demo/blender_sunset.exr"));
-const N: u32 = 32;
+/// The demo's resolution unless `--res` says otherwise: a texel 1.6 degrees wide,
+/// where a low sun's shadow has an edge (at N = 32 a texel is 6.4 degrees wide).
+pub const DEFAULT_RESOLUTION: u32 = 128;
+/// The resolution of the demo's "truth at N = 32" row.
+const LOW_RESOLUTION: u32 = 32;
 /// The demo's exposure (`nbf eval --highlight`): the brightest percent of the
 /// reference a little under white, so that a sunlit floor stays grey and the dragon's
 /// shadow reads.
@@ -58,30 +64,25 @@ pub fn config(bake: &Path, envs: &[PathBuf]) -> TrainConfig {
 }
 
 /// Runs the demo into `out`; returns the table rows.
-pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
+pub fn demo(out: &Path, n: u32) -> anyhow::Result<Vec<Row>> {
     let start = Instant::now();
     let data = out.join("data");
     std::fs::create_dir_all(&data).with_context(|| format!("cannot create {}", data.display()))?;
     let step = |k: u32, what: &str| eprintln!("[{k}/6 at {:.0} s] {what}", start.elapsed().as_secs_f64());
 
-    step(1, "baking the dragon (5,205 vertices) and its floor at N = 32, 2 rays per texel");
-    let mesh_path = unpack(&data, MESH)?;
-    let (mut m, _) = mesh::load(&mesh_path, UpAxis::Y)?;
-    let floor = m.add_floor(3.0, 64);
-    let bake_path = out.join("dragon.bake");
-    let settings = BakeSettings { resolution: N, rays_per_texel: 2, ..BakeSettings::default() };
-    bake_to_file(&m, Some(floor), MESH.0, &settings, None, &bake_path)?;
+    step(1, &format!("baking the dragon (5,205 vertices) and its floor at N = {n}, {}", rays_of(&bake_settings(n))));
+    let (bake_path, low_path) = bake_scene(&data, out, n)?;
 
     step(2, "resampling 4 training maps, 32 rotations each, and 256 skies with a sun (nbf sky)");
     let maps: Vec<PathBuf> = TRAIN_MAPS.iter().map(|&f| unpack(&data, f)).collect::<anyhow::Result<_>>()?;
     let envs_path = out.join("train.envs");
     prepare(
         &maps,
-        &EnvSettings { resolution: N, rotations: 32, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.0 },
+        &EnvSettings { resolution: n, rotations: 32, max_tilt_degrees: 5.0, seed: 1, sun_fraction: 0.0 },
         &envs_path,
     )?;
     let skies_path = out.join("skies.envs");
-    write_sweep_set(&training_skies(), N, &skies_path)?;
+    write_sweep_set(&training_skies(), n, &skies_path)?;
 
     step(3, "fitting nbf's recipe: 2 clusters, each a light-weighted basis coded in 32 bytes per vertex");
     let run_dir = out.join("run");
@@ -91,7 +92,7 @@ pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
     let float = FloatModel::new(&model)?;
     let bake = Bake::open(&bake_path)?;
     let test_path = unpack(&data, TEST_MAP)?;
-    let test = Environment::load(&test_path, N)?;
+    let test = Environment::load(&test_path, n)?;
     let blob_path = out.join("dragon.nbf");
     let report = export(&float, &bake, &ExportSettings::default(), &test.texels, &blob_path)?;
     eprintln!(
@@ -108,6 +109,9 @@ pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
     let baselines = Baselines { sh_orders: vec![4, 8], pca_k: vec![32], pca_int8_k: vec![32], ..Baselines::default() };
     let mut methods = baselines.methods(&bake)?;
     methods.push(Box::new(Blob::new("nbf", std::fs::read(&blob_path)?)));
+    if let Some(low) = &low_path {
+        methods.push(low_bake(low, vec![Environment::load(&test_path, LOW_RESOLUTION)?])?);
+    }
     let eval_dir = out.join("eval");
     let settings = EvalSettings {
         camera: CameraSettings { frame: Frame::Shadow, ..CameraSettings::default() },
@@ -120,8 +124,9 @@ pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
     let rows = evaluate(&bake, &[test], &methods, &settings)?;
     println!("\n{}", std::fs::read_to_string(eval_dir.join("results.md"))?);
 
-    step(6, "time of day: the dragon under a rising sun (nbf sky), nbf and PCA beside the reference");
-    let strip = time_of_day_strip(&bake, std::fs::read(&blob_path)?, &out.join("time_of_day"))?;
+    let beside = if low_path.is_some() { "nbf, PCA and the truth at N = 32" } else { "nbf and PCA" };
+    step(6, &format!("time of day: the dragon under a rising sun (nbf sky), {beside} beside the reference"));
+    let strip = time_of_day_strip(&bake, std::fs::read(&blob_path)?, low_path.as_deref(), &out.join("time_of_day"))?;
     println!("done in {:.0} s.", start.elapsed().as_secs_f64());
     println!(
         "images: {}/blender_sunset/ (reference.png, <method>.png, <method>_error_x5.png, sheet.png)",
@@ -135,6 +140,23 @@ pub fn demo(out: &Path) -> anyhow::Result<Vec<Row>> {
         glb_path.display()
     );
     Ok(rows)
+}
+
+/// Bakes the demo's scene at side `n` into `out/dragon.bake`, and above N = 32 also
+/// at 32 (what a perfect code at N = 32 would reach): the two paths.
+fn bake_scene(data: &Path, out: &Path, n: u32) -> anyhow::Result<(PathBuf, Option<PathBuf>)> {
+    let mesh_path = unpack(data, MESH)?;
+    let (mut m, _) = mesh::load(&mesh_path, UpAxis::Y)?;
+    let floor = m.add_floor(3.0, 64);
+    let bake_path = out.join("dragon.bake");
+    bake_to_file(&m, Some(floor), MESH.0, &bake_settings(n), None, &bake_path)?;
+    let low_path = (n > LOW_RESOLUTION).then(|| out.join(format!("dragon_{LOW_RESOLUTION}.bake")));
+    if let Some(low) = &low_path {
+        let settings = bake_settings(LOW_RESOLUTION);
+        eprintln!("  and at N = {LOW_RESOLUTION}, {}, for the row \"{}\"", rays_of(&settings), low_label());
+        bake_to_file(&m, Some(floor), MESH.0, &settings, None, low)?;
+    }
+    Ok((bake_path, low_path))
 }
 
 /// The skies the demo's light metric learns besides its 4 maps, which hold no low
@@ -157,16 +179,10 @@ const SUN_ELEVATIONS: [f32; 4] = [3.0, 10.0, 25.0, 60.0];
 /// evaluated like the sunset (nbf against PCA-32 int8) with the dragon framed into
 /// `dir`, and the contact sheets side by side in `dir` with `.png` added (the
 /// strip). Returns the strip's path.
-fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, dir: &Path) -> anyhow::Result<PathBuf> {
-    let mut envs = Vec::new();
-    for elevation_degrees in SUN_ELEVATIONS {
-        let params = SkyParams { elevation_degrees, azimuth_degrees: 120.0, ..SkyParams::default() };
-        let sky = Sky::new(params).map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
-        let mut texels = vec![[0.0f32; 3]; (N * N) as usize];
-        sky.octahedral_into(N, crate::light::sky::OCTAHEDRAL_SAMPLES, &mut texels)
-            .map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
-        envs.push(Environment::from_texels(format!("sun_{elevation_degrees}_degrees"), texels, N));
-    }
+fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, low: Option<&Path>, dir: &Path) -> anyhow::Result<PathBuf> {
+    let n = bake.info().settings.resolution;
+    let skies_at = |n: u32| SUN_ELEVATIONS.iter().map(|&e| sky(e, n)).collect::<anyhow::Result<Vec<_>>>();
+    let envs = skies_at(n)?;
     let settings = EvalSettings {
         camera: CameraSettings { frame: Frame::Shadow, width: 256, height: 256, ..CameraSettings::default() },
         albedo: [0.8; 3],
@@ -179,6 +195,9 @@ fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, dir: &Path) -> anyhow::Result<P
     let baselines = Baselines { sh_orders: vec![], pca_k: vec![], pca_int8_k: vec![32], ..Baselines::default() };
     let mut methods = baselines.methods(bake)?;
     methods.push(Box::new(Blob::new("nbf", blob)));
+    if let Some(low) = low {
+        methods.push(low_bake(low, skies_at(LOW_RESOLUTION)?)?);
+    }
     evaluate(bake, &envs, &methods, &settings)?;
     let sheets = envs
         .iter()
@@ -203,14 +222,58 @@ fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, dir: &Path) -> anyhow::Result<P
     Ok(path)
 }
 
+/// The sky of the strip with the sun at `elevation_degrees`, at side `n`.
+fn sky(elevation_degrees: f32, n: u32) -> anyhow::Result<Environment> {
+    let params = SkyParams { elevation_degrees, azimuth_degrees: 120.0, ..SkyParams::default() };
+    let sky = Sky::new(params).map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
+    let mut texels = vec![[0.0f32; 3]; (n * n) as usize];
+    sky.octahedral_into(n, crate::light::sky::OCTAHEDRAL_SAMPLES, &mut texels)
+        .map_err(|e| anyhow::anyhow!("sky at {elevation_degrees} degrees: {e}"))?;
+    Ok(Environment::from_texels(format!("sun_{elevation_degrees}_degrees"), texels, n))
+}
+
+/// How the demo bakes at side `n`: at N = 32 two jittered rays per texel; above,
+/// one ray per texel and more on shadow edges and the horizon, where one ray cannot
+/// say how much of a texel is lit (docs/RESULTS.md, "The truth at 128").
+fn bake_settings(n: u32) -> BakeSettings {
+    match n {
+        ..=LOW_RESOLUTION => BakeSettings { resolution: n, rays_per_texel: 2, ..BakeSettings::default() },
+        _ => BakeSettings { resolution: n, rays_per_texel: 1, edge_rays: EDGE_RAYS, ..BakeSettings::default() },
+    }
+}
+
+/// Rays added to each edge texel of the demo's bake above N = 32.
+const EDGE_RAYS: u32 = 8;
+
+fn rays_of(settings: &BakeSettings) -> String {
+    match settings.edge_rays {
+        0 => format!("{} rays per texel", settings.rays_per_texel),
+        e => format!("{} ray per texel, {e} more on edges", settings.rays_per_texel),
+    }
+}
+
+fn low_label() -> String {
+    format!("the truth at N = {LOW_RESOLUTION}")
+}
+
+/// The scene's bake at N = 32 as a row, integrated exactly under `environments`
+/// (the maps at its own resolution).
+fn low_bake(path: &Path, environments: Vec<Environment>) -> anyhow::Result<Box<dyn crate::eval::method::Method>> {
+    Ok(Box::new(OtherBake { name: low_label(), bake: Box::new(Bake::open(path)?), environments }))
+}
+
 #[derive(clap::Args)]
 pub(super) struct Args {
     /// Output folder.
     #[arg(long, default_value = "nbf-demo")]
     out: PathBuf,
+    /// Octahedral map side N of the bake, the maps and the model: 128 sees a low
+    /// sun's shadow edge; 32 is the demo of nbf 0.1, four times faster.
+    #[arg(long = "res", default_value_t = DEFAULT_RESOLUTION, value_parser = clap::value_parser!(u32).range(8..=128))]
+    resolution: u32,
 }
 
-pub(super) fn run(Args { out }: Args) -> anyhow::Result<()> {
-    demo(&out)?;
+pub(super) fn run(Args { out, resolution }: Args) -> anyhow::Result<()> {
+    demo(&out, resolution)?;
     Ok(())
 }

@@ -44,15 +44,10 @@ impl Cpca {
         for _ in 0..ROUNDS {
             model.clusters = (0..clusters)
                 .map(|c| {
-                    let mine: Vec<f32> = samples
-                        .chunks_exact(texels)
-                        .zip(&assignment)
-                        .filter(|(_, a)| **a == c)
-                        .flat_map(|(r, _)| r.iter().copied())
-                        .collect();
+                    let mine: Vec<usize> = (0..rows).filter(|&r| assignment[r] == c).collect();
                     // A cluster too small for its basis borrows every sample.
-                    let own = if mine.len() / texels > k { &mine[..] } else { samples };
-                    Pca::fit(own, texels, k, seed ^ c as u64)
+                    let own = (mine.len() > k).then_some(&mine[..]);
+                    Pca::fit_rows(samples, texels, own, k, seed ^ c as u64)
                 })
                 .collect::<anyhow::Result<_>>()?;
             let next = model.assign(samples)?;

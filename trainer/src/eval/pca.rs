@@ -8,9 +8,13 @@ use burn::tensor::Device;
 
 use super::method::{Method, Role, Storage};
 use super::{Environment, as_stored_int8, dot_rows, each_rows_chunk, fit_suffix};
+use crate::fit::metric::DENSE_TEXELS;
 use crate::fit::nets::{rows_tensor, to_vec};
-use crate::fit::principal::{leading_subspace, second_moment};
+use crate::fit::principal::{RowVisit, leading_subspace, second_moment, streamed_leading_subspace};
 use crate::scene::bake::Bake;
+
+/// Rows centred and projected at a time: 128 MiB of f32 at N = 128.
+const CHUNK: usize = 2048;
 
 /// A mean image and k orthonormal basis images.
 pub struct Pca {
@@ -26,33 +30,62 @@ pub struct Pca {
 impl Pca {
     /// Fits the top-`k` principal subspace of `samples` (`[rows, texels]`).
     pub fn fit(samples: &[f32], texels: usize, k: usize, seed: u64) -> anyhow::Result<Self> {
-        let rows = samples.len() / texels;
+        Self::fit_rows(samples, texels, None, k, seed)
+    }
+
+    /// Fits the top-`k` principal subspace of the rows `subset` of `samples` (all of
+    /// them for `None`). Dense up to `DENSE_TEXELS` (N = 64); above it streamed over
+    /// chunks of centred rows, so that N = 128 forms neither a 16,384^2 covariance nor
+    /// a centred copy of the samples.
+    pub fn fit_rows(
+        samples: &[f32],
+        texels: usize,
+        subset: Option<&[usize]>,
+        k: usize,
+        seed: u64,
+    ) -> anyhow::Result<Self> {
+        let all: Vec<usize>;
+        let subset = match subset {
+            Some(s) => s,
+            None => {
+                all = (0..samples.len() / texels).collect();
+                &all
+            }
+        };
+        let rows = subset.len();
         anyhow::ensure!((1..=texels).contains(&k), "PCA k = {k} must be 1..={texels} (the texel count)");
         anyhow::ensure!(rows > k, "PCA with k = {k} needs more than {k} sample images");
+        let row = |r: usize| &samples[r * texels..(r + 1) * texels];
         let mut mean = vec![0.0f64; texels];
-        for r in samples.chunks_exact(texels) {
-            for (m, &v) in mean.iter_mut().zip(r) {
+        for &r in subset {
+            for (m, &v) in mean.iter_mut().zip(row(r)) {
                 *m += f64::from(v);
             }
         }
         let mean: Vec<f32> = mean.iter().map(|m| (m / rows as f64) as f32).collect();
-        let centered: Vec<f32> =
-            samples.chunks_exact(texels).flat_map(|r| r.iter().zip(&mean).map(|(v, m)| v - m)).collect();
-        let mut once = Some(centered);
-        let covariance = second_moment(texels, |_| Ok(once.take()))?;
-        let q = leading_subspace(&covariance, texels, k, seed)?;
+        let centred = |rs: &[usize]| -> Vec<f32> {
+            rs.iter().flat_map(|&r| row(r).iter().zip(&mean).map(|(v, m)| v - m)).collect()
+        };
+        let q = if texels <= DENSE_TEXELS {
+            let mut once = Some(centred(subset));
+            leading_subspace(&second_moment(texels, |_| Ok(once.take()))?, texels, k, seed)?
+        } else {
+            let scale = 1.0 / rows as f64;
+            let pass = |visit: &mut RowVisit<'_>| subset.chunks(CHUNK).try_for_each(|rs| visit(&centred(rs), scale));
+            streamed_leading_subspace(&pass, texels, k, seed)?
+        };
         Ok(Self { mean, basis: q, k, texels })
     }
 
     /// Coefficients `[rows, k]` of images `[rows, texels]`.
     pub fn project(&self, images: &[f32]) -> anyhow::Result<Vec<f32>> {
         let device = Device::flex();
-        let centered: Vec<f32> =
-            images.chunks_exact(self.texels).flat_map(|r| r.iter().zip(&self.mean).map(|(v, m)| v - m)).collect();
         let basis = rows_tensor(self.basis.clone(), self.k, &device);
         let mut out = Vec::new();
-        for chunk in centered.chunks(4096 * self.texels) {
-            out.extend(to_vec(rows_tensor(chunk.to_vec(), self.texels, &device).matmul(basis.clone()))?);
+        for chunk in images.chunks(CHUNK * self.texels) {
+            let centred: Vec<f32> =
+                chunk.chunks_exact(self.texels).flat_map(|r| r.iter().zip(&self.mean).map(|(v, m)| v - m)).collect();
+            out.extend(to_vec(rows_tensor(centred, self.texels, &device).matmul(basis.clone()))?);
         }
         Ok(out)
     }
@@ -186,8 +219,17 @@ mod tests {
 
     #[test]
     fn recovers_a_low_rank_set_exactly() {
+        recovers_a_low_rank_set_of(64);
+    }
+
+    #[test]
+    fn recovers_a_low_rank_set_exactly_when_streamed() {
+        recovers_a_low_rank_set_of(DENSE_TEXELS + 512);
+    }
+
+    fn recovers_a_low_rank_set_of(texels: usize) {
         // Images on a 3-dimensional affine subspace: k = 3 reconstructs them.
-        let (texels, rows) = (64, 200);
+        let rows = 200;
         let mut rng = SplitMix::new(5);
         let dirs: Vec<Vec<f32>> = (0..3).map(|_| (0..texels).map(|_| rng.uniform()).collect()).collect();
         let mut samples = Vec::new();

@@ -13,7 +13,7 @@
 
 use faer::{Mat, MatRef};
 
-use crate::fit::metric::{LightMetric, sorted_eigen};
+use crate::fit::metric::{DENSE_TEXELS, LightMetric, sorted_eigen};
 use crate::fit::rng::{SplitMix, mix};
 
 /// A linear code of transfer images: `T ~ mean + sum_j c_j decoder_j`, `c_j =
@@ -87,9 +87,6 @@ impl Moments {
     }
 }
 
-/// Largest `N^2` fitted densely: moments and eigendecompositions of `N^2 x N^2`
-/// (N <= 64). Above it a fit streams the rows (`streamed`), as N = 128 needs.
-pub const DENSE_TEXELS: usize = 4096;
 /// Subspace-iteration steps of a streamed fit, each a pass over the rows (then one
 /// more for Rayleigh-Ritz).
 const POWER_STEPS: usize = 3;

@@ -9,6 +9,10 @@
 use anyhow::ensure;
 use faer::{Mat, MatRef, Side};
 
+/// Largest `N^2` fitted densely: moments and eigendecompositions of `N^2 x N^2`
+/// (N <= 64), the metric exact. Above it a fit streams the rows (`fit::basis`,
+/// `fit::principal`), as N = 128 needs.
+pub const DENSE_TEXELS: usize = 4096;
 /// Relative eigenvalue below which a direction of the light moment is taken as zero
 /// (f32 noise).
 const RANK_TOLERANCE: f64 = 1e-6;
@@ -88,24 +92,40 @@ impl LightMetric {
         ridge * (trace / self.texels.max(1) as f64).max(f64::MIN_POSITIVE)
     }
 
-    /// `f(M + lift I) x` for the columns of `x` (`[texels, p]`). Directions whose
-    /// eigenvalue is below `NEGLIGIBLE` of `lift` count as `lift` alone (at N = 128
-    /// with the recipes' ridge, 1,334 of the 3,072 channels' directions count); the
-    /// low-rank part is multiplied in f32.
+    /// `f(M + lift I) x` for the columns of `x` (`[texels, p]`). Up to
+    /// `DENSE_TEXELS` (N = 64) exact: every direction, in f64, so that the fits there
+    /// keep the figures they had with the dense moment. Above, for speed, directions
+    /// whose eigenvalue is below `NEGLIGIBLE` of `lift` count as `lift` alone (at
+    /// N = 128 with the recipes' ridge, 1,334 of the 3,072 channels' directions
+    /// count) and the low-rank part is multiplied in f32.
     pub fn apply(&self, x: MatRef<'_, f64>, lift: f64, f: impl Fn(f64) -> f64) -> Mat<f64> {
         let t = self.texels;
-        let used = self.values.iter().take_while(|&&e| f64::from(e) > NEGLIGIBLE * lift).count();
+        let exact = t <= DENSE_TEXELS;
+        let used = match exact {
+            true => self.rank(),
+            false => self.values.iter().take_while(|&&e| f64::from(e) > NEGLIGIBLE * lift).count(),
+        };
         // A full-rank metric has no complement, so f(lift) need not be finite there.
         let outside = if used == t { 0.0 } else { f(lift) };
-        let v = MatRef::from_row_major_slice(&self.directions[..used * t], used, t);
-        let x32 = Mat::<f32>::from_fn(t, x.ncols(), |i, j| x[(i, j)] as f32);
-        let mut inner = v * &x32;
-        for (j, row) in inner.row_iter_mut().enumerate() {
-            let g = (f(f64::from(self.values[j]) + lift) - outside) as f32;
-            row.iter_mut().for_each(|x| *x *= g);
-        }
-        let low_rank = v.transpose() * inner;
-        Mat::from_fn(t, x.ncols(), |i, j| outside * x[(i, j)] + f64::from(low_rank[(i, j)]))
+        let gains: Vec<f64> = self.values[..used].iter().map(|&e| f(f64::from(e) + lift) - outside).collect();
+        let directions = &self.directions[..used * t];
+        let low_rank: Mat<f64> = if exact {
+            let v = Mat::<f64>::from_fn(used, t, |j, i| f64::from(directions[j * t + i]));
+            let mut inner = &v * x;
+            for (row, &g) in inner.row_iter_mut().zip(&gains) {
+                row.iter_mut().for_each(|x| *x *= g);
+            }
+            v.transpose() * inner
+        } else {
+            let v = MatRef::from_row_major_slice(directions, used, t);
+            let mut inner = v * Mat::<f32>::from_fn(t, x.ncols(), |i, j| x[(i, j)] as f32);
+            for (row, &g) in inner.row_iter_mut().zip(&gains) {
+                row.iter_mut().for_each(|x| *x *= g as f32);
+            }
+            let product = v.transpose() * inner;
+            Mat::from_fn(t, x.ncols(), |i, j| f64::from(product[(i, j)]))
+        };
+        Mat::from_fn(t, x.ncols(), |i, j| outside * x[(i, j)] + low_rank[(i, j)])
     }
 
     /// `f(M + lift I)` itself, `[texels, texels]`: for the dense fits of N <= 64.

@@ -7,6 +7,7 @@
 
 use faer::{Mat, MatRef, Side};
 
+use crate::fit::metric::sorted_eigen;
 use crate::fit::rng::SplitMix;
 
 /// Subspace-iteration steps: enough for the captured energy to settle at k = 64 of
@@ -66,6 +67,63 @@ pub fn leading_subspace(matrix: &[f32], n: usize, k: usize, seed: u64) -> anyhow
     let (u, q) = (eig.U(), Mat::<f64>::from_fn(n, k, |r, j| f64::from(q[r * k + j])));
     let ritz = &q * u;
     Ok((0..n * k).map(|i| ritz[(i / k, order[i % k])] as f32).collect())
+}
+
+/// Columns a streamed fit iterates on beyond the `k` it keeps.
+const OVERSAMPLE: usize = 16;
+/// Subspace-iteration steps of a streamed fit, each one pass over the rows; then one
+/// more for Rayleigh-Ritz. Oversampled by 16 columns, 4 steps capture within 0.1% of
+/// the energy the dense iteration does at N = 32 (unit test below and
+/// trainer/README.md, "Linear algebra").
+pub const STREAMED_STEPS: usize = 4;
+
+/// What a [`RowPass`] calls per chunk: `visit(rows, scale)`, rows `[n, cols]`.
+pub type RowVisit<'a> = dyn FnMut(&[f32], f64) -> anyhow::Result<()> + 'a;
+
+/// One pass over the rows of a matrix, chunk by chunk: the matrix whose leading
+/// subspace [`streamed_leading_subspace`] finds is `sum scale X^T X` over its chunks.
+pub type RowPass<'a> = dyn Fn(&mut RowVisit<'_>) -> anyhow::Result<()> + 'a;
+
+/// The `k` leading eigenvectors of `G = sum scale X^T X` over the chunks `X` that
+/// `pass` visits, as the orthonormal columns of `[cols, k]` (row-major, in order of
+/// their eigenvalues), by randomized subspace iteration (Halko, Martinsson & Tropp
+/// 2011) from `seed` and Rayleigh-Ritz: [`STREAMED_STEPS`] + 1 passes, each
+/// `rows x cols x (k + 16)` multiply-adds twice, and no `cols x cols` matrix, which
+/// N = 128 cannot afford (16,384^2 per fit) and PCA does not need.
+///
+/// # Errors
+/// A `k` out of range, non-finite rows, or a factorization that fails.
+pub fn streamed_leading_subspace(pass: &RowPass<'_>, cols: usize, k: usize, seed: u64) -> anyhow::Result<Vec<f32>> {
+    anyhow::ensure!((1..=cols).contains(&k), "a subspace of dimension {k} must be 1..={cols}");
+    let p = (k + OVERSAMPLE).min(cols);
+    let mut rng = SplitMix::new(seed);
+    let mut q = Mat::<f64>::from_fn(cols, p, |_, _| f64::from(rng.uniform() - 0.5)).qr().compute_thin_Q();
+    let times_g = |q: &Mat<f64>| -> anyhow::Result<Mat<f64>> {
+        let z = Mat::<f32>::from_fn(cols, p, |i, j| q[(i, j)] as f32);
+        let mut sum = Mat::<f64>::zeros(cols, p);
+        pass(&mut |rows, scale| {
+            anyhow::ensure!(rows.len() % cols == 0, "{} values are not rows of {cols}", rows.len());
+            let x = MatRef::from_row_major_slice(rows, rows.len() / cols, cols);
+            let back = x.transpose() * (x * &z);
+            for j in 0..p {
+                for (s, &b) in sum.col_mut(j).iter_mut().zip(back.col(j).iter()) {
+                    *s += scale * f64::from(b);
+                }
+            }
+            Ok(())
+        })?;
+        anyhow::ensure!(sum.as_ref().is_all_finite(), "a NaN or infinite value in the rows of a streamed fit");
+        Ok(sum)
+    };
+    for _ in 0..STREAMED_STEPS {
+        q = times_g(&q)?.qr().compute_thin_Q();
+    }
+    let y = times_g(&q)?;
+    let small = q.transpose() * &y;
+    let small = Mat::<f64>::from_fn(p, p, |i, j| 0.5 * (small[(i, j)] + small[(j, i)]));
+    let (u, _) = sorted_eigen(&small, "the streamed subspace's projection")?;
+    let v = &q * u.subcols(0, k);
+    Ok((0..cols * k).map(|i| v[(i / k, i % k)] as f32).collect())
 }
 
 /// Orthonormal columns spanning what the `k` columns of `q` (`[rows, k]`, row-major)
@@ -156,5 +214,38 @@ mod tests {
                 (0..n).map(|t| (row[t] - (0..3).map(|j| c[j] * q[t * 3 + j]).sum::<f32>()).powi(2)).sum();
             assert!(residual < 1e-6, "a row leaves the subspace: residual {residual}");
         }
+    }
+
+    #[test]
+    fn the_streamed_subspace_captures_what_the_dense_one_does() {
+        // Rows with a decaying spectrum (variance 1/j^2 along direction j of 200) in
+        // R^256, visited in chunks: 12 directions streamed hold the energy the dense
+        // iteration's 12 do.
+        let (n, rows, k) = (256, 1500, 12);
+        let mut rng = SplitMix::new(9);
+        let dirs: Vec<Vec<f32>> = (0..200).map(|_| (0..n).map(|_| rng.uniform() - 0.5).collect()).collect();
+        let x: Vec<f32> = (0..rows)
+            .flat_map(|_| {
+                let a: Vec<f32> = (0..200).map(|j| (rng.uniform() - 0.5) / (j + 1) as f32).collect();
+                (0..n).map(|t| (0..200).map(|j| a[j] * dirs[j][t]).sum::<f32>()).collect::<Vec<_>>()
+            })
+            .collect();
+        let m = second_moment(n, |i| Ok((i == 0).then(|| x.clone()))).unwrap();
+        let captured = |q: &[f32]| -> f64 {
+            let mq = transpose_times(&m, q, n, n, k);
+            (0..k).map(|j| (0..n).map(|t| f64::from(q[t * k + j]) * f64::from(mq[t * k + j])).sum::<f64>()).sum()
+        };
+        let scale = 1.0 / rows as f64;
+        let pass = |visit: &mut RowVisit<'_>| x.chunks(300 * n).try_for_each(|c| visit(c, scale));
+        let streamed = streamed_leading_subspace(&pass, n, k, 5).unwrap();
+        let dense = leading_subspace(&m, n, k, 5).unwrap();
+        let gram = transpose_times(&streamed, &streamed, n, k, k);
+        for i in 0..k {
+            for j in 0..k {
+                assert!((gram[i * k + j] - f32::from(u8::from(i == j))).abs() < 1e-4, "not orthonormal at {i}, {j}");
+            }
+        }
+        let (s, d) = (captured(&streamed), captured(&dense));
+        assert!(s > 0.999 * d, "streamed captures {s}, dense {d}");
     }
 }

@@ -10,6 +10,7 @@
 
 pub mod checkpoint;
 pub mod data;
+pub mod memory;
 pub mod recipe;
 
 use std::collections::BTreeMap;
@@ -186,6 +187,8 @@ impl Run {
         let transfer = TransferSet::open(&config.transfer)?;
         let n = (transfer.texels() as f64).sqrt() as u32;
         ensure!(!transfer.is_empty(), "the transfer training set is empty");
+        let channels = LightSet::open(&config.envs, config.recipe.light_input())?.len();
+        memory::check(&config.recipe.steps().working_set(transfer.texels(), channels), n)?;
         let state = Checkpoint {
             networks: initial_networks(&config.recipe, config.seed, n),
             config,

@@ -14,6 +14,7 @@ use crate::fit::nets::Network;
 use crate::fit::principal::times_transpose;
 use crate::scene::bake::Bake;
 use crate::train::checkpoint::{Checkpoint, EpochReport, Solved};
+use crate::train::memory::{self, Part};
 use crate::train::{NetId, Run};
 
 impl RecipeSteps for CodedRecipe {
@@ -118,6 +119,15 @@ impl RecipeSteps for CodedRecipe {
 
     fn set_latent_dim(&mut self, latent_dim: usize) {
         self.directions = latent_dim;
+    }
+
+    fn working_set(&self, texels: usize, channels: usize) -> Vec<Part> {
+        let mut parts = memory::common(texels, channels);
+        parts.push(memory::light_metric(texels, channels));
+        parts.push(super::basis_blocks(texels, self.clusters as usize, self.directions));
+        // The codebooks' sample images, and a cluster's own gathered from them.
+        parts.push(("the codebooks' sample images", 2.0 * self.samples as f64 * texels as f64 * 4.0));
+        parts
     }
 }
 

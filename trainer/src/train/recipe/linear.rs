@@ -10,10 +10,14 @@ use anyhow::{Context as _, bail, ensure};
 
 use super::{ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, hidden_widths_ok};
 use crate::config::{LinearRecipe, MlpConfig, Mode, Stage};
+use crate::fit::metric::DENSE_TEXELS;
 use crate::fit::nets::Network;
-use crate::fit::principal::{leading_subspace, second_moment, transpose_times};
+use crate::fit::principal::{
+    RowVisit, STREAMED_STEPS, leading_subspace, second_moment, streamed_leading_subspace, transpose_times,
+};
 use crate::fit::rng::mix;
 use crate::train::checkpoint::{Checkpoint, EpochReport};
+use crate::train::memory::{self, Part};
 use crate::train::{NetId, Roles, Run};
 
 impl RecipeSteps for LinearRecipe {
@@ -90,7 +94,16 @@ impl RecipeSteps for LinearRecipe {
     fn set_latent_dim(&mut self, latent_dim: usize) {
         self.latent_dim = latent_dim;
     }
+
+    fn working_set(&self, texels: usize, channels: usize) -> Vec<Part> {
+        let mut parts = memory::common(texels, channels);
+        parts.push(super::basis_blocks(texels, 1, self.latent_dim));
+        parts
+    }
 }
+
+/// Rows read and multiplied at a time.
+const CHUNK: usize = 2048;
 
 impl Run {
     /// Stage 1 for linear autoencoders, solved: the principal subspace of the
@@ -109,27 +122,6 @@ impl Run {
         let mode = config.recipe.mode();
         let (d, texels) = (config.recipe.latent_dim(), self.transfer.texels());
         let n = f64::from(self.state.resolution) as f32;
-        let chunk = 2048;
-        let light_chunks = if mode == Mode::Shared { self.light_split.train.len().div_ceil(chunk) } else { 0 };
-        let progress = crate::io::progress::bar(
-            (self.transfer_split.train.len().div_ceil(chunk) + light_chunks) as u64,
-            "stage 1 (principal subspace)",
-        );
-        let transfer_moment = second_moment(texels, |i| {
-            progress.inc(1);
-            self.transfer_split.train.chunks(chunk).nth(i).map(|rows| self.transfer.rows(rows)).transpose()
-        })?;
-        let light_moment = || {
-            second_moment(texels, |i| {
-                progress.inc(1);
-                Ok(self
-                    .light_split
-                    .train
-                    .chunks(chunk)
-                    .nth(i)
-                    .map(|rows| self.lights.gather(&self.lights.inputs, rows)))
-            })
-        };
         let seed = mix(config.seed ^ 0x9c1);
         // Encoder `B^T / N` (`[D, texels]`) and decoder `B N` of the basis `b` (`[texels, D]`).
         let encoder =
@@ -144,22 +136,16 @@ impl Run {
         }
         let roles = Roles::of(mode);
         let networks = [roles.transfer_encoder, roles.light_encoder, roles.transfer_decoder, roles.light_decoder];
-        let moment = match mode {
-            Mode::Separate => transfer_moment.clone(),
-            Mode::Shared => transfer_moment.iter().zip(&light_moment()?).map(|(a, b)| a + b).collect(),
+        let (basis, train_loss) = if texels <= DENSE_TEXELS {
+            self.dense_principal(mode, d, seed)?
+        } else {
+            self.streamed_principal(mode, d, seed)?
         };
-        progress.finish_and_clear();
-        let basis = leading_subspace(&moment, texels, d, seed)?;
         for (i, name) in networks.into_iter().enumerate() {
             let weight = if i < 2 { encoder(&basis) } else { decoder(&basis) };
             set(&mut self.state.networks, name, weight)?;
         }
         let (val_transfer, val_light) = self.validation_reconstruction()?;
-        // Training reconstruction MSE from the second moment: (tr G - tr B^T G B) / texels.
-        let captured =
-            transpose_times(&basis, &transpose_times(&transfer_moment, &basis, texels, texels, d), texels, d, d);
-        let trace = (0..texels).map(|t| f64::from(transfer_moment[t * texels + t])).sum::<f64>();
-        let train_loss = (trace - (0..d).map(|j| f64::from(captured[j * d + j])).sum::<f64>()) / texels as f64;
         self.finish_epoch(EpochReport {
             stage: Stage::Representation,
             epoch: 1,
@@ -168,5 +154,85 @@ impl Run {
             val_secondary: val_light,
             seconds: start.elapsed().as_secs_f64(),
         })
+    }
+
+    /// Stage 1's basis from the dense second moments (N <= 64) and its training
+    /// reconstruction MSE, `(tr G - tr B^T G B) / texels` of the transfer moment `G`.
+    fn dense_principal(&self, mode: Mode, d: usize, seed: u64) -> anyhow::Result<(Vec<f32>, f64)> {
+        let texels = self.transfer.texels();
+        let light_chunks = if mode == Mode::Shared { self.light_split.train.len().div_ceil(CHUNK) } else { 0 };
+        let progress = crate::io::progress::bar(
+            (self.transfer_split.train.len().div_ceil(CHUNK) + light_chunks) as u64,
+            "stage 1 (principal subspace)",
+        );
+        let transfer_moment = second_moment(texels, |i| {
+            progress.inc(1);
+            self.transfer_split.train.chunks(CHUNK).nth(i).map(|rows| self.transfer.rows(rows)).transpose()
+        })?;
+        let light_moment = || {
+            second_moment(texels, |i| {
+                progress.inc(1);
+                Ok(self
+                    .light_split
+                    .train
+                    .chunks(CHUNK)
+                    .nth(i)
+                    .map(|rows| self.lights.gather(&self.lights.inputs, rows)))
+            })
+        };
+        let moment = match mode {
+            Mode::Separate => transfer_moment.clone(),
+            Mode::Shared => transfer_moment.iter().zip(&light_moment()?).map(|(a, b)| a + b).collect(),
+        };
+        progress.finish_and_clear();
+        let basis = leading_subspace(&moment, texels, d, seed)?;
+        let captured =
+            transpose_times(&basis, &transpose_times(&transfer_moment, &basis, texels, texels, d), texels, d, d);
+        let trace = (0..texels).map(|t| f64::from(transfer_moment[t * texels + t])).sum::<f64>();
+        let train_loss = (trace - (0..d).map(|j| f64::from(captured[j * d + j])).sum::<f64>()) / texels as f64;
+        Ok((basis, train_loss))
+    }
+
+    /// Stage 1's basis streamed over the rows (N = 128: no 16,384^2 moment), the
+    /// lights' rows counting as much in all as the transfer images' in shared mode,
+    /// and the same training MSE from one more pass.
+    fn streamed_principal(&self, mode: Mode, d: usize, seed: u64) -> anyhow::Result<(Vec<f32>, f64)> {
+        let texels = self.transfer.texels();
+        let (transfer_rows, light_rows) = (&self.transfer_split.train, &self.light_split.train);
+        let chunks = transfer_rows.len().div_ceil(CHUNK)
+            + if mode == Mode::Shared { light_rows.len().div_ceil(CHUNK) } else { 0 };
+        let progress = crate::io::progress::bar(
+            (chunks * (STREAMED_STEPS + 1) + transfer_rows.len().div_ceil(CHUNK)) as u64,
+            "stage 1 (principal subspace, streamed)",
+        );
+        let transfer_pass = |visit: &mut RowVisit<'_>| {
+            let scale = 1.0 / transfer_rows.len().max(1) as f64;
+            transfer_rows.chunks(CHUNK).try_for_each(|rows| {
+                progress.inc(1);
+                visit(&self.transfer.rows(rows)?, scale)
+            })
+        };
+        let pass = |visit: &mut RowVisit<'_>| {
+            transfer_pass(visit)?;
+            if mode == Mode::Shared {
+                let scale = 1.0 / light_rows.len().max(1) as f64;
+                light_rows.chunks(CHUNK).try_for_each(|rows| {
+                    progress.inc(1);
+                    visit(&self.lights.gather(&self.lights.inputs, rows), scale)
+                })?;
+            }
+            Ok(())
+        };
+        let basis = streamed_leading_subspace(&pass, texels, d, seed)?;
+        let (mut trace, mut captured) = (0.0f64, 0.0f64);
+        let b = faer::MatRef::from_row_major_slice(&basis, texels, d);
+        transfer_pass(&mut |rows, scale| {
+            let x = faer::MatRef::from_row_major_slice(rows, rows.len() / texels, texels);
+            trace += scale * rows.iter().map(|&v| f64::from(v) * f64::from(v)).sum::<f64>();
+            captured += scale * (x * b).norm_l2().powi(2) as f64;
+            Ok(())
+        })?;
+        progress.finish_and_clear();
+        Ok((basis, (trace - captured) / texels as f64))
     }
 }

@@ -15,11 +15,24 @@ use nbf_format::LightInput;
 
 use super::Run;
 use super::checkpoint::Checkpoint;
+use super::memory::{self, Part};
 use crate::config::{MlpConfig, Mode, Recipe, Stage, TrainConfig};
 use crate::fit::coded::{CHUNK, ClusteredCode, FitData};
 use crate::fit::metric::LightMetric;
 use crate::fit::nets::Network;
 use crate::scene::bake::Bake;
+
+/// The blocks of columns a streamed fit of `clusters` bases of `k` directions holds
+/// (`fit::basis`: the iterate, its product and its f32 copy, k + 16 columns each), or
+/// the dense moments of one below `DENSE_TEXELS`.
+fn basis_blocks(texels: usize, clusters: usize, k: usize) -> Part {
+    let t = texels as f64;
+    let bytes = match texels <= crate::fit::metric::DENSE_TEXELS {
+        true => clusters as f64 * t * t * 8.0 * 2.0,
+        false => clusters as f64 * t * (k + 16) as f64 * 20.0,
+    };
+    ("the bases being fitted", bytes)
+}
 
 /// What each recipe does, from its settings in the schema.
 pub trait RecipeSteps {
@@ -85,6 +98,12 @@ pub trait RecipeSteps {
 
     /// `nbf train --latent-dim`.
     fn set_latent_dim(&mut self, latent_dim: usize);
+
+    /// What a run holds at once at `texels` with `channels` training light channels
+    /// (`train::memory`), checked before it starts.
+    fn working_set(&self, texels: usize, channels: usize) -> Vec<Part> {
+        memory::common(texels, channels)
+    }
 }
 
 impl Recipe {

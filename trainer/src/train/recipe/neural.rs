@@ -16,6 +16,7 @@ use crate::fit::neural::{
 use crate::fit::rng::SplitMix;
 use crate::scene::bake::Bake;
 use crate::train::checkpoint::{Checkpoint, EpochReport, Solved};
+use crate::train::memory::{self, Part};
 use crate::train::{NetId, Run};
 
 impl RecipeSteps for NeuralRecipe {
@@ -139,6 +140,13 @@ impl RecipeSteps for NeuralRecipe {
 
     fn set_latent_dim(&mut self, latent_dim: usize) {
         self.latent_dim = latent_dim;
+    }
+
+    fn working_set(&self, texels: usize, channels: usize) -> Vec<Part> {
+        let mut parts = memory::common(texels, channels);
+        parts.push(memory::light_metric(texels, channels));
+        parts.push(super::basis_blocks(texels, 1, self.directions));
+        parts
     }
 }
 
