@@ -73,8 +73,8 @@ pub fn leading_subspace(matrix: &[f32], n: usize, k: usize, seed: u64) -> anyhow
 const OVERSAMPLE: usize = 16;
 /// Subspace-iteration steps of a streamed fit, each one pass over the rows; then one
 /// more for Rayleigh-Ritz. Oversampled by 16 columns, 4 steps capture within 0.1% of
-/// the energy the dense iteration does at N = 32 (unit test below and
-/// trainer/README.md, "Linear algebra").
+/// the energy the dense iteration's 60 do on a slowly decaying spectrum (unit test
+/// below).
 pub const STREAMED_STEPS: usize = 4;
 
 /// What a [`RowPass`] calls per chunk: `visit(rows, scale)`, rows `[n, cols]`.
