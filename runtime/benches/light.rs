@@ -1,11 +1,12 @@
 //! The light update of time of day, sky to light, at the reference resolution
-//! (N = 32) on one thread: the Preetham sky evaluated into the octahedral map,
+//! (N = 32, or `NBF_LIGHT_RES`) on one thread: the Preetham sky evaluated into the octahedral map,
 //! `encode_light_into` and `gpu_light` of a blob shaped like the reference model (2
 //! clusters of 183 coded directions, a 1024 -> 366 f16 light projection); beside it,
-//! in the same run, the path of a map, `resample_equirect` of a 1024 x 512 sky. Then
+//! in the same run, the path of a map, `resample_equirect` of a 1024 x 512 sky, and
+//! `encode_light_into` on the portable kernel, the fused f16 kernel's baseline. Then
 //! the totals against the 2 ms budget of a frame, and their ratio.
 //!
-//! `cargo bench -p nbf-runtime --bench light`
+//! `[NBF_LIGHT_RES=128] cargo bench -p nbf-runtime --bench light`
 
 use std::hint::black_box;
 
@@ -16,12 +17,15 @@ use nbf_runtime::sky::{Sky, SkyParams};
 use nbf_runtime::{Light, Model, Scratch};
 use nbf_tests::samples::{Recipe, Storage};
 
-const N: u32 = 32;
+/// The resolution: 32 unless `NBF_LIGHT_RES` says otherwise.
+fn resolution() -> u32 {
+    std::env::var("NBF_LIGHT_RES").ok().and_then(|v| v.parse().ok()).unwrap_or(32)
+}
 const GROUP: &str = "light_update";
 
-fn reference_shaped_blob() -> nbf_format::AlignedBytes {
+fn reference_shaped_blob(n: u32) -> nbf_format::AlignedBytes {
     Recipe {
-        resolution: N,
+        resolution: n,
         latent_dim: 366,
         vertices: 1024,
         encoder_hidden: vec![],
@@ -50,9 +54,10 @@ fn main() {
         .warm_up_time(std::time::Duration::from_secs(1))
         .measurement_time(std::time::Duration::from_secs(3))
         .configure_from_args();
-    let bytes = reference_shaped_blob();
+    let n = resolution();
+    let bytes = reference_shaped_blob(n);
     let model = Model::parse(&bytes).unwrap();
-    let mut octahedral = vec![[0.0f32; 3]; (N * N) as usize];
+    let mut octahedral = vec![[0.0f32; 3]; (n * n) as usize];
     let mut light = Box::new(Light::new());
     let mut scratch = Box::new(Scratch::new());
     let mut frame = 0u32;
@@ -61,12 +66,19 @@ fn main() {
         b.iter(|| {
             frame = frame.wrapping_add(1);
             let sky = Sky::new(black_box(sun(frame))).unwrap();
-            sky.octahedral_into(N, 1, &mut octahedral).unwrap();
+            sky.octahedral_into(n, 1, &mut octahedral).unwrap();
         })
     });
-    Sky::new(sun(1)).unwrap().octahedral_into(N, 1, &mut octahedral).unwrap();
+    Sky::new(sun(1)).unwrap().octahedral_into(n, 1, &mut octahedral).unwrap();
     group.bench_function("encode_light_into", |b| {
         b.iter(|| model.encode_light_into(black_box(&octahedral), &mut scratch, &mut light).unwrap())
+    });
+    // The same encode on the portable kernel (no F16C, no FMA): the baseline of the
+    // fused f16 kernel, in the same run.
+    let mut portable = Box::new(Scratch::new());
+    portable.use_kernel(nbf_runtime::Kernel::Portable).unwrap();
+    group.bench_function("encode_light_into_portable", |b| {
+        b.iter(|| model.encode_light_into(black_box(&octahedral), &mut portable, &mut light).unwrap())
     });
     group.bench_function("gpu_light", |b| b.iter(|| model.gpu_light(black_box(&light)).unwrap()));
     // The map path's first stage, from the same sky as an image.
@@ -82,25 +94,29 @@ fn main() {
         .collect();
     let image = Equirect { width: w, height: h, pixels: &pixels };
     group.bench_function("resample_equirect_1024x512", |b| {
-        b.iter(|| resample_equirect(black_box(&image), Quat::from_rotation_y(0.3), N, &mut octahedral).unwrap())
+        b.iter(|| resample_equirect(black_box(&image), Quat::from_rotation_y(0.3), n, &mut octahedral).unwrap())
     });
     group.finish();
     c.final_summary();
-    report();
+    report(n);
 }
 
-fn report() {
+fn report(n: u32) {
     let ms = |name: &str| nbf_tests::criterion_mean_seconds(GROUP, name).map(|s| s * 1e3);
     let (Some(sky), Some(encode), Some(gpu), Some(resample)) =
         (ms("sky_into_octahedral"), ms("encode_light_into"), ms("gpu_light"), ms("resample_equirect_1024x512"))
     else {
         return;
     };
+    let portable = ms("encode_light_into_portable").unwrap_or(f64::NAN);
     let time_of_day = sky + encode + gpu;
     let map = resample + encode + gpu;
-    println!("\nlight update at N = {N}, one thread (reference-shaped coded model):");
+    println!("\nlight update at N = {n}, one thread (reference-shaped coded model):");
     println!("  sky into the octahedral map  {sky:>8.3} ms");
-    println!("  encode_light_into            {encode:>8.3} ms");
+    println!(
+        "  encode_light_into            {encode:>8.3} ms ({:.2}x the portable kernel's {portable:.3} ms)",
+        portable / encode
+    );
     println!("  gpu_light                    {gpu:>8.3} ms");
     println!("  time of day, sky to light    {time_of_day:>8.3} ms ({:.2} of the 2 ms budget)", time_of_day / 2.0);
     println!("  a map, resampled to light    {map:>8.3} ms ({:.1}x the sky's)", map / time_of_day);

@@ -137,6 +137,50 @@ impl Octahedral {
     }
 }
 
+/// Every texel's solid angle from one quadrant's: the map is symmetric under
+/// `i -> N - 1 - i` and `j -> N - 1 - j`, so a table of `ceil(N / 2)^2` exact values
+/// (in caller-owned memory) serves all N^2, for a quarter of the exact computations.
+/// Where the memory given is too small, each value is computed exactly instead.
+#[derive(Debug)]
+pub struct SolidAngles<'t> {
+    map: Octahedral,
+    half: usize,
+    quadrant: Option<&'t [f32]>,
+}
+
+impl<'t> SolidAngles<'t> {
+    /// The table of `map` in `buffer` (at least `ceil(N / 2)^2` floats for a table).
+    pub fn new(map: Octahedral, buffer: &'t mut [f32]) -> Self {
+        let half = (map.n as usize).div_ceil(2);
+        let quadrant = buffer.get_mut(..half * half).map(|quadrant| {
+            for (index, slot) in quadrant.iter_mut().enumerate() {
+                *slot = map.solid_angle((index % half) as u32, (index / half) as u32) as f32;
+            }
+            &*quadrant
+        });
+        Self { map, half, quadrant }
+    }
+
+    /// Texels of the map, N^2.
+    pub fn texel_count(&self) -> usize {
+        self.map.texel_count()
+    }
+
+    /// The solid angle of texel `index` (`j * N + i`, below N^2).
+    #[inline]
+    pub fn get(&self, index: usize) -> f64 {
+        let n = self.map.n as usize;
+        let (i, j) = (index % n, index / n);
+        match self.quadrant {
+            Some(quadrant) => {
+                let (qi, qj) = (i.min(n - 1 - i), j.min(n - 1 - j));
+                quadrant.get(qj * self.half + qi).map_or(0.0, |&w| f64::from(w))
+            }
+            None => self.map.solid_angle(i as u32, j as u32),
+        }
+    }
+}
+
 fn sign(v: f32) -> f32 {
     if v >= 0.0 { 1.0 } else { -1.0 }
 }
@@ -364,5 +408,26 @@ mod tests {
             let back = Octahedral::decode(Octahedral::encode(d));
             assert!(back.abs_diff_eq(d, 1e-5), "{d} -> {back}");
         }
+    }
+
+    /// The quadrant table gives every texel's exact solid angle (to f32), at odd and
+    /// even N; with too little memory it computes them, the same.
+    #[test]
+    fn the_solid_angle_table_matches_every_texel() {
+        let mut buffer = [0.0f32; 64 * 64];
+        for n in [1, 2, 3, 7, 8, 31, 32, 127, 128] {
+            let map = Octahedral::new(n);
+            let table = SolidAngles::new(map, &mut buffer);
+            assert!(table.quadrant.is_some(), "N = {n} fits");
+            for index in 0..map.texel_count() {
+                let exact = map.solid_angle(index as u32 % n, index as u32 / n);
+                let got = table.get(index);
+                assert!((got - exact).abs() <= 1e-6 * exact, "N = {n}, texel {index}: {got} vs {exact}");
+            }
+        }
+        let map = Octahedral::new(130);
+        let computed = SolidAngles::new(map, &mut buffer);
+        assert!(computed.quadrant.is_none(), "65^2 values do not fit in 64^2");
+        assert_eq!(computed.get(1234), map.solid_angle(1234 % 130, 1234 / 130));
     }
 }

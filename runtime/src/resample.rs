@@ -13,7 +13,7 @@ use core::f64::consts::PI;
 use glam::{DVec3, Quat};
 
 use crate::error::Error;
-use crate::octahedral::Octahedral;
+use crate::octahedral::{Octahedral, SolidAngles};
 
 /// An equirectangular (latitude-longitude) image. Row 0 is the top (+Y); pixel
 /// `(x, y)` spans polar angle `theta in [pi y / h, pi (y + 1) / h]` and azimuth
@@ -301,9 +301,15 @@ pub fn resample_cubemap(src: &Cubemap<'_>, rotation: Quat, n: u32, out: &mut [[f
 /// its one definition (the light encoder's, which reads negative radiance as 0).
 pub fn energy(texels: &[[f32; 3]], n: u32) -> [f64; 3] {
     let map = Octahedral::new(n);
+    energy_with(texels, map.texel_count(), |index| map.solid_angle(index as u32 % map.n(), index as u32 / map.n()))
+}
+
+/// [`energy`] of the first `count` texels, with each texel's solid angle from
+/// `solid_angle` (a table of them, say).
+fn energy_with(texels: &[[f32; 3]], count: usize, solid_angle: impl Fn(usize) -> f64) -> [f64; 3] {
     let mut e = [0.0f64; 3];
-    for (index, texel) in texels.iter().enumerate().take(map.texel_count()) {
-        let w = map.solid_angle(index as u32 % map.n(), index as u32 / map.n());
+    for (index, texel) in texels.iter().enumerate().take(count) {
+        let w = solid_angle(index);
         for (acc, &c) in e.iter_mut().zip(texel) {
             *acc += f64::from(c.max(0.0)) * w;
         }
@@ -319,7 +325,15 @@ pub fn energy(texels: &[[f32; 3]], n: u32) -> [f64; 3] {
 ///
 /// [`Error::Overflow`] when a channel's energy does not fit in f32.
 pub fn checked_energy(texels: &[[f32; 3]], n: u32) -> Result<[f64; 3], Error> {
-    let e = energy(texels, n);
+    checked(energy(texels, n))
+}
+
+/// [`checked_energy`] with the solid angles of a table (the light encoder's).
+pub(crate) fn checked_energy_with(texels: &[[f32; 3]], solid_angles: &SolidAngles<'_>) -> Result<[f64; 3], Error> {
+    checked(energy_with(texels, solid_angles.texel_count(), |index| solid_angles.get(index)))
+}
+
+fn checked(e: [f64; 3]) -> Result<[f64; 3], Error> {
     if e.iter().all(|&x| (x as f32).is_finite()) {
         Ok(e)
     } else {

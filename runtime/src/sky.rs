@@ -73,10 +73,10 @@ impl Perez {
         Self(rows.map(|[a, b]| a * t + b))
     }
 
-    /// `F(theta, gamma)` from `cos theta` (view zenith) and `gamma` (angle to the sun).
-    fn f(&self, cos_theta: f64, gamma: f64) -> f64 {
+    /// `F(theta, gamma)` from `cos theta` (view zenith), `gamma` (angle to the sun)
+    /// and its cosine (the caller has it: no `cos` per channel and sample).
+    fn f(&self, cos_theta: f64, gamma: f64, cos_gamma: f64) -> f64 {
         let [a, b, c, d, e] = self.0;
-        let cos_gamma = libm::cos(gamma);
         (1.0 + a * libm::exp(b / cos_theta.max(0.01))) * (1.0 + c * libm::exp(d * gamma) + e * cos_gamma * cos_gamma)
     }
 }
@@ -90,11 +90,11 @@ struct Channel {
 
 impl Channel {
     fn new(perez: Perez, zenith: f64, sun_zenith: f64) -> Self {
-        Self { perez, scale: zenith / perez.f(1.0, sun_zenith) }
+        Self { perez, scale: zenith / perez.f(1.0, sun_zenith, libm::cos(sun_zenith)) }
     }
 
-    fn at(&self, cos_theta: f64, gamma: f64) -> f64 {
-        self.scale * self.perez.f(cos_theta, gamma)
+    fn at(&self, cos_theta: f64, gamma: f64, cos_gamma: f64) -> f64 {
+        self.scale * self.perez.f(cos_theta, gamma, cos_gamma)
     }
 }
 
@@ -238,10 +238,11 @@ impl Sky {
     }
 
     fn sky_radiance(&self, d: DVec3) -> [f32; 3] {
-        let gamma = libm::acos(d.dot(self.sun_direction).clamp(-1.0, 1.0));
-        let luminance = self.luminance.at(d.y, gamma).max(0.0);
-        let x = self.chroma_x.at(d.y, gamma);
-        let y = self.chroma_y.at(d.y, gamma);
+        let cos_gamma = d.dot(self.sun_direction).clamp(-1.0, 1.0);
+        let gamma = libm::acos(cos_gamma);
+        let luminance = self.luminance.at(d.y, gamma, cos_gamma).max(0.0);
+        let x = self.chroma_x.at(d.y, gamma, cos_gamma);
+        let y = self.chroma_y.at(d.y, gamma, cos_gamma);
         if luminance <= 0.0 || y <= 1e-6 {
             return [0.0; 3];
         }

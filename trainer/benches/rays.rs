@@ -2,7 +2,7 @@
 //! N = 32 or `NBF_RAYS_RES` (one jittered ray per texel above the horizon, the bake's
 //! own rays, in the bake's order), on one thread; with `--features embree`, Intel Embree 3 on the same rays in the same run
 //! (`rtcOccluded1`, and `rtcOccluded1M` coherent streams of one vertex's rays) and the
-//! ratios.
+//! ratios; each tracer once per round, best of 5 rounds.
 //!
 //! `[NBF_RAYS_RES=128] cargo bench -p nbf-trainer --bench rays [--features embree]`
 
@@ -70,15 +70,14 @@ mod embree {
     }
 }
 
-/// Best of `runs` timings of `f`, in seconds.
-fn best_of(runs: usize, mut f: impl FnMut()) -> f64 {
-    (0..runs)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64()
-        })
-        .fold(f64::INFINITY, f64::min)
+/// Rounds of every tracer.
+const ROUNDS: usize = 5;
+
+/// How long `f` takes, in seconds.
+fn seconds(f: impl FnOnce()) -> f64 {
+    let t = Instant::now();
+    f();
+    t.elapsed().as_secs_f64()
 }
 
 fn main() {
@@ -126,21 +125,38 @@ fn main() {
     starts.push(origins.len());
     let count = origins.len();
     let rate = |seconds: f64| count as f64 / seconds / 1e6;
-    let mut single = vec![0u8; count];
-    let single_rate = rate(best_of(3, || {
-        for ((o, d), out) in origins.iter().zip(&directions).zip(single.iter_mut()) {
-            *out = u8::from(scene.unoccluded(*o, *d));
+    // Every tracer once per round, best of the rounds: a change of clock speed or a
+    // neighbour's load during the run falls on all of them alike.
+    #[cfg(feature = "embree")]
+    embree::build(&mesh.positions, &mesh.triangles);
+    let (mut single, mut cwbvh) = (vec![0u8; count], vec![0u8; count]);
+    #[cfg(feature = "embree")]
+    let (mut theirs, mut streams) = (vec![0u8; count], vec![0u8; count]);
+    let mut best = [f64::INFINITY; 4];
+    for _ in 0..ROUNDS {
+        best[0] = best[0].min(seconds(|| {
+            for ((o, d), out) in origins.iter().zip(&directions).zip(single.iter_mut()) {
+                *out = u8::from(scene.unoccluded(*o, *d));
+            }
+        }));
+        best[1] = best[1].min(seconds(|| {
+            for ((o, d), out) in origins.iter().zip(&directions).zip(cwbvh.iter_mut()) {
+                *out = u8::from(scene.unoccluded_cwbvh(*o, *d));
+            }
+        }));
+        #[cfg(feature = "embree")]
+        {
+            best[2] = best[2].min(seconds(|| embree::occluded(&origins, &directions, &mut theirs)));
+            best[3] = best[3].min(seconds(|| embree::occluded_streams(&origins, &directions, &starts, &mut streams)));
         }
-    }));
-    let mut cwbvh = vec![0u8; count];
-    let cwbvh_rate = rate(best_of(3, || {
-        for ((o, d), out) in origins.iter().zip(&directions).zip(cwbvh.iter_mut()) {
-            *out = u8::from(scene.unoccluded_cwbvh(*o, *d));
-        }
-    }));
+    }
+    let [single_rate, cwbvh_rate, _embree_rate, _stream_rate] = best.map(rate);
     let open = single.iter().filter(|&&x| x == 1).count();
     let agree = |a: &[u8], b: &[u8]| 100.0 * a.iter().zip(b).filter(|(x, y)| x == y).count() as f64 / count as f64;
-    println!("{count} rays ({:.1}% unoccluded), one thread, M rays/s:", 100.0 * open as f64 / count as f64);
+    println!(
+        "{count} rays ({:.1}% unoccluded), one thread, M rays/s, best of {ROUNDS} interleaved rounds:",
+        100.0 * open as f64 / count as f64
+    );
     println!("  nbf (eight-wide BVH)                        {single_rate:6.2}");
     println!(
         "  obvhs CWBVH                                 {cwbvh_rate:6.2}  (agree with nbf on {:.3}%)",
@@ -148,20 +164,14 @@ fn main() {
     );
     #[cfg(feature = "embree")]
     {
-        embree::build(&mesh.positions, &mesh.triangles);
-        let mut theirs = vec![0u8; count];
-        let embree_rate = rate(best_of(3, || embree::occluded(&origins, &directions, &mut theirs)));
-        let mut streams = vec![0u8; count];
-        let stream_rate = rate(best_of(3, || embree::occluded_streams(&origins, &directions, &starts, &mut streams)));
-        println!("  Embree 3 rtcOccluded1                       {embree_rate:6.2}");
-        println!("  Embree 3 rtcOccluded1M, coherent, per vertex {stream_rate:5.2}");
+        println!("  Embree 3 rtcOccluded1                       {_embree_rate:6.2}");
+        println!("  Embree 3 rtcOccluded1M, coherent, per vertex {_stream_rate:5.2}");
         println!(
             "nbf / Embree rtcOccluded1 = {:.2}x, / Embree coherent streams = {:.2}x; they agree on {:.3}% of rays",
-            single_rate / embree_rate,
-            single_rate / stream_rate,
+            single_rate / _embree_rate,
+            single_rate / _stream_rate,
             agree(&single, &theirs)
         );
-
         embree::release();
     }
     #[cfg(not(feature = "embree"))]

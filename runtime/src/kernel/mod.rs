@@ -126,6 +126,21 @@ pub(crate) fn f16_to_f32(kernel: Kernel, src: &[half::f16], dst: &mut [f32]) {
     }
 }
 
+/// `[w . x[0], w . x[1], w . x[2]]` for f16 weights in one pass (the light encoder's
+/// first layer: N^2 weights per row, three channels), or `None` where the kernel has
+/// no such path (the portable one: its caller converts and takes its own dot
+/// products, as it always has).
+pub(crate) fn dot3_f16(kernel: Kernel, w: &[half::f16], x: [&[f32]; 3]) -> Option<[f32; 3]> {
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 | Kernel::Avx512 if kernel.is_available() => Some(x86::dot3_f16(w, x)),
+        _ => {
+            let _ = (w, x);
+            None
+        }
+    }
+}
+
 /// FMAs per accumulator per [`fma_probe`] iteration, and accumulators: enough
 /// independent chains to cover the FMA latency on current cores.
 pub const PROBE_ACCUMULATORS: usize = 12;
@@ -159,6 +174,44 @@ pub fn fma_probe(kernel: Kernel, iterations: u64, seed: f32) -> f32 {
                 }
             }
             acc.iter().flatten().sum()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use std::vec::Vec;
+
+    use super::*;
+
+    /// The fused f16 dot products agree with f64 sums on every length (the blocks of
+    /// 16 and the tail), within f32 rounding of the sum of |w x|; the portable kernel
+    /// declines.
+    #[test]
+    fn fused_f16_dot_products_match_f64_sums() {
+        let mut state = 7u32;
+        let mut next = move || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+        };
+        for len in [0usize, 1, 7, 15, 16, 17, 33, 256, 1000] {
+            let w: Vec<half::f16> = (0..len).map(|_| half::f16::from_f32(next())).collect();
+            let x: [Vec<f32>; 3] = core::array::from_fn(|_| (0..len).map(|_| 10.0 * next()).collect());
+            assert_eq!(dot3_f16(Kernel::Portable, &w, [&x[0], &x[1], &x[2]]), None);
+            for kernel in [Kernel::Avx2, Kernel::Avx512].into_iter().filter(|k| k.is_available()) {
+                let got = dot3_f16(kernel, &w, [&x[0], &x[1], &x[2]]).expect("a fused path");
+                for c in 0..3 {
+                    let terms = w.iter().zip(&x[c]).map(|(w, x)| f64::from(w.to_f32()) * f64::from(*x));
+                    let (want, size) = terms.fold((0.0, 0.0), |(s, a), t| (s + t, a + t.abs()));
+                    let error = (f64::from(got[c]) - want).abs();
+                    assert!(
+                        error <= 1e-6 * size + 1e-30,
+                        "{kernel:?}, length {len}, channel {c}: {} vs {want}",
+                        got[c]
+                    );
+                }
+            }
         }
     }
 }

@@ -212,6 +212,41 @@ pub(super) fn f16_to_f32(src: &[half::f16], dst: &mut [f32]) {
     }
 }
 
+/// `[w . x0, w . x1, w . x2]` for f16 `w`: F16C and FMA, two blocks of 8 per step
+/// (six independent sums), then the tail in scalar.
+pub(super) fn dot3_f16(w: &[half::f16], x: [&[f32]; 3]) -> [f32; 3] {
+    #[target_feature(enable = "avx2,fma,f16c")]
+    unsafe fn inner(w: &[half::f16], x: [&[f32]; 3]) -> [f32; 3] {
+        let n = w.len().min(x[0].len()).min(x[1].len()).min(x[2].len());
+        let (mut a, mut b) = ([_mm256_setzero_ps(); 3], [_mm256_setzero_ps(); 3]);
+        let mut i = 0;
+        while i + 16 <= n {
+            // SAFETY: i + 16 <= n elements in all four slices.
+            unsafe {
+                let w0 = _mm256_cvtph_ps(_mm_loadu_si128(w.as_ptr().add(i).cast()));
+                let w1 = _mm256_cvtph_ps(_mm_loadu_si128(w.as_ptr().add(i + 8).cast()));
+                for c in 0..3 {
+                    a[c] = _mm256_fmadd_ps(w0, _mm256_loadu_ps(x[c].as_ptr().add(i)), a[c]);
+                    b[c] = _mm256_fmadd_ps(w1, _mm256_loadu_ps(x[c].as_ptr().add(i + 8)), b[c]);
+                }
+            }
+            i += 16;
+        }
+        let mut out = [0.0f32; 3];
+        for c in 0..3 {
+            let mut lanes = [0.0f32; 8];
+            // SAFETY: 8 floats into an array of 8.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), _mm256_add_ps(a[c], b[c])) };
+            let tail: f32 = w[i..n].iter().zip(&x[c][i..n]).map(|(w, x)| w.to_f32() * x).sum();
+            out[c] = lanes.iter().sum::<f32>() + tail;
+        }
+        out
+    }
+
+    // SAFETY: called only when features().avx2_fma_f16c holds.
+    unsafe { inner(w, x) }
+}
+
 macro_rules! probe_fn {
     ($name:ident, $features:literal, $vec:ty, $set1:ident, $fma:ident, $add:ident, $reduce:expr) => {
         pub(super) fn $name(iterations: u64, seed: f32) -> f32 {

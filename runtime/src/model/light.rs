@@ -9,13 +9,14 @@ use nbf_format::{LightInput, Matrix, Network};
 use super::{Model, NO_MODEL, Scratch, dot, unsupported};
 use crate::error::Error;
 use crate::gpu::GpuLight;
-use crate::kernel::{BLOCK3, Kernel};
+use crate::kernel::{BLOCK3, Kernel, dot3_f16};
 use crate::limits::{MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
 use crate::network::activate;
-use crate::octahedral::Octahedral;
+use crate::octahedral::{Octahedral, SolidAngles};
 
-/// Texels of the environment read per step of the encoder's first layer.
-const TEXEL_CHUNK: usize = 64;
+/// Texels of the environment read per step of the encoder's first layer: long rows
+/// of weights per step (measured at N = 128: 1,024 texels 1.5x faster than 256).
+const TEXEL_CHUNK: usize = 1024;
 
 /// What a lighting change costs once: each channel's energy and latent, and the
 /// light half of the DPI network's first layer. Plain data, `Sync`.
@@ -133,40 +134,36 @@ impl<'a> Model<'a> {
         if let Some(index) = env.iter().position(|t| !t.iter().all(|c| c.is_finite())) {
             return Err(Error::NonFiniteTexel { index });
         }
-        let n = map.n();
-        let solid_angle = |t: usize| map.solid_angle(t as u32 % n, t as u32 / n);
-        let energy = crate::resample::checked_energy(env, n)?;
+        let encoder: &Network<'a> = self.blob.light_encoder();
+        let fail = || unsupported("scratch too small");
+        // Three channels of MAX_ENCODER_WIDTH activations each, in the scratch; after
+        // the first, a chunk of the first layer's input, after the second, the solid
+        // angles' table (up to N = 192).
+        let Scratch { a, b, row: weights, kernel, .. } = scratch;
+        let kernel = *kernel;
+        let (current, inputs) = a.split_at_mut_checked(ENCODER_SCRATCH).ok_or_else(fail)?;
+        let (x0, rest) = inputs.get_mut(..3 * TEXEL_CHUNK).ok_or_else(fail)?.split_at_mut(TEXEL_CHUNK);
+        let (x1, x2) = rest.split_at_mut(TEXEL_CHUNK);
+        let x = [x0, x1, x2];
+        let (next, table) = b.split_at_mut_checked(ENCODER_SCRATCH).ok_or_else(fail)?;
+        let solid_angles = SolidAngles::new(map, table);
+        let energy = crate::resample::checked_energy_with(env, &solid_angles)?;
         // x_t = N^2 L_t dw_t / E: the texel's share of the energy, mean 1.
         let scale = energy.map(|e| if e > 0.0 { texels as f64 / e } else { 0.0 });
         let light_input = self.blob.metadata().light_input;
-
-        let encoder: &Network<'a> = self.blob.light_encoder();
-        let fail = || unsupported("scratch too small");
-        // Three channels of MAX_ENCODER_WIDTH activations each, in the scratch.
-        let Scratch { a, b, row: weights, kernel, .. } = scratch;
-        let kernel = *kernel;
-        let (current, next) =
-            (a.get_mut(..ENCODER_SCRATCH).ok_or_else(fail)?, b.get_mut(..ENCODER_SCRATCH).ok_or_else(fail)?);
         current.fill(0.0);
         let first = encoder.first().ok_or(unsupported("empty light encoder"))?;
         // First layer: the input is N^2 texels, made chunk by chunk, never stored whole.
-        let mut x = [[0.0f32; TEXEL_CHUNK]; 3];
         for start in (0..texels).step_by(TEXEL_CHUNK) {
             let len = TEXEL_CHUNK.min(texels - start);
             for (offset, texel) in env[start..start + len].iter().enumerate() {
-                let w = solid_angle(start + offset);
+                let w = solid_angles.get(start + offset);
                 for c in 0..3 {
                     let share = (f64::from(texel[c].max(0.0)) * w * scale[c]) as f32;
                     x[c][offset] = light_encoder_input(share, light_input);
                 }
             }
-            for o in 0..first.weight.rows {
-                let w = &mut weights[..len];
-                row_segment_into(kernel, &first.weight, o, start, w).ok_or(unsupported("encoder weights"))?;
-                for c in 0..3 {
-                    current[c * MAX_ENCODER_WIDTH + o] += dot(w, &x[c][..len]);
-                }
-            }
+            add_chunk(kernel, &first.weight, start, [&x[0][..len], &x[1][..len], &x[2][..len]], weights, current)?;
         }
         finish_layer(current, first.weight.rows, first.bias, first.desc.activation);
         let (mut current, mut next) = (current, next);
@@ -228,21 +225,62 @@ pub fn light_encoder_input(share: f32, input: LightInput) -> f32 {
     }
 }
 
+/// Adds columns `start..` of `weight` times `chunk` (one slice per channel, of equal
+/// length) to `out` (three channels of `MAX_ENCODER_WIDTH`): a chunk of texels of
+/// the light encoder's first layer. `row` holds a row segment where the kernel has no
+/// fused path for the weights.
+fn add_chunk(
+    kernel: Kernel,
+    weight: &Matrix<'_>,
+    start: usize,
+    chunk: [&[f32]; 3],
+    row: &mut [f32],
+    out: &mut [f32],
+) -> Result<(), Error> {
+    let len = chunk[0].len();
+    for o in 0..weight.rows {
+        let fused = f16_row_segment(weight, o, start, len).and_then(|w| dot3_f16(kernel, w, chunk));
+        let y = match fused {
+            Some(y) => y,
+            None => {
+                let w = row.get_mut(..len).ok_or(unsupported("scratch too small"))?;
+                row_segment_into(kernel, weight, o, start, w).ok_or(unsupported("encoder weights"))?;
+                chunk.map(|x| dot(w, x))
+            }
+        };
+        for (c, y) in y.into_iter().enumerate() {
+            *out.get_mut(c * MAX_ENCODER_WIDTH + o).ok_or(unsupported("encoder width"))? += y;
+        }
+    }
+    Ok(())
+}
+
 /// `Matrix::row_segment_into`, f16 rows converted by the kernel's F16C where it
 /// has it: the light encoder's first layer reads N^2 x D weights per light.
 fn row_segment_into(kernel: Kernel, matrix: &Matrix<'_>, row: usize, start: usize, out: &mut [f32]) -> Option<()> {
-    if let nbf_format::MatrixData::F16(values) = matrix.data {
-        let end = start.checked_add(out.len()).filter(|&end| end <= matrix.cols && row < matrix.rows)?;
-        let base = row.checked_mul(matrix.cols)?;
-        crate::kernel::f16_to_f32(kernel, values.get(base.checked_add(start)?..base.checked_add(end)?)?, out);
+    if let Some(values) = f16_row_segment(matrix, row, start, out.len()) {
+        crate::kernel::f16_to_f32(kernel, values, out);
         return Some(());
     }
     matrix.row_segment_into(row, start, out)
 }
 
+/// Values `start..start + len` of row `row` of an f16 matrix; `None` for another
+/// storage or a range outside it.
+fn f16_row_segment<'m>(matrix: &Matrix<'m>, row: usize, start: usize, len: usize) -> Option<&'m [half::f16]> {
+    let nbf_format::MatrixData::F16(values) = matrix.data else { return None };
+    let end = start.checked_add(len).filter(|&end| end <= matrix.cols && row < matrix.rows)?;
+    let base = row.checked_mul(matrix.cols)?;
+    values.get(base.checked_add(start)?..base.checked_add(end)?)
+}
+
 /// Floats of the light encoder's activations: three channels of `MAX_ENCODER_WIDTH`.
 const ENCODER_SCRATCH: usize = 3 * MAX_ENCODER_WIDTH;
-const _: () = assert!(ENCODER_SCRATCH <= MAX_HIDDEN * BLOCK3 && MAX_ENCODER_WIDTH <= MAX_LATENT);
+const _: () = assert!(
+    ENCODER_SCRATCH + 3 * TEXEL_CHUNK <= MAX_HIDDEN * BLOCK3
+        && MAX_ENCODER_WIDTH <= MAX_LATENT
+        && TEXEL_CHUNK <= MAX_LATENT
+);
 
 /// `out[c][o] = W[o] . input[c]` for the three channels (each `MAX_ENCODER_WIDTH` long).
 fn matvec3(m: &Matrix<'_>, input: &[f32], out: &mut [f32], weights: &mut [f32]) -> Option<()> {

@@ -46,12 +46,7 @@ impl Scene {
             obvhs::BvhBuildParams::medium_build(),
             &mut std::time::Duration::default(),
         );
-        // Leaves of at most 8 triangles: one packet each.
-        let bvh2 = obvhs::bvh2::builder::build_bvh2_from_tris(
-            &tris,
-            obvhs::BvhBuildParams { max_prims_per_leaf: 8, ..obvhs::BvhBuildParams::medium_build() },
-            &mut std::time::Duration::default(),
-        );
+        let bvh2 = obvhs::bvh2::builder::build_bvh2_from_tris(&tris, wide::BUILD, &mut std::time::Duration::default());
         let occlusion = WideBvh::new(&bvh2, &tris);
         let triangles = bvh.primitive_indices.iter().map(|&i| tris[i as usize]).collect();
         let order = bvh.primitive_indices.clone();

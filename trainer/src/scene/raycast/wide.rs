@@ -1,21 +1,31 @@
-//! Shadow rays on an eight-wide BVH: obvhs's binary BVH (PLOC, reinsertion, leaves
-//! of up to 8 triangles) collapsed to nodes of eight children whose boxes are tested
-//! together, each leaf one packet of eight triangles tested together
-//! (Möller-Trumbore), stopping at the first hit. Plain Rust on fixed-size arrays,
-//! which the compiler vectorizes: SSE on any x86-64, AVX2 + FMA where the CPU has
-//! them (one `target_feature` copy of the loop, chosen at construction). Children
-//! are tested in stored order: the nearest box holds the surface the ray leaves,
-//! which rarely blocks it (the widths and orders tried against Embree:
-//! docs/RESULTS.md, "Shadow-ray throughput", `benches/rays.rs`).
+//! Shadow rays on an eight-wide BVH: obvhs's binary BVH ([`BUILD`]: PLOC, reinsertion,
+//! leaves of up to 8 triangles) collapsed to nodes of eight children whose boxes are tested
+//! together, each leaf one packet of eight triangles tested together (Möller-Trumbore
+//! without a division, as Embree does: the barycentrics and the distance are compared
+//! scaled by the determinant), stopping at the first hit. Where the CPU has AVX2 and
+//! FMA (chosen at construction) the loop is written in its intrinsics: one compare
+//! gives the mask of boxes the ray enters, and the leaves among them are tested before
+//! the inner nodes are pushed. Elsewhere plain Rust on fixed-size arrays, which the
+//! compiler vectorizes as SSE. Children are not sorted by distance: the nearest box
+//! holds the surface the ray leaves, which rarely blocks it (the widths and orders
+//! tried against Embree: docs/RESULTS.md, "Shadow-ray throughput", `benches/rays.rs`).
 
 use glam::{Vec3, Vec3A};
+use obvhs::BvhBuildParams;
 use obvhs::bvh2::Bvh2;
 use obvhs::bvh2::node::Bvh2Node;
 use obvhs::triangle::Triangle;
 
-/// Child slot value: a leaf (the rest holds its packets), or nothing. An empty slot's
-/// box is inverted (low +inf, high -inf), which no ray enters.
-const LEAF: u32 = 1 << 31;
+/// How the binary BVH is built: obvhs's slowest preset (triangles split before the
+/// build, every node tried for reinsertion), leaves of at most 8 triangles (one
+/// packet each), and leaves collapsed as if a node cost 8 triangle tests, not 3: a
+/// packet tests 8 at once. 9% fewer nodes and 10% fewer packets per shadow ray than
+/// the medium preset on the dragon, for 0.5 s of build instead of 0.1 s.
+pub(super) const BUILD: BvhBuildParams =
+    BvhBuildParams { max_prims_per_leaf: 8, collapse_traversal_cost: 8.0, ..BvhBuildParams::very_slow_build() };
+
+/// Child slot value of nothing. An empty slot's box is inverted (low +inf, high -inf),
+/// which no ray enters.
 const EMPTY: u32 = u32::MAX;
 /// Bits of a leaf's first packet index; the 3 bits above hold its packet count - 1.
 const PACKET_BITS: u32 = 28;
@@ -28,12 +38,14 @@ const STACK: usize = 64;
 const LANES: usize = 8;
 
 /// `WIDTH` children: their boxes per axis (`bounds[2 * axis]` lows, `[2 * axis + 1]`
-/// highs) and what each is.
+/// highs) and what each is. Four cache lines.
 #[derive(Clone, Copy)]
-#[repr(C, align(32))]
+#[repr(C, align(64))]
 struct Node {
     bounds: [[f32; WIDTH]; 6],
     child: [u32; WIDTH],
+    /// Bit `i` is set when child `i` is a leaf, so a mask of entered boxes splits in two.
+    leaves: u32,
 }
 
 const EMPTY_NODE: Node = Node {
@@ -46,16 +58,19 @@ const EMPTY_NODE: Node = Node {
         [f32::NEG_INFINITY; WIDTH],
     ],
     child: [EMPTY; WIDTH],
+    leaves: 0,
 };
 
-/// Up to eight triangles, structure of arrays: a vertex and the two edges from it.
-/// Unused lanes hold degenerate triangles, which nothing hits.
+/// Up to eight triangles, structure of arrays: a vertex, the two edges from it and
+/// their cross product (`e1 x e2`, unnormalized). Unused lanes hold degenerate
+/// triangles (all zero), which nothing hits.
 #[derive(Clone, Copy, Default)]
 #[repr(C, align(32))]
 struct Packet {
     v0: [[f32; LANES]; 3],
     e1: [[f32; LANES]; 3],
     e2: [[f32; LANES]; 3],
+    normal: [[f32; LANES]; 3],
 }
 
 /// The occlusion BVH of a triangle scene.
@@ -86,6 +101,7 @@ impl WideBvh {
             let mut node = EMPTY_NODE;
             set_bounds(&mut node, 0, root);
             node.child[0] = code;
+            node.leaves = 1;
             out.nodes.push(node);
         } else {
             out.inner(bvh, 0, triangles);
@@ -118,6 +134,7 @@ impl WideBvh {
                 if node.prim_count > 0 { self.leaf(bvh, node, triangles) } else { self.inner(bvh, c, triangles) };
             set_bounds(&mut self.nodes[at], slot, node);
             self.nodes[at].child[slot] = code;
+            self.nodes[at].leaves |= u32::from(node.prim_count > 0) << slot;
         }
         at as u32
     }
@@ -132,10 +149,12 @@ impl WideBvh {
             for (lane, &id) in group.iter().enumerate() {
                 let t = &triangles[id];
                 let (e1, e2) = (t.v1 - t.v0, t.v2 - t.v0);
+                let normal = e1.cross(e2);
                 for axis in 0..3 {
                     p.v0[axis][lane] = t.v0[axis];
                     p.e1[axis][lane] = e1[axis];
                     p.e2[axis][lane] = e2[axis];
+                    p.normal[axis][lane] = normal[axis];
                 }
             }
             self.packets.push(p);
@@ -143,7 +162,7 @@ impl WideBvh {
         let count = self.packets.len() as u32 - first;
         // More than 8 packets per leaf or 2^28 packets: the builder would need smaller leaves.
         assert!(count <= 8 && first < 1 << PACKET_BITS, "leaf too large for the wide BVH");
-        LEAF | ((count - 1) << PACKET_BITS) | first
+        ((count - 1) << PACKET_BITS) | first
     }
 
     /// Whether the ray from `origin` along `direction` (no zero component) meets
@@ -154,50 +173,33 @@ impl WideBvh {
         if self.fma {
             #[allow(unsafe_code)]
             // SAFETY: `fma` is set only when the CPU has AVX2 and FMA.
-            return unsafe { self.unoccluded_fma(origin, direction) };
+            return unsafe { self.traverse_avx2::<STACK>(origin, direction) };
         }
-        self.traverse::<false, STACK>(origin, direction)
+        self.traverse::<STACK>(origin, direction)
     }
 
-    /// The same loop compiled for AVX2 + FMA: fused slab tests, three-operand SSE.
+    /// [`WideBvh::traverse`], never inlined: the fallback of the AVX2 loop.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn unoccluded_fma(&self, origin: Vec3A, direction: Vec3) -> bool {
-        self.traverse::<true, STACK>(origin, direction)
+    #[inline(never)]
+    fn traverse_portable(&self, origin: Vec3A, direction: Vec3) -> bool {
+        self.traverse::<STACK>(origin, direction)
     }
 
-    /// The traversal keeps `INLINE` nodes to visit in an array; past that (a tree
-    /// deeper than any the builder makes for real meshes: each level adds at most 7)
-    /// they spill to a Vec, so no node is ever dropped.
+    /// The portable loop: per child, a slab test and a branch.
     #[inline(always)]
-    fn traverse<const FMA: bool, const INLINE: usize>(&self, origin: Vec3A, direction: Vec3) -> bool {
-        let o = origin.to_array();
-        let d = direction.to_array();
-        let inv = d.map(|x| 1.0 / x);
-        // Per axis, which bound a ray meets first, and origin / direction for the slab test.
-        let near: [usize; 3] = std::array::from_fn(|a| 2 * a + usize::from(inv[a] < 0.0));
-        let o_inv: [f32; 3] = std::array::from_fn(|a| o[a] * inv[a]);
-        let mut stack = [0u32; INLINE];
-        let mut spilled: Vec<u32> = Vec::new(); // allocates only when used
-        let mut depth = 1;
-        loop {
-            let index = match spilled.pop() {
-                Some(index) => index,
-                None if depth > 0 => {
-                    depth -= 1;
-                    stack[depth]
-                }
-                None => break,
-            };
+    fn traverse<const INLINE: usize>(&self, origin: Vec3A, direction: Vec3) -> bool {
+        let (o, d) = (origin.to_array(), direction.to_array());
+        let slabs = Slabs::new(o, d);
+        let mut to_visit = ToVisit::<INLINE>::root();
+        while let Some(index) = to_visit.pop() {
             let node = &self.nodes[index as usize];
             let mut t_near = [0.0f32; WIDTH];
             let mut t_far = [f32::INFINITY; WIDTH];
             for a in 0..3 {
-                let (lo, hi) = (&node.bounds[near[a]], &node.bounds[near[a] ^ 1]);
+                let (lo, hi) = (&node.bounds[slabs.near[a]], &node.bounds[slabs.near[a] ^ 1]);
                 for i in 0..WIDTH {
                     // Plain comparisons: no NaN here, so no NaN handling either.
-                    let (enter, exit) =
-                        (mul_sub::<FMA>(lo[i], inv[a], o_inv[a]), mul_sub::<FMA>(hi[i], inv[a], o_inv[a]));
+                    let (enter, exit) = (lo[i] * slabs.inv[a] - slabs.o_inv[a], hi[i] * slabs.inv[a] - slabs.o_inv[a]);
                     t_near[i] = if enter > t_near[i] { enter } else { t_near[i] };
                     t_far[i] = if exit < t_far[i] { exit } else { t_far[i] };
                 }
@@ -206,24 +208,136 @@ impl WideBvh {
                 if t_near[i] > t_far[i] {
                     continue;
                 }
-                let child = node.child[i];
-                if child & LEAF == 0 {
-                    if depth < INLINE {
-                        stack[depth] = child;
-                        depth += 1;
-                    } else {
-                        spilled.push(child);
-                    }
-                } else if child != EMPTY {
-                    let first = (child & ((1 << PACKET_BITS) - 1)) as usize;
-                    let count = ((child >> PACKET_BITS) & 7) as usize + 1;
-                    if self.packets[first..first + count].iter().any(|p| p.hit(&o, &d)) {
-                        return false;
-                    }
+                if node.leaves & (1 << i) == 0 {
+                    to_visit.push(node.child[i]);
+                } else if self.leaf_packets(node.child[i]).iter().any(|p| p.hit(&o, &d)) {
+                    return false;
                 }
             }
         }
         true
+    }
+
+    /// The same traversal in AVX2 + FMA intrinsics: the eight slab tests fused, one
+    /// mask of the boxes entered, their leaves tested before their inner nodes are
+    /// pushed (a leaf may end the ray at once). Its stack of nodes to visit is an
+    /// array alone: a ray that would overflow it starts again on the portable loop,
+    /// which spills. (A `Vec` for spilling here, even unused, costs 10%.)
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn traverse_avx2<const INLINE: usize>(&self, origin: Vec3A, direction: Vec3) -> bool {
+        use std::arch::x86_64::*;
+        let (o, d) = (origin.to_array(), direction.to_array());
+        let slabs = Slabs::new(o, d);
+        let inv = [_mm256_set1_ps(slabs.inv[0]), _mm256_set1_ps(slabs.inv[1]), _mm256_set1_ps(slabs.inv[2])];
+        let o_inv = [_mm256_set1_ps(slabs.o_inv[0]), _mm256_set1_ps(slabs.o_inv[1]), _mm256_set1_ps(slabs.o_inv[2])];
+        let (near, far) = (slabs.near, [slabs.near[0] ^ 1, slabs.near[1] ^ 1, slabs.near[2] ^ 1]);
+        let mut stack = [0u32; INLINE];
+        let mut depth = 1;
+        while depth > 0 {
+            depth -= 1;
+            let node = &self.nodes[stack[depth] as usize];
+            let [nx, ny, nz] = slab_distances(&node.bounds, near, inv, o_inv);
+            let [fx, fy, fz] = slab_distances(&node.bounds, far, inv, o_inv);
+            let t_near = _mm256_max_ps(_mm256_max_ps(nx, ny), _mm256_max_ps(nz, _mm256_setzero_ps()));
+            let t_far = _mm256_min_ps(_mm256_min_ps(fx, fy), _mm256_min_ps(fz, _mm256_set1_ps(f32::INFINITY)));
+            let entered = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t_near, t_far)) as u32;
+            for i in Bits(entered & node.leaves) {
+                for packet in self.leaf_packets(node.child[i]) {
+                    if packet.hit_avx2(&o, &d) {
+                        return false;
+                    }
+                }
+            }
+            for i in Bits(entered & !node.leaves) {
+                if depth == INLINE {
+                    return self.traverse_portable(origin, direction);
+                }
+                stack[depth] = node.child[i];
+                depth += 1;
+            }
+        }
+        true
+    }
+
+    /// The packets of the leaf with child code `child`.
+    #[inline(always)]
+    fn leaf_packets(&self, child: u32) -> &[Packet] {
+        let first = (child & ((1 << PACKET_BITS) - 1)) as usize;
+        let count = ((child >> PACKET_BITS) & 7) as usize + 1;
+        &self.packets[first..first + count]
+    }
+}
+
+/// A ray set up for slab tests: per axis its inverse direction, `origin / direction`,
+/// and which bound it meets first (`bounds[near]`, the other is `near ^ 1`).
+struct Slabs {
+    inv: [f32; 3],
+    o_inv: [f32; 3],
+    near: [usize; 3],
+}
+
+impl Slabs {
+    #[inline(always)]
+    fn new(o: [f32; 3], d: [f32; 3]) -> Self {
+        let inv = d.map(|x| 1.0 / x);
+        Self {
+            inv,
+            o_inv: std::array::from_fn(|a| o[a] * inv[a]),
+            near: std::array::from_fn(|a| 2 * a + usize::from(inv[a] < 0.0)),
+        }
+    }
+}
+
+/// Nodes still to visit: `INLINE` of them in an array; past that (a tree deeper than
+/// any the builder makes for real meshes: each level adds at most 7) they spill to a
+/// Vec, so no node is ever dropped. Starts with the root, node 0.
+struct ToVisit<const INLINE: usize> {
+    inline: [u32; INLINE],
+    depth: usize,
+    spilled: Vec<u32>, // allocates only when used
+}
+
+impl<const INLINE: usize> ToVisit<INLINE> {
+    #[inline(always)]
+    fn root() -> Self {
+        Self { inline: [0; INLINE], depth: 1, spilled: Vec::new() }
+    }
+
+    #[inline(always)]
+    fn push(&mut self, node: u32) {
+        if self.depth < INLINE {
+            self.inline[self.depth] = node;
+            self.depth += 1;
+        } else {
+            self.spilled.push(node);
+        }
+    }
+
+    #[inline(always)]
+    fn pop(&mut self) -> Option<u32> {
+        if let Some(node) = self.spilled.pop() {
+            return Some(node);
+        }
+        self.depth = self.depth.checked_sub(1)?;
+        Some(self.inline[self.depth])
+    }
+}
+
+/// The indices of the set bits of a mask, lowest first.
+struct Bits(u32);
+
+impl Iterator for Bits {
+    type Item = usize;
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<usize> {
+        if self.0 == 0 {
+            return None;
+        }
+        let i = self.0.trailing_zeros() as usize;
+        self.0 &= self.0 - 1;
+        Some(i)
     }
 }
 
@@ -236,30 +350,110 @@ fn set_bounds(node: &mut Node, slot: usize, child: &Bvh2Node) {
 
 impl Packet {
     /// Whether the ray meets any of the packet's triangles at a distance above 0.
+    /// With `c = v0 - o`, `r = c x d` and `det = n . d`, the ray meets a triangle at
+    /// barycentrics `(r . e2, -(r . e1)) / det` and distance `(n . c) / det`; all three
+    /// are compared scaled by `|det|`, so there is no division.
     #[inline]
     fn hit(&self, o: &[f32; 3], d: &[f32; 3]) -> bool {
         let mut any = false;
         for i in 0..LANES {
-            let (e1, e2) =
-                ([self.e1[0][i], self.e1[1][i], self.e1[2][i]], [self.e2[0][i], self.e2[1][i], self.e2[2][i]]);
-            let p = cross(d, &e2);
-            let det = dot(&e1, &p);
-            let s = [o[0] - self.v0[0][i], o[1] - self.v0[1][i], o[2] - self.v0[2][i]];
-            let q = cross(&s, &e1);
-            let inv = 1.0 / det;
-            let u = dot(&s, &p) * inv;
-            let v = dot(d, &q) * inv;
-            let t = dot(&e2, &q) * inv;
-            any |= det != 0.0 && u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 0.0 && t < f32::INFINITY;
+            let lane = |rows: &[[f32; LANES]; 3]| [rows[0][i], rows[1][i], rows[2][i]];
+            let (v0, e1, e2, n) = (lane(&self.v0), lane(&self.e1), lane(&self.e2), lane(&self.normal));
+            let c = [v0[0] - o[0], v0[1] - o[1], v0[2] - o[2]];
+            let r = cross(&c, d);
+            let det = dot(&n, d);
+            let sign = if det < 0.0 { -1.0 } else { 1.0 };
+            let (u, v, t) = (dot(&r, &e2) * sign, -dot(&r, &e1) * sign, dot(&n, &c) * sign);
+            any |= det != 0.0 && u >= 0.0 && v >= 0.0 && u + v <= det.abs() && t > 0.0;
         }
         any
     }
+
+    /// [`Packet::hit`] in AVX2 + FMA intrinsics, the sign flips as XORs.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    fn hit_avx2(&self, o: &[f32; 3], d: &[f32; 3]) -> bool {
+        use std::arch::x86_64::*;
+        let d = [_mm256_set1_ps(d[0]), _mm256_set1_ps(d[1]), _mm256_set1_ps(d[2])];
+        let v0 = rows(&self.v0);
+        let c = [
+            _mm256_sub_ps(v0[0], _mm256_set1_ps(o[0])),
+            _mm256_sub_ps(v0[1], _mm256_set1_ps(o[1])),
+            _mm256_sub_ps(v0[2], _mm256_set1_ps(o[2])),
+        ];
+        let r = [
+            _mm256_fmsub_ps(c[1], d[2], _mm256_mul_ps(c[2], d[1])),
+            _mm256_fmsub_ps(c[2], d[0], _mm256_mul_ps(c[0], d[2])),
+            _mm256_fmsub_ps(c[0], d[1], _mm256_mul_ps(c[1], d[0])),
+        ];
+        let n = rows(&self.normal);
+        let det = dot8(n, d);
+        let negative_zero = _mm256_set1_ps(-0.0);
+        let sign = _mm256_and_ps(det, negative_zero);
+        let abs_det = _mm256_xor_ps(det, sign);
+        let u = _mm256_xor_ps(dot8(r, rows(&self.e2)), sign);
+        let v = _mm256_xor_ps(dot8(r, rows(&self.e1)), _mm256_xor_ps(sign, negative_zero));
+        let t = _mm256_xor_ps(dot8(n, c), sign);
+        let zero = _mm256_setzero_ps();
+        let inside = _mm256_and_ps(
+            _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(u, zero), _mm256_cmp_ps::<_CMP_GE_OQ>(v, zero)),
+            _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_add_ps(u, v), abs_det),
+        );
+        let ahead = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(t, zero), _mm256_cmp_ps::<_CMP_NEQ_OQ>(det, zero));
+        _mm256_movemask_ps(_mm256_and_ps(inside, ahead)) != 0
+    }
 }
 
-/// `a b - c`, fused where the CPU has FMA (elsewhere `mul_add` is a slow library call).
-#[inline(always)]
-fn mul_sub<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
-    if FMA { a.mul_add(b, -c) } else { a * b - c }
+// The AVX2 helpers are functions with the target feature, not closures: a closure
+// does not inherit it, and its intrinsics then stay calls (measured: 20% slower).
+
+/// Eight floats into a register.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn load(row: &[f32; 8]) -> std::arch::x86_64::__m256 {
+    #[allow(unsafe_code)]
+    // SAFETY: reads the 8 floats `row` holds; the CPU has AVX.
+    unsafe {
+        std::arch::x86_64::_mm256_loadu_ps(row.as_ptr())
+    }
+}
+
+/// A packet's three rows of one quantity.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn rows(r: &[[f32; 8]; 3]) -> [std::arch::x86_64::__m256; 3] {
+    [load(&r[0]), load(&r[1]), load(&r[2])]
+}
+
+/// Eight dot products of 3-vectors.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn dot8(a: [std::arch::x86_64::__m256; 3], b: [std::arch::x86_64::__m256; 3]) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    _mm256_fmadd_ps(a[0], b[0], _mm256_fmadd_ps(a[1], b[1], _mm256_mul_ps(a[2], b[2])))
+}
+
+/// Per box, the distance along the ray to the bound rows `side` (one per axis) on each
+/// axis: where it enters (`side` = the near rows) or leaves each slab.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn slab_distances(
+    bounds: &[[f32; 8]; 6],
+    side: [usize; 3],
+    inv: [std::arch::x86_64::__m256; 3],
+    o_inv: [std::arch::x86_64::__m256; 3],
+) -> [std::arch::x86_64::__m256; 3] {
+    use std::arch::x86_64::*;
+    [
+        _mm256_fmsub_ps(load(&bounds[side[0]]), inv[0], o_inv[0]),
+        _mm256_fmsub_ps(load(&bounds[side[1]]), inv[1], o_inv[1]),
+        _mm256_fmsub_ps(load(&bounds[side[2]]), inv[2], o_inv[2]),
+    ]
 }
 
 #[inline(always)]
@@ -289,11 +483,7 @@ mod tests {
                 Triangle { v0: c + point() * 0.5, v1: c + point() * 0.5, v2: c + point() * 0.5 }
             })
             .collect();
-        let bvh2 = obvhs::bvh2::builder::build_bvh2_from_tris(
-            &triangles,
-            obvhs::BvhBuildParams { max_prims_per_leaf: 8, ..obvhs::BvhBuildParams::medium_build() },
-            &mut std::time::Duration::default(),
-        );
+        let bvh2 = obvhs::bvh2::builder::build_bvh2_from_tris(&triangles, BUILD, &mut std::time::Duration::default());
         let wide = WideBvh::new(&bvh2, &triangles);
         let (mut blocked, mut rng) = (0, SplitMix::new(12));
         for _ in 0..4000 {
@@ -302,16 +492,24 @@ mod tests {
             let mut one = Packet::default();
             let brute = triangles.iter().any(|t| {
                 let (e1, e2) = (t.v1 - t.v0, t.v2 - t.v0);
+                let normal = e1.cross(e2);
                 for a in 0..3 {
-                    (one.v0[a][0], one.e1[a][0], one.e2[a][0]) = (t.v0[a], e1[a], e2[a]);
+                    (one.v0[a][0], one.e1[a][0], one.e2[a][0], one.normal[a][0]) = (t.v0[a], e1[a], e2[a], normal[a]);
                 }
                 one.hit(&origin.to_array(), &direction.to_array())
             });
             assert_eq!(wide.unoccluded(origin, direction), !brute, "ray from {origin} along {direction}");
             // The path of CPUs without AVX2 + FMA, whichever this one takes.
-            assert_eq!(wide.traverse::<false, STACK>(origin, direction), !brute, "portable path, ray from {origin}");
+            assert_eq!(wide.traverse::<STACK>(origin, direction), !brute, "portable path, ray from {origin}");
             // A stack of one: every other node to visit spills, none is lost.
-            assert_eq!(wide.traverse::<false, 1>(origin, direction), !brute, "spilling, ray from {origin}");
+            assert_eq!(wide.traverse::<1>(origin, direction), !brute, "spilling, ray from {origin}");
+            #[cfg(target_arch = "x86_64")]
+            if wide.fma {
+                #[allow(unsafe_code)]
+                // SAFETY: the CPU has AVX2 and FMA.
+                let spilled = unsafe { wide.traverse_avx2::<1>(origin, direction) };
+                assert_eq!(spilled, !brute, "spilling on the AVX2 path, ray from {origin}");
+            }
             blocked += usize::from(brute);
         }
         assert!((200..3800).contains(&blocked), "the test needs both outcomes: {blocked} of 4000 blocked");
