@@ -405,8 +405,9 @@ impl Packet {
     }
 }
 
-// The AVX2 helpers are functions with the target feature, not closures: a closure
-// does not inherit it, and its intrinsics then stay calls (measured: 20% slower).
+// The AVX2 helpers are `#[inline]` functions with the target feature, so that they
+// inline into the AVX2 loop. (Closures were replaced on that reasoning too; measured,
+// it made no difference beyond noise.)
 
 /// Eight floats into a register.
 #[cfg(target_arch = "x86_64")]
