@@ -113,6 +113,9 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
     let bake = d.join("tetra.bake");
     let settings = BakeSettings { resolution: 4, rays_per_texel: 1, ..BakeSettings::default() };
     bake_to_file(&mesh, Some(floor), "tetra", &settings, None, &bake).unwrap();
+    // The same rays averaged down (`nbf downsample`): images with `downsampled_from`.
+    let downsampled = d.join("tetra_downsampled.bake");
+    nbf_trainer::scene::downsample::downsample(&bake, 2, &downsampled).unwrap();
     let envs = d.join("sky.envs");
     let env_settings = EnvSettings { resolution: 4, rotations: 2, max_tilt_degrees: 10.0, seed: 1, sun_fraction: 0.5 };
     prepare(std::slice::from_ref(&hdr), &env_settings, &envs).unwrap();
@@ -182,7 +185,7 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
         ("load_glb", vec![("tetrahedron_on_floor.glb", glb)]),
         ("load_hdr", vec![("sky.hdr", read(&hdr))]),
         ("load_exr", vec![("sky.exr", read(&exr))]),
-        ("load_bake", vec![("tetra.bake", read(&bake))]),
+        ("load_bake", vec![("tetra.bake", read(&bake)), ("tetra_downsampled.bake", read(&downsampled))]),
         ("load_envs", vec![("sky.envs", read(&envs))]),
         ("load_ckpt", vec![("run.ckpt", read(&ckpt)), ("neural.ckpt", read(&neural_ckpt))]),
     ])

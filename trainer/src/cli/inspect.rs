@@ -209,8 +209,9 @@ fn bake_summary(bake: &Bake) -> String {
         Storage::Images => "transfer images (f16)",
         Storage::Visibility => "visibility bits (one ray per texel; the cosine follows from the normal)",
     };
+    let from = i.downsampled_from.map_or(String::new(), |f| format!(", averaged down from {f}x{f}"));
     format!(
-        "source: {}\nvertices {}..{} of {}{floor}\noctahedral {}x{}, settings {}\nstores {stored}: {} bytes per vertex\n",
+        "source: {}\nvertices {}..{} of {}{floor}\noctahedral {}x{}{from}, settings {}\nstores {stored}: {} bytes per vertex\n",
         i.source,
         i.first_vertex,
         i.first_vertex + i.vertex_count,

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 mod bake;
 pub mod demo;
+mod downsample;
 mod envs;
 mod eval;
 mod export;
@@ -31,6 +32,9 @@ enum Command {
     Bake(bake::Args),
     /// Join bake shards of one mesh into one bake file.
     Merge(merge::Args),
+    /// Average a bake down to a coarser octahedral side, from the same rays: what a
+    /// perfect code at that side would reach.
+    Downsample(downsample::Args),
     /// Resample HDR environment maps (.hdr, .exr) into an octahedral environment set.
     Envs(envs::Args),
     /// Write clear skies with a sun (Preetham et al. 1999) as .hdr maps: one, or a
@@ -59,6 +63,7 @@ impl Cli {
         match self.command {
             Command::Bake(args) => bake::run(args),
             Command::Merge(args) => merge::run(args),
+            Command::Downsample(args) => downsample::run(args),
             Command::Envs(args) => envs::run(args),
             Command::Sky(args) => sky::run(args),
             Command::Train(args) => train::run(args),
@@ -168,9 +173,11 @@ fn float_in(s: &str, lo: f32, hi: f32, low: Low) -> Result<f32, String> {
     }
 }
 
-/// `NAME=FILE` of `--blob` and `--bake`.
+/// `NAME=FILE` of `--blob` and `--bake`, split at the last `=`: a name may hold one
+/// ("the truth at N = 32"), a file name seldom does.
 fn name_and_path<'a>(value: &'a str, flag: &str) -> anyhow::Result<(&'a str, PathBuf)> {
-    let (name, path) = value.split_once('=').ok_or_else(|| anyhow::anyhow!("{flag} takes NAME=FILE, not {value:?}"))?;
+    let (name, path) =
+        value.rsplit_once('=').ok_or_else(|| anyhow::anyhow!("{flag} takes NAME=FILE, not {value:?}"))?;
     Ok((name, PathBuf::from(path)))
 }
 

@@ -413,6 +413,10 @@ pub struct BakeInfo {
     pub source: String,
     /// CRC-32 of positions and triangles: shards of one mesh agree on it.
     pub mesh_crc: u32,
+    /// The side of the bake this one was averaged down from (`nbf downsample`), whose
+    /// rays it holds; absent for a bake of its own rays.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub downsampled_from: Option<u32>,
 }
 
 fn mesh_crc(mesh: &Mesh) -> u32 {
@@ -422,7 +426,7 @@ fn mesh_crc(mesh: &Mesh) -> u32 {
     h.finalize()
 }
 
-fn specs(mesh: &Mesh, rows: u32, storage: Storage, resolution: u32) -> Vec<ArraySpec> {
+pub(crate) fn bake_specs(mesh: &Mesh, rows: u32, storage: Storage, resolution: u32) -> Vec<ArraySpec> {
     let (dtype, cols) = storage.columns(resolution);
     vec![
         ArraySpec::new("positions", Dtype::F32, mesh.positions.len() as u64, 3),
@@ -432,7 +436,7 @@ fn specs(mesh: &Mesh, rows: u32, storage: Storage, resolution: u32) -> Vec<Array
     ]
 }
 
-fn write_mesh(writer: &mut DataFileWriter, mesh: &Mesh) -> anyhow::Result<()> {
+pub(crate) fn write_mesh(writer: &mut DataFileWriter, mesh: &Mesh) -> anyhow::Result<()> {
     writer.write(bytemuck::cast_slice(&mesh.positions))?;
     writer.write(bytemuck::cast_slice(&mesh.normals))?;
     writer.write(bytemuck::cast_slice(&mesh.triangles))
@@ -499,9 +503,10 @@ fn bake_placed(
         floor_first_vertex,
         source: source.into(),
         mesh_crc: mesh_crc(mesh),
+        downsampled_from: None,
     };
     let storage = Storage::of(settings);
-    let specs = specs(mesh, info.vertex_count, storage, settings.resolution);
+    let specs = bake_specs(mesh, info.vertex_count, storage, settings.resolution);
     let mut writer = DataFileWriter::create(out, Kind::Bake, &serde_json::to_value(&info)?, specs)?;
     write_mesh(&mut writer, mesh)?;
     let progress = crate::io::progress::bar(u64::from(info.vertex_count), "baking");
@@ -812,7 +817,7 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> anyhow::Result<()> {
         bakes.iter().all(|b| b.storage == first.storage),
         "the shards store their rays differently (visibility bits and images): bake them with one version of nbf"
     );
-    let specs = specs(&mesh, expected, first.storage, first.info.settings.resolution);
+    let specs = bake_specs(&mesh, expected, first.storage, first.info.settings.resolution);
     let mut writer = DataFileWriter::create(out, Kind::Bake, &serde_json::to_value(&info)?, specs)?;
     write_mesh(&mut writer, &mesh)?;
     for b in &bakes {
@@ -823,11 +828,11 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> anyhow::Result<()> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// Vertices on a floor under a roof that shades part of their sky.
-    fn shaded_floor() -> Mesh {
+    pub(crate) fn shaded_floor() -> Mesh {
         let mut positions = vec![Vec3::new(-1.0, 0.5, -1.0), Vec3::new(1.0, 0.5, -1.0), Vec3::new(0.0, 0.5, 1.0)];
         let mut normals = vec![Vec3::NEG_Y; 3];
         for k in 0..12 {

@@ -3,6 +3,7 @@
 //! ground truth shaded from a bake.
 
 pub mod bake;
+pub mod downsample;
 pub mod list;
 pub mod raycast;
 pub mod truth;
