@@ -50,10 +50,11 @@ case $RES in
     # Two bakes of 64 rays per texel with different seeds differ by less than 0.3
     # mean 8-bit RMSE under the test maps (the row "second bake" measures it).
     TRUTH="--rays-per-texel 64"
-    # At most 150,000 transfer images (the 8 objects' training split, 143,768,
-    # whole; a sample of the 30 objects' 310,000), so that 30 objects take the time of 8.
-    SAMPLE="--max-training-images 150000"
-    NET_SAMPLE=$SAMPLE PAPER_EPOCHS="" LINEAR_EPOCHS=""
+    # The networks train on at most 150,000 transfer images (the 8 objects' training
+    # split, 143,768, whole; a sample of the 30 objects' 310,000), so that 30 objects
+    # take the time of 8.
+    # nbf's coded and neural recipes take every image.
+    NET_SAMPLE="--max-training-images 150000" SAMPLE="" PAPER_EPOCHS="" LINEAR_EPOCHS=""
     ALL=1
     ;;
   *) echo "reference experiment: NBF_REFERENCE_RES must be 128 or 32, not $RES" >&2; exit 1 ;;
