@@ -24,6 +24,12 @@ if [ ! -d "$A/meshes" ]; then
   echo "reference experiment: $A is missing (set NBF_ASSETS); nothing to do" >&2
   exit 1
 fi
+# The contact sheets are halved at the end (scripts/halve_sheets.py): a missing
+# Pillow fails before the hour of work, not after it.
+if ! python3 -c 'import PIL' 2>/dev/null; then
+  echo "reference experiment: python3 with Pillow is needed (pip install pillow matplotlib)" >&2
+  exit 1
+fi
 RES=${NBF_REFERENCE_RES:-128}
 case $RES in
   128)
@@ -69,15 +75,21 @@ mkdir -p "$OUT"
 cargo build --release -p nbf-trainer
 NBF=target/release/nbf
 echo "run of $(date -u '+%Y-%m-%d %H:%M') UTC at N = $RES" >>"$R/times.txt"
-# step NAME OUTPUT COMMAND...: runs COMMAND and lists its wall time, unless OUTPUT
-# is there from an earlier run (a resumed step's time counts what it redid).
+# step NAME OUTPUT COMMAND...: runs COMMAND and lists its wall time and peak memory
+# (GNU time's largest resident set of any one process, when /usr/bin/time is there),
+# unless OUTPUT is there from an earlier run (a resumed step's time counts what it redid).
 step() {
-  local name=$1 output=$2
+  local name=$1 output=$2 peak=""
   shift 2
   if [ -e "$output" ]; then echo "$name: kept $output"; return; fi
   local start=$SECONDS
-  "$@"
-  echo "$name: $((SECONDS - start)) s" | tee -a "$R/times.txt"
+  if [ -x /usr/bin/time ]; then
+    /usr/bin/time -f %M -o "$R/.peak" "$@"
+    peak=", peak $(($(tail -1 "$R/.peak") / 1024)) MiB"
+  else
+    "$@"
+  fi
+  echo "$name: $((SECONDS - start)) s$peak" | tee -a "$R/times.txt"
 }
 bake() { [ -f "$2" ] || $NBF bake --mesh "$1" --floor --res $RES $3 --seed "${4:-0}" --out "$2"; }
 EXTRA_MESHES=$(cd "$A/meshes/extra" && ls *.off.gz | sed 's/\.off\.gz$//')
@@ -91,11 +103,11 @@ step "bake extra training objects" "$R/x_$LAST_EXTRA.bake" bash -c "
   $(declare -f bake); NBF=$NBF; RES=$RES
   for m in $(echo $EXTRA_MESHES); do bake $A/meshes/extra/\$m.off.gz $R/x_\$m.bake '$RAYS'; done"
 DRAGON=$A/meshes/dragon_vrip_res2.ply.gz
-step "bake dragon (the truth: $TRUTH)" "$R/dragon.bake" bake "$DRAGON" "$R/dragon.bake" "$TRUTH"
+step "bake dragon (the truth: $TRUTH)" "$R/dragon.bake" $NBF bake --mesh "$DRAGON" --floor --res $RES $TRUTH --out "$R/dragon.bake"
 BAKE_ROWS=()
 if [ $RES = 32 ]; then
-  step "bake dragon again (seed 1)" "$R/dragon_seed1.bake" bake "$DRAGON" "$R/dragon_seed1.bake" "$TRUTH" 1
-  step "bake dragon ($RAYS)" "$R/dragon_rays2.bake" bake "$DRAGON" "$R/dragon_rays2.bake" "$RAYS"
+  step "bake dragon again (seed 1)" "$R/dragon_seed1.bake" $NBF bake --mesh "$DRAGON" --floor --res $RES $TRUTH --seed 1 --out "$R/dragon_seed1.bake"
+  step "bake dragon ($RAYS)" "$R/dragon_rays2.bake" $NBF bake --mesh "$DRAGON" --floor --res $RES $RAYS --out "$R/dragon_rays2.bake"
   BAKE_ROWS=("second bake (64 rays, seed 1)=$R/dragon_seed1.bake" "bake of 2 rays (the old reference)=$R/dragon_rays2.bake")
 else
   # The truth at lower resolutions, from the same rays, integrated exactly.
@@ -182,7 +194,8 @@ fi
 # bases are the 1 MiB an object's own fit may take at N = 32. At 128 the baselines
 # are fitted on all 30 objects (at 32 on the 8, and on 30 in baselines_30).
 if [ $RES = 128 ]; then PCA_TRAIN="$TRAIN $EXTRA"; else PCA_TRAIN=$TRAIN; fi
-BASELINES=(--pca-int8-k 64 --cpca 16x63 --pca-train $PCA_TRAIN --scene-pca-int8-k 64 --scene-cpca 8x63)
+# The fits are kept in $R/fits: every eval after the first takes them from there.
+BASELINES=(--pca-int8-k 64 --cpca 16x63 --pca-train $PCA_TRAIN --scene-pca-int8-k 64 --scene-cpca 8x63 --fits "$R/fits")
 VIEW=(--width 384 --height 384 --sheet-only)
 step "eval" "$OUT/results.md" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
   --pca-k 16,32,64 "${BASELINES[@]}" \
@@ -192,7 +205,7 @@ if [ $RES = 32 ]; then
   # The linear baselines fitted on all 30 objects too: what the 30-object rows compare with.
   step "eval, baselines fitted on 30 objects" "$OUT/baselines_30/results.md" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" \
     --sh-orders --pca-k --pca-int8-k 64 --cpca 16x63 --pca-train $TRAIN $EXTRA \
-    --frame object "${VIEW[@]}" --out "$OUT/baselines_30"
+    --fits "$R/fits_30" --frame object "${VIEW[@]}" --out "$OUT/baselines_30"
 fi
 # Time of day (issue 23): the dragon under 24 skies of `nbf sky`, never used for any
 # choice; the per-elevation table and plot need python3 (and matplotlib for the plot).

@@ -208,3 +208,64 @@ fn eval_scores_a_coarser_bake_against_a_finer_one_and_frames_the_shadow() {
     assert!(rmse("n8") > 0.1 && rmse("n8") < 20.0, "N = 8 against N = 16: {}", rmse("n8"));
     assert!(dir.join("eval/sky/reference.png").is_file());
 }
+
+#[test]
+fn kept_fits_give_the_same_rows_and_are_refitted_when_the_scene_changes() {
+    let dir = scratch("fits");
+    let nbf = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "nbf {args:?}: {stderr}");
+        stderr
+    };
+    let mesh = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("demo/dragon_vrip_res4.ply.gz");
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let bake = |seed: &str| {
+        let mesh = mesh.to_str().unwrap();
+        nbf(&["bake", "--mesh", mesh, "--floor", "--res", "8", "--seed", seed, "--out", &path("scene.bake")]);
+    };
+    bake("0");
+    nbf(&["sky", "--elevation", "30", "--azimuth", "10", "--out", &path("sky.hdr")]);
+    let (scene, maps, fits) = (path("scene.bake"), path("sky.hdr"), path("fits"));
+    let eval = |out: &str| {
+        let stderr = nbf(&[
+            "eval",
+            "--scene",
+            &scene,
+            "--maps",
+            &maps,
+            "--sh-orders",
+            "--pca-k",
+            "3,6",
+            "--pca-int8-k",
+            "6",
+            "--cpca",
+            "2x4",
+            "--scene-cpca",
+            "2x3",
+            "--fits",
+            &fits,
+            "--width",
+            "48",
+            "--height",
+            "48",
+            "--sheet-only",
+            "--out",
+            &path(out),
+        ]);
+        let rows: Vec<serde_json::Value> =
+            serde_json::from_slice(&std::fs::read(dir.join(out).join("results.json")).unwrap()).unwrap();
+        let rmse: Vec<(String, f64)> =
+            rows.iter().map(|r| (r["method"].to_string(), r["rmse"].as_f64().unwrap())).collect();
+        (stderr.matches("the fit is kept").count(), rmse)
+    };
+    let (kept, first) = eval("first");
+    assert_eq!(kept, 0);
+    assert_eq!(first.len(), 5, "{first:?}");
+    let (kept, again) = eval("again");
+    assert_eq!(kept, 5, "every fit is taken from the folder");
+    assert_eq!(again, first);
+    // Another bake of the scene: every fit is made again.
+    bake("1");
+    assert_eq!(eval("rebaked").0, 0);
+}

@@ -68,6 +68,17 @@ pub(super) struct Args {
     /// to its own.
     #[arg(long, num_args = 1..)]
     bake: Vec<String>,
+    /// Keep the PCA and CPCA fits in this folder, and take them from it when a
+    /// later run has the same scene, training bakes and settings (at N = 128 the
+    /// fits are minutes, an evaluation under other maps or from another view seconds).
+    #[arg(long)]
+    fits: Option<PathBuf>,
+    /// Beside every int8 PCA and CPCA row whose shared bytes are over its budget
+    /// (4 MiB fitted on training bakes, 1 MiB on the scene; such rows end in "no
+    /// budget"), the largest of its kind that fits: fewer clusters, int8 bases,
+    /// then fewer directions.
+    #[arg(long)]
+    within_budget: bool,
     #[command(flatten)]
     view: ViewArgs,
     /// Output folder.
@@ -91,10 +102,22 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         scene_pca_int8_k,
         scene_cpca,
         bake,
+        fits,
+        within_budget,
         view,
         out,
     } = args;
-    let baselines = Baselines { sh_orders, pca_k, pca_int8_k, cpca, train: pca_train, scene_pca_int8_k, scene_cpca };
+    let baselines = Baselines {
+        sh_orders,
+        pca_k,
+        pca_int8_k,
+        cpca,
+        train: pca_train,
+        scene_pca_int8_k,
+        scene_cpca,
+        fits,
+        within_budget,
+    };
     let files = collect_files(&maps)?;
     let Some(scene) = scene else {
         let list = SceneList::load(scene_list.as_deref().context("--scene or --scene-list is required")?)?;
@@ -165,7 +188,9 @@ fn eval_scene_list(
             environments = Some((n, loaded));
         }
         let environments = &environments.as_ref().context("the maps were not loaded")?.1;
-        let mut methods = baselines.methods(scene)?;
+        // Each part's fits in a folder of its own.
+        let part_baselines = Baselines { fits: baselines.fits.as_ref().map(|dir| dir.join(name)), ..baselines.clone() };
+        let mut methods = part_baselines.methods(scene)?;
         if let Some(blobs) = &blobs {
             methods.push(blobs.method(name)?);
         }

@@ -50,7 +50,7 @@ enum Command {
     Render(render::Args),
     /// Compare SH, PCA and blobs on a baked scene under environments: images,
     /// contact sheets and a table (Markdown and JSON).
-    Eval(eval::Args),
+    Eval(Box<eval::Args>),
     /// The whole pipeline on built-in data: bake, train, export, render, compare.
     Demo(demo::Args),
     /// Validate any file nbf writes and print what it holds (`--json` for scripts).
@@ -69,7 +69,7 @@ impl Cli {
             Command::Train(args) => train::run(args),
             Command::Export(args) => export::run(args),
             Command::Render(args) => render::run(args),
-            Command::Eval(args) => eval::run(args),
+            Command::Eval(args) => eval::run(*args),
             Command::Demo(args) => demo::run(args),
             Command::Inspect(args) => inspect::run(args),
         }

@@ -4,12 +4,14 @@
 //! clustered PCA fitted here (`pca`, `cpca`), other bakes (`exact`) and blobs (`blob`).
 
 pub mod blob;
+pub mod budget;
 pub mod cpca;
 pub mod exact;
 pub mod method;
 pub mod metrics;
 pub mod pca;
 pub mod render;
+pub mod saved;
 pub mod sh;
 pub mod worst;
 
@@ -22,12 +24,14 @@ use glam::Quat;
 use nbf_runtime::resample::{energy, resample_equirect};
 use serde::Serialize;
 
+use self::budget::BasisPrecision;
 use self::cpca::CpcaBaseline;
 use self::exact::reference_radiance;
 use self::method::Method;
 use self::metrics::{image_rmse, psnr, relative_rmse};
-use self::pca::PcaBaseline;
+use self::pca::{Pca, PcaBaseline};
 use self::render::{Camera, CameraSettings, Coverage, Frame, Picture, exposure};
+use self::saved::SavedFits;
 use self::sh::{Sh, ShData};
 use crate::io::image::load_equirect;
 use crate::io::output::write_atomically;
@@ -104,7 +108,19 @@ pub struct Baselines {
     pub scene_pca_int8_k: Vec<usize>,
     /// CPCA as (clusters, k), fitted on the scene itself (beside `train`).
     pub scene_cpca: Vec<(usize, usize)>,
+    /// A folder where the PCA and CPCA fits are kept (`saved`), and found again by a
+    /// later run on the same inputs.
+    pub fits: Option<PathBuf>,
+    /// Beside every int8 PCA and CPCA row over its shared budget (`budget`), the
+    /// largest of its kind within it.
+    pub within_budget: bool,
 }
+
+/// A PCA row: `(k, int8 coefficients, basis)`.
+type PcaRow = (usize, bool, BasisPrecision);
+
+/// A CPCA row: `(clusters, k, basis)`.
+type CpcaRow = (usize, usize, BasisPrecision);
 
 /// Images a PCA or CPCA basis is fitted on, at most.
 const FIT_SAMPLES: usize = 32_768;
@@ -128,15 +144,117 @@ impl Baselines {
             if pca_k.is_empty() && pca_int8_k.is_empty() && cpca.is_empty() {
                 continue;
             }
-            let (samples, fitted_on) = pca::samples(scene, &bakes, FIT_SAMPLES)?;
-            for (&k, int8) in pca_k.iter().map(|k| (k, false)).chain(pca_int8_k.iter().map(|k| (k, true))) {
-                methods.push(Box::new(PcaBaseline::fit(scene, &samples, &fitted_on, k, int8)?));
-            }
-            for (clusters, k) in cpca {
-                methods.push(Box::new(CpcaBaseline::fit(scene, &samples, &fitted_on, clusters, k)?));
+            let saved = self.fits.as_deref().map(|dir| SavedFits::new(dir, scene, &bakes)).transpose()?;
+            let mut set = FitSet { scene, bakes: &bakes, fitted_on: pca::fitted_on(&bakes), samples: None, saved };
+            let (pcas, cpcas) = self.stores(&set.fitted_on, scene.texels(), (&pca_k, &pca_int8_k), &cpca);
+            set.pca_baselines(&pcas, &mut methods)?;
+            for (clusters, k, basis) in cpcas {
+                methods.push(Box::new(set.cpca_baseline((clusters, k), basis)?));
             }
         }
         Ok(methods)
+    }
+
+    /// The PCA and CPCA rows of one fit set: f32 rows in f32, int8 ones on f16
+    /// bases, and with `within_budget` beside each one over its budget the largest
+    /// within it (`budget::largest_within`).
+    fn stores(
+        &self,
+        fitted_on: &str,
+        texels: usize,
+        (pca_k, pca_int8_k): (&[usize], &[usize]),
+        cpca: &[(usize, usize)],
+    ) -> (Vec<PcaRow>, Vec<CpcaRow>) {
+        let limit = budget::shared_budget(fitted_on);
+        let within = |clusters: usize, k: usize| {
+            let over = clusters * BasisPrecision::F16.shared_bytes(k, texels) > limit;
+            (self.within_budget && over).then(|| budget::largest_within(limit, clusters, k, texels)).flatten()
+        };
+        fn add<T: PartialEq>(rows: &mut Vec<T>, row: T) {
+            if !rows.contains(&row) {
+                rows.push(row);
+            }
+        }
+        let mut pcas = Vec::new();
+        pca_k.iter().for_each(|&k| add(&mut pcas, (k, false, BasisPrecision::F32)));
+        for &k in pca_int8_k {
+            add(&mut pcas, (k, true, BasisPrecision::F16));
+            within(1, k).into_iter().for_each(|(_, k, basis)| add(&mut pcas, (k, true, basis)));
+        }
+        let mut cpcas = Vec::new();
+        for &(clusters, k) in cpca {
+            add(&mut cpcas, (clusters, k, BasisPrecision::F16));
+            within(clusters, k).into_iter().for_each(|row| add(&mut cpcas, row));
+        }
+        (pcas, cpcas)
+    }
+}
+
+/// The PCA and CPCA baselines fitted on one set of bakes: their samples are read
+/// once, when a fit needs them (not when every fit is saved).
+struct FitSet<'a> {
+    scene: &'a Bake,
+    bakes: &'a [PathBuf],
+    fitted_on: String,
+    samples: Option<Vec<f32>>,
+    saved: Option<SavedFits>,
+}
+
+impl FitSet<'_> {
+    fn samples(&mut self) -> anyhow::Result<&mut Vec<f32>> {
+        if self.samples.is_none() {
+            self.samples = Some(pca::samples(self.scene, self.bakes, FIT_SAMPLES)?);
+        }
+        self.samples.as_mut().ok_or_else(|| anyhow::anyhow!("no samples"))
+    }
+
+    /// PCA of every `(k, int8, basis)`, from one fit of the largest k: every smaller
+    /// k is its leading directions.
+    fn pca_baselines(&mut self, wanted: &[PcaRow], methods: &mut Vec<Box<dyn Method>>) -> anyhow::Result<()> {
+        let Some(largest) = wanted.iter().map(|w| w.0).max() else { return Ok(()) };
+        let texels = self.scene.texels();
+        let mut fit = None;
+        for &(k, int8, basis) in wanted {
+            let int8_name = if int8 { "_int8" } else { "" };
+            let name = format!("pca{k}{int8_name}{}{}", basis.slug(), fit_suffix(&self.fitted_on));
+            let settings =
+                format!("PCA k = {k} of {largest}, int8 {int8}{}, {FIT_SAMPLES} samples, seed 7", basis.label());
+            let kept = self.saved.as_ref().and_then(|s| s.load(&name, &settings));
+            if let Some(b) = kept.and_then(|a| PcaBaseline::from_saved(a, k, texels, &self.fitted_on, (int8, basis))) {
+                methods.push(Box::new(b));
+                continue;
+            }
+            if fit.is_none() {
+                let progress =
+                    crate::io::progress::spinner(&format!("fitting PCA k = {largest} on {}", self.fitted_on));
+                fit = Some(Pca::fit(self.samples()?, texels, largest, 7)?);
+                progress.finish_and_clear();
+            }
+            let directions = fit.as_ref().map(|f| f.leading(k)).ok_or_else(|| anyhow::anyhow!("no PCA fit"))?;
+            let baseline = PcaBaseline::new(self.scene, directions, &self.fitted_on, int8, basis)?;
+            if let Some(saved) = &self.saved {
+                saved.save(&name, &settings, &baseline.saved_arrays())?;
+            }
+            methods.push(Box::new(baseline));
+        }
+        Ok(())
+    }
+
+    fn cpca_baseline(&mut self, (clusters, k): (usize, usize), basis: BasisPrecision) -> anyhow::Result<CpcaBaseline> {
+        let name = format!("cpca{clusters}x{k}{}{}", basis.slug(), fit_suffix(&self.fitted_on));
+        let settings = format!("CPCA {clusters} x {k}{}, {FIT_SAMPLES} samples, seed 11", basis.label());
+        let texels = self.scene.texels();
+        let kept = self.saved.as_ref().and_then(|s| s.load(&name, &settings));
+        if let Some(b) = kept.and_then(|a| CpcaBaseline::from_saved(a, (clusters, k), texels, &self.fitted_on, basis)) {
+            return Ok(b);
+        }
+        let (scene, fitted_on) = (self.scene, self.fitted_on.clone());
+        let baseline = CpcaBaseline::fit(scene, self.samples()?, &fitted_on, (clusters, k), basis)?;
+        if let Some(saved) = &self.saved {
+            let arrays = baseline.saved_arrays();
+            saved.save(&name, &settings, &arrays.iter().map(Vec::as_slice).collect::<Vec<_>>())?;
+        }
+        Ok(baseline)
     }
 }
 
@@ -384,4 +502,31 @@ pub fn markdown(rows: &[Row], methods: &[Box<dyn Method>], scene: &Bake) -> Stri
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_over_their_budget_get_a_twin_within_it() {
+        let texels = 128 * 128;
+        let held = Baselines { within_budget: true, ..Baselines::default() };
+        let (pcas, cpcas) = held.stores(SCENE_ITSELF, texels, (&[16], &[64, 16]), &[(8, 63)]);
+        // PCA-16 int8 on f16 (557,056 bytes) fits 1 MiB: no twin.
+        let expected = [
+            (16, false, BasisPrecision::F32),
+            (64, true, BasisPrecision::F16),
+            (61, true, BasisPrecision::Int8),
+            (16, true, BasisPrecision::F16),
+        ];
+        assert_eq!(pcas, expected);
+        assert_eq!(cpcas, [(8, 63, BasisPrecision::F16), (1, 61, BasisPrecision::Int8)]);
+        let (_, cpcas) = held.stores("30 training bakes", texels, (&[], &[]), &[(16, 63), (3, 63)]);
+        // 3 clusters on f16 bases are over too; their twin is already there.
+        assert_eq!(cpcas, [(16, 63, BasisPrecision::F16), (3, 63, BasisPrecision::Int8), (3, 63, BasisPrecision::F16)]);
+        let unheld = Baselines::default();
+        let (pcas, cpcas) = unheld.stores(SCENE_ITSELF, texels, (&[], &[64]), &[(8, 63)]);
+        assert_eq!((pcas.len(), cpcas.len()), (1, 1));
+    }
 }

@@ -94,17 +94,46 @@ pub type RowPass<'a> = dyn Fn(&mut RowVisit<'_>) -> anyhow::Result<()> + 'a;
 /// # Errors
 /// A `k` out of range, non-finite rows, or a factorization that fails.
 pub fn streamed_leading_subspace(pass: &RowPass<'_>, cols: usize, k: usize, seed: u64) -> anyhow::Result<Vec<f32>> {
+    streamed_leading_subspace_about(pass, None, cols, k, seed)
+}
+
+/// [`streamed_leading_subspace`] of the rows less `centre` (`[cols]`, their mean for
+/// a covariance), without a centred copy of any chunk: `(X - 1 c^T) z` is `X z`
+/// less `c . z` on every row, and `(X - 1 c^T)^T y` is `X^T y - c sum(y)`.
+///
+/// # Errors
+/// As [`streamed_leading_subspace`], or a `centre` that is not `cols` long.
+pub fn streamed_leading_subspace_about(
+    pass: &RowPass<'_>,
+    centre: Option<&[f32]>,
+    cols: usize,
+    k: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<f32>> {
     anyhow::ensure!((1..=cols).contains(&k), "a subspace of dimension {k} must be 1..={cols}");
+    anyhow::ensure!(centre.is_none_or(|c| c.len() == cols), "a centre of {cols} values is needed");
+    let centre = centre.map(|c| MatRef::from_column_major_slice(c, cols, 1));
     let p = (k + OVERSAMPLE).min(cols);
     let mut rng = SplitMix::new(seed);
     let mut q = Mat::<f64>::from_fn(cols, p, |_, _| f64::from(rng.uniform() - 0.5)).qr().compute_thin_Q();
     let times_g = |q: &Mat<f64>| -> anyhow::Result<Mat<f64>> {
         let z = Mat::<f32>::from_fn(cols, p, |i, j| q[(i, j)] as f32);
+        let centre_z = centre.map(|c| c.transpose() * &z);
         let mut sum = Mat::<f64>::zeros(cols, p);
         pass(&mut |rows, scale| {
             anyhow::ensure!(rows.len() % cols == 0, "{} values are not rows of {cols}", rows.len());
             let x = MatRef::from_row_major_slice(rows, rows.len() / cols, cols);
-            let back = x.transpose() * (x * &z);
+            let mut y = x * &z;
+            let back = match (centre, &centre_z) {
+                (Some(c), Some(cz)) => {
+                    for j in 0..p {
+                        y.col_mut(j).iter_mut().for_each(|v| *v -= cz[(0, j)]);
+                    }
+                    let column_sums = Mat::<f32>::from_fn(1, p, |_, j| y.col(j).iter().sum());
+                    x.transpose() * &y - c * column_sums
+                }
+                _ => x.transpose() * &y,
+            };
             for j in 0..p {
                 for (s, &b) in sum.col_mut(j).iter_mut().zip(back.col(j).iter()) {
                     *s += scale * f64::from(b);

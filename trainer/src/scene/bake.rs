@@ -535,6 +535,11 @@ pub struct Bake {
 }
 
 impl Bake {
+    /// The file it was opened from.
+    pub fn path(&self) -> &Path {
+        self.file.path()
+    }
+
     /// Opens and validates a bake file.
     pub fn open(path: &Path) -> anyhow::Result<Self> {
         let file = DataFile::open(path)?;
