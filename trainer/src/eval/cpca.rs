@@ -78,11 +78,6 @@ impl Cpca {
         Ok(model)
     }
 
-    /// The cluster that reconstructs each image best (`[rows]`).
-    pub fn assign(&self, images: &[f32]) -> anyhow::Result<Vec<usize>> {
-        Ok(self.encode(images)?.0)
-    }
-
     /// Each image's cluster (the one that reconstructs it best) and its `k`
     /// coefficients in that cluster's basis. One product of the images with every
     /// cluster's mean and basis side by side gives all of it: the coefficients are
@@ -128,6 +123,7 @@ impl Cpca {
         self.clusters.iter().map(|p| p.light(weights)).collect()
     }
 }
+
 /// Puts each cluster's rows of `rows` (`[len, texels]`) in one block, in place, with
 /// `assignment` and `origin` (each row's place in the caller's order) moved alike,
 /// and returns the blocks.
@@ -217,9 +213,7 @@ impl CpcaBaseline {
         let coefficients = as_stored_int8(&coefficients, k);
         Ok(Self { cpca, assignment, coefficients, fitted_on: fitted_on.to_string(), basis })
     }
-}
 
-impl CpcaBaseline {
     /// What `saved` keeps of it: the assignment, the coefficients, then each
     /// cluster's mean and basis.
     pub fn saved_arrays(&self) -> Vec<Vec<f32>> {
