@@ -168,7 +168,7 @@ fn principal_config(d: &Data, mode: Mode, latent_dim: usize) -> TrainConfig {
 fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Dtype) {
     let float = FloatModel::new(model).unwrap();
     let latents = scene_latents(&float, bake).unwrap();
-    let settings = ExportSettings { weights, include_transfer_encoder: true };
+    let settings = ExportSettings { weights, include_transfer_encoder: true, shared_budget: None };
     let blob = build_blob(&float, bake, &latents, &settings, "parity test").unwrap();
     let runtime = Model::parse(&blob).unwrap();
     assert_eq!(runtime.vertex_count(), bake.info().vertex_count);
@@ -283,6 +283,7 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     let runtime = Model::parse(&blob).unwrap();
     assert!(runtime.dot_product_only());
     assert_eq!(blob[10], 2, "format 1.2");
+    assert_budgets_hold(&float, &bake, &blob, &env);
     // Fine-tuned on the scene: one cluster of 16 directions, refitted.
     let tuned = fine_tune(&model, &bake, FineTune { clusters: 1, directions: 16, decoder_steps: None }).unwrap();
     assert_eq!(tuned.codes().unwrap().clusters.len(), 1);
@@ -292,6 +293,43 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     let path = dir.join("tuned.ckpt");
     tuned.save(&path).unwrap();
     assert!(Checkpoint::load(&path).unwrap().codes() == tuned.codes(), "the coded basis changed on disk");
+}
+
+/// Held to a shared budget under its dense light projection, an export writes a
+/// wavelet light encoder (format 1.4) within it, which shades close to the dense
+/// blob, closer the more it keeps; a budget the rest of the model alone exceeds is
+/// an error that says so.
+fn assert_budgets_hold(float: &FloatModel, bake: &Bake, dense: &[u8], env: &[[f32; 3]]) {
+    use nbf_trainer::eval::blob::network_bytes;
+    let latents = scene_latents(float, bake).unwrap();
+    let dense_shared = network_bytes(&Model::parse(dense).unwrap());
+    let reference = shade_all(&Model::parse(dense).unwrap(), env, [0.8; 3]).unwrap();
+    let error_within = |budget: usize| {
+        let settings = ExportSettings { shared_budget: Some(budget), ..ExportSettings::default() };
+        let blob = build_blob(float, bake, &latents, &settings, "budget").unwrap();
+        let runtime = Model::parse(&blob).unwrap();
+        assert_eq!(blob[10], 4, "format 1.4");
+        assert!(runtime.blob().light_support().is_some());
+        assert!(network_bytes(&runtime) <= budget, "{} shared bytes over {budget}", network_bytes(&runtime));
+        let shaded = shade_all(&runtime, env, [0.8; 3]).unwrap();
+        let (mut err, mut norm) = (0.0f64, 0.0f64);
+        for (r, s) in reference.iter().zip(&shaded) {
+            for c in 0..3 {
+                err += f64::from(r[c] - s[c]).powi(2);
+                norm += f64::from(r[c]).powi(2);
+            }
+        }
+        (err / norm).sqrt()
+    };
+    let (roomy, tight) = (error_within(dense_shared - 1), error_within(dense_shared * 3 / 4));
+    eprintln!(
+        "wavelet light encoder against the dense one: relative RMSE {roomy:.2e}, {tight:.2e} in 3/4 of the bytes"
+    );
+    assert!(roomy < 0.02, "nearly every coefficient kept: relative RMSE {roomy}");
+    assert!(tight >= roomy, "fewer coefficients shade closer: {tight} < {roomy}");
+    let settings = ExportSettings { shared_budget: Some(1000), ..ExportSettings::default() };
+    let err = build_blob(float, bake, &latents, &settings, "budget").unwrap_err();
+    assert!(format!("{err:#}").contains("over the 1000-byte budget"), "{err:#}");
 }
 
 /// nbf's neural recipe in small (`configs/neural.toml`): a light-weighted basis, int8
@@ -568,7 +606,7 @@ fn the_gpu_shades_every_kind_of_blob_like_the_cpu_runtime() {
         let float = FloatModel::new(model).unwrap();
         let latents = scene_latents(&float, &bake).unwrap();
         for weights in [Dtype::F32, Dtype::F16] {
-            let settings = ExportSettings { weights, include_transfer_encoder: true };
+            let settings = ExportSettings { weights, include_transfer_encoder: true, shared_budget: None };
             let blob = build_blob(&float, &bake, &latents, &settings, "gpu test").unwrap();
             let runtime = Model::parse(&blob).unwrap();
             let on_gpu = nbf_gpu::GpuModel::new(&gpu, &runtime).unwrap();

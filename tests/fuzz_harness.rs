@@ -18,6 +18,7 @@ pub fn touch(blob: &Blob<'_>) -> f64 {
             Values::F16(v) => sum += v.iter().map(|&x| f64::from(x.to_f32())).sum::<f64>(),
             Values::I8(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
             Values::U8(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
+            Values::U16(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
             Values::U32(v) => sum += v.iter().map(|&x| f64::from(x)).sum::<f64>(),
         }
     }
@@ -79,9 +80,15 @@ impl FuzzRecipe {
         let clusters = coded.map_or(1, |(c, _)| c);
         // A feature head (1.3) in a fifth of the rest, with 1..=8 features.
         let feature_head = (coded.is_none() && self.seed % 5 == 1).then(|| (self.seed >> 8) as u32 % 8 + 1);
+        let resolution = u32::from(self.resolution % 4) + 1;
+        // A wavelet light encoder (1.4) in a seventh, where N is a power of two: one
+        // block of 1..=N^2 coefficients.
+        let texels = u64::from(resolution * resolution);
+        let wavelet =
+            (resolution.is_power_of_two() && self.seed % 7 == 3).then(|| (1, ((self.seed >> 16) % texels) as u32 + 1));
         Recipe {
             kind: if self.shared { ModelKind::Shared } else { ModelKind::Separate },
-            resolution: u32::from(self.resolution % 4) + 1,
+            resolution,
             latent_dim: clusters * (u32::from(self.latent_dim % 8) + 1),
             vertices: u32::from(self.vertices % 8) + 1,
             encoder_hidden: self.encoder_hidden.iter().take(3).map(width).collect(),
@@ -93,6 +100,7 @@ impl FuzzRecipe {
             dot_product: feature_head.is_none() && (self.dot_product || coded.is_some()),
             coded,
             feature_head,
+            wavelet,
             hidden_activation: nbf_format::Activation::LeakyRelu(0.01),
             seed: self.seed,
         }

@@ -2,7 +2,7 @@
 //! paths must agree with. Written for clarity, independently of the runtime's
 //! kernels; only the octahedral map is shared (the one source of truth).
 
-use nbf_format::{Activation, Blob, LightInput, Network};
+use nbf_format::{Activation, Blob, LightInput, Network, WaveletSupport};
 use nbf_runtime::octahedral::Octahedral;
 
 fn activate(a: Activation, x: f64) -> f64 {
@@ -24,18 +24,64 @@ fn activate(a: Activation, x: f64) -> f64 {
 
 /// Runs `input` through `net`, dequantizing each weight row with the format's accessor.
 pub fn forward(net: &Network<'_>, input: &[f64]) -> Vec<f64> {
+    forward_reading(net, None, input)
+}
+
+/// `forward`, the first layer reading `input`'s coefficients at `support` (a
+/// wavelet light encoder, 1.4: row `o` of block `b` reads `input[support.block(b)]`).
+fn forward_reading(net: &Network<'_>, support: Option<&WaveletSupport<'_>>, input: &[f64]) -> Vec<f64> {
     let mut x = input.to_vec();
-    for layer in net {
+    for (i, layer) in net.iter().enumerate() {
         let mut row = vec![0.0f32; layer.weight.cols];
+        let support = support.filter(|_| i == 0);
         x = (0..layer.weight.rows)
             .map(|o| {
                 layer.weight.row_into(o, &mut row).unwrap();
-                let sum: f64 = row.iter().zip(&x).map(|(&w, &v)| f64::from(w) * v).sum();
+                let sum: f64 = match support {
+                    Some(s) => {
+                        let block = s.block(o / (layer.weight.rows / s.blocks));
+                        row.iter().zip(block).map(|(&w, &k)| f64::from(w) * x[usize::from(k)]).sum()
+                    }
+                    None => row.iter().zip(&x).map(|(&w, &v)| f64::from(w) * v).sum(),
+                };
                 activate(layer.desc.activation, sum + f64::from(layer.bias[o]))
             })
             .collect();
     }
     x
+}
+
+/// The tiled Haar coefficients of an `n x n` map (FORMAT.md, "Wavelet light
+/// encoder"), from the definition: tiles of `min(n, 32)` a side, row-major; in each,
+/// level after level, every 2 x 2 block's average and three details.
+pub fn tiled_haar(map: &[f64], n: usize) -> Vec<f64> {
+    let side = n.min(32);
+    let mut out = Vec::with_capacity(n * n);
+    for ty in 0..n / side {
+        for tx in 0..n / side {
+            let mut t: Vec<f64> =
+                (0..side * side).map(|k| map[(ty * side + k / side) * n + tx * side + k % side]).collect();
+            let mut s = side;
+            while s > 1 {
+                let h = s / 2;
+                let old = t.clone();
+                let at = |r: usize, c: usize| old[r * side + c];
+                for y in 0..h {
+                    for x in 0..h {
+                        let (p, q, r, u) =
+                            (at(2 * y, 2 * x), at(2 * y, 2 * x + 1), at(2 * y + 1, 2 * x), at(2 * y + 1, 2 * x + 1));
+                        t[y * side + x] = (p + q + r + u) / 2.0;
+                        t[y * side + x + h] = (p - q + r - u) / 2.0;
+                        t[(y + h) * side + x] = (p + q - r - u) / 2.0;
+                        t[(y + h) * side + x + h] = (p - q - r + u) / 2.0;
+                    }
+                }
+                s = h;
+            }
+            out.extend(t);
+        }
+    }
+    out
 }
 
 /// Per-channel energy and environment latent of an octahedral RGB map.
@@ -58,7 +104,10 @@ pub fn encode_light(blob: &Blob<'_>, env: &[[f32; 3]]) -> ([f64; 3], [Vec<f64>; 
                 }
             })
             .collect();
-        forward(blob.light_encoder(), &x)
+        match blob.light_support() {
+            Some(support) => forward_reading(blob.light_encoder(), Some(support), &tiled_haar(&x, n as usize)),
+            None => forward(blob.light_encoder(), &x),
+        }
     });
     (energy, latents)
 }

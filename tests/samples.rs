@@ -99,6 +99,10 @@ pub struct Recipe {
     /// then H outputs from `z_T` alone, and a light encoder of `D + H + 1` outputs.
     /// Excludes `dot_product`.
     pub feature_head: Option<u32>,
+    /// A wavelet light encoder (format 1.4) of this many blocks and coefficients per
+    /// block: random strictly increasing indices, the first layer's weight
+    /// `[outputs, per_block]`. `blocks` divides the first layer's outputs.
+    pub wavelet: Option<(u32, u32)>,
     /// Seed of the values.
     pub seed: u64,
 }
@@ -120,6 +124,7 @@ impl Default for Recipe {
             dot_product: false,
             coded: None,
             feature_head: None,
+            wavelet: None,
             seed: 1,
         }
     }
@@ -184,13 +189,31 @@ impl Recipe {
         };
         let hidden = self.hidden_activation;
         let light_width = self.feature_head.map_or(d, |h| d + h + 1);
-        let light_encoder = network(
+        let mut light_encoder = network(
             &mut rng,
             &widths(texels, &self.encoder_hidden, light_width),
             self.weights,
             hidden,
             Activation::Identity,
         );
+        let light_support = self.wavelet.map(|(blocks, per_block)| {
+            let first = &mut light_encoder[0];
+            let values = rng.values((first.outputs * per_block) as usize, 1.0 / (per_block as f32).sqrt());
+            first.weight = self.weights.weights(values, per_block as usize);
+            let mut indices = Vec::new();
+            for _ in 0..blocks {
+                // per_block of the texels' indices, in order, drawn without repeats.
+                let mut chosen: Vec<u16> = (0..texels as u16).collect();
+                for i in 0..per_block as usize {
+                    let j = i + (rng.next_u64() % (u64::from(texels) - i as u64)) as usize;
+                    chosen.swap(i, j);
+                }
+                let mut block = chosen[..per_block as usize].to_vec();
+                block.sort_unstable();
+                indices.extend(block);
+            }
+            nbf_format::SupportBuf { blocks, indices }
+        });
         let encoder_widths = widths(texels, &self.encoder_hidden, d);
         let dpi = match self.feature_head {
             Some(h) => network(&mut rng, &widths(d, &self.dpi_hidden, h), self.weights, hidden, hidden),
@@ -218,6 +241,7 @@ impl Recipe {
             transfer_encoder,
             latents,
             positions,
+            light_support,
             producer: "nbf-tests".into(),
             description: format!("sample model, seed {}", self.seed),
         }

@@ -16,9 +16,10 @@ pub const HEADER_LEN: usize = 64;
 /// The major version this crate reads and writes.
 pub const MAJOR_VERSION: u16 = 1;
 /// The newest minor version this crate writes (1.1: [`FLAG_DOT_PRODUCT`]; 1.2:
-/// [`FLAG_CODED_LATENTS`] and a DPI network of no layers; 1.3: [`FLAG_FEATURE_HEAD`]).
+/// [`FLAG_CODED_LATENTS`] and a DPI network of no layers; 1.3: [`FLAG_FEATURE_HEAD`];
+/// 1.4: [`FLAG_WAVELET_LIGHT`]).
 /// A writer stamps the lowest minor whose features the blob uses, so 1.0 blobs stay 1.0.
-pub const MINOR_VERSION: u16 = 3;
+pub const MINOR_VERSION: u16 = 4;
 /// The most sections one blob may hold.
 pub const MAX_SECTIONS: u32 = 256;
 /// The largest metadata record, in bytes.
@@ -40,8 +41,12 @@ pub const FLAG_CODED_LATENTS: u32 = 2;
 /// The light's part of the integral stays linear, its network runs once per vertex
 /// for all three channels.
 pub const FLAG_FEATURE_HEAD: u32 = 4;
+/// Must-understand flag (1.4): the light encoder's first layer reads the light's
+/// tiled Haar coefficients at a support, one per block of its outputs, not its
+/// texels (FORMAT.md, "Wavelet light encoder"): a compact light side at large N.
+pub const FLAG_WAVELET_LIGHT: u32 = 8;
 /// Required flags this version knows.
-pub const KNOWN_REQUIRED_FLAGS: u32 = FLAG_DOT_PRODUCT | FLAG_CODED_LATENTS | FLAG_FEATURE_HEAD;
+pub const KNOWN_REQUIRED_FLAGS: u32 = FLAG_DOT_PRODUCT | FLAG_CODED_LATENTS | FLAG_FEATURE_HEAD | FLAG_WAVELET_LIGHT;
 
 /// The fixed header as stored (FORMAT.md, "Fixed header"), read and written whole by
 /// the reader and the writer.

@@ -185,6 +185,12 @@ pub enum FormatError {
         /// What is wrong.
         problem: &'static str,
     },
+    /// A wavelet light encoder's support (1.4) that does not fit its flag, its layer
+    /// or the map.
+    BadSupport {
+        /// What is wrong.
+        problem: &'static str,
+    },
     /// The writer was asked for something the format cannot hold.
     Unrepresentable {
         /// What.
@@ -273,6 +279,7 @@ impl fmt::Display for FormatError {
                 write!(f, "quantization scale {key} of channel {channel} is not finite and positive")
             }
             BadCodes { problem } => write!(f, "bad coded transfer latents: {problem}"),
+            BadSupport { problem } => write!(f, "bad wavelet light encoder: {problem}"),
             Unrepresentable { what } => write!(f, "cannot write blob: {what}"),
         }
     }

@@ -27,12 +27,17 @@ pub mod writer;
 
 #[cfg(feature = "alloc")]
 pub use aligned::AlignedBytes;
-pub use container::{Container, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, FLAG_FEATURE_HEAD, Header, Section, Values};
+pub use container::{
+    Container, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, FLAG_FEATURE_HEAD, FLAG_WAVELET_LIGHT, Header, Section, Values,
+};
 pub use error::FormatError;
 pub use half::f16;
 pub use metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
-pub use model::{Blob, Codes, DenseLayer, Latents, MAX_CLUSTERS, Matrix, MatrixData, Network, QuantAxis, Quantized};
+pub use model::{
+    Blob, Codes, DenseLayer, Latents, MAX_CLUSTERS, MAX_SUPPORT_BLOCKS, Matrix, MatrixData, Network, QuantAxis,
+    Quantized, WaveletSupport,
+};
 pub use quant::QuantParams;
 pub use section::{Dtype, Role, SectionInfo, SectionKey, SectionKind};
 #[cfg(feature = "alloc")]
-pub use writer::{LayerBuf, ModelBuf, RawSection, TensorBuf};
+pub use writer::{LayerBuf, ModelBuf, RawSection, SupportBuf, TensorBuf};

@@ -120,6 +120,31 @@ impl<'a> Codes<'a> {
     }
 }
 
+/// The most blocks a wavelet light encoder's support may have (as many as clusters).
+pub const MAX_SUPPORT_BLOCKS: usize = MAX_CLUSTERS;
+
+/// A wavelet light encoder's support (1.4): the first light encoder layer's outputs
+/// fall into `blocks` equal blocks, and block `b` reads the light's tiled Haar
+/// coefficients `indices[b * per_block ..][..per_block]` (strictly increasing, each
+/// below `N^2`) through its rows of the weight, `[outputs, per_block]`.
+#[derive(Debug, Clone, Copy)]
+pub struct WaveletSupport<'a> {
+    /// `[blocks, per_block]` coefficient indices, row-major.
+    pub indices: &'a [u16],
+    /// Blocks of outputs: 1..=16, dividing the layer's outputs.
+    pub blocks: usize,
+    /// Coefficients each block reads: the weight's columns.
+    pub per_block: usize,
+}
+
+impl<'a> WaveletSupport<'a> {
+    /// The coefficient indices block `b` reads, increasing.
+    pub fn block(&self, b: usize) -> &'a [u16] {
+        let start = b.saturating_mul(self.per_block);
+        self.indices.get(start..start.saturating_add(self.per_block)).unwrap_or_default()
+    }
+}
+
 /// A matrix's elements in the dtype they are stored in.
 #[derive(Debug, Clone, Copy)]
 pub enum MatrixData<'a> {
@@ -287,6 +312,7 @@ pub struct Blob<'a> {
     transfer_encoder: Option<Network<'a>>,
     latents: Latents<'a>,
     positions: Option<&'a [[f32; 3]]>,
+    light_support: Option<WaveletSupport<'a>>,
 }
 
 impl<'a> Blob<'a> {
@@ -317,25 +343,26 @@ impl<'a> Blob<'a> {
             transfer_encoder: None,
             latents: Latents::Matrix(Matrix { rows: 0, cols: 0, data: MatrixData::F32(&[]) }),
             positions: None,
+            light_support: None,
         };
         let (container, metadata) = (&blob.container, &blob.metadata);
+        let light_support = if flags & crate::container::FLAG_WAVELET_LIGHT != 0 {
+            Some(wavelet_support(container, metadata)?)
+        } else {
+            None
+        };
         fill_network(
             container,
             &metadata.light_encoder,
-            SectionKind::LightEncoderWeight,
-            SectionKind::LightEncoderBias,
+            (SectionKind::LightEncoderWeight, SectionKind::LightEncoderBias),
+            light_support.map(|s| s.per_block as u32),
             &mut blob.light_encoder,
         )?;
-        fill_network(container, &metadata.dpi, SectionKind::DpiWeight, SectionKind::DpiBias, &mut blob.dpi)?;
+        fill_network(container, &metadata.dpi, (SectionKind::DpiWeight, SectionKind::DpiBias), None, &mut blob.dpi)?;
         if let Some(desc) = &metadata.transfer_encoder {
             let network = blob.transfer_encoder.insert(Network::new());
-            fill_network(
-                container,
-                desc,
-                SectionKind::TransferEncoderWeight,
-                SectionKind::TransferEncoderBias,
-                network,
-            )?;
+            let kinds = (SectionKind::TransferEncoderWeight, SectionKind::TransferEncoderBias);
+            fill_network(container, desc, kinds, None, network)?;
         }
         let latents_key = SectionKey::new(SectionKind::TransferLatents, 0, Role::Data);
         let coded_data = container.find(latents_key).map(|s| s.info.dtype == Dtype::U8);
@@ -361,21 +388,11 @@ impl<'a> Blob<'a> {
                 QuantAxis::Cols,
             )?)
         };
-        let positions_key = SectionKey::new(SectionKind::VertexPositions, 0, Role::Data);
-        let positions = match container.find(positions_key) {
-            None => None,
-            Some(section) => {
-                let flat = f32_vector(&section, positions_key, &[metadata.vertex_count, 3])?;
-                Some(bytemuck::try_cast_slice(flat).map_err(|_| FormatError::WrongShape {
-                    key: positions_key,
-                    expected: [metadata.vertex_count, 3, 0, 0],
-                    found: section.info.shape,
-                })?)
-            }
-        };
-        check_no_stray_sections(container, metadata)?;
+        let positions = vertex_positions(container, metadata.vertex_count)?;
+        check_no_stray_sections(container, metadata, light_support.is_some())?;
         blob.latents = latents;
         blob.positions = positions;
+        blob.light_support = light_support;
         Ok(blob)
     }
 
@@ -414,6 +431,14 @@ impl<'a> Blob<'a> {
         &self.light_encoder
     }
 
+    /// The support of a wavelet light encoder (flag
+    /// [`crate::container::FLAG_WAVELET_LIGHT`], 1.4): its first layer reads these
+    /// tiled Haar coefficients of the light (`weight.cols` of them per block), not
+    /// its `N^2` texels.
+    pub fn light_support(&self) -> Option<&WaveletSupport<'a>> {
+        self.light_support.as_ref()
+    }
+
     /// The DPI network, input `[z_L; z_T]`.
     pub fn dpi(&self) -> &Network<'a> {
         &self.dpi
@@ -437,7 +462,7 @@ impl<'a> Blob<'a> {
 
 /// Rejects sections of a known kind that the metadata has no place for (its
 /// networks' layers, the latents and their companions, the positions).
-fn check_no_stray_sections(container: &Container<'_>, metadata: &Metadata) -> Result<(), FormatError> {
+fn check_no_stray_sections(container: &Container<'_>, metadata: &Metadata, wavelet: bool) -> Result<(), FormatError> {
     for section in container.sections() {
         let key = section.info.key;
         let Some(kind) = SectionKind::from_code(key.kind) else { continue };
@@ -463,6 +488,7 @@ fn check_no_stray_sections(container: &Container<'_>, metadata: &Metadata) -> Re
             Role::CodeWidths | Role::Codebook => {
                 kind == SectionKind::TransferLatents && data_dtype() == Some(Dtype::U8)
             }
+            Role::Support => wavelet && kind == SectionKind::LightEncoderWeight && index == 0,
         };
         let expected = present && companion;
         if !expected {
@@ -530,17 +556,20 @@ fn check_network(net: &NetworkDesc, inputs: u32, outputs: u32, network: &'static
     Ok(())
 }
 
-/// Validates the layers `desc` describes and appends them to `layers` (empty).
+/// Validates the layers `desc` describes and appends them to `layers` (empty); the
+/// first layer's weight has `first_cols` columns where given (a wavelet support's),
+/// else its `inputs`.
 fn fill_network<'a>(
     c: &Container<'a>,
     desc: &NetworkDesc,
-    weight: SectionKind,
-    bias: SectionKind,
+    (weight, bias): (SectionKind, SectionKind),
+    first_cols: Option<u32>,
     layers: &mut Network<'a>,
 ) -> Result<(), FormatError> {
     for (index, layer) in desc.iter().enumerate() {
+        let cols = first_cols.filter(|_| index == 0).unwrap_or(layer.inputs);
         let index = index as u16; // < MAX_LAYERS
-        let weight_matrix = matrix(c, weight, index, layer.outputs, layer.inputs, QuantAxis::Rows)?;
+        let weight_matrix = matrix(c, weight, index, layer.outputs, cols, QuantAxis::Rows)?;
         let bias_key = SectionKey::new(bias, index, Role::Data);
         let bias_section = c.find(bias_key).ok_or(FormatError::MissingSection { key: bias_key })?;
         let bias = f32_vector(&bias_section, bias_key, &[layer.outputs])?;
@@ -549,6 +578,52 @@ fn fill_network<'a>(
             .map_err(|_| FormatError::InconsistentMetadata { what: "too many layers" })?;
     }
     Ok(())
+}
+
+/// The optional vertex positions, `[vertex_count, 3]` f32.
+fn vertex_positions<'a>(c: &Container<'a>, vertex_count: u32) -> Result<Option<&'a [[f32; 3]]>, FormatError> {
+    let key = SectionKey::new(SectionKind::VertexPositions, 0, Role::Data);
+    let Some(section) = c.find(key) else { return Ok(None) };
+    let flat = f32_vector(&section, key, &[vertex_count, 3])?;
+    let wrong = FormatError::WrongShape { key, expected: [vertex_count, 3, 0, 0], found: section.info.shape };
+    Ok(Some(bytemuck::try_cast_slice(flat).map_err(|_| wrong)?))
+}
+
+/// The support of a wavelet light encoder: u16 `[blocks, K]` (or `[K]` for one
+/// block), `blocks` dividing the first layer's outputs, each row strictly
+/// increasing and below `N^2`, N a power of two.
+fn wavelet_support<'a>(c: &Container<'a>, metadata: &Metadata) -> Result<WaveletSupport<'a>, FormatError> {
+    let key = SectionKey::new(SectionKind::LightEncoderWeight, 0, Role::Support);
+    let bad = |problem| FormatError::BadSupport { problem };
+    let section = c.find(key).ok_or(FormatError::MissingSection { key })?;
+    let Some(Values::U16(indices)) = section.values() else { return Err(FormatError::WrongDtype { key }) };
+    let [a, b, ..] = section.info.shape;
+    let (blocks, per_block) = match section.info.rank {
+        1 => (1, a),
+        2 => (a, b),
+        _ => return Err(FormatError::WrongShape { key, expected: shape_of(&[1, a]), found: section.info.shape }),
+    };
+    let (blocks, per_block) = (blocks as usize, per_block as usize);
+    if !metadata.resolution.is_power_of_two() {
+        return Err(bad("the Haar transform needs N to be a power of two"));
+    }
+    let outputs = metadata.light_encoder.first().map_or(0, |l| l.outputs as usize);
+    if blocks == 0 || blocks > MAX_SUPPORT_BLOCKS || !outputs.is_multiple_of(blocks) {
+        return Err(bad("the support's blocks (at most 16) must divide the first layer's outputs"));
+    }
+    let texels = (metadata.resolution as usize).pow(2);
+    if per_block == 0 || per_block > texels {
+        return Err(bad("a block reads no coefficients or more than the map has"));
+    }
+    for block in indices.chunks_exact(per_block) {
+        if block.windows(2).any(|w| matches!(w, [a, b] if a >= b)) {
+            return Err(bad("a block's coefficient indices are not strictly increasing"));
+        }
+        if block.last().is_some_and(|&i| usize::from(i) >= texels) {
+            return Err(bad("a coefficient index is not below N * N"));
+        }
+    }
+    Ok(WaveletSupport { indices, blocks, per_block })
 }
 
 /// Coded latents: u8 records `[rows, record_len]`, code widths `[cols]` (each
@@ -657,7 +732,7 @@ fn matrix<'a>(
             check_finite(v, &section, f16::to_f32)?;
             MatrixData::F16(v)
         }
-        Values::U8(_) | Values::U32(_) => return Err(FormatError::WrongDtype { key }),
+        Values::U8(_) | Values::U16(_) | Values::U32(_) => return Err(FormatError::WrongDtype { key }),
         Values::I8(values) => {
             let channels = match axis {
                 QuantAxis::Rows => dims[0],

@@ -72,6 +72,9 @@ dtypes! {
     /// Unsigned 32-bit integer, little endian: the trainer's data files (triangles,
     /// cluster indices); no section of a blob holds it.
     U32 = 5, u32, "u32";
+    /// Unsigned 16-bit integer, little endian (1.4): the coefficient indices of a
+    /// wavelet light encoder's support.
+    U16 = 6, u16, "u16";
 }
 
 impl Dtype {
@@ -79,7 +82,7 @@ impl Dtype {
     pub const WEIGHTS: &[Dtype] = &[Dtype::F32, Dtype::F16, Dtype::I8];
 
     /// The dtypes a blob's sections may hold; u32 is the trainer's data files' alone.
-    pub const IN_BLOBS: &[Dtype] = &[Dtype::F32, Dtype::F16, Dtype::I8, Dtype::U8];
+    pub const IN_BLOBS: &[Dtype] = &[Dtype::F32, Dtype::F16, Dtype::I8, Dtype::U8, Dtype::U16];
 
     /// The dtype of this name (`"f16"`), as in FORMAT.md.
     pub fn from_name(name: &str) -> Option<Self> {
@@ -124,6 +127,9 @@ crate::code_table! {
         CodeWidths = 3, "code widths";
         /// f32 codebook of coded latents: dimension k's `2^width_k` values, in order (1.2).
         Codebook = 4, "codebook";
+        /// u16 `[blocks, K]` Haar coefficient indices the first light encoder layer
+        /// reads, one row per block of its outputs (1.4).
+        Support = 5, "support";
     }
 }
 

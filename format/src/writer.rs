@@ -9,8 +9,8 @@ use half::f16;
 
 use crate::aligned::AlignedBytes;
 use crate::container::{
-    CHECKSUM_OFFSET, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, FLAG_FEATURE_HEAD, HEADER_LEN, MAGIC, MAJOR_VERSION,
-    MAX_METADATA_LEN, MAX_SECTIONS, RawEntry, RawHeader, align_up, compute_checksum, data_start,
+    CHECKSUM_OFFSET, FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, FLAG_FEATURE_HEAD, FLAG_WAVELET_LIGHT, HEADER_LEN, MAGIC,
+    MAJOR_VERSION, MAX_METADATA_LEN, MAX_SECTIONS, RawEntry, RawHeader, align_up, compute_checksum, data_start,
 };
 use crate::error::FormatError;
 use crate::layout::U32Le;
@@ -35,7 +35,9 @@ pub struct RawSection<'b> {
 /// The lowest minor version that holds `flags`: 3 for [`FLAG_FEATURE_HEAD`], 2 for
 /// [`FLAG_CODED_LATENTS`], 1 for [`FLAG_DOT_PRODUCT`], else 0.
 pub fn minor_for_flags(flags: u32) -> u16 {
-    if flags & FLAG_FEATURE_HEAD != 0 {
+    if flags & FLAG_WAVELET_LIGHT != 0 {
+        4
+    } else if flags & FLAG_FEATURE_HEAD != 0 {
         3
     } else if flags & FLAG_CODED_LATENTS != 0 {
         2
@@ -170,6 +172,17 @@ pub enum TensorBuf {
 }
 
 impl TensorBuf {
+    /// Bytes of its sections' elements (int8 scales and zero points, coded latents'
+    /// widths and codebook included), without table entries or padding.
+    pub fn len_bytes(&self) -> usize {
+        match self {
+            Self::F32(v) => 4 * v.len(),
+            Self::F16(v) => 2 * v.len(),
+            Self::I8 { values, scale, zero_point } => values.len() + 4 * scale.len() + zero_point.len(),
+            Self::Coded { records, widths, codebook, .. } => records.len() + widths.len() + 4 * codebook.len(),
+        }
+    }
+
     /// f16 copy of `values` (round to nearest even).
     pub fn f16(values: &[f32]) -> Self {
         Self::F16(values.iter().map(|&v| f16::from_f32(v)).collect())
@@ -180,15 +193,17 @@ impl TensorBuf {
     ///
     /// # Errors
     ///
-    /// [`FormatError::Unrepresentable`] for `Dtype::U8` and `Dtype::U32`, which hold
-    /// codes and words, not weights.
+    /// [`FormatError::Unrepresentable`] for `Dtype::U8`, `Dtype::U16` and `Dtype::U32`,
+    /// which hold codes, indices and words, not weights.
     pub fn weights(dtype: Dtype, values: &[f32], cols: usize) -> Result<Self, FormatError> {
         match dtype {
             Dtype::F32 => Ok(Self::F32(values.to_vec())),
             Dtype::F16 => Ok(Self::f16(values)),
             Dtype::I8 => Ok(Self::quantize_weights(values, cols)),
             Dtype::U8 => Err(FormatError::Unrepresentable { what: "weights cannot be stored as u8 codes" }),
-            Dtype::U32 => Err(FormatError::Unrepresentable { what: "weights cannot be stored as u32" }),
+            Dtype::U16 | Dtype::U32 => {
+                Err(FormatError::Unrepresentable { what: "weights cannot be stored as integers" })
+            }
         }
     }
 
@@ -299,6 +314,23 @@ pub struct LayerBuf {
     pub bias: Vec<f32>,
 }
 
+/// The support of a wavelet light encoder (FORMAT.md, "Wavelet light encoder"):
+/// `blocks` rows of tiled Haar coefficient indices, each strictly increasing.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SupportBuf {
+    /// Blocks of the first layer's outputs, each reading its own row.
+    pub blocks: u32,
+    /// `[blocks, per_block]`, row-major.
+    pub indices: Vec<u16>,
+}
+
+impl SupportBuf {
+    /// Coefficients per block: the first layer's weight columns.
+    pub fn per_block(&self) -> u32 {
+        (self.indices.len() / self.blocks.max(1) as usize) as u32
+    }
+}
+
 /// Everything a model blob holds, owned; [`ModelBuf::write`] makes the blob.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ModelBuf {
@@ -329,6 +361,9 @@ pub struct ModelBuf {
     pub latents: TensorBuf,
     /// Optional vertex positions.
     pub positions: Option<Vec<[f32; 3]>>,
+    /// A wavelet light encoder's support (sets [`FLAG_WAVELET_LIGHT`], minor 4): the
+    /// first light encoder layer's weight is then `[outputs, per_block]`.
+    pub light_support: Option<SupportBuf>,
     /// Software that wrote it (at most 64 bytes).
     pub producer: String,
     /// Free text (at most 256 bytes).
@@ -376,6 +411,8 @@ impl ModelBuf {
     /// [`FormatError::Unrepresentable`] when [`ModelBuf::metadata`] or the container
     /// cannot hold the model; any error the reader (`Blob::parse`) finds in what was
     /// written.
+    // Over 80 lines: one list of sections that borrow the shapes declared beside them
+    // (each must outlive the list), in table order.
     pub fn write(&self) -> Result<AlignedBytes, FormatError> {
         let metadata = postcard::to_allocvec(&self.metadata()?)
             .map_err(|_| FormatError::Unrepresentable { what: "metadata does not encode" })?;
@@ -384,12 +421,16 @@ impl ModelBuf {
             (Some(&self.dpi), SectionKind::DpiWeight, SectionKind::DpiBias),
             (self.transfer_encoder.as_ref(), SectionKind::TransferEncoderWeight, SectionKind::TransferEncoderBias),
         ];
-        let shapes: Vec<Vec<([u32; 2], [u32; 1])>> = networks
+        let mut shapes: Vec<Vec<([u32; 2], [u32; 1])>> = networks
             .iter()
             .map(|(layers, _, _)| {
                 layers.map_or(Vec::new(), |ls| ls.iter().map(|l| ([l.outputs, l.inputs], [l.outputs])).collect())
             })
             .collect();
+        // A wavelet light encoder's first layer reads its support's coefficients.
+        if let (Some(support), Some((first, _))) = (&self.light_support, shapes[0].first_mut()) {
+            first[1] = support.per_block();
+        }
         let mut sections = Vec::new();
         for ((layers, weight_kind, bias_kind), shapes) in networks.iter().zip(&shapes) {
             for (index, (layer, (weight_shape, bias_shape))) in
@@ -434,6 +475,16 @@ impl ModelBuf {
         } else {
             self.latents.push_sections(SectionKind::TransferLatents, 0, &latent_shape, &latent_channels, &mut sections);
         }
+        let support_shape;
+        if let Some(support) = &self.light_support {
+            support_shape = [support.blocks, support.per_block()];
+            sections.push(RawSection {
+                key: SectionKey::new(SectionKind::LightEncoderWeight, 0, Role::Support),
+                dtype: Dtype::U16,
+                shape: &support_shape,
+                bytes: bytemuck::cast_slice(&support.indices),
+            });
+        }
         let position_shape = [self.vertex_count, 3];
         if let Some(positions) = &self.positions {
             sections.push(RawSection {
@@ -446,7 +497,8 @@ impl ModelBuf {
         let coded = matches!(self.latents, TensorBuf::Coded { .. });
         let flags = if self.dot_product { FLAG_DOT_PRODUCT } else { 0 }
             | if coded { FLAG_CODED_LATENTS } else { 0 }
-            | if self.feature_head { FLAG_FEATURE_HEAD } else { 0 };
+            | if self.feature_head { FLAG_FEATURE_HEAD } else { 0 }
+            | if self.light_support.is_some() { FLAG_WAVELET_LIGHT } else { 0 };
         // A DPI of no layers (y = z_L . z_T) is a 1.2 feature too.
         let minor = if self.dpi.is_empty() { minor_for_flags(flags).max(2) } else { minor_for_flags(flags) };
         let blob = write_container_minor(&metadata, &sections, flags, minor)?;

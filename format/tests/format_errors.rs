@@ -78,9 +78,9 @@ fn checksum_mismatch() {
 
 #[test]
 fn unknown_required_flags() {
-    // Bit 3: the first must-understand flag after FEATURE_HEAD (1.3); bit 16 is optional.
-    let e = parse_edited(|b| b[12..16].copy_from_slice(&0x0001_0008u32.to_le_bytes()));
-    assert_eq!(e, FormatError::UnknownRequiredFlags { flags: 0x8 });
+    // Bit 4: the first must-understand flag after WAVELET_LIGHT (1.4); bit 16 is optional.
+    let e = parse_edited(|b| b[12..16].copy_from_slice(&0x0001_0010u32.to_le_bytes()));
+    assert_eq!(e, FormatError::UnknownRequiredFlags { flags: 0x10 });
 }
 
 #[test]
@@ -415,4 +415,59 @@ fn bad_codes() {
         parse(&p),
         FormatError::BadCodes { problem: "the coded-latents flag is set but the latents are not u8 codes" }
     );
+}
+
+/// A wavelet light encoder (1.4) whose support does not fit its flag, its layer or
+/// the map.
+#[test]
+fn bad_support() {
+    let wavelet = |resolution, blocks, per_block| {
+        let recipe = Recipe {
+            resolution,
+            latent_dim: 4,
+            encoder_hidden: vec![],
+            dpi_hidden: vec![],
+            dot_product: true,
+            wavelet: Some((blocks, per_block)),
+            ..Recipe::default()
+        };
+        Parts::of(&recipe.build().write().unwrap())
+    };
+    let support = key(SectionKind::LightEncoderWeight, 0, Role::Support);
+    let parse = |parts: &Parts| Blob::parse(&parts.write()).unwrap_err();
+    let bad = |problem| FormatError::BadSupport { problem };
+    let index = |p: &mut Parts, i: usize, v: u16| {
+        p.section_mut(support).bytes[2 * i..2 * i + 2].copy_from_slice(&v.to_le_bytes())
+    };
+    // Indices out of order, repeated, or past the map's 16 texels.
+    let mut p = wavelet(4, 2, 3);
+    index(&mut p, 1, 0);
+    assert_eq!(parse(&p), bad("a block's coefficient indices are not strictly increasing"));
+    let mut p = wavelet(4, 2, 3);
+    let first = u16::from_le_bytes([p.section_mut(support).bytes[0], p.section_mut(support).bytes[1]]);
+    index(&mut p, 1, first);
+    assert_eq!(parse(&p), bad("a block's coefficient indices are not strictly increasing"));
+    let mut p = wavelet(4, 2, 3);
+    index(&mut p, 5, 16);
+    assert_eq!(parse(&p), bad("a coefficient index is not below N * N"));
+    // Blocks that do not divide the layer's 4 outputs.
+    let mut p = wavelet(4, 2, 3);
+    p.section_mut(support).shape = vec![3, 2];
+    assert_eq!(parse(&p), bad("the support's blocks (at most 16) must divide the first layer's outputs"));
+    // A support without the flag, and the flag without a support.
+    let mut p = wavelet(4, 1, 5);
+    p.flags &= !nbf_format::FLAG_WAVELET_LIGHT;
+    assert!(matches!(parse(&p), FormatError::UnexpectedSection { .. } | FormatError::WrongShape { .. }));
+    let mut p = Parts::of(&Recipe { dot_product: true, ..Recipe::default() }.build().write().unwrap());
+    p.flags |= nbf_format::FLAG_WAVELET_LIGHT;
+    assert_eq!(parse(&p), FormatError::MissingSection { key: support });
+    // The weight must have the support's columns.
+    let mut p = wavelet(4, 1, 5);
+    p.section_mut(support).shape = vec![1, 4];
+    p.section_mut(support).bytes.truncate(8);
+    assert!(matches!(parse(&p), FormatError::WrongShape { .. }), "{:?}", parse(&p));
+    // u16 where it belongs only.
+    let mut p = wavelet(4, 1, 4);
+    p.section_mut(support).dtype = nbf_format::Dtype::F16;
+    assert_eq!(parse(&p), FormatError::WrongDtype { key: support });
 }

@@ -72,7 +72,7 @@ proptest! {
             resolution, latent_dim, vertices, encoder_hidden, dpi_hidden,
             weights: Storage::ALL[weights], latents: Storage::ALL[latents],
             transfer_encoder, positions, dot_product, seed, hidden_activation: nbf_format::Activation::Relu,
-            coded: None, feature_head,
+            coded: None, feature_head, wavelet: None,
         };
         // No DPI layers with the dot product is y = z_L . z_T, a 1.2 feature.
         let dot_only = dot_product && recipe.dpi_hidden.is_empty();

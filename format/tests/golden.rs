@@ -106,6 +106,27 @@ fn recipes_v1_3() -> Vec<(&'static str, Recipe)> {
     ]
 }
 
+/// 1.4 adds the wavelet light encoder (flag bit 3): the first light encoder layer
+/// reads tiled Haar coefficients at a support of 2 blocks.
+fn recipes_v1_4() -> Vec<(&'static str, Recipe)> {
+    vec![(
+        "wavelet_i8_f32",
+        Recipe {
+            resolution: 4,
+            latent_dim: 4,
+            vertices: 3,
+            encoder_hidden: vec![],
+            dpi_hidden: vec![],
+            dot_product: true,
+            weights: Storage::I8,
+            latents: Storage::F32,
+            wavelet: Some((2, 5)),
+            seed: 19,
+            ..Recipe::default()
+        },
+    )]
+}
+
 /// The decoded content of a blob, as text: header, metadata, every section and value.
 /// One line: every row of a matrix as the reader decodes it.
 fn dump_rows(
@@ -145,6 +166,7 @@ fn describe(blob: &Blob<'_>) -> String {
             Values::F16(v) => v.iter().for_each(|x| write!(out, " {:?}", x.to_f32()).unwrap()),
             Values::I8(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
             Values::U8(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
+            Values::U16(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
             Values::U32(v) => v.iter().for_each(|x| write!(out, " {x}").unwrap()),
         }
         writeln!(out).unwrap();
@@ -164,8 +186,13 @@ fn golden_dir(version: &str) -> PathBuf {
 #[test]
 fn golden_blobs_decode_to_their_committed_content() {
     let bless = std::env::var_os("NBF_BLESS_GOLDEN").is_some();
-    let versions =
-        [("v1.0", recipes_v1_0()), ("v1.1", recipes_v1_1()), ("v1.2", recipes_v1_2()), ("v1.3", recipes_v1_3())];
+    let versions = [
+        ("v1.0", recipes_v1_0()),
+        ("v1.1", recipes_v1_1()),
+        ("v1.2", recipes_v1_2()),
+        ("v1.3", recipes_v1_3()),
+        ("v1.4", recipes_v1_4()),
+    ];
     for (version, recipes) in versions {
         let dir = golden_dir(version);
         for (name, recipe) in recipes {
@@ -183,15 +210,20 @@ fn golden_blobs_decode_to_their_committed_content() {
             let blob = Blob::parse(&bytes).unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
             let expected = std::fs::read_to_string(&expected_path).unwrap();
             assert_eq!(describe(&blob), expected, "{} decodes differently", blob_path.display());
-            assert_eq!(blob.dpi_adds_dot_product(), matches!(version, "v1.1" | "v1.2"), "{name}: the dot-product flag");
+            assert_eq!(
+                blob.dpi_adds_dot_product(),
+                matches!(version, "v1.1" | "v1.2" | "v1.4"),
+                "{name}: the dot-product flag"
+            );
             assert_eq!(blob.dpi_is_feature_head(), version == "v1.3", "{name}: the feature-head flag");
+            assert_eq!(blob.light_support().is_some(), version == "v1.4", "{name}: the wavelet flag");
             assert_eq!(
                 blob.container().header().minor.to_string(),
                 version[3..],
                 "{name}: the lowest minor that holds it"
             );
             // Not a compatibility rule (a later minor may write differently) but, while
-            // the writer stays at 1.3, a change in its output is a format change to
+            // the writer stays at 1.4, a change in its output is a format change to
             // look at: a blob without newer features is still written as before, byte for byte.
             assert_eq!(&*recipe.build().write().unwrap(), &*bytes, "the writer's output for {name} changed");
         }

@@ -1,7 +1,8 @@
 //! The light update of time of day, sky to light, at the reference resolution
 //! (N = 32, or `NBF_LIGHT_RES`) on one thread: the Preetham sky evaluated into the octahedral map,
 //! `encode_light_into` and `gpu_light` of a blob shaped like the reference model (2
-//! clusters of 183 coded directions, a 1024 -> 366 f16 light projection); beside it,
+//! clusters of 183 coded directions, a 1024 -> 366 f16 light projection, and the same
+//! on the projection's tiled Haar support within 4 MiB, format 1.4); beside it,
 //! in the same run, the path of a map, `resample_equirect` of a 1024 x 512 sky, and
 //! `encode_light_into` on the portable kernel, the fused f16 kernel's baseline. Then
 //! the totals against the 2 ms budget of a frame, and their ratio.
@@ -23,8 +24,13 @@ fn resolution() -> u32 {
 }
 const GROUP: &str = "light_update";
 
-fn reference_shaped_blob(n: u32) -> nbf_format::AlignedBytes {
+/// `wavelet`: the light projection on each cluster's tiled Haar support (format
+/// 1.4), as many f16 coefficients as 4 MiB holds (at most N^2), what `nbf export`
+/// writes when the dense one is over the budget.
+fn reference_shaped_blob(n: u32, wavelet: bool) -> nbf_format::AlignedBytes {
+    let per_block = ((4 << 20) / (2 * 2 + 366 * 2)).min(n * n);
     Recipe {
+        wavelet: wavelet.then_some((2, per_block)),
         resolution: n,
         latent_dim: 366,
         vertices: 1024,
@@ -55,8 +61,10 @@ fn main() {
         .measurement_time(std::time::Duration::from_secs(3))
         .configure_from_args();
     let n = resolution();
-    let bytes = reference_shaped_blob(n);
+    let bytes = reference_shaped_blob(n, false);
     let model = Model::parse(&bytes).unwrap();
+    let wavelet_bytes = reference_shaped_blob(n, true);
+    let wavelet = Model::parse(&wavelet_bytes).unwrap();
     let mut octahedral = vec![[0.0f32; 3]; (n * n) as usize];
     let mut light = Box::new(Light::new());
     let mut scratch = Box::new(Scratch::new());
@@ -72,6 +80,9 @@ fn main() {
     Sky::new(sun(1)).unwrap().octahedral_into(n, 1, &mut octahedral).unwrap();
     group.bench_function("encode_light_into", |b| {
         b.iter(|| model.encode_light_into(black_box(&octahedral), &mut scratch, &mut light).unwrap())
+    });
+    group.bench_function("encode_light_into_wavelet", |b| {
+        b.iter(|| wavelet.encode_light_into(black_box(&octahedral), &mut scratch, &mut light).unwrap())
     });
     // The same encode on the portable kernel (no F16C, no FMA): the baseline of the
     // fused f16 kernel, in the same run.
@@ -109,6 +120,7 @@ fn report(n: u32) {
         return;
     };
     let portable = ms("encode_light_into_portable").unwrap_or(f64::NAN);
+    let wavelet = ms("encode_light_into_wavelet").unwrap_or(f64::NAN);
     let time_of_day = sky + encode + gpu;
     let map = resample + encode + gpu;
     println!("\nlight update at N = {n}, one thread (reference-shaped coded model):");
@@ -117,7 +129,10 @@ fn report(n: u32) {
         "  encode_light_into            {encode:>8.3} ms ({:.2}x the portable kernel's {portable:.3} ms)",
         portable / encode
     );
+    println!("  encode_light_into, wavelet   {wavelet:>8.3} ms ({:.2}x the dense projection's time)", wavelet / encode);
     println!("  gpu_light                    {gpu:>8.3} ms");
     println!("  time of day, sky to light    {time_of_day:>8.3} ms ({:.2} of the 2 ms budget)", time_of_day / 2.0);
     println!("  a map, resampled to light    {map:>8.3} ms ({:.1}x the sky's)", map / time_of_day);
+    let wavelet_day = sky + wavelet + gpu;
+    println!("  time of day, wavelet light   {wavelet_day:>8.3} ms ({:.2} of the 2 ms budget)", wavelet_day / 2.0);
 }

@@ -9,6 +9,7 @@
 
 mod error;
 pub mod gpu;
+pub mod haar;
 pub mod kernel;
 mod limits;
 mod model;

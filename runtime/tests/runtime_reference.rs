@@ -232,3 +232,50 @@ fn negative_radiance_counts_as_zero() {
     zero[0] = [0.0; 3];
     assert_eq!(model.encode_light(&negative).unwrap().energy(), model.encode_light(&zero).unwrap().energy());
 }
+
+/// Format 1.4: a wavelet light encoder (tiled Haar coefficients at each block's
+/// support) against the reference, for maps of one tile and of many, one block and
+/// several, a hidden layer after it or none, every weight dtype.
+#[test]
+fn the_wavelet_light_encoder_matches_the_reference() {
+    for (seed, weights) in (120..).zip(Storage::ALL) {
+        for (resolution, latent_dim, encoder_hidden, blocks, per_block, coded) in [
+            (4u32, 4u32, vec![], 1u32, 16u32, None),
+            (8, 8, vec![], 2, 20, None),
+            (64, 16, vec![], 4, 300, Some((4, 8))),
+            (64, 8, vec![16], 16, 40, None),
+        ] {
+            let recipe = Recipe {
+                resolution,
+                latent_dim,
+                vertices: 19,
+                encoder_hidden,
+                dpi_hidden: vec![],
+                dot_product: true,
+                weights,
+                coded,
+                wavelet: Some((blocks, per_block)),
+                seed,
+                ..Recipe::default()
+            };
+            let bytes = recipe.build().write().unwrap();
+            assert_eq!(bytes[10], 4, "a blob with a wavelet light encoder is format 1.4");
+            check(&recipe, 1e-3);
+        }
+    }
+}
+
+/// FORMAT.md's worked example of the wavelet light encoder: the golden 1.4 blob lit
+/// at one texel gives the light latent the document derives by hand.
+#[test]
+fn the_wavelet_example_of_format_md_holds() {
+    let path = nbf_tests::workspace_root().join("tests/golden/v1.4/wavelet_i8_f32.nbf");
+    let bytes = nbf_format::AlignedBytes::read(&path).unwrap();
+    let model = Model::parse(&bytes).unwrap();
+    let mut env = vec![[0.0f32; 3]; 16];
+    env[0] = [1.0; 3];
+    let light = model.encode_light(&env).unwrap();
+    for (got, want) in light.latent(0).iter().zip([-3.127503f32, -1.302447, 0.176277, 1.225741]) {
+        assert!((got - want).abs() < 1e-5, "{:?}", light.latent(0));
+    }
+}

@@ -4,11 +4,12 @@
 
 use core::f32::consts::FRAC_1_PI;
 
-use nbf_format::{LightInput, Matrix, Network};
+use nbf_format::{LightInput, MAX_SUPPORT_BLOCKS, Matrix, Network, WaveletSupport};
 
 use super::{Model, NO_MODEL, Scratch, dot, unsupported};
 use crate::error::Error;
 use crate::gpu::GpuLight;
+use crate::haar;
 use crate::kernel::{BLOCK3, Kernel, dot3_f16};
 use crate::limits::{MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
 use crate::network::activate;
@@ -137,14 +138,16 @@ impl<'a> Model<'a> {
         let encoder: &Network<'a> = self.blob.light_encoder();
         let fail = || unsupported("scratch too small");
         // Three channels of MAX_ENCODER_WIDTH activations each, in the scratch; after
-        // the first, a chunk of the first layer's input, after the second, the solid
+        // the first, a chunk of the first layer's input (a wavelet encoder's gathered
+        // coefficients and a tile's transform after it), after the second, the solid
         // angles' table (up to N = 192).
         let Scratch { a, b, row: weights, kernel, .. } = scratch;
         let kernel = *kernel;
         let (current, inputs) = a.split_at_mut_checked(ENCODER_SCRATCH).ok_or_else(fail)?;
-        let (x0, rest) = inputs.get_mut(..3 * TEXEL_CHUNK).ok_or_else(fail)?.split_at_mut(TEXEL_CHUNK);
+        let (inputs, spare) = inputs.split_at_mut_checked(3 * TEXEL_CHUNK).ok_or_else(fail)?;
+        let (x0, rest) = inputs.split_at_mut(TEXEL_CHUNK);
         let (x1, x2) = rest.split_at_mut(TEXEL_CHUNK);
-        let x = [x0, x1, x2];
+        let mut x = [x0, x1, x2];
         let (next, table) = b.split_at_mut_checked(ENCODER_SCRATCH).ok_or_else(fail)?;
         let solid_angles = SolidAngles::new(map, table);
         let energy = crate::resample::checked_energy_with(env, &solid_angles)?;
@@ -153,17 +156,26 @@ impl<'a> Model<'a> {
         let light_input = self.blob.metadata().light_input;
         current.fill(0.0);
         let first = encoder.first().ok_or(unsupported("empty light encoder"))?;
-        // First layer: the input is N^2 texels, made chunk by chunk, never stored whole.
-        for start in (0..texels).step_by(TEXEL_CHUNK) {
-            let len = TEXEL_CHUNK.min(texels - start);
-            for (offset, texel) in env[start..start + len].iter().enumerate() {
-                let w = solid_angles.get(start + offset);
-                for c in 0..3 {
-                    let share = (f64::from(texel[c].max(0.0)) * w * scale[c]) as f32;
-                    x[c][offset] = light_encoder_input(share, light_input);
+        let input = |t: usize, c: usize| {
+            let share = (f64::from(env[t][c].max(0.0)) * solid_angles.get(t) * scale[c]) as f32;
+            light_encoder_input(share, light_input)
+        };
+        if let Some(support) = self.blob.light_support() {
+            let (gathered, tmp) = spare.split_at_mut_checked(3 * TEXEL_CHUNK).ok_or_else(fail)?;
+            let first_layer = WaveletLayer { weight: &first.weight, support, kernel };
+            first_layer.add(self.resolution() as usize, input, &mut x, gathered, tmp, weights, current)?;
+        } else {
+            // The input is N^2 texels, made chunk by chunk, never stored whole.
+            for start in (0..texels).step_by(TEXEL_CHUNK) {
+                let len = TEXEL_CHUNK.min(texels - start);
+                for offset in 0..len {
+                    for c in 0..3 {
+                        x[c][offset] = input(start + offset, c);
+                    }
                 }
+                let chunk = [&x[0][..len], &x[1][..len], &x[2][..len]];
+                add_chunk(kernel, &first.weight, 0..first.weight.rows, start, chunk, weights, current)?;
             }
-            add_chunk(kernel, &first.weight, start, [&x[0][..len], &x[1][..len], &x[2][..len]], weights, current)?;
         }
         finish_layer(current, first.weight.rows, first.bias, first.desc.activation);
         let (mut current, mut next) = (current, next);
@@ -225,20 +237,98 @@ pub fn light_encoder_input(share: f32, input: LightInput) -> f32 {
     }
 }
 
-/// Adds columns `start..` of `weight` times `chunk` (one slice per channel, of equal
-/// length) to `out` (three channels of `MAX_ENCODER_WIDTH`): a chunk of texels of
-/// the light encoder's first layer. `row` holds a row segment where the kernel has no
-/// fused path for the weights.
+/// A wavelet light encoder's first layer (format 1.4): the light's tiled Haar
+/// coefficients at each block's support, times that block's rows of the weight.
+struct WaveletLayer<'w, 'a> {
+    weight: &'w Matrix<'a>,
+    support: &'w WaveletSupport<'a>,
+    kernel: Kernel,
+}
+
+impl WaveletLayer<'_, '_> {
+    /// Adds the layer's output for the `n x n` map whose encoder input at texel `t`,
+    /// channel `c` is `input(t, c)` to `out` (three channels of `MAX_ENCODER_WIDTH`),
+    /// one tile at a time: `tile` holds a tile of each channel, `gathered` its
+    /// coefficients that a block reads, `tmp` one more tile.
+    #[allow(clippy::too_many_arguments)]
+    fn add(
+        &self,
+        n: usize,
+        input: impl Fn(usize, usize) -> f32,
+        tile: &mut [&mut [f32]; 3],
+        gathered: &mut [f32],
+        tmp: &mut [f32],
+        row: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<(), Error> {
+        let fail = || unsupported("scratch too small");
+        let side = haar::tile_side(n);
+        let per_tile = side * side;
+        let per_row = n / side;
+        let blocks = self.support.blocks;
+        let rows_per_block = self.weight.rows / blocks;
+        let (g0, rest) = gathered.get_mut(..3 * per_tile).ok_or_else(fail)?.split_at_mut(per_tile);
+        let (g1, g2) = rest.split_at_mut(per_tile);
+        // Where each block's next coefficient is: supports increase, tiles come in order.
+        let mut cursor = [0usize; MAX_SUPPORT_BLOCKS];
+        for t in 0..per_row * per_row {
+            let (ty, tx) = (t / per_row, t % per_row);
+            for c in 0..3 {
+                let x = tile[c].get_mut(..per_tile).ok_or_else(fail)?;
+                for r in 0..side {
+                    let texel = (ty * side + r) * n + tx * side;
+                    for (i, v) in x[r * side..(r + 1) * side].iter_mut().enumerate() {
+                        *v = input(texel + i, c);
+                    }
+                }
+                haar::forward_tile(x, side, tmp);
+            }
+            let (base, end) = (t * per_tile, (t + 1) * per_tile);
+            for b in 0..blocks {
+                let indices = self.support.block(b);
+                let start = *cursor.get(b).ok_or_else(fail)?;
+                let count =
+                    indices.get(start..).unwrap_or_default().iter().take_while(|&&i| usize::from(i) < end).count();
+                cursor[b] = start + count;
+                for (k, &i) in indices.get(start..start + count).unwrap_or_default().iter().enumerate() {
+                    let at = usize::from(i) - base;
+                    g0[k] = tile[0][at];
+                    g1[k] = tile[1][at];
+                    g2[k] = tile[2][at];
+                }
+                if count > 0 {
+                    let rows = b * rows_per_block..(b + 1) * rows_per_block;
+                    add_chunk(
+                        self.kernel,
+                        self.weight,
+                        rows,
+                        start,
+                        [&g0[..count], &g1[..count], &g2[..count]],
+                        row,
+                        out,
+                    )?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Adds columns `start..` of rows `rows` of `weight` times `chunk` (one slice per
+/// channel, of equal length) to `out` (three channels of `MAX_ENCODER_WIDTH`): a chunk
+/// of texels, or of a block's wavelet coefficients, of the light encoder's first
+/// layer. `row` holds a row segment where the kernel has no fused path for the weights.
 fn add_chunk(
     kernel: Kernel,
     weight: &Matrix<'_>,
+    rows: core::ops::Range<usize>,
     start: usize,
     chunk: [&[f32]; 3],
     row: &mut [f32],
     out: &mut [f32],
 ) -> Result<(), Error> {
     let len = chunk[0].len();
-    for o in 0..weight.rows {
+    for o in rows {
         let fused = f16_row_segment(weight, o, start, len).and_then(|w| dot3_f16(kernel, w, chunk));
         let y = match fused {
             Some(y) => y,
@@ -280,6 +370,9 @@ const _: () = assert!(
     ENCODER_SCRATCH + 3 * TEXEL_CHUNK <= MAX_HIDDEN * BLOCK3
         && MAX_ENCODER_WIDTH <= MAX_LATENT
         && TEXEL_CHUNK <= MAX_LATENT
+        && TEXEL_CHUNK == haar::MAX_TILE_SIDE * haar::MAX_TILE_SIDE
+        // A wavelet encoder's gathered coefficients and a tile's transform, after the input.
+        && ENCODER_SCRATCH + 7 * TEXEL_CHUNK <= MAX_HIDDEN * BLOCK3
 );
 
 /// `out[c][o] = W[o] . input[c]` for the three channels (each `MAX_ENCODER_WIDTH` long).

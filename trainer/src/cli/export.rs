@@ -6,6 +6,7 @@ use anyhow::Context as _;
 use nbf_format::Dtype;
 
 use crate::eval::blob::network_bytes;
+use crate::eval::budget;
 use crate::export::float_model::FloatModel;
 use crate::export::{
     ExportReport, ExportSettings, FineTune, blob_of, export, fine_tune, scene_latents, write_and_check,
@@ -69,6 +70,14 @@ pub(super) struct Args {
     /// (default: the model's `neural.fine_tune_steps`; 0 keeps the linear model).
     #[arg(long)]
     decoder_steps: Option<u32>,
+    /// The most bytes the vertices may share, beside their latents and positions
+    /// (default: 4 MiB pretrained, 1 MiB fine-tuned, docs/RESULTS.md "Budgets"): a
+    /// model over it is stored with a wavelet light encoder that fits (format 1.4).
+    #[arg(long, conflicts_with = "no_shared_budget")]
+    shared_budget: Option<usize>,
+    /// Store the model as it is, whatever its shared bytes.
+    #[arg(long)]
+    no_shared_budget: bool,
     /// Output .nbf file (with --scene-list: the folder the blobs go to).
     #[arg(long)]
     out: PathBuf,
@@ -93,6 +102,8 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         clusters,
         directions,
         decoder_steps,
+        shared_budget,
+        no_shared_budget,
         out,
         gltf,
     } = args;
@@ -111,7 +122,9 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     );
     let refittable = checkpoint.config.recipe.steps().refittable();
     let tune = (refit || (!pretrained && refittable)).then_some(FineTune { clusters, directions, decoder_steps });
-    let settings = ExportSettings { weights, include_transfer_encoder: with_transfer_encoder };
+    let default_budget = if tune.is_some() { budget::FITTED_TO_OBJECT } else { budget::PRETRAINED };
+    let shared_budget = (!no_shared_budget).then(|| shared_budget.unwrap_or(default_budget));
+    let settings = ExportSettings { weights, include_transfer_encoder: with_transfer_encoder, shared_budget };
     let check = Check { envs: envs.as_deref(), weights };
     let Some(scene) = scene else {
         let list = SceneList::load(scene_list.as_deref().context("--scene or --scene-list is required")?)?;

@@ -282,6 +282,19 @@ fn network(desc: &NetworkDesc) -> String {
     widths
 }
 
+/// What the DPI network is and how `y` comes of it.
+fn dpi_summary(blob: &Blob<'_>) -> String {
+    let dpi = &blob.metadata().dpi;
+    if dpi.is_empty() {
+        "none, y = z_L . z_T (format 1.2)".into()
+    } else if blob.dpi_is_feature_head() {
+        format!("feature head {} (the features f of z_T; y = z_L . [z_T; f; 1], format 1.3)", network(dpi))
+    } else {
+        let head = if blob.dpi_adds_dot_product() { " + z_L . z_T (format 1.1)" } else { "" };
+        format!("{}{head}", network(dpi))
+    }
+}
+
 /// A human-readable summary: header, networks, sections, bytes per vertex.
 pub fn describe(blob: &Blob<'_>) -> String {
     let m = blob.metadata();
@@ -295,15 +308,16 @@ pub fn describe(blob: &Blob<'_>) -> String {
         m.model_kind, m.resolution, m.resolution, m.latent_dim, m.vertex_count
     );
     let _ = writeln!(out, "light encoder: {}", network(&m.light_encoder));
-    if m.dpi.is_empty() {
-        let _ = writeln!(out, "dpi: none, y = z_L . z_T (format 1.2)");
-    } else if blob.dpi_is_feature_head() {
-        let head = "(the features f of z_T; y = z_L . [z_T; f; 1], format 1.3)";
-        let _ = writeln!(out, "dpi: feature head {} {head}", network(&m.dpi));
-    } else {
-        let head = if blob.dpi_adds_dot_product() { " + z_L . z_T (format 1.1)" } else { "" };
-        let _ = writeln!(out, "dpi: {}{head}", network(&m.dpi));
+    if let Some(support) = blob.light_support() {
+        let _ = writeln!(
+            out,
+            "light encoder's first layer: on tiled Haar coefficients (format 1.4), {} blocks of {} of the {} coefficients",
+            support.blocks,
+            support.per_block,
+            m.resolution * m.resolution
+        );
     }
+    let _ = writeln!(out, "dpi: {}", dpi_summary(blob));
     if let Some(t) = &m.transfer_encoder {
         let _ = writeln!(out, "transfer encoder: {}", network(t));
     }

@@ -8,6 +8,7 @@ use nbf_runtime::{Model, Scratch, TableEntry};
 
 use super::Environment;
 use super::method::{Method, Role, Storage};
+pub use crate::export::{latent_bytes, network_bytes};
 use crate::scene::bake::Bake;
 
 /// A blob, shaded by the runtime.
@@ -117,20 +118,4 @@ impl Method for Blob {
         }
         Ok((out, start.elapsed().as_secs_f64() * 1e9 / vertices.max(1) as f64))
     }
-}
-
-/// Bytes of one vertex's latent as stored.
-fn latent_bytes(model: &Model<'_>) -> usize {
-    match model.blob().latents() {
-        nbf_format::Latents::Coded { codes, .. } => codes.record_len,
-        nbf_format::Latents::Matrix(_) => model.latent_dim() * model.blob().latents().dtype().size(),
-    }
-}
-
-/// Everything in a blob but its per-vertex latents and positions: the model that
-/// its vertices share (what the shared-bytes budgets bound).
-pub fn network_bytes(model: &Model<'_>) -> usize {
-    let latents = model.vertex_count() as usize * latent_bytes(model);
-    let positions = model.blob().positions().map_or(0, |p| p.len() * 12);
-    model.blob().container().bytes().len().saturating_sub(latents + positions)
 }

@@ -4,6 +4,7 @@
 //! codes); the environment encoder and the DPI network are stored as asked.
 
 pub mod float_model;
+pub mod wavelet;
 
 use std::path::Path;
 
@@ -26,11 +27,16 @@ pub struct ExportSettings {
     /// Ship the transfer encoder too (separate models), so the blob can encode new
     /// vertices later.
     pub include_transfer_encoder: bool,
+    /// The most bytes the vertices may share (everything but their latents and
+    /// positions): a blob over it gets a wavelet light encoder that fits
+    /// ([`wavelet::sparse_first_layer`]), one that cannot fit is an error. `None`:
+    /// as the model is.
+    pub shared_budget: Option<usize>,
 }
 
 impl Default for ExportSettings {
     fn default() -> Self {
-        Self { weights: Dtype::F16, include_transfer_encoder: false }
+        Self { weights: Dtype::F16, include_transfer_encoder: false, shared_budget: None }
     }
 }
 
@@ -137,10 +143,70 @@ pub fn blob_of(
             None => TensorBuf::quantize_latents(latents, model.latent_dim),
         },
         positions: Some(positions),
+        light_support: None,
         producer: concat!("nbf-trainer ", env!("CARGO_PKG_VERSION")).into(),
         description: description.chars().take(256).collect(),
     };
-    Ok(buf.write().context("encoding the blob")?.to_vec())
+    let blob = buf.write().context("encoding the blob")?;
+    match settings.shared_budget {
+        Some(budget) => within_budget(model, buf, blob.to_vec(), budget, settings.weights),
+        None => Ok(blob.to_vec()),
+    }
+}
+
+/// Bytes of one vertex's latent as stored.
+pub fn latent_bytes(model: &Model<'_>) -> usize {
+    match model.blob().latents() {
+        nbf_format::Latents::Coded { codes, .. } => codes.record_len,
+        nbf_format::Latents::Matrix(_) => model.latent_dim() * model.blob().latents().dtype().size(),
+    }
+}
+
+/// Everything in a blob but its per-vertex latents and positions: the model that
+/// its vertices share (what the shared-bytes budgets bound).
+pub fn network_bytes(model: &Model<'_>) -> usize {
+    let latents = model.vertex_count() as usize * latent_bytes(model);
+    let positions = model.blob().positions().map_or(0, |p| p.len() * 12);
+    model.blob().container().bytes().len().saturating_sub(latents + positions)
+}
+
+/// `blob` (written from `buf`) if its shared bytes are within `budget`, else the
+/// blob with a wavelet light encoder whose first layer takes what the rest leaves.
+fn within_budget(
+    model: &FloatModel,
+    mut buf: ModelBuf,
+    blob: Vec<u8>,
+    budget: usize,
+    weights: Dtype,
+) -> anyhow::Result<Vec<u8>> {
+    let shared = |blob: &[u8]| Model::parse(blob).map(|m| network_bytes(&m));
+    let dense = shared(&blob).map_err(|e| anyhow::anyhow!("the blob just written does not parse: {e}"))?;
+    if dense <= budget {
+        return Ok(blob);
+    }
+    let first = model.networks.light_encoder.to_layer_bufs(Dtype::F32)?.swap_remove(0);
+    let stored = buf.light_encoder[0].weight.len_bytes();
+    // The rest of the shared bytes stay; the layer's int8 scales and zero points, and
+    // the new sections' table entries and padding (3 x (48 + 64)) come out too.
+    let rest = dense - stored + 5 * first.outputs as usize + 3 * (48 + 64);
+    let blocks = model.codes.as_ref().map_or(1, |c| c.clusters.len());
+    let Some(room) = budget.checked_sub(rest).filter(|&r| r > 0) else {
+        anyhow::bail!("the model shares {rest} bytes besides its light projection: over the {budget}-byte budget")
+    };
+    let (layer, support) = wavelet::sparse_first_layer(&first, model.resolution, blocks, room, weights)?.context(
+        "the light encoder's first layer cannot be stored on wavelets (f32 over N^2 texels, N a power of two)",
+    )?;
+    eprintln!(
+        "light projection: {dense} shared bytes over the {budget}-byte budget; kept {} tiled Haar coefficients of {} per block",
+        support.per_block(),
+        model.resolution.pow(2)
+    );
+    buf.light_encoder[0] = layer;
+    buf.light_support = Some(support);
+    let blob = buf.write().context("encoding the blob")?.to_vec();
+    let sparse = shared(&blob).map_err(|e| anyhow::anyhow!("the blob just written does not parse: {e}"))?;
+    anyhow::ensure!(sparse <= budget, "the wavelet light encoder left {sparse} shared bytes, over {budget}");
+    Ok(blob)
 }
 
 /// Writes the blob of `model` for `scene` to `out` (atomically) and measures what
