@@ -49,6 +49,12 @@ fn feature_head_recipe() -> Recipe {
     }
 }
 
+/// nbf's coded recipe at 128 within its budget (1.4): the light's projection on a
+/// tiled Haar support per cluster.
+fn wavelet_recipe() -> Recipe {
+    Recipe { wavelet: Some((4, 40)), weights: Storage::F16, ..dot_product_recipe() }
+}
+
 fn on_small_stack<T: Send>(body: impl FnOnce() -> T + Send) -> T {
     std::thread::scope(|s| std::thread::Builder::new().stack_size(SMALL_STACK).spawn_scoped(s, body).unwrap().join())
         .expect("the call overflowed a small stack")
@@ -56,7 +62,7 @@ fn on_small_stack<T: Send>(body: impl FnOnce() -> T + Send) -> T {
 
 #[test]
 fn parse_encode_and_shade_run_on_a_32_kb_stack() {
-    for recipe in [dpi_recipe(), dot_product_recipe(), feature_head_recipe()] {
+    for recipe in [dpi_recipe(), dot_product_recipe(), feature_head_recipe(), wavelet_recipe()] {
         let blob = recipe.build().write().unwrap();
         let env = test_environment(8, 3);
         // The reference, on this thread's large stack.
