@@ -8,6 +8,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod error;
+mod fast_math;
 pub mod gpu;
 pub mod haar;
 pub mod kernel;

@@ -161,6 +161,17 @@ impl<'t> SolidAngles<'t> {
         Self { map, half, quadrant }
     }
 
+    /// The table that [`Self::new`] made for `map` in `buffer`, reused as it is.
+    pub(crate) fn from_table(map: Octahedral, buffer: &'t [f32]) -> Self {
+        let half = (map.n as usize).div_ceil(2);
+        Self { map, half, quadrant: buffer.get(..half * half) }
+    }
+
+    /// Whether the values come from a table (the buffer was large enough).
+    pub(crate) fn has_table(&self) -> bool {
+        self.quadrant.is_some()
+    }
+
     /// Texels of the map, N^2.
     pub fn texel_count(&self) -> usize {
         self.map.texel_count()

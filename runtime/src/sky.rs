@@ -16,6 +16,7 @@ use core::f64::consts::PI;
 use glam::{DVec3, Vec2, Vec3};
 
 use crate::error::Error;
+use crate::fast_math;
 use crate::octahedral::Octahedral;
 
 /// Angular radius of the sun's disc seen from the Earth, mean over the year (0.2666
@@ -92,20 +93,51 @@ impl Channel {
     fn new(perez: Perez, zenith: f64, sun_zenith: f64) -> Self {
         Self { perez, scale: zenith / perez.f(1.0, sun_zenith, libm::cos(sun_zenith)) }
     }
+}
 
-    fn at(&self, cos_theta: f64, gamma: f64, cos_gamma: f64) -> f64 {
-        self.scale * self.perez.f(cos_theta, gamma, cos_gamma)
+/// The three channels (luminance, chromaticity x and y) in f32, evaluated together
+/// by [`fast_math`]: what each of a frame's N^2 directions costs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Distributions {
+    /// Each channel's Perez coefficients A to E.
+    perez: [[f32; 5]; 3],
+    /// Each channel's zenith value over `F(0, theta_s)`.
+    scale: [f32; 3],
+}
+
+impl Distributions {
+    fn new(channels: [Channel; 3]) -> Self {
+        Self { perez: channels.map(|c| c.perez.0.map(|v| v as f32)), scale: channels.map(|c| c.scale as f32) }
+    }
+
+    /// Each channel's value at `L` directions' view zenith cosines `cos_theta` and
+    /// angles `gamma` to the sun (with their cosines): `values[channel][lane]`.
+    #[inline(always)]
+    fn at<const L: usize>(&self, cos_theta: &[f32; L], gamma: &[f32; L], cos_gamma: &[f32; L]) -> [[f32; L]; 3] {
+        let mut values = [[0.0f32; L]; 3];
+        for (k, channel) in values.iter_mut().enumerate() {
+            let ([a, b, c, d, e], scale) = (self.perez[k], self.scale[k]);
+            for l in 0..L {
+                let (inverse_cos_theta, cos2_gamma) = (1.0 / cos_theta[l].max(0.01), cos_gamma[l] * cos_gamma[l]);
+                channel[l] = scale
+                    * (1.0 + a * fast_math::exp(b * inverse_cos_theta))
+                    * (1.0 + c * fast_math::exp(d * gamma[l]) + e * cos2_gamma);
+            }
+        }
+        values
     }
 }
+
+/// Directions the octahedral map evaluates together: a loop over lanes that the
+/// compiler turns into vector code (the sky at N = 128 1.31 -> 0.76 ms).
+const LANES: usize = 8;
 
 /// A Preetham sky with its sun and ground, ready to evaluate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sky {
     params: SkyParams,
-    sun_direction: DVec3,
-    luminance: Channel,
-    chroma_x: Channel,
-    chroma_y: Channel,
+    sun_direction: Vec3,
+    distributions: Distributions,
     sun: Sun,
     ground: [f32; 3],
 }
@@ -188,7 +220,8 @@ impl Sky {
             theta_s,
         );
         let sun = sun_disc(sun_direction, theta_s, t);
-        let mut sky = Self { params, sun_direction, luminance, chroma_x, chroma_y, sun, ground: [0.0; 3] };
+        let distributions = Distributions::new([luminance, chroma_x, chroma_y]);
+        let mut sky = Self { params, sun_direction: sun_direction.as_vec3(), distributions, sun, ground: [0.0; 3] };
         let irradiance = sky.horizontal_illuminance();
         sky.ground = irradiance.map(|e| (e * f64::from(params.ground_albedo) / PI) as f32);
         Ok(sky)
@@ -219,34 +252,53 @@ impl Sky {
     /// Radiance towards direction `d` (any length), the sun's disc excluded: the sky
     /// above the horizon, the ground below.
     pub fn radiance(&self, d: Vec3) -> [f32; 3] {
-        let d = d.as_dvec3().normalize_or_zero();
+        let d = d.normalize_or_zero();
         if d.y < 0.0 {
             return self.ground;
         }
-        self.sky_radiance(d)
+        self.sky_radiance(&[d])[0]
     }
 
-    /// [`Self::radiance`] for the octahedral map's sample points: the horizon runs
-    /// along texel diagonals, where a grid puts points; those see half sky, half
-    /// ground, or the sky would get more than its share of every horizon texel.
-    fn texel_sample(&self, d: Vec3) -> [f32; 3] {
-        if d.y.abs() > 1e-5 {
-            return self.radiance(d);
+    /// [`Self::radiance`] at the octahedral map's sample points `p` (of the square):
+    /// the horizon runs along texel diagonals, where a grid puts points; those see
+    /// half sky, half ground, or the sky would get more than its share of every
+    /// horizon texel.
+    fn texel_samples(&self, p: &[Vec2; LANES]) -> [[f32; 3]; LANES] {
+        const HORIZON: f32 = 1e-5;
+        // Below the horizon by the unfolded point's height, which is at most the
+        // direction's: half the map's chunks need no direction.
+        if p.iter().all(|p| 1.0 - p.x.abs() - p.y.abs() < -HORIZON) {
+            return [self.ground; LANES];
         }
-        let sky = self.sky_radiance(DVec3::new(f64::from(d.x), 0.0, f64::from(d.z)).normalize_or_zero());
-        core::array::from_fn(|c| 0.5 * (sky[c] + self.ground[c]))
+        let d = p.map(Octahedral::decode);
+        let towards: [Vec3; LANES] = core::array::from_fn(|l| {
+            if d[l].y.abs() > HORIZON { d[l] } else { Vec3::new(d[l].x, 0.0, d[l].z).normalize_or_zero() }
+        });
+        let sky = self.sky_radiance(&towards);
+        core::array::from_fn(|l| match d[l].y {
+            y if y > HORIZON => sky[l],
+            y if y < -HORIZON => self.ground,
+            _ => core::array::from_fn(|c| 0.5 * (sky[l][c] + self.ground[c])),
+        })
     }
 
-    fn sky_radiance(&self, d: DVec3) -> [f32; 3] {
-        let cos_gamma = d.dot(self.sun_direction).clamp(-1.0, 1.0);
-        let gamma = libm::acos(cos_gamma);
-        let luminance = self.luminance.at(d.y, gamma, cos_gamma).max(0.0);
-        let x = self.chroma_x.at(d.y, gamma, cos_gamma);
-        let y = self.chroma_y.at(d.y, gamma, cos_gamma);
-        if luminance <= 0.0 || y <= 1e-6 {
-            return [0.0; 3];
+    /// The sky towards `L` unit directions `d` above the horizon.
+    #[inline(always)]
+    fn sky_radiance<const L: usize>(&self, d: &[Vec3; L]) -> [[f32; 3]; L] {
+        let (mut cos_theta, mut gamma, mut cos_gamma) = ([0.0f32; L], [0.0f32; L], [0.0f32; L]);
+        for l in 0..L {
+            cos_theta[l] = d[l].y;
+            cos_gamma[l] = d[l].dot(self.sun_direction).clamp(-1.0, 1.0);
+            gamma[l] = fast_math::acos(cos_gamma[l]);
         }
-        xyz_to_srgb([x * luminance / y, luminance, (1.0 - x - y) * luminance / y])
+        let [luminance, x, y] = self.distributions.at(&cos_theta, &gamma, &cos_gamma);
+        let mut out = [[0.0f32; 3]; L];
+        for l in 0..L {
+            let (luminance, x, y) = (luminance[l].max(0.0), x[l], y[l]);
+            let rgb = xyz_to_srgb([x * luminance / y, luminance, (1.0 - x - y) * luminance / y]);
+            out[l] = if luminance > 0.0 && y > 1e-6 { rgb } else { [0.0; 3] };
+        }
+        out
     }
 
     /// Illuminance on the horizontal ground from the sky and the sun, per channel:
@@ -259,19 +311,27 @@ impl Sky {
     fn horizontal_illuminance_by(&self, rings: usize, sectors: usize) -> [f64; 3] {
         let mut e = [0.0f64; 3];
         let dw = (1.0 / rings as f64) * (2.0 * PI / sectors as f64);
-        for r in 0..rings {
-            let cos_theta = (r as f64 + 0.5) / rings as f64;
-            let sin_theta = libm::sqrt(1.0 - cos_theta * cos_theta);
-            for s in 0..sectors {
-                let phi = 2.0 * PI * (s as f64 + 0.5) / sectors as f64;
-                let d = DVec3::new(sin_theta * libm::cos(phi), cos_theta, sin_theta * libm::sin(phi));
-                let l = self.sky_radiance(d);
-                for c in 0..3 {
-                    e[c] += f64::from(l[c]) * cos_theta * dw;
+        // LANES sectors at a time, their (cos phi, sin phi) once for every ring.
+        for first in (0..sectors).step_by(LANES) {
+            let lanes = LANES.min(sectors - first);
+            let sector: [(f64, f64); LANES] = core::array::from_fn(|l| {
+                let phi = 2.0 * PI * ((first + l.min(lanes - 1)) as f64 + 0.5) / sectors as f64;
+                (libm::cos(phi), libm::sin(phi))
+            });
+            for r in 0..rings {
+                let cos_theta = (r as f64 + 0.5) / rings as f64;
+                let sin_theta = libm::sqrt(1.0 - cos_theta * cos_theta);
+                let d = sector.map(|(cos_phi, sin_phi)| {
+                    DVec3::new(sin_theta * cos_phi, cos_theta, sin_theta * sin_phi).as_vec3()
+                });
+                for l in self.sky_radiance(&d).iter().take(lanes) {
+                    for c in 0..3 {
+                        e[c] += f64::from(l[c]) * cos_theta * dw;
+                    }
                 }
             }
         }
-        let cos_sun = self.sun_direction.y.max(0.0);
+        let cos_sun = f64::from(self.sun_direction.y.max(0.0));
         for (c, sun) in self.sun.energy().into_iter().enumerate() {
             e[c] += sun * cos_sun;
         }
@@ -312,22 +372,28 @@ impl Sky {
         }
         let (nf, sf) = (n as f32, samples as f32);
         let weight = 1.0 / (sf * sf);
-        for (index, texel) in out.iter_mut().enumerate() {
-            let (i, j) = ((index as u32 % n) as f32, (index as u32 / n) as f32);
-            let mut sum = [0.0f32; 3];
-            for b in 0..samples {
-                for a in 0..samples {
-                    let p = Vec2::new(
-                        (i + (a as f32 + 0.5) / sf) / nf * 2.0 - 1.0,
-                        (j + (b as f32 + 0.5) / sf) / nf * 2.0 - 1.0,
-                    );
-                    let l = self.texel_sample(Octahedral::decode(p));
-                    for c in 0..3 {
-                        sum[c] += l[c] * weight;
+        for (j, row) in out.chunks_exact_mut(n as usize).enumerate() {
+            for (chunk, texels) in row.chunks_mut(LANES).enumerate() {
+                let mut sum = [[0.0f32; 3]; LANES];
+                for b in 0..samples {
+                    for a in 0..samples {
+                        // A short last chunk repeats its last texel.
+                        let p = core::array::from_fn(|l| {
+                            let i = (chunk * LANES + l.min(texels.len() - 1)) as f32;
+                            Vec2::new(
+                                (i + (a as f32 + 0.5) / sf) / nf * 2.0 - 1.0,
+                                (j as f32 + (b as f32 + 0.5) / sf) / nf * 2.0 - 1.0,
+                            )
+                        });
+                        for (s, l) in sum.iter_mut().zip(self.texel_samples(&p)) {
+                            for c in 0..3 {
+                                s[c] += l[c] * weight;
+                            }
+                        }
                     }
                 }
+                texels.copy_from_slice(&sum[..texels.len()]);
             }
-            *texel = sum;
         }
         let (i, j) = map.texel_of(self.sun.direction);
         let dw = map.solid_angle(i, j);
@@ -341,9 +407,9 @@ impl Sky {
 }
 
 /// CIE XYZ to linear sRGB (Rec. 709 primaries, D65), negatives clamped.
-fn xyz_to_srgb([x, y, z]: [f64; 3]) -> [f32; 3] {
+fn xyz_to_srgb([x, y, z]: [f32; 3]) -> [f32; 3] {
     [3.2406 * x - 1.5372 * y - 0.4986 * z, -0.9689 * x + 1.8758 * y + 0.0415 * z, 0.0557 * x - 0.2040 * y + 1.0570 * z]
-        .map(|c| c.max(0.0) as f32)
+        .map(|c| c.max(0.0))
 }
 
 /// The sun's disc through the atmosphere: extraterrestrial radiance times the
@@ -403,6 +469,50 @@ mod tests {
         assert!(luminance(low.energy()) < 0.3 * direct_normal, "a setting sun is dimmer");
         let redness = |s: Sun| s.radiance[0] / s.radiance[2];
         assert!(redness(low) > 2.0 * redness(sun), "a setting sun is redder: {:?} {:?}", low.radiance, sun.radiance);
+    }
+
+    /// The sky in f64 with libm, from the same (f32) coefficients: what the f32
+    /// evaluation by polynomials replaced.
+    fn reference_radiance(s: &Sky, d: DVec3) -> [f64; 3] {
+        let cos_gamma = d.dot(s.sun_direction.as_dvec3()).clamp(-1.0, 1.0);
+        let gamma = libm::acos(cos_gamma);
+        let [luminance, x, y] = core::array::from_fn(|k| {
+            let [a, b, c, dd, e] = s.distributions.perez[k].map(f64::from);
+            f64::from(s.distributions.scale[k])
+                * (1.0 + a * libm::exp(b / d.y.max(0.01)))
+                * (1.0 + c * libm::exp(dd * gamma) + e * cos_gamma * cos_gamma)
+        });
+        let luminance = luminance.max(0.0);
+        let (x, z) = (x * luminance / y, (1.0 - x - y) * luminance / y);
+        [
+            3.2406 * x - 1.5372 * luminance - 0.4986 * z,
+            -0.9689 * x + 1.8758 * luminance + 0.0415 * z,
+            0.0557 * x - 0.2040 * luminance + 1.0570 * z,
+        ]
+        .map(|c| c.max(0.0))
+    }
+
+    /// Every direction of the upper half of a 64 x 64 octahedral grid, at low and
+    /// high suns, clear and hazy: within 2e-5 of the brightest channel.
+    #[test]
+    fn the_f32_sky_matches_its_f64_evaluation() {
+        for (elevation, turbidity) in [(0.5, 2.0), (5.0, 3.0), (30.0, 6.0), (85.0, 9.0)] {
+            let s = sky(elevation, turbidity);
+            let mut worst = 0.0f64;
+            for index in 0..64 * 64 {
+                let p = Vec2::new((index % 64) as f32 + 0.5, (index / 64) as f32 + 0.5) / 32.0 - 1.0;
+                let d = Octahedral::decode(p);
+                if d.y <= 1e-5 {
+                    continue;
+                }
+                let (fast, exact) = (s.radiance(d), reference_radiance(&s, d.as_dvec3()));
+                let scale = exact.iter().fold(0.0f64, |m, &c| m.max(c));
+                for c in 0..3 {
+                    worst = worst.max((f64::from(fast[c]) - exact[c]).abs() / scale);
+                }
+            }
+            assert!(worst < 2e-5, "elevation {elevation}, turbidity {turbidity}: {worst}");
+        }
     }
 
     #[test]

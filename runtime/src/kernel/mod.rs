@@ -126,14 +126,19 @@ pub(crate) fn f16_to_f32(kernel: Kernel, src: &[half::f16], dst: &mut [f32]) {
     }
 }
 
-/// `[w . x[0], w . x[1], w . x[2]]` for f16 weights in one pass (the light encoder's
-/// first layer: N^2 weights per row, three channels), or `None` where the kernel has
-/// no such path (the portable one: its caller converts and takes its own dot
-/// products, as it always has).
-pub(crate) fn dot3_f16(kernel: Kernel, w: &[half::f16], x: [&[f32]; 3]) -> Option<[f32; 3]> {
+/// `[w[r] . x[0], w[r] . x[1], w[r] . x[2]]` for `R` rows of f16 weights in one pass
+/// (the light encoder's first layer: rows of up to N^2 weights, three channels; four
+/// rows at once read each input once for all four), or `None` where the kernel has no
+/// such path (the portable one: its caller converts and takes its own dot products,
+/// as it always has).
+pub(crate) fn dot3_f16_rows<const R: usize>(
+    kernel: Kernel,
+    w: [&[half::f16]; R],
+    x: [&[f32]; 3],
+) -> Option<[[f32; 3]; R]> {
     match kernel {
         #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2 | Kernel::Avx512 if kernel.is_available() => Some(x86::dot3_f16(w, x)),
+        Kernel::Avx2 | Kernel::Avx512 if kernel.is_available() => Some(x86::dot3_f16_rows(w, x)),
         _ => {
             let _ = (w, x);
             None
@@ -185,9 +190,9 @@ mod tests {
 
     use super::*;
 
-    /// The fused f16 dot products agree with f64 sums on every length (the blocks of
-    /// 16 and the tail), within f32 rounding of the sum of |w x|; the portable kernel
-    /// declines.
+    /// The fused f16 dot products agree with f64 sums on every length (the steps of
+    /// 8 and the tail), one row and four at once, within f32 rounding of the sum of
+    /// |w x|; the portable kernel declines.
     #[test]
     fn fused_f16_dot_products_match_f64_sums() {
         let mut state = 7u32;
@@ -196,20 +201,25 @@ mod tests {
             (state >> 8) as f32 / (1u32 << 24) as f32 - 0.5
         };
         for len in [0usize, 1, 7, 15, 16, 17, 33, 256, 1000] {
-            let w: Vec<half::f16> = (0..len).map(|_| half::f16::from_f32(next())).collect();
+            let w: [Vec<half::f16>; 4] =
+                core::array::from_fn(|_| (0..len).map(|_| half::f16::from_f32(next())).collect());
             let x: [Vec<f32>; 3] = core::array::from_fn(|_| (0..len).map(|_| 10.0 * next()).collect());
-            assert_eq!(dot3_f16(Kernel::Portable, &w, [&x[0], &x[1], &x[2]]), None);
+            let x = [&x[0][..], &x[1][..], &x[2][..]];
+            assert_eq!(dot3_f16_rows(Kernel::Portable, [&w[0][..]], x), None);
             for kernel in [Kernel::Avx2, Kernel::Avx512].into_iter().filter(|k| k.is_available()) {
-                let got = dot3_f16(kernel, &w, [&x[0], &x[1], &x[2]]).expect("a fused path");
-                for c in 0..3 {
-                    let terms = w.iter().zip(&x[c]).map(|(w, x)| f64::from(w.to_f32()) * f64::from(*x));
-                    let (want, size) = terms.fold((0.0, 0.0), |(s, a), t| (s + t, a + t.abs()));
-                    let error = (f64::from(got[c]) - want).abs();
-                    assert!(
-                        error <= 1e-6 * size + 1e-30,
-                        "{kernel:?}, length {len}, channel {c}: {} vs {want}",
-                        got[c]
-                    );
+                let one = dot3_f16_rows(kernel, [&w[0][..]], x).expect("a fused path");
+                let four = dot3_f16_rows(kernel, [&w[0][..], &w[1][..], &w[2][..], &w[3][..]], x).expect("fused");
+                for (r, got) in [(0, one[0]), (0, four[0]), (1, four[1]), (2, four[2]), (3, four[3])] {
+                    for c in 0..3 {
+                        let terms = w[r].iter().zip(x[c]).map(|(w, x)| f64::from(w.to_f32()) * f64::from(*x));
+                        let (want, size) = terms.fold((0.0, 0.0), |(s, a), t| (s + t, a + t.abs()));
+                        let error = (f64::from(got[c]) - want).abs();
+                        assert!(
+                            error <= 1e-6 * size + 1e-30,
+                            "{kernel:?}, length {len}, row {r}, channel {c}: {} vs {want}",
+                            got[c]
+                        );
+                    }
                 }
             }
         }

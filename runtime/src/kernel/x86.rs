@@ -212,33 +212,42 @@ pub(super) fn f16_to_f32(src: &[half::f16], dst: &mut [f32]) {
     }
 }
 
-/// `[w . x0, w . x1, w . x2]` for f16 `w`: F16C and FMA, two blocks of 8 per step
-/// (six independent sums), then the tail in scalar.
-pub(super) fn dot3_f16(w: &[half::f16], x: [&[f32]; 3]) -> [f32; 3] {
+/// `[w[r] . x[0], w[r] . x[1], w[r] . x[2]]` for `R` f16 rows (F16C and FMA, 8 per
+/// step, then the tail in scalar): each step loads the three channels' inputs once
+/// for all rows, and the rows' weights stream side by side.
+pub(super) fn dot3_f16_rows<const R: usize>(w: [&[half::f16]; R], x: [&[f32]; 3]) -> [[f32; 3]; R] {
     #[target_feature(enable = "avx2,fma,f16c")]
-    unsafe fn inner(w: &[half::f16], x: [&[f32]; 3]) -> [f32; 3] {
-        let n = w.len().min(x[0].len()).min(x[1].len()).min(x[2].len());
-        let (mut a, mut b) = ([_mm256_setzero_ps(); 3], [_mm256_setzero_ps(); 3]);
+    unsafe fn inner<const R: usize>(w: [&[half::f16]; R], x: [&[f32]; 3]) -> [[f32; 3]; R] {
+        let n = w.iter().map(|w| w.len()).fold(x[0].len().min(x[1].len()).min(x[2].len()), usize::min);
+        let mut acc = [[_mm256_setzero_ps(); 3]; R];
         let mut i = 0;
-        while i + 16 <= n {
-            // SAFETY: i + 16 <= n elements in all four slices.
+        while i + 8 <= n {
+            // SAFETY: i + 8 <= n elements in every slice.
             unsafe {
-                let w0 = _mm256_cvtph_ps(_mm_loadu_si128(w.as_ptr().add(i).cast()));
-                let w1 = _mm256_cvtph_ps(_mm_loadu_si128(w.as_ptr().add(i + 8).cast()));
-                for c in 0..3 {
-                    a[c] = _mm256_fmadd_ps(w0, _mm256_loadu_ps(x[c].as_ptr().add(i)), a[c]);
-                    b[c] = _mm256_fmadd_ps(w1, _mm256_loadu_ps(x[c].as_ptr().add(i + 8)), b[c]);
+                // Plain loads: a closure here would not inherit the target features.
+                let xs = [
+                    _mm256_loadu_ps(x[0].as_ptr().add(i)),
+                    _mm256_loadu_ps(x[1].as_ptr().add(i)),
+                    _mm256_loadu_ps(x[2].as_ptr().add(i)),
+                ];
+                for r in 0..R {
+                    let wr = _mm256_cvtph_ps(_mm_loadu_si128(w[r].as_ptr().add(i).cast()));
+                    for c in 0..3 {
+                        acc[r][c] = _mm256_fmadd_ps(wr, xs[c], acc[r][c]);
+                    }
                 }
             }
-            i += 16;
+            i += 8;
         }
-        let mut out = [0.0f32; 3];
-        for c in 0..3 {
-            let mut lanes = [0.0f32; 8];
-            // SAFETY: 8 floats into an array of 8.
-            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), _mm256_add_ps(a[c], b[c])) };
-            let tail: f32 = w[i..n].iter().zip(&x[c][i..n]).map(|(w, x)| w.to_f32() * x).sum();
-            out[c] = lanes.iter().sum::<f32>() + tail;
+        let mut out = [[0.0f32; 3]; R];
+        for r in 0..R {
+            for c in 0..3 {
+                let mut lanes = [0.0f32; 8];
+                // SAFETY: 8 floats into an array of 8.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), acc[r][c]) };
+                let tail: f32 = w[r][i..n].iter().zip(&x[c][i..n]).map(|(w, x)| w.to_f32() * x).sum();
+                out[r][c] = lanes.iter().sum::<f32>() + tail;
+            }
         }
         out
     }

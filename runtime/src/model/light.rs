@@ -10,7 +10,7 @@ use super::{Model, NO_MODEL, Scratch, dot, unsupported};
 use crate::error::Error;
 use crate::gpu::GpuLight;
 use crate::haar;
-use crate::kernel::{BLOCK3, Kernel, dot3_f16};
+use crate::kernel::{BLOCK3, Kernel, dot3_f16_rows};
 use crate::limits::{MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
 use crate::network::activate;
 use crate::octahedral::{Octahedral, SolidAngles};
@@ -140,8 +140,8 @@ impl<'a> Model<'a> {
         // Three channels of MAX_ENCODER_WIDTH activations each, in the scratch; after
         // the first, a chunk of the first layer's input (a wavelet encoder's gathered
         // coefficients and a tile's transform after it), after the second, the solid
-        // angles' table (up to N = 192).
-        let Scratch { a, b, row: weights, kernel, .. } = scratch;
+        // angles' table (up to N = 192), kept from one light to the next.
+        let Scratch { a, b, row: weights, kernel, solid_angles_of, .. } = scratch;
         let kernel = *kernel;
         let (current, inputs) = a.split_at_mut_checked(ENCODER_SCRATCH).ok_or_else(fail)?;
         let (inputs, spare) = inputs.split_at_mut_checked(3 * TEXEL_CHUNK).ok_or_else(fail)?;
@@ -149,16 +149,19 @@ impl<'a> Model<'a> {
         let (x1, x2) = rest.split_at_mut(TEXEL_CHUNK);
         let mut x = [x0, x1, x2];
         let (next, table) = b.split_at_mut_checked(ENCODER_SCRATCH).ok_or_else(fail)?;
-        let solid_angles = SolidAngles::new(map, table);
+        let solid_angles = kept_solid_angles(map, table, solid_angles_of);
         let energy = crate::resample::checked_energy_with(env, &solid_angles)?;
         // x_t = N^2 L_t dw_t / E: the texel's share of the energy, mean 1.
         let scale = energy.map(|e| if e > 0.0 { texels as f64 / e } else { 0.0 });
         let light_input = self.blob.metadata().light_input;
         current.fill(0.0);
         let first = encoder.first().ok_or(unsupported("empty light encoder"))?;
-        let input = |t: usize, c: usize| {
-            let share = (f64::from(env[t][c].max(0.0)) * solid_angles.get(t) * scale[c]) as f32;
-            light_encoder_input(share, light_input)
+        // Each texel's three inputs at once: one solid angle for the three.
+        let input = |t: usize| {
+            let dw = solid_angles.get(t);
+            core::array::from_fn(|c| {
+                light_encoder_input((f64::from(env[t][c].max(0.0)) * dw * scale[c]) as f32, light_input)
+            })
         };
         if let Some(support) = self.blob.light_support() {
             let (gathered, tmp) = spare.split_at_mut_checked(3 * TEXEL_CHUNK).ok_or_else(fail)?;
@@ -169,8 +172,8 @@ impl<'a> Model<'a> {
             for start in (0..texels).step_by(TEXEL_CHUNK) {
                 let len = TEXEL_CHUNK.min(texels - start);
                 for offset in 0..len {
-                    for c in 0..3 {
-                        x[c][offset] = input(start + offset, c);
+                    for (c, v) in input(start + offset).into_iter().enumerate() {
+                        x[c][offset] = v;
                     }
                 }
                 let chunk = [&x[0][..len], &x[1][..len], &x[2][..len]];
@@ -226,6 +229,18 @@ impl<'a> Model<'a> {
     }
 }
 
+/// The solid angles' table of `map` in `table`, made only when `made_for` (the
+/// scratch's record of it) names another resolution: exact, it costs a third of a
+/// wavelet encode at N = 128, and a light update per frame needs it once.
+fn kept_solid_angles<'t>(map: Octahedral, table: &'t mut [f32], made_for: &mut u32) -> SolidAngles<'t> {
+    if *made_for == map.n() {
+        return SolidAngles::from_table(map, table);
+    }
+    let solid_angles = SolidAngles::new(map, table);
+    *made_for = if solid_angles.has_table() { map.n() } else { 0 };
+    solid_angles
+}
+
 /// What the light encoder reads at a texel whose share of the channel's energy,
 /// scaled by the texel count, is `share` (`N^2 L_t dw_t / E`, mean 1 over the map).
 /// The trainer makes its training inputs with this same function.
@@ -246,15 +261,15 @@ struct WaveletLayer<'w, 'a> {
 }
 
 impl WaveletLayer<'_, '_> {
-    /// Adds the layer's output for the `n x n` map whose encoder input at texel `t`,
-    /// channel `c` is `input(t, c)` to `out` (three channels of `MAX_ENCODER_WIDTH`),
+    /// Adds the layer's output for the `n x n` map whose encoder inputs at texel `t`
+    /// (one per channel) are `input(t)` to `out` (three channels of `MAX_ENCODER_WIDTH`),
     /// one tile at a time: `tile` holds a tile of each channel, `gathered` its
     /// coefficients that a block reads, `tmp` one more tile.
     #[allow(clippy::too_many_arguments)]
     fn add(
         &self,
         n: usize,
-        input: impl Fn(usize, usize) -> f32,
+        input: impl Fn(usize) -> [f32; 3],
         tile: &mut [&mut [f32]; 3],
         gathered: &mut [f32],
         tmp: &mut [f32],
@@ -273,15 +288,16 @@ impl WaveletLayer<'_, '_> {
         let mut cursor = [0usize; MAX_SUPPORT_BLOCKS];
         for t in 0..per_row * per_row {
             let (ty, tx) = (t / per_row, t % per_row);
-            for c in 0..3 {
-                let x = tile[c].get_mut(..per_tile).ok_or_else(fail)?;
-                for r in 0..side {
-                    let texel = (ty * side + r) * n + tx * side;
-                    for (i, v) in x[r * side..(r + 1) * side].iter_mut().enumerate() {
-                        *v = input(texel + i, c);
+            for r in 0..side {
+                let texel = (ty * side + r) * n + tx * side;
+                for i in 0..side {
+                    for (c, v) in input(texel + i).into_iter().enumerate() {
+                        *tile[c].get_mut(r * side + i).ok_or_else(fail)? = v;
                     }
                 }
-                haar::forward_tile(x, side, tmp);
+            }
+            for x in tile.iter_mut() {
+                haar::forward_tile(x.get_mut(..per_tile).ok_or_else(fail)?, side, tmp);
             }
             let (base, end) = (t * per_tile, (t + 1) * per_tile);
             for b in 0..blocks {
@@ -328,19 +344,35 @@ fn add_chunk(
     out: &mut [f32],
 ) -> Result<(), Error> {
     let len = chunk[0].len();
-    for o in rows {
-        let fused = f16_row_segment(weight, o, start, len).and_then(|w| dot3_f16(kernel, w, chunk));
+    let mut add = |o: usize, y: [f32; 3]| -> Result<(), Error> {
+        for (c, y) in y.into_iter().enumerate() {
+            *out.get_mut(c * MAX_ENCODER_WIDTH + o).ok_or(unsupported("encoder width"))? += y;
+        }
+        Ok(())
+    };
+    // Four rows per pass where the kernel fuses f16 weights: each input read once for
+    // four rows (1.4x faster at N = 128 than one by one).
+    let mut o = rows.start;
+    while o + 4 <= rows.end {
+        let segments = [0, 1, 2, 3].map(|r| f16_row_segment(weight, o + r, start, len));
+        let [Some(w0), Some(w1), Some(w2), Some(w3)] = segments else { break };
+        let Some(y) = dot3_f16_rows(kernel, [w0, w1, w2, w3], chunk) else { break };
+        for (r, y) in y.into_iter().enumerate() {
+            add(o + r, y)?;
+        }
+        o += 4;
+    }
+    for o in o..rows.end {
+        let fused = f16_row_segment(weight, o, start, len).and_then(|w| dot3_f16_rows(kernel, [w], chunk));
         let y = match fused {
-            Some(y) => y,
+            Some([y]) => y,
             None => {
                 let w = row.get_mut(..len).ok_or(unsupported("scratch too small"))?;
                 row_segment_into(kernel, weight, o, start, w).ok_or(unsupported("encoder weights"))?;
                 chunk.map(|x| dot(w, x))
             }
         };
-        for (c, y) in y.into_iter().enumerate() {
-            *out.get_mut(c * MAX_ENCODER_WIDTH + o).ok_or(unsupported("encoder width"))? += y;
-        }
+        add(o, y)?;
     }
     Ok(())
 }

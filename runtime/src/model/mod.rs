@@ -60,6 +60,10 @@ pub struct Scratch {
     b: [f32; MAX_HIDDEN * BLOCK3],
     panel: [f32; PANEL_ROWS * MAX_HIDDEN],
     row: [f32; MAX_LATENT],
+    /// The N whose solid angles' table `b` holds after the light encoder's
+    /// activations, 0 for none: a light update per frame makes it once, shading
+    /// overwrites it.
+    solid_angles_of: u32,
 }
 
 impl Scratch {
@@ -88,6 +92,7 @@ impl Scratch {
             b: [0.0; MAX_HIDDEN * BLOCK3],
             panel: [0.0; PANEL_ROWS * MAX_HIDDEN],
             row: [0.0; MAX_LATENT],
+            solid_angles_of: 0,
         }
     }
 
@@ -124,8 +129,9 @@ impl core::fmt::Debug for Scratch {
     }
 }
 
-// SAFETY: f32 arrays and a Kernel, which is repr(u8) with Portable = 0: all zero is a
-// valid Scratch that runs the portable kernel (`use_kernel` picks another).
+// SAFETY: f32 arrays, a u32 and a Kernel, which is repr(u8) with Portable = 0: all
+// zero is a valid Scratch that runs the portable kernel (`use_kernel` picks another)
+// and holds no table.
 #[allow(unsafe_code)]
 unsafe impl bytemuck::Zeroable for Scratch {}
 

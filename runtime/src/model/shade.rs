@@ -120,7 +120,8 @@ impl Model<'_> {
         let latents = self.blob.latents();
         let layers = self.blob.dpi();
         let features = layers.last().map_or(0, |l| l.weight.rows);
-        let Scratch { kernel, a, b, panel, row } = scratch;
+        let Scratch { kernel, a, b, panel, row, solid_angles_of } = scratch;
+        *solid_angles_of = 0; // b is overwritten
         let fail = || unsupported("scratch too small");
         let channel = |c: usize| light.latent(c).get(..d + features + 1).ok_or_else(fail);
         let weights = [channel(0)?, channel(1)?, channel(2)?];
@@ -168,7 +169,8 @@ impl Model<'_> {
         let d = self.latent_dim();
         let latents = self.blob.latents();
         let dpi0 = self.first_dpi_layer()?;
-        let Scratch { kernel, a, b, panel, row } = scratch;
+        let Scratch { kernel, a, b, panel, row, solid_angles_of } = scratch;
+        *solid_angles_of = 0; // b is overwritten
         let fail = || unsupported("scratch too small");
         let dot_product = self.blob.dpi_adds_dot_product();
         for (block, out_block) in out.chunks_mut(BLOCK).enumerate() {

@@ -15,7 +15,7 @@ use crate::config::{CodedRecipe, Recipe, TrainConfig};
 use crate::eval::blob::Blob;
 use crate::eval::exact::OtherBake;
 use crate::eval::render::{CameraSettings, Frame};
-use crate::eval::{Baselines, Environment, EvalSettings, Row, evaluate};
+use crate::eval::{Baselines, Environment, EvalSettings, Row, budget, evaluate};
 use crate::export::float_model::FloatModel;
 use crate::export::{ExportSettings, export, write_gltf};
 use crate::io::mesh::{self, UpAxis};
@@ -94,7 +94,9 @@ pub fn demo(out: &Path, n: u32) -> anyhow::Result<Vec<Row>> {
     let test_path = unpack(&data, TEST_MAP)?;
     let test = Environment::load(&test_path, n)?;
     let blob_path = out.join("dragon.nbf");
-    let report = export(&float, &bake, &ExportSettings::default(), &test.texels, &blob_path)?;
+    // Fitted to this one object: at most 1 MiB shared, like every method of the table.
+    let settings = ExportSettings { shared_budget: Some(budget::FITTED_TO_OBJECT), ..ExportSettings::default() };
+    let report = export(&float, &bake, &settings, &test.texels, &blob_path)?;
     eprintln!(
         "  {} bytes, {} vertices; quantization adds {:.2e} relative RMSE",
         report.bytes, report.vertices, report.quantization_relative_rmse
@@ -104,10 +106,7 @@ pub fn demo(out: &Path, n: u32) -> anyhow::Result<Vec<Row>> {
     write_gltf(&bake, &std::fs::read(&blob_path)?, &glb_path)?;
 
     step(5, "rendering under blender_sunset (never trained on): reference, methods, errors x5");
-    // At the blob's 32 bytes per vertex: PCA with 32 int8 coefficients; PCA with 32
-    // f32 ones (4x the bytes) and SH order 8 (8x) for scale. All fitted on the scene.
-    let baselines = Baselines { sh_orders: vec![4, 8], pca_k: vec![32], pca_int8_k: vec![32], ..Baselines::default() };
-    let mut methods = baselines.methods(&bake)?;
+    let mut methods = sunset_baselines().methods(&bake)?;
     methods.push(Box::new(Blob::new("nbf", std::fs::read(&blob_path)?)));
     if let Some(low) = &low_path {
         methods.push(low_bake(low, vec![Environment::load(&test_path, LOW_RESOLUTION)?])?);
@@ -140,6 +139,19 @@ pub fn demo(out: &Path, n: u32) -> anyhow::Result<Vec<Row>> {
         glb_path.display()
     );
     Ok(rows)
+}
+
+/// At the blob's 32 bytes per vertex, PCA with 32 int8 coefficients, also within the
+/// budget; PCA with 32 f32 ones (4x the bytes) and SH order 8 (8x) for scale. All
+/// fitted on the scene.
+fn sunset_baselines() -> Baselines {
+    Baselines {
+        sh_orders: vec![4, 8],
+        pca_k: vec![32],
+        pca_int8_k: vec![32],
+        within_budget: true,
+        ..Baselines::default()
+    }
 }
 
 /// Bakes the demo's scene at side `n` into `out/dragon.bake`, and above N = 32 also
