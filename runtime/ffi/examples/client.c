@@ -56,15 +56,19 @@ static void *small_stack_job(void *arg) {
     SmallStackJob *job = arg;
     const float albedo[3] = {0.8f, 0.8f, 0.8f};
     NbfModel *model = NULL;
-    NbfLight *light = NULL;
+    NbfLight *first = NULL, *light = NULL;
     NbfScratch *scratch = NULL;
+    /* Two lights from one scratch (the second reuses what the first left in it), then
+       shading with it: the same bytes as the main thread's. */
     job->failed = nbf_model_parse(job->blob, job->blob_len, &model) != NBF_STATUS_OK ||
-                  nbf_light_encode(model, job->env, job->texels, &light) != NBF_STATUS_OK ||
                   nbf_scratch_new(&scratch, NULL) != NBF_STATUS_OK ||
+                  nbf_light_encode_with_scratch(model, job->env, job->texels, scratch, &first) != NBF_STATUS_OK ||
+                  nbf_light_encode_with_scratch(model, job->env, job->texels, scratch, &light) != NBF_STATUS_OK ||
                   nbf_shade_with_scratch(model, light, scratch, 0, job->vertices, albedo, job->radiance) !=
                       NBF_STATUS_OK ||
-                  nbf_shade(model, light, 0, job->vertices, albedo, job->radiance) != NBF_STATUS_OK;
+                  nbf_shade(model, first, 0, job->vertices, albedo, job->radiance) != NBF_STATUS_OK;
     nbf_scratch_free(scratch);
+    nbf_light_free(first);
     nbf_light_free(light);
     nbf_model_free(model);
     return NULL;

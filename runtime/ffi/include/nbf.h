@@ -179,10 +179,11 @@ enum NbfStatus nbf_model_info(const struct NbfModel *model, struct NbfModelInfo 
  * and to free with nbf_light_free; on failure NULL. The light is bound to this
  * `model` (not to another parse of the same bytes). Cost: once per lighting change,
  * about a millisecond for N = 64; two heap allocations (the light and 110 KB of
- * working memory), and for a model with coded latents a third, the light's lookup
- * table (16 bytes per entry: 178 KB for nbf's reference model), which makes
- * nbf_shade several times faster (docs/RESULTS.md, "Coded latents by the light's
- * table"); under 32 KB of stack; thread-safe.
+ * working memory, which nbf_light_encode_with_scratch takes from its caller), and
+ * for a model with coded latents a third, the light's lookup table (16 bytes per
+ * entry: 178 KB for nbf's reference model), which makes nbf_shade several times
+ * faster (docs/RESULTS.md, "Coded latents by the light's table"); under 32 KB of
+ * stack; thread-safe.
  *
  * # Safety
  * `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.
@@ -193,10 +194,28 @@ enum NbfStatus nbf_light_encode(const struct NbfModel *model,
                                 struct NbfLight **out_light);
 
 /**
- * Releases a light from nbf_light_encode. NULL is ignored.
+ * nbf_light_encode with the caller's working memory (from nbf_scratch_new): one
+ * heap allocation fewer, and the scratch keeps what depends on the resolution alone
+ * (the texels' solid angles, a third of an encode at N = 128) from one light to the
+ * next, until it shades a model with a DPI network. One scratch serves one thread
+ * at a time. A NULL `scratch` is nbf_light_encode.
  *
  * # Safety
- * `light` is NULL or a light from nbf_light_encode not yet freed, used by no thread.
+ * As nbf_light_encode; `scratch` is NULL or live and used by no other thread during
+ * the call.
+ */
+enum NbfStatus nbf_light_encode_with_scratch(const struct NbfModel *model,
+                                             const float *env_rgb,
+                                             size_t texel_count,
+                                             struct NbfScratch *scratch,
+                                             struct NbfLight **out_light);
+
+/**
+ * Releases a light from nbf_light_encode or nbf_light_encode_with_scratch. NULL is
+ * ignored.
+ *
+ * # Safety
+ * `light` is NULL or a light from either encode not yet freed, used by no thread.
  */
 void nbf_light_free(struct NbfLight *light);
 

@@ -345,10 +345,11 @@ pub unsafe extern "C" fn nbf_model_info(model: *const NbfModel, out_info: *mut N
 /// and to free with nbf_light_free; on failure NULL. The light is bound to this
 /// `model` (not to another parse of the same bytes). Cost: once per lighting change,
 /// about a millisecond for N = 64; two heap allocations (the light and 110 KB of
-/// working memory), and for a model with coded latents a third, the light's lookup
-/// table (16 bytes per entry: 178 KB for nbf's reference model), which makes
-/// nbf_shade several times faster (docs/RESULTS.md, "Coded latents by the light's
-/// table"); under 32 KB of stack; thread-safe.
+/// working memory, which nbf_light_encode_with_scratch takes from its caller), and
+/// for a model with coded latents a third, the light's lookup table (16 bytes per
+/// entry: 178 KB for nbf's reference model), which makes nbf_shade several times
+/// faster (docs/RESULTS.md, "Coded latents by the light's table"); under 32 KB of
+/// stack; thread-safe.
 ///
 /// # Safety
 /// `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.
@@ -359,13 +360,36 @@ pub unsafe extern "C" fn nbf_light_encode(
     texel_count: usize,
     out_light: *mut *mut NbfLight,
 ) -> NbfStatus {
+    // SAFETY: as the caller promises.
+    unsafe { nbf_light_encode_with_scratch(model, env_rgb, texel_count, std::ptr::null_mut(), out_light) }
+}
+
+/// nbf_light_encode with the caller's working memory (from nbf_scratch_new): one
+/// heap allocation fewer, and the scratch keeps what depends on the resolution alone
+/// (the texels' solid angles, a third of an encode at N = 128) from one light to the
+/// next, until it shades a model with a DPI network. One scratch serves one thread
+/// at a time. A NULL `scratch` is nbf_light_encode.
+///
+/// # Safety
+/// As nbf_light_encode; `scratch` is NULL or live and used by no other thread during
+/// the call.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_light_encode_with_scratch(
+    model: *const NbfModel,
+    env_rgb: *const f32,
+    texel_count: usize,
+    scratch: *mut NbfScratch,
+    out_light: *mut *mut NbfLight,
+) -> NbfStatus {
     if !out_light.is_null() {
         // SAFETY: non-null and writable, as the caller promises.
         unsafe { *out_light = std::ptr::null_mut() };
     }
     guard(|| {
-        // SAFETY: the caller promises a live model or NULL.
-        let model = unsafe { model.as_ref() }.ok_or(NbfStatus::NullPointer)?;
+        // SAFETY: the caller promises a live model and scratch or NULL, the scratch used
+        // by no other thread.
+        let (model, scratch) = unsafe { (model.as_ref(), scratch.as_mut()) };
+        let model = model.ok_or(NbfStatus::NullPointer)?;
         if out_light.is_null() {
             return Err(NbfStatus::NullPointer);
         }
@@ -373,7 +397,10 @@ pub unsafe extern "C" fn nbf_light_encode(
         let env = unsafe { rgb(env_rgb, texel_count) }?;
         // Zeroed on the heap: a Light is 15 KB, too much to pass through a small stack.
         let mut light: Box<Light> = bytemuck::zeroed_box();
-        model.0.encode_light_into(env, &mut boxed_scratch(), &mut light)?;
+        match scratch {
+            Some(scratch) => model.0.encode_light_into(env, &mut scratch.0, &mut light)?,
+            None => model.0.encode_light_into(env, &mut boxed_scratch(), &mut light)?,
+        }
         let table = match model.0.light_table_len() {
             0 => None,
             len => {
@@ -395,10 +422,11 @@ pub unsafe extern "C" fn nbf_light_encode(
     })
 }
 
-/// Releases a light from nbf_light_encode. NULL is ignored.
+/// Releases a light from nbf_light_encode or nbf_light_encode_with_scratch. NULL is
+/// ignored.
 ///
 /// # Safety
-/// `light` is NULL or a light from nbf_light_encode not yet freed, used by no thread.
+/// `light` is NULL or a light from either encode not yet freed, used by no thread.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn nbf_light_free(light: *mut NbfLight) {
     if !light.is_null() {
