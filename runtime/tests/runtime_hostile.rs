@@ -159,3 +159,35 @@ fn a_light_is_bound_to_its_parse_not_to_equal_bytes() {
     assert_eq!(first.clone().shade(&light, 0, [0.8; 3], &mut out), Ok(()), "a clone is the same parse");
     assert_eq!(first.shade(&Light::new(), 0, [0.8; 3], &mut out), Err(Error::LightMismatch), "an empty light");
 }
+
+/// One scratch through models of other resolutions, with shading between: every
+/// light is the one a fresh scratch gives, bit for bit (the solid angles' table the
+/// scratch keeps is made again whenever it no longer holds).
+#[test]
+fn a_scratch_kept_across_models_and_shading_gives_what_a_fresh_one_gives() {
+    let blobs: Vec<_> = [
+        dpi_recipe(),
+        Recipe { resolution: 16, ..wavelet_recipe() },
+        wavelet_recipe(),
+        Recipe { resolution: 16, ..dot_product_recipe() },
+    ]
+    .iter()
+    .map(|r| r.build().write().unwrap())
+    .collect();
+    let models: Vec<Model<'_>> = blobs.iter().map(|b| Model::parse(b).unwrap()).collect();
+    let mut scratch = Box::new(Scratch::new());
+    let mut light = Box::new(Light::new());
+    let mut out = vec![[0.0f32; 3]; 203];
+    for step in [1, 1, 2, 0, 2, 3, 3, 0, 1] {
+        let model = &models[step];
+        let env = test_environment(model.resolution(), step as u64);
+        model.encode_light_into(&env, &mut scratch, &mut light).unwrap();
+        let fresh = model.encode_light(&env).unwrap();
+        let bytes = |l: &Light| bytemuck::bytes_of(&model.gpu_light(l).unwrap()).to_vec();
+        assert_eq!(bytes(&light), bytes(&fresh), "step with model {step}");
+        assert_eq!(light.energy(), fresh.energy());
+        if !model.dot_product_only() {
+            model.shade_with(&mut scratch, &light, 0, [0.8; 3], &mut out).unwrap();
+        }
+    }
+}
