@@ -168,17 +168,7 @@ impl<'a> Model<'a> {
             let first_layer = WaveletLayer { weight: &first.weight, support, kernel };
             first_layer.add(self.resolution() as usize, input, &mut x, gathered, tmp, weights, current)?;
         } else {
-            // The input is N^2 texels, made chunk by chunk, never stored whole.
-            for start in (0..texels).step_by(TEXEL_CHUNK) {
-                let len = TEXEL_CHUNK.min(texels - start);
-                for offset in 0..len {
-                    for (c, v) in input(start + offset).into_iter().enumerate() {
-                        x[c][offset] = v;
-                    }
-                }
-                let chunk = [&x[0][..len], &x[1][..len], &x[2][..len]];
-                add_chunk(kernel, &first.weight, 0..first.weight.rows, start, chunk, weights, current)?;
-            }
+            add_dense(kernel, &first.weight, texels, input, &mut x, weights, current)?;
         }
         finish_layer(current, first.weight.rows, first.bias, first.desc.activation);
         let (mut current, mut next) = (current, next);
@@ -328,6 +318,30 @@ impl WaveletLayer<'_, '_> {
         }
         Ok(())
     }
+}
+
+/// Adds a dense first layer's output for the `texels` inputs `input(t)` (one per
+/// channel) to `out`: made chunk by chunk into `x`, never stored whole.
+fn add_dense(
+    kernel: Kernel,
+    weight: &Matrix<'_>,
+    texels: usize,
+    input: impl Fn(usize) -> [f32; 3],
+    x: &mut [&mut [f32]; 3],
+    row: &mut [f32],
+    out: &mut [f32],
+) -> Result<(), Error> {
+    for start in (0..texels).step_by(TEXEL_CHUNK) {
+        let len = TEXEL_CHUNK.min(texels - start);
+        for offset in 0..len {
+            for (c, v) in input(start + offset).into_iter().enumerate() {
+                *x[c].get_mut(offset).ok_or(unsupported("scratch too small"))? = v;
+            }
+        }
+        let chunk = [&x[0][..len], &x[1][..len], &x[2][..len]];
+        add_chunk(kernel, weight, 0..weight.rows, start, chunk, row, out)?;
+    }
+    Ok(())
 }
 
 /// Adds columns `start..` of rows `rows` of `weight` times `chunk` (one slice per
