@@ -34,9 +34,9 @@ fn round(y: f32) -> f32 {
     (y + MAGIC) - MAGIC
 }
 
-/// `acos(x)` for `x` in -1 to 1 (clamped), absolute error below 5e-7 (an f32 step at pi): Abramowitz and
-/// Stegun's 4.4.46, `sqrt(1 - |x|)` times a degree-7 polynomial (2e-8 in exact
-/// arithmetic), mirrored for negative `x`.
+/// `acos(x)` for `x` in -1 to 1 (clamped), absolute error below 5e-7 (an f32 step
+/// at pi): Abramowitz and Stegun's 4.4.46, `sqrt(1 - |x|)` times a degree-7
+/// polynomial (2e-8 in exact arithmetic), mirrored for negative `x`.
 #[inline]
 pub(crate) fn acos(x: f32) -> f32 {
     const A: [f32; 8] = [

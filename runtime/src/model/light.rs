@@ -365,7 +365,8 @@ fn add_chunk(
         Ok(())
     };
     // Four rows per pass where the kernel fuses f16 weights: each input read once for
-    // four rows (1.4x faster at N = 128 than one by one).
+    // four rows (at N = 128 the dense encode 1.8x and the wavelet one 1.4x faster
+    // than one row at a time).
     let mut o = rows.start;
     while o + 4 <= rows.end {
         let segments = [0, 1, 2, 3].map(|r| f16_row_segment(weight, o + r, start, len));
