@@ -3,9 +3,11 @@
 //! `encode_light_into` and `gpu_light` of a blob shaped like the reference model (2
 //! clusters of 183 coded directions, a 1024 -> 366 f16 light projection, and the same
 //! on the projection's tiled Haar support within 4 MiB, format 1.4); beside it,
-//! in the same run, the path of a map, `resample_equirect` of a 1024 x 512 sky, and
-//! `encode_light_into` on the portable kernel, the fused f16 kernel's baseline. Then
-//! the totals against the 2 ms budget of a frame, and their ratio.
+//! in the same run, the path of a map, `resample_equirect` of a 1024 x 512 sky, the
+//! same map prepared once (`PreparedEquirect::new`) and turned every frame
+//! (`resample_into`), and `encode_light_into` on the portable kernel, the fused f16
+//! kernel's baseline. Then the totals against the 2 ms budget of a frame, and their
+//! ratio.
 //!
 //! `[NBF_LIGHT_RES=128] cargo bench -p nbf-runtime --bench light`
 
@@ -13,7 +15,7 @@ use std::hint::black_box;
 
 use criterion::Criterion;
 use glam::Quat;
-use nbf_runtime::resample::{Equirect, equirect_direction, resample_equirect};
+use nbf_runtime::resample::{Equirect, PreparedEquirect, equirect_direction, resample_equirect};
 use nbf_runtime::sky::{Sky, SkyParams};
 use nbf_runtime::{Light, Model, Scratch};
 use nbf_tests::samples::{Recipe, Storage};
@@ -107,6 +109,20 @@ fn main() {
     group.bench_function("resample_equirect_1024x512", |b| {
         b.iter(|| resample_equirect(black_box(&image), Quat::from_rotation_y(0.3), n, &mut octahedral).unwrap())
     });
+    let mut storage = vec![0.0f32; PreparedEquirect::storage_len(w, h, n)];
+    group.bench_function("prepare_equirect_1024x512", |b| {
+        b.iter(|| {
+            PreparedEquirect::new(black_box(&image), n, &mut storage).unwrap();
+        })
+    });
+    let prepared = PreparedEquirect::new(&image, n, &mut storage).unwrap();
+    let mut angle = 0.0f32;
+    group.bench_function("prepared_resample_into", |b| {
+        b.iter(|| {
+            angle += 0.01;
+            prepared.resample_into(Quat::from_rotation_y(black_box(angle)), &mut octahedral).unwrap()
+        })
+    });
     group.finish();
     c.final_summary();
     report(n);
@@ -120,6 +136,8 @@ fn report(n: u32) {
         return;
     };
     let portable = ms("encode_light_into_portable").unwrap_or(f64::NAN);
+    let prepare = ms("prepare_equirect_1024x512").unwrap_or(f64::NAN);
+    let turned = ms("prepared_resample_into").unwrap_or(f64::NAN);
     let wavelet = ms("encode_light_into_wavelet").unwrap_or(f64::NAN);
     let time_of_day = sky + encode + gpu;
     let map = resample + encode + gpu;
@@ -135,4 +153,10 @@ fn report(n: u32) {
     println!("  a map, resampled to light    {map:>8.3} ms ({:.1}x the sky's)", map / time_of_day);
     let wavelet_day = sky + wavelet + gpu;
     println!("  time of day, wavelet light   {wavelet_day:>8.3} ms ({:.2} of the 2 ms budget)", wavelet_day / 2.0);
+    println!("  a map prepared once          {prepare:>8.3} ms");
+    println!("  the prepared map turned      {turned:>8.3} ms ({:.3}x resample_equirect's)", turned / resample);
+    let turned_light = turned + wavelet + gpu;
+    println!("  a map turned, wavelet light  {turned_light:>8.3} ms ({:.2} of the 2 ms budget)", turned_light / 2.0);
+    let turned_dense = turned + encode + gpu;
+    println!("  a map turned, dense light    {turned_dense:>8.3} ms ({:.2} of the 2 ms budget)", turned_dense / 2.0);
 }

@@ -1,6 +1,8 @@
 //! `exp` and `acos` in f32 by polynomials, for the sky's N^2 texels per frame: libm's
 //! f64 versions took most of the 1.7 ms of a sky at N = 128. Both are branch-light
-//! and within a few f32 rounding steps of the exact value (bounds in the tests).
+//! and within a few f32 rounding steps of the exact value (bounds in the tests). And
+//! `1 / sqrt(x)` by its exponent bits, for the prepared resampler's splats, whose
+//! loop vectorizes with it and not with libm's `sqrtf` (0.79 against 0.99 ms).
 
 /// `e^x`, relative error below 4e-7 for `x` in -87 to 88; 0 below, infinity above.
 /// Cody and Waite's reduction `x = k ln 2 + r`, `|r| <= ln 2 / 2`, then a degree-7
@@ -55,9 +57,29 @@ pub(crate) fn acos(x: f32) -> f32 {
     if x < 0.0 { core::f32::consts::PI - r } else { r }
 }
 
+/// `1 / sqrt(x)` for positive normal `x`, relative error below 5e-6: the exponent
+/// halved by the bits (Lomont's constant), then two Newton steps.
+#[inline]
+pub(crate) fn rsqrt(x: f32) -> f32 {
+    let y = f32::from_bits(0x5f37_5a86 - (x.to_bits() >> 1));
+    let y = y * (1.5 - 0.5 * x * y * y);
+    y * (1.5 - 0.5 * x * y * y)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rsqrt_is_within_its_bound() {
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = 1e-6 * 1.0001f32.powi(i);
+            let exact = 1.0 / libm::sqrt(f64::from(x));
+            worst = worst.max((f64::from(rsqrt(x)) - exact).abs() / exact);
+        }
+        assert!(worst < 5e-6, "largest relative error {worst}");
+    }
 
     #[test]
     fn exp_is_within_its_bound_of_libm() {

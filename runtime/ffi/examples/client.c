@@ -10,6 +10,7 @@
  * threads have, and must give the same bytes (parsing needs more: runtime/README.md).
  */
 #define _POSIX_C_SOURCE 200809L
+#include <math.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -183,6 +184,44 @@ int main(int argc, char **argv) {
     nbf_light_free(sun);
     free(under_sky);
     free(sky);
+
+    /* A map turned every frame: prepared once, then resampled each time. */
+    const uint32_t map_w = 256, map_h = 128;
+    float *map = malloc((size_t)map_w * map_h * 3 * sizeof(float));
+    for (uint32_t i = 0; i < map_w * map_h; i++) {
+        float up = 1.0f - 2.0f * ((float)(i / map_w) + 0.5f) / (float)map_h;
+        map[3 * i] = 1.0f + 0.5f * up;
+        map[3 * i + 1] = 1.0f;
+        map[3 * i + 2] = 0.5f + 0.25f * up * up;
+    }
+    size_t storage_len = nbf_prepared_equirect_len(map_w, map_h, info.resolution);
+    float *storage = malloc(storage_len * sizeof(float));
+    EXPECT(nbf_prepare_equirect(map, map_w, map_h, info.resolution, storage, storage_len - 1),
+           NBF_STATUS_WRONG_LENGTH);
+    CHECK(nbf_prepare_equirect(map, map_w, map_h, info.resolution, storage, storage_len));
+    const float turn[4] = {0.0f, 0.38268343f, 0.0f, 0.92387953f}; /* 45 degrees about +Y */
+    float *turned = malloc((size_t)info.texel_count * 3 * sizeof(float));
+    float *exact = malloc((size_t)info.texel_count * 3 * sizeof(float));
+    CHECK(nbf_resample_prepared(storage, storage_len, map_w, map_h, info.resolution, turn, turned,
+                                info.texel_count));
+    CHECK(nbf_resample_equirect(map, map_w, map_h, turn, info.resolution, exact, info.texel_count));
+    double distance = 0.0;
+    for (uint32_t i = 0; i < info.texel_count * 3; i++) {
+        distance += (turned[i] - exact[i]) * (turned[i] - exact[i]) / (exact[i] * exact[i]);
+    }
+    distance = sqrt(distance / (info.texel_count * 3.0));
+    if (!(distance < 0.05)) {
+        fprintf(stderr, "the prepared map is %g (RMS, relative) from the exact one\n", distance);
+        return 1;
+    }
+    NbfLight *turned_light = NULL;
+    CHECK(nbf_light_encode(model, turned, info.texel_count, &turned_light));
+    printf("a prepared map turned: %.4f (RMS, relative) from the exact resampling\n", distance);
+    nbf_light_free(turned_light);
+    free(exact);
+    free(turned);
+    free(storage);
+    free(map);
 
     FILE *out = fopen(argv[3], "wb");
     if (!out || fwrite(radiance, sizeof(float), (size_t)info.vertex_count * 3, out) != (size_t)info.vertex_count * 3) {

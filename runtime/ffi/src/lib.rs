@@ -10,7 +10,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use glam::Quat;
 use nbf_runtime::format::{FormatError, ModelKind};
 use nbf_runtime::octahedral::Octahedral;
-use nbf_runtime::resample::{Cubemap, Equirect, resample_cubemap, resample_equirect};
+use nbf_runtime::resample::{Cubemap, Equirect, PreparedEquirect, resample_cubemap, resample_equirect};
 use nbf_runtime::sky::{Sky, SkyParams};
 use nbf_runtime::{Error, Light, LightTable, Model, Scratch, TableEntry};
 
@@ -142,6 +142,36 @@ unsafe fn rgb_mut<'a>(ptr: *mut f32, len: usize) -> Result<&'a mut [[f32; 3]], N
     len.checked_mul(12).filter(|&b| b <= isize::MAX as usize).ok_or(NbfStatus::WrongLength)?;
     // SAFETY: non-null, aligned, and the caller promises len writable triples.
     Ok(unsafe { std::slice::from_raw_parts_mut(ptr.cast(), len) })
+}
+
+/// `len` floats at `ptr`, checked for NULL and alignment.
+///
+/// SAFETY: the caller promises `ptr` points to `len` readable floats.
+unsafe fn floats<'a>(ptr: *const f32, len: usize) -> Result<&'a [f32], NbfStatus> {
+    if ptr.is_null() {
+        return Err(NbfStatus::NullPointer);
+    }
+    if !ptr.is_aligned() {
+        return Err(NbfStatus::Misaligned);
+    }
+    len.checked_mul(4).filter(|&b| b <= isize::MAX as usize).ok_or(NbfStatus::WrongLength)?;
+    // SAFETY: non-null, aligned, and the caller promises len floats.
+    Ok(unsafe { std::slice::from_raw_parts(ptr, len) })
+}
+
+/// Mutable version of [`floats`].
+///
+/// SAFETY: the caller promises `ptr` points to `len` writable floats.
+unsafe fn floats_mut<'a>(ptr: *mut f32, len: usize) -> Result<&'a mut [f32], NbfStatus> {
+    if ptr.is_null() {
+        return Err(NbfStatus::NullPointer);
+    }
+    if !ptr.is_aligned() {
+        return Err(NbfStatus::Misaligned);
+    }
+    len.checked_mul(4).filter(|&b| b <= isize::MAX as usize).ok_or(NbfStatus::WrongLength)?;
+    // SAFETY: non-null, aligned, and the caller promises len writable floats.
+    Ok(unsafe { std::slice::from_raw_parts_mut(ptr, len) })
 }
 
 /// SAFETY: `ptr` is NULL or points to 3 readable floats.
@@ -574,6 +604,69 @@ pub unsafe extern "C" fn nbf_resample_equirect(
         let (pixels, rotation, out) =
             unsafe { (rgb(rgb_in, pixels)?, rotation(rotation_xyzw)?, rgb_mut(out_rgb, out_texel_count)?) };
         resample_equirect(&Equirect { width, height, pixels }, rotation, n, out)?;
+        Ok(())
+    })
+}
+
+/// The floats of storage that nbf_prepare_equirect needs for a `width * height` map
+/// resampled into `n * n` octahedral maps (0 when any is 0).
+#[unsafe(no_mangle)]
+pub extern "C" fn nbf_prepared_equirect_len(width: u32, height: u32, n: u32) -> usize {
+    if width == 0 || height == 0 || n == 0 { 0 } else { PreparedEquirect::storage_len(width, height, n) }
+}
+
+/// Prepares an equirectangular image (as nbf_resample_equirect reads it) once, in the
+/// caller's `storage` (`storage_len` floats, at least nbf_prepared_equirect_len), so
+/// that nbf_resample_prepared can turn it into `n * n` octahedral maps every frame
+/// (nbf-runtime's `PreparedEquirect`: energy exact, a sun where it is, a blur of
+/// under a texel; 0.8 ms for 1024 x 512 at N = 128 where nbf_resample_equirect takes
+/// hundreds). The storage is all the prepared map is: keep it while it is used.
+///
+/// # Safety
+/// `rgb_in` points to `width * height * 3` floats; `storage` to `storage_len`
+/// writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_prepare_equirect(
+    rgb_in: *const f32,
+    width: u32,
+    height: u32,
+    n: u32,
+    storage: *mut f32,
+    storage_len: usize,
+) -> NbfStatus {
+    guard(|| {
+        let pixels = (width as usize).checked_mul(height as usize).ok_or(NbfStatus::WrongLength)?;
+        // SAFETY: the caller promises the documented sizes.
+        let (pixels, storage) = unsafe { (rgb(rgb_in, pixels)?, floats_mut(storage, storage_len)?) };
+        PreparedEquirect::new(&Equirect { width, height, pixels }, n, storage)?;
+        Ok(())
+    })
+}
+
+/// Resamples the map that nbf_prepare_equirect prepared in `storage` (with the same
+/// `width`, `height` and `n`) into the `n * n` octahedral map `out_rgb`, turned by
+/// `rotation_xyzw` (NULL or a quaternion applied to the environment). Any floats in
+/// `storage` are safe; only a prepared one gives the map.
+///
+/// # Safety
+/// `storage` points to `storage_len` floats; `rotation_xyzw` is NULL or 4 floats;
+/// `out_rgb` points to `out_texel_count * 3` writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_resample_prepared(
+    storage: *const f32,
+    storage_len: usize,
+    width: u32,
+    height: u32,
+    n: u32,
+    rotation_xyzw: *const f32,
+    out_rgb: *mut f32,
+    out_texel_count: usize,
+) -> NbfStatus {
+    guard(|| {
+        // SAFETY: the caller promises the documented sizes.
+        let (storage, rotation, out) =
+            unsafe { (floats(storage, storage_len)?, rotation(rotation_xyzw)?, rgb_mut(out_rgb, out_texel_count)?) };
+        PreparedEquirect::from_storage(width, height, n, storage)?.resample_into(rotation, out)?;
         Ok(())
     })
 }

@@ -79,12 +79,21 @@ pub(super) struct Args {
     /// then fewer directions.
     #[arg(long)]
     within_budget: bool,
+    /// Also the row "the truth, maps by the prepared resampler": the scene's bake
+    /// shaded exactly under the maps as the runtime's `PreparedEquirect` resamples
+    /// them (the resampler an engine turns a map with every frame), against the
+    /// exact resampling: what the faster resampler costs.
+    #[arg(long, conflicts_with = "scene_list")]
+    prepared_truth: bool,
     #[command(flatten)]
     view: ViewArgs,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
 }
+
+/// The row of `--prepared-truth`.
+const PREPARED_TRUTH: &str = "the truth, maps by the prepared resampler";
 
 pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let Args {
@@ -104,6 +113,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         bake,
         fits,
         within_budget,
+        prepared_truth,
         view,
         out,
     } = args;
@@ -144,6 +154,11 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
             files.iter().map(|f| Environment::load(f, own_n)).collect::<anyhow::Result<_>>()?
         };
         inputs.push(Box::new(OtherBake { name: name.to_string(), bake: Box::new(other), environments }));
+    }
+    if prepared_truth {
+        let environments = files.iter().map(|f| Environment::load_prepared(f, n)).collect::<anyhow::Result<_>>()?;
+        let name = PREPARED_TRUTH.to_string();
+        inputs.push(Box::new(OtherBake { name, bake: Box::new(Bake::open(&scene)?), environments }));
     }
     let mut methods = baselines.methods(&scene_bake)?;
     methods.extend(inputs);

@@ -5,8 +5,6 @@
 
 use std::time::Instant;
 
-use anyhow::Context as _;
-
 use glam::Vec3;
 
 use super::Environment;
@@ -31,8 +29,9 @@ pub struct OtherBake {
     pub name: String,
     /// The bake.
     pub bake: Box<Bake>,
-    /// The maps resampled to this bake's resolution, by name, where it is not the
-    /// scene's: a bake at N = 32 scored against an N = 64 reference.
+    /// Its own maps, by name: resampled to this bake's resolution where it is not the
+    /// scene's (a bake at N = 32 scored against an N = 64 reference), or resampled
+    /// otherwise (the prepared resampler's maps).
     pub environments: Vec<Environment>,
 }
 
@@ -48,14 +47,15 @@ impl OtherBake {
         Ok(())
     }
 
-    /// `env` if it is at this bake's resolution, else this bake's map of its name.
+    /// This bake's own map of `env`'s name, else `env` if it is at this bake's
+    /// resolution.
     fn environment<'a>(&'a self, env: &'a Environment) -> anyhow::Result<&'a Environment> {
-        if env.texels.len() == self.bake.texels() {
-            return Ok(env);
+        let own = self.environments.iter().find(|e| e.name == env.name && e.texels.len() == self.bake.texels());
+        match own {
+            Some(own) => Ok(own),
+            None if env.texels.len() == self.bake.texels() => Ok(env),
+            None => anyhow::bail!("bake {} is at another resolution and has no map {} at its own", self.name, env.name),
         }
-        self.environments.iter().find(|e| e.name == env.name && e.texels.len() == self.bake.texels()).with_context(
-            || format!("bake {} is at another resolution and has no map {} at its own", self.name, env.name),
-        )
     }
 }
 

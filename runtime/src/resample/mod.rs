@@ -15,6 +15,9 @@ use glam::{DVec3, Quat};
 use crate::error::Error;
 use crate::octahedral::{Octahedral, SolidAngles};
 
+mod prepared;
+pub use prepared::PreparedEquirect;
+
 /// An equirectangular (latitude-longitude) image. Row 0 is the top (+Y); pixel
 /// `(x, y)` spans polar angle `theta in [pi y / h, pi (y + 1) / h]` and azimuth
 /// `phi in [2 pi x / w, 2 pi (x + 1) / w]`, direction

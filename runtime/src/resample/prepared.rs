@@ -1,0 +1,435 @@
+//! An equirectangular map prepared once, then resampled under a new rotation every
+//! frame within the light update's budget.
+//!
+//! [`resample_equirect`](super::resample_equirect) is exact per texel: it cuts every
+//! source pixel into sub-pixels 1/32 of a texel wide, hundreds of milliseconds for a
+//! 1024 x 512 map at N = 128. Turning the map every frame needs less. Here the map is
+//! first box-filtered in solid angle, once, to pixels about half a texel wide (rows
+//! near the poles merged along the azimuth too), each keeping its energy, its
+//! energy's centroid and how far its energy spreads about it. Each resampling then
+//! splats every prepared pixel as a square of that spread at its centroid, its energy
+//! shared among the (at most four) texels the square overlaps. The shares sum to 1,
+//! so the map's energy is exact however it is turned; a sun smaller than a pixel is a
+//! square of the sun's size where the sun is, so it lands in one texel or two, as in
+//! the exact resampler, and its shadows stay sharp. The price is aliasing where the
+//! octahedral map's texels are smallest (near the octahedron's vertices; a few
+//! percent per texel) and a blur of under a texel elsewhere.
+
+use core::f64::consts::PI;
+
+use glam::{Mat3, Quat};
+
+use super::{Equirect, check_output, radiance};
+use crate::error::Error;
+use crate::octahedral::Octahedral;
+
+/// A prepared pixel is at most this fraction of the mean texel's side: finer costs
+/// splats; twice as wide along the azimuth aliased a constant map by 10% (RMS over
+/// texels, against 2% here).
+const PIXEL_PER_TEXEL: f64 = 0.5;
+
+/// An equirect map box-filtered for one N, in caller-owned memory; see the module.
+///
+/// # Example
+///
+/// A map prepared once at load time, then turned every frame:
+///
+/// ```
+/// use nbf_runtime::resample::{Equirect, PreparedEquirect, energy};
+///
+/// let pixels = vec![[1.0f32; 3]; 256 * 128];
+/// let sky = Equirect { width: 256, height: 128, pixels: &pixels };
+/// let mut storage = vec![0.0f32; PreparedEquirect::storage_len(256, 128, 32)];
+/// let prepared = PreparedEquirect::new(&sky, 32, &mut storage)?;
+/// let mut map = vec![[0.0f32; 3]; 32 * 32];
+/// for frame in 0..3 {
+///     prepared.resample_into(glam::Quat::from_rotation_y(0.1 * frame as f32), &mut map)?;
+///     assert!((energy(&map, 32)[0] - 4.0 * std::f64::consts::PI).abs() < 1e-3);
+/// }
+/// # Ok::<(), nbf_runtime::Error>(())
+/// ```
+#[derive(Debug)]
+pub struct PreparedEquirect<'s> {
+    n: u32,
+    /// Each prepared pixel's energy `L dw`.
+    energies: &'s [[f32; 3]],
+    /// Each prepared pixel's centroid direction, weighted by its energy (a sun
+    /// smaller than the pixel is splatted where it is, not at the pixel's centre),
+    /// as three arrays of x, y and z: the placing of splats vectorizes on them.
+    centroids: [&'s [f32]; 3],
+    /// The side of the square that each prepared pixel is splatted as, in texels where
+    /// the octahedral map's texels are smallest (the octahedron's vertices): the side
+    /// of the square of the same spread as the pixel's energy about its centroid. For
+    /// a pixel lit evenly, the pixel's own side; for a sun in it, the sun's.
+    sides: &'s [f32],
+    /// The reciprocal of every texel's solid angle.
+    inverse_solid_angles: &'s [f32],
+}
+
+/// The prepared pixels' layout: `rows` rows of `factor` source rows each; row `r`
+/// holds `width(r)` pixels, each of a run of whole source columns.
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    n: u32,
+    source_width: u32,
+    rows: u32,
+    /// Source rows per prepared row, and source columns per prepared pixel at the
+    /// equator.
+    factor: u32,
+}
+
+impl Grid {
+    fn new(width: u32, height: u32, n: u32) -> Self {
+        let target = PIXEL_PER_TEXEL * 2.0 * libm::sqrt(PI) / f64::from(n.max(1));
+        let limit = (target / (PI / f64::from(height.max(1)))) as u32;
+        let factor = largest_divisor_at_most(height, limit.min(width));
+        Self { n: n.max(1), source_width: width, rows: height / factor, factor }
+    }
+
+    /// Polar angle of the top of prepared row `r`.
+    fn theta(&self, r: u32) -> f64 {
+        PI * f64::from(r) / f64::from(self.rows)
+    }
+
+    /// Pixels of prepared row `r`: as many as keep the row's widest point about a
+    /// target pixel wide, so that rows near the poles have fewer.
+    fn width(&self, r: u32) -> u32 {
+        let (t0, t1) = (self.theta(r), self.theta(r + 1));
+        let widest = if (t0..=t1).contains(&(PI / 2.0)) { 1.0 } else { libm::sin(t0).max(libm::sin(t1)) };
+        let equator = self.source_width / self.factor;
+        (libm::ceil(f64::from(equator) * widest) as u32).clamp(1, equator.max(1))
+    }
+
+    fn pixel_count(&self) -> usize {
+        (0..self.rows).map(|r| self.width(r) as usize).sum()
+    }
+
+    fn texel_count(&self) -> usize {
+        Octahedral::new(self.n).texel_count()
+    }
+}
+
+/// The largest divisor of `value` that is at most `limit` (1 at least).
+fn largest_divisor_at_most(value: u32, limit: u32) -> u32 {
+    (1..=limit.min(value)).rev().find(|d| value.is_multiple_of(*d)).unwrap_or(1)
+}
+
+impl<'s> PreparedEquirect<'s> {
+    /// How many f32 of storage [`Self::new`] needs for a `width x height` map at N.
+    pub fn storage_len(width: u32, height: u32, n: u32) -> usize {
+        let grid = Grid::new(width, height, n);
+        grid.texel_count() + 7 * grid.pixel_count()
+    }
+
+    /// Prepares `src` for resampling into N x N maps, in `storage` (at least
+    /// [`Self::storage_len`] floats). Negative radiance is clamped to 0.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::WrongLength`] when `src.pixels` is not `width x height` (or either is
+    /// 0), `n` is 0 or `storage` is too short; [`Error::NonFiniteTexel`] for a NaN or
+    /// infinite source pixel.
+    pub fn new(src: &Equirect<'_>, n: u32, storage: &'s mut [f32]) -> Result<Self, Error> {
+        let (w, h) = (src.width as usize, src.height as usize);
+        if w == 0 || h == 0 || w.checked_mul(h) != Some(src.pixels.len()) {
+            return Err(Error::WrongLength { expected: w.saturating_mul(h), actual: src.pixels.len() });
+        }
+        if n == 0 {
+            return Err(Error::WrongLength { expected: 1, actual: 0 });
+        }
+        let grid = Grid::new(src.width, src.height, n);
+        let needed = Self::storage_len(src.width, src.height, n);
+        let given = storage.len();
+        let Some(storage) = storage.get_mut(..needed) else {
+            return Err(Error::WrongLength { expected: needed, actual: given });
+        };
+        let (inverse_solid_angles, pixels) = storage.split_at_mut(grid.texel_count());
+        inverse_solid_angles_into(Octahedral::new(n), inverse_solid_angles);
+        let count = grid.pixel_count();
+        let (energies, rest) = pixels.split_at_mut(3 * count);
+        let (xs, rest) = rest.split_at_mut(count);
+        let (ys, rest) = rest.split_at_mut(count);
+        let (zs, sides) = rest.split_at_mut(count);
+        let energies: &mut [[f32; 3]] = bytemuck::cast_slice_mut(energies);
+        box_filter(src, &grid, energies, [&mut *xs, &mut *ys, &mut *zs], sides)?;
+        Ok(Self { n, energies, centroids: [xs, ys, zs], sides, inverse_solid_angles })
+    }
+
+    /// The map that [`Self::new`] prepared in `storage` for a `width x height` source
+    /// at N, read back (for a caller that keeps only the storage, as the C ABI does).
+    /// Any floats are safe there; only a storage that [`Self::new`] filled gives the
+    /// map it prepared.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::WrongLength`] when `width`, `height` or `n` is 0 or `storage` is
+    /// shorter than [`Self::storage_len`].
+    pub fn from_storage(width: u32, height: u32, n: u32, storage: &'s [f32]) -> Result<Self, Error> {
+        if width == 0 || height == 0 || n == 0 {
+            return Err(Error::WrongLength { expected: 1, actual: 0 });
+        }
+        let grid = Grid::new(width, height, n);
+        let needed = Self::storage_len(width, height, n);
+        let storage = storage.get(..needed).ok_or(Error::WrongLength { expected: needed, actual: storage.len() })?;
+        let (inverse_solid_angles, pixels) = storage.split_at(grid.texel_count());
+        let count = grid.pixel_count();
+        let (energies, rest) = pixels.split_at(3 * count);
+        let (xs, rest) = rest.split_at(count);
+        let (ys, rest) = rest.split_at(count);
+        let (zs, sides) = rest.split_at(count);
+        let energies = bytemuck::cast_slice(energies);
+        Ok(Self { n, energies, centroids: [xs, ys, zs], sides, inverse_solid_angles })
+    }
+
+    /// The N this map was prepared for.
+    pub fn n(&self) -> u32 {
+        self.n
+    }
+
+    /// Prepared pixels, each one splat per resampling.
+    pub fn pixel_count(&self) -> usize {
+        self.energies.len()
+    }
+
+    /// Resamples the map into the N x N octahedral map `out`, turned by `rotation`
+    /// (world direction = rotation * source direction), as
+    /// [`resample_equirect`](super::resample_equirect) does, blurred by about a texel.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::WrongLength`] when `out` is not N x N texels; [`Error::Overflow`] when
+    /// a texel's radiance does not fit in f32.
+    pub fn resample_into(&self, rotation: Quat, out: &mut [[f32; 3]]) -> Result<(), Error> {
+        let n = self.n;
+        check_output(out, n)?;
+        out.fill([0.0; 3]);
+        let turn = Mat3::from_quat(rotation);
+        let [xs, ys, zs] = self.centroids;
+        for (start, energies) in (0..).step_by(LANES).zip(self.energies.chunks(LANES)) {
+            let lanes = start..start + energies.len();
+            let (Some(x), Some(y), Some(z), Some(side)) =
+                (xs.get(lanes.clone()), ys.get(lanes.clone()), zs.get(lanes.clone()), self.sides.get(lanes))
+            else {
+                break;
+            };
+            let splats = Splats::place(&turn, [x, y, z], side, n);
+            for (k, e) in energies.iter().enumerate() {
+                splats.add(k, out, n, *e);
+            }
+        }
+        let mut finite = true;
+        for (texel, &inverse) in out.iter_mut().zip(self.inverse_solid_angles) {
+            *texel = texel.map(|c| c * inverse);
+            finite &= texel.iter().all(|c| c.is_finite());
+        }
+        if finite {
+            Ok(())
+        } else {
+            Err(Error::Overflow { what: "the resampled radiance of a texel (the source is too bright)" })
+        }
+    }
+}
+
+/// Every texel's `1 / dw`, each computed once for the four texels that the map's
+/// symmetry (`i -> N - 1 - i`, `j -> N - 1 - j`) gives the same.
+fn inverse_solid_angles_into(map: Octahedral, out: &mut [f32]) {
+    let n = map.n();
+    for j in 0..n.div_ceil(2) {
+        for i in 0..n.div_ceil(2) {
+            let inverse = (1.0 / map.solid_angle(i, j)) as f32;
+            for (x, y) in [(i, j), (n - 1 - i, j), (i, n - 1 - j), (n - 1 - i, n - 1 - j)] {
+                if let Some(slot) = out.get_mut((y * n + x) as usize) {
+                    *slot = inverse;
+                }
+            }
+        }
+    }
+}
+
+/// Pixels whose splats are placed together, before they are added one by one: the
+/// placing vectorizes, the adding cannot.
+const LANES: usize = 8;
+
+/// Each prepared pixel's energy (the sum of its source pixels' radiance times their
+/// exact solid angles) and its centroid.
+fn box_filter(
+    src: &Equirect<'_>,
+    grid: &Grid,
+    energies: &mut [[f32; 3]],
+    mut centroids: [&mut [f32]; 3],
+    sides: &mut [f32],
+) -> Result<(), Error> {
+    let (w, h) = (src.width as usize, src.height as usize);
+    let dphi = 2.0 * PI / w as f64;
+    let mut first = 0;
+    for r in 0..grid.rows {
+        let width = grid.width(r) as usize;
+        for c in 0..width {
+            let (x0, x1) = (c * w / width, (c + 1) * w / width);
+            let (mut e, mut moment, mut weight) = ([0.0f64; 3], glam::DVec3::ZERO, 0.0f64);
+            for y in (r * grid.factor) as usize..((r + 1) * grid.factor) as usize {
+                let (t0, t1) = (PI * y as f64 / h as f64, PI * (y + 1) as f64 / h as f64);
+                let pixel_solid_angle = dphi * (libm::cos(t0) - libm::cos(t1));
+                let theta = (t0 + t1) * 0.5;
+                for x in x0..x1 {
+                    let l = radiance(src.pixels[y * w + x], y * w + x)?;
+                    let mut sum = 0.0;
+                    for k in 0..3 {
+                        e[k] += f64::from(l[k]) * pixel_solid_angle;
+                        sum += f64::from(l[k]) * pixel_solid_angle;
+                    }
+                    if sum > 0.0 {
+                        moment += super::equirect_direction(theta, dphi * (x as f64 + 0.5)) * sum;
+                        weight += sum;
+                    }
+                }
+            }
+            let centre = || {
+                let theta = (grid.theta(r) + grid.theta(r + 1)) * 0.5;
+                super::equirect_direction(theta, dphi * (x0 + x1) as f64 * 0.5)
+            };
+            let centroid = if weight > 0.0 { moment.normalize_or(centre()) } else { centre() };
+            energies[first + c] = e.map(|v| v as f32);
+            // A square of side a spreads a^2 / 6 about its centre, and the spread of
+            // unit vectors about their mean m is 1 - |m|^2.
+            let mean = if weight > 0.0 { moment / weight } else { glam::DVec3::ZERO };
+            let spread = (1.0 - mean.length_squared()).max(0.0);
+            sides[first + c] = (libm::sqrt(6.0 * spread) * f64::from(grid.n) * 0.5) as f32;
+            for (axis, value) in centroids.iter_mut().zip(centroid.as_vec3().to_array()) {
+                axis[first + c] = value;
+            }
+        }
+        first += width;
+    }
+    Ok(())
+}
+
+/// Where [`LANES`] splats go: the texel at the lower left of the four each may
+/// overlap, and its share in each. Each prepared pixel is splatted as a square of
+/// its side (see [`PreparedEquirect::sides`]) in the octahedral square, where
+/// texels are `|d|_1^3` times larger in solid angle than at the octahedron's
+/// vertices, its area shared among the texels it overlaps: a sun mostly lands in one
+/// texel, as in the exact resampler; an evenly lit pixel spreads as a bilinear
+/// splat. Placed lane by lane, in loops that vectorize.
+struct Splats {
+    i0: [i32; LANES],
+    j0: [i32; LANES],
+    /// The share in the lower column and in the lower row.
+    fx: [f32; LANES],
+    fz: [f32; LANES],
+}
+
+impl Splats {
+    #[inline]
+    fn place(turn: &Mat3, [xs, ys, zs]: [&[f32]; 3], sides: &[f32], n: u32) -> Self {
+        // Fixed-length lanes (a short last chunk padded), so that the loops vectorize.
+        let lanes = |values: &[f32], pad: f32| {
+            let mut lanes = [pad; LANES];
+            for (lane, &v) in lanes.iter_mut().zip(values) {
+                *lane = v;
+            }
+            lanes
+        };
+        let (xs, ys, zs, sides) = (lanes(xs, 0.0), lanes(ys, 1.0), lanes(zs, 0.0), lanes(sides, 1.0));
+        let mut d = [[0.0f32; LANES]; 3];
+        let [a, b, c] = [turn.x_axis, turn.y_axis, turn.z_axis];
+        for k in 0..LANES {
+            d[0][k] = a.x * xs[k] + b.x * ys[k] + c.x * zs[k];
+            d[1][k] = a.y * xs[k] + b.y * ys[k] + c.y * zs[k];
+            d[2][k] = a.z * xs[k] + b.z * ys[k] + c.z * zs[k];
+        }
+        let half_n = n as f32 * 0.5;
+        let mut out = Self { i0: [0; LANES], j0: [0; LANES], fx: [0.0; LANES], fz: [0.0; LANES] };
+        for k in 0..LANES {
+            // Octahedral::encode without its branches (d is a unit vector).
+            let l1 = d[0][k].abs() + d[1][k].abs() + d[2][k].abs();
+            let inv = 1.0 / l1;
+            let (x, z) = (d[0][k] * inv, d[2][k] * inv);
+            let (lower_x, lower_z) = ((1.0 - z.abs()).copysign(x), (1.0 - x.abs()).copysign(z));
+            let up = d[1][k] >= 0.0;
+            // Clamped, so that a storage of any floats (`from_storage`) splats in the square.
+            let px = if up { x } else { lower_x }.clamp(-1.0, 1.0);
+            let pz = if up { z } else { lower_z }.clamp(-1.0, 1.0);
+            let width = (sides[k] * inv * crate::fast_math::rsqrt(l1)).clamp(1e-3, 1.0);
+            let (x, z) = ((px + 1.0) * half_n - 0.5 * width, (pz + 1.0) * half_n - 0.5 * width);
+            // Both are at least -0.5: truncation past 1 is the floor (libm's floor is
+            // not an instruction on x86-64's baseline).
+            let (i0, j0) = ((x + 1.0) as i32 - 1, (z + 1.0) as i32 - 1);
+            let inverse_width = 1.0 / width;
+            out.i0[k] = i0;
+            out.j0[k] = j0;
+            out.fx[k] = ((i0 + 1) as f32 - x).min(width) * inverse_width;
+            out.fz[k] = ((j0 + 1) as f32 - z).min(width) * inverse_width;
+        }
+        out
+    }
+
+    /// Adds energy `e` of lane `k` to its four texels; a neighbour beyond the
+    /// square's edge is the texel the octahedron folds it onto (mirrored along that
+    /// edge).
+    #[inline]
+    fn add(&self, k: usize, out: &mut [[f32; 3]], n: u32, e: [f32; 3]) {
+        let (i0, j0, fx, fz) = (self.i0[k], self.j0[k], self.fx[k], self.fz[k]);
+        let weights = [fx * fz, (1.0 - fx) * fz, fx * (1.0 - fz), (1.0 - fx) * (1.0 - fz)];
+        let n = n as i32;
+        if i0 >= 0 && j0 >= 0 && i0 < n - 1 && j0 < n - 1 {
+            // Inside the square (nearly every splat): the four texels are two pairs.
+            let first = j0 as usize * n as usize + i0 as usize;
+            for (row, pair) in [(first, [weights[0], weights[1]]), (first + n as usize, [weights[2], weights[3]])] {
+                if let Some(texels) = out.get_mut(row..row + 2) {
+                    for (texel, weight) in texels.iter_mut().zip(pair) {
+                        for c in 0..3 {
+                            texel[c] += e[c] * weight;
+                        }
+                    }
+                }
+            }
+            return;
+        }
+        for (corner, weight) in weights.into_iter().enumerate() {
+            let (i, j) = fold(i0 + (corner & 1) as i32, j0 + (corner >> 1) as i32, n);
+            if let Some(texel) = out.get_mut(j as usize * n as usize + i as usize) {
+                for c in 0..3 {
+                    texel[c] += e[c] * weight;
+                }
+            }
+        }
+    }
+}
+
+/// The texel that column `i`, row `j` (at most one beyond an edge) is on the sphere.
+#[inline]
+fn fold(mut i: i32, mut j: i32, n: i32) -> (i32, i32) {
+    if i < 0 || i >= n {
+        i = i.clamp(0, n - 1);
+        j = n - 1 - j;
+    }
+    if j < 0 || j >= n {
+        j = j.clamp(0, n - 1);
+        i = n - 1 - i;
+    }
+    (i, j)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Folding is the octahedron's own continuity: the direction just past an edge of
+    /// the square is the one just inside the folded texel.
+    #[test]
+    fn a_neighbour_past_an_edge_is_the_texel_the_octahedron_folds_it_onto() {
+        let n = 16u32;
+        let map = Octahedral::new(n);
+        let texel_side = 2.0 / n as f32;
+        for j in 0..n as i32 {
+            for (i, x) in [(-1, -1.0 - 0.25 * texel_side), (n as i32, 1.0 + 0.25 * texel_side)] {
+                let z = -1.0 + (j as f32 + 0.5) * texel_side;
+                // Past the edge x = +-1 the square mirrors: (x, z) is (2 sign x - x, -z).
+                let mirrored = glam::Vec2::new(2.0 * x.signum() - x, -z);
+                let (fi, fj) = fold(i, j, n as i32);
+                assert_eq!((fi as u32, fj as u32), map.texel_of(Octahedral::decode(mirrored)), "({i}, {j})");
+            }
+        }
+    }
+}

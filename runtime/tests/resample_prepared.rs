@@ -1,0 +1,185 @@
+//! The prepared resampler, which turns a map every frame: energy exact under any
+//! rotation, a sun where it is, the exact resampler's map to about a texel's blur,
+//! the same from its storage alone, and errors for bad input.
+
+use glam::{Quat, Vec3};
+use nbf_runtime::Error;
+use nbf_runtime::octahedral::Octahedral;
+use nbf_runtime::resample::{Equirect, PreparedEquirect, energy, equirect_direction, resample_equirect};
+use nbf_runtime::sky::{Sky, SkyParams};
+
+fn equirect(w: u32, h: u32, f: impl Fn(Vec3) -> [f32; 3]) -> Vec<[f32; 3]> {
+    let mut px = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let theta = std::f64::consts::PI * (f64::from(y) + 0.5) / f64::from(h);
+            let phi = std::f64::consts::TAU * (f64::from(x) + 0.5) / f64::from(w);
+            px.push(f(equirect_direction(theta, phi).as_vec3()));
+        }
+    }
+    px
+}
+
+fn exact(src: &Equirect<'_>, rotation: Quat, n: u32) -> Vec<[f32; 3]> {
+    let mut out = vec![[0.0; 3]; (n * n) as usize];
+    resample_equirect(src, rotation, n, &mut out).unwrap();
+    out
+}
+
+fn prepared(src: &Equirect<'_>, rotation: Quat, n: u32) -> Vec<[f32; 3]> {
+    let mut storage = vec![0.0f32; PreparedEquirect::storage_len(src.width, src.height, n)];
+    let map = PreparedEquirect::new(src, n, &mut storage).unwrap();
+    let mut out = vec![[0.0; 3]; (n * n) as usize];
+    map.resample_into(rotation, &mut out).unwrap();
+    out
+}
+
+const TURNS: [Quat; 3] =
+    [Quat::IDENTITY, Quat::from_xyzw(0.0, 0.2955, 0.0, 0.9553), Quat::from_xyzw(0.3, 0.1, -0.2, 0.9274)];
+
+/// A sun of one source pixel, anywhere, turned any way, at every N: the map's
+/// energy is the source's to float rounding (the bilinear weights sum to 1).
+#[test]
+fn the_energy_is_exact_under_any_rotation() {
+    let (w, h) = (512, 256);
+    let sky = Sky::new(SkyParams { elevation_degrees: 30.0, ..SkyParams::default() }).unwrap();
+    let mut px = equirect(w, h, |d| sky.radiance(d));
+    px[7 * w as usize + 300] = [3.0e5, 2.5e5, 2.0e5];
+    let src = Equirect { width: w, height: h, pixels: &px };
+    for n in [8, 32, 64, 128] {
+        let reference = energy(&exact(&src, Quat::IDENTITY, n), n);
+        for rotation in TURNS {
+            let e = energy(&prepared(&src, rotation.normalize(), n), n);
+            for c in 0..3 {
+                assert!(
+                    (e[c] - reference[c]).abs() < 1e-5 * reference[c],
+                    "N = {n}, {rotation}: {e:?} vs {reference:?}"
+                );
+            }
+        }
+    }
+}
+
+/// The sun (0.53 degrees, a third of a texel at 128), near the horizon, halfway up and
+/// near the zenith: its energy stays in the texels whose centres are within two of the
+/// largest texel's side of where it is turned to (the bilinear splat's reach).
+#[test]
+fn a_sun_keeps_its_energy_where_it_is() {
+    let (w, h, n) = (2048u32, 1024u32, 128u32);
+    let map = Octahedral::new(n);
+    let largest = (0..n * n).map(|t| map.solid_angle(t % n, t / n)).fold(0.0, f64::max);
+    let reach = 2.0 * largest.sqrt() as f32;
+    for theta in [1.55, 1.1, 0.08] {
+        let sun = equirect_direction(theta, 2.0).as_vec3();
+        let radius = 0.265f32.to_radians();
+        let px = equirect(w, h, |d| if d.angle_between(sun) < radius { [6.0e4, 5.0e4, 4.0e4] } else { [0.0; 3] });
+        let src = Equirect { width: w, height: h, pixels: &px };
+        for rotation in TURNS {
+            let rotation = rotation.normalize();
+            let out = prepared(&src, rotation, n);
+            let all = energy(&out, n)[0];
+            let near: Vec<[f32; 3]> = (0..n * n)
+                .map(|t| {
+                    let d = map.texel_direction(t % n, t / n);
+                    if d.angle_between(rotation * sun) < reach { out[t as usize] } else { [0.0; 3] }
+                })
+                .collect();
+            let near = energy(&near, n)[0];
+            assert!(near > 0.999 * all, "theta {theta}, {rotation}: {near} of {all} near the sun");
+        }
+    }
+}
+
+/// Solid-angle-weighted relative L2 distance of channel 0.
+fn relative_l2(a: &[[f32; 3]], b: &[[f32; 3]], n: u32) -> f64 {
+    let map = Octahedral::new(n);
+    let (mut num, mut den) = (0.0, 0.0);
+    for (t, (x, y)) in a.iter().zip(b).enumerate() {
+        let w = map.solid_angle(t as u32 % n, t as u32 / n);
+        num += f64::from(x[0] - y[0]).powi(2) * w;
+        den += f64::from(y[0]).powi(2) * w;
+    }
+    (num / den).sqrt()
+}
+
+/// Against the exact resampler: a constant map and skies, texel by texel (the
+/// blur and the aliasing where texels are smallest, at the octahedron's vertices,
+/// measured at 1.7 to 3.0% when written), and what a diffuse surface sees (the
+/// irradiance at 64 normals, 1e-5 to 5e-4 when written).
+#[test]
+fn it_is_the_exact_resampler_to_about_a_texel() {
+    let (w, h, n) = (1024, 512, 128);
+    let map = Octahedral::new(n);
+    let skies: Vec<Sky> = [3.0, 25.0, 80.0]
+        .map(|e| Sky::new(SkyParams { elevation_degrees: e, azimuth_degrees: 40.0, ..SkyParams::default() }).unwrap())
+        .into();
+    let mut maps = vec![equirect(w, h, |_| [1.0; 3])];
+    maps.extend(skies.iter().map(|sky| equirect(w, h, |d| sky.radiance(d))));
+    let rotation = Quat::from_rotation_y(0.3);
+    for (m, px) in maps.iter().enumerate() {
+        let src = Equirect { width: w, height: h, pixels: px };
+        let (reference, fast) = (exact(&src, rotation, n), prepared(&src, rotation, n));
+        let distance = relative_l2(&fast, &reference, n);
+        assert!(distance < 0.04, "map {m}: {distance}");
+        for k in 0..64 {
+            let z = 1.0 - 2.0 * (k as f32 + 0.5) / 64.0;
+            let (r, a) = ((1.0 - z * z).sqrt(), k as f32 * 2.399_963);
+            let normal = Vec3::new(r * a.cos(), z, r * a.sin());
+            let irradiance = |texels: &[[f32; 3]]| -> f64 {
+                (0..n * n)
+                    .map(|t| {
+                        let cos = f64::from(normal.dot(map.texel_direction(t % n, t / n)).max(0.0));
+                        cos * map.solid_angle(t % n, t / n) * f64::from(texels[t as usize][0])
+                    })
+                    .sum()
+            };
+            let (a, b) = (irradiance(&fast), irradiance(&reference));
+            assert!((a - b).abs() < 2e-3 * b, "map {m}, normal {normal}: {a} vs {b}");
+        }
+    }
+}
+
+/// A caller that keeps only the storage (the C ABI) gets the same map back.
+#[test]
+fn the_storage_alone_gives_the_same_map() {
+    let (w, h, n) = (256, 128, 32);
+    let px = equirect(w, h, |d| [1.0 + d.y, 2.0 - d.x, 0.5]);
+    let src = Equirect { width: w, height: h, pixels: &px };
+    let mut storage = vec![0.0f32; PreparedEquirect::storage_len(w, h, n)];
+    let rotation = Quat::from_rotation_x(0.4);
+    let mut first = vec![[0.0; 3]; (n * n) as usize];
+    PreparedEquirect::new(&src, n, &mut storage).unwrap().resample_into(rotation, &mut first).unwrap();
+    let mut again = vec![[1.0; 3]; (n * n) as usize];
+    PreparedEquirect::from_storage(w, h, n, &storage).unwrap().resample_into(rotation, &mut again).unwrap();
+    assert_eq!(first, again);
+}
+
+#[test]
+fn bad_input_is_an_error_and_any_storage_is_safe() {
+    let ok = vec![[1.0f32; 3]; 64 * 32];
+    let src = Equirect { width: 64, height: 32, pixels: &ok };
+    let len = PreparedEquirect::storage_len(64, 32, 8);
+    let mut storage = vec![0.0f32; len];
+    let short = &mut vec![0.0f32; len - 1];
+    assert!(matches!(PreparedEquirect::new(&src, 8, short), Err(Error::WrongLength { .. })));
+    assert!(matches!(PreparedEquirect::new(&src, 0, &mut storage), Err(Error::WrongLength { .. })));
+    let wrong = Equirect { width: 63, height: 32, pixels: &ok };
+    assert!(matches!(PreparedEquirect::new(&wrong, 8, &mut storage), Err(Error::WrongLength { .. })));
+    let mut nan = ok.clone();
+    nan[100] = [f32::NAN, 0.0, 0.0];
+    let bad = Equirect { width: 64, height: 32, pixels: &nan };
+    assert!(matches!(PreparedEquirect::new(&bad, 8, &mut storage), Err(Error::NonFiniteTexel { index: 100 })));
+    let map = PreparedEquirect::new(&src, 8, &mut storage).unwrap();
+    assert!(matches!(map.resample_into(Quat::IDENTITY, &mut [[0.0; 3]; 63]), Err(Error::WrongLength { .. })));
+    assert!(PreparedEquirect::from_storage(64, 32, 8, &storage[..len - 1]).is_err());
+    // Storage of hostile floats: an error or a map, never a panic.
+    for value in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -f32::MAX, 1e-45] {
+        let hostile = vec![value; len];
+        let map = PreparedEquirect::from_storage(64, 32, 8, &hostile).unwrap();
+        let _ = map.resample_into(Quat::from_rotation_z(0.2), &mut [[0.0; 3]; 64]);
+    }
+    let bright = vec![[f32::MAX; 3]; 64 * 32];
+    let src = Equirect { width: 64, height: 32, pixels: &bright };
+    let map = PreparedEquirect::new(&src, 8, &mut storage).unwrap();
+    assert!(matches!(map.resample_into(Quat::IDENTITY, &mut [[0.0; 3]; 64]), Err(Error::Overflow { .. })));
+}
