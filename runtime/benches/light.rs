@@ -4,7 +4,7 @@
 //! clusters of 183 coded directions, a 1024 -> 366 f16 light projection, and the same
 //! on the projection's tiled Haar support within 4 MiB, format 1.4); beside it,
 //! in the same run, the path of a map, `resample_equirect` of a 1024 x 512 sky, the
-//! same map prepared once (`PreparedEquirect::new`) and turned every frame
+//! same map prepared once (`PreparedMap::from_equirect`) and turned every frame
 //! (`resample_into`), and `encode_light_into` on the portable kernel, the fused f16
 //! kernel's baseline. Then the totals against the 2 ms budget of a frame, and their
 //! ratio.
@@ -15,7 +15,7 @@ use std::hint::black_box;
 
 use criterion::Criterion;
 use glam::Quat;
-use nbf_runtime::resample::{Equirect, PreparedEquirect, equirect_direction, resample_equirect};
+use nbf_runtime::resample::{Equirect, PreparedMap, equirect_direction, resample_equirect};
 use nbf_runtime::sky::{Sky, SkyParams};
 use nbf_runtime::{Light, Model, Scratch};
 use nbf_tests::samples::{Recipe, Storage};
@@ -109,13 +109,13 @@ fn main() {
     group.bench_function("resample_equirect_1024x512", |b| {
         b.iter(|| resample_equirect(black_box(&image), Quat::from_rotation_y(0.3), n, &mut octahedral).unwrap())
     });
-    let mut storage = vec![0.0f32; PreparedEquirect::storage_len(w, h, n)];
+    let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(w, h, n)];
     group.bench_function("prepare_equirect_1024x512", |b| {
         b.iter(|| {
-            PreparedEquirect::new(black_box(&image), n, &mut storage).unwrap();
+            PreparedMap::from_equirect(black_box(&image), n, &mut storage).unwrap();
         })
     });
-    let prepared = PreparedEquirect::new(&image, n, &mut storage).unwrap();
+    let prepared = PreparedMap::from_equirect(&image, n, &mut storage).unwrap();
     let mut angle = 0.0f32;
     group.bench_function("prepared_resample_into", |b| {
         b.iter(|| {

@@ -1,11 +1,13 @@
-//! The prepared resampler, which turns a map every frame: energy exact under any
-//! rotation, a sun where it is, the exact resampler's map to about a texel's blur,
-//! the same from its storage alone, and errors for bad input.
+//! The prepared resampler, which turns a map (equirect or cubemap) every frame:
+//! energy exact under any rotation, a sun where it is, the exact resampler's map to
+//! about a texel's blur, the same from its storage alone, and errors for bad input.
 
 use glam::{Quat, Vec3};
 use nbf_runtime::Error;
 use nbf_runtime::octahedral::Octahedral;
-use nbf_runtime::resample::{Equirect, PreparedEquirect, energy, equirect_direction, resample_equirect};
+use nbf_runtime::resample::{
+    Cubemap, Equirect, PreparedMap, cube_direction, energy, equirect_direction, resample_cubemap, resample_equirect,
+};
 use nbf_runtime::sky::{Sky, SkyParams};
 
 fn equirect(w: u32, h: u32, f: impl Fn(Vec3) -> [f32; 3]) -> Vec<[f32; 3]> {
@@ -27,8 +29,8 @@ fn exact(src: &Equirect<'_>, rotation: Quat, n: u32) -> Vec<[f32; 3]> {
 }
 
 fn prepared(src: &Equirect<'_>, rotation: Quat, n: u32) -> Vec<[f32; 3]> {
-    let mut storage = vec![0.0f32; PreparedEquirect::storage_len(src.width, src.height, n)];
-    let map = PreparedEquirect::new(src, n, &mut storage).unwrap();
+    let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(src.width, src.height, n)];
+    let map = PreparedMap::from_equirect(src, n, &mut storage).unwrap();
     let mut out = vec![[0.0; 3]; (n * n) as usize];
     map.resample_into(rotation, &mut out).unwrap();
     out
@@ -61,8 +63,8 @@ fn the_energy_is_exact_under_any_rotation() {
 }
 
 /// The sun (0.53 degrees, a third of a texel at 128), near the horizon, halfway up and
-/// near the zenith: its energy stays in the texels whose centres are within two of the
-/// largest texel's side of where it is turned to (the bilinear splat's reach).
+/// near the zenith: its energy stays in the texels whose centres are within twice the
+/// largest texel's side of where it is turned to (a splat's reach).
 #[test]
 fn a_sun_keeps_its_energy_where_it_is() {
     let (w, h, n) = (2048u32, 1024u32, 128u32);
@@ -145,12 +147,12 @@ fn the_storage_alone_gives_the_same_map() {
     let (w, h, n) = (256, 128, 32);
     let px = equirect(w, h, |d| [1.0 + d.y, 2.0 - d.x, 0.5]);
     let src = Equirect { width: w, height: h, pixels: &px };
-    let mut storage = vec![0.0f32; PreparedEquirect::storage_len(w, h, n)];
+    let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(w, h, n)];
     let rotation = Quat::from_rotation_x(0.4);
     let mut first = vec![[0.0; 3]; (n * n) as usize];
-    PreparedEquirect::new(&src, n, &mut storage).unwrap().resample_into(rotation, &mut first).unwrap();
+    PreparedMap::from_equirect(&src, n, &mut storage).unwrap().resample_into(rotation, &mut first).unwrap();
     let mut again = vec![[1.0; 3]; (n * n) as usize];
-    PreparedEquirect::from_storage(w, h, n, &storage).unwrap().resample_into(rotation, &mut again).unwrap();
+    PreparedMap::from_storage(&storage).unwrap().resample_into(rotation, &mut again).unwrap();
     assert_eq!(first, again);
 }
 
@@ -158,28 +160,105 @@ fn the_storage_alone_gives_the_same_map() {
 fn bad_input_is_an_error_and_any_storage_is_safe() {
     let ok = vec![[1.0f32; 3]; 64 * 32];
     let src = Equirect { width: 64, height: 32, pixels: &ok };
-    let len = PreparedEquirect::storage_len(64, 32, 8);
+    let len = PreparedMap::equirect_storage_len(64, 32, 8);
     let mut storage = vec![0.0f32; len];
     let short = &mut vec![0.0f32; len - 1];
-    assert!(matches!(PreparedEquirect::new(&src, 8, short), Err(Error::WrongLength { .. })));
-    assert!(matches!(PreparedEquirect::new(&src, 0, &mut storage), Err(Error::WrongLength { .. })));
+    assert!(matches!(PreparedMap::from_equirect(&src, 8, short), Err(Error::WrongLength { .. })));
+    assert!(matches!(PreparedMap::from_equirect(&src, 0, &mut storage), Err(Error::WrongLength { .. })));
     let wrong = Equirect { width: 63, height: 32, pixels: &ok };
-    assert!(matches!(PreparedEquirect::new(&wrong, 8, &mut storage), Err(Error::WrongLength { .. })));
+    assert!(matches!(PreparedMap::from_equirect(&wrong, 8, &mut storage), Err(Error::WrongLength { .. })));
     let mut nan = ok.clone();
     nan[100] = [f32::NAN, 0.0, 0.0];
     let bad = Equirect { width: 64, height: 32, pixels: &nan };
-    assert!(matches!(PreparedEquirect::new(&bad, 8, &mut storage), Err(Error::NonFiniteTexel { index: 100 })));
-    let map = PreparedEquirect::new(&src, 8, &mut storage).unwrap();
+    assert!(matches!(PreparedMap::from_equirect(&bad, 8, &mut storage), Err(Error::NonFiniteTexel { index: 100 })));
+    let map = PreparedMap::from_equirect(&src, 8, &mut storage).unwrap();
     assert!(matches!(map.resample_into(Quat::IDENTITY, &mut [[0.0; 3]; 63]), Err(Error::WrongLength { .. })));
-    assert!(PreparedEquirect::from_storage(64, 32, 8, &storage[..len - 1]).is_err());
-    // Storage of hostile floats: an error or a map, never a panic.
-    for value in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -f32::MAX, 1e-45] {
-        let hostile = vec![value; len];
-        let map = PreparedEquirect::from_storage(64, 32, 8, &hostile).unwrap();
-        let _ = map.resample_into(Quat::from_rotation_z(0.2), &mut [[0.0; 3]; 64]);
+    assert!(PreparedMap::from_storage(&storage[..len - 1]).is_err());
+    // Sizes no storage holds, answered at once.
+    for (w, h, n) in [(u32::MAX, u32::MAX, u32::MAX), (64, 32, 0), (0, 32, 8), (1 << 17, 32, 8)] {
+        assert_eq!(PreparedMap::equirect_storage_len(w, h, n), usize::MAX);
+        assert_eq!(PreparedMap::cubemap_storage_len(w, n), usize::MAX);
     }
+    let faces = vec![[1.0f32; 3]; 6 * 16 * 16];
+    let cube = Cubemap { size: 16, pixels: &faces[1..] };
+    assert!(matches!(PreparedMap::from_cubemap(&cube, 8, &mut storage), Err(Error::WrongLength { .. })));
+    let cube = Cubemap { size: 16, pixels: &faces };
+    let short = &mut vec![0.0f32; PreparedMap::cubemap_storage_len(16, 8) - 1];
+    assert!(matches!(PreparedMap::from_cubemap(&cube, 8, short), Err(Error::WrongLength { .. })));
+    // Storage of hostile floats, behind a true header or read as one: an error or a
+    // map, never a panic; behind headers that do not fit the storage, an error.
+    for value in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -f32::MAX, 1e-45] {
+        let mut hostile = vec![value; len];
+        hostile[..2].copy_from_slice(&storage[..2]);
+        let map = PreparedMap::from_storage(&hostile).unwrap();
+        let _ = map.resample_into(Quat::from_rotation_z(0.2), &mut [[0.0; 3]; 64]);
+        let headless = vec![value; len];
+        if let Ok(map) = PreparedMap::from_storage(&headless) {
+            let _ = map.resample_into(Quat::IDENTITY, &mut vec![[0.0; 3]; (map.n() * map.n()) as usize]);
+        }
+    }
+    for header in [[0u32, 10], [8, u32::MAX], [u32::MAX, 1], [8, (len / 7) as u32]] {
+        let mut hostile = storage.clone();
+        hostile[..2].copy_from_slice(&header.map(f32::from_bits));
+        assert!(PreparedMap::from_storage(&hostile).is_err(), "{header:?}");
+    }
+    assert!(PreparedMap::from_storage(&[]).is_err());
     let bright = vec![[f32::MAX; 3]; 64 * 32];
     let src = Equirect { width: 64, height: 32, pixels: &bright };
-    let map = PreparedEquirect::new(&src, 8, &mut storage).unwrap();
+    let map = PreparedMap::from_equirect(&src, 8, &mut storage).unwrap();
     assert!(matches!(map.resample_into(Quat::IDENTITY, &mut [[0.0; 3]; 64]), Err(Error::Overflow { .. })));
+}
+
+fn cubemap(size: u32, f: impl Fn(Vec3) -> [f32; 3]) -> Vec<[f32; 3]> {
+    let mut px = Vec::with_capacity((6 * size * size) as usize);
+    for face in 0..6 {
+        for v in 0..size {
+            for u in 0..size {
+                let s = (f64::from(u) + 0.5) / f64::from(size) * 2.0 - 1.0;
+                let t = (f64::from(v) + 0.5) / f64::from(size) * 2.0 - 1.0;
+                px.push(f(cube_direction(face, s, t).normalize().as_vec3()));
+            }
+        }
+    }
+    px
+}
+
+/// A cubemap prepared: its energy the exact cubemap resampler's under any rotation,
+/// the sun where that one puts it, and the sky away from the sun within 4% of it on
+/// the mean over texels (2.5% when written: the aliasing where texels are smallest).
+#[test]
+fn a_cubemap_is_prepared_as_an_equirect_is() {
+    let (size, n) = (256u32, 64u32);
+    let sky = Sky::new(SkyParams { elevation_degrees: 20.0, azimuth_degrees: 70.0, ..SkyParams::default() }).unwrap();
+    let mut px = cubemap(size, |d| sky.radiance(d));
+    // A sun of one pixel (the sky's own disc is smaller than these pixels).
+    px[(4 * size * size + 100 * size + 170) as usize] = [2.0e5, 1.8e5, 1.5e5];
+    let src = Cubemap { size, pixels: &px };
+    let mut storage = vec![0.0f32; PreparedMap::cubemap_storage_len(size, n)];
+    let map = PreparedMap::from_cubemap(&src, n, &mut storage).unwrap();
+    let octahedral = Octahedral::new(n);
+    for rotation in TURNS {
+        let rotation = rotation.normalize();
+        let mut reference = vec![[0.0; 3]; (n * n) as usize];
+        resample_cubemap(&src, rotation, n, &mut reference).unwrap();
+        let mut fast = vec![[0.0; 3]; (n * n) as usize];
+        map.resample_into(rotation, &mut fast).unwrap();
+        let (e, r) = (energy(&fast, n), energy(&reference, n));
+        for c in 0..3 {
+            assert!((e[c] - r[c]).abs() < 1e-4 * r[c], "{rotation}: {e:?} vs {r:?}");
+        }
+        let brightest = |m: &[[f32; 3]]| (0..m.len()).max_by(|&a, &b| m[a][0].total_cmp(&m[b][0])).unwrap() as u32;
+        let (a, b) = (brightest(&fast), brightest(&reference));
+        let (da, db) = (octahedral.texel_direction(a % n, a / n), octahedral.texel_direction(b % n, b / n));
+        assert!(da.angle_between(db) < 4f32.to_radians(), "{rotation}: the sun at {da} against {db}");
+        // Away from the sun (whose splitting between texels differs), texel by texel.
+        let away: Vec<f64> = (0..n * n)
+            .filter(|&t| octahedral.texel_direction(t % n, t / n).angle_between(db) > 10f32.to_radians())
+            .map(|t| f64::from((fast[t as usize][1] - reference[t as usize][1]) / reference[t as usize][1]).abs())
+            .collect();
+        let mean = away.iter().sum::<f64>() / away.len() as f64;
+        assert!(mean < 0.04, "{rotation}: mean relative difference {mean} away from the sun");
+    }
+    let count = map.pixel_count();
+    assert_eq!(PreparedMap::from_storage(&storage).unwrap().pixel_count(), count);
 }

@@ -1,5 +1,6 @@
 //! The runtime never touches the heap: a counting global allocator sees no
-//! allocation during `Model::parse`, `encode_light` or `shade`.
+//! allocation during `Model::parse`, `encode_light` or `shade`, nor in preparing and
+//! turning a map (`PreparedMap`).
 //!
 //! Only the calling thread's allocations count: the test harness's own threads may
 //! allocate at any moment (seen once in CI: 4 allocations from elsewhere).
@@ -91,4 +92,23 @@ fn light_tables_do_not_allocate() {
     COUNTING.with(|c| c.set(false));
     assert_eq!(after, before, "light_table and shade_table allocated {} times", after - before);
     assert!(out.iter().flatten().any(|c| *c != 0.0));
+}
+
+#[test]
+fn preparing_and_turning_a_map_do_not_allocate() {
+    use nbf_runtime::resample::{Equirect, PreparedMap};
+    let pixels = vec![[1.0f32, 0.5, 0.25]; 128 * 64];
+    let src = Equirect { width: 128, height: 64, pixels: &pixels };
+    let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(128, 64, 16)];
+    let mut out = vec![[0.0f32; 3]; 16 * 16];
+    COUNTING.with(|c| c.set(true));
+    let before = ALLOCATIONS.with(Cell::get);
+    let prepared = PreparedMap::from_equirect(&src, 16, &mut storage).unwrap();
+    prepared.resample_into(glam::Quat::from_rotation_y(0.4), &mut out).unwrap();
+    let after = ALLOCATIONS.with(Cell::get);
+    COUNTING.with(|c| c.set(false));
+    assert_eq!(after, before, "the prepared resampler allocated {} times", after - before);
+    let (low, high) = out.iter().fold((f32::MAX, 0.0f32), |(l, h), t| (l.min(t[0]), h.max(t[0])));
+    // Within the aliasing where texels are smallest (0.86 to 1.12 when written).
+    assert!(low > 0.8 && high < 1.2, "a constant map turned to {low} .. {high}");
 }

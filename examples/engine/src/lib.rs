@@ -433,8 +433,14 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
 
 /// What each frame's light is made from: the map's pixels, read once, or the sky.
 enum LightSource {
-    Map { width: u32, height: u32, pixels: Vec<[f32; 3]> },
-    Sky { turbidity: f32 },
+    /// A map prepared once for the model's N (`PreparedMap`), its storage kept:
+    /// turning it each frame then costs a splat per prepared pixel.
+    Map {
+        prepared: Vec<f32>,
+    },
+    Sky {
+        turbidity: f32,
+    },
 }
 
 /// An engine's state for one nbf scene, as a wgpu example holds its own: what
@@ -485,7 +491,14 @@ impl<'a> App<'a> {
             Lighting::Map(path) => {
                 let image = image::open(path).with_context(|| format!("cannot read {}", path.display()))?.into_rgb32f();
                 let (width, height) = image.dimensions();
-                LightSource::Map { width, height, pixels: image.pixels().map(|p| p.0).collect() }
+                let pixels: Vec<[f32; 3]> = image.pixels().map(|p| p.0).collect();
+                let equirect = nbf_runtime::resample::Equirect { width, height, pixels: &pixels };
+                let n = model.resolution();
+                let mut prepared =
+                    vec![0.0f32; nbf_runtime::resample::PreparedMap::equirect_storage_len(width, height, n)];
+                nbf_runtime::resample::PreparedMap::from_equirect(&equirect, n, &mut prepared)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                LightSource::Map { prepared }
             }
             Lighting::TimeOfDay { turbidity } => LightSource::Sky { turbidity: *turbidity },
         };
@@ -525,11 +538,10 @@ impl<'a> App<'a> {
         let n = self.model.resolution();
         let start = std::time::Instant::now();
         match &self.source {
-            LightSource::Map { width, height, pixels } => {
-                let sky = nbf_runtime::resample::Equirect { width: *width, height: *height, pixels };
+            LightSource::Map { prepared } => {
+                let map = nbf_runtime::resample::PreparedMap::from_storage(prepared).map_err(&nbf)?;
                 let angle = std::f32::consts::TAU * frame as f32 / self.settings.frames as f32;
-                let turn = glam::Quat::from_rotation_y(angle);
-                nbf_runtime::resample::resample_equirect(&sky, turn, n, &mut self.octahedral).map_err(&nbf)?;
+                map.resample_into(glam::Quat::from_rotation_y(angle), &mut self.octahedral).map_err(&nbf)?;
             }
             LightSource::Sky { turbidity } => {
                 let sun = sun_of_frame(frame, self.settings.frames, *turbidity);

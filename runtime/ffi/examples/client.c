@@ -202,8 +202,7 @@ int main(int argc, char **argv) {
     const float turn[4] = {0.0f, 0.38268343f, 0.0f, 0.92387953f}; /* 45 degrees about +Y */
     float *turned = malloc((size_t)info.texel_count * 3 * sizeof(float));
     float *exact = malloc((size_t)info.texel_count * 3 * sizeof(float));
-    CHECK(nbf_resample_prepared(storage, storage_len, map_w, map_h, info.resolution, turn, turned,
-                                info.texel_count));
+    CHECK(nbf_resample_prepared(storage, storage_len, turn, turned, info.texel_count));
     CHECK(nbf_resample_equirect(map, map_w, map_h, turn, info.resolution, exact, info.texel_count));
     double distance = 0.0;
     for (uint32_t i = 0; i < info.texel_count * 3; i++) {
@@ -214,6 +213,26 @@ int main(int argc, char **argv) {
         fprintf(stderr, "the prepared map is %g (RMS, relative) from the exact one\n", distance);
         return 1;
     }
+    /* A cubemap the same way: a constant one stays about constant (aliasing aside). */
+    const uint32_t face = 32;
+    float *cube = malloc((size_t)6 * face * face * 3 * sizeof(float));
+    for (uint32_t i = 0; i < 6 * face * face * 3; i++) cube[i] = 1.0f;
+    size_t cube_len = nbf_prepared_cubemap_len(face, info.resolution);
+    float *cube_storage = malloc(cube_len * sizeof(float));
+    if (nbf_prepared_cubemap_len(0, info.resolution) != 0 || cube_len == 0) {
+        fprintf(stderr, "nbf_prepared_cubemap_len is wrong\n");
+        return 1;
+    }
+    CHECK(nbf_prepare_cubemap(cube, face, info.resolution, cube_storage, cube_len));
+    CHECK(nbf_resample_prepared(cube_storage, cube_len, NULL, exact, info.texel_count));
+    for (uint32_t i = 0; i < info.texel_count * 3; i++) {
+        if (!(exact[i] > 0.7f && exact[i] < 1.3f)) {
+            fprintf(stderr, "a constant cubemap turned to %g at %u\n", exact[i], i);
+            return 1;
+        }
+    }
+    free(cube_storage);
+    free(cube);
     NbfLight *turned_light = NULL;
     CHECK(nbf_light_encode(model, turned, info.texel_count, &turned_light));
     printf("a prepared map turned: %.4f (RMS, relative) from the exact resampling\n", distance);

@@ -303,16 +303,24 @@ enum NbfStatus nbf_resample_equirect(const float *rgb_in,
 
 /**
  * The floats of storage that nbf_prepare_equirect needs for a `width * height` map
- * resampled into `n * n` octahedral maps (0 when any is 0).
+ * resampled into `n * n` octahedral maps: 0 when a side is 0 or over 65,536, or `n`
+ * is 0 or over 8,192 (no storage prepares those).
  */
 size_t nbf_prepared_equirect_len(uint32_t width, uint32_t height, uint32_t n);
+
+/**
+ * The floats of storage that nbf_prepare_cubemap needs for faces of `face_size *
+ * face_size` resampled into `n * n` octahedral maps: 0 when `face_size` is 0 or over
+ * 65,536, or `n` is 0 or over 8,192.
+ */
+size_t nbf_prepared_cubemap_len(uint32_t face_size, uint32_t n);
 
 /**
  * Prepares an equirectangular image (as nbf_resample_equirect reads it) once, in the
  * caller's `storage` (`storage_len` floats, at least nbf_prepared_equirect_len), so
  * that nbf_resample_prepared can turn it into `n * n` octahedral maps every frame
- * (nbf-runtime's `PreparedEquirect`: energy exact, a sun where it is, a blur of
- * under a texel; 0.8 ms for 1024 x 512 at N = 128 where nbf_resample_equirect takes
+ * (nbf-runtime's `PreparedMap`: energy exact, a sun where it is, a blur of under a
+ * texel; 0.85 ms for 1024 x 512 at N = 128 where nbf_resample_equirect takes
  * hundreds). The storage is all the prepared map is: keep it while it is used.
  *
  * # Safety
@@ -327,10 +335,24 @@ enum NbfStatus nbf_prepare_equirect(const float *rgb_in,
                                     size_t storage_len);
 
 /**
- * Resamples the map that nbf_prepare_equirect prepared in `storage` (with the same
- * `width`, `height` and `n`) into the `n * n` octahedral map `out_rgb`, turned by
- * `rotation_xyzw` (NULL or a quaternion applied to the environment). Any floats in
- * `storage` are safe; only a prepared one gives the map.
+ * Prepares a cubemap (as nbf_resample_cubemap reads it) once, in the caller's
+ * `storage` (at least nbf_prepared_cubemap_len floats), like nbf_prepare_equirect.
+ *
+ * # Safety
+ * `rgb_in` points to `6 * face_size * face_size * 3` floats; `storage` to
+ * `storage_len` writable floats.
+ */
+enum NbfStatus nbf_prepare_cubemap(const float *rgb_in,
+                                   uint32_t face_size,
+                                   uint32_t n,
+                                   float *storage,
+                                   size_t storage_len);
+
+/**
+ * Resamples the map that nbf_prepare_equirect or nbf_prepare_cubemap prepared in
+ * `storage` (which records its `n`) into the `n * n` octahedral map `out_rgb`,
+ * turned by `rotation_xyzw` (NULL or a quaternion applied to the environment). Any
+ * floats in `storage` are safe; only a prepared one gives the map.
  *
  * # Safety
  * `storage` points to `storage_len` floats; `rotation_xyzw` is NULL or 4 floats;
@@ -338,9 +360,6 @@ enum NbfStatus nbf_prepare_equirect(const float *rgb_in,
  */
 enum NbfStatus nbf_resample_prepared(const float *storage,
                                      size_t storage_len,
-                                     uint32_t width,
-                                     uint32_t height,
-                                     uint32_t n,
                                      const float *rotation_xyzw,
                                      float *out_rgb,
                                      size_t out_texel_count);

@@ -10,7 +10,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use glam::Quat;
 use nbf_runtime::format::{FormatError, ModelKind};
 use nbf_runtime::octahedral::Octahedral;
-use nbf_runtime::resample::{Cubemap, Equirect, PreparedEquirect, resample_cubemap, resample_equirect};
+use nbf_runtime::resample::{Cubemap, Equirect, PreparedMap, resample_cubemap, resample_equirect};
 use nbf_runtime::sky::{Sky, SkyParams};
 use nbf_runtime::{Error, Light, LightTable, Model, Scratch, TableEntry};
 
@@ -609,17 +609,32 @@ pub unsafe extern "C" fn nbf_resample_equirect(
 }
 
 /// The floats of storage that nbf_prepare_equirect needs for a `width * height` map
-/// resampled into `n * n` octahedral maps (0 when any is 0).
+/// resampled into `n * n` octahedral maps: 0 when a side is 0 or over 65,536, or `n`
+/// is 0 or over 8,192 (no storage prepares those).
 #[unsafe(no_mangle)]
 pub extern "C" fn nbf_prepared_equirect_len(width: u32, height: u32, n: u32) -> usize {
-    if width == 0 || height == 0 || n == 0 { 0 } else { PreparedEquirect::storage_len(width, height, n) }
+    match PreparedMap::equirect_storage_len(width, height, n) {
+        usize::MAX => 0,
+        len => len,
+    }
+}
+
+/// The floats of storage that nbf_prepare_cubemap needs for faces of `face_size *
+/// face_size` resampled into `n * n` octahedral maps: 0 when `face_size` is 0 or over
+/// 65,536, or `n` is 0 or over 8,192.
+#[unsafe(no_mangle)]
+pub extern "C" fn nbf_prepared_cubemap_len(face_size: u32, n: u32) -> usize {
+    match PreparedMap::cubemap_storage_len(face_size, n) {
+        usize::MAX => 0,
+        len => len,
+    }
 }
 
 /// Prepares an equirectangular image (as nbf_resample_equirect reads it) once, in the
 /// caller's `storage` (`storage_len` floats, at least nbf_prepared_equirect_len), so
 /// that nbf_resample_prepared can turn it into `n * n` octahedral maps every frame
-/// (nbf-runtime's `PreparedEquirect`: energy exact, a sun where it is, a blur of
-/// under a texel; 0.8 ms for 1024 x 512 at N = 128 where nbf_resample_equirect takes
+/// (nbf-runtime's `PreparedMap`: energy exact, a sun where it is, a blur of under a
+/// texel; 0.85 ms for 1024 x 512 at N = 128 where nbf_resample_equirect takes
 /// hundreds). The storage is all the prepared map is: keep it while it is used.
 ///
 /// # Safety
@@ -638,15 +653,39 @@ pub unsafe extern "C" fn nbf_prepare_equirect(
         let pixels = (width as usize).checked_mul(height as usize).ok_or(NbfStatus::WrongLength)?;
         // SAFETY: the caller promises the documented sizes.
         let (pixels, storage) = unsafe { (rgb(rgb_in, pixels)?, floats_mut(storage, storage_len)?) };
-        PreparedEquirect::new(&Equirect { width, height, pixels }, n, storage)?;
+        PreparedMap::from_equirect(&Equirect { width, height, pixels }, n, storage)?;
         Ok(())
     })
 }
 
-/// Resamples the map that nbf_prepare_equirect prepared in `storage` (with the same
-/// `width`, `height` and `n`) into the `n * n` octahedral map `out_rgb`, turned by
-/// `rotation_xyzw` (NULL or a quaternion applied to the environment). Any floats in
-/// `storage` are safe; only a prepared one gives the map.
+/// Prepares a cubemap (as nbf_resample_cubemap reads it) once, in the caller's
+/// `storage` (at least nbf_prepared_cubemap_len floats), like nbf_prepare_equirect.
+///
+/// # Safety
+/// `rgb_in` points to `6 * face_size * face_size * 3` floats; `storage` to
+/// `storage_len` writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn nbf_prepare_cubemap(
+    rgb_in: *const f32,
+    face_size: u32,
+    n: u32,
+    storage: *mut f32,
+    storage_len: usize,
+) -> NbfStatus {
+    guard(|| {
+        let face = (face_size as usize).checked_mul(face_size as usize);
+        let pixels = face.and_then(|f| f.checked_mul(6)).ok_or(NbfStatus::WrongLength)?;
+        // SAFETY: the caller promises the documented sizes.
+        let (pixels, storage) = unsafe { (rgb(rgb_in, pixels)?, floats_mut(storage, storage_len)?) };
+        PreparedMap::from_cubemap(&Cubemap { size: face_size, pixels }, n, storage)?;
+        Ok(())
+    })
+}
+
+/// Resamples the map that nbf_prepare_equirect or nbf_prepare_cubemap prepared in
+/// `storage` (which records its `n`) into the `n * n` octahedral map `out_rgb`,
+/// turned by `rotation_xyzw` (NULL or a quaternion applied to the environment). Any
+/// floats in `storage` are safe; only a prepared one gives the map.
 ///
 /// # Safety
 /// `storage` points to `storage_len` floats; `rotation_xyzw` is NULL or 4 floats;
@@ -655,9 +694,6 @@ pub unsafe extern "C" fn nbf_prepare_equirect(
 pub unsafe extern "C" fn nbf_resample_prepared(
     storage: *const f32,
     storage_len: usize,
-    width: u32,
-    height: u32,
-    n: u32,
     rotation_xyzw: *const f32,
     out_rgb: *mut f32,
     out_texel_count: usize,
@@ -666,7 +702,7 @@ pub unsafe extern "C" fn nbf_resample_prepared(
         // SAFETY: the caller promises the documented sizes.
         let (storage, rotation, out) =
             unsafe { (floats(storage, storage_len)?, rotation(rotation_xyzw)?, rgb_mut(out_rgb, out_texel_count)?) };
-        PreparedEquirect::from_storage(width, height, n, storage)?.resample_into(rotation, out)?;
+        PreparedMap::from_storage(storage)?.resample_into(rotation, out)?;
         Ok(())
     })
 }

@@ -16,7 +16,7 @@ use crate::error::Error;
 use crate::octahedral::{Octahedral, SolidAngles};
 
 mod prepared;
-pub use prepared::PreparedEquirect;
+pub use prepared::PreparedMap;
 
 /// An equirectangular (latitude-longitude) image. Row 0 is the top (+Y); pixel
 /// `(x, y)` spans polar angle `theta in [pi y / h, pi (y + 1) / h]` and azimuth

@@ -1,25 +1,27 @@
-//! An equirectangular map prepared once, then resampled under a new rotation every
-//! frame within the light update's budget.
+//! An environment map (equirectangular or a cubemap) prepared once, then resampled
+//! under a new rotation every frame within the light update's budget.
 //!
 //! [`resample_equirect`](super::resample_equirect) is exact per texel: it cuts every
 //! source pixel into sub-pixels 1/32 of a texel wide, hundreds of milliseconds for a
 //! 1024 x 512 map at N = 128. Turning the map every frame needs less. Here the map is
-//! first box-filtered in solid angle, once, to pixels about half a texel wide (rows
-//! near the poles merged along the azimuth too), each keeping its energy, its
-//! energy's centroid and how far its energy spreads about it. Each resampling then
-//! splats every prepared pixel as a square of that spread at its centroid, its energy
-//! shared among the (at most four) texels the square overlaps. The shares sum to 1,
-//! so the map's energy is exact however it is turned; a sun smaller than a pixel is a
-//! square of the sun's size where the sun is, so it lands in one texel or two, as in
-//! the exact resampler, and its shadows stay sharp. The price is aliasing where the
-//! octahedral map's texels are smallest (near the octahedron's vertices; a few
-//! percent per texel) and a blur of under a texel elsewhere.
+//! first box-filtered in solid angle, once, to pixels about half a texel wide (an
+//! equirect's rows near the poles merged along the azimuth too; a cubemap's faces in
+//! square blocks), each keeping its energy, its energy's centroid and how far its
+//! energy spreads about it. Each resampling then splats every prepared pixel as a
+//! square of that spread at its centroid, its energy shared among the (at most four)
+//! texels the square overlaps. The shares sum to 1, so the map's energy is exact
+//! however it is turned; a sun smaller than a pixel is a square of the sun's size
+//! where the sun is, so it lands in one texel or two, as in the exact resampler, and
+//! its shadows stay sharp. The price is aliasing where the octahedral map's texels are
+//! smallest, near the octahedron's vertices, where a prepared pixel is nearly a texel
+//! wide (a constant map comes out 2% RMS over texels from constant, 12 to 18% off in
+//! the worst texels), and a blur of under a texel elsewhere.
 
 use core::f64::consts::PI;
 
 use glam::{Mat3, Quat};
 
-use super::{Equirect, check_output, radiance};
+use super::{Cubemap, Equirect, check_output, cube_area, cube_direction, radiance};
 use crate::error::Error;
 use crate::octahedral::Octahedral;
 
@@ -28,19 +30,26 @@ use crate::octahedral::Octahedral;
 /// texels, against 2% here).
 const PIXEL_PER_TEXEL: f64 = 0.5;
 
-/// An equirect map box-filtered for one N, in caller-owned memory; see the module.
+/// The largest source side and N prepared: beyond, no storage is long enough (the
+/// storage lengths say `usize::MAX`), so that sizes from a caller (the C ABI's)
+/// neither overflow nor make it count for long.
+const MAX_SOURCE_SIDE: u32 = 1 << 16;
+const MAX_N: u32 = 1 << 13;
+
+/// An environment map (equirectangular or a cubemap) box-filtered for one N, in
+/// caller-owned storage; see the module.
 ///
 /// # Example
 ///
 /// A map prepared once at load time, then turned every frame:
 ///
 /// ```
-/// use nbf_runtime::resample::{Equirect, PreparedEquirect, energy};
+/// use nbf_runtime::resample::{Equirect, PreparedMap, energy};
 ///
 /// let pixels = vec![[1.0f32; 3]; 256 * 128];
 /// let sky = Equirect { width: 256, height: 128, pixels: &pixels };
-/// let mut storage = vec![0.0f32; PreparedEquirect::storage_len(256, 128, 32)];
-/// let prepared = PreparedEquirect::new(&sky, 32, &mut storage)?;
+/// let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(256, 128, 32)];
+/// let prepared = PreparedMap::from_equirect(&sky, 32, &mut storage)?;
 /// let mut map = vec![[0.0f32; 3]; 32 * 32];
 /// for frame in 0..3 {
 ///     prepared.resample_into(glam::Quat::from_rotation_y(0.1 * frame as f32), &mut map)?;
@@ -49,7 +58,7 @@ const PIXEL_PER_TEXEL: f64 = 0.5;
 /// # Ok::<(), nbf_runtime::Error>(())
 /// ```
 #[derive(Debug)]
-pub struct PreparedEquirect<'s> {
+pub struct PreparedMap<'s> {
     n: u32,
     /// Each prepared pixel's energy `L dw`.
     energies: &'s [[f32; 3]],
@@ -66,11 +75,14 @@ pub struct PreparedEquirect<'s> {
     inverse_solid_angles: &'s [f32],
 }
 
-/// The prepared pixels' layout: `rows` rows of `factor` source rows each; row `r`
+/// Floats before the arrays: N and the prepared pixels' count, as u32 bits, so that
+/// the storage alone says what it holds.
+const HEADER: usize = 2;
+
+/// An equirect's prepared pixels: `rows` rows of `factor` source rows each; row `r`
 /// holds `width(r)` pixels, each of a run of whole source columns.
 #[derive(Debug, Clone, Copy)]
 struct Grid {
-    n: u32,
     source_width: u32,
     rows: u32,
     /// Source rows per prepared row, and source columns per prepared pixel at the
@@ -78,12 +90,16 @@ struct Grid {
     factor: u32,
 }
 
+/// The prepared pixel's side to aim at for N, in radians.
+fn target_side(n: u32) -> f64 {
+    PIXEL_PER_TEXEL * 2.0 * libm::sqrt(PI) / f64::from(n.max(1))
+}
+
 impl Grid {
     fn new(width: u32, height: u32, n: u32) -> Self {
-        let target = PIXEL_PER_TEXEL * 2.0 * libm::sqrt(PI) / f64::from(n.max(1));
-        let limit = (target / (PI / f64::from(height.max(1)))) as u32;
+        let limit = (target_side(n) / (PI / f64::from(height.max(1)))) as u32;
         let factor = largest_divisor_at_most(height, limit.min(width));
-        Self { n: n.max(1), source_width: width, rows: height / factor, factor }
+        Self { source_width: width, rows: height / factor, factor }
     }
 
     /// Polar angle of the top of prepared row `r`.
@@ -103,10 +119,14 @@ impl Grid {
     fn pixel_count(&self) -> usize {
         (0..self.rows).map(|r| self.width(r) as usize).sum()
     }
+}
 
-    fn texel_count(&self) -> usize {
-        Octahedral::new(self.n).texel_count()
-    }
+/// Source pixels per side of a cubemap's prepared pixel: a face's pixels are on
+/// average `sqrt(4 pi / 6) / size` radians wide (1.4 times that at the face's centre,
+/// 0.6 times at its corners).
+fn cube_factor(size: u32, n: u32) -> u32 {
+    let mean_side = libm::sqrt(4.0 * PI / 6.0) / f64::from(size.max(1));
+    largest_divisor_at_most(size, (target_side(n) / mean_side) as u32)
 }
 
 /// The largest divisor of `value` that is at most `limit` (1 at least).
@@ -114,65 +134,224 @@ fn largest_divisor_at_most(value: u32, limit: u32) -> u32 {
     (1..=limit.min(value)).rev().find(|d| value.is_multiple_of(*d)).unwrap_or(1)
 }
 
-impl<'s> PreparedEquirect<'s> {
-    /// How many f32 of storage [`Self::new`] needs for a `width x height` map at N.
-    pub fn storage_len(width: u32, height: u32, n: u32) -> usize {
-        let grid = Grid::new(width, height, n);
-        grid.texel_count() + 7 * grid.pixel_count()
-    }
+/// Floats of storage for `pixels` prepared pixels at N.
+fn storage_for(pixels: usize, n: u32) -> usize {
+    HEADER + Octahedral::new(n).texel_count() + 7 * pixels
+}
 
-    /// Prepares `src` for resampling into N x N maps, in `storage` (at least
-    /// [`Self::storage_len`] floats). Negative radiance is clamped to 0.
-    ///
-    /// # Errors
-    ///
-    /// [`Error::WrongLength`] when `src.pixels` is not `width x height` (or either is
-    /// 0), `n` is 0 or `storage` is too short; [`Error::NonFiniteTexel`] for a NaN or
-    /// infinite source pixel.
-    pub fn new(src: &Equirect<'_>, n: u32, storage: &'s mut [f32]) -> Result<Self, Error> {
-        let (w, h) = (src.width as usize, src.height as usize);
-        if w == 0 || h == 0 || w.checked_mul(h) != Some(src.pixels.len()) {
-            return Err(Error::WrongLength { expected: w.saturating_mul(h), actual: src.pixels.len() });
-        }
-        if n == 0 {
-            return Err(Error::WrongLength { expected: 1, actual: 0 });
-        }
-        let grid = Grid::new(src.width, src.height, n);
-        let needed = Self::storage_len(src.width, src.height, n);
-        let given = storage.len();
-        let Some(storage) = storage.get_mut(..needed) else {
-            return Err(Error::WrongLength { expected: needed, actual: given });
-        };
-        let (inverse_solid_angles, pixels) = storage.split_at_mut(grid.texel_count());
+/// The arrays of a storage for `count` pixels at N, to be filled.
+struct Arrays<'s> {
+    inverse_solid_angles: &'s mut [f32],
+    energies: &'s mut [[f32; 3]],
+    centroids: [&'s mut [f32]; 3],
+    sides: &'s mut [f32],
+}
+
+impl<'s> Arrays<'s> {
+    /// Writes the header and the solid angles; `storage` is at least
+    /// [`storage_for`] long.
+    fn new(storage: &'s mut [f32], n: u32, count: usize) -> Self {
+        let (header, rest) = storage.split_at_mut(HEADER);
+        header[0] = f32::from_bits(n);
+        header[1] = f32::from_bits(u32::try_from(count).unwrap_or(u32::MAX));
+        let (inverse_solid_angles, pixels) = rest.split_at_mut(Octahedral::new(n).texel_count());
         inverse_solid_angles_into(Octahedral::new(n), inverse_solid_angles);
-        let count = grid.pixel_count();
         let (energies, rest) = pixels.split_at_mut(3 * count);
         let (xs, rest) = rest.split_at_mut(count);
         let (ys, rest) = rest.split_at_mut(count);
         let (zs, sides) = rest.split_at_mut(count);
-        let energies: &mut [[f32; 3]] = bytemuck::cast_slice_mut(energies);
-        box_filter(src, &grid, energies, [&mut *xs, &mut *ys, &mut *zs], sides)?;
-        Ok(Self { n, energies, centroids: [xs, ys, zs], sides, inverse_solid_angles })
+        let sides = &mut sides[..count];
+        Self { inverse_solid_angles, energies: bytemuck::cast_slice_mut(energies), centroids: [xs, ys, zs], sides }
     }
 
-    /// The map that [`Self::new`] prepared in `storage` for a `width x height` source
-    /// at N, read back (for a caller that keeps only the storage, as the C ABI does).
-    /// Any floats are safe there; only a storage that [`Self::new`] filled gives the
-    /// map it prepared.
+    fn set(&mut self, index: usize, pixel: &Pixel, centre: glam::DVec3, n: u32) {
+        let (energy, centroid, side) = pixel.finish(centre, n);
+        self.energies[index] = energy;
+        for (axis, value) in self.centroids.iter_mut().zip(centroid) {
+            axis[index] = value;
+        }
+        self.sides[index] = side;
+    }
+
+    fn map(self, n: u32) -> PreparedMap<'s> {
+        let [xs, ys, zs] = self.centroids;
+        PreparedMap {
+            n,
+            energies: self.energies,
+            centroids: [xs, ys, zs],
+            sides: self.sides,
+            inverse_solid_angles: self.inverse_solid_angles,
+        }
+    }
+}
+
+/// One prepared pixel's sums over its source pixels.
+#[derive(Default)]
+struct Pixel {
+    energy: [f64; 3],
+    moment: glam::DVec3,
+    weight: f64,
+}
+
+impl Pixel {
+    fn add(&mut self, l: [f32; 3], solid_angle: f64, direction: glam::DVec3) {
+        let mut sum = 0.0;
+        for (e, c) in self.energy.iter_mut().zip(l) {
+            *e += f64::from(c) * solid_angle;
+            sum += f64::from(c) * solid_angle;
+        }
+        if sum > 0.0 {
+            self.moment += direction * sum;
+            self.weight += sum;
+        }
+    }
+
+    /// Energy, centroid (`centre` for a dark pixel) and side.
+    fn finish(&self, centre: glam::DVec3, n: u32) -> ([f32; 3], [f32; 3], f32) {
+        let (centroid, mean) = if self.weight > 0.0 {
+            (self.moment.normalize_or(centre), self.moment / self.weight)
+        } else {
+            (centre, glam::DVec3::ZERO)
+        };
+        // A square of side a spreads a^2 / 6 about its centre, and the spread of unit
+        // vectors about their mean m is 1 - |m|^2.
+        let spread = (1.0 - mean.length_squared()).max(0.0);
+        let side = libm::sqrt(6.0 * spread) * f64::from(n) * 0.5;
+        (self.energy.map(|v| v as f32), centroid.as_vec3().to_array(), side as f32)
+    }
+}
+
+impl<'s> PreparedMap<'s> {
+    /// How many f32 of storage [`Self::from_equirect`] needs for a `width x height`
+    /// map at N: `usize::MAX` (no storage is that long) when a side is 0 or over
+    /// 65,536, or N is 0 or over 8,192.
+    pub fn equirect_storage_len(width: u32, height: u32, n: u32) -> usize {
+        let sides = 1..=MAX_SOURCE_SIDE;
+        if !sides.contains(&width) || !sides.contains(&height) || !(1..=MAX_N).contains(&n) {
+            return usize::MAX;
+        }
+        storage_for(Grid::new(width, height, n).pixel_count(), n)
+    }
+
+    /// How many f32 of storage [`Self::from_cubemap`] needs for faces of `size x
+    /// size` at N: `usize::MAX` when `size` is 0 or over 65,536, or N is 0 or over
+    /// 8,192.
+    pub fn cubemap_storage_len(size: u32, n: u32) -> usize {
+        if !(1..=MAX_SOURCE_SIDE).contains(&size) || !(1..=MAX_N).contains(&n) {
+            return usize::MAX;
+        }
+        let side = (size / cube_factor(size, n)) as usize;
+        storage_for(6 * side * side, n)
+    }
+
+    /// Prepares `src` for resampling into N x N maps, in `storage` (at least
+    /// [`Self::equirect_storage_len`] floats). Negative radiance is clamped to 0.
     ///
     /// # Errors
     ///
-    /// [`Error::WrongLength`] when `width`, `height` or `n` is 0 or `storage` is
-    /// shorter than [`Self::storage_len`].
-    pub fn from_storage(width: u32, height: u32, n: u32, storage: &'s [f32]) -> Result<Self, Error> {
-        if width == 0 || height == 0 || n == 0 {
-            return Err(Error::WrongLength { expected: 1, actual: 0 });
+    /// [`Error::WrongLength`] when `src.pixels` is not `width x height` (or either is
+    /// 0) or `storage` is too short (as it is for sizes over the limits of
+    /// [`Self::equirect_storage_len`]); [`Error::NonFiniteTexel`] for a NaN or
+    /// infinite source pixel.
+    pub fn from_equirect(src: &Equirect<'_>, n: u32, storage: &'s mut [f32]) -> Result<Self, Error> {
+        let (w, h) = (src.width as usize, src.height as usize);
+        if w == 0 || h == 0 || w.checked_mul(h) != Some(src.pixels.len()) {
+            return Err(Error::WrongLength { expected: w.saturating_mul(h), actual: src.pixels.len() });
         }
-        let grid = Grid::new(width, height, n);
-        let needed = Self::storage_len(width, height, n);
-        let storage = storage.get(..needed).ok_or(Error::WrongLength { expected: needed, actual: storage.len() })?;
-        let (inverse_solid_angles, pixels) = storage.split_at(grid.texel_count());
-        let count = grid.pixel_count();
+        let needed = Self::equirect_storage_len(src.width, src.height, n);
+        let given = storage.len();
+        let storage = storage.get_mut(..needed).ok_or(Error::WrongLength { expected: needed, actual: given })?;
+        let grid = Grid::new(src.width, src.height, n);
+        let mut arrays = Arrays::new(storage, n, grid.pixel_count());
+        let dphi = 2.0 * PI / w as f64;
+        let mut index = 0;
+        for r in 0..grid.rows {
+            let width = grid.width(r) as usize;
+            for c in 0..width {
+                let (x0, x1) = (c * w / width, (c + 1) * w / width);
+                let mut pixel = Pixel::default();
+                for y in (r * grid.factor) as usize..((r + 1) * grid.factor) as usize {
+                    let (t0, t1) = (PI * y as f64 / h as f64, PI * (y + 1) as f64 / h as f64);
+                    let solid_angle = dphi * (libm::cos(t0) - libm::cos(t1));
+                    for x in x0..x1 {
+                        let direction = super::equirect_direction((t0 + t1) * 0.5, dphi * (x as f64 + 0.5));
+                        pixel.add(radiance(src.pixels[y * w + x], y * w + x)?, solid_angle, direction);
+                    }
+                }
+                let theta = (grid.theta(r) + grid.theta(r + 1)) * 0.5;
+                arrays.set(index, &pixel, super::equirect_direction(theta, dphi * (x0 + x1) as f64 * 0.5), n);
+                index += 1;
+            }
+        }
+        Ok(arrays.map(n))
+    }
+
+    /// Prepares the cubemap `src` as [`Self::from_equirect`] does an equirect, in
+    /// `storage` (at least [`Self::cubemap_storage_len`] floats).
+    ///
+    /// # Errors
+    ///
+    /// [`Error::WrongLength`] when `src.pixels` is not six faces of `size x size` (or
+    /// `size` is 0) or `storage` is too short; [`Error::NonFiniteTexel`] for a NaN or
+    /// infinite source pixel.
+    pub fn from_cubemap(src: &Cubemap<'_>, n: u32, storage: &'s mut [f32]) -> Result<Self, Error> {
+        let size = src.size as usize;
+        let face_len = size.saturating_mul(size);
+        if size == 0 || face_len.checked_mul(6) != Some(src.pixels.len()) {
+            return Err(Error::WrongLength { expected: face_len.saturating_mul(6), actual: src.pixels.len() });
+        }
+        let needed = Self::cubemap_storage_len(src.size, n);
+        let given = storage.len();
+        let storage = storage.get_mut(..needed).ok_or(Error::WrongLength { expected: needed, actual: given })?;
+        let factor = cube_factor(src.size, n) as usize;
+        let side = size / factor;
+        let mut arrays = Arrays::new(storage, n, 6 * side * side);
+        let step = 2.0 / size as f64;
+        let at = |i: usize| i as f64 * step - 1.0;
+        for face in 0..6 {
+            for (bv, bu) in (0..side).flat_map(|bv| (0..side).map(move |bu| (bv, bu))) {
+                let mut pixel = Pixel::default();
+                for v in bv * factor..(bv + 1) * factor {
+                    for u in bu * factor..(bu + 1) * factor {
+                        let (s0, t0) = (at(u), at(v));
+                        let solid_angle =
+                            cube_area(s0 + step, t0 + step) - cube_area(s0, t0 + step) - cube_area(s0 + step, t0)
+                                + cube_area(s0, t0);
+                        let direction = cube_direction(face, s0 + step * 0.5, t0 + step * 0.5).normalize();
+                        let index = face * face_len + v * size + u;
+                        pixel.add(radiance(src.pixels[index], index)?, solid_angle, direction);
+                    }
+                }
+                let centre = |b: usize| (b as f64 + 0.5) * factor as f64 * step - 1.0;
+                let index = (face * side + bv) * side + bu;
+                arrays.set(index, &pixel, cube_direction(face, centre(bu), centre(bv)).normalize(), n);
+            }
+        }
+        Ok(arrays.map(n))
+    }
+
+    /// The map that [`Self::from_equirect`] or [`Self::from_cubemap`] prepared in
+    /// `storage`, read back (for a caller that keeps only the storage, as the C ABI
+    /// does): the storage says its N and size. Any floats are safe there; only a
+    /// prepared storage gives the map it prepared.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::WrongLength`] when `storage` is shorter than its header says (or than
+    /// a header), or the header's N is 0 or over 8,192.
+    pub fn from_storage(storage: &'s [f32]) -> Result<Self, Error> {
+        let bad = Error::WrongLength { expected: HEADER, actual: storage.len() };
+        let [n, count] = match storage.get(..HEADER) {
+            Some(&[n, count]) => [n.to_bits(), count.to_bits()],
+            _ => return Err(bad),
+        };
+        if !(1..=MAX_N).contains(&n) {
+            return Err(bad);
+        }
+        let needed = (count as usize).checked_mul(7).map(|p| p + HEADER + Octahedral::new(n).texel_count());
+        let storage = needed.and_then(|needed| storage.get(HEADER..needed)).ok_or(bad)?;
+        let count = count as usize;
+        let (inverse_solid_angles, pixels) = storage.split_at(Octahedral::new(n).texel_count());
         let (energies, rest) = pixels.split_at(3 * count);
         let (xs, rest) = rest.split_at(count);
         let (ys, rest) = rest.split_at(count);
@@ -193,7 +372,7 @@ impl<'s> PreparedEquirect<'s> {
 
     /// Resamples the map into the N x N octahedral map `out`, turned by `rotation`
     /// (world direction = rotation * source direction), as
-    /// [`resample_equirect`](super::resample_equirect) does, blurred by about a texel.
+    /// [`resample_equirect`](super::resample_equirect) does to within a texel's blur.
     ///
     /// # Errors
     ///
@@ -250,63 +429,9 @@ fn inverse_solid_angles_into(map: Octahedral, out: &mut [f32]) {
 /// placing vectorizes, the adding cannot.
 const LANES: usize = 8;
 
-/// Each prepared pixel's energy (the sum of its source pixels' radiance times their
-/// exact solid angles) and its centroid.
-fn box_filter(
-    src: &Equirect<'_>,
-    grid: &Grid,
-    energies: &mut [[f32; 3]],
-    mut centroids: [&mut [f32]; 3],
-    sides: &mut [f32],
-) -> Result<(), Error> {
-    let (w, h) = (src.width as usize, src.height as usize);
-    let dphi = 2.0 * PI / w as f64;
-    let mut first = 0;
-    for r in 0..grid.rows {
-        let width = grid.width(r) as usize;
-        for c in 0..width {
-            let (x0, x1) = (c * w / width, (c + 1) * w / width);
-            let (mut e, mut moment, mut weight) = ([0.0f64; 3], glam::DVec3::ZERO, 0.0f64);
-            for y in (r * grid.factor) as usize..((r + 1) * grid.factor) as usize {
-                let (t0, t1) = (PI * y as f64 / h as f64, PI * (y + 1) as f64 / h as f64);
-                let pixel_solid_angle = dphi * (libm::cos(t0) - libm::cos(t1));
-                let theta = (t0 + t1) * 0.5;
-                for x in x0..x1 {
-                    let l = radiance(src.pixels[y * w + x], y * w + x)?;
-                    let mut sum = 0.0;
-                    for k in 0..3 {
-                        e[k] += f64::from(l[k]) * pixel_solid_angle;
-                        sum += f64::from(l[k]) * pixel_solid_angle;
-                    }
-                    if sum > 0.0 {
-                        moment += super::equirect_direction(theta, dphi * (x as f64 + 0.5)) * sum;
-                        weight += sum;
-                    }
-                }
-            }
-            let centre = || {
-                let theta = (grid.theta(r) + grid.theta(r + 1)) * 0.5;
-                super::equirect_direction(theta, dphi * (x0 + x1) as f64 * 0.5)
-            };
-            let centroid = if weight > 0.0 { moment.normalize_or(centre()) } else { centre() };
-            energies[first + c] = e.map(|v| v as f32);
-            // A square of side a spreads a^2 / 6 about its centre, and the spread of
-            // unit vectors about their mean m is 1 - |m|^2.
-            let mean = if weight > 0.0 { moment / weight } else { glam::DVec3::ZERO };
-            let spread = (1.0 - mean.length_squared()).max(0.0);
-            sides[first + c] = (libm::sqrt(6.0 * spread) * f64::from(grid.n) * 0.5) as f32;
-            for (axis, value) in centroids.iter_mut().zip(centroid.as_vec3().to_array()) {
-                axis[first + c] = value;
-            }
-        }
-        first += width;
-    }
-    Ok(())
-}
-
 /// Where [`LANES`] splats go: the texel at the lower left of the four each may
 /// overlap, and its share in each. Each prepared pixel is splatted as a square of
-/// its side (see [`PreparedEquirect::sides`]) in the octahedral square, where
+/// its side (see [`PreparedMap::sides`]) in the octahedral square, where
 /// texels are `|d|_1^3` times larger in solid angle than at the octahedron's
 /// vertices, its area shared among the texels it overlaps: a sun mostly lands in one
 /// texel, as in the exact resampler; an evenly lit pixel spreads as a bilinear

@@ -80,7 +80,7 @@ pub(super) struct Args {
     #[arg(long)]
     within_budget: bool,
     /// Also the row "the truth, maps by the prepared resampler": the scene's bake
-    /// shaded exactly under the maps as the runtime's `PreparedEquirect` resamples
+    /// shaded exactly under the maps as the runtime's `PreparedMap` resamples
     /// them (the resampler an engine turns a map with every frame), against the
     /// exact resampling: what the faster resampler costs.
     #[arg(long, conflicts_with = "scene_list")]

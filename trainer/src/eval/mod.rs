@@ -21,7 +21,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use glam::Quat;
-use nbf_runtime::resample::{PreparedEquirect, energy, resample_equirect};
+use nbf_runtime::resample::{PreparedMap, energy, resample_equirect};
 use serde::Serialize;
 
 use self::budget::BasisPrecision;
@@ -62,14 +62,14 @@ impl Environment {
     }
 
     /// [`Self::load`] by the runtime's prepared resampler, which turns a map every
-    /// frame (`PreparedEquirect`): what an engine that rotates the map sees, to score
+    /// frame (`PreparedMap`): what an engine that rotates the map sees, to score
     /// against the exact resampling.
     pub fn load_prepared(path: &Path, n: u32) -> anyhow::Result<Self> {
         let source = load_equirect(path)?;
         let (view, context) = (source.view(), || path.display().to_string());
-        let mut storage = vec![0.0f32; PreparedEquirect::storage_len(view.width, view.height, n)];
+        let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(view.width, view.height, n)];
         let prepared =
-            PreparedEquirect::new(&view, n, &mut storage).map_err(|e| anyhow::anyhow!("{}: {e}", context()))?;
+            PreparedMap::from_equirect(&view, n, &mut storage).map_err(|e| anyhow::anyhow!("{}: {e}", context()))?;
         let mut texels = vec![[0.0f32; 3]; (n * n) as usize];
         prepared.resample_into(Quat::IDENTITY, &mut texels).map_err(|e| anyhow::anyhow!("{}: {e}", context()))?;
         let name = path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
