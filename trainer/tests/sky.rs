@@ -162,7 +162,7 @@ fn a_sweep_is_a_folder_of_maps_and_one_sky_a_file() {
 }
 
 #[test]
-fn eval_scores_a_coarser_bake_against_a_finer_one_and_frames_the_shadow() {
+fn eval_scores_a_coarser_bake_and_the_prepared_resampler_against_a_finer_bake_and_frames_the_shadow() {
     let dir = scratch("resolutions");
     let nbf = |args: &[&str]| {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().unwrap();
@@ -189,6 +189,7 @@ fn eval_scores_a_coarser_bake_against_a_finer_one_and_frames_the_shadow() {
         "--bake",
         &n8,
         &other,
+        "--prepared-truth",
         "--frame",
         "shadow",
         "--highlight",
@@ -206,6 +207,10 @@ fn eval_scores_a_coarser_bake_against_a_finer_one_and_frames_the_shadow() {
     // The scene's own bake is its reference exactly; the coarser one is not, but close.
     assert_eq!(rmse("other"), 0.0);
     assert!(rmse("n8") > 0.1 && rmse("n8") < 20.0, "N = 8 against N = 16: {}", rmse("n8"));
+    // The map turned by the prepared resampler: not the exact one's, and nearer it
+    // than the coarser bake is to the finer.
+    let prepared = rmse("the truth, maps by the prepared resampler");
+    assert!(prepared > 0.0 && prepared < rmse("n8"), "prepared resampler: {prepared}, N = 8: {}", rmse("n8"));
     assert!(dir.join("eval/sky/reference.png").is_file());
 }
 

@@ -634,7 +634,7 @@ pub extern "C" fn nbf_prepared_cubemap_len(face_size: u32, n: u32) -> usize {
 /// caller's `storage` (`storage_len` floats, at least nbf_prepared_equirect_len), so
 /// that nbf_resample_prepared can turn it into `n * n` octahedral maps every frame
 /// (nbf-runtime's `PreparedMap`: energy exact, a sun where it is, a blur of under a
-/// texel; 0.85 ms for 1024 x 512 at N = 128 where nbf_resample_equirect takes
+/// texel; 0.86 ms for 1024 x 512 at N = 128 where nbf_resample_equirect takes
 /// hundreds). The storage is all the prepared map is: keep it while it is used.
 ///
 /// # Safety
