@@ -304,3 +304,65 @@ fn shade_blob(bytes: &[u8], mode: u8) {
         }
     }
 }
+
+/// Target `prepared_map`: the prepared resampler (`resample::PreparedMap`) on storage
+/// a caller keeps, which the C ABI takes back as bytes. Input byte 0 even: the rest
+/// is the storage itself (little-endian f32s), read back and turned. Odd: the next
+/// bytes choose an equirect or a cubemap of at most 16 pixels a side (small, so that
+/// the exact resampler that checks the energy is fast), N at most 16 and the pixels; the map is prepared, turned, and its energy must be the source's;
+/// then the rest of the input overwrites floats of the storage, which is read back
+/// and turned again. Nothing may panic, and a turn that returns Ok gives finite
+/// texels.
+pub fn prepared_map(data: &[u8]) {
+    use nbf_runtime::resample::{Cubemap, Equirect, PreparedMap, energy};
+    let Some((&mode, rest)) = data.split_first() else { return };
+    let turn = glam::Quat::from_euler(glam::EulerRot::YXZ, f32::from(mode) * 0.1, 0.3, -0.2);
+    let turned = |storage: &[f32]| {
+        let Ok(map) = PreparedMap::from_storage(storage) else { return None };
+        let mut out = vec![[0.0f32; 3]; (map.n() * map.n()) as usize];
+        let ok = map.resample_into(turn, &mut out).is_ok();
+        assert!(!ok || out.iter().flatten().all(|v| v.is_finite()), "Ok with a non-finite texel");
+        ok.then_some((map.n(), out))
+    };
+    if mode & 1 == 0 {
+        let floats: Vec<f32> = rest.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+        turned(&floats);
+        return;
+    }
+    let [shape, side, n, rest @ ..] = rest else { return };
+    let (side, n) = (u32::from(side % 16) + 1, u32::from(n % 16) + 1);
+    let (pixel_count, cube) = if shape & 1 == 0 { (2 * side * side, false) } else { (6 * side * side, true) };
+    let mut bytes = rest.iter().copied().cycle();
+    let pixels: Vec<[f32; 3]> =
+        (0..pixel_count).map(|_| std::array::from_fn(|_| f32::from(bytes.next().unwrap_or(1)) * 0.25)).collect();
+    let mut storage;
+    let source_energy = if cube {
+        let src = Cubemap { size: side, pixels: &pixels };
+        storage = vec![0.0f32; PreparedMap::cubemap_storage_len(side, n)];
+        PreparedMap::from_cubemap(&src, n, &mut storage).expect("a finite cubemap prepares");
+        let mut exact = vec![[0.0f32; 3]; (n * n) as usize];
+        nbf_runtime::resample::resample_cubemap(&src, glam::Quat::IDENTITY, n, &mut exact).unwrap();
+        energy(&exact, n)
+    } else {
+        let src = Equirect { width: 2 * side, height: side, pixels: &pixels };
+        storage = vec![0.0f32; PreparedMap::equirect_storage_len(2 * side, side, n)];
+        PreparedMap::from_equirect(&src, n, &mut storage).expect("a finite equirect prepares");
+        let mut exact = vec![[0.0f32; 3]; (n * n) as usize];
+        nbf_runtime::resample::resample_equirect(&src, glam::Quat::IDENTITY, n, &mut exact).unwrap();
+        energy(&exact, n)
+    };
+    let (n, out) = turned(&storage).expect("a prepared map turns");
+    let e = energy(&out, n);
+    for c in 0..3 {
+        assert!(
+            (e[c] - source_energy[c]).abs() <= 1e-3 * source_energy[c].max(1e-3),
+            "energy {e:?} vs {source_energy:?}"
+        );
+    }
+    // The rest as (index, value) overwrites: a storage corrupted after preparing.
+    for chunk in rest.chunks_exact(6) {
+        let index = u16::from_le_bytes([chunk[0], chunk[1]]) as usize % storage.len();
+        storage[index] = f32::from_le_bytes([chunk[2], chunk[3], chunk[4], chunk[5]]);
+    }
+    turned(&storage);
+}

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use nbf_tests::fuzz_harness::{near_valid_bytes, parse_bytes, shade};
+use nbf_tests::fuzz_harness::{near_valid_bytes, parse_bytes, prepared_map, shade};
 use nbf_tests::workspace_root;
 
 fn replay(target: &str, harness: fn(&[u8])) -> usize {
@@ -40,4 +40,9 @@ fn near_valid_seeds_and_crashes_replay() {
 #[test]
 fn shade_seeds_and_crashes_replay() {
     assert!(replay("shade", shade) >= 4, "the shade seeds are committed under fuzz/seeds");
+}
+
+#[test]
+fn prepared_map_seeds_and_crashes_replay() {
+    assert!(replay("prepared_map", prepared_map) >= 4, "the prepared_map seeds are committed under fuzz/seeds");
 }
