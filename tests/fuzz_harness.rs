@@ -338,14 +338,14 @@ pub fn prepared_map(data: &[u8]) {
     let mut storage;
     let source_energy = if cube {
         let src = Cubemap { size: side, pixels: &pixels };
-        storage = vec![0.0f32; PreparedMap::cubemap_storage_len(side, n)];
+        storage = vec![0.0f32; PreparedMap::cubemap_storage_len(side, n).expect("within the limits")];
         PreparedMap::from_cubemap(&src, n, &mut storage).expect("a finite cubemap prepares");
         let mut exact = vec![[0.0f32; 3]; (n * n) as usize];
         nbf_runtime::resample::resample_cubemap(&src, glam::Quat::IDENTITY, n, &mut exact).unwrap();
         energy(&exact, n)
     } else {
         let src = Equirect { width: 2 * side, height: side, pixels: &pixels };
-        storage = vec![0.0f32; PreparedMap::equirect_storage_len(2 * side, side, n)];
+        storage = vec![0.0f32; PreparedMap::equirect_storage_len(2 * side, side, n).expect("within the limits")];
         PreparedMap::from_equirect(&src, n, &mut storage).expect("a finite equirect prepares");
         let mut exact = vec![[0.0f32; 3]; (n * n) as usize];
         nbf_runtime::resample::resample_equirect(&src, glam::Quat::IDENTITY, n, &mut exact).unwrap();

@@ -109,7 +109,7 @@ fn main() {
     group.bench_function("resample_equirect_1024x512", |b| {
         b.iter(|| resample_equirect(black_box(&image), Quat::from_rotation_y(0.3), n, &mut octahedral).unwrap())
     });
-    let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(w, h, n)];
+    let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(w, h, n).unwrap()];
     group.bench_function("prepare_equirect_1024x512", |b| {
         b.iter(|| {
             PreparedMap::from_equirect(black_box(&image), n, &mut storage).unwrap();

@@ -99,7 +99,7 @@ fn preparing_and_turning_a_map_do_not_allocate() {
     use nbf_runtime::resample::{Equirect, PreparedMap};
     let pixels = vec![[1.0f32, 0.5, 0.25]; 128 * 64];
     let src = Equirect { width: 128, height: 64, pixels: &pixels };
-    let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(128, 64, 16)];
+    let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(128, 64, 16).unwrap()];
     let mut out = vec![[0.0f32; 3]; 16 * 16];
     COUNTING.with(|c| c.set(true));
     let before = ALLOCATIONS.with(Cell::get);

@@ -494,8 +494,9 @@ impl<'a> App<'a> {
                 let pixels: Vec<[f32; 3]> = image.pixels().map(|p| p.0).collect();
                 let equirect = nbf_runtime::resample::Equirect { width, height, pixels: &pixels };
                 let n = model.resolution();
-                let mut prepared =
-                    vec![0.0f32; nbf_runtime::resample::PreparedMap::equirect_storage_len(width, height, n)];
+                // Over the runtime's limits there is no length; preparing then says why.
+                let len = nbf_runtime::resample::PreparedMap::equirect_storage_len(width, height, n).unwrap_or(0);
+                let mut prepared = vec![0.0f32; len];
                 nbf_runtime::resample::PreparedMap::from_equirect(&equirect, n, &mut prepared)
                     .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
                 LightSource::Map { prepared }

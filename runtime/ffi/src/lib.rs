@@ -114,37 +114,7 @@ fn guard(body: impl FnOnce() -> Result<(), NbfStatus>) -> NbfStatus {
     }
 }
 
-/// `len` RGB triples at `ptr`, checked for NULL and alignment.
-///
-/// SAFETY: the caller promises `ptr` points to `len * 3` readable floats.
-unsafe fn rgb<'a>(ptr: *const f32, len: usize) -> Result<&'a [[f32; 3]], NbfStatus> {
-    if ptr.is_null() {
-        return Err(NbfStatus::NullPointer);
-    }
-    if !ptr.cast::<[f32; 3]>().is_aligned() {
-        return Err(NbfStatus::Misaligned);
-    }
-    len.checked_mul(12).filter(|&b| b <= isize::MAX as usize).ok_or(NbfStatus::WrongLength)?;
-    // SAFETY: non-null, aligned, and the caller promises len triples.
-    Ok(unsafe { std::slice::from_raw_parts(ptr.cast(), len) })
-}
-
-/// Mutable version of [`rgb`].
-///
-/// SAFETY: the caller promises `ptr` points to `len * 3` writable floats.
-unsafe fn rgb_mut<'a>(ptr: *mut f32, len: usize) -> Result<&'a mut [[f32; 3]], NbfStatus> {
-    if ptr.is_null() {
-        return Err(NbfStatus::NullPointer);
-    }
-    if !ptr.cast::<[f32; 3]>().is_aligned() {
-        return Err(NbfStatus::Misaligned);
-    }
-    len.checked_mul(12).filter(|&b| b <= isize::MAX as usize).ok_or(NbfStatus::WrongLength)?;
-    // SAFETY: non-null, aligned, and the caller promises len writable triples.
-    Ok(unsafe { std::slice::from_raw_parts_mut(ptr.cast(), len) })
-}
-
-/// `len` floats at `ptr`, checked for NULL and alignment.
+/// `len` floats at `ptr`, checked for NULL, alignment and size.
 ///
 /// SAFETY: the caller promises `ptr` points to `len` readable floats.
 unsafe fn floats<'a>(ptr: *const f32, len: usize) -> Result<&'a [f32], NbfStatus> {
@@ -172,6 +142,25 @@ unsafe fn floats_mut<'a>(ptr: *mut f32, len: usize) -> Result<&'a mut [f32], Nbf
     len.checked_mul(4).filter(|&b| b <= isize::MAX as usize).ok_or(NbfStatus::WrongLength)?;
     // SAFETY: non-null, aligned, and the caller promises len writable floats.
     Ok(unsafe { std::slice::from_raw_parts_mut(ptr, len) })
+}
+
+/// `len` RGB triples at `ptr`: [`floats`] of `3 * len` (a triple's alignment is a
+/// float's).
+///
+/// SAFETY: the caller promises `ptr` points to `len * 3` readable floats.
+unsafe fn rgb<'a>(ptr: *const f32, len: usize) -> Result<&'a [[f32; 3]], NbfStatus> {
+    let len = len.checked_mul(3).ok_or(NbfStatus::WrongLength)?;
+    // SAFETY: the caller's promise, as floats.
+    Ok(bytemuck::cast_slice(unsafe { floats(ptr, len)? }))
+}
+
+/// Mutable version of [`rgb`].
+///
+/// SAFETY: the caller promises `ptr` points to `len * 3` writable floats.
+unsafe fn rgb_mut<'a>(ptr: *mut f32, len: usize) -> Result<&'a mut [[f32; 3]], NbfStatus> {
+    let len = len.checked_mul(3).ok_or(NbfStatus::WrongLength)?;
+    // SAFETY: the caller's promise, as floats.
+    Ok(bytemuck::cast_slice_mut(unsafe { floats_mut(ptr, len)? }))
 }
 
 /// SAFETY: `ptr` is NULL or points to 3 readable floats.
@@ -613,10 +602,7 @@ pub unsafe extern "C" fn nbf_resample_equirect(
 /// is 0 or over 8,192 (no storage prepares those).
 #[unsafe(no_mangle)]
 pub extern "C" fn nbf_prepared_equirect_len(width: u32, height: u32, n: u32) -> usize {
-    match PreparedMap::equirect_storage_len(width, height, n) {
-        usize::MAX => 0,
-        len => len,
-    }
+    PreparedMap::equirect_storage_len(width, height, n).unwrap_or(0)
 }
 
 /// The floats of storage that nbf_prepare_cubemap needs for faces of `face_size *
@@ -624,10 +610,7 @@ pub extern "C" fn nbf_prepared_equirect_len(width: u32, height: u32, n: u32) -> 
 /// 65,536, or `n` is 0 or over 8,192.
 #[unsafe(no_mangle)]
 pub extern "C" fn nbf_prepared_cubemap_len(face_size: u32, n: u32) -> usize {
-    match PreparedMap::cubemap_storage_len(face_size, n) {
-        usize::MAX => 0,
-        len => len,
-    }
+    PreparedMap::cubemap_storage_len(face_size, n).unwrap_or(0)
 }
 
 /// Prepares an equirectangular image (as nbf_resample_equirect reads it) once, in the

@@ -14,8 +14,8 @@
 //! where the sun is, so it lands in one texel or two, as in the exact resampler, and
 //! its shadows stay sharp. The price is aliasing where the octahedral map's texels are
 //! smallest, near the octahedron's vertices, where a prepared pixel is nearly a texel
-//! wide (a constant map comes out 2% RMS over texels from constant, 12 to 18% off in
-//! the worst texels), and a blur of under a texel elsewhere.
+//! wide (a constant map at N = 128 comes out 3.3% RMS over texels from constant, 21%
+//! off in the worst texels), and a blur of under a texel elsewhere.
 
 use core::f64::consts::PI;
 
@@ -27,12 +27,12 @@ use crate::octahedral::Octahedral;
 
 /// A prepared pixel is at most this fraction of the mean texel's side: finer costs
 /// splats; twice as wide along the azimuth aliased a constant map by 10% (RMS over
-/// texels, against 2% here).
+/// texels, against 3.3% here).
 const PIXEL_PER_TEXEL: f64 = 0.5;
 
-/// The largest source side and N prepared: beyond, no storage is long enough (the
-/// storage lengths say `usize::MAX`), so that sizes from a caller (the C ABI's)
-/// neither overflow nor make it count for long.
+/// The largest source side and N prepared: beyond, the storage lengths are `None` and
+/// preparing is `Error::OutOfRange`, so that sizes from a caller (the C ABI's) neither
+/// overflow nor make it count for long.
 const MAX_SOURCE_SIDE: u32 = 1 << 16;
 const MAX_N: u32 = 1 << 13;
 
@@ -48,7 +48,7 @@ const MAX_N: u32 = 1 << 13;
 ///
 /// let pixels = vec![[1.0f32; 3]; 256 * 128];
 /// let sky = Equirect { width: 256, height: 128, pixels: &pixels };
-/// let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(256, 128, 32)];
+/// let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(256, 128, 32).unwrap()];
 /// let prepared = PreparedMap::from_equirect(&sky, 32, &mut storage)?;
 /// let mut map = vec![[0.0f32; 3]; 32 * 32];
 /// for frame in 0..3 {
@@ -223,25 +223,23 @@ impl Pixel {
 
 impl<'s> PreparedMap<'s> {
     /// How many f32 of storage [`Self::from_equirect`] needs for a `width x height`
-    /// map at N: `usize::MAX` (no storage is that long) when a side is 0 or over
-    /// 65,536, or N is 0 or over 8,192.
-    pub fn equirect_storage_len(width: u32, height: u32, n: u32) -> usize {
+    /// map at N; `None` when a side is 0 or over 65,536, or N is 0 or over 8,192.
+    pub fn equirect_storage_len(width: u32, height: u32, n: u32) -> Option<usize> {
         let sides = 1..=MAX_SOURCE_SIDE;
         if !sides.contains(&width) || !sides.contains(&height) || !(1..=MAX_N).contains(&n) {
-            return usize::MAX;
+            return None;
         }
-        storage_for(Grid::new(width, height, n).pixel_count(), n)
+        Some(storage_for(Grid::new(width, height, n).pixel_count(), n))
     }
 
     /// How many f32 of storage [`Self::from_cubemap`] needs for faces of `size x
-    /// size` at N: `usize::MAX` when `size` is 0 or over 65,536, or N is 0 or over
-    /// 8,192.
-    pub fn cubemap_storage_len(size: u32, n: u32) -> usize {
+    /// size` at N; `None` when `size` is 0 or over 65,536, or N is 0 or over 8,192.
+    pub fn cubemap_storage_len(size: u32, n: u32) -> Option<usize> {
         if !(1..=MAX_SOURCE_SIDE).contains(&size) || !(1..=MAX_N).contains(&n) {
-            return usize::MAX;
+            return None;
         }
         let side = (size / cube_factor(size, n)) as usize;
-        storage_for(6 * side * side, n)
+        Some(storage_for(6 * side * side, n))
     }
 
     /// Prepares `src` for resampling into N x N maps, in `storage` (at least
@@ -250,15 +248,17 @@ impl<'s> PreparedMap<'s> {
     /// # Errors
     ///
     /// [`Error::WrongLength`] when `src.pixels` is not `width x height` (or either is
-    /// 0) or `storage` is too short (as it is for sizes over the limits of
-    /// [`Self::equirect_storage_len`]); [`Error::NonFiniteTexel`] for a NaN or
+    /// 0) or `storage` is too short; [`Error::OutOfRange`] for sizes over the limits
+    /// of [`Self::equirect_storage_len`]; [`Error::NonFiniteTexel`] for a NaN or
     /// infinite source pixel.
     pub fn from_equirect(src: &Equirect<'_>, n: u32, storage: &'s mut [f32]) -> Result<Self, Error> {
         let (w, h) = (src.width as usize, src.height as usize);
         if w == 0 || h == 0 || w.checked_mul(h) != Some(src.pixels.len()) {
             return Err(Error::WrongLength { expected: w.saturating_mul(h), actual: src.pixels.len() });
         }
-        let needed = Self::equirect_storage_len(src.width, src.height, n);
+        let Some(needed) = Self::equirect_storage_len(src.width, src.height, n) else {
+            return Err(Error::OutOfRange { what: "a side of the map (1 to 65,536) or N (1 to 8,192)" });
+        };
         let given = storage.len();
         let storage = storage.get_mut(..needed).ok_or(Error::WrongLength { expected: needed, actual: given })?;
         let grid = Grid::new(src.width, src.height, n);
@@ -292,15 +292,18 @@ impl<'s> PreparedMap<'s> {
     /// # Errors
     ///
     /// [`Error::WrongLength`] when `src.pixels` is not six faces of `size x size` (or
-    /// `size` is 0) or `storage` is too short; [`Error::NonFiniteTexel`] for a NaN or
-    /// infinite source pixel.
+    /// `size` is 0) or `storage` is too short; [`Error::OutOfRange`] for sizes over
+    /// the limits of [`Self::cubemap_storage_len`]; [`Error::NonFiniteTexel`] for a NaN
+    /// or infinite source pixel.
     pub fn from_cubemap(src: &Cubemap<'_>, n: u32, storage: &'s mut [f32]) -> Result<Self, Error> {
         let size = src.size as usize;
         let face_len = size.saturating_mul(size);
         if size == 0 || face_len.checked_mul(6) != Some(src.pixels.len()) {
             return Err(Error::WrongLength { expected: face_len.saturating_mul(6), actual: src.pixels.len() });
         }
-        let needed = Self::cubemap_storage_len(src.size, n);
+        let Some(needed) = Self::cubemap_storage_len(src.size, n) else {
+            return Err(Error::OutOfRange { what: "the cubemap's face size (1 to 65,536) or N (1 to 8,192)" });
+        };
         let given = storage.len();
         let storage = storage.get_mut(..needed).ok_or(Error::WrongLength { expected: needed, actual: given })?;
         let factor = cube_factor(src.size, n) as usize;
@@ -348,7 +351,7 @@ impl<'s> PreparedMap<'s> {
         if !(1..=MAX_N).contains(&n) {
             return Err(bad);
         }
-        let needed = (count as usize).checked_mul(7).map(|p| p + HEADER + Octahedral::new(n).texel_count());
+        let needed = (count as usize).checked_mul(7).and_then(|p| p.checked_add(storage_for(0, n)));
         let storage = needed.and_then(|needed| storage.get(HEADER..needed)).ok_or(bad)?;
         let count = count as usize;
         let (inverse_solid_angles, pixels) = storage.split_at(Octahedral::new(n).texel_count());

@@ -21,7 +21,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use glam::Quat;
-use nbf_runtime::resample::{PreparedMap, energy, resample_equirect};
+use nbf_runtime::resample::{Equirect, PreparedMap, energy, resample_equirect};
 use serde::Serialize;
 
 use self::budget::BasisPrecision;
@@ -53,25 +53,29 @@ pub struct Environment {
 impl Environment {
     /// Loads an equirectangular .hdr or .exr and resamples it to side `n`, unrotated.
     pub fn load(path: &Path, n: u32) -> anyhow::Result<Self> {
-        let source = load_equirect(path)?;
-        let mut texels = vec![[0.0f32; 3]; (n * n) as usize];
-        resample_equirect(&source.view(), Quat::IDENTITY, n, &mut texels)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let name = path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
-        Ok(Self::from_texels(name, texels, n))
+        Self::load_by(path, n, |source, texels| resample_equirect(source, Quat::IDENTITY, n, texels))
     }
 
     /// [`Self::load`] by the runtime's prepared resampler, which turns a map every
     /// frame (`PreparedMap`): what an engine that rotates the map sees, to score
     /// against the exact resampling.
     pub fn load_prepared(path: &Path, n: u32) -> anyhow::Result<Self> {
+        Self::load_by(path, n, |source, texels| {
+            // Over the limits there is no length; preparing into no storage says why.
+            let len = PreparedMap::equirect_storage_len(source.width, source.height, n).unwrap_or(0);
+            PreparedMap::from_equirect(source, n, &mut vec![0.0f32; len])?.resample_into(Quat::IDENTITY, texels)
+        })
+    }
+
+    /// The map at `path` resampled to side `n` by `resample`.
+    fn load_by(
+        path: &Path,
+        n: u32,
+        resample: impl FnOnce(&Equirect<'_>, &mut [[f32; 3]]) -> Result<(), nbf_runtime::Error>,
+    ) -> anyhow::Result<Self> {
         let source = load_equirect(path)?;
-        let (view, context) = (source.view(), || path.display().to_string());
-        let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(view.width, view.height, n)];
-        let prepared =
-            PreparedMap::from_equirect(&view, n, &mut storage).map_err(|e| anyhow::anyhow!("{}: {e}", context()))?;
         let mut texels = vec![[0.0f32; 3]; (n * n) as usize];
-        prepared.resample_into(Quat::IDENTITY, &mut texels).map_err(|e| anyhow::anyhow!("{}: {e}", context()))?;
+        resample(&source.view(), &mut texels).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let name = path.file_stem().unwrap_or_default().to_string_lossy().into_owned();
         Ok(Self::from_texels(name, texels, n))
     }
