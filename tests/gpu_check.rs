@@ -33,3 +33,17 @@ pub(crate) fn assert_gpu_agrees(what: &str, gpu: &[[f32; 3]], cpu: &[[f32; 3]]) 
     }
     eprintln!("{what}: {} vertices, largest relative difference {worst:.1e}", gpu.len());
 }
+
+/// Every golden blob (`tests/golden/v*/*.nbf`), sorted, with its path under that
+/// folder.
+pub(crate) fn golden_blobs() -> Vec<(String, std::path::PathBuf)> {
+    let root = nbf_tests::workspace_root().join("tests/golden");
+    let mut blobs: Vec<_> = std::fs::read_dir(&root)
+        .unwrap()
+        .flat_map(|version| std::fs::read_dir(version.unwrap().path()).unwrap())
+        .map(|f| f.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "nbf"))
+        .collect();
+    blobs.sort();
+    blobs.into_iter().map(|p| (p.strip_prefix(&root).unwrap().display().to_string(), p)).collect()
+}

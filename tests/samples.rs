@@ -176,6 +176,28 @@ fn coded_latents(rng: &mut Rng, vertices: u32, d: u32, clusters: u32, record_len
 }
 
 impl Recipe {
+    /// A model shaped like the reference one, for the light update's benches: 2
+    /// clusters of 183 coded directions and a 1024 -> 366 f16 light projection,
+    /// dense, or with `wavelet` on each cluster's tiled Haar support (format 1.4) of
+    /// as many f16 coefficients as 4 MiB holds (at most N^2), what `nbf export` writes
+    /// when the dense one is over the budget.
+    pub fn reference_shaped(n: u32, wavelet: bool) -> Self {
+        let per_block = ((4 << 20) / (2 * 2 + 366 * 2)).min(n * n);
+        Recipe {
+            wavelet: wavelet.then_some((2, per_block)),
+            resolution: n,
+            latent_dim: 366,
+            vertices: 1024,
+            encoder_hidden: vec![],
+            dpi_hidden: vec![],
+            dot_product: true,
+            weights: Storage::F16,
+            coded: Some((2, 64)),
+            seed: 11,
+            ..Recipe::default()
+        }
+    }
+
     /// The model this recipe describes, values drawn from `seed`.
     pub fn build(&self) -> ModelBuf {
         let mut rng = Rng::new(self.seed);

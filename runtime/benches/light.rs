@@ -18,7 +18,7 @@ use glam::Quat;
 use nbf_runtime::resample::{Equirect, PreparedMap, equirect_direction, resample_equirect};
 use nbf_runtime::sky::{Sky, SkyParams};
 use nbf_runtime::{Light, Model, Scratch};
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::Recipe;
 
 /// The resolution: 32 unless `NBF_LIGHT_RES` says otherwise.
 fn resolution() -> u32 {
@@ -26,27 +26,8 @@ fn resolution() -> u32 {
 }
 const GROUP: &str = "light_update";
 
-/// `wavelet`: the light projection on each cluster's tiled Haar support (format
-/// 1.4), as many f16 coefficients as 4 MiB holds (at most N^2), what `nbf export`
-/// writes when the dense one is over the budget.
 fn reference_shaped_blob(n: u32, wavelet: bool) -> nbf_format::AlignedBytes {
-    let per_block = ((4 << 20) / (2 * 2 + 366 * 2)).min(n * n);
-    Recipe {
-        wavelet: wavelet.then_some((2, per_block)),
-        resolution: n,
-        latent_dim: 366,
-        vertices: 1024,
-        encoder_hidden: vec![],
-        dpi_hidden: vec![],
-        dot_product: true,
-        weights: Storage::F16,
-        coded: Some((2, 64)),
-        seed: 11,
-        ..Recipe::default()
-    }
-    .build()
-    .write()
-    .unwrap()
+    Recipe::reference_shaped(n, wavelet).build().write().unwrap()
 }
 
 fn sun(frame: u32) -> SkyParams {

@@ -10,8 +10,9 @@
 //                                                      network f of z_T alone)
 //   B_c = albedo_c * E_c / pi * y_c
 //
-// The constants and `Params` come first, from the host's one copy of them
-// (runtime/gpu/src/contract.rs, `shader_source`); this file is the shader's body.
+// The constants, `Params` and `activate` (common.wgsl) come first, from the host's
+// one copy of them (runtime/gpu/src/contract.rs, `shader_source`); this file is the
+// shader's body.
 //
 // Buffers (`nbf-gpu` builds them from the blob once):
 //   latents   the transfer latents, per `params.kind`:
@@ -93,17 +94,6 @@ fn matrix_latent(v: u32, k: u32) -> f32 {
         return bitcast<f32>(latents[v * params.dim + k]);
     }
     return latent_table[k] * (f32(int8_code(v, k)) - latent_table[params.dim + k]);
-}
-
-fn activate(x: f32, activation: u32, slope: f32) -> f32 {
-    switch activation {
-        case ACTIVATION_RELU: { return select(x, 0.0, x < 0.0); }        // NaN passes
-        case ACTIVATION_LEAKY_RELU: { return select(x, slope * x, x < 0.0); }
-        case ACTIVATION_SIGMOID: { return 1.0 / (1.0 + exp(-x)); }
-        case ACTIVATION_TANH: { return tanh(x); }
-        case ACTIVATION_SOFTPLUS: { return max(x, 0.0) + log(1.0 + exp(-abs(x))); }
-        default: { return x; }                                         // ACTIVATION_IDENTITY
-    }
 }
 
 var<private> z: array<f32, MAX_DPI_LATENT>;

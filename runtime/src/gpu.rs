@@ -30,6 +30,35 @@ impl GpuLight {
 
 // Filled by `Model::gpu_light` (model/light.rs, beside the `Light` whose fields it reads).
 
+/// A [`Sky`](crate::sky::Sky) as the GPU's light update evaluates it into the
+/// octahedral map (`runtime/gpu/light.wgsl`, `nbf-gpu`'s `LightUpdate::encode_sky`):
+/// the model's constants, computed once per sky on the CPU, 144 bytes, little-endian
+/// f32 throughout.
+///
+/// | offset | bytes | field |
+/// |---|---|---|
+/// | 0 | 96 | `channels`: for luminance Y, then chromaticity x and y, Perez's A to E, the zenith value over `F(0, theta_s)`, then 0, 0 |
+/// | 96 | 16 | `sun_direction`: unit x, y, z, then 0 |
+/// | 112 | 16 | `ground`: RGB radiance below the horizon, then 0 |
+/// | 128 | 16 | `sun_texel`: RGB radiance added to the texel holding the sun's centre (its energy over the texel's solid angle), then that texel's index `j N + i` as u32 bits |
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GpuSky {
+    /// Perez's coefficients A to E, the scale, 0, 0: luminance, x, y.
+    pub channels: [[f32; 8]; 3],
+    /// Towards the sun's centre, then 0.
+    pub sun_direction: [f32; 4],
+    /// The ground's radiance, then 0.
+    pub ground: [f32; 4],
+    /// The sun's radiance in its texel, then the texel's index as bits.
+    pub sun_texel: [f32; 4],
+}
+
+impl GpuSky {
+    /// Bytes of the block.
+    pub const SIZE: usize = core::mem::size_of::<Self>();
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -39,5 +68,8 @@ mod tests {
         assert_eq!(GpuLight::SIZE, 15_376);
         assert_eq!(core::mem::offset_of!(GpuLight, latent), 16);
         assert_eq!(core::mem::offset_of!(GpuLight, first_layer), 12_304);
+        assert_eq!(GpuSky::SIZE, 144);
+        assert_eq!(core::mem::offset_of!(GpuSky, sun_direction), 96);
+        assert_eq!(core::mem::offset_of!(GpuSky, sun_texel), 128);
     }
 }

@@ -23,7 +23,7 @@ pub mod sky;
 pub mod table;
 
 pub use error::Error;
-pub use gpu::GpuLight;
+pub use gpu::{GpuLight, GpuSky};
 pub use kernel::Kernel;
 pub use limits::{MAX_DPI_LATENT, MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
 pub use model::{Light, Model, Scratch, light_encoder_input, radiance_scale};

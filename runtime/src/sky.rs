@@ -395,14 +395,47 @@ impl Sky {
                 texels.copy_from_slice(&sum[..texels.len()]);
             }
         }
-        let (i, j) = map.texel_of(self.sun.direction);
-        let dw = map.solid_angle(i, j);
-        let energy = self.sun.energy();
-        let texel = &mut out[(j * n + i) as usize];
+        let (index, radiance) = self.sun_in_texel(map);
+        let texel = &mut out[index];
         for c in 0..3 {
-            texel[c] += (energy[c] / dw) as f32;
+            texel[c] += radiance[c];
         }
         Ok(())
+    }
+
+    /// The texel of `map` that holds the sun's centre, and the radiance that puts the
+    /// sun's whole energy in it.
+    fn sun_in_texel(&self, map: Octahedral) -> (usize, [f32; 3]) {
+        let (i, j) = map.texel_of(self.sun.direction);
+        let dw = map.solid_angle(i, j);
+        ((j * map.n() + i) as usize, self.sun.energy().map(|e| (e / dw) as f32))
+    }
+
+    /// This sky's constants for the GPU's light update, which evaluates it into the
+    /// N x N map at the texels' centres as [`Self::octahedral_into`] does with one
+    /// sample per texel.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::OutOfRange`] for N = 0.
+    pub fn gpu_sky(&self, n: u32) -> Result<crate::gpu::GpuSky, Error> {
+        if n == 0 {
+            return Err(Error::OutOfRange { what: "N (at least 1)" });
+        }
+        let (index, radiance) = self.sun_in_texel(Octahedral::new(n));
+        let d = self.distributions;
+        let [r, g, b] = radiance;
+        let [x, y, z] = self.sun_direction.to_array();
+        let [gr, gg, gb] = self.ground;
+        Ok(crate::gpu::GpuSky {
+            channels: core::array::from_fn(|c| {
+                let [a, b, cc, dd, e] = d.perez[c];
+                [a, b, cc, dd, e, d.scale[c], 0.0, 0.0]
+            }),
+            sun_direction: [x, y, z, 0.0],
+            ground: [gr, gg, gb, 0.0],
+            sun_texel: [r, g, b, f32::from_bits(index as u32)],
+        })
     }
 }
 

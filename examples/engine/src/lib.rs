@@ -4,7 +4,7 @@ use std::path::Path;
 
 use anyhow::{Context as _, bail, ensure};
 use nbf_format::AlignedBytes;
-use nbf_gpu::{Gpu, GpuError, GpuModel};
+use nbf_gpu::{Gpu, GpuError, GpuModel, LightUpdate};
 use wgpu::util::DeviceExt as _;
 
 /// The draw shader: `examples/engine/src/draw.wgsl`.
@@ -382,6 +382,10 @@ pub struct Settings {
     pub albedo: [f32; 3],
     /// Where the pictures go.
     pub out: std::path::PathBuf,
+    /// Make the light on the GPU (`nbf_gpu::LightUpdate`): the sky or the turned map
+    /// and the encoder as compute passes, nothing uploaded per frame. Otherwise on
+    /// the CPU, the block uploaded.
+    pub light_on_gpu: bool,
 }
 
 /// Milliseconds each stage of one frame took, CPU stages and GPU stages (submit to
@@ -395,6 +399,10 @@ pub struct FrameTimes {
     pub encode_light: f64,
     /// CPU: `Model::gpu_light`, the uniform block.
     pub gpu_light: f64,
+    /// GPU, with [`Settings::light_on_gpu`]: the whole light update on the device
+    /// (the sky or the turned map, the encoder), submit to done; the three CPU stages
+    /// are then 0.
+    pub gpu_update: f64,
     /// GPU: the shade pass, every vertex.
     pub shade: f64,
     /// GPU: the draw.
@@ -408,9 +416,9 @@ pub struct FrameTimes {
 
 impl FrameTimes {
     /// The light update, sky or map to the GPU's light block: what a lighting
-    /// change costs the CPU.
+    /// change costs the CPU, or the GPU with [`Settings::light_on_gpu`].
     pub fn light_update(&self) -> f64 {
-        self.environment + self.encode_light + self.gpu_light
+        self.environment + self.encode_light + self.gpu_light + self.gpu_update
     }
 }
 
@@ -424,7 +432,7 @@ pub fn run(settings: &Settings, mut on_frame: impl FnMut(u32, &FrameTimes)) -> a
     for frame in 0..settings.frames {
         let mut t = FrameTimes::default();
         let light = app.update(frame, &mut t)?;
-        app.render(frame, &light, &mut t)?;
+        app.render(frame, light.as_ref(), &mut t)?;
         on_frame(frame, &t);
         times.push(t);
     }
@@ -451,6 +459,8 @@ pub struct App<'a> {
     source: LightSource,
     gpu: Gpu,
     on_gpu: GpuModel,
+    /// With [`Settings::light_on_gpu`]: the light update on the device.
+    light_update: Option<LightUpdate>,
     renderer: Renderer,
     view_projection: glam::Mat4,
     // Caller-owned, reused every frame: the octahedral map, the light, its scratch.
@@ -511,6 +521,15 @@ impl<'a> App<'a> {
             None => GpuModel::new(&gpu, &model),
         }
         .map_err(gpu_error)?;
+        let light_update = match (&source, settings.light_on_gpu) {
+            (_, false) => None,
+            (LightSource::Map { prepared }, true) => {
+                let mut update = LightUpdate::new(&gpu, &model).map_err(gpu_error)?;
+                update.set_prepared_map(&gpu, prepared).map_err(gpu_error)?;
+                Some(update)
+            }
+            (LightSource::Sky { .. }, true) => Some(LightUpdate::new(&gpu, &model).map_err(gpu_error)?),
+        };
         let renderer = Renderer::new(&gpu, scene, settings.width, settings.height);
         let view_projection = orbit_view(&scene.positions, settings.width, settings.height);
         std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
@@ -520,6 +539,7 @@ impl<'a> App<'a> {
             source,
             gpu,
             on_gpu,
+            light_update,
             renderer,
             view_projection,
             octahedral: vec![[0.0f32; 3]; (n * n) as usize],
@@ -532,17 +552,36 @@ impl<'a> App<'a> {
         })
     }
 
-    /// The CPU's part of frame `frame`: its light (the map turned, or the sky of the
-    /// hour) made octahedral, encoded, and laid out as the GPU's light block.
-    pub fn update(&mut self, frame: u32, t: &mut FrameTimes) -> anyhow::Result<nbf_runtime::GpuLight> {
+    /// The light update of frame `frame`: its light (the map turned, or the sky of
+    /// the hour) made octahedral, encoded, and laid out as the GPU's light block.
+    /// On the CPU it returns the block to upload; with [`Settings::light_on_gpu`] the
+    /// device makes it in place and this returns `None`.
+    pub fn update(&mut self, frame: u32, t: &mut FrameTimes) -> anyhow::Result<Option<nbf_runtime::GpuLight>> {
         let nbf = runtime_error(self.settings);
         let n = self.model.resolution();
+        let rotation = glam::Quat::from_rotation_y(std::f32::consts::TAU * frame as f32 / self.settings.frames as f32);
         let start = std::time::Instant::now();
+        if let Some(update) = &self.light_update {
+            let gpu = &self.gpu;
+            let mut encoder = gpu.device().create_command_encoder(&Default::default());
+            match &self.source {
+                LightSource::Map { .. } => update.encode_turned_map(gpu, rotation, &mut encoder),
+                LightSource::Sky { turbidity } => {
+                    let sun = sun_of_frame(frame, self.settings.frames, *turbidity);
+                    update.encode_sky(gpu, &nbf_runtime::sky::Sky::new(sun).map_err(&nbf)?, &mut encoder)
+                }
+            }
+            .map_err(gpu_error)?;
+            update.encode_light(&self.on_gpu, &mut encoder);
+            gpu.queue().submit([encoder.finish()]);
+            gpu.device().poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("{e}"))?;
+            t.gpu_update = ms(start);
+            return Ok(None);
+        }
         match &self.source {
             LightSource::Map { prepared } => {
                 let map = nbf_runtime::resample::PreparedMap::from_storage(prepared).map_err(&nbf)?;
-                let angle = std::f32::consts::TAU * frame as f32 / self.settings.frames as f32;
-                map.resample_into(glam::Quat::from_rotation_y(angle), &mut self.octahedral).map_err(&nbf)?;
+                map.resample_into(rotation, &mut self.octahedral).map_err(&nbf)?;
             }
             LightSource::Sky { turbidity } => {
                 let sun = sun_of_frame(frame, self.settings.frames, *turbidity);
@@ -557,31 +596,46 @@ impl<'a> App<'a> {
         let start = std::time::Instant::now();
         let block = self.model.gpu_light(&self.light).map_err(&nbf)?;
         t.gpu_light = ms(start);
-        Ok(block)
+        Ok(Some(block))
     }
 
-    /// The GPU's part of frame `frame` under `light`: the shade pass over every
-    /// vertex, the draw, and the picture read back to `out/frame_NNN.png`.
-    pub fn render(&mut self, frame: u32, light: &nbf_runtime::GpuLight, t: &mut FrameTimes) -> anyhow::Result<()> {
+    /// The GPU's part of frame `frame` under `light` (uploaded; `None`: the block
+    /// the device made): the shade pass over every vertex, the draw, and the picture
+    /// read back to `out/frame_NNN.png`.
+    pub fn render(
+        &mut self,
+        frame: u32,
+        light: Option<&nbf_runtime::GpuLight>,
+        t: &mut FrameTimes,
+    ) -> anyhow::Result<()> {
         let (albedo, vertices) = (self.settings.albedo, self.model.vertex_count());
         let start = std::time::Instant::now();
-        self.gpu.set_light(&self.on_gpu, light);
+        if let Some(light) = light {
+            self.gpu.set_light(&self.on_gpu, light);
+        }
         let mut encoder = self.gpu.device().create_command_encoder(&Default::default());
         self.gpu.encode_shade(&self.on_gpu, 0, vertices, albedo, &mut encoder).map_err(gpu_error)?;
         self.gpu.queue().submit([encoder.finish()]);
         self.gpu.device().poll(wgpu::PollType::wait_indefinitely()).map_err(|e| anyhow::anyhow!("{e}"))?;
         t.shade = ms(start);
-        t.cpu_shade = self.shade_on_cpu()?;
         // The first frame fixes the exposure, as an engine's auto-exposure settles:
         // its 99th-percentile vertex luminance maps to 1. Under a moving sun it
         // follows the light, every frame.
         if matches!(self.source, LightSource::Sky { .. }) {
-            self.exposure = Some(auto_exposure(&self.cpu_radiance));
+            self.exposure = None;
+        }
+        if self.light_update.is_none() {
+            t.cpu_shade = self.shade_on_cpu()?;
+            if self.exposure.is_none() {
+                self.exposure = Some(auto_exposure(&self.cpu_radiance));
+            }
         }
         let exposure = match self.exposure {
             Some(e) => e,
             None => {
-                let radiance = self.gpu.shade(&self.on_gpu, light, 0, vertices, albedo).map_err(gpu_error)?;
+                // The light is on the device only: the radiance it gave, read back.
+                let bytes = self.gpu.read_buffer(self.on_gpu.radiance(), 0, 12 * u64::from(vertices));
+                let radiance: Vec<[f32; 3]> = bytemuck::cast_slice(&bytes.map_err(gpu_error)?).to_vec();
                 *self.exposure.insert(auto_exposure(&radiance))
             }
         };

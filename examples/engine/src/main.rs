@@ -30,6 +30,10 @@ struct Args {
     /// Where the PNGs go.
     #[arg(long, default_value = "frames")]
     out: std::path::PathBuf,
+    /// Make each frame's light on the GPU (the sky or the turned map, and the light
+    /// encoder, as compute passes) instead of on one CPU thread.
+    #[arg(long)]
+    light_on_gpu: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -45,10 +49,12 @@ fn main() -> anyhow::Result<()> {
         height: args.size,
         albedo: [0.8; 3],
         out: args.out,
+        light_on_gpu: args.light_on_gpu,
     };
     println!(
-        "frame | {} (CPU) | encode_light (CPU) | gpu_light (CPU) | light update (CPU) | shade (GPU) | draw (GPU) | read back + PNG | for scale: shade on 1 CPU thread",
-        if args.time_of_day { "sky" } else { "resample" }
+        "frame | {} (CPU) | encode_light (CPU) | gpu_light (CPU) | light update ({}) | shade (GPU) | draw (GPU) | read back + PNG | for scale: shade on 1 CPU thread",
+        if args.time_of_day { "sky" } else { "resample" },
+        if args.light_on_gpu { "GPU" } else { "CPU" }
     );
     println!("---|---|---|---|---|---|---|---|---");
     let times = nbf_engine_example::run(&settings, |frame, t| {
@@ -81,10 +87,12 @@ fn main() -> anyhow::Result<()> {
         median(|t| t.read_back),
         median(|t| t.cpu_shade)
     );
-    println!(
-        "shade on the GPU: {:.2}x the time on one CPU thread (the median frame)",
-        median(|t| t.shade) / median(|t| t.cpu_shade)
-    );
+    if !args.light_on_gpu {
+        println!(
+            "shade on the GPU: {:.2}x the time on one CPU thread (the median frame)",
+            median(|t| t.shade) / median(|t| t.cpu_shade)
+        );
+    }
     println!("{} frames in {}", times.len(), settings.out.display());
     Ok(())
 }

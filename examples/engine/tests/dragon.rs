@@ -145,6 +145,7 @@ fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
         height: 96,
         albedo: ALBEDO,
         out: dir.join("frames"),
+        light_on_gpu: false,
     };
     let times = nbf_engine_example::run(&settings, |_, _| {}).unwrap();
     assert_eq!(times.len(), 3);
@@ -164,4 +165,28 @@ fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
         .collect();
     assert!(day.iter().all(|f| f.chunks(3).any(|p| p != BACKGROUND)));
     assert_ne!(day[0], day[2], "the sun moved between morning and evening");
+
+    // The same frames with the light made on the GPU (`LightUpdate`): the sky and the
+    // turned map as compute passes, then the encoder; the pictures as the CPU's light
+    // gives them.
+    for (lighting, cpu_frames) in [(Lighting::TimeOfDay { turbidity: 3.0 }, &day), (settings_map(), &frames)] {
+        let name = format!("{lighting:?}");
+        let settings = Settings { lighting, out: dir.join("on_gpu"), light_on_gpu: true, ..settings.clone() };
+        let times = nbf_engine_example::run(&settings, |_, _| {}).unwrap();
+        assert!(times.iter().all(|t| t.gpu_update > 0.0 && t.encode_light == 0.0), "{name}: the light on the GPU");
+        for (k, cpu) in cpu_frames.iter().enumerate() {
+            let gpu = image::open(settings.out.join(format!("frame_{k:03}.png"))).unwrap().into_rgb8().into_raw();
+            let worst = gpu.iter().zip(cpu).map(|(g, c)| g.abs_diff(*c)).max().unwrap();
+            let within = gpu.iter().zip(cpu).filter(|(g, c)| g.abs_diff(**c) <= 1).count() as f64 / gpu.len() as f64;
+            eprintln!(
+                "{name}, frame {k}, light on the GPU: {:.3}% of values within 1 level, worst {worst}",
+                100.0 * within
+            );
+            assert!(within >= 0.999, "{name}, frame {k}: {:.3}% within 1 level", 100.0 * within);
+        }
+    }
+}
+
+fn settings_map() -> Lighting {
+    Lighting::Map(demo_file("blender_sunset.exr"))
 }

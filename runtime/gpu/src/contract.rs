@@ -4,7 +4,7 @@
 //! shader names them and cannot hold other values; a test checks that WGSL's layout
 //! of `Params` is the Rust struct's.
 
-use nbf_runtime::format::Activation;
+use nbf_runtime::format::{Activation, LightInput};
 
 /// Codes as `u32` constants here and as `const NAME: u32` in the WGSL.
 macro_rules! codes {
@@ -39,6 +39,20 @@ codes! {
     LAYER_WORDS = 6,
     /// A layer without a bias.
     NO_BIAS = 0xffffffff,
+    /// The light encoder reads each texel's share of the energy as it is.
+    LIGHT_INPUT_LINEAR = 0,
+    /// The light encoder reads `ln(1 + share)`.
+    LIGHT_INPUT_LOG1P = 1,
+    /// Invocations per workgroup of `light.wgsl`'s passes.
+    WORKGROUP = 256,
+}
+
+/// The light input's code in [`LightParams`].
+pub fn light_input_code(input: LightInput) -> u32 {
+    match input {
+        LightInput::Linear => LIGHT_INPUT_LINEAR,
+        LightInput::Log1p => LIGHT_INPUT_LOG1P,
+    }
 }
 
 /// The activation's code in `layers` and its slope (0 but for leaky ReLU).
@@ -108,40 +122,139 @@ host_struct! {
     }
 }
 
-/// The shader as the device compiles it: the contract, then `shade.wgsl`.
-pub fn shader_source() -> String {
+host_struct! {
+    /// The light update's parameters (`light.wgsl`): the map, the encoder's shape and
+    /// the rotation of a turned map. 112 bytes.
+    struct LightParams {
+        /// The rotation's first column (world = rotation * source), then 0.
+        rotation_x: vec4f,
+        /// Its second column.
+        rotation_y: vec4f,
+        /// Its third column.
+        rotation_z: vec4f,
+        /// The octahedral map's side N.
+        n: u32,
+        /// N^2.
+        texels: u32,
+        /// The Haar transform's tile side (`haar::tile_side(N)`); the inputs pass
+        /// works tile by tile for a dense encoder too.
+        tile_side: u32,
+        /// 1 for a wavelet encoder (format 1.4).
+        wavelet: u32,
+        /// Outputs of the encoder's first layer.
+        first_rows: u32,
+        /// Its inputs: N^2, or a wavelet block's coefficients.
+        first_cols: u32,
+        /// Outputs per wavelet block (`first_rows` for a dense encoder).
+        rows_per_block: u32,
+        /// Where the wavelet support starts in `words`.
+        index_offset: u32,
+        /// `LIGHT_INPUT_LINEAR` or `LIGHT_INPUT_LOG1P`.
+        light_input: u32,
+        /// The encoder's layers.
+        layer_count: u32,
+        /// Values of the light latent: D, or D + H + 1 for a feature head.
+        latent_dim: u32,
+        /// Outputs of the light half of the first DPI layer (0: none).
+        dpi_width: u32,
+        /// The prepared map's pixels (0: none set).
+        pixel_count: u32,
+        /// Inputs of the first layer that one invocation sums.
+        chunk: u32,
+        /// Chunks of its inputs: `first_cols / chunk`, rounded up.
+        chunks: u32,
+        /// A wavelet encoder's blocks (1 for a dense one).
+        blocks: u32,
+    }
+}
+
+/// The limits both shaders are sized by, as WGSL.
+fn limits_wgsl() -> String {
     format!(
-        "// The contract (runtime/gpu/src/contract.rs).\nconst MAX_LATENT: u32 = {}u;\nconst MAX_HIDDEN: u32 = {}u;\nconst MAX_DPI_LATENT: u32 = {}u;\n{CODES_WGSL}{}\n{}",
+        "// The contract (runtime/gpu/src/contract.rs).\nconst MAX_LATENT: u32 = {}u;\nconst MAX_HIDDEN: u32 = {}u;\nconst MAX_DPI_LATENT: u32 = {}u;\nconst MAX_ENCODER_WIDTH: u32 = {}u;\n{CODES_WGSL}",
         nbf_runtime::MAX_LATENT,
         nbf_runtime::MAX_HIDDEN,
         nbf_runtime::MAX_DPI_LATENT,
-        Params::WGSL,
-        include_str!("../shade.wgsl")
+        nbf_runtime::MAX_ENCODER_WIDTH,
     )
+}
+
+/// What both shaders share after the contract: `common.wgsl`.
+const COMMON_WGSL: &str = include_str!("../common.wgsl");
+
+/// The shader as the device compiles it: the contract, `common.wgsl`, then
+/// `shade.wgsl`.
+pub fn shader_source() -> String {
+    format!("{}{}\n{COMMON_WGSL}\n{}", limits_wgsl(), Params::WGSL, include_str!("../shade.wgsl"))
+}
+
+/// The light update's shader as the device compiles it: the contract,
+/// `common.wgsl`, then `light.wgsl`.
+pub fn light_shader_source() -> String {
+    format!("{}{}\n{COMMON_WGSL}\n{}", limits_wgsl(), LightParams::WGSL, include_str!("../light.wgsl"))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// The shader parses and validates (without a device), and WGSL lays `Params` out
-    /// as Rust does: a field added, moved or retyped on one side only fails here.
-    #[test]
-    fn the_shader_validates_and_agrees_with_the_host_on_params() {
-        let module = naga::front::wgsl::parse_str(&shader_source()).unwrap_or_else(|e| panic!("{e}"));
+    /// `source` parsed and validated (without a device), with its layouter.
+    fn validated(source: &str) -> (naga::Module, naga::proc::Layouter) {
+        let module = naga::front::wgsl::parse_str(source).unwrap_or_else(|e| panic!("{e}"));
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
             .validate(&module)
             .unwrap_or_else(|e| panic!("{e:?}"));
         let mut layouter = naga::proc::Layouter::default();
         layouter.update(module.to_ctx()).unwrap();
-        let (handle, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("Params")).unwrap();
-        let naga::TypeInner::Struct { members, span } = &ty.inner else { panic!("Params is not a struct") };
-        assert_eq!(*span as usize, size_of::<Params>());
-        assert_eq!(layouter[handle].size as usize, size_of::<Params>());
-        let wgsl: Vec<(&str, usize)> =
-            members.iter().map(|m| (m.name.as_deref().unwrap_or(""), m.offset as usize)).collect();
-        assert_eq!(wgsl, Params::FIELDS);
+        (module, layouter)
+    }
+
+    /// The WGSL struct `name`'s size and its fields' names and offsets.
+    fn layout(module: &naga::Module, layouter: &naga::proc::Layouter, name: &str) -> (usize, Vec<(String, usize)>) {
+        let (handle, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap();
+        let naga::TypeInner::Struct { members, span } = &ty.inner else { panic!("{name} is not a struct") };
+        assert_eq!(*span, layouter[handle].size, "{name}");
+        let fields = members.iter().map(|m| (m.name.clone().unwrap_or_default(), m.offset as usize)).collect();
+        (*span as usize, fields)
+    }
+
+    fn named(fields: &[(&str, usize)]) -> Vec<(String, usize)> {
+        fields.iter().map(|&(name, offset)| (name.to_string(), offset)).collect()
+    }
+
+    /// The shaders parse and validate (without a device), and WGSL lays `Params` and
+    /// `LightParams` out as Rust does: a field added, moved or retyped on one side
+    /// only fails here.
+    #[test]
+    fn the_shaders_validate_and_agree_with_the_host_on_params() {
+        let (module, layouter) = validated(&shader_source());
+        assert_eq!(layout(&module, &layouter, "Params"), (size_of::<Params>(), named(Params::FIELDS)));
         assert_eq!(size_of::<Params>(), 64);
+        let (module, layouter) = validated(&light_shader_source());
+        assert_eq!(layout(&module, &layouter, "LightParams"), (size_of::<LightParams>(), named(LightParams::FIELDS)));
+        assert_eq!(size_of::<LightParams>(), 112);
+    }
+
+    /// The blocks the runtime fills on the CPU have the layout the shaders read:
+    /// `GpuLight` as `shade.wgsl`'s `Light`, `GpuSky` as `light.wgsl`'s `Sky`.
+    #[test]
+    fn the_runtime_blocks_are_the_shaders_structs() {
+        use nbf_runtime::{GpuLight, GpuSky};
+        let (module, layouter) = validated(&shader_source());
+        let light = named(&[
+            ("energy_over_pi", 0),
+            ("latent", core::mem::offset_of!(GpuLight, latent)),
+            ("first_layer", core::mem::offset_of!(GpuLight, first_layer)),
+        ]);
+        assert_eq!(layout(&module, &layouter, "Light"), (GpuLight::SIZE, light));
+        let (module, layouter) = validated(&light_shader_source());
+        let sky = named(&[
+            ("channels", 0),
+            ("sun_direction", core::mem::offset_of!(GpuSky, sun_direction)),
+            ("ground", core::mem::offset_of!(GpuSky, ground)),
+            ("sun_texel", core::mem::offset_of!(GpuSky, sun_texel)),
+        ]);
+        assert_eq!(layout(&module, &layouter, "Sky"), (GpuSky::SIZE, sky));
     }
 
     /// Every activation of the format has its own code, within what the shader's

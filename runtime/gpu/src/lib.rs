@@ -5,14 +5,18 @@
 
 use std::fmt;
 
-use nbf_runtime::format::{Activation, Latents, Matrix, MatrixData, QuantAxis};
+use nbf_runtime::format::{Latents, MatrixData, QuantAxis};
 use nbf_runtime::{GpuLight, Model};
 use wgpu::util::DeviceExt as _;
 
 pub mod contract;
+mod layers;
+mod light;
 
-pub use contract::shader_source;
-use contract::{LATENT_CODED, LATENT_F32, LATENT_INT8, LAYER_WORDS, NO_BIAS, Params, activation_code};
+use contract::{LATENT_CODED, LATENT_F32, LATENT_INT8, LAYER_WORDS, Params};
+pub use contract::{light_shader_source, shader_source};
+use layers::Layers;
+pub use light::LightUpdate;
 
 /// Invocations per workgroup (`@workgroup_size` in the shader).
 const WORKGROUP: u32 = 64;
@@ -37,6 +41,9 @@ pub enum GpuError {
     },
     /// The device failed while shading or reading back.
     Device(String),
+    /// An input that is not what the model takes (a map of another size, storage
+    /// that is not a prepared map's).
+    BadInput(String),
 }
 
 impl fmt::Display for GpuError {
@@ -48,6 +55,7 @@ impl fmt::Display for GpuError {
                 write!(f, "vertices {first} .. {first} + {count} run past the model's {vertices}")
             }
             GpuError::Device(why) => write!(f, "the GPU failed: {why}"),
+            GpuError::BadInput(why) => write!(f, "bad input for the GPU: {why}"),
         }
     }
 }
@@ -211,6 +219,25 @@ impl Gpu {
         let bytes = slice.get_mapped_range().map_err(|e| GpuError::Device(e.to_string()))?.to_vec();
         staging.unmap();
         Ok(bytes)
+    }
+
+    /// `size` bytes of `buffer` from `offset`, once the work submitted before is
+    /// done: copied to a staging buffer and read back.
+    ///
+    /// # Errors
+    ///
+    /// [`GpuError::Device`] when the device fails before the copy maps.
+    pub fn read_buffer(&self, buffer: &wgpu::Buffer, offset: u64, size: u64) -> Result<Vec<u8>, GpuError> {
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("read back"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        encoder.copy_buffer_to_buffer(buffer, offset, &staging, 0, size);
+        self.queue.submit([encoder.finish()]);
+        self.read_back(&staging)
     }
 
     /// A buffer holding `bytes` (at least 16, zero-padded: bindings are never empty).
@@ -433,34 +460,14 @@ fn bind_group(gpu: &Gpu, layout: &wgpu::BindGroupLayout, resources: [wgpu::Bindi
 /// (columns D..2D; a feature head's whole first layer), then every other layer,
 /// weights dequantized to f32.
 fn network(model: &Model<'_>, dim: usize) -> Result<(Vec<u32>, Vec<f32>), GpuError> {
-    let (mut layers, mut weights) = (Vec::new(), Vec::new());
-    let dpi = model.blob().dpi();
-    let mut push = |inputs: usize, m: &Matrix<'_>, start: usize, bias: Option<&[f32]>, activation: Activation| {
-        let offset = weights.len() as u32;
-        let mut row = vec![0f32; inputs];
-        for r in 0..m.rows {
-            m.row_segment_into(r, start, &mut row).ok_or(GpuError::Unsupported("a layer of another shape"))?;
-            weights.extend_from_slice(&row);
-        }
-        let bias_offset = match bias {
-            Some(b) => {
-                let at = weights.len() as u32;
-                weights.extend_from_slice(b);
-                at
-            }
-            None => NO_BIAS,
-        };
-        let (code, slope) = activation_code(activation);
-        layers.extend_from_slice(&[inputs as u32, m.rows as u32, offset, bias_offset, code, f32::to_bits(slope)]);
-        Ok::<(), GpuError>(())
-    };
+    let mut layers = Layers::default();
     let feature_head = model.feature_head();
-    for (i, layer) in dpi.iter().enumerate() {
+    for (i, layer) in model.blob().dpi().iter().enumerate() {
         if i == 0 && !feature_head {
-            push(dim, &layer.weight, dim, None, layer.desc.activation)?;
+            layers.push(dim, &layer.weight, dim, None, layer.desc.activation)?;
         } else {
-            push(layer.weight.cols, &layer.weight, 0, Some(layer.bias), layer.desc.activation)?;
+            layers.push(layer.weight.cols, &layer.weight, 0, Some(layer.bias), layer.desc.activation)?;
         }
     }
-    Ok((layers, weights))
+    Ok((layers.words, layers.weights))
 }

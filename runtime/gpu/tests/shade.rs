@@ -28,16 +28,9 @@ fn sky(n: u32) -> Vec<[f32; 3]> {
 fn every_golden_blob_shades_on_the_gpu_as_on_the_cpu() {
     let Some(gpu) = gpu_check::gpu() else { return };
     eprintln!("GPU: {}", gpu.adapter);
-    let root = nbf_tests::workspace_root().join("tests/golden");
-    let mut blobs: Vec<_> = std::fs::read_dir(&root)
-        .unwrap()
-        .flat_map(|version| std::fs::read_dir(version.unwrap().path()).unwrap())
-        .map(|f| f.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "nbf"))
-        .collect();
-    blobs.sort();
+    let blobs = gpu_check::golden_blobs();
     assert!(blobs.len() >= 6, "the golden blobs: {blobs:?}");
-    for path in blobs {
+    for (name, path) in blobs {
         let bytes = AlignedBytes::read(&path).unwrap();
         let model = Model::parse(&bytes).unwrap();
         let n = model.blob().metadata().resolution;
@@ -46,7 +39,6 @@ fn every_golden_blob_shades_on_the_gpu_as_on_the_cpu() {
         model.shade(&light, 0, [0.8, 0.7, 0.6], &mut cpu).unwrap();
         let on_gpu = GpuModel::new(&gpu, &model).unwrap();
         let radiance = gpu.shade(&on_gpu, &model.gpu_light(&light).unwrap(), 0, model.vertex_count(), [0.8, 0.7, 0.6]);
-        let name = path.strip_prefix(&root).unwrap().display().to_string();
         gpu_check::assert_gpu_agrees(&name, &radiance.unwrap(), &cpu);
         // A range in the middle: the same values.
         if model.vertex_count() >= 3 {
