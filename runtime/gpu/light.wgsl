@@ -102,7 +102,8 @@ fn flat(id: vec3<u32>, groups: vec3<u32>) -> u32 {
 
 // ---- sky ----
 
-// Perez's distribution of channel c (luminance, x, y) over its zenith value.
+// Channel c of the sky (luminance, then chromaticity x and y): Perez's F scaled so
+// that the zenith has the zenith's value.
 fn perez(c: u32, cos_theta: f32, gamma: f32, cos_gamma: f32) -> f32 {
     let abcd = sky_block.channels[2u * c];
     let e_scale = sky_block.channels[2u * c + 1u];

@@ -1,6 +1,8 @@
 //! What a GPU needs per lighting change, filled on the CPU: the uniform block that
-//! `runtime/gpu/shade.wgsl` reads (`nbf-gpu` uploads it). The layout is fixed and
-//! documented byte by byte, so that an engine can bind it from any graphics API.
+//! `runtime/gpu/shade.wgsl` reads (`nbf-gpu` uploads it), and a sky's constants for
+//! the light update that `runtime/gpu/light.wgsl` runs on the device. The layouts
+//! are fixed and documented byte by byte, so that an engine can bind them from any
+//! graphics API.
 
 use crate::limits::{MAX_HIDDEN, MAX_LATENT};
 
@@ -58,6 +60,8 @@ impl GpuSky {
     /// Bytes of the block.
     pub const SIZE: usize = core::mem::size_of::<Self>();
 }
+
+// Filled by `Sky::gpu_sky` (sky.rs, beside the constants it copies).
 
 #[cfg(test)]
 mod tests {

@@ -408,7 +408,7 @@ impl Sky {
     fn sun_in_texel(&self, map: Octahedral) -> (usize, [f32; 3]) {
         let (i, j) = map.texel_of(self.sun.direction);
         let dw = map.solid_angle(i, j);
-        ((j * map.n() + i) as usize, self.sun.energy().map(|e| (e / dw) as f32))
+        (j as usize * map.n() as usize + i as usize, self.sun.energy().map(|e| (e / dw) as f32))
     }
 
     /// This sky's constants for the GPU's light update, which evaluates it into the
@@ -417,23 +417,22 @@ impl Sky {
     ///
     /// # Errors
     ///
-    /// [`Error::OutOfRange`] for N = 0.
+    /// [`Error::OutOfRange`] for N = 0 or over 65,535 (a texel index past u32).
     pub fn gpu_sky(&self, n: u32) -> Result<crate::gpu::GpuSky, Error> {
-        if n == 0 {
-            return Err(Error::OutOfRange { what: "N (at least 1)" });
+        if !(1..=u32::from(u16::MAX)).contains(&n) {
+            return Err(Error::OutOfRange { what: "N (1 to 65,535)" });
         }
-        let (index, radiance) = self.sun_in_texel(Octahedral::new(n));
-        let d = self.distributions;
-        let [r, g, b] = radiance;
+        let (index, [r, g, b]) = self.sun_in_texel(Octahedral::new(n));
+        let Distributions { perez, scale } = self.distributions;
         let [x, y, z] = self.sun_direction.to_array();
-        let [gr, gg, gb] = self.ground;
+        let [ground_r, ground_g, ground_b] = self.ground;
         Ok(crate::gpu::GpuSky {
-            channels: core::array::from_fn(|c| {
-                let [a, b, cc, dd, e] = d.perez[c];
-                [a, b, cc, dd, e, d.scale[c], 0.0, 0.0]
+            channels: core::array::from_fn(|k| {
+                let [p0, p1, p2, p3, p4] = perez[k];
+                [p0, p1, p2, p3, p4, scale[k], 0.0, 0.0]
             }),
             sun_direction: [x, y, z, 0.0],
-            ground: [gr, gg, gb, 0.0],
+            ground: [ground_r, ground_g, ground_b, 0.0],
             sun_texel: [r, g, b, f32::from_bits(index as u32)],
         })
     }
@@ -598,5 +597,26 @@ mod tests {
         }
         let mut small = [[0.0f32; 3]; 3];
         assert!(sky(20.0, 3.0).octahedral_into(2, 2, &mut small).is_err());
+        assert!(sky(20.0, 3.0).gpu_sky(0).is_err());
+        assert!(sky(20.0, 3.0).gpu_sky(70_000).is_err());
+    }
+
+    /// The GPU's block holds what `octahedral_into` uses: the sun's texel and the
+    /// radiance it adds there, the ground, the sun's direction.
+    #[test]
+    fn the_gpu_block_is_the_skys_constants() {
+        let n = 16u32;
+        let with_sun = sky(25.0, 3.0);
+        let block = with_sun.gpu_sky(n).unwrap();
+        let (mut a, mut b) = ([[0.0f32; 3]; 256], [[0.0f32; 3]; 256]);
+        with_sun.octahedral_into(n, 1, &mut a).unwrap();
+        with_sun.without_sun().octahedral_into(n, 1, &mut b).unwrap();
+        let index = block.sun_texel[3].to_bits() as usize;
+        for c in 0..3 {
+            let added = a[index][c] - b[index][c];
+            assert!((added - block.sun_texel[c]).abs() <= 1e-3 * block.sun_texel[c], "{added} vs {block:?}");
+        }
+        assert_eq!(&block.ground[..3], &with_sun.ground()[..]);
+        assert_eq!(&block.sun_direction[..3], &with_sun.sun().direction.to_array()[..]);
     }
 }

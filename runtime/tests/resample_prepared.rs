@@ -152,8 +152,12 @@ fn the_storage_alone_gives_the_same_map() {
     let mut first = vec![[0.0; 3]; (n * n) as usize];
     PreparedMap::from_equirect(&src, n, &mut storage).unwrap().resample_into(rotation, &mut first).unwrap();
     let mut again = vec![[1.0; 3]; (n * n) as usize];
-    PreparedMap::from_storage(&storage).unwrap().resample_into(rotation, &mut again).unwrap();
+    let read_back = PreparedMap::from_storage(&storage).unwrap();
+    read_back.resample_into(rotation, &mut again).unwrap();
     assert_eq!(first, again);
+    // The storage it uses is what the length asked for, and that much alone reads back.
+    assert_eq!(read_back.storage_len(), storage.len());
+    assert!(PreparedMap::from_storage(&storage[..read_back.storage_len() - 1]).is_err());
 }
 
 #[test]

@@ -71,59 +71,14 @@ impl LightUpdate {
     /// `MAX_ENCODER_WIDTH`, or of layers of another shape than its header says, or a
     /// latent or DPI layer wider than the light block holds.
     pub fn new(gpu: &Gpu, model: &Model<'_>) -> Result<Self, GpuError> {
-        let blob = model.blob();
         let n = model.resolution();
         let map = Octahedral::new(n);
         let texels = map.texel_count();
-        let encoder: &Network<'_> = blob.light_encoder();
-        let first = encoder.first().ok_or(GpuError::Unsupported("a light encoder without layers"))?;
-        if encoder.iter().any(|l| l.weight.rows > MAX_ENCODER_WIDTH) {
-            return Err(GpuError::Unsupported("a light encoder wider than MAX_ENCODER_WIDTH"));
-        }
         let mut layers = Layers::default();
-        layers.push_transposed(&first.weight, Some(first.bias), first.desc.activation)?;
-        for layer in encoder.iter().skip(1) {
-            layers.push(layer.weight.cols, &layer.weight, 0, Some(layer.bias), layer.desc.activation)?;
-        }
-        let latent_dim = blob.light_latent_dim();
-        let dpi_width = if model.feature_head() { 0 } else { blob.dpi().first().map_or(0, |l| l.weight.rows) };
-        if latent_dim > MAX_LATENT || dpi_width > MAX_HIDDEN {
-            return Err(GpuError::Unsupported("a light latent or DPI layer wider than the light block"));
-        }
-        if let Some(dpi0) = blob.dpi().first().filter(|_| dpi_width > 0) {
-            layers.push(latent_dim, &dpi0.weight, 0, Some(dpi0.bias), Activation::Identity)?;
-        }
-        let index_offset = layers.words.len() as u32;
-        let (wavelet, blocks) = match blob.light_support() {
-            Some(support) => {
-                layers.words.extend(support.indices.iter().map(|&i| u32::from(i)));
-                (1, support.blocks.max(1))
-            }
-            None => (0, 1),
-        };
-        // Tiles of the Haar transform for a wavelet encoder; a dense one goes tile by
-        // tile too, in tiles that divide N.
-        let tile_side = if wavelet == 1 { haar::tile_side(n as usize) as u32 } else { dense_tile_side(n) };
-        let (rows, cols) = (first.weight.rows, first.weight.cols);
-        let chunks = cols.div_ceil(FIRST_LAYER_CHUNK).max(1);
-        let params = LightParams {
-            n,
-            texels: texels as u32,
-            tile_side,
-            wavelet,
-            first_rows: rows as u32,
-            first_cols: cols as u32,
-            chunk: FIRST_LAYER_CHUNK as u32,
-            chunks: chunks as u32,
-            rows_per_block: (rows / blocks).max(1) as u32,
-            blocks: blocks as u32,
-            index_offset,
-            light_input: light_input_code(blob.metadata().light_input),
-            layer_count: encoder.len() as u32,
-            latent_dim: latent_dim as u32,
-            dpi_width: dpi_width as u32,
-            ..LightParams::default()
-        };
+        let params = encoder_layers(model, &mut layers)?;
+        let (rows, cols, blocks) = (params.first_rows as usize, params.first_cols as usize, params.blocks as usize);
+        let chunks = params.chunks as usize;
+        let wavelet = params.wavelet;
         let mut tables = vec![0f32; texels];
         map.solid_angles_into(&mut tables);
         tables.extend(texel_centres(n).flat_map(|d| [d.x, d.y, d.z, 0.0]));
@@ -198,8 +153,8 @@ impl LightUpdate {
         if map.n() != self.n {
             return Err(GpuError::BadInput(format!("a map prepared for N = {}, not {}", map.n(), self.n)));
         }
-        let used = 2 + (self.n * self.n) as usize + 7 * map.pixel_count();
-        let prepared = gpu.buffer("prepared map", bytemuck::cast_slice(&storage[..used]), wgpu::BufferUsages::STORAGE);
+        let used = &storage[..map.storage_len()];
+        let prepared = gpu.buffer("prepared map", bytemuck::cast_slice(used), wgpu::BufferUsages::STORAGE);
         self.params.pixel_count = map.pixel_count() as u32;
         self.write_params(gpu, &self.params);
         self.bind_group = bind(
@@ -260,8 +215,9 @@ impl LightUpdate {
     /// Records the encoding of the map into `model`'s light block: what
     /// `Model::encode_light` then `Model::gpu_light` give on the CPU, for the next
     /// `Gpu::encode_shade` of `model` (the [`GpuModel`] of the model this update was
-    /// made for). A map with a NaN or infinite texel, which the CPU refuses, gives a
-    /// block that is not finite.
+    /// made for). A map with a NaN or infinite texel, which the CPU's `encode_light`
+    /// refuses, gives a block of no meaning: a map the engine makes itself is its to
+    /// check.
     pub fn encode_light(&self, model: &GpuModel, encoder: &mut wgpu::CommandEncoder) {
         {
             let mut pass = self.pass(encoder, "nbf light encoder");
@@ -314,6 +270,61 @@ impl LightUpdate {
         pass.set_bind_group(0, &self.bind_group, &[]);
         pass
     }
+}
+
+/// `model`'s light encoder into `layers` (its first layer column-major, then the
+/// others, then the light half of the first DPI layer, then a wavelet support), and
+/// the parameters that describe them.
+fn encoder_layers(model: &Model<'_>, layers: &mut Layers) -> Result<LightParams, GpuError> {
+    let blob = model.blob();
+    let n = model.resolution();
+    let encoder: &Network<'_> = blob.light_encoder();
+    let first = encoder.first().ok_or(GpuError::Unsupported("a light encoder without layers"))?;
+    if encoder.iter().any(|l| l.weight.rows > MAX_ENCODER_WIDTH) {
+        return Err(GpuError::Unsupported("a light encoder wider than MAX_ENCODER_WIDTH"));
+    }
+    layers.push_transposed(&first.weight, Some(first.bias), first.desc.activation)?;
+    for layer in encoder.iter().skip(1) {
+        layers.push(layer.weight.cols, &layer.weight, 0, Some(layer.bias), layer.desc.activation)?;
+    }
+    let latent_dim = blob.light_latent_dim();
+    let dpi_width = if model.feature_head() { 0 } else { blob.dpi().first().map_or(0, |l| l.weight.rows) };
+    if latent_dim > MAX_LATENT || dpi_width > MAX_HIDDEN {
+        return Err(GpuError::Unsupported("a light latent or DPI layer wider than the light block"));
+    }
+    if let Some(dpi0) = blob.dpi().first().filter(|_| dpi_width > 0) {
+        layers.push(latent_dim, &dpi0.weight, 0, Some(dpi0.bias), Activation::Identity)?;
+    }
+    let index_offset = layers.words.len() as u32;
+    let (wavelet, blocks) = match blob.light_support() {
+        Some(support) => {
+            layers.words.extend(support.indices.iter().map(|&i| u32::from(i)));
+            (1, support.blocks.max(1))
+        }
+        None => (0, 1),
+    };
+    // Tiles of the Haar transform for a wavelet encoder; a dense one goes tile by tile
+    // too, in tiles that divide N.
+    let tile_side = if wavelet == 1 { haar::tile_side(n as usize) as u32 } else { dense_tile_side(n) };
+    let (rows, cols) = (first.weight.rows, first.weight.cols);
+    Ok(LightParams {
+        n,
+        texels: n * n,
+        tile_side,
+        wavelet,
+        first_rows: rows as u32,
+        first_cols: cols as u32,
+        chunk: FIRST_LAYER_CHUNK as u32,
+        chunks: cols.div_ceil(FIRST_LAYER_CHUNK).max(1) as u32,
+        rows_per_block: (rows / blocks).max(1) as u32,
+        blocks: blocks as u32,
+        index_offset,
+        light_input: light_input_code(blob.metadata().light_input),
+        layer_count: encoder.len() as u32,
+        latent_dim: latent_dim as u32,
+        dpi_width: dpi_width as u32,
+        ..LightParams::default()
+    })
 }
 
 /// Dispatches `groups` workgroups of `pipeline`, in rows of at most 65,535 (the

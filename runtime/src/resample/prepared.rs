@@ -37,7 +37,10 @@ const MAX_SOURCE_SIDE: u32 = 1 << 16;
 const MAX_N: u32 = 1 << 13;
 
 /// An environment map (equirectangular or a cubemap) box-filtered for one N, in
-/// caller-owned storage; see the module.
+/// caller-owned storage; see the module. The storage holds, as f32: N and the
+/// prepared pixels' count as u32 bits, every texel's `1 / dw` (N^2), each pixel's
+/// energy (3 per pixel), then its centroid's x, y and z and its side (one array
+/// each); `nbf-gpu`'s `light.wgsl` reads it so on the device.
 ///
 /// # Example
 ///
@@ -371,6 +374,12 @@ impl<'s> PreparedMap<'s> {
     /// Prepared pixels, each one splat per resampling.
     pub fn pixel_count(&self) -> usize {
         self.energies.len()
+    }
+
+    /// Floats of the storage this map uses (its storage may be longer): what a copy
+    /// of it, to a GPU's buffer say, needs.
+    pub fn storage_len(&self) -> usize {
+        storage_for(self.pixel_count(), self.n)
     }
 
     /// Resamples the map into the N x N octahedral map `out`, turned by `rotation`
