@@ -59,8 +59,9 @@ pub(crate) fn acos(x: f32) -> f32 {
 }
 
 /// `1 / sqrt(x)` for positive normal `x`, relative error below 5e-6: the exponent
-/// halved by the bits (Lomont's constant), then two Newton steps.
-#[inline]
+/// halved by the bits (Lomont's constant), then two Newton steps. Always inlined:
+/// the prepared resampler's AVX2 loop needs it compiled there.
+#[inline(always)]
 pub(crate) fn rsqrt(x: f32) -> f32 {
     let y = f32::from_bits(0x5f37_5a86 - (x.to_bits() >> 1));
     let y = y * (1.5 - 0.5 * x * y * y);

@@ -395,19 +395,7 @@ impl<'s> PreparedMap<'s> {
         check_output(out, n)?;
         out.fill([0.0; 3]);
         let turn = Mat3::from_quat(rotation);
-        let [xs, ys, zs] = self.centroids;
-        for (start, energies) in (0..).step_by(LANES).zip(self.energies.chunks(LANES)) {
-            let lanes = start..start + energies.len();
-            let (Some(x), Some(y), Some(z), Some(side)) =
-                (xs.get(lanes.clone()), ys.get(lanes.clone()), zs.get(lanes.clone()), self.sides.get(lanes))
-            else {
-                break;
-            };
-            let splats = Splats::place(&turn, [x, y, z], side, n);
-            for (k, e) in energies.iter().enumerate() {
-                splats.add(k, out, n, *e);
-            }
-        }
+        self.splat_all_fastest(&turn, out);
         let mut finite = true;
         for (texel, &inverse) in out.iter_mut().zip(self.inverse_solid_angles) {
             *texel = texel.map(|c| c * inverse);
@@ -417,6 +405,49 @@ impl<'s> PreparedMap<'s> {
             Ok(())
         } else {
             Err(Error::Overflow { what: "the resampled radiance of a texel (the source is too bright)" })
+        }
+    }
+}
+
+impl PreparedMap<'_> {
+    /// [`Self::splat_all`] compiled for AVX2 where the CPU has it: the placing of
+    /// splats on 8 lanes at once (IEEE operations alike, so the same result to the
+    /// bit; at N = 128 0.86 ms became 0.57 ms, `NBF_LIGHT_RES=128 cargo bench -p
+    /// nbf-runtime --bench light`).
+    #[allow(unsafe_code)]
+    fn splat_all_fastest(&self, turn: &Mat3, out: &mut [[f32; 3]]) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::kernel::Kernel::Avx2.is_available() {
+            // SAFETY: the CPU has AVX2, just checked (CPUID, cached).
+            unsafe { self.splat_all_avx2(turn, out) };
+            return;
+        }
+        self.splat_all(turn, out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn splat_all_avx2(&self, turn: &Mat3, out: &mut [[f32; 3]]) {
+        self.splat_all(turn, out);
+    }
+
+    /// Adds every prepared pixel's energy, turned by `turn`, to the texels of `out`
+    /// that its splat overlaps.
+    #[inline(always)]
+    fn splat_all(&self, turn: &Mat3, out: &mut [[f32; 3]]) {
+        let n = self.n;
+        let [xs, ys, zs] = self.centroids;
+        for (start, energies) in (0..).step_by(LANES).zip(self.energies.chunks(LANES)) {
+            let lanes = start..start + energies.len();
+            let (Some(x), Some(y), Some(z), Some(side)) =
+                (xs.get(lanes.clone()), ys.get(lanes.clone()), zs.get(lanes.clone()), self.sides.get(lanes))
+            else {
+                break;
+            };
+            let splats = Splats::place(turn, [x, y, z], side, n);
+            for (k, e) in energies.iter().enumerate() {
+                splats.add(k, out, n, *e);
+            }
         }
     }
 }
@@ -457,7 +488,7 @@ struct Splats {
 }
 
 impl Splats {
-    #[inline]
+    #[inline(always)]
     fn place(turn: &Mat3, [xs, ys, zs]: [&[f32]; 3], sides: &[f32], n: u32) -> Self {
         // Fixed-length lanes (a short last chunk padded), so that the loops vectorize.
         let lanes = |values: &[f32], pad: f32| {
@@ -504,7 +535,7 @@ impl Splats {
     /// Adds energy `e` of lane `k` to its four texels; a neighbour beyond the
     /// square's edge is the texel the octahedron folds it onto (mirrored along that
     /// edge).
-    #[inline]
+    #[inline(always)]
     fn add(&self, k: usize, out: &mut [[f32; 3]], n: u32, e: [f32; 3]) {
         let (i0, j0, fx, fz) = (self.i0[k], self.j0[k], self.fx[k], self.fz[k]);
         let weights = [fx * fz, (1.0 - fx) * fz, fx * (1.0 - fz), (1.0 - fx) * (1.0 - fz)];
@@ -551,6 +582,25 @@ fn fold(mut i: i32, mut j: i32, n: i32) -> (i32, i32) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The AVX2 copy of the splat loop gives the portable one's result to the bit
+    /// (Rust contracts no multiply-add; the operations are the same IEEE ones).
+    #[test]
+    fn the_fastest_splat_loop_is_the_portable_one() {
+        extern crate std;
+        let (w, h, n) = (128u32, 64u32, 32u32);
+        let pixels: std::vec::Vec<[f32; 3]> = (0..w * h)
+            .map(|p| [1.0 + (p % 7) as f32, 0.5 + (p % 13) as f32 * 0.1, if p == 300 { 900.0 } else { 0.2 }])
+            .collect();
+        let src = super::super::Equirect { width: w, height: h, pixels: &pixels };
+        let mut storage = std::vec![0.0f32; PreparedMap::equirect_storage_len(w, h, n).unwrap()];
+        let map = PreparedMap::from_equirect(&src, n, &mut storage).unwrap();
+        let turn = Mat3::from_quat(Quat::from_rotation_y(0.7) * Quat::from_rotation_x(0.2));
+        let (mut portable, mut fastest) = (std::vec![[0.0f32; 3]; 1024], std::vec![[0.0f32; 3]; 1024]);
+        map.splat_all(&turn, &mut portable);
+        map.splat_all_fastest(&turn, &mut fastest);
+        assert!(portable.iter().flatten().zip(fastest.iter().flatten()).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
 
     /// Folding is the octahedron's own continuity: the direction just past an edge of
     /// the square is the one just inside the folded texel.
