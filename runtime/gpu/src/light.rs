@@ -216,8 +216,8 @@ impl LightUpdate {
     /// `Model::encode_light` then `Model::gpu_light` give on the CPU, for the next
     /// `Gpu::encode_shade` of `model` (the [`GpuModel`] of the model this update was
     /// made for). A map with a NaN or infinite texel, which the CPU's `encode_light`
-    /// refuses, gives a block of no meaning: a map the engine makes itself is its to
-    /// check.
+    /// refuses, gives a block of no meaning: a map the engine makes itself is the
+    /// engine's to check.
     pub fn encode_light(&self, model: &GpuModel, encoder: &mut wgpu::CommandEncoder) {
         {
             let mut pass = self.pass(encoder, "nbf light encoder");
