@@ -241,14 +241,31 @@ impl Gpu {
     }
 
     /// A buffer holding `bytes` (at least 16, zero-padded: bindings are never empty).
-    fn buffer(&self, label: &str, bytes: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
+    ///
+    /// # Errors
+    ///
+    /// [`GpuError::Unsupported`] past the device's limits on a buffer and a binding.
+    fn buffer(&self, label: &str, bytes: &[u8], usage: wgpu::BufferUsages) -> Result<wgpu::Buffer, GpuError> {
+        self.check_size(bytes.len() as u64)?;
         let mut padded = bytes.to_vec();
         padded.resize(bytes.len().max(16).next_multiple_of(4), 0);
-        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        Ok(self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(label),
             contents: &padded,
             usage,
-        })
+        }))
+    }
+
+    /// `Ok` for a buffer of `bytes` that the device can make and bind whole; wgpu
+    /// would panic on a larger one.
+    fn check_size(&self, bytes: u64) -> Result<(), GpuError> {
+        let limits = self.device.limits();
+        if bytes > limits.max_buffer_size.min(limits.max_storage_buffer_binding_size) {
+            return Err(GpuError::Unsupported(
+                "a buffer larger than the device binds (its max_storage_buffer_binding_size)",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -287,7 +304,7 @@ impl GpuModel {
     ///
     /// [`GpuError::Unsupported`] for what the shader does not evaluate: latents
     /// quantized per row, or tables and layers of another shape than the blob's header
-    /// says.
+    /// says; or a buffer larger than the device binds.
     pub fn new(gpu: &Gpu, model: &Model<'_>) -> Result<Self, GpuError> {
         Self::build(gpu, model, None)
     }
@@ -330,11 +347,11 @@ impl GpuModel {
         let (layers, weights) = network(model, dim)?;
         params.layer_count = (layers.len() / LAYER_WORDS as usize) as u32;
         let storage = wgpu::BufferUsages::STORAGE;
-        let latents = gpu.buffer("latents", bytemuck::cast_slice(&latents), storage);
-        let latent_table = gpu.buffer("latent table", bytemuck::cast_slice(&latent_table), storage);
-        let code_table = gpu.buffer("code table", bytemuck::cast_slice(&code_table), storage);
-        let layers = gpu.buffer("layers", bytemuck::cast_slice(&layers), storage);
-        let weights = gpu.buffer("weights", bytemuck::cast_slice(&weights), storage);
+        let latents = gpu.buffer("latents", bytemuck::cast_slice(&latents), storage)?;
+        let latent_table = gpu.buffer("latent table", bytemuck::cast_slice(&latent_table), storage)?;
+        let code_table = gpu.buffer("code table", bytemuck::cast_slice(&code_table), storage)?;
+        let layers = gpu.buffer("layers", bytemuck::cast_slice(&layers), storage)?;
+        let weights = gpu.buffer("weights", bytemuck::cast_slice(&weights), storage)?;
         let vertex_count = model.vertex_count();
         let light = gpu.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("light"),
@@ -470,4 +487,21 @@ fn network(model: &Model<'_>, dim: usize) -> Result<(Vec<u32>, Vec<f32>), GpuErr
         }
     }
     Ok((layers.words, layers.weights))
+}
+
+#[cfg(test)]
+mod tests {
+    /// A buffer past the device's limits is an error, not wgpu's panic.
+    #[test]
+    #[cfg_attr(nbf_no_vulkan, ignore = "needs a Vulkan driver (Debian: mesa-vulkan-drivers)")]
+    fn a_buffer_past_the_limits_is_an_error() {
+        let Ok(gpu) = super::Gpu::new() else {
+            assert!(std::env::var_os("NBF_REQUIRE_GPU").is_none(), "a GPU is required here");
+            return;
+        };
+        let limit = gpu.device.limits().max_storage_buffer_binding_size;
+        assert!(gpu.check_size(16).is_ok());
+        assert!(gpu.check_size(limit).is_ok());
+        assert!(matches!(gpu.check_size(limit + 1), Err(super::GpuError::Unsupported(_))));
+    }
 }

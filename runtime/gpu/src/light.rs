@@ -69,7 +69,8 @@ impl LightUpdate {
     ///
     /// [`GpuError::Unsupported`] for an encoder without layers, wider than
     /// `MAX_ENCODER_WIDTH`, or of layers of another shape than its header says, or a
-    /// latent or DPI layer wider than the light block holds.
+    /// latent or DPI layer wider than the light block holds, or weights or work larger
+    /// than the device binds (a dense encoder at a large N).
     pub fn new(gpu: &Gpu, model: &Model<'_>) -> Result<Self, GpuError> {
         let n = model.resolution();
         let map = Octahedral::new(n);
@@ -84,9 +85,9 @@ impl LightUpdate {
         tables.extend(texel_centres(n).flat_map(|d| [d.x, d.y, d.z, 0.0]));
         let storage = wgpu::BufferUsages::STORAGE;
         let copy = wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
-        let weights = gpu.buffer("light encoder weights", bytemuck::cast_slice(&layers.weights), storage);
-        let words = gpu.buffer("light encoder layers", bytemuck::cast_slice(&layers.words), storage);
-        let tables = gpu.buffer("solid angles and directions", bytemuck::cast_slice(&tables), storage);
+        let weights = gpu.buffer("light encoder weights", bytemuck::cast_slice(&layers.weights), storage)?;
+        let words = gpu.buffer("light encoder layers", bytemuck::cast_slice(&layers.words), storage)?;
+        let tables = gpu.buffer("solid angles and directions", bytemuck::cast_slice(&tables), storage)?;
         let zeroed = |label: &str, floats: usize, usage: wgpu::BufferUsages| {
             gpu.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -98,10 +99,11 @@ impl LightUpdate {
         let environment = zeroed("environment", 3 * texels, storage | copy);
         let gathered = if wavelet == 1 { 3 * blocks * cols } else { 0 };
         let work_floats = 3 * texels + 6 * MAX_ENCODER_WIDTH + 4 + GpuLight::SIZE / 4 + 3 * chunks * rows + gathered;
+        gpu.check_size(4 * work_floats as u64)?;
         let work = zeroed("light work", work_floats, storage | copy);
         let accumulator = zeroed("splat accumulator", 3 * texels, storage);
         let uniform = wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST;
-        let params_buffer = gpu.buffer("light parameters", bytemuck::bytes_of(&params), uniform);
+        let params_buffer = gpu.buffer("light parameters", bytemuck::bytes_of(&params), uniform)?;
         let sky = zeroed("sky", GpuSky::SIZE / 4, uniform);
         let prepared = zeroed("prepared map", 4, storage | copy);
         let layout = bind_group_layout(gpu);
@@ -146,7 +148,8 @@ impl LightUpdate {
     /// # Errors
     ///
     /// [`GpuError::BadInput`] when `storage` is not a prepared map's storage, or
-    /// one prepared for another N.
+    /// one prepared for another N; [`GpuError::Unsupported`] when it is larger than
+    /// the device binds.
     pub fn set_prepared_map(&mut self, gpu: &Gpu, storage: &[f32]) -> Result<(), GpuError> {
         let map = PreparedMap::from_storage(storage)
             .map_err(|e| GpuError::BadInput(format!("not a prepared map's storage: {e}")))?;
@@ -154,7 +157,7 @@ impl LightUpdate {
             return Err(GpuError::BadInput(format!("a map prepared for N = {}, not {}", map.n(), self.n)));
         }
         let used = &storage[..map.storage_len()];
-        let prepared = gpu.buffer("prepared map", bytemuck::cast_slice(used), wgpu::BufferUsages::STORAGE);
+        let prepared = gpu.buffer("prepared map", bytemuck::cast_slice(used), wgpu::BufferUsages::STORAGE)?;
         self.params.pixel_count = map.pixel_count() as u32;
         self.write_params(gpu, &self.params);
         self.bind_group = bind(
