@@ -350,3 +350,81 @@ fn the_path_reader_finds_a_loop() {
     graph.get_mut("c").unwrap().clear();
     assert_eq!(find_cycle(&graph), None);
 }
+
+/// The crates an engine embeds, whose doc comments an engine's programmers read.
+const EMBEDDED_SOURCES: &[&str] = &["format", "runtime", "runtime/ffi", "runtime/gpu"];
+
+/// Sizes that doc comments may give because they are the types' own (held by
+/// `runtime/tests/runtime_hostile.rs`): the stack bound, the scratch and the light.
+const STRUCTURAL_SIZES: &[&str] = &["32 KB", "110 KB", "15 KB"];
+
+/// Figures with units in a doc comment line: times, percentages, speed-ups, and sizes
+/// other than [`STRUCTURAL_SIZES`].
+fn measured_figures(line: &str) -> Vec<String> {
+    let bytes = line.as_bytes();
+    let mut found = Vec::new();
+    let mut i = 0;
+    while i < bytes.len() {
+        let starts_number = bytes[i].is_ascii_digit() && (i == 0 || !bytes[i - 1].is_ascii_alphanumeric());
+        if !starts_number {
+            i += 1;
+            continue;
+        }
+        let mut end = i;
+        while end < bytes.len()
+            && (bytes[end].is_ascii_digit()
+                || (matches!(bytes[end], b'.' | b',') && bytes.get(end + 1).is_some_and(u8::is_ascii_digit)))
+        {
+            end += 1;
+        }
+        let rest = &line[end..];
+        let unit = rest.strip_prefix(' ').unwrap_or(rest);
+        let word: String = unit.chars().take_while(|c| c.is_alphanumeric() || *c == 'µ').collect();
+        let figure = format!("{} {word}", &line[i..end]);
+        let time = ["ns", "µs", "us", "ms", "seconds", "minutes", "hours"].contains(&word.as_str());
+        let size = ["KB", "MB", "GB", "KiB", "MiB", "GiB"].contains(&word.as_str());
+        let speedup = word == "x" && ["faster", "slower"].iter().any(|w| unit[1..].trim_start().starts_with(w));
+        if rest.starts_with('%') {
+            found.push(format!("{}%", &line[i..end]));
+        } else if time || speedup || (size && !STRUCTURAL_SIZES.contains(&figure.as_str())) {
+            found.push(figure);
+        }
+        i = end.max(i + 1);
+    }
+    found
+}
+
+/// Measurements live in docs/ (each with its command and commit), not in the doc
+/// comments of the crates an engine embeds, where they go stale unseen. Bounds that
+/// tests hold are said in the tests; a module's tests are not read here.
+#[test]
+fn no_measurement_in_the_embedded_crates_doc_comments() {
+    let mut problems = Vec::new();
+    for name in EMBEDDED_SOURCES {
+        for file in module_files(&crate_src(name)).values() {
+            let source = std::fs::read_to_string(file).unwrap();
+            for (number, line) in source.lines().enumerate().take_while(|(_, l)| l.trim() != "#[cfg(test)]") {
+                let text = line.trim_start();
+                if text.starts_with("///") || text.starts_with("//!") {
+                    for figure in measured_figures(text) {
+                        problems.push(format!("{}:{}: {figure}", shown(file), number + 1));
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        problems.is_empty(),
+        "measurements in doc comments; move them to docs/ and link there:\n{}",
+        problems.join("\n")
+    );
+}
+
+#[test]
+fn the_figure_reader_finds_measurements() {
+    assert_eq!(
+        measured_figures("/// took 0.86 ms, 1.5x faster, within 2.5% and 178 KB"),
+        ["0.86 ms", "1.5 x", "2.5%", "178 KB"]
+    );
+    assert!(measured_figures("/// a 2 x 2 block on a 32 KB stack at N = 128, 1/32 of a texel").is_empty());
+}

@@ -32,8 +32,9 @@ pub struct RawSection<'b> {
     pub bytes: &'b [u8],
 }
 
-/// The lowest minor version that holds `flags`: 3 for [`FLAG_FEATURE_HEAD`], 2 for
-/// [`FLAG_CODED_LATENTS`], 1 for [`FLAG_DOT_PRODUCT`], else 0.
+/// The lowest minor version that holds `flags`: 4 for [`FLAG_WAVELET_LIGHT`], 3 for
+/// [`FLAG_FEATURE_HEAD`], 2 for [`FLAG_CODED_LATENTS`], 1 for [`FLAG_DOT_PRODUCT`],
+/// else 0.
 pub fn minor_for_flags(flags: u32) -> u16 {
     if flags & FLAG_WAVELET_LIGHT != 0 {
         4

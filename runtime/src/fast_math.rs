@@ -1,9 +1,10 @@
 //! `exp` and `acos` in f32 by polynomials, for the sky's N^2 texels per frame: libm's
-//! f64 versions took most of the 1.7 ms of a sky at N = 128. Both are branch-light
-//! and within a few f32 rounding steps of the exact value (bounds in the tests). And
+//! f64 versions took most of a sky's time at N = 128. Both are branch-light and
+//! within a few f32 rounding steps of the exact value (bounds in the tests). And
 //! `1 / sqrt(x)` by its exponent bits, for the prepared resampler's splats, whose
-//! loop vectorizes with it and not with libm's `sqrtf` (0.85 against 0.99 ms at
-//! N = 128; std's `sqrt`, one instruction, gave 0.79 ms, but `no_std` cannot name it).
+//! loop vectorizes with it and not with libm's `sqrtf` (std's `sqrt`, one
+//! instruction, is faster still, but `no_std` cannot name it). The times are in
+//! docs/RESULTS.md, "Time of day: sky to light" and "A map turned every frame".
 
 /// `e^x`, relative error below 4e-7 for `x` in -87 to 88; 0 below, infinity above.
 /// Cody and Waite's reduction `x = k ln 2 + r`, `|r| <= ln 2 / 2`, then a degree-7

@@ -129,7 +129,7 @@ impl Distributions {
 }
 
 /// Directions the octahedral map evaluates together: a loop over lanes that the
-/// compiler turns into vector code (the sky at N = 128 1.31 -> 0.76 ms).
+/// compiler turns into vector code (docs/RESULTS.md, "Time of day: sky to light").
 const LANES: usize = 8;
 
 /// A Preetham sky with its sun and ground, ready to evaluate.
@@ -339,10 +339,10 @@ impl Sky {
     }
 
     /// Evaluates the sky into the N x N octahedral map `out`: each texel the mean of
-    /// `samples x samples` points of its square (1, the centre, keeps the energy
-    /// within 0.2% at N = 32: the sky is smooth), and the sun's whole energy added to
-    /// the texel holding its centre, so that a sun far smaller than a texel keeps its
-    /// energy exactly.
+    /// `samples x samples` points of its square (1, the centre, keeps the energy to a
+    /// fraction of a percent at N = 32, as a test holds: the sky is smooth), and the
+    /// sun's whole energy added to the texel holding its centre, so that a sun far
+    /// smaller than a texel keeps its energy exactly.
     ///
     /// # Errors
     ///
@@ -571,6 +571,21 @@ mod tests {
             let added = ea[c] - eb[c];
             let expected = with_sun.sun().energy()[c];
             assert!((added / expected - 1.0).abs() < 1e-4, "channel {c}: {added} against {expected}");
+        }
+    }
+
+    #[test]
+    fn one_sample_a_texel_keeps_the_skys_energy() {
+        let n = 32;
+        for elevation in [3.0, 30.0, 80.0] {
+            let s = sky(elevation, 3.0).without_sun();
+            let (mut one, mut many) = ([[0.0f32; 3]; 1024], [[0.0f32; 3]; 1024]);
+            s.octahedral_into(n, 1, &mut one).unwrap();
+            s.octahedral_into(n, 8, &mut many).unwrap();
+            let (a, b) = (crate::resample::energy(&one, n), crate::resample::energy(&many, n));
+            for c in 0..3 {
+                assert!((a[c] / b[c] - 1.0).abs() < 0.005, "elevation {elevation}: {a:?} against {b:?}");
+            }
         }
     }
 

@@ -17,9 +17,9 @@ use crate::model::{Light, Model, check_radiance};
 
 /// Consecutive codes are read as one field of at most this many bits (a code wider
 /// than this is a group of its own). Wider groups mean fewer lookups per vertex and
-/// larger tables; at 6 bits the reference dragon's table is 178 KB and the shade
-/// bench's 4-cluster model's 358 KB, both within a 512 KB L2 cache (`nbf inspect`
-/// prints a blob's; docs/RESULTS.md, "Coded latents by the light's table").
+/// larger tables; at 6 bits the tables of the reference's models stay within a
+/// core's L2 cache (`nbf inspect` prints a blob's; docs/RESULTS.md, "Coded latents by
+/// the light's table").
 pub const MAX_GROUP_BITS: u8 = 6;
 
 /// One table entry: what a group's bit pattern adds to the three channels of `y`,

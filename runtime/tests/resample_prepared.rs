@@ -269,3 +269,61 @@ fn a_cubemap_is_prepared_as_an_equirect_is() {
     let count = map.pixel_count();
     assert_eq!(PreparedMap::from_storage(&storage).unwrap().pixel_count(), count);
 }
+
+/// A side of prime length has no divisor near the prepared pixel's size: it is cut
+/// into runs of uneven length, so a 2048 x 1021 map (or a cubemap of 509) prepares
+/// about as many pixels as its neighbour of even size, not every source pixel, and
+/// gives the exact resampler's map as closely.
+#[test]
+fn a_side_of_prime_length_is_prepared_as_its_neighbours() {
+    let n = 128;
+    let sky = Sky::new(SkyParams { elevation_degrees: 25.0, azimuth_degrees: 40.0, ..SkyParams::default() }).unwrap();
+    let count = |w, h| PreparedMap::equirect_storage_len(w, h, n).unwrap();
+    let (prime, even) = (count(2048, 1021), count(2048, 1024));
+    assert!(prime < even * 11 / 10, "2048 x 1021: {prime} floats of storage against {even} at 2048 x 1024");
+    let cubes = (PreparedMap::cubemap_storage_len(509, n).unwrap(), PreparedMap::cubemap_storage_len(512, n).unwrap());
+    assert!(cubes.0 < cubes.1 * 11 / 10, "faces of 509: {} floats against {} at 512", cubes.0, cubes.1);
+    let (w, h) = (1024, 509);
+    let px = equirect(w, h, |d| sky.radiance(d));
+    let src = Equirect { width: w, height: h, pixels: &px };
+    let rotation = Quat::from_rotation_y(0.3);
+    let (reference, fast) = (exact(&src, rotation, n), prepared(&src, rotation, n));
+    let e = (energy(&fast, n), energy(&reference, n));
+    for c in 0..3 {
+        assert!((e.0[c] - e.1[c]).abs() < 1e-4 * e.1[c], "{e:?}");
+    }
+    let distance = relative_l2(&fast, &reference, n);
+    assert!(distance < 0.05, "1024 x 509: {distance}");
+    let faces = cubemap(509, |d| sky.radiance(d));
+    let cube = Cubemap { size: 509, pixels: &faces };
+    let mut storage = vec![0.0f32; cubes.0];
+    let mut fast = vec![[0.0; 3]; (n * n) as usize];
+    PreparedMap::from_cubemap(&cube, n, &mut storage).unwrap().resample_into(rotation, &mut fast).unwrap();
+    let mut reference = vec![[0.0; 3]; (n * n) as usize];
+    resample_cubemap(&cube, rotation, n, &mut reference).unwrap();
+    let distance = relative_l2(&fast, &reference, n);
+    assert!(distance < 0.05, "faces of 509: {distance}");
+}
+
+/// Preparing that fails midway (a NaN pixel) leaves no map in the storage: neither
+/// the new one nor the map it held before, partly overwritten.
+#[test]
+fn a_failed_prepare_leaves_no_map_in_the_storage() {
+    let (w, h, n) = (64, 32, 8);
+    let good = equirect(w, h, |d| [1.0 + d.y, 1.0, 1.0]);
+    let mut bad = equirect(w, h, |_| [2.0; 3]);
+    bad[(w * h / 2) as usize] = [f32::NAN, 0.0, 0.0];
+    let mut storage = vec![0.0f32; PreparedMap::equirect_storage_len(w, h, n).unwrap()];
+    PreparedMap::from_equirect(&Equirect { width: w, height: h, pixels: &good }, n, &mut storage).unwrap();
+    assert!(PreparedMap::from_storage(&storage).is_ok());
+    let failed = PreparedMap::from_equirect(&Equirect { width: w, height: h, pixels: &bad }, n, &mut storage);
+    assert!(matches!(failed, Err(Error::NonFiniteTexel { .. })));
+    assert!(PreparedMap::from_storage(&storage).is_err(), "a failed prepare left a map behind");
+    let faces = vec![[1.0f32; 3]; 6 * 16 * 16];
+    let mut storage = vec![0.0f32; PreparedMap::cubemap_storage_len(16, n).unwrap()];
+    PreparedMap::from_cubemap(&Cubemap { size: 16, pixels: &faces }, n, &mut storage).unwrap();
+    let mut nan = faces.clone();
+    nan[700] = [0.0, f32::INFINITY, 0.0];
+    assert!(PreparedMap::from_cubemap(&Cubemap { size: 16, pixels: &nan }, n, &mut storage).is_err());
+    assert!(PreparedMap::from_storage(&storage).is_err(), "a failed cubemap prepare left a map behind");
+}

@@ -191,3 +191,12 @@ fn a_scratch_kept_across_models_and_shading_gives_what_a_fresh_one_gives() {
         }
     }
 }
+
+/// The sizes the docs give for the working memory and the light (about 110 KB and
+/// 15 KB, in nbf.h too) are the types' own, in KB of 1,000 bytes.
+#[test]
+fn the_scratch_and_the_light_are_the_sizes_the_docs_give() {
+    let kb = |bytes: usize| bytes / 1000;
+    assert_eq!(kb(std::mem::size_of::<Scratch>()), 110, "{} bytes", std::mem::size_of::<Scratch>());
+    assert_eq!(kb(std::mem::size_of::<Light>()), 15, "{} bytes", std::mem::size_of::<Light>());
+}

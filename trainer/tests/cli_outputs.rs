@@ -1,5 +1,6 @@
 //! `nbf` leaves no half-written output: inputs and outputs are checked before the
-//! work starts, and a temporary is removed on an error and on Ctrl-C.
+//! work starts, and a temporary is removed on an error, on Ctrl-C and SIGTERM, and
+//! by the next run when a run was killed outright.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -81,4 +82,70 @@ fn ctrl_c_during_a_bake_removes_its_temporary() {
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "{status:?}");
     assert!(!temporary.exists() && !out.exists(), "{:?}", std::fs::read_dir(&dir).unwrap().collect::<Vec<_>>());
+}
+
+/// SIGTERM, what `timeout`, Slurm and systemd send, removes the temporary as Ctrl-C
+/// does.
+#[cfg(unix)]
+#[test]
+fn sigterm_during_a_bake_removes_its_temporary() {
+    let dir = scratch("sigterm");
+    let out = dir.join("dragon.bake");
+    // The same endless bake as for Ctrl-C.
+    let mut child = nbf()
+        .args(["bake", "--mesh"])
+        .arg(demo_mesh())
+        .args(["--floor", "--res", "128", "--rays-per-texel", "4096", "--out"])
+        .arg(&out)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while leftovers(&dir).is_empty() && started.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let temporary = leftovers(&dir).pop().expect("the bake never started writing");
+    let killed = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(killed.success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{status:?}");
+    assert!(!temporary.exists() && !out.exists(), "{:?}", std::fs::read_dir(&dir).unwrap().collect::<Vec<_>>());
+}
+
+/// A run killed outright (SIGKILL: no handler runs) leaves its temporary; the next
+/// run that writes the same output removes it, and leaves alone the temporaries of
+/// writers still running and of other outputs.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_killed_runs_temporary_is_removed_by_the_next_run() {
+    let dir = scratch("killed");
+    let out = dir.join("part.bake");
+    let host: String = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .unwrap()
+        .trim()
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || *c == '.')
+        .collect();
+    let mut gone = Command::new("true").spawn().unwrap();
+    let dead = gone.id();
+    gone.wait().unwrap();
+    let stale = dir.join(format!(".part.bake.{host}-{dead}-AbC123.tmp"));
+    let running = dir.join(format!(".part.bake.{host}-{}-XyZ789.tmp", std::process::id()));
+    let other = dir.join(format!(".other.bake.{host}-{dead}-AbC123.tmp"));
+    for path in [&stale, &running, &other] {
+        std::fs::write(path, b"half").unwrap();
+    }
+    let bake = nbf()
+        .args(["bake", "--mesh"])
+        .arg(demo_mesh())
+        .args(["--res", "4", "--rays-per-texel", "1", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&bake.stderr);
+    assert!(bake.status.success(), "{stderr}");
+    assert!(!stale.exists(), "the killed run's temporary is still there");
+    assert!(stderr.contains("left by a run that was killed"), "{stderr}");
+    assert!(running.exists() && other.exists(), "a live writer's or another output's temporary was removed");
+    assert!(out.exists());
 }

@@ -264,8 +264,9 @@ fn a_blob_of_another_scene_is_refused_before_any_picture() {
         ..nbf_tests::samples::Recipe::default()
     };
     let bytes = recipe.build().write().unwrap().to_vec();
+    let file = d.join("other-scene.nbf");
     let methods: Vec<Box<dyn nbf_trainer::eval::method::Method>> =
-        vec![Box::new(nbf_trainer::eval::blob::Blob::new("other", bytes))];
+        vec![Box::new(nbf_trainer::eval::blob::Blob::from_file("nbf", bytes, &file))];
     let out = d.join("eval");
     let eval_settings = nbf_trainer::eval::EvalSettings {
         camera: Default::default(),
@@ -278,5 +279,6 @@ fn a_blob_of_another_scene_is_refused_before_any_picture() {
     let env = nbf_trainer::eval::Environment::from_texels("white".into(), vec![[1.0; 3]; 64], 8);
     let err = nbf_trainer::eval::evaluate(&scene, &[env], &methods, &eval_settings).unwrap_err().to_string();
     assert!(err.contains("exported for another scene"), "{err}");
+    assert!(err.contains(&*file.to_string_lossy()), "the error names the table's name, not the blob's file: {err}");
     assert!(!out.exists(), "pictures were written before the blob was refused");
 }

@@ -137,7 +137,7 @@ const char *nbf_status_message(int status);
  * Validates a blob and writes a NUL-terminated explanation of the first problem
  * found ("ok" when valid) into `message` (`capacity` bytes; truncated to fit;
  * `message` may be NULL when `capacity` is 0). Returns NBF_STATUS_OK for a blob
- * nbf_model_parse accepts.
+ * nbf_model_parse accepts; NBF_STATUS_WRONG_LENGTH for a `len` over PTRDIFF_MAX.
  *
  * # Safety
  * `bytes` points to `len` readable bytes; `message` to `capacity` writable bytes.
@@ -148,7 +148,8 @@ enum NbfStatus nbf_blob_check(const uint8_t *bytes, size_t len, char *message, s
  * Parses and validates a blob. On success `*out_model` receives a model that
  * borrows `bytes`: keep them alive and unchanged until nbf_model_free; on failure
  * it receives NULL (freeing it is then harmless). `bytes` must be 4-byte aligned
- * (64 is best). Runs on a 32 KB stack. Thread safety: a model may be used from any
+ * (64 is best); a `len` over PTRDIFF_MAX is NBF_STATUS_WRONG_LENGTH. Runs on a 32 KB
+ * stack. Thread safety: a model may be used from any
  * number of threads at once.
  *
  * # Safety
@@ -177,13 +178,13 @@ enum NbfStatus nbf_model_info(const struct NbfModel *model, struct NbfModelInfo 
  * linear radiance triples in octahedral order (see nbf_resample_equirect). Negative
  * values count as 0. On success `*out_light` receives a light to pass to nbf_shade
  * and to free with nbf_light_free; on failure NULL. The light is bound to this
- * `model` (not to another parse of the same bytes). Cost: once per lighting change,
- * about a millisecond for N = 64; two heap allocations (the light and 110 KB of
- * working memory, which nbf_light_encode_with_scratch takes from its caller), and
- * for a model with coded latents a third, the light's lookup table (16 bytes per
- * entry: 178 KB for nbf's reference model), which makes nbf_shade several times
- * faster (docs/RESULTS.md, "Coded latents by the light's table"); under 32 KB of
- * stack; thread-safe.
+ * `model` (not to another parse of the same bytes). Cost: once per lighting change
+ * (docs/RESULTS.md, "Time of day: sky to light"); two heap allocations (the light
+ * and 110 KB of working memory, which nbf_light_encode_with_scratch takes from its
+ * caller), and for a model with coded latents a third, the light's lookup table (16 bytes per
+ * entry; nbf inspect prints its size), which makes nbf_shade several times faster
+ * (docs/RESULTS.md, "Coded latents by the light's table"); under 32 KB of stack;
+ * thread-safe.
  *
  * # Safety
  * `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.
@@ -320,8 +321,9 @@ size_t nbf_prepared_cubemap_len(uint32_t face_size, uint32_t n);
  * caller's `storage` (`storage_len` floats, at least nbf_prepared_equirect_len), so
  * that nbf_resample_prepared can turn it into `n * n` octahedral maps every frame
  * (nbf-runtime's `PreparedMap`: energy exact, a sun where it is, a blur of under a
- * texel; 0.86 ms for 1024 x 512 at N = 128 where nbf_resample_equirect takes
- * hundreds). The storage is all the prepared map is: keep it while it is used.
+ * texel; within the light update's budget at N = 128 where nbf_resample_equirect
+ * takes hundreds of milliseconds: docs/RESULTS.md, "A map turned every frame: the prepared resampler"). The storage is all the
+ * prepared map is: keep it while it is used.
  *
  * # Safety
  * `rgb_in` points to `width * height * 3` floats; `storage` to `storage_len`

@@ -114,6 +114,22 @@ fn guard(body: impl FnOnce() -> Result<(), NbfStatus>) -> NbfStatus {
     }
 }
 
+/// `len` bytes at `ptr`, checked for NULL and for a length a slice can have (at most
+/// `isize::MAX` bytes: past it `slice::from_raw_parts` is undefined, and a debug build
+/// aborts, where nbf.h promises that no function aborts).
+///
+/// SAFETY: the caller promises `ptr` points to `len` readable bytes.
+unsafe fn bytes<'a>(ptr: *const u8, len: usize) -> Result<&'a [u8], NbfStatus> {
+    if ptr.is_null() {
+        return Err(NbfStatus::NullPointer);
+    }
+    if len > isize::MAX as usize {
+        return Err(NbfStatus::WrongLength);
+    }
+    // SAFETY: non-null, a slice's length, and the caller promises len bytes.
+    Ok(unsafe { std::slice::from_raw_parts(ptr, len) })
+}
+
 /// `len` floats at `ptr`, checked for NULL, alignment and size.
 ///
 /// SAFETY: the caller promises `ptr` points to `len` readable floats.
@@ -255,7 +271,7 @@ impl NbfStatus {
 /// Validates a blob and writes a NUL-terminated explanation of the first problem
 /// found ("ok" when valid) into `message` (`capacity` bytes; truncated to fit;
 /// `message` may be NULL when `capacity` is 0). Returns NBF_STATUS_OK for a blob
-/// nbf_model_parse accepts.
+/// nbf_model_parse accepts; NBF_STATUS_WRONG_LENGTH for a `len` over PTRDIFF_MAX.
 ///
 /// # Safety
 /// `bytes` points to `len` readable bytes; `message` to `capacity` writable bytes.
@@ -270,15 +286,14 @@ pub unsafe extern "C" fn nbf_blob_check(
         if message.is_null() && capacity > 0 {
             return Err(NbfStatus::NullPointer);
         }
-        let (status, text) = if bytes.is_null() {
-            (NbfStatus::NullPointer, "bytes is NULL".to_string())
-        } else {
-            // SAFETY: the caller promises len readable bytes.
-            let data = unsafe { std::slice::from_raw_parts(bytes, len) };
-            match Model::parse(data) {
+        // SAFETY: the caller promises len readable bytes.
+        let (status, text) = match unsafe { self::bytes(bytes, len) } {
+            Err(NbfStatus::NullPointer) => (NbfStatus::NullPointer, "bytes is NULL".to_string()),
+            Err(status) => (status, format!("len {len} is over isize::MAX, the most bytes a blob can have")),
+            Ok(data) => match Model::parse(data) {
                 Ok(_) => (NbfStatus::Ok, "ok".to_string()),
                 Err(e) => (NbfStatus::from(e), e.to_string()),
-            }
+            },
         };
         if capacity > 0 {
             let n = text.len().min(capacity - 1);
@@ -295,7 +310,8 @@ pub unsafe extern "C" fn nbf_blob_check(
 /// Parses and validates a blob. On success `*out_model` receives a model that
 /// borrows `bytes`: keep them alive and unchanged until nbf_model_free; on failure
 /// it receives NULL (freeing it is then harmless). `bytes` must be 4-byte aligned
-/// (64 is best). Runs on a 32 KB stack. Thread safety: a model may be used from any
+/// (64 is best); a `len` over PTRDIFF_MAX is NBF_STATUS_WRONG_LENGTH. Runs on a 32 KB
+/// stack. Thread safety: a model may be used from any
 /// number of threads at once.
 ///
 /// # Safety
@@ -307,12 +323,12 @@ pub unsafe extern "C" fn nbf_model_parse(bytes: *const u8, len: usize, out_model
         unsafe { *out_model = std::ptr::null_mut() };
     }
     guard(|| {
-        if bytes.is_null() || out_model.is_null() {
+        if out_model.is_null() {
             return Err(NbfStatus::NullPointer);
         }
         // SAFETY: the caller promises len bytes that outlive the model ('static here
         // stands for "until nbf_model_free", which the caller guarantees).
-        let data: &'static [u8] = unsafe { std::slice::from_raw_parts(bytes, len) };
+        let data: &'static [u8] = unsafe { self::bytes(bytes, len)? };
         let model = Model::parse(data)?;
         // SAFETY: out_model is non-null and writable.
         unsafe { *out_model = Box::into_raw(Box::new(NbfModel(model))) };
@@ -362,13 +378,13 @@ pub unsafe extern "C" fn nbf_model_info(model: *const NbfModel, out_info: *mut N
 /// linear radiance triples in octahedral order (see nbf_resample_equirect). Negative
 /// values count as 0. On success `*out_light` receives a light to pass to nbf_shade
 /// and to free with nbf_light_free; on failure NULL. The light is bound to this
-/// `model` (not to another parse of the same bytes). Cost: once per lighting change,
-/// about a millisecond for N = 64; two heap allocations (the light and 110 KB of
-/// working memory, which nbf_light_encode_with_scratch takes from its caller), and
-/// for a model with coded latents a third, the light's lookup table (16 bytes per
-/// entry: 178 KB for nbf's reference model), which makes nbf_shade several times
-/// faster (docs/RESULTS.md, "Coded latents by the light's table"); under 32 KB of
-/// stack; thread-safe.
+/// `model` (not to another parse of the same bytes). Cost: once per lighting change
+/// (docs/RESULTS.md, "Time of day: sky to light"); two heap allocations (the light
+/// and 110 KB of working memory, which nbf_light_encode_with_scratch takes from its
+/// caller), and for a model with coded latents a third, the light's lookup table (16 bytes per
+/// entry; nbf inspect prints its size), which makes nbf_shade several times faster
+/// (docs/RESULTS.md, "Coded latents by the light's table"); under 32 KB of stack;
+/// thread-safe.
 ///
 /// # Safety
 /// `model` is live; `env_rgb` points to `texel_count * 3` floats; `out_light` is writable.
@@ -617,8 +633,9 @@ pub extern "C" fn nbf_prepared_cubemap_len(face_size: u32, n: u32) -> usize {
 /// caller's `storage` (`storage_len` floats, at least nbf_prepared_equirect_len), so
 /// that nbf_resample_prepared can turn it into `n * n` octahedral maps every frame
 /// (nbf-runtime's `PreparedMap`: energy exact, a sun where it is, a blur of under a
-/// texel; 0.86 ms for 1024 x 512 at N = 128 where nbf_resample_equirect takes
-/// hundreds). The storage is all the prepared map is: keep it while it is used.
+/// texel; within the light update's budget at N = 128 where nbf_resample_equirect
+/// takes hundreds of milliseconds: docs/RESULTS.md, "A map turned every frame: the prepared resampler"). The storage is all the
+/// prepared map is: keep it while it is used.
 ///
 /// # Safety
 /// `rgb_in` points to `width * height * 3` floats; `storage` to `storage_len`

@@ -19,10 +19,9 @@ const MAX_GROUPS: u32 = 65_535;
 
 /// Inputs of the encoder's first layer that one invocation sums: a pass of some
 /// thousands of invocations without a barrier (a reference-shaped wavelet encoder at
-/// N = 128: 366 outputs by 23 chunks of its 5,667 coefficients). On lavapipe the
-/// encoder took 8.1 ms with a workgroup per output reducing in shared memory, 6.3 ms
-/// split along its inputs, 4.8 ms with the coefficients gathered first
-/// (`cargo bench -p nbf-gpu --bench light`).
+/// N = 128: 366 outputs by 23 chunks of its 5,667 coefficients): on lavapipe faster
+/// than a workgroup per output reducing in shared memory (docs/RESULTS.md, "The
+/// light update on the device").
 const FIRST_LAYER_CHUNK: usize = 256;
 
 /// The light update of one model on the device: its encoder's weights, the map it

@@ -15,8 +15,9 @@ use crate::limits::{MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
 use crate::network::activate;
 use crate::octahedral::{Octahedral, SolidAngles};
 
-/// Texels of the environment read per step of the encoder's first layer: long rows
-/// of weights per step (measured at N = 128: 1,024 texels 1.5x faster than 256).
+/// Texels of the environment read per step of the encoder's first layer: a wavelet
+/// encoder's tile of the largest side (the assert on the scratch pins the two together),
+/// which also keeps the dense encoder's rows of weights long.
 const TEXEL_CHUNK: usize = 1024;
 
 /// What a lighting change costs once: each channel's energy and latent, and the

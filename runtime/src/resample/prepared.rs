@@ -14,8 +14,8 @@
 //! where the sun is, so it lands in one texel or two, as in the exact resampler, and
 //! its shadows stay sharp. The price is aliasing where the octahedral map's texels are
 //! smallest, near the octahedron's vertices, where a prepared pixel is nearly a texel
-//! wide (a constant map at N = 128 comes out 3.3% RMS over texels from constant, 21%
-//! off in the worst texels), and a blur of under a texel elsewhere.
+//! wide, and a blur of under a texel elsewhere (both measured in
+//! docs/RESULTS.md, "A map turned every frame: the prepared resampler"; bounded by tests/resample_prepared.rs).
 
 use core::f64::consts::PI;
 
@@ -26,8 +26,8 @@ use crate::error::Error;
 use crate::octahedral::Octahedral;
 
 /// A prepared pixel is at most this fraction of the mean texel's side: finer costs
-/// splats; twice as wide along the azimuth aliased a constant map by 10% (RMS over
-/// texels, against 3.3% here).
+/// splats, twice as wide along the azimuth aliased a constant map three times as much
+/// (docs/RESULTS.md, "A map turned every frame: the prepared resampler").
 const PIXEL_PER_TEXEL: f64 = 0.5;
 
 /// The largest source side and N prepared: beyond, the storage lengths are `None` and
@@ -82,15 +82,15 @@ pub struct PreparedMap<'s> {
 /// the storage alone says what it holds.
 const HEADER: usize = 2;
 
-/// An equirect's prepared pixels: `rows` rows of `factor` source rows each; row `r`
-/// holds `width(r)` pixels, each of a run of whole source columns.
+/// An equirect's prepared pixels: `rows` rows of whole source rows each (row `r`
+/// from source row [`Self::row_start`]); row `r` holds `width(r)` pixels, each of a
+/// run of whole source columns.
 #[derive(Debug, Clone, Copy)]
 struct Grid {
-    source_width: u32,
+    source_height: u32,
     rows: u32,
-    /// Source rows per prepared row, and source columns per prepared pixel at the
-    /// equator.
-    factor: u32,
+    /// Prepared pixels of a row at the equator.
+    equator: u32,
 }
 
 /// The prepared pixel's side to aim at for N, in radians.
@@ -101,13 +101,23 @@ fn target_side(n: u32) -> f64 {
 impl Grid {
     fn new(width: u32, height: u32, n: u32) -> Self {
         let limit = (target_side(n) / (PI / f64::from(height.max(1)))) as u32;
-        let factor = largest_divisor_at_most(height, limit.min(width));
-        Self { source_width: width, rows: height / factor, factor }
+        let rows = blocks(height, limit.min(width));
+        let equator = (u64::from(width) * u64::from(rows) / u64::from(height.max(1))) as u32;
+        Self { source_height: height, rows, equator: equator.max(1) }
+    }
+
+    /// The first source row of prepared row `r` (`source_height` for `rows`).
+    fn row_start(&self, r: u32) -> u32 {
+        block_start(r, self.rows, self.source_height)
     }
 
     /// Polar angle of the top of prepared row `r`.
     fn theta(&self, r: u32) -> f64 {
-        PI * f64::from(r) / f64::from(self.rows)
+        if self.source_height.is_multiple_of(self.rows) {
+            PI * f64::from(r) / f64::from(self.rows)
+        } else {
+            PI * f64::from(self.row_start(r)) / f64::from(self.source_height)
+        }
     }
 
     /// Pixels of prepared row `r`: as many as keep the row's widest point about a
@@ -115,8 +125,7 @@ impl Grid {
     fn width(&self, r: u32) -> u32 {
         let (t0, t1) = (self.theta(r), self.theta(r + 1));
         let widest = if (t0..=t1).contains(&(PI / 2.0)) { 1.0 } else { libm::sin(t0).max(libm::sin(t1)) };
-        let equator = self.source_width / self.factor;
-        (libm::ceil(f64::from(equator) * widest) as u32).clamp(1, equator.max(1))
+        (libm::ceil(f64::from(self.equator) * widest) as u32).clamp(1, self.equator)
     }
 
     fn pixel_count(&self) -> usize {
@@ -124,17 +133,29 @@ impl Grid {
     }
 }
 
-/// Source pixels per side of a cubemap's prepared pixel: a face's pixels are on
-/// average `sqrt(4 pi / 6) / size` radians wide (1.4 times that at the face's centre,
-/// 0.6 times at its corners).
-fn cube_factor(size: u32, n: u32) -> u32 {
+/// Blocks of a cubemap's face side: a face's pixels are on average `sqrt(4 pi / 6) /
+/// size` radians wide (1.4 times that at the face's centre, 0.6 times at its
+/// corners).
+fn cube_blocks(size: u32, n: u32) -> u32 {
     let mean_side = libm::sqrt(4.0 * PI / 6.0) / f64::from(size.max(1));
-    largest_divisor_at_most(size, (target_side(n) / mean_side) as u32)
+    blocks(size, (target_side(n) / mean_side) as u32)
 }
 
-/// The largest divisor of `value` that is at most `limit` (1 at least).
-fn largest_divisor_at_most(value: u32, limit: u32) -> u32 {
-    (1..=limit.min(value)).rev().find(|d| value.is_multiple_of(*d)).unwrap_or(1)
+/// Into how many runs of whole source pixels a side of `len` is cut when a run is at
+/// most `limit` long: runs of one length, a divisor of `len`, where one is over half
+/// the limit (always, for a side that is a power of two); else runs of `limit` or one
+/// less. A side of prime length would otherwise keep every source pixel (a 2048 x
+/// 1021 map 16 times the pixels of a 2048 x 1024 one, and as many splats a frame).
+fn blocks(len: u32, limit: u32) -> u32 {
+    let len = len.max(1);
+    let limit = limit.clamp(1, len);
+    let divisor = (1..=limit).rev().find(|d| len.is_multiple_of(*d)).unwrap_or(1);
+    if 2 * divisor > limit || limit == 1 { len / divisor } else { len.div_ceil(limit) }
+}
+
+/// The first source pixel of run `b` of `blocks` along a side of `len`.
+fn block_start(b: u32, blocks: u32, len: u32) -> u32 {
+    (u64::from(b) * u64::from(len) / u64::from(blocks.max(1))) as u32
 }
 
 /// Floats of storage for `pixels` prepared pixels at N.
@@ -144,6 +165,12 @@ fn storage_for(pixels: usize, n: u32) -> usize {
 
 /// The arrays of a storage for `count` pixels at N, to be filled.
 struct Arrays<'s> {
+    /// Written last, by [`Self::map`]: a storage whose preparing failed midway (a NaN
+    /// pixel) has no header, so it is never read as a map, neither as the new one nor
+    /// as a mix of the old one and the new.
+    header: &'s mut [f32],
+    n: u32,
+    count: usize,
     inverse_solid_angles: &'s mut [f32],
     energies: &'s mut [[f32; 3]],
     centroids: [&'s mut [f32]; 3],
@@ -151,12 +178,11 @@ struct Arrays<'s> {
 }
 
 impl<'s> Arrays<'s> {
-    /// Writes the header and the solid angles; `storage` is at least
-    /// [`storage_for`] long.
+    /// Clears the header (N = 0 is no map) and writes the solid angles; `storage` is
+    /// at least [`storage_for`] long.
     fn new(storage: &'s mut [f32], n: u32, count: usize) -> Self {
         let (header, rest) = storage.split_at_mut(HEADER);
-        header[0] = f32::from_bits(n);
-        header[1] = f32::from_bits(u32::try_from(count).unwrap_or(u32::MAX));
+        header.fill(f32::from_bits(0));
         let (inverse_solid_angles, pixels) = rest.split_at_mut(Octahedral::new(n).texel_count());
         inverse_solid_angles_into(Octahedral::new(n), inverse_solid_angles);
         let (energies, rest) = pixels.split_at_mut(3 * count);
@@ -164,7 +190,8 @@ impl<'s> Arrays<'s> {
         let (ys, rest) = rest.split_at_mut(count);
         let (zs, sides) = rest.split_at_mut(count);
         let sides = &mut sides[..count];
-        Self { inverse_solid_angles, energies: bytemuck::cast_slice_mut(energies), centroids: [xs, ys, zs], sides }
+        let energies = bytemuck::cast_slice_mut(energies);
+        Self { header, n, count, inverse_solid_angles, energies, centroids: [xs, ys, zs], sides }
     }
 
     fn set(&mut self, index: usize, pixel: &Pixel, centre: glam::DVec3, n: u32) {
@@ -176,10 +203,13 @@ impl<'s> Arrays<'s> {
         self.sides[index] = side;
     }
 
-    fn map(self, n: u32) -> PreparedMap<'s> {
+    /// Writes the header, now that every array is filled: the storage is a map.
+    fn map(self) -> PreparedMap<'s> {
+        self.header[0] = f32::from_bits(self.n);
+        self.header[1] = f32::from_bits(u32::try_from(self.count).unwrap_or(u32::MAX));
         let [xs, ys, zs] = self.centroids;
         PreparedMap {
-            n,
+            n: self.n,
             energies: self.energies,
             centroids: [xs, ys, zs],
             sides: self.sides,
@@ -241,7 +271,7 @@ impl<'s> PreparedMap<'s> {
         if !(1..=MAX_SOURCE_SIDE).contains(&size) || !(1..=MAX_N).contains(&n) {
             return None;
         }
-        let side = (size / cube_factor(size, n)) as usize;
+        let side = cube_blocks(size, n) as usize;
         Some(storage_for(6 * side * side, n))
     }
 
@@ -273,7 +303,7 @@ impl<'s> PreparedMap<'s> {
             for c in 0..width {
                 let (x0, x1) = (c * w / width, (c + 1) * w / width);
                 let mut pixel = Pixel::default();
-                for y in (r * grid.factor) as usize..((r + 1) * grid.factor) as usize {
+                for y in grid.row_start(r) as usize..grid.row_start(r + 1) as usize {
                     let (t0, t1) = (PI * y as f64 / h as f64, PI * (y + 1) as f64 / h as f64);
                     let solid_angle = dphi * (libm::cos(t0) - libm::cos(t1));
                     for x in x0..x1 {
@@ -286,7 +316,7 @@ impl<'s> PreparedMap<'s> {
                 index += 1;
             }
         }
-        Ok(arrays.map(n))
+        Ok(arrays.map())
     }
 
     /// Prepares the cubemap `src` as [`Self::from_equirect`] does an equirect, in
@@ -309,16 +339,20 @@ impl<'s> PreparedMap<'s> {
         };
         let given = storage.len();
         let storage = storage.get_mut(..needed).ok_or(Error::WrongLength { expected: needed, actual: given })?;
-        let factor = cube_factor(src.size, n) as usize;
-        let side = size / factor;
+        let blocks = cube_blocks(src.size, n);
+        let side = blocks as usize;
         let mut arrays = Arrays::new(storage, n, 6 * side * side);
         let step = 2.0 / size as f64;
         let at = |i: usize| i as f64 * step - 1.0;
+        let run = |b: usize| {
+            let start = |b: usize| block_start(b as u32, blocks, src.size) as usize;
+            start(b)..start(b + 1)
+        };
         for face in 0..6 {
             for (bv, bu) in (0..side).flat_map(|bv| (0..side).map(move |bu| (bv, bu))) {
                 let mut pixel = Pixel::default();
-                for v in bv * factor..(bv + 1) * factor {
-                    for u in bu * factor..(bu + 1) * factor {
+                for v in run(bv) {
+                    for u in run(bu) {
                         let (s0, t0) = (at(u), at(v));
                         let solid_angle =
                             cube_area(s0 + step, t0 + step) - cube_area(s0, t0 + step) - cube_area(s0 + step, t0)
@@ -328,12 +362,12 @@ impl<'s> PreparedMap<'s> {
                         pixel.add(radiance(src.pixels[index], index)?, solid_angle, direction);
                     }
                 }
-                let centre = |b: usize| (b as f64 + 0.5) * factor as f64 * step - 1.0;
+                let centre = |b: usize| (run(b).start + run(b).end) as f64 * 0.5 * step - 1.0;
                 let index = (face * side + bv) * side + bu;
                 arrays.set(index, &pixel, cube_direction(face, centre(bu), centre(bv)).normalize(), n);
             }
         }
-        Ok(arrays.map(n))
+        Ok(arrays.map())
     }
 
     /// The map that [`Self::from_equirect`] or [`Self::from_cubemap`] prepared in
@@ -412,8 +446,7 @@ impl<'s> PreparedMap<'s> {
 impl PreparedMap<'_> {
     /// [`Self::splat_all`] compiled for AVX2 where the CPU has it: the placing of
     /// splats on 8 lanes at once (IEEE operations alike, so the same result to the
-    /// bit; at N = 128 0.86 ms became 0.57 ms, `NBF_LIGHT_RES=128 cargo bench -p
-    /// nbf-runtime --bench light`).
+    /// bit; the gain is in docs/RESULTS.md, "A map turned every frame: the prepared resampler").
     #[allow(unsafe_code)]
     fn splat_all_fastest(&self, turn: &Mat3, out: &mut [[f32; 3]]) {
         #[cfg(target_arch = "x86_64")]

@@ -107,7 +107,7 @@ pub fn demo(out: &Path, n: u32) -> anyhow::Result<Vec<Row>> {
 
     step(5, "rendering under blender_sunset (never trained on): reference, methods, errors x5");
     let mut methods = sunset_baselines().methods(&bake)?;
-    methods.push(Box::new(Blob::new("nbf", std::fs::read(&blob_path)?)));
+    methods.push(Box::new(Blob::from_file("nbf", std::fs::read(&blob_path)?, &blob_path)));
     if let Some(low) = &low_path {
         methods.push(low_bake(low, vec![Environment::load(&test_path, LOW_RESOLUTION)?])?);
     }
@@ -280,7 +280,7 @@ pub(super) struct Args {
     #[arg(long, default_value = "nbf-demo")]
     out: PathBuf,
     /// Octahedral map side N of the bake, the maps and the model: 128 sees a low
-    /// sun's shadow edge; 32 is the demo of nbf 0.1, four times faster.
+    /// sun's shadow edge; 32 is the earlier demo's resolution, four times faster.
     #[arg(long = "res", default_value_t = DEFAULT_RESOLUTION, value_parser = clap::value_parser!(u32).range(8..=128))]
     resolution: u32,
 }

@@ -142,7 +142,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let mut inputs: Vec<Box<dyn Method>> = Vec::new();
     for value in &blob {
         let (name, path) = name_and_path(value, "--blob")?;
-        inputs.push(Box::new(Blob::new(name, read_blob(&path)?.0)));
+        inputs.push(Box::new(Blob::from_file(name, read_blob(&path)?.0, &path)));
     }
     for value in &bake {
         let (name, path) = name_and_path(value, "--bake")?;
@@ -228,7 +228,7 @@ fn eval_scene_list(
 /// The blobs `nbf export --scene-list` wrote: one per part, or one for the scene.
 enum SceneBlobs {
     PerPart(PathBuf),
-    Shared { bytes: Vec<u8>, manifest: SceneBlobManifest },
+    Shared { bytes: Vec<u8>, manifest: SceneBlobManifest, file: PathBuf },
 }
 
 impl SceneBlobs {
@@ -246,16 +246,19 @@ impl SceneBlobs {
             return Ok(Self::PerPart(dir.to_path_buf()));
         }
         let manifest = SceneBlobManifest::load(dir)?;
-        Ok(Self::Shared { bytes: read_blob(&dir.join(&manifest.blob))?.0, manifest })
+        let file = dir.join(&manifest.blob);
+        Ok(Self::Shared { bytes: read_blob(&file)?.0, manifest, file })
     }
 
     fn method(&self, name: &str) -> anyhow::Result<Box<dyn Method>> {
         Ok(match self {
-            Self::PerPart(dir) => Box::new(Blob::new("nbf", read_blob(&dir.join(format!("{name}.nbf")))?.0)),
-            Self::Shared { bytes, manifest } => Box::new(Blob {
-                name: "nbf".into(),
-                bytes: bytes.clone(),
+            Self::PerPart(dir) => {
+                let file = dir.join(format!("{name}.nbf"));
+                Box::new(Blob::from_file("nbf", read_blob(&file)?.0, &file))
+            }
+            Self::Shared { bytes, manifest, file } => Box::new(Blob {
                 first_vertex: Some(manifest.part(name)?.first_vertex),
+                ..Blob::from_file("nbf", bytes.clone(), file)
             }),
         })
     }

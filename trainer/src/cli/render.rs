@@ -33,7 +33,7 @@ pub(super) fn run(Args { scene, env, blob, view, out }: Args) -> anyhow::Result<
         Some(path) => {
             // Pictures are named after the model kind: separate.png, shared.png.
             let (bytes, kind) = read_blob(&path)?;
-            vec![Box::new(Blob::new(format!("{kind:?}").to_lowercase(), bytes))]
+            vec![Box::new(Blob::from_file(format!("{kind:?}").to_lowercase(), bytes, &path))]
         }
         None => Vec::new(),
     };

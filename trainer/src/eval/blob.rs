@@ -20,17 +20,33 @@ pub struct Blob {
     /// None for a blob of the scene alone; for a scene list's one blob
     /// (`scene.json`), the blob's vertex that is the scene's vertex 0.
     pub first_vertex: Option<u32>,
+    /// The file it was read from, which its errors name (a table's name is not where
+    /// a user looks for the blob that does not fit).
+    pub file: Option<std::path::PathBuf>,
 }
 
 impl Blob {
     /// A blob of the scene alone.
     pub fn new(name: impl Into<String>, bytes: Vec<u8>) -> Self {
-        Self { name: name.into(), bytes, first_vertex: None }
+        Self { name: name.into(), bytes, first_vertex: None, file: None }
+    }
+
+    /// A blob of the scene alone, read from `file`.
+    pub fn from_file(name: impl Into<String>, bytes: Vec<u8>, file: &std::path::Path) -> Self {
+        Self { file: Some(file.to_path_buf()), ..Self::new(name, bytes) }
+    }
+
+    /// How its errors name it: its file where it has one.
+    fn described(&self) -> String {
+        match &self.file {
+            Some(file) => format!("{} ({})", file.display(), self.name),
+            None => self.name.clone(),
+        }
     }
 
     /// Its model, if it holds the scene's `vertices` vertices from its first.
     fn model_of_scene(&self, vertices: usize) -> anyhow::Result<Model<'_>> {
-        let name = &self.name;
+        let name = &self.described();
         let model = Model::parse(&self.bytes).map_err(|e| anyhow::anyhow!("blob {name}: {e}"))?;
         let holds = model.vertex_count() as usize;
         match self.first_vertex {
@@ -85,7 +101,7 @@ impl Method for Blob {
         {
             anyhow::bail!(
                 "blob {} was exported for another scene: its vertex {v} is at {:?}, the scene's at {}",
-                self.name,
+                self.described(),
                 stored[v],
                 positions[v]
             );
@@ -94,7 +110,7 @@ impl Method for Blob {
     }
 
     fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
-        let name = &self.name;
+        let name = &self.described();
         let failed = |e: nbf_runtime::Error| anyhow::anyhow!("blob {name}: {e}");
         let model = self.model_of_scene(vertices)?;
         let light = model.encode_light(&env.texels).map_err(failed)?;

@@ -1,7 +1,9 @@
 //! `nbf export`: a trained model and a baked scene (seen in training or not) become a
-//! blob. Every vertex is encoded by the transfer encoder and its latent stored as the
-//! recipe stores it (int8 codes per dimension, or the coded recipe's codebook
-//! codes); the environment encoder and the DPI network are stored as asked.
+//! blob. Each vertex's latent is what its recipe makes of the vertex's transfer
+//! image (the transfer encoder's output, or the projection onto the recipe's basis)
+//! stored as the recipe stores it: D int8 values per vertex, or the coded recipe's
+//! cluster and codebook indices (no transfer encoder there). The light side and the
+//! DPI network are stored as asked.
 
 pub mod float_model;
 pub mod wavelet;

@@ -1,19 +1,22 @@
 //! Output files appear whole or not at all: written beside the target, then renamed.
-//! A temporary is removed when the work fails, when it panics, and on Ctrl-C.
+//! A temporary is removed when the work fails, when it panics, on Ctrl-C and on
+//! SIGTERM (what `timeout`, Slurm and systemd send), and by the next run that writes
+//! the same output when a run was killed outright (SIGKILL, a lost node).
 
-use std::fs::{File, OpenOptions};
+use std::fs::File;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use anyhow::Context as _;
+use tempfile::TempPath;
 
-/// Temporaries being written, for the Ctrl-C handler.
+/// Temporaries being written, for the interrupt handler.
 static LIVE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
-/// Makes Ctrl-C (SIGINT, SIGTERM) remove every temporary being written, then exit
-/// with status 130. Called once by the `nbf` command.
+/// Makes an interrupt (SIGINT, SIGTERM or SIGHUP: ctrlc's `termination` feature)
+/// remove every temporary being written, then exit with status 130. Called once by
+/// the `nbf` command.
 pub fn remove_temporaries_on_interrupt() {
     let _ = ctrlc::set_handler(|| {
         if let Ok(live) = LIVE.lock() {
@@ -29,33 +32,50 @@ pub fn remove_temporaries_on_interrupt() {
 /// A temporary output file, removed when dropped unless moved into place.
 #[derive(Debug)]
 pub struct Temporary {
-    path: PathBuf,
-    persisted: bool,
+    /// Removes the file when dropped, unless persisted.
+    path: TempPath,
+    /// Takes it off the interrupt handler's list when dropped, after `path`.
+    _listed: Listed,
 }
 
-/// Temporaries this process has created, for their names.
-static CREATED: AtomicU64 = AtomicU64::new(0);
+/// A temporary on the interrupt handler's list while this lives.
+#[derive(Debug)]
+struct Listed(PathBuf);
+
+impl Listed {
+    fn new(path: &Path) -> Self {
+        if let Ok(mut live) = LIVE.lock() {
+            live.push(path.to_path_buf());
+        }
+        Self(path.to_path_buf())
+    }
+}
+
+impl Drop for Listed {
+    fn drop(&mut self) {
+        if let Ok(mut live) = LIVE.lock() {
+            live.retain(|p| p != &self.0);
+        }
+    }
+}
 
 impl Temporary {
-    /// A new file beside `target` that no other writer uses (`.NAME.PID-N.tmp`,
-    /// created exclusively: two runs writing one path, such as a requeued farm task
-    /// beside a slow one, each get their own), registered for removal, and the file
-    /// open for writing.
+    /// A new file beside `target` that no other writer uses (tempfile's
+    /// `.NAME.HOST-PID-RANDOM.tmp`, created exclusively: two runs writing one path,
+    /// such as a requeued farm task beside a slow one, each get their own),
+    /// registered for removal, and the file open for writing. Temporaries of `target`
+    /// that a killed run of this host left are removed first.
     pub fn create(target: &Path) -> anyhow::Result<(Self, File)> {
-        loop {
-            let path = temporary_path(target, CREATED.fetch_add(1, Ordering::Relaxed));
-            match OpenOptions::new().write(true).create_new(true).open(&path) {
-                Ok(file) => {
-                    if let Ok(mut live) = LIVE.lock() {
-                        live.push(path.clone());
-                    }
-                    return Ok((Self { path, persisted: false }, file));
-                }
-                // Left by a process of the same id that was killed: take the next name.
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-                Err(e) => return Err(e).with_context(|| format!("cannot create {}", path.display())),
-            }
-        }
+        remove_stale_temporaries(target);
+        let dir = target.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let file = tempfile::Builder::new()
+            .prefix(&temporary_prefix(target, std::process::id()))
+            .suffix(".tmp")
+            .tempfile_in(dir)
+            .with_context(|| format!("cannot create a temporary for {} in {}", target.display(), dir.display()))?;
+        let (file, path) = file.into_parts();
+        let _listed = Listed::new(&path);
+        Ok((Self { path, _listed }, file))
     }
 
     /// Where it is written.
@@ -64,21 +84,51 @@ impl Temporary {
     }
 
     /// Renames it to `target`, which it becomes (the caller has synced it).
-    pub fn persist(mut self, target: &Path) -> anyhow::Result<()> {
-        std::fs::rename(&self.path, target)
-            .with_context(|| format!("cannot move {} into place", self.path.display()))?;
-        self.persisted = true;
-        Ok(())
+    pub fn persist(self, target: &Path) -> anyhow::Result<()> {
+        let from = self.path.to_path_buf();
+        self.path.persist(target).map_err(|e| {
+            let error = anyhow::Error::new(e.error);
+            error.context(format!("cannot move {} into place", from.display()))
+        })
     }
 }
 
-impl Drop for Temporary {
-    fn drop(&mut self) {
-        if let Ok(mut live) = LIVE.lock() {
-            live.retain(|p| p != &self.path);
-        }
-        if !self.persisted {
-            let _ = std::fs::remove_file(&self.path);
+/// This host's name, as temporaries carry it: a farm's nodes may share a folder, and
+/// only a temporary of this host can be known to belong to a dead process.
+fn host_name() -> String {
+    let name = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .unwrap_or_default();
+    let name: String = name.trim().chars().filter(|c| c.is_ascii_alphanumeric() || *c == '.').collect();
+    if name.is_empty() { "host".into() } else { name }
+}
+
+/// The start of the name of a temporary for `target` written by process `pid` of this
+/// host: hidden, in the target's folder (so that the rename stays on one file
+/// system).
+fn temporary_prefix(target: &Path, pid: u32) -> String {
+    format!(".{}.{}-{pid}-", target.file_name().unwrap_or_default().to_string_lossy(), host_name())
+}
+
+/// Removes the temporaries of `target` whose writer, a process of this host, is no
+/// longer running: a run killed before it could clean up (SIGKILL, the OOM killer).
+/// Only Linux says whether a process runs (`/proc`); elsewhere nothing is removed.
+fn remove_stale_temporaries(target: &Path) {
+    if !cfg!(target_os = "linux") {
+        return;
+    }
+    let dir = target.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let ours = format!(".{}.{}-", target.file_name().unwrap_or_default().to_string_lossy(), host_name());
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix(&ours).and_then(|r| r.strip_suffix(".tmp")) else { continue };
+        let Some(pid) = rest.split_once('-').and_then(|(pid, _)| pid.parse::<u32>().ok()) else { continue };
+        if pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists() {
+            if std::fs::remove_file(entry.path()).is_ok() {
+                eprintln!("removed {}, left by a run that was killed (process {pid})", entry.path().display());
+            }
         }
     }
 }
@@ -89,15 +139,6 @@ pub fn check_output_file(path: &Path) -> anyhow::Result<()> {
     anyhow::ensure!(!path.is_dir(), "{} is a directory; give the output file's name", path.display());
     anyhow::ensure!(path.file_name().is_some(), "{} names no file", path.display());
     Ok(())
-}
-
-/// The `n`-th temporary name of this process for `path`: hidden, in its folder (so
-/// that the rename stays on one file system), ending in `.tmp`.
-fn temporary_path(path: &Path, n: u64) -> PathBuf {
-    let mut name = std::ffi::OsString::from(".");
-    name.push(path.file_name().unwrap_or_default());
-    name.push(format!(".{}-{n}.tmp", std::process::id()));
-    path.with_file_name(name)
 }
 
 /// Writes `bytes` to `path` atomically: a temporary of its own, synced, renamed.
