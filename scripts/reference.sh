@@ -2,8 +2,8 @@
 # The reference experiment, end to end, at N = 128 (NBF_REFERENCE_RES=32: the run at
 # N = 32 of the earlier results): bake the training objects (the 8 of the reference
 # and the 22 of meshes/extra) and the unseen dragon, prepare the environment maps,
-# train nbf's recipe (trainer/configs/reference.toml), its neural recipe (neural.toml),
-# its previous linear recipe (linear.toml) and the paper's networks (paper.toml),
+# train nbf's recipe (trainer/configs/coded.toml), its neural recipe (neural.toml),
+# its previous linear recipe (linear.toml) and the paper's networks (networks.toml),
 # export blobs for the dragon (nbf's recipes also fine-tuned on the dragon), evaluate
 # them against SH, PCA and CPCA (fitted on the training bakes and on the dragon) under
 # every test map and under a time-of-day sweep of `nbf sky`, and, at 128, the truth

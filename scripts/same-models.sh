@@ -7,7 +7,7 @@
 #   scripts/same-models.sh OLD_NBF OLD_CONFIGS [NEW_NBF] [NEW_CONFIGS]
 #
 # OLD_NBF is an nbf binary built before the change, OLD_CONFIGS the folder of its
-# configs (e.g. `git show REV:trainer/configs/reference.toml` for each); the new ones
+# configs (e.g. `git show REV:trainer/configs/coded.toml` for each); the new ones
 # default to target/release/nbf and trainer/configs. The data is the homer bake and the
 # training environment set of scripts/reference.sh (target/reference/), 3,000 transfer
 # images, one epoch of each trained stage: about 2 minutes a build on this machine.

@@ -331,7 +331,7 @@ fn the_function_reader_counts_lines() {
 #[test]
 fn the_path_reader_finds_a_loop() {
     let paths = referenced_paths(
-        "use super::checkpoint::EpochReport; use crate::fit::{coded, nets::Adam};",
+        "use super::checkpoint::EpochReport; use crate::fit::{coded, mlp::Adam};",
         &["train".into(), "neural".into()],
     );
     assert_eq!(
@@ -427,4 +427,45 @@ fn the_figure_reader_finds_measurements() {
         ["0.86 ms", "1.5 x", "2.5%", "178 KB"]
     );
     assert!(measured_figures("/// a 2 x 2 block on a 32 KB stack at N = 128, 1/32 of a texel").is_empty());
+}
+
+/// Every public type of the workspace's crates (their sources, tests, benches and
+/// examples), by name, with where each is declared.
+fn public_types() -> BTreeMap<String, Vec<String>> {
+    fn walk(dir: &Path, out: &mut BTreeMap<String, Vec<String>>) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            if path.is_dir() && !["target", "node_modules"].contains(&name.as_str()) {
+                walk(&path, out);
+            } else if name.ends_with(".rs") {
+                for (number, line) in std::fs::read_to_string(&path).unwrap().lines().enumerate() {
+                    let words: Vec<&str> = line.split_whitespace().take(3).collect();
+                    if let ["pub", "struct" | "enum" | "type" | "trait" | "union", declared] = words[..] {
+                        let ident: String = declared.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+                        // A macro's `$name` is not a name.
+                        if !ident.is_empty() {
+                            out.entry(ident).or_default().push(format!("{}:{}", shown(&path), number + 1));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut out = BTreeMap::new();
+    for folder in ["format", "runtime", "trainer", "tests", "examples"] {
+        walk(&root.join(folder), &mut out);
+    }
+    out
+}
+
+/// One name per idea: a reader who meets a type's name knows which type it is.
+#[test]
+fn no_two_public_types_share_a_name() {
+    let types = public_types();
+    assert!(types.contains_key("Model") && types.contains_key("BlobMethod"), "the reader found no types");
+    let shared: Vec<String> =
+        types.iter().filter(|(_, at)| at.len() > 1).map(|(name, at)| format!("{name}: {}", at.join(", "))).collect();
+    assert!(shared.is_empty(), "public types of one name:\n{}", shared.join("\n"));
 }

@@ -29,8 +29,8 @@ mod gpu_check;
 
 const N: u32 = 8;
 
-fn scratch(name: &str) -> nbf_tests::Scratch {
-    nbf_tests::Scratch::new(&format!("e2e-{name}"))
+fn scratch(name: &str) -> nbf_tests::ScratchDir {
+    nbf_tests::ScratchDir::new(&format!("e2e-{name}"))
 }
 
 /// A UV sphere resting on a floor: it shadows the floor and itself.

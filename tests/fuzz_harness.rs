@@ -6,7 +6,7 @@ use arbitrary::{Arbitrary, Unstructured};
 use nbf_format::writer::seal;
 use nbf_format::{AlignedBytes, Blob, Container, ModelKind, Values};
 
-use crate::samples::{Recipe, Storage};
+use crate::samples::{SampleModel, WeightStorage};
 
 /// Reads every element of every section, and every row of every matrix through the
 /// dequantizing accessor, so that an out-of-bounds view would be hit.
@@ -71,9 +71,9 @@ pub struct FuzzRecipe {
 }
 
 impl FuzzRecipe {
-    fn recipe(&self) -> Recipe {
+    fn recipe(&self) -> SampleModel {
         let width = |w: &u8| u32::from(w % 8) + 1;
-        let storage = |s: u8| Storage::ALL[usize::from(s % 3)];
+        let storage = |s: u8| WeightStorage::ALL[usize::from(s % 3)];
         // Coded latents (1.2) in a quarter of the recipes: 1, 2 or 4 clusters.
         let coded =
             self.coded.is_multiple_of(4).then(|| (1u32 << (self.coded % 3), u32::from(self.coded / 4 % 16) + 1));
@@ -86,7 +86,7 @@ impl FuzzRecipe {
         let texels = u64::from(resolution * resolution);
         let wavelet =
             (resolution.is_power_of_two() && self.seed % 7 == 3).then(|| (1, ((self.seed >> 16) % texels) as u32 + 1));
-        Recipe {
+        SampleModel {
             kind: if self.shared { ModelKind::Shared } else { ModelKind::Separate },
             resolution,
             latent_dim: clusters * (u32::from(self.latent_dim % 8) + 1),

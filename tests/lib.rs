@@ -67,9 +67,9 @@ pub fn gltf_validator_report(file: &std::path::Path) -> Option<serde_json::Value
 /// A test's scratch folder under the system's temporary folder, named by `what` and
 /// the process, emptied on creation and removed when dropped: when the test passes
 /// and when it fails (a panic unwinds through the drop).
-pub struct Scratch(PathBuf);
+pub struct ScratchDir(PathBuf);
 
-impl Scratch {
+impl ScratchDir {
     /// A fresh folder `nbf-WHAT-PID`.
     pub fn new(what: &str) -> Self {
         let dir = std::env::temp_dir().join(format!("nbf-{what}-{}", std::process::id()));
@@ -79,7 +79,7 @@ impl Scratch {
     }
 }
 
-impl std::ops::Deref for Scratch {
+impl std::ops::Deref for ScratchDir {
     type Target = Path;
 
     fn deref(&self) -> &Path {
@@ -87,13 +87,13 @@ impl std::ops::Deref for Scratch {
     }
 }
 
-impl AsRef<Path> for Scratch {
+impl AsRef<Path> for ScratchDir {
     fn as_ref(&self) -> &Path {
         &self.0
     }
 }
 
-impl Drop for Scratch {
+impl Drop for ScratchDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }

@@ -34,7 +34,7 @@ impl Rng {
 
 /// How weights (or latents) are stored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Storage {
+pub enum WeightStorage {
     /// f32.
     F32,
     /// f16.
@@ -43,30 +43,30 @@ pub enum Storage {
     I8,
 }
 
-impl Storage {
+impl WeightStorage {
     /// All three.
-    pub const ALL: [Storage; 3] = [Storage::F32, Storage::F16, Storage::I8];
+    pub const ALL: [WeightStorage; 3] = [WeightStorage::F32, WeightStorage::F16, WeightStorage::I8];
 
     fn weights(self, values: Vec<f32>, cols: usize) -> TensorBuf {
         match self {
-            Storage::F32 => TensorBuf::F32(values),
-            Storage::F16 => TensorBuf::f16(&values),
-            Storage::I8 => TensorBuf::quantize_weights(&values, cols),
+            WeightStorage::F32 => TensorBuf::F32(values),
+            WeightStorage::F16 => TensorBuf::f16(&values),
+            WeightStorage::I8 => TensorBuf::quantize_weights(&values, cols),
         }
     }
 
     fn latents(self, values: Vec<f32>, cols: usize) -> TensorBuf {
         match self {
-            Storage::F32 => TensorBuf::F32(values),
-            Storage::F16 => TensorBuf::f16(&values),
-            Storage::I8 => TensorBuf::quantize_latents(&values, cols),
+            WeightStorage::F32 => TensorBuf::F32(values),
+            WeightStorage::F16 => TensorBuf::f16(&values),
+            WeightStorage::I8 => TensorBuf::quantize_latents(&values, cols),
         }
     }
 }
 
 /// The shape and storage of a sample model.
 #[derive(Debug, Clone)]
-pub struct Recipe {
+pub struct SampleModel {
     /// Separate or shared.
     pub kind: ModelKind,
     /// Octahedral side N.
@@ -79,10 +79,10 @@ pub struct Recipe {
     pub encoder_hidden: Vec<u32>,
     /// Hidden widths of the DPI network.
     pub dpi_hidden: Vec<u32>,
-    /// Storage of every weight matrix.
-    pub weights: Storage,
-    /// Storage of the transfer latents.
-    pub latents: Storage,
+    /// WeightStorage of every weight matrix.
+    pub weights: WeightStorage,
+    /// WeightStorage of the transfer latents.
+    pub latents: WeightStorage,
     /// Ship a transfer encoder (separate models only).
     pub transfer_encoder: bool,
     /// Store vertex positions.
@@ -107,7 +107,7 @@ pub struct Recipe {
     pub seed: u64,
 }
 
-impl Default for Recipe {
+impl Default for SampleModel {
     fn default() -> Self {
         Self {
             kind: ModelKind::Separate,
@@ -116,8 +116,8 @@ impl Default for Recipe {
             vertices: 3,
             encoder_hidden: vec![8],
             dpi_hidden: vec![8, 8],
-            weights: Storage::F32,
-            latents: Storage::I8,
+            weights: WeightStorage::F32,
+            latents: WeightStorage::I8,
             transfer_encoder: false,
             positions: false,
             hidden_activation: Activation::LeakyRelu(0.01),
@@ -130,7 +130,7 @@ impl Default for Recipe {
     }
 }
 
-fn network(rng: &mut Rng, widths: &[u32], storage: Storage, hidden: Activation, last: Activation) -> Vec<LayerBuf> {
+fn network(rng: &mut Rng, widths: &[u32], storage: WeightStorage, hidden: Activation, last: Activation) -> Vec<LayerBuf> {
     widths
         .windows(2)
         .enumerate()
@@ -175,7 +175,7 @@ fn coded_latents(rng: &mut Rng, vertices: u32, d: u32, clusters: u32, record_len
     TensorBuf::coded(&cluster_of, &codes, clusters, widths, codebook, record_len).expect("sample codes fit")
 }
 
-impl Recipe {
+impl SampleModel {
     /// A model shaped like the reference one, for the light update's benches: 2
     /// clusters of 183 coded directions and a 1024 -> 366 f16 light projection,
     /// dense, or with `wavelet` on each cluster's tiled Haar support (format 1.4) of
@@ -183,7 +183,7 @@ impl Recipe {
     /// when the dense one is over the budget.
     pub fn reference_shaped(n: u32, wavelet: bool) -> Self {
         let per_block = ((4 << 20) / (2 * 2 + 366 * 2)).min(n * n);
-        Recipe {
+        SampleModel {
             wavelet: wavelet.then_some((2, per_block)),
             resolution: n,
             latent_dim: 366,
@@ -191,10 +191,10 @@ impl Recipe {
             encoder_hidden: vec![],
             dpi_hidden: vec![],
             dot_product: true,
-            weights: Storage::F16,
+            weights: WeightStorage::F16,
             coded: Some((2, 64)),
             seed: 11,
-            ..Recipe::default()
+            ..SampleModel::default()
         }
     }
 

@@ -1,13 +1,13 @@
 //! Every truncation and every single-byte change of valid blobs is rejected.
 
 use nbf_format::{AlignedBytes, Blob};
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 
 fn samples() -> Vec<AlignedBytes> {
-    Storage::ALL
+    WeightStorage::ALL
         .iter()
         .map(|&weights| {
-            Recipe { weights, transfer_encoder: true, positions: true, ..Recipe::default() }.build().write().unwrap()
+            SampleModel { weights, transfer_encoder: true, positions: true, ..SampleModel::default() }.build().write().unwrap()
         })
         .collect()
 }

@@ -4,10 +4,10 @@ use nbf_format::writer::seal;
 use nbf_format::{
     AlignedBytes, Blob, Container, Dtype, FormatError, ModelKind, Role, SectionKey, SectionKind, TensorBuf,
 };
-use nbf_tests::samples::{Parts, Recipe, Storage};
+use nbf_tests::samples::{Parts, SampleModel, WeightStorage};
 
 fn valid() -> AlignedBytes {
-    Recipe { weights: Storage::I8, positions: true, ..Recipe::default() }.build().write().unwrap()
+    SampleModel { weights: WeightStorage::I8, positions: true, ..SampleModel::default() }.build().write().unwrap()
 }
 
 /// Parses `bytes` after `edit` and a fresh checksum.
@@ -213,7 +213,7 @@ fn non_finite_value() {
     let bias = key(SectionKind::DpiBias, 0, Role::Data);
     let e = parse_parts(|p| p.section_mut(bias).bytes[..4].copy_from_slice(&f32::NAN.to_le_bytes()));
     assert!(matches!(e, FormatError::NonFiniteValue { element: 0, .. }));
-    let mut model = Recipe::default().build();
+    let mut model = SampleModel::default().build();
     model.dpi[0].bias[0] = f32::INFINITY;
     assert!(matches!(model.write(), Err(FormatError::NonFiniteValue { .. })), "the writer refuses it too");
 }
@@ -247,7 +247,7 @@ fn inconsistent_metadata() {
 /// not output D + H + 1, a DPI that does not read D.
 #[test]
 fn feature_head_shapes() {
-    let features = Recipe { feature_head: Some(5), dpi_hidden: vec![], ..Recipe::default() }.build().write().unwrap();
+    let features = SampleModel { feature_head: Some(5), dpi_hidden: vec![], ..SampleModel::default() }.build().write().unwrap();
     let edited = |edit: &dyn Fn(&mut Parts)| {
         let mut parts = Parts::of(&features);
         edit(&mut parts);
@@ -290,7 +290,7 @@ fn unexpected_section() {
     });
     assert_eq!(e, FormatError::UnexpectedSection { key: extra });
     // Scales next to a float tensor.
-    let mut parts = Parts::of(&Recipe::default().build().write().unwrap());
+    let mut parts = Parts::of(&SampleModel::default().build().write().unwrap());
     let weight = key(SectionKind::DpiWeight, 0, Role::Data);
     let rows = parts.section_mut(weight).shape[0];
     let scale = key(SectionKind::DpiWeight, 0, Role::Scale);
@@ -340,10 +340,10 @@ fn bad_scale() {
 
 #[test]
 fn unrepresentable() {
-    let mut model = Recipe::default().build();
+    let mut model = SampleModel::default().build();
     model.producer = "x".repeat(65);
     assert!(matches!(model.write(), Err(FormatError::Unrepresentable { .. })));
-    let mut model = Recipe::default().build();
+    let mut model = SampleModel::default().build();
     model.latents = TensorBuf::F32(vec![0.0; 5]);
     assert!(model.write().is_err(), "a latent matrix of the wrong size is refused");
 }
@@ -391,7 +391,7 @@ fn newer_minor_with_unknown_optional_section_and_flag_parses() {
 fn bad_codes() {
     let coded = || {
         let recipe =
-            Recipe { latent_dim: 6, dpi_hidden: vec![], dot_product: true, coded: Some((2, 2)), ..Recipe::default() };
+            SampleModel { latent_dim: 6, dpi_hidden: vec![], dot_product: true, coded: Some((2, 2)), ..SampleModel::default() };
         Parts::of(&recipe.build().write().unwrap())
     };
     let widths = key(SectionKind::TransferLatents, 0, Role::CodeWidths);
@@ -409,7 +409,7 @@ fn bad_codes() {
     let mut p = coded();
     p.flags &= !nbf_format::FLAG_CODED_LATENTS;
     assert_eq!(parse(&p), FormatError::BadCodes { problem: "u8 (coded) latents without the coded-latents flag" });
-    let mut p = Parts::of(&Recipe { dot_product: true, ..Recipe::default() }.build().write().unwrap());
+    let mut p = Parts::of(&SampleModel { dot_product: true, ..SampleModel::default() }.build().write().unwrap());
     p.flags |= nbf_format::FLAG_CODED_LATENTS;
     assert_eq!(
         parse(&p),
@@ -422,14 +422,14 @@ fn bad_codes() {
 #[test]
 fn bad_support() {
     let wavelet = |resolution, blocks, per_block| {
-        let recipe = Recipe {
+        let recipe = SampleModel {
             resolution,
             latent_dim: 4,
             encoder_hidden: vec![],
             dpi_hidden: vec![],
             dot_product: true,
             wavelet: Some((blocks, per_block)),
-            ..Recipe::default()
+            ..SampleModel::default()
         };
         Parts::of(&recipe.build().write().unwrap())
     };
@@ -458,7 +458,7 @@ fn bad_support() {
     let mut p = wavelet(4, 1, 5);
     p.flags &= !nbf_format::FLAG_WAVELET_LIGHT;
     assert!(matches!(parse(&p), FormatError::UnexpectedSection { .. } | FormatError::WrongShape { .. }));
-    let mut p = Parts::of(&Recipe { dot_product: true, ..Recipe::default() }.build().write().unwrap());
+    let mut p = Parts::of(&SampleModel { dot_product: true, ..SampleModel::default() }.build().write().unwrap());
     p.flags |= nbf_format::FLAG_WAVELET_LIGHT;
     assert_eq!(parse(&p), FormatError::MissingSection { key: support });
     // The weight must have the support's columns.

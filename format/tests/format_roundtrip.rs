@@ -4,7 +4,7 @@ use nbf_format::writer::write_container;
 use nbf_format::{
     Blob, Container, Dtype, Latents, MatrixData, ModelKind, QuantParams, RawSection, SectionKey, TensorBuf,
 };
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 use proptest::prelude::*;
 
 fn dtype() -> impl Strategy<Value = Dtype> {
@@ -67,10 +67,10 @@ proptest! {
     ) {
         // The feature head (1.3) holds the dot product: the two exclude each other.
         let dot_product = dot_product && feature_head.is_none();
-        let recipe = Recipe {
+        let recipe = SampleModel {
             kind: if shared { ModelKind::Shared } else { ModelKind::Separate },
             resolution, latent_dim, vertices, encoder_hidden, dpi_hidden,
-            weights: Storage::ALL[weights], latents: Storage::ALL[latents],
+            weights: WeightStorage::ALL[weights], latents: WeightStorage::ALL[latents],
             transfer_encoder, positions, dot_product, seed, hidden_activation: nbf_format::Activation::Relu,
             coded: None, feature_head, wavelet: None,
         };
@@ -124,7 +124,7 @@ proptest! {
 #[test]
 fn dequantized_rows_match_the_written_values() {
     let model =
-        Recipe { weights: Storage::I8, latents: Storage::I8, vertices: 17, latent_dim: 7, ..Recipe::default() }.build();
+        SampleModel { weights: WeightStorage::I8, latents: WeightStorage::I8, vertices: 17, latent_dim: 7, ..SampleModel::default() }.build();
     let blob = model.write().unwrap();
     let parsed = Blob::parse(&blob).unwrap();
     let Latents::Matrix(m) = parsed.latents() else { panic!("int8 latents are a matrix") };
@@ -172,12 +172,12 @@ fn coded_latents_round_trip() {
         let latents =
             TensorBuf::coded(&cluster_of, &codes, clusters, widths.clone(), codebook.clone(), record_len).unwrap();
         let TensorBuf::Coded { records, .. } = &latents else { unreachable!() };
-        let mut buf = Recipe {
+        let mut buf = SampleModel {
             latent_dim: clusters * block as u32,
             vertices,
             dpi_hidden: vec![],
             dot_product: true,
-            ..Recipe::default()
+            ..SampleModel::default()
         }
         .build();
         buf.latents = latents.clone();

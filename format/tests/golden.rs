@@ -10,29 +10,29 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use nbf_format::{AlignedBytes, Blob, ModelKind, Values};
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 use nbf_tests::workspace_root;
 
-fn recipes_v1_0() -> Vec<(&'static str, Recipe)> {
-    let small = Recipe {
+fn recipes_v1_0() -> Vec<(&'static str, SampleModel)> {
+    let small = SampleModel {
         resolution: 2,
         latent_dim: 2,
         vertices: 3,
         encoder_hidden: vec![3],
         dpi_hidden: vec![3],
-        ..Recipe::default()
+        ..SampleModel::default()
     };
     vec![
-        ("separate_f32", Recipe { weights: Storage::F32, latents: Storage::I8, seed: 10, ..small.clone() }),
+        ("separate_f32", SampleModel { weights: WeightStorage::F32, latents: WeightStorage::I8, seed: 10, ..small.clone() }),
         (
             "shared_f16",
-            Recipe { kind: ModelKind::Shared, weights: Storage::F16, latents: Storage::F16, seed: 11, ..small.clone() },
+            SampleModel { kind: ModelKind::Shared, weights: WeightStorage::F16, latents: WeightStorage::F16, seed: 11, ..small.clone() },
         ),
         (
             "separate_i8_full",
-            Recipe {
-                weights: Storage::I8,
-                latents: Storage::I8,
+            SampleModel {
+                weights: WeightStorage::I8,
+                latents: WeightStorage::I8,
                 transfer_encoder: true,
                 positions: true,
                 seed: 12,
@@ -43,23 +43,23 @@ fn recipes_v1_0() -> Vec<(&'static str, Recipe)> {
 }
 
 /// 1.1 adds the dot-product head (flag bit 0).
-fn recipes_v1_1() -> Vec<(&'static str, Recipe)> {
-    let small = Recipe {
+fn recipes_v1_1() -> Vec<(&'static str, SampleModel)> {
+    let small = SampleModel {
         resolution: 2,
         latent_dim: 2,
         vertices: 3,
         encoder_hidden: vec![],
         dpi_hidden: vec![3],
         dot_product: true,
-        ..Recipe::default()
+        ..SampleModel::default()
     };
-    vec![("separate_dot_f16", Recipe { weights: Storage::F16, latents: Storage::I8, seed: 13, ..small })]
+    vec![("separate_dot_f16", SampleModel { weights: WeightStorage::F16, latents: WeightStorage::I8, seed: 13, ..small })]
 }
 
 /// 1.2 adds coded latents (flag bit 1, dtype u8, code widths and codebook) and a DPI
 /// of no layers under the dot-product head.
-fn recipes_v1_2() -> Vec<(&'static str, Recipe)> {
-    let small = Recipe {
+fn recipes_v1_2() -> Vec<(&'static str, SampleModel)> {
+    let small = SampleModel {
         resolution: 2,
         latent_dim: 6,
         vertices: 3,
@@ -67,35 +67,35 @@ fn recipes_v1_2() -> Vec<(&'static str, Recipe)> {
         dpi_hidden: vec![],
         dot_product: true,
         coded: Some((2, 2)),
-        ..Recipe::default()
+        ..SampleModel::default()
     };
     vec![
-        ("coded_dot_only_f16", Recipe { weights: Storage::F16, seed: 14, ..small.clone() }),
+        ("coded_dot_only_f16", SampleModel { weights: WeightStorage::F16, seed: 14, ..small.clone() }),
         (
             "coded_dpi_f32",
-            Recipe { weights: Storage::F32, dpi_hidden: vec![3], coded: Some((1, 3)), seed: 15, ..small },
+            SampleModel { weights: WeightStorage::F32, dpi_hidden: vec![3], coded: Some((1, 3)), seed: 15, ..small },
         ),
     ]
 }
 
 /// 1.3 adds the feature head (flag bit 2): the DPI reads `z_T` alone, the light
 /// latent weighs its features.
-fn recipes_v1_3() -> Vec<(&'static str, Recipe)> {
-    let small = Recipe {
+fn recipes_v1_3() -> Vec<(&'static str, SampleModel)> {
+    let small = SampleModel {
         resolution: 2,
         latent_dim: 3,
         vertices: 3,
         encoder_hidden: vec![],
         dpi_hidden: vec![],
         feature_head: Some(4),
-        ..Recipe::default()
+        ..SampleModel::default()
     };
     vec![
-        ("features_i8_f16", Recipe { weights: Storage::F16, latents: Storage::I8, seed: 16, ..small.clone() }),
+        ("features_i8_f16", SampleModel { weights: WeightStorage::F16, latents: WeightStorage::I8, seed: 16, ..small.clone() }),
         (
             "features_coded_f32",
-            Recipe {
-                weights: Storage::F32,
+            SampleModel {
+                weights: WeightStorage::F32,
                 dpi_hidden: vec![3],
                 latent_dim: 4,
                 coded: Some((2, 2)),
@@ -108,21 +108,21 @@ fn recipes_v1_3() -> Vec<(&'static str, Recipe)> {
 
 /// 1.4 adds the wavelet light encoder (flag bit 3): the first light encoder layer
 /// reads tiled Haar coefficients at a support of 2 blocks.
-fn recipes_v1_4() -> Vec<(&'static str, Recipe)> {
+fn recipes_v1_4() -> Vec<(&'static str, SampleModel)> {
     vec![(
         "wavelet_i8_f32",
-        Recipe {
+        SampleModel {
             resolution: 4,
             latent_dim: 4,
             vertices: 3,
             encoder_hidden: vec![],
             dpi_hidden: vec![],
             dot_product: true,
-            weights: Storage::I8,
-            latents: Storage::F32,
+            weights: WeightStorage::I8,
+            latents: WeightStorage::F32,
             wavelet: Some((2, 5)),
             seed: 19,
-            ..Recipe::default()
+            ..SampleModel::default()
         },
     )]
 }

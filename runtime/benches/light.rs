@@ -18,7 +18,7 @@ use glam::Quat;
 use nbf_runtime::resample::{Equirect, PreparedMap, equirect_direction, resample_equirect};
 use nbf_runtime::sky::{Sky, SkyParams};
 use nbf_runtime::{Light, Model, Scratch};
-use nbf_tests::samples::Recipe;
+use nbf_tests::samples::SampleModel;
 
 /// The resolution: 32 unless `NBF_LIGHT_RES` says otherwise.
 fn resolution() -> u32 {
@@ -27,7 +27,7 @@ fn resolution() -> u32 {
 const GROUP: &str = "light_update";
 
 fn reference_shaped_blob(n: u32, wavelet: bool) -> nbf_format::AlignedBytes {
-    Recipe::reference_shaped(n, wavelet).build().write().unwrap()
+    SampleModel::reference_shaped(n, wavelet).build().write().unwrap()
 }
 
 fn sun(frame: u32) -> SkyParams {

@@ -16,7 +16,7 @@ use nbf_format::{Activation, Blob, Network};
 use nbf_runtime::kernel::{fma_probe, fma_probe_flops};
 use nbf_runtime::{Kernel, Lighting, Model, Scratch, TableEntry};
 use nbf_tests::reference::test_environment;
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 
 const BATCH: usize = 4096;
 const LATENT: u32 = 64;
@@ -26,18 +26,18 @@ const PROBE_ITERATIONS: u64 = 1 << 20;
 const PARALLEL_BATCH: usize = 65536;
 const THREADS_GROUP: &str = "shade_threads";
 
-fn recipe(width: u32, weights: Storage) -> Recipe {
-    Recipe {
+fn recipe(width: u32, weights: WeightStorage) -> SampleModel {
+    SampleModel {
         resolution: 16,
         latent_dim: LATENT,
         vertices: BATCH as u32,
         encoder_hidden: vec![128],
         dpi_hidden: vec![width; 3],
         weights,
-        latents: Storage::I8,
+        latents: WeightStorage::I8,
         hidden_activation: Activation::LeakyRelu(0.01),
         seed: 3,
-        ..Recipe::default()
+        ..SampleModel::default()
     }
 }
 
@@ -107,17 +107,17 @@ fn flops_per_vertex(blob: &Blob<'_>) -> f64 {
 /// allocation of a trained model (2.1 bits per direction on average, 1 to 8), records
 /// of 64 bytes, f16 light projection, no DPI layers.
 fn coded_blob(vertices: usize) -> Vec<u8> {
-    let mut recipe = Recipe {
+    let mut recipe = SampleModel {
         resolution: 16,
         latent_dim: 4 * 236,
         vertices: vertices as u32,
         encoder_hidden: vec![],
         dpi_hidden: vec![],
         dot_product: true,
-        weights: Storage::F16,
+        weights: WeightStorage::F16,
         coded: Some((4, 64)),
         seed: 5,
-        ..Recipe::default()
+        ..SampleModel::default()
     }
     .build();
     let counts = [(8u8, 4usize), (7, 4), (6, 6), (5, 6), (4, 14), (3, 30), (2, 60), (1, 111), (0, 1)];
@@ -136,17 +136,17 @@ fn coded_blob(vertices: usize) -> Vec<u8> {
 /// A linear model with nothing beyond the dot product: D = 64 int8 latents (per-
 /// dimension scale and zero point), no DPI layers (format 1.2).
 fn dot_i8_blob() -> Vec<u8> {
-    Recipe {
+    SampleModel {
         resolution: 16,
         latent_dim: LATENT,
         vertices: BATCH as u32,
         encoder_hidden: vec![],
         dpi_hidden: vec![],
         dot_product: true,
-        weights: Storage::F16,
-        latents: Storage::I8,
+        weights: WeightStorage::F16,
+        latents: WeightStorage::I8,
         seed: 7,
-        ..Recipe::default()
+        ..SampleModel::default()
     }
     .build()
     .write()
@@ -158,17 +158,17 @@ fn dot_i8_blob() -> Vec<u8> {
 /// latents, a feature head of `features` leaky-ReLU units (f16 weights) whose outputs
 /// the light weighs with z_T.
 fn feature_head_blob(features: u32) -> Vec<u8> {
-    Recipe {
+    SampleModel {
         resolution: 16,
         latent_dim: LATENT,
         vertices: BATCH as u32,
         encoder_hidden: vec![],
         dpi_hidden: vec![],
         feature_head: Some(features),
-        weights: Storage::F16,
-        latents: Storage::I8,
+        weights: WeightStorage::F16,
+        latents: WeightStorage::I8,
         seed: 8,
-        ..Recipe::default()
+        ..SampleModel::default()
     }
     .build()
     .write()
@@ -208,14 +208,14 @@ fn main() {
         let mut group = c.benchmark_group(format!("shade_d64_w{width}"));
         group.throughput(Throughput::Elements(BATCH as u64));
         let env = test_environment(16, 1);
-        let f32_bytes = recipe(width, Storage::F32).build().write().unwrap();
+        let f32_bytes = recipe(width, WeightStorage::F32).build().write().unwrap();
         let naive = Naive::new(&Blob::parse(&f32_bytes).unwrap());
         let model = Model::parse(&f32_bytes).unwrap();
         let light = model.encode_light(&env).unwrap();
         let light_latents: [Vec<f32>; 3] = std::array::from_fn(|c| light.latent(c).to_vec());
         let mut out = vec![[0.0f32; 3]; BATCH];
         group.bench_function("naive_f32", |b| b.iter(|| naive.shade(black_box(&light_latents), &mut out)));
-        for weights in Storage::ALL {
+        for weights in WeightStorage::ALL {
             let bytes = recipe(width, weights).build().write().unwrap();
             let model = Model::parse(&bytes).unwrap();
             let light = model.encode_light(&env).unwrap();
@@ -357,7 +357,7 @@ fn report() {
     println!("\nsingle-core f32 FMA peak ({}): {:.1} GFLOP/s", best.name(), peak * 1e-9);
     for width in WIDTHS {
         let group = format!("shade_d64_w{width}");
-        let flops = flops_per_vertex(&Blob::parse(&recipe(width, Storage::F32).build().write().unwrap()).unwrap());
+        let flops = flops_per_vertex(&Blob::parse(&recipe(width, WeightStorage::F32).build().write().unwrap()).unwrap());
         let Some(naive) = nbf_tests::criterion_mean_seconds(&group, "naive_f32") else { continue };
         println!("\nD = 64, hidden {width} x 3, {BATCH} vertices, {:.0} kFLOP per vertex", flops / 1e3);
         println!("{:<18} {:>14} {:>10} {:>10}", "path", "vertices/s", "x naive", "of peak");
@@ -368,7 +368,7 @@ fn report() {
             1.0,
             100.0 * BATCH as f64 / naive * flops / peak
         );
-        for weights in Storage::ALL {
+        for weights in WeightStorage::ALL {
             for kernel in kernels() {
                 let name = format!("{}_{}", kernel.name(), format!("{weights:?}").to_lowercase());
                 if let Some(t) = nbf_tests::criterion_mean_seconds(&group, &name) {

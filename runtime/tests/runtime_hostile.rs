@@ -5,7 +5,7 @@
 use nbf_runtime::resample::{Equirect, resample_equirect};
 use nbf_runtime::{Error, Light, Model, Scratch, TableEntry};
 use nbf_tests::reference::test_environment;
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 
 /// Engines' smallest worker stacks (Rust's own default is 2 MB): the bound of
 /// optimized builds, which engines ship. An unoptimized build (the fast tier's
@@ -13,46 +13,46 @@ use nbf_tests::samples::{Recipe, Storage};
 /// 8 times as much.
 const SMALL_STACK: usize = if cfg!(debug_assertions) { 256 * 1024 } else { 32 * 1024 };
 
-fn dpi_recipe() -> Recipe {
-    Recipe {
+fn dpi_recipe() -> SampleModel {
+    SampleModel {
         resolution: 8,
         latent_dim: 32,
         vertices: 203,
         dpi_hidden: vec![64, 64],
-        weights: Storage::F16,
-        ..Recipe::default()
+        weights: WeightStorage::F16,
+        ..SampleModel::default()
     }
 }
 
-fn dot_product_recipe() -> Recipe {
-    Recipe {
+fn dot_product_recipe() -> SampleModel {
+    SampleModel {
         resolution: 8,
         latent_dim: 64,
         vertices: 203,
         dpi_hidden: vec![],
         coded: Some((4, 64)),
-        ..Recipe::default()
+        ..SampleModel::default()
     }
 }
 
 /// The neural recipe's shape (1.3): int8 latents, a feature head of the widest layer.
-fn feature_head_recipe() -> Recipe {
-    Recipe {
+fn feature_head_recipe() -> SampleModel {
+    SampleModel {
         resolution: 8,
         latent_dim: 64,
         vertices: 203,
         encoder_hidden: vec![],
         dpi_hidden: vec![],
         feature_head: Some(256),
-        weights: Storage::F16,
-        ..Recipe::default()
+        weights: WeightStorage::F16,
+        ..SampleModel::default()
     }
 }
 
 /// nbf's coded recipe at 128 within its budget (1.4): the light's projection on a
 /// tiled Haar support per cluster.
-fn wavelet_recipe() -> Recipe {
-    Recipe { wavelet: Some((4, 40)), weights: Storage::F16, ..dot_product_recipe() }
+fn wavelet_recipe() -> SampleModel {
+    SampleModel { wavelet: Some((4, 40)), weights: WeightStorage::F16, ..dot_product_recipe() }
 }
 
 fn on_small_stack<T: Send>(body: impl FnOnce() -> T + Send) -> T {
@@ -167,9 +167,9 @@ fn a_light_is_bound_to_its_parse_not_to_equal_bytes() {
 fn a_scratch_kept_across_models_and_shading_gives_what_a_fresh_one_gives() {
     let blobs: Vec<_> = [
         dpi_recipe(),
-        Recipe { resolution: 16, ..wavelet_recipe() },
+        SampleModel { resolution: 16, ..wavelet_recipe() },
         wavelet_recipe(),
-        Recipe { resolution: 16, ..dot_product_recipe() },
+        SampleModel { resolution: 16, ..dot_product_recipe() },
     ]
     .iter()
     .map(|r| r.build().write().unwrap())

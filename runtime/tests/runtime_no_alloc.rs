@@ -10,7 +10,7 @@ use std::cell::Cell;
 
 use nbf_runtime::{Model, Scratch, TableEntry};
 use nbf_tests::reference::test_environment;
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 
 struct Counting;
 
@@ -41,14 +41,14 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn parse_encode_and_shade_do_not_allocate() {
-    for weights in Storage::ALL {
-        let recipe = Recipe {
+    for weights in WeightStorage::ALL {
+        let recipe = SampleModel {
             resolution: 8,
             latent_dim: 64,
             vertices: 100,
             dpi_hidden: vec![128, 128],
             weights,
-            ..Recipe::default()
+            ..SampleModel::default()
         };
         let bytes = recipe.build().write().unwrap();
         let env = test_environment(8, 1);
@@ -69,7 +69,7 @@ fn parse_encode_and_shade_do_not_allocate() {
 
 #[test]
 fn light_tables_do_not_allocate() {
-    let recipe = Recipe {
+    let recipe = SampleModel {
         resolution: 8,
         latent_dim: 64,
         vertices: 100,
@@ -77,7 +77,7 @@ fn light_tables_do_not_allocate() {
         dpi_hidden: vec![],
         dot_product: true,
         coded: Some((4, 64)),
-        ..Recipe::default()
+        ..SampleModel::default()
     };
     let bytes = recipe.build().write().unwrap();
     let model = Model::parse(&bytes).unwrap();

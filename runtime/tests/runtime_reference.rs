@@ -10,7 +10,7 @@
 use nbf_format::{Activation, Blob};
 use nbf_runtime::{Error, Kernel, Model, Scratch};
 use nbf_tests::reference;
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 
 const ALBEDO: [f32; 3] = [0.8, 0.7, 0.6];
 
@@ -19,7 +19,7 @@ fn relative_error(got: [f32; 3], want: [f64; 3], scale: [f64; 3]) -> f64 {
 }
 
 /// Max relative error on y between each available kernel and the reference.
-fn check(recipe: &Recipe, tolerance: f64) {
+fn check(recipe: &SampleModel, tolerance: f64) {
     let bytes = recipe.build().write().unwrap();
     let blob = Blob::parse(&bytes).unwrap();
     let model = Model::parse(&bytes).unwrap();
@@ -54,19 +54,19 @@ fn every_kernel_and_dtype_matches_the_reference_on_many_shapes() {
             (vec![128, 96, 64], Activation::Tanh),
             (vec![256, 128, 256, 33], Activation::Softplus),
         ] {
-            for weights in Storage::ALL {
+            for weights in WeightStorage::ALL {
                 seed += 1;
-                let recipe = Recipe {
+                let recipe = SampleModel {
                     resolution: 8,
                     latent_dim: d,
                     vertices: 37,
                     encoder_hidden: vec![48],
                     dpi_hidden: widths.clone(),
                     weights,
-                    latents: Storage::ALL[seed as usize % 3],
+                    latents: WeightStorage::ALL[seed as usize % 3],
                     hidden_activation: activation,
                     seed,
-                    ..Recipe::default()
+                    ..SampleModel::default()
                 };
                 check(&recipe, 1e-3);
             }
@@ -76,9 +76,9 @@ fn every_kernel_and_dtype_matches_the_reference_on_many_shapes() {
 
 #[test]
 fn the_dot_product_head_matches_the_reference() {
-    for (seed, weights) in (40..).zip(Storage::ALL) {
+    for (seed, weights) in (40..).zip(WeightStorage::ALL) {
         for d in [3u32, 16, 64] {
-            let recipe = Recipe {
+            let recipe = SampleModel {
                 resolution: 8,
                 latent_dim: d,
                 vertices: 21,
@@ -87,7 +87,7 @@ fn the_dot_product_head_matches_the_reference() {
                 weights,
                 dot_product: true,
                 seed,
-                ..Recipe::default()
+                ..SampleModel::default()
             };
             let bytes = recipe.build().write().unwrap();
             assert_eq!(bytes[10], 1, "a blob with the dot product is format 1.1");
@@ -100,25 +100,25 @@ fn the_dot_product_head_matches_the_reference() {
 /// every weight dtype: the network of z_T once per vertex, weighed by the light.
 #[test]
 fn the_feature_head_matches_the_reference() {
-    for (seed, weights) in (80..).zip(Storage::ALL) {
+    for (seed, weights) in (80..).zip(WeightStorage::ALL) {
         for (d, dpi_hidden, features, coded) in [
             (4u32, vec![], 5u32, None),
             (64, vec![], 256, None),
             (64, vec![96], 128, None),
             (32, vec![], 48, Some((2, 24))),
         ] {
-            let recipe = Recipe {
+            let recipe = SampleModel {
                 resolution: 8,
                 latent_dim: d,
                 vertices: 37,
                 encoder_hidden: vec![],
                 dpi_hidden,
                 weights,
-                latents: Storage::ALL[seed as usize % 3],
+                latents: WeightStorage::ALL[seed as usize % 3],
                 feature_head: Some(features),
                 coded,
                 seed,
-                ..Recipe::default()
+                ..SampleModel::default()
             };
             let bytes = recipe.build().write().unwrap();
             assert_eq!(bytes[10], 3, "a feature head is format 1.3");
@@ -134,7 +134,7 @@ fn the_feature_head_matches_the_reference() {
 fn coded_latents_match_the_reference_with_and_without_a_dpi() {
     for (seed, (clusters, record_len, d)) in (60..).zip([(1, 8, 12), (2, 64, 96), (4, 64, 240), (4, 20, 64)]) {
         for dpi_hidden in [vec![], vec![16]] {
-            let recipe = Recipe {
+            let recipe = SampleModel {
                 resolution: 8,
                 latent_dim: d,
                 vertices: 41,
@@ -143,7 +143,7 @@ fn coded_latents_match_the_reference_with_and_without_a_dpi() {
                 dot_product: true,
                 coded: Some((clusters, record_len)),
                 seed,
-                ..Recipe::default()
+                ..SampleModel::default()
             };
             let bytes = recipe.build().write().unwrap();
             assert_eq!(bytes[10], 2, "coded latents are format 1.2");
@@ -156,7 +156,7 @@ fn coded_latents_match_the_reference_with_and_without_a_dpi() {
 #[test]
 fn a_single_layer_dpi_and_odd_sizes_work() {
     for (vertices, dpi_hidden) in [(1, vec![]), (16, vec![5]), (17, vec![7, 3]), (100, vec![])] {
-        let recipe = Recipe { resolution: 5, latent_dim: 3, vertices, dpi_hidden, seed: 99, ..Recipe::default() };
+        let recipe = SampleModel { resolution: 5, latent_dim: 3, vertices, dpi_hidden, seed: 99, ..SampleModel::default() };
         check(&recipe, 1e-3);
     }
 }
@@ -167,18 +167,18 @@ fn a_single_layer_dpi_and_odd_sizes_work() {
 /// largest weight, and errors add up over layers.
 #[test]
 fn int8_weights_stay_within_the_stated_bound() {
-    let base = Recipe {
+    let base = SampleModel {
         resolution: 8,
         latent_dim: 64,
         vertices: 64,
         encoder_hidden: vec![64],
         dpi_hidden: vec![128, 128],
-        latents: Storage::F32,
+        latents: WeightStorage::F32,
         seed: 5,
-        ..Recipe::default()
+        ..SampleModel::default()
     };
     let shade = |weights| {
-        let bytes = Recipe { weights, ..base.clone() }.build().write().unwrap();
+        let bytes = SampleModel { weights, ..base.clone() }.build().write().unwrap();
         let model = Model::parse(&bytes).unwrap();
         let env = reference::test_environment(8, 5);
         let light = model.encode_light(&env).unwrap();
@@ -186,8 +186,8 @@ fn int8_weights_stay_within_the_stated_bound() {
         model.shade(&light, 0, [1.0; 3], &mut out).unwrap();
         (out, light.energy())
     };
-    let (exact, energy) = shade(Storage::F32);
-    let (quantized, _) = shade(Storage::I8);
+    let (exact, energy) = shade(WeightStorage::F32);
+    let (quantized, _) = shade(WeightStorage::I8);
     let mut worst = 0.0f64;
     for (a, b) in exact.iter().zip(&quantized) {
         for c in 0..3 {
@@ -201,7 +201,7 @@ fn int8_weights_stay_within_the_stated_bound() {
 
 #[test]
 fn bad_arguments_are_errors() {
-    let bytes = Recipe { vertices: 10, ..Recipe::default() }.build().write().unwrap();
+    let bytes = SampleModel { vertices: 10, ..SampleModel::default() }.build().write().unwrap();
     let model = Model::parse(&bytes).unwrap();
     let env = reference::test_environment(4, 1);
     assert_eq!(model.encode_light(&env[..15]).unwrap_err(), Error::WrongLength { expected: 16, actual: 15 });
@@ -213,17 +213,17 @@ fn bad_arguments_are_errors() {
     assert!(model.shade(&light, 6, [1.0; 3], &mut out).is_ok());
     assert!(matches!(model.shade(&light, 7, [1.0; 3], &mut out), Err(Error::VertexRange { first: 7, count: 4, .. })));
     assert!(matches!(model.shade(&light, u32::MAX, [1.0; 3], &mut out), Err(Error::VertexRange { .. })));
-    let other = Recipe { vertices: 10, seed: 2, ..Recipe::default() }.build().write().unwrap();
+    let other = SampleModel { vertices: 10, seed: 2, ..SampleModel::default() }.build().write().unwrap();
     let other = Model::parse(&other).unwrap();
     assert_eq!(other.shade(&light, 0, [1.0; 3], &mut out).unwrap_err(), Error::LightMismatch);
-    let wide = Recipe { dpi_hidden: vec![300], ..Recipe::default() }.build().write().unwrap();
+    let wide = SampleModel { dpi_hidden: vec![300], ..SampleModel::default() }.build().write().unwrap();
     assert!(matches!(Model::parse(&wide), Err(Error::Unsupported { .. })));
     assert!(matches!(Model::parse(&bytes[..100]), Err(Error::Format(_))));
 }
 
 #[test]
 fn negative_radiance_counts_as_zero() {
-    let bytes = Recipe::default().build().write().unwrap();
+    let bytes = SampleModel::default().build().write().unwrap();
     let model = Model::parse(&bytes).unwrap();
     let env = reference::test_environment(4, 3);
     let mut negative = env.clone();
@@ -238,14 +238,14 @@ fn negative_radiance_counts_as_zero() {
 /// several, a hidden layer after it or none, every weight dtype.
 #[test]
 fn the_wavelet_light_encoder_matches_the_reference() {
-    for (seed, weights) in (120..).zip(Storage::ALL) {
+    for (seed, weights) in (120..).zip(WeightStorage::ALL) {
         for (resolution, latent_dim, encoder_hidden, blocks, per_block, coded) in [
             (4u32, 4u32, vec![], 1u32, 16u32, None),
             (8, 8, vec![], 2, 20, None),
             (64, 16, vec![], 4, 300, Some((4, 8))),
             (64, 8, vec![16], 16, 40, None),
         ] {
-            let recipe = Recipe {
+            let recipe = SampleModel {
                 resolution,
                 latent_dim,
                 vertices: 19,
@@ -256,7 +256,7 @@ fn the_wavelet_light_encoder_matches_the_reference() {
                 coded,
                 wavelet: Some((blocks, per_block)),
                 seed,
-                ..Recipe::default()
+                ..SampleModel::default()
             };
             let bytes = recipe.build().write().unwrap();
             assert_eq!(bytes[10], 4, "a blob with a wavelet light encoder is format 1.4");

@@ -5,22 +5,22 @@
 
 use nbf_runtime::{Error, Lighting, Model, TableEntry};
 use nbf_tests::reference::test_environment;
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 
 const VERTICES: u32 = 3000;
 
-fn coded(clusters: u32, record_len: u32, seed: u64) -> Recipe {
-    Recipe {
+fn coded(clusters: u32, record_len: u32, seed: u64) -> SampleModel {
+    SampleModel {
         resolution: 8,
         latent_dim: 96,
         vertices: VERTICES,
         encoder_hidden: vec![],
         dpi_hidden: vec![],
         dot_product: true,
-        weights: Storage::F16,
+        weights: WeightStorage::F16,
         coded: Some((clusters, record_len)),
         seed,
-        ..Recipe::default()
+        ..SampleModel::default()
     }
 }
 
@@ -82,7 +82,7 @@ fn tables_that_belong_elsewhere_are_refused() {
     assert!(matches!(model.shade_table(&table, 0, [f32::NAN; 3], &mut out), Err(Error::OutOfRange { .. })));
 
     // A model without coded latents has no table.
-    let int8 = Recipe { coded: None, latents: Storage::I8, ..coded(1, 64, 3) }.build().write().unwrap();
+    let int8 = SampleModel { coded: None, latents: WeightStorage::I8, ..coded(1, 64, 3) }.build().write().unwrap();
     let int8 = Model::parse(&int8).unwrap();
     assert_eq!(int8.light_table_len(), 0);
     let int8_light = int8.encode_light(&test_environment(8, 1)).unwrap();

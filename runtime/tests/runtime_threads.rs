@@ -3,7 +3,7 @@
 
 use nbf_runtime::{Light, Model};
 use nbf_tests::reference::test_environment;
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 
 fn assert_sync<T: Sync>() {}
 
@@ -11,13 +11,13 @@ fn assert_sync<T: Sync>() {}
 fn many_threads_equal_one() {
     assert_sync::<Model<'_>>();
     assert_sync::<Light>();
-    let recipe = Recipe {
+    let recipe = SampleModel {
         resolution: 8,
         latent_dim: 32,
         vertices: 1000,
         dpi_hidden: vec![64, 64],
-        weights: Storage::F16,
-        ..Recipe::default()
+        weights: WeightStorage::F16,
+        ..SampleModel::default()
     };
     let bytes = recipe.build().write().unwrap();
     let model = Model::parse(&bytes).unwrap();

@@ -13,22 +13,22 @@ use nbf_format::{Activation, Blob};
 use nbf_runtime::kernel::{fma_probe, fma_probe_flops};
 use nbf_runtime::{Kernel, Model, Scratch};
 use nbf_tests::reference::test_environment;
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 
 const BATCH: usize = 4096;
 const WIDTHS: [u32; 2] = [64, 128];
 
-fn recipe(width: u32) -> Recipe {
-    Recipe {
+fn recipe(width: u32) -> SampleModel {
+    SampleModel {
         resolution: 16,
         latent_dim: 64,
         vertices: BATCH as u32,
         encoder_hidden: vec![128],
         dpi_hidden: vec![width; 3],
-        weights: Storage::F32,
-        latents: Storage::I8,
+        weights: WeightStorage::F32,
+        latents: WeightStorage::I8,
         seed: 3,
-        ..Recipe::default()
+        ..SampleModel::default()
     }
 }
 

@@ -11,7 +11,7 @@ use std::time::Instant;
 use glam::Vec2;
 use nbf_runtime::octahedral::Octahedral;
 use nbf_trainer::io::mesh::{UpAxis, load};
-use nbf_trainer::scene::raycast::Scene;
+use nbf_trainer::scene::raycast::RayScene;
 
 #[cfg(feature = "embree")]
 #[allow(unsafe_code)]
@@ -90,7 +90,7 @@ fn main() {
     let (mut mesh, _) = load(&root, UpAxis::Y).unwrap();
     mesh.add_floor(3.0, 64);
     let build = Instant::now();
-    let scene = Scene::new(&mesh.positions, &mesh.triangles);
+    let scene = RayScene::new(&mesh.positions, &mesh.triangles);
     println!(
         "dragon_vrip_res2 + floor: {} triangles, BVH built in {:.2} s",
         scene.triangle_count(),

@@ -5,7 +5,7 @@ mod common;
 use glam::Vec3;
 use nbf_trainer::io::mesh::{Mesh, area_weighted_normals};
 use nbf_trainer::scene::bake::{BakeSettings, bake_range, bake_vertex};
-use nbf_trainer::scene::raycast::Scene;
+use nbf_trainer::scene::raycast::RayScene;
 use nbf_trainer::scene::truth::solid_angles;
 
 /// A mesh of triangles plus extra isolated vertices (the points we bake).
@@ -15,7 +15,7 @@ fn scene(positions: Vec<Vec3>, triangles: Vec<[u32; 3]>) -> Mesh {
 }
 
 fn bake_point(mesh: &Mesh, p: Vec3, n: Vec3, settings: &BakeSettings) -> Vec<f32> {
-    let scene = Scene::new(&mesh.positions, &mesh.triangles);
+    let scene = RayScene::new(&mesh.positions, &mesh.triangles);
     let mut out = vec![half::f16::ZERO; (settings.resolution * settings.resolution) as usize];
     bake_vertex(&scene, settings, 0, p, n, 1e-4, &mut out);
     out.iter().map(|x| x.to_f32()).collect()
@@ -58,7 +58,7 @@ fn a_point_inside_a_closed_box_sees_nothing() {
     let triangles = faces.iter().flat_map(|f| [[f[0], f[1], f[2]], [f[0], f[2], f[3]]]).collect();
     let cube = scene(c, triangles);
     let inside = Vec3::new(0.1, -0.2, 0.3);
-    let tracer = Scene::new(&cube.positions, &cube.triangles);
+    let tracer = RayScene::new(&cube.positions, &cube.triangles);
     for axis in [Vec3::X, Vec3::Y, Vec3::Z, -Vec3::X, -Vec3::Y, -Vec3::Z] {
         assert!(!tracer.unoccluded(inside, axis), "a ray along {axis} escaped the box");
     }
@@ -96,7 +96,7 @@ fn a_disc_overhead_hides_a_known_cone() {
 fn a_bake_is_bit_identical_across_runs_and_thread_counts() {
     // A small bumpy grid that shadows itself.
     let mesh = common::bumpy_grid(12, 0.0, 0.1, 17.0, 13.0);
-    let scene = Scene::new(&mesh.positions, &mesh.triangles);
+    let scene = RayScene::new(&mesh.positions, &mesh.triangles);
     let settings = BakeSettings { resolution: 8, rays_per_texel: 3, seed: 42, ..BakeSettings::default() };
     let bake = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();

@@ -73,7 +73,7 @@ fn each_range_is_in_the_help() {
 #[test]
 fn train_flags_of_another_recipe_are_refused() {
     let configs = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
-    let coded = format!("{configs}/reference.toml");
+    let coded = format!("{configs}/coded.toml");
     let neural = format!("{configs}/neural.toml");
     for (config, flag, value, says) in [
         (&coded, "--epochs", "3", "the coded recipe solves stage 1"),

@@ -9,8 +9,8 @@ fn nbf() -> Command {
     Command::new(env!("CARGO_BIN_EXE_nbf"))
 }
 
-fn scratch(name: &str) -> nbf_tests::Scratch {
-    nbf_tests::Scratch::new(&format!("cli-outputs-{name}"))
+fn scratch(name: &str) -> nbf_tests::ScratchDir {
+    nbf_tests::ScratchDir::new(&format!("cli-outputs-{name}"))
 }
 
 fn demo_mesh() -> PathBuf {

@@ -6,11 +6,11 @@ mod common;
 use nbf_trainer::io::image::load_equirect;
 use nbf_trainer::io::mesh::Mesh;
 use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
-use nbf_trainer::scene::bake::{Bake, BakeSettings, Storage, bake_to_file, merge, visibility_words};
+use nbf_trainer::scene::bake::{Bake, BakeSettings, BakeStorage, bake_to_file, merge, visibility_words};
 
 /// A test's own scratch folder, removed when the test ends, passed or failed.
-fn dir(test: &str) -> nbf_tests::Scratch {
-    nbf_tests::Scratch::new(&format!("data-{test}"))
+fn dir(test: &str) -> nbf_tests::ScratchDir {
+    nbf_tests::ScratchDir::new(&format!("data-{test}"))
 }
 
 fn bumpy() -> Mesh {
@@ -40,7 +40,7 @@ fn shards_merge(settings: &BakeSettings) {
     assert_eq!(full.info(), merged.info());
     assert_eq!(full.stored_bytes().unwrap(), merged.stored_bytes().unwrap());
     assert_eq!(full.rows().unwrap().all(), merged.rows().unwrap().all());
-    let storage = if settings.rays_per_texel == 1 { Storage::Visibility } else { Storage::Images };
+    let storage = if settings.rays_per_texel == 1 { BakeStorage::Visibility } else { BakeStorage::Images };
     assert_eq!(merged.storage(), storage);
     assert_eq!(full.mesh().unwrap(), mesh);
     assert_eq!(full.info().floor_first_vertex, Some(100));
@@ -99,8 +99,8 @@ fn rewrite_bake(bake: &Bake, path: &std::path::Path, edit: impl FnOnce(&mut serd
     edit(&mut info, &mut mesh);
     let (stored, rows) = bake.stored_bytes().unwrap();
     let (dtype, cols) = match bake.storage() {
-        Storage::Images => (Dtype::F16, bake.texels() as u64),
-        Storage::Visibility => (Dtype::U32, visibility_words(bake.info().settings.resolution) as u64),
+        BakeStorage::Images => (Dtype::F16, bake.texels() as u64),
+        BakeStorage::Visibility => (Dtype::U32, visibility_words(bake.info().settings.resolution) as u64),
     };
     let specs = vec![
         ArraySpec::new("positions", Dtype::F32, mesh.positions.len() as u64, 3),
@@ -257,16 +257,16 @@ fn a_blob_of_another_scene_is_refused_before_any_picture() {
     bake_to_file(&mesh, None, "bumpy", &settings, None, &d.join("scene.bake")).unwrap();
     let scene = Bake::open(&d.join("scene.bake")).unwrap();
     // As many vertices as the scene, at other positions: another scene's blob.
-    let recipe = nbf_tests::samples::Recipe {
+    let recipe = nbf_tests::samples::SampleModel {
         resolution: 8,
         vertices: mesh.positions.len() as u32,
         positions: true,
-        ..nbf_tests::samples::Recipe::default()
+        ..nbf_tests::samples::SampleModel::default()
     };
     let bytes = recipe.build().write().unwrap().to_vec();
     let file = d.join("other-scene.nbf");
     let methods: Vec<Box<dyn nbf_trainer::eval::method::Method>> =
-        vec![Box::new(nbf_trainer::eval::blob::Blob::from_file("nbf", bytes, &file))];
+        vec![Box::new(nbf_trainer::eval::blob::BlobMethod::from_file("nbf", bytes, &file))];
     let out = d.join("eval");
     let eval_settings = nbf_trainer::eval::EvalSettings {
         camera: Default::default(),

@@ -22,8 +22,8 @@ fn repository() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn scratch(name: &str) -> nbf_tests::Scratch {
-    nbf_tests::Scratch::new(&format!("farm-{name}"))
+fn scratch(name: &str) -> nbf_tests::ScratchDir {
+    nbf_tests::ScratchDir::new(&format!("farm-{name}"))
 }
 
 /// Whether a Slurm cluster answers with a usable node.

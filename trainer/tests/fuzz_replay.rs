@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 use nbf_format::Activation;
 use nbf_trainer::config::{NeuralRecipe, Recipe, Stage, TrainConfig};
-use nbf_trainer::fit::nets::Network;
+use nbf_trainer::fit::mlp::Mlp;
 use nbf_trainer::fit::rng::SplitMix;
 use nbf_trainer::fuzz_harness;
 use nbf_trainer::io::mesh::Mesh;
@@ -41,8 +41,8 @@ fn fuzz_dir() -> PathBuf {
 }
 
 /// A folder of this process for `test`: the tests run at once.
-fn scratch(test: &str) -> nbf_tests::Scratch {
-    nbf_tests::Scratch::new(&format!("fuzz-seeds-{test}"))
+fn scratch(test: &str) -> nbf_tests::ScratchDir {
+    nbf_tests::ScratchDir::new(&format!("fuzz-seeds-{test}"))
 }
 
 fn tetrahedron() -> (Vec<Vec3>, Vec<[u32; 3]>) {
@@ -122,8 +122,8 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
     let ckpt = d.join("run.ckpt");
     let rng = &mut SplitMix::new(3);
     let networks = BTreeMap::from([
-        (NetId::LightEncoder, Network::new(&[48, 8, 4], Activation::Relu, Activation::Identity, rng)),
-        (NetId::Dpi, Network::new(&[8, 6, 1], Activation::Relu, Activation::Identity, rng)),
+        (NetId::LightEncoder, Mlp::new(&[48, 8, 4], Activation::Relu, Activation::Identity, rng)),
+        (NetId::Dpi, Mlp::new(&[8, 6, 1], Activation::Relu, Activation::Identity, rng)),
     ]);
     let checkpoint = Checkpoint {
         config: TrainConfig::default(),
@@ -155,10 +155,10 @@ fn seeds(test: &str) -> BTreeMap<&'static str, Vec<(&'static str, Vec<u8>)>> {
         },
     };
     let neural_networks = BTreeMap::from([
-        (NetId::LightEncoder, Network::new(&[t, 2 + 4 + 1], Activation::Identity, Activation::Identity, rng)),
-        (NetId::TransferEncoder, Network::new(&[t, 2], Activation::Identity, Activation::Identity, rng)),
-        (NetId::Dpi, Network::new(&[2, 4], Activation::Relu, Activation::Relu, rng)),
-        (NetId::TransferDecoder, Network::new(&[6, k], Activation::Identity, Activation::Identity, rng)),
+        (NetId::LightEncoder, Mlp::new(&[t, 2 + 4 + 1], Activation::Identity, Activation::Identity, rng)),
+        (NetId::TransferEncoder, Mlp::new(&[t, 2], Activation::Identity, Activation::Identity, rng)),
+        (NetId::Dpi, Mlp::new(&[2, 4], Activation::Relu, Activation::Relu, rng)),
+        (NetId::TransferDecoder, Mlp::new(&[6, k], Activation::Identity, Activation::Identity, rng)),
     ]);
     let recipe = NeuralRecipe { latent_dim: 2, directions: k, features: 4, ..Default::default() };
     Checkpoint {
@@ -261,7 +261,7 @@ fn checkpoints_with_a_dense_light_moment_still_load() {
 #[test]
 fn data_files_of_versions_1_and_2_read_as_today() {
     use nbf_trainer::io::datafile::{DataFile, Dtype, MAJOR};
-    use nbf_trainer::scene::bake::{Bake, Storage};
+    use nbf_trainer::scene::bake::{Bake, BakeStorage};
     let d = scratch("v1-read");
     let today = seeds("v1");
     let seed = |target: &str, name: &str| fuzz_dir().join("seeds").join(target).join(name);
@@ -300,7 +300,7 @@ fn data_files_of_versions_1_and_2_read_as_today() {
     }
     let (v2, new) =
         (Bake::open(&seed("load_bake", "v2_tetra.bake")).unwrap(), Bake::open(&d.join("tetra.bake")).unwrap());
-    assert_eq!((v2.storage(), new.storage()), (Storage::Images, Storage::Visibility));
+    assert_eq!((v2.storage(), new.storage()), (BakeStorage::Images, BakeStorage::Visibility));
     let images = v2.rows().unwrap().all();
     assert!(images.iter().any(|&t| t > 0.0) && images.contains(&0.0));
     let (bits, _) = new.stored_bytes().unwrap();

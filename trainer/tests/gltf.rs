@@ -9,8 +9,8 @@ use nbf_trainer::io::mesh::{Mesh, UpAxis, load};
 use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
 use serde_json::json;
 
-fn scratch(name: &str) -> nbf_tests::Scratch {
-    nbf_tests::Scratch::new(&format!("gltf-{name}"))
+fn scratch(name: &str) -> nbf_tests::ScratchDir {
+    nbf_tests::ScratchDir::new(&format!("gltf-{name}"))
 }
 
 /// The demo's dragon (a real scan, 5,205 vertices), as nbf loads it.

@@ -7,14 +7,14 @@ use nbf_runtime::resample::resample_equirect;
 use nbf_trainer::io::image::{EquirectImage, load_equirect};
 use nbf_trainer::io::mesh::{Mesh, UpAxis};
 use nbf_trainer::scene::bake::{BakeSettings, bake_vertex};
-use nbf_trainer::scene::raycast::Scene;
+use nbf_trainer::scene::raycast::RayScene;
 use nbf_trainer::scene::truth::{monte_carlo, solid_angles};
 
 /// Relative difference between `sum_t L_t T'_t dw_t` and the Monte Carlo estimate,
 /// over the vertices and channels: `sum |baked - mc| / sum mc` (dim vertices in deep
 /// shadow, where Monte Carlo itself is noisiest, weigh little).
 fn difference(mesh: &Mesh, source: &EquirectImage, vertices: &[u32], n: u32) -> f64 {
-    let scene = Scene::new(&mesh.positions, &mesh.triangles);
+    let scene = RayScene::new(&mesh.positions, &mesh.triangles);
     let settings = BakeSettings { resolution: n, rays_per_texel: 8, ..BakeSettings::default() };
     let offset = settings.epsilon * mesh.scale();
     let mut octahedral = vec![[0.0f32; 3]; (n * n) as usize];

@@ -54,7 +54,7 @@ fn binary_ply(big_endian: bool) -> Vec<u8> {
 
 #[test]
 fn every_format_loads_the_same_square() {
-    let dir = nbf_tests::Scratch::new("mesh-formats");
+    let dir = nbf_tests::ScratchDir::new("mesh-formats");
     let cases: Vec<(&str, Vec<u8>)> = vec![
         ("square.obj", OBJ.into()),
         ("square.off", OFF.into()),
@@ -89,7 +89,7 @@ fn every_format_loads_the_same_square() {
 
 #[test]
 fn z_up_files_are_turned_y_up() {
-    let dir = nbf_tests::Scratch::new("mesh-zup");
+    let dir = nbf_tests::ScratchDir::new("mesh-zup");
     let obj = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
     let (mesh, _) = load(&temp(&dir, "zup.obj", obj.as_bytes()), UpAxis::Z).unwrap();
     assert!(mesh.normals[0].abs_diff_eq(Vec3::Y, 1e-6), "a +Z facing triangle faces +Y: {}", mesh.normals[0]);
@@ -97,7 +97,7 @@ fn z_up_files_are_turned_y_up() {
 
 #[test]
 fn obj_negative_indices_and_slashes() {
-    let dir = nbf_tests::Scratch::new("mesh-negative");
+    let dir = nbf_tests::ScratchDir::new("mesh-negative");
     let obj = "v 0 0 0\nv 1 0 0\nv 1 0 1\nvt 0 0\nvn 0 1 0\nf -3/1/1 -1/1/1 -2/1/1\n";
     let (mesh, report) = load(&temp(&dir, "neg.obj", obj.as_bytes()), UpAxis::Y).unwrap();
     assert_eq!(mesh.triangles, vec![[0, 2, 1]]);
@@ -106,7 +106,7 @@ fn obj_negative_indices_and_slashes() {
 
 #[test]
 fn bad_meshes_are_clear_errors() {
-    let dir = nbf_tests::Scratch::new("mesh-bad");
+    let dir = nbf_tests::ScratchDir::new("mesh-bad");
     let cases: Vec<(&str, &[u8], &str)> = vec![
         ("nan.obj", b"v 0 0 0\nv nan 0 0\nv 0 0 1\nf 1 2 3\n", "vertex 1 has a NaN"),
         ("range.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 0 1\n3 0 1 7\n", "uses vertex 7"),
@@ -142,7 +142,7 @@ fn bad_meshes_are_clear_errors() {
 
 #[test]
 fn the_floor_lies_under_the_mesh_facing_up() {
-    let dir = nbf_tests::Scratch::new("mesh-floor");
+    let dir = nbf_tests::ScratchDir::new("mesh-floor");
     let (mut mesh, _) = load(&temp(&dir, "floor.obj", b"v 0 1 0\nv 1 2 0\nv 0 2 1\nf 1 2 3\n"), UpAxis::Y).unwrap();
     let first = mesh.add_floor(3.0, 8);
     assert_eq!(first, 3);

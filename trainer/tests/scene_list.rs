@@ -17,8 +17,8 @@ use nbf_trainer::light::envs::{EnvSettings, prepare};
 use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
 use nbf_trainer::train::Run;
 
-fn scratch(name: &str) -> nbf_tests::Scratch {
-    nbf_tests::Scratch::new(&format!("scene-list-{name}"))
+fn scratch(name: &str) -> nbf_tests::ScratchDir {
+    nbf_tests::ScratchDir::new(&format!("scene-list-{name}"))
 }
 
 /// Runs `nbf`; its stdout and stderr, or a panic with them when it fails.

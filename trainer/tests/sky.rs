@@ -10,8 +10,8 @@ use nbf_trainer::io::image::{EquirectImage, load_equirect, write_hdr};
 use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
 use nbf_trainer::light::sky::render_equirect;
 
-fn scratch(name: &str) -> nbf_tests::Scratch {
-    nbf_tests::Scratch::new(&format!("sky-{name}"))
+fn scratch(name: &str) -> nbf_tests::ScratchDir {
+    nbf_tests::ScratchDir::new(&format!("sky-{name}"))
 }
 
 fn within(a: f64, b: f64, tolerance: f64) -> bool {

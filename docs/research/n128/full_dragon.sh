@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../../.."; D=target/research/n128; A=${NBF_ASSETS:-../shared/assets}
 NBF=$(realpath "${NBF:-target/release/nbf}"); MODEL=${MODEL:-$D/runs/small2/model.ckpt}
 out=$(realpath $D)/full_dragon; mkdir -p "$out"
-[ -f "$MODEL" ] || $NBF train --config trainer/configs/reference.toml --transfer $D/train/{bull,homer}.bake \
+[ -f "$MODEL" ] || $NBF train --config trainer/configs/coded.toml --transfer $D/train/{bull,homer}.bake \
   --envs $D/train_real.envs --out "$(dirname "$MODEL")"
 # Every task of the farm timed: a wrapper the sbatch scripts run as $NBF.
 printf '#!/bin/sh\nexec /usr/bin/time -f "%%C: %%e s, %%M KB peak" %s "$@"\n' "$NBF" >"$out/nbf-timed"

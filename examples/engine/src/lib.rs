@@ -339,7 +339,7 @@ pub fn save_png(path: &Path, width: u32, height: u32, rgb: &[[u8; 3]]) -> anyhow
 
 /// Where a frame's light comes from.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Lighting {
+pub enum FrameLight {
     /// An equirectangular `.hdr` or `.exr`, turned a full circle about the up axis
     /// over the frames and resampled every frame.
     Map(std::path::PathBuf),
@@ -352,7 +352,7 @@ pub enum Lighting {
     },
 }
 
-/// The sun of frame `frame` of `frames` in [`Lighting::TimeOfDay`]: elevation 2 degrees
+/// The sun of frame `frame` of `frames` in [`FrameLight::TimeOfDay`]: elevation 2 degrees
 /// at either end of the day, 70 at noon.
 pub fn sun_of_frame(frame: u32, frames: u32, turbidity: f32) -> nbf_runtime::sky::SkyParams {
     let t = (frame as f32 + 0.5) / frames.max(1) as f32;
@@ -371,7 +371,7 @@ pub struct Settings {
     /// The `.glb` of `nbf export --gltf`.
     pub scene: std::path::PathBuf,
     /// The light of the frames.
-    pub lighting: Lighting,
+    pub lighting: FrameLight,
     /// Frames to draw.
     pub frames: u32,
     /// Picture width.
@@ -498,7 +498,7 @@ impl<'a> App<'a> {
             scene.positions.len()
         );
         let source = match &settings.lighting {
-            Lighting::Map(path) => {
+            FrameLight::Map(path) => {
                 let image = image::open(path).with_context(|| format!("cannot read {}", path.display()))?.into_rgb32f();
                 let (width, height) = image.dimensions();
                 let pixels: Vec<[f32; 3]> = image.pixels().map(|p| p.0).collect();
@@ -511,7 +511,7 @@ impl<'a> App<'a> {
                     .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
                 LightSource::Map { prepared }
             }
-            Lighting::TimeOfDay { turbidity } => LightSource::Sky { turbidity: *turbidity },
+            FrameLight::TimeOfDay { turbidity } => LightSource::Sky { turbidity: *turbidity },
         };
         let gpu = Gpu::new().map_err(gpu_error)?;
         // The latents from the mesh's attributes, as an engine streams them with the

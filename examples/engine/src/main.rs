@@ -41,8 +41,8 @@ fn main() -> anyhow::Result<()> {
     let settings = nbf_engine_example::Settings {
         scene: args.scene,
         lighting: match args.environment {
-            Some(path) => nbf_engine_example::Lighting::Map(path),
-            None => nbf_engine_example::Lighting::TimeOfDay { turbidity: args.turbidity },
+            Some(path) => nbf_engine_example::FrameLight::Map(path),
+            None => nbf_engine_example::FrameLight::TimeOfDay { turbidity: args.turbidity },
         },
         frames: args.frames.max(1),
         width: args.size,

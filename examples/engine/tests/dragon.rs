@@ -24,7 +24,7 @@ mod gpu_check;
 
 use std::path::{Path, PathBuf};
 
-use nbf_engine_example::{Lighting, Renderer, Scene, Settings};
+use nbf_engine_example::{FrameLight, Renderer, Scene, Settings};
 use nbf_gpu::GpuModel;
 use nbf_runtime::Model;
 use nbf_trainer::config::Recipe;
@@ -74,7 +74,7 @@ fn dragon(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
 fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
     let Some(gpu) = gpu_check::gpu() else { return };
     eprintln!("GPU: {}", gpu.adapter);
-    let dir = nbf_tests::Scratch::new("engine-dragon");
+    let dir = nbf_tests::ScratchDir::new("engine-dragon");
     let (bake, _, glb) = dragon(&dir);
 
     // The CPU picture, as `nbf render --frame object` draws it.
@@ -139,7 +139,7 @@ fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
     // The example's own frame loop on the same file: frames written, the light turning.
     let settings = Settings {
         scene: glb,
-        lighting: Lighting::Map(demo_file("blender_sunset.exr")),
+        lighting: FrameLight::Map(demo_file("blender_sunset.exr")),
         frames: 3,
         width: 128,
         height: 96,
@@ -157,7 +157,7 @@ fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
 
     // Time of day: the sun rises, crosses and sets; the sky goes straight into the
     // light, and the frames change with it.
-    let settings = Settings { lighting: Lighting::TimeOfDay { turbidity: 3.0 }, out: dir.join("day"), ..settings };
+    let settings = Settings { lighting: FrameLight::TimeOfDay { turbidity: 3.0 }, out: dir.join("day"), ..settings };
     let times = nbf_engine_example::run(&settings, |_, _| {}).unwrap();
     assert_eq!(times.len(), 3);
     let day: Vec<Vec<u8>> = (0..3)
@@ -169,7 +169,7 @@ fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
     // The same frames with the light made on the GPU (`LightUpdate`): the sky and the
     // turned map as compute passes, then the encoder; the pictures as the CPU's light
     // gives them.
-    for (lighting, cpu_frames) in [(Lighting::TimeOfDay { turbidity: 3.0 }, &day), (settings_map(), &frames)] {
+    for (lighting, cpu_frames) in [(FrameLight::TimeOfDay { turbidity: 3.0 }, &day), (settings_map(), &frames)] {
         let name = format!("{lighting:?}");
         let settings = Settings { lighting, out: dir.join("on_gpu"), light_on_gpu: true, ..settings.clone() };
         let times = nbf_engine_example::run(&settings, |_, _| {}).unwrap();
@@ -187,6 +187,6 @@ fn the_dragon_drawn_on_the_gpu_matches_the_cpu_render() {
     }
 }
 
-fn settings_map() -> Lighting {
-    Lighting::Map(demo_file("blender_sunset.exr"))
+fn settings_map() -> FrameLight {
+    FrameLight::Map(demo_file("blender_sunset.exr"))
 }

@@ -7,7 +7,7 @@ use std::process::Command;
 
 use nbf_runtime::{Model, TableEntry};
 use nbf_tests::reference::test_environment;
-use nbf_tests::samples::{Recipe, Storage};
+use nbf_tests::samples::{SampleModel, WeightStorage};
 
 /// The staticlib cargo built for this test run, beside this test's executable.
 fn staticlib() -> PathBuf {
@@ -38,19 +38,19 @@ fn compile(dir: &Path) -> PathBuf {
 
 #[test]
 fn c_client_matches_the_rust_api_bit_for_bit() {
-    let dir = nbf_tests::Scratch::new("c-client");
+    let dir = nbf_tests::ScratchDir::new("c-client");
     let exe = compile(&dir);
     // The neural recipe's feature head (format 1.3), its light D + H + 1 wide; last,
     // nbf's recipe: coded latents, which nbf_shade shades by the light's table.
     let cases = [
-        (Storage::F32, "separate", None, false),
-        (Storage::I8, "separate", None, false),
-        (Storage::F16, "shared", None, false),
-        (Storage::F16, "separate", Some(96), false),
-        (Storage::F16, "separate", None, true),
+        (WeightStorage::F32, "separate", None, false),
+        (WeightStorage::I8, "separate", None, false),
+        (WeightStorage::F16, "shared", None, false),
+        (WeightStorage::F16, "separate", Some(96), false),
+        (WeightStorage::F16, "separate", None, true),
     ];
     for (weights, kind, feature_head, coded) in cases {
-        let recipe = Recipe {
+        let recipe = SampleModel {
             resolution: 8,
             latent_dim: 32,
             vertices: 203,
@@ -60,7 +60,7 @@ fn c_client_matches_the_rust_api_bit_for_bit() {
             feature_head,
             weights,
             kind: if kind == "shared" { nbf_format::ModelKind::Shared } else { nbf_format::ModelKind::Separate },
-            ..Recipe::default()
+            ..SampleModel::default()
         };
         let blob = recipe.build().write().unwrap();
         let env = test_environment(8, 7);

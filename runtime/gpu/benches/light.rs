@@ -4,7 +4,7 @@
 //! of the three alone; beside them, in the same run, an empty submit (the adapter's floor)
 //! and the same light update on one CPU thread with its upload (`Gpu::set_light`),
 //! for the ratios. A reference-shaped coded model with the wavelet light projection
-//! (`Recipe::reference_shaped`), what `nbf export` writes at 128.
+//! (`SampleModel::reference_shaped`), what `nbf export` writes at 128.
 //!
 //! `[NBF_LIGHT_RES=32] cargo bench -p nbf-gpu --bench light`. On Mesa's lavapipe (a
 //! GPU emulated on the CPU's cores) the GPU's times are an emulator's.
@@ -17,7 +17,7 @@ use nbf_gpu::{Gpu, GpuModel, LightUpdate};
 use nbf_runtime::resample::{Equirect, PreparedMap, equirect_direction};
 use nbf_runtime::sky::{Sky, SkyParams};
 use nbf_runtime::{Light, Model, Scratch};
-use nbf_tests::samples::Recipe;
+use nbf_tests::samples::SampleModel;
 
 const GROUP: &str = "gpu_light_update";
 
@@ -65,7 +65,7 @@ fn main() {
         .measurement_time(std::time::Duration::from_secs(3))
         .configure_from_args();
     let n = resolution();
-    let bytes = Recipe::reference_shaped(n, true).build().write().unwrap();
+    let bytes = SampleModel::reference_shaped(n, true).build().write().unwrap();
     let model = Model::parse(&bytes).unwrap();
     let on_gpu = GpuModel::new(&gpu, &model).unwrap();
     let mut update = LightUpdate::new(&gpu, &model).unwrap();

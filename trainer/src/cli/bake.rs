@@ -9,7 +9,7 @@ use crate::io::mesh::{self, UpAxis};
 use crate::io::progress::count;
 use crate::scene::bake::{BakeSettings, BakeStats, bake_part_to_file, bake_to_file};
 use crate::scene::list::SceneList;
-use crate::scene::raycast::Scene;
+use crate::scene::raycast::RayScene;
 
 #[derive(clap::Args)]
 pub(super) struct Args {
@@ -117,7 +117,7 @@ fn bake_scene_list(
         "--shard with --scene-list splits one object: name it with --object"
     );
     let assembled = list.assemble()?;
-    let scene = Scene::new(&assembled.mesh.positions, &assembled.mesh.triangles);
+    let scene = RayScene::new(&assembled.mesh.positions, &assembled.mesh.triangles);
     eprintln!(
         "{}: {} in {}, {}",
         list.path.display(),

@@ -12,7 +12,7 @@ use anyhow::Context as _;
 use nbf_runtime::sky::{Sky, SkyParams};
 
 use crate::config::{CodedRecipe, Recipe, TrainConfig};
-use crate::eval::blob::Blob;
+use crate::eval::blob::BlobMethod;
 use crate::eval::exact::OtherBake;
 use crate::eval::render::{CameraSettings, Frame};
 use crate::eval::{Baselines, Environment, EvalSettings, Row, budget, evaluate};
@@ -107,7 +107,7 @@ pub fn demo(out: &Path, n: u32) -> anyhow::Result<Vec<Row>> {
 
     step(5, "rendering under blender_sunset (never trained on): reference, methods, errors x5");
     let mut methods = sunset_baselines().methods(&bake)?;
-    methods.push(Box::new(Blob::from_file("nbf", std::fs::read(&blob_path)?, &blob_path)));
+    methods.push(Box::new(BlobMethod::from_file("nbf", std::fs::read(&blob_path)?, &blob_path)));
     if let Some(low) = &low_path {
         methods.push(low_bake(low, vec![Environment::load(&test_path, LOW_RESOLUTION)?])?);
     }
@@ -206,7 +206,7 @@ fn time_of_day_strip(bake: &Bake, blob: Vec<u8>, low: Option<&Path>, dir: &Path)
     // PCA with 32 int8 coefficients: the blob's bytes.
     let baselines = Baselines { sh_orders: vec![], pca_k: vec![], pca_int8_k: vec![32], ..Baselines::default() };
     let mut methods = baselines.methods(bake)?;
-    methods.push(Box::new(Blob::new("nbf", blob)));
+    methods.push(Box::new(BlobMethod::new("nbf", blob)));
     if let Some(low) = low {
         methods.push(low_bake(low, skies_at(LOW_RESOLUTION)?)?);
     }

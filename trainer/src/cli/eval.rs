@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 
 use super::{ViewArgs, name_and_path, print_rows, read_blob};
-use crate::eval::blob::Blob;
+use crate::eval::blob::BlobMethod;
 use crate::eval::exact::OtherBake;
 use crate::eval::method::Method;
 use crate::eval::{Baselines, Environment, Row, evaluate};
@@ -142,7 +142,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let mut inputs: Vec<Box<dyn Method>> = Vec::new();
     for value in &blob {
         let (name, path) = name_and_path(value, "--blob")?;
-        inputs.push(Box::new(Blob::from_file(name, read_blob(&path)?.0, &path)));
+        inputs.push(Box::new(BlobMethod::from_file(name, read_blob(&path)?.0, &path)));
     }
     for value in &bake {
         let (name, path) = name_and_path(value, "--bake")?;
@@ -254,11 +254,11 @@ impl SceneBlobs {
         Ok(match self {
             Self::PerPart(dir) => {
                 let file = dir.join(format!("{name}.nbf"));
-                Box::new(Blob::from_file("nbf", read_blob(&file)?.0, &file))
+                Box::new(BlobMethod::from_file("nbf", read_blob(&file)?.0, &file))
             }
-            Self::Shared { bytes, manifest, file } => Box::new(Blob {
+            Self::Shared { bytes, manifest, file } => Box::new(BlobMethod {
                 first_vertex: Some(manifest.part(name)?.first_vertex),
-                ..Blob::from_file("nbf", bytes.clone(), file)
+                ..BlobMethod::from_file("nbf", bytes.clone(), file)
             }),
         })
     }

@@ -52,7 +52,7 @@ pub(super) struct Args {
     /// Refit the model to the scene's own transfer images first (a model fitted to
     /// one object): nbf's coded basis (within 1 MiB by default; a minute or two) or
     /// the neural recipe's basis and decoder. The default for those two
-    /// (configs/reference.toml, configs/neural.toml), whose most accurate blobs
+    /// (configs/coded.toml, configs/neural.toml), whose most accurate blobs
     /// they make (docs/RESULTS.md); an error for other models.
     #[arg(long, conflicts_with = "pretrained")]
     fine_tune: bool,

@@ -11,7 +11,7 @@ use serde_json::{Value, json};
 
 use crate::io::datafile::{self, DataFile, Kind};
 use crate::light::envs::EnvSet;
-use crate::scene::bake::{Bake, Storage};
+use crate::scene::bake::{Bake, BakeStorage};
 use crate::scene::list::SceneList;
 use crate::train::checkpoint::Checkpoint;
 
@@ -206,8 +206,8 @@ fn bake_summary(bake: &Bake) -> String {
     let floor = i.floor_first_vertex.map_or(String::new(), |f| format!(", floor from vertex {f}"));
     let s = &i.settings;
     let stored = match bake.storage() {
-        Storage::Images => "transfer images (f16)",
-        Storage::Visibility => "visibility bits (one ray per texel; the cosine follows from the normal)",
+        BakeStorage::Images => "transfer images (f16)",
+        BakeStorage::Visibility => "visibility bits (one ray per texel; the cosine follows from the normal)",
     };
     let from = i.downsampled_from.map_or(String::new(), |f| format!(", averaged down from {f}x{f}"));
     format!(

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use super::{ViewArgs, print_rows, read_blob};
-use crate::eval::blob::Blob;
+use crate::eval::blob::BlobMethod;
 use crate::eval::method::Method;
 use crate::eval::{Environment, EvalSettings, evaluate};
 use crate::scene::bake::Bake;
@@ -16,7 +16,7 @@ pub(super) struct Args {
     /// Equirectangular .hdr or .exr.
     #[arg(long)]
     env: PathBuf,
-    /// Blob exported for this scene.
+    /// BlobMethod exported for this scene.
     #[arg(long)]
     blob: Option<PathBuf>,
     #[command(flatten)]
@@ -33,7 +33,7 @@ pub(super) fn run(Args { scene, env, blob, view, out }: Args) -> anyhow::Result<
         Some(path) => {
             // Pictures are named after the model kind: separate.png, shared.png.
             let (bytes, kind) = read_blob(&path)?;
-            vec![Box::new(Blob::from_file(format!("{kind:?}").to_lowercase(), bytes, &path))]
+            vec![Box::new(BlobMethod::from_file(format!("{kind:?}").to_lowercase(), bytes, &path))]
         }
         None => Vec::new(),
     };

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use crate::config::{Mode, Stage, TrainConfig};
+use crate::config::{Mode, RecipeKind, Stage, TrainConfig};
 use crate::train::{Run, model_path};
 
 #[derive(clap::Args)]
@@ -10,6 +10,11 @@ pub(super) struct Args {
     /// Configuration file (TOML, `trainer/configs/`); flags below override it.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The recipe, with its defaults, where no `--config` gives one: `coded` (nbf's,
+    /// the default), `neural`, `linear` or `networks` (the paper's); each is also
+    /// `trainer/configs/KIND.toml`.
+    #[arg(long, value_enum, conflicts_with = "config")]
+    recipe: Option<RecipeKind>,
     /// Run folder: `checkpoint.ckpt` after every epoch, `model.ckpt` at the end.
     #[arg(long)]
     out: PathBuf,
@@ -52,7 +57,7 @@ impl Args {
     fn config(&self) -> anyhow::Result<TrainConfig> {
         let mut c = match &self.config {
             Some(path) => TrainConfig::load(path)?,
-            None => TrainConfig::default(),
+            None => TrainConfig { recipe: self.recipe.unwrap_or(RecipeKind::Coded).default_recipe(), ..Default::default() },
         };
         if !self.transfer.is_empty() {
             c.transfer.clone_from(&self.transfer);

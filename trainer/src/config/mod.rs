@@ -3,13 +3,13 @@
 //! [`Recipe`], the `[recipe]` table tagged by `kind`, each kind with only the settings it
 //! uses, so that a combination that cannot train cannot be written:
 //!
-//! - `coded` (the default, `configs/reference.toml`): nbf's clustered light-weighted
+//! - `coded` (the default, `configs/coded.toml`): nbf's clustered light-weighted
 //!   basis solved in closed form, coded latents, `y = z_L . z_T`;
 //! - `neural` (`configs/neural.toml`): a light-weighted basis and a nonlinear decoder
 //!   whose features are the DPI network (the feature head);
 //! - `linear` (`configs/linear.toml`): a principal subspace, int8 latents and an MLP's
 //!   correction to `z_L . z_T`;
-//! - `networks` (`configs/paper.toml`): the paper's autoencoders trained on
+//! - `networks` (`configs/networks.toml`): the paper's autoencoders trained on
 //!   reconstruction and an MLP DPI network.
 //!
 //! This is the schema alone: what each recipe does with its settings, checks of
@@ -355,6 +355,33 @@ impl Default for Recipe {
     }
 }
 
+/// A recipe's kind alone: the `kind` of the TOML, the value of `nbf train --recipe`,
+/// and the name of its file in `trainer/configs/` and in `train::recipe` (one name
+/// for each, held by a test).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RecipeKind {
+    /// nbf's recipe.
+    Coded,
+    /// A light-weighted basis and a nonlinear decoder.
+    Neural,
+    /// A principal subspace and an MLP's correction.
+    Linear,
+    /// The paper's networks.
+    Networks,
+}
+
+impl RecipeKind {
+    /// The recipe of this kind with its defaults.
+    pub fn default_recipe(self) -> Recipe {
+        match self {
+            Self::Coded => Recipe::Coded(CodedRecipe::default()),
+            Self::Neural => Recipe::Neural(NeuralRecipe::default()),
+            Self::Linear => Recipe::Linear(LinearRecipe::default()),
+            Self::Networks => Recipe::Networks(NetworksRecipe::default()),
+        }
+    }
+}
+
 /// A run's stages, in order; checkpoints store them as 1, 2 and 3.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(into = "u32", try_from = "u32")]
@@ -465,21 +492,39 @@ impl TrainConfig {
 mod tests {
     use super::*;
 
+    /// Each kind has one name: the TOML's `kind`, the CLI's value, the committed
+    /// configuration's file and the recipe's module.
+    #[test]
+    fn each_recipe_kind_has_one_name() {
+        use clap::ValueEnum as _;
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        for kind in RecipeKind::value_variants() {
+            let name = kind.to_possible_value().unwrap().get_name().to_string();
+            let recipe = kind.default_recipe();
+            assert_eq!(recipe.kind(), name);
+            let committed = committed(&format!("{name}.toml"));
+            assert_eq!(committed.recipe.kind(), name, "configs/{name}.toml is of another kind");
+            let module = root.join("src/train/recipe").join(format!("{name}.rs"));
+            let source = std::fs::read_to_string(&module).unwrap();
+            assert!(source.contains(&format!("`configs/{name}.toml`")), "{} names another config", module.display());
+        }
+    }
+
     fn committed(name: &str) -> TrainConfig {
         TrainConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name)).unwrap()
     }
 
     #[test]
     fn the_committed_recipes_load_as_described() {
-        let nbf = committed("reference.toml");
+        let nbf = committed("coded.toml");
         nbf.validate().unwrap();
-        let Recipe::Coded(coded) = &nbf.recipe else { panic!("reference.toml is not the coded recipe") };
+        let Recipe::Coded(coded) = &nbf.recipe else { panic!("coded.toml is not the coded recipe") };
         assert_eq!((coded.bits_per_vertex, coded.clusters, coded.directions), (512, 4, 255));
         let linear = committed("linear.toml");
         let Recipe::Linear(lin) = &linear.recipe else { panic!("linear.toml is not the linear recipe") };
         assert_eq!((lin.latent_dim, lin.sun_probability), (64, Some(0.5)));
-        let paper = committed("paper.toml");
-        let Recipe::Networks(net) = &paper.recipe else { panic!("paper.toml is not the networks recipe") };
+        let paper = committed("networks.toml");
+        let Recipe::Networks(net) = &paper.recipe else { panic!("networks.toml is not the networks recipe") };
         assert!(!net.dpi.dot_product);
         assert_eq!((net.encoder.hidden.as_slice(), net.light_input), (&[256][..], LightInputName::Log1p));
         // The two network recipes: the same data, DPI shape and stage-2 budget.
@@ -494,7 +539,7 @@ mod tests {
         assert_eq!(n.light_ridge, coded.light_ridge);
         // The defaults are nbf's recipe, all but its data.
         let d = TrainConfig { transfer: nbf.transfer.clone(), envs: nbf.envs.clone(), ..TrainConfig::default() };
-        assert_eq!(d, nbf, "the defaults differ from configs/reference.toml");
+        assert_eq!(d, nbf, "the defaults differ from configs/coded.toml");
     }
 
     #[test]
@@ -520,11 +565,11 @@ mod tests {
         let Recipe::Neural(n) = &mut c.recipe else { unreachable!() };
         n.directions = 10;
         assert!(c.validate().unwrap_err().to_string().contains("at least recipe.latent_dim"));
-        let mut c = committed("paper.toml");
+        let mut c = committed("networks.toml");
         let Recipe::Networks(n) = &mut c.recipe else { unreachable!() };
         n.dpi.hidden.clear();
         assert!(c.validate().unwrap_err().to_string().contains("the dot product alone is the linear recipe"));
-        let mut c = committed("reference.toml");
+        let mut c = committed("coded.toml");
         let Recipe::Coded(r) = &mut c.recipe else { unreachable!() };
         r.bits_per_vertex = 0;
         assert!(c.validate().unwrap_err().to_string().contains("multiple of 8"));

@@ -7,12 +7,12 @@ use glam::Vec3;
 use nbf_runtime::{Model, Scratch, TableEntry};
 
 use super::Environment;
-use super::method::{Method, Role, Storage};
+use super::method::{Method, MethodRole, MethodStorage};
 pub use crate::export::{latent_bytes, network_bytes};
 use crate::scene::bake::Bake;
 
 /// A blob, shaded by the runtime.
-pub struct Blob {
+pub struct BlobMethod {
     /// Name in tables and file names.
     pub name: String,
     /// Its bytes.
@@ -25,7 +25,7 @@ pub struct Blob {
     pub file: Option<std::path::PathBuf>,
 }
 
-impl Blob {
+impl BlobMethod {
     /// A blob of the scene alone.
     pub fn new(name: impl Into<String>, bytes: Vec<u8>) -> Self {
         Self { name: name.into(), bytes, first_vertex: None, file: None }
@@ -63,7 +63,7 @@ impl Blob {
     }
 }
 
-impl Method for Blob {
+impl Method for BlobMethod {
     fn label(&self) -> String {
         self.name.clone()
     }
@@ -72,7 +72,7 @@ impl Method for Blob {
         super::slug_of(&self.name)
     }
 
-    fn storage(&self) -> Storage {
+    fn storage(&self) -> MethodStorage {
         match Model::parse(&self.bytes) {
             Ok(m) => {
                 let stored_as = match m.blob().latents() {
@@ -81,14 +81,14 @@ impl Method for Blob {
                         format!("{} x {}", m.latent_dim(), m.blob().latents().dtype().name())
                     }
                 };
-                Storage { bytes_per_vertex: latent_bytes(&m) as f64, stored_as, shared_bytes: network_bytes(&m) }
+                MethodStorage { bytes_per_vertex: latent_bytes(&m) as f64, stored_as, shared_bytes: network_bytes(&m) }
             }
-            Err(_) => Storage { bytes_per_vertex: f64::NAN, stored_as: "invalid".into(), shared_bytes: 0 },
+            Err(_) => MethodStorage { bytes_per_vertex: f64::NAN, stored_as: "invalid".into(), shared_bytes: 0 },
         }
     }
 
-    fn role(&self) -> Role {
-        Role::Blob
+    fn role(&self) -> MethodRole {
+        MethodRole::Blob
     }
 
     fn check_scene(&self, _scene: &Bake, positions: &[Vec3]) -> anyhow::Result<()> {

@@ -11,7 +11,7 @@ use faer::{Mat, MatRef};
 use rayon::prelude::*;
 
 use super::budget::{self, BasisPrecision};
-use super::method::{Method, Role, Storage};
+use super::method::{Method, MethodRole, MethodStorage};
 use super::pca::Pca;
 use super::{Environment, as_stored_int8, each_rows_chunk, fit_suffix};
 use crate::fit::kmeans::kmeans;
@@ -263,16 +263,16 @@ impl Method for CpcaBaseline {
         format!("cpca{clusters}x{k}{}{}", self.basis.slug(), fit_suffix(&self.fitted_on))
     }
 
-    fn storage(&self) -> Storage {
-        Storage {
+    fn storage(&self) -> MethodStorage {
+        MethodStorage {
             bytes_per_vertex: (self.cpca.k + 1) as f64,
             stored_as: format!("index + {} x int8", self.cpca.k),
             shared_bytes: self.cpca.clusters.len() * self.basis.shared_bytes(self.cpca.k, self.cpca.texels),
         }
     }
 
-    fn role(&self) -> Role {
-        Role::Baseline
+    fn role(&self) -> MethodRole {
+        MethodRole::Baseline
     }
 
     fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {

@@ -8,7 +8,7 @@ use std::time::Instant;
 use glam::Vec3;
 
 use super::Environment;
-use super::method::{Method, Role, Storage};
+use super::method::{Method, MethodRole, MethodStorage};
 use crate::scene::bake::Bake;
 use crate::scene::truth::{radiance, solid_angles, y};
 
@@ -68,17 +68,17 @@ impl Method for OtherBake {
         super::slug_of(&self.name)
     }
 
-    fn storage(&self) -> Storage {
+    fn storage(&self) -> MethodStorage {
         let texels = self.bake.texels();
-        Storage {
+        MethodStorage {
             bytes_per_vertex: (2 * texels) as f64,
             stored_as: format!("{texels} x f16 (the bake)"),
             shared_bytes: 0,
         }
     }
 
-    fn role(&self) -> Role {
-        Role::Reference
+    fn role(&self) -> MethodRole {
+        MethodRole::Reference
     }
 
     fn check_scene(&self, _scene: &Bake, positions: &[Vec3]) -> anyhow::Result<()> {

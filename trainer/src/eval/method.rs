@@ -17,10 +17,10 @@ pub trait Method: Sync {
     fn slug(&self) -> String;
 
     /// What it stores, per vertex and shared.
-    fn storage(&self) -> Storage;
+    fn storage(&self) -> MethodStorage;
 
     /// What the comparisons of `worst` do with its rows.
-    fn role(&self) -> Role;
+    fn role(&self) -> MethodRole;
 
     /// That it is of this scene (its vertex count, a blob's stored positions), before any
     /// work or picture: one of another scene with as many vertices would shade silently
@@ -36,7 +36,7 @@ pub trait Method: Sync {
 
 /// Bytes a method stores, at their stored precision.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Storage {
+pub struct MethodStorage {
     /// Per vertex (NaN for a blob that does not parse).
     pub bytes_per_vertex: f64,
     /// How, in words (`64 x int8`, `coded`).
@@ -47,7 +47,7 @@ pub struct Storage {
 
 /// A method's part in the comparisons of each blob's worst map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
+pub enum MethodRole {
     /// A linear baseline (SH, PCA, CPCA): what blobs are measured against.
     Baseline,
     /// A blob: measured against every baseline of its bytes per vertex.

@@ -8,7 +8,7 @@ use faer::MatRef;
 use rayon::prelude::*;
 
 use super::budget::{self, BasisPrecision};
-use super::method::{Method, Role, Storage};
+use super::method::{Method, MethodRole, MethodStorage};
 use super::{Environment, as_stored_int8, dot_rows, each_rows_chunk, fit_suffix};
 use crate::fit::metric::DENSE_TEXELS;
 use crate::fit::principal::{RowVisit, leading_subspace, second_moment, streamed_leading_subspace_about};
@@ -216,15 +216,15 @@ impl Method for PcaBaseline {
         format!("pca{}{int8}{}{}", self.pca.k, self.basis.slug(), fit_suffix(&self.fitted_on))
     }
 
-    fn storage(&self) -> Storage {
+    fn storage(&self) -> MethodStorage {
         let k = self.pca.k;
         let shared_bytes = self.basis.shared_bytes(k, self.pca.texels);
         let (bytes, stored) = if self.int8 { (k, "int8") } else { (4 * k, "f32") };
-        Storage { bytes_per_vertex: bytes as f64, stored_as: format!("{k} x {stored}"), shared_bytes }
+        MethodStorage { bytes_per_vertex: bytes as f64, stored_as: format!("{k} x {stored}"), shared_bytes }
     }
 
-    fn role(&self) -> Role {
-        Role::Baseline
+    fn role(&self) -> MethodRole {
+        MethodRole::Baseline
     }
 
     fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use glam::Vec3;
 use nbf_runtime::octahedral::Octahedral;
 
-use super::method::{Method, Role, Storage};
+use super::method::{Method, MethodRole, MethodStorage};
 use super::{Environment, dot_rows};
 use crate::scene::bake::Bake;
 use crate::scene::truth::solid_angles;
@@ -124,13 +124,13 @@ impl Method for Sh {
         format!("sh{}", self.order)
     }
 
-    fn storage(&self) -> Storage {
+    fn storage(&self) -> MethodStorage {
         let k = self.order * self.order;
-        Storage { bytes_per_vertex: (4 * k) as f64, stored_as: format!("{k} x f32"), shared_bytes: 0 }
+        MethodStorage { bytes_per_vertex: (4 * k) as f64, stored_as: format!("{k} x f32"), shared_bytes: 0 }
     }
 
-    fn role(&self) -> Role {
-        Role::Baseline
+    fn role(&self) -> MethodRole {
+        MethodRole::Baseline
     }
 
     fn radiance(&self, env: &Environment, vertices: usize, albedo: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {

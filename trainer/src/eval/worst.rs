@@ -2,7 +2,7 @@
 //! mean over maps hides the maps where a method loses (a low sun, most often).
 
 use super::Row;
-use super::method::{Method, Role};
+use super::method::{Method, MethodRole};
 
 /// One blob against one baseline, over the maps both were shaded under.
 #[derive(Debug, Clone, PartialEq)]
@@ -21,14 +21,14 @@ pub struct WorstMap {
     pub maps: usize,
 }
 
-/// Every blob of `methods` against every baseline (`Role::Baseline`) whose rows store
+/// Every blob of `methods` against every baseline (`MethodRole::Baseline`) whose rows store
 /// as many bytes per vertex; `rows` name their method by its place in `methods`.
 pub fn worst_maps(rows: &[Row], methods: &[Box<dyn Method>]) -> Vec<WorstMap> {
-    let of_role = |role: Role| methods.iter().enumerate().filter(move |(_, m)| m.role() == role);
+    let of_role = |role: MethodRole| methods.iter().enumerate().filter(move |(_, m)| m.role() == role);
     let mut out = Vec::new();
-    for (blob_index, blob) in of_role(Role::Blob) {
+    for (blob_index, blob) in of_role(MethodRole::Blob) {
         let name = blob.label();
-        for (base_index, base) in of_role(Role::Baseline) {
+        for (base_index, base) in of_role(MethodRole::Baseline) {
             let base_name = base.label();
             let mut worst: Option<WorstMap> = None;
             let (mut lost, mut maps) = (0, 0);
@@ -82,10 +82,10 @@ pub fn markdown(worst: &[WorstMap]) -> String {
 mod tests {
     use super::*;
     use crate::eval::Environment;
-    use crate::eval::method::Storage;
+    use crate::eval::method::MethodStorage;
 
     /// A method of a role and a name, shading nothing.
-    struct Named(&'static str, Role);
+    struct Named(&'static str, MethodRole);
 
     impl Method for Named {
         fn label(&self) -> String {
@@ -94,10 +94,10 @@ mod tests {
         fn slug(&self) -> String {
             self.0.into()
         }
-        fn storage(&self) -> Storage {
-            Storage { bytes_per_vertex: 0.0, stored_as: String::new(), shared_bytes: 0 }
+        fn storage(&self) -> MethodStorage {
+            MethodStorage { bytes_per_vertex: 0.0, stored_as: String::new(), shared_bytes: 0 }
         }
-        fn role(&self) -> Role {
+        fn role(&self) -> MethodRole {
             self.1
         }
         fn radiance(&self, _: &Environment, _: usize, _: [f32; 3]) -> anyhow::Result<(Vec<[f32; 3]>, f64)> {
@@ -124,10 +124,10 @@ mod tests {
     fn the_worst_map_is_found_and_other_sizes_are_left_out() {
         // Two methods share a label: rows are joined by place, not by name.
         let methods: Vec<Box<dyn Method>> = vec![
-            Box::new(Named("SH order 4 (16 coeff.)", Role::Baseline)),
-            Box::new(Named("SH order 2 (4 coeff.)", Role::Baseline)),
-            Box::new(Named("nbf", Role::Blob)),
-            Box::new(Named("nbf", Role::Reference)),
+            Box::new(Named("SH order 4 (16 coeff.)", MethodRole::Baseline)),
+            Box::new(Named("SH order 2 (4 coeff.)", MethodRole::Baseline)),
+            Box::new(Named("nbf", MethodRole::Blob)),
+            Box::new(Named("nbf", MethodRole::Reference)),
         ];
         let mut rows = Vec::new();
         for (env, blob, base) in [("a", 1.0, 2.0), ("b", 2.0, 1.0), ("c", 3.0, 3.0)] {

@@ -8,7 +8,7 @@ use nbf_runtime::resample::energy;
 
 use crate::config::Mode;
 use crate::fit::coded::ClusteredCode;
-use crate::fit::nets::{Network, Trainable, dpi_pairs, rows_tensor, to_vec};
+use crate::fit::mlp::{Mlp, Trainable, dpi_pairs, rows_tensor, to_vec};
 use crate::scene::bake::TransferRows;
 use crate::scene::truth::solid_angles;
 use crate::train::checkpoint::Checkpoint;
@@ -19,11 +19,11 @@ use crate::train::recipe::ModelParts;
 #[derive(Debug, Clone)]
 pub struct HostNetworks {
     /// The environment encoder (the shared encoder in shared mode).
-    pub light_encoder: Network,
+    pub light_encoder: Mlp,
     /// The transfer encoder; no layers for a coded model (its clusters encode).
-    pub transfer_encoder: Network,
+    pub transfer_encoder: Mlp,
     /// The DPI network; no layers when `y = z_L . z_T`.
-    pub dpi: Network,
+    pub dpi: Mlp,
 }
 
 /// The networks of a checkpoint, ready to evaluate on the CPU.

@@ -21,7 +21,7 @@ use crate::fit::basis::{LinearBasis, Visit, fit_bases};
 use crate::fit::codebook::{Codebook, LatentCode, weighted_sample};
 use crate::fit::kmeans::{kmeans, nearest};
 use crate::fit::metric::LightMetric;
-use crate::fit::nets::{Layer, Network};
+use crate::fit::mlp::{Layer, Mlp};
 use crate::fit::principal::times_transpose;
 use crate::fit::rng::{SplitMix, mix};
 use crate::io::datafile::DataFile;
@@ -85,7 +85,7 @@ impl ClusteredCode {
 
     /// The light encoder: `[D, N^2]`, block c's rows `decoder_j / N`, then its mean's
     /// `mean / N^2`, then zero rows; `z_T` is coefficient / N and 1 for the mean.
-    pub fn light_encoder(&self, n: u32) -> Network {
+    pub fn light_encoder(&self, n: u32) -> Mlp {
         let (t, block, scale) = (self.texels, self.block(), 1.0 / n as f32);
         let mut weight = Vec::with_capacity(self.latent_dim() * t);
         for c in &self.clusters {
@@ -94,7 +94,7 @@ impl ClusteredCode {
             weight.extend(std::iter::repeat_n(0.0, (block - 1 - c.books.len()) * t));
         }
         let d = self.latent_dim();
-        Network {
+        Mlp {
             layers: vec![Layer { inputs: t, outputs: d, activation: Activation::Identity, weight, bias: vec![0.0; d] }],
         }
     }

@@ -11,7 +11,7 @@ pub mod coded;
 pub mod device;
 pub mod kmeans;
 pub mod metric;
-pub mod nets;
+pub mod mlp;
 pub mod neural;
 pub mod principal;
 pub mod rng;

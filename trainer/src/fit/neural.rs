@@ -21,7 +21,7 @@ use crate::config::{Mode, NeuralRecipe};
 use crate::fit::basis::{LinearBasis, Visit, fit_bases};
 use crate::fit::coded::FitData;
 use crate::fit::metric::LightMetric;
-use crate::fit::nets::{Adam, Layer, Network, OptimizerState, Trainable, cosine, rows_tensor, scalar, to_vec};
+use crate::fit::mlp::{Adam, Layer, Mlp, OptimizerState, Trainable, cosine, rows_tensor, scalar, to_vec};
 use crate::fit::principal::times_transpose;
 use crate::fit::rng::{SplitMix, shuffle};
 use crate::io::datafile::DataFile;
@@ -127,7 +127,7 @@ impl NeuralBasis {
     }
 
     /// The transfer encoder, `N^2 -> D`: the first D coefficients in units of `S`.
-    pub fn transfer_encoder(&self, d: usize) -> Network {
+    pub fn transfer_encoder(&self, d: usize) -> Mlp {
         let (t, basis) = (self.basis.texels, &self.basis);
         let mut weight = Vec::with_capacity(d * t);
         let mut bias = Vec::with_capacity(d);
@@ -135,14 +135,14 @@ impl NeuralBasis {
             weight.extend(row.iter().map(|w| w / s));
             bias.push(-row.iter().zip(&basis.mean).map(|(w, m)| w * m).sum::<f32>() / s);
         }
-        Network { layers: vec![Layer { inputs: t, outputs: d, activation: Activation::Identity, weight, bias }] }
+        Mlp { layers: vec![Layer { inputs: t, outputs: d, activation: Activation::Identity, weight, bias }] }
     }
 
     /// The light encoder of the feature head, `N^2 -> D + H + 1`: the light's weight of
     /// each decoder input (`z`, then the features) and its constant term, from the
     /// decoder's output layer `output` (`D + H -> K`, in units of `S`). The encoder reads
     /// `x_t = N^2 w_t` (FORMAT.md), hence the `1 / N^2`.
-    pub fn light_encoder(&self, output: &Network, n: u32) -> anyhow::Result<Network> {
+    pub fn light_encoder(&self, output: &Mlp, n: u32) -> anyhow::Result<Mlp> {
         let layer = output.layers.first().context("the decoder has no output layer")?;
         let (t, k, inputs) = (self.basis.texels, self.directions(), layer.inputs);
         ensure!(layer.outputs == k && output.layers.len() == 1, "the decoder's output layer does not fit the basis");
@@ -163,7 +163,7 @@ impl NeuralBasis {
         let scale = 1.0 / (n as f32 * n as f32);
         weight.iter_mut().for_each(|w| *w *= scale);
         let outputs = inputs + 1;
-        Ok(Network {
+        Ok(Mlp {
             layers: vec![Layer {
                 inputs: t,
                 outputs,
@@ -182,7 +182,7 @@ impl NeuralBasis {
     /// free light encoder `R` of separate mode over the training lights: `G^T = R M E^T
     /// (E M E^T)^-1` (least squares in the light moment `M`). The blob's light
     /// encoder is `G^T E`: a light path of rank D, where separate mode's has D + H + 1.
-    pub fn shared_light_encoder(&self, separate: &Network, d: usize) -> anyhow::Result<Network> {
+    pub fn shared_light_encoder(&self, separate: &Mlp, d: usize) -> anyhow::Result<Mlp> {
         use faer::linalg::solvers::Solve as _;
         use faer::{Mat, Side};
         let t = self.basis.texels;
@@ -204,7 +204,7 @@ impl NeuralBasis {
         // G^T = R M E^T (E M E^T)^-1, the blob's light encoder G^T E; A is symmetric.
         let shared = cholesky.solve(b.transpose()).transpose() * &e;
         let weight: Vec<f32> = (0..free.outputs * t).map(|i| shared[(i / t, i % t)] as f32).collect();
-        Ok(Network {
+        Ok(Mlp {
             layers: vec![Layer {
                 inputs: t,
                 outputs: free.outputs,
@@ -231,15 +231,15 @@ pub fn int8_rounded(values: &[f32], cols: usize) -> Vec<f32> {
 
 /// The decoder before training: `H` features of the D latents, and the output layer
 /// `[I 0]` (the linear model).
-pub fn initial_decoder(d: usize, config: &NeuralRecipe, k: usize, rng: &mut SplitMix) -> (Network, Network) {
+pub fn initial_decoder(d: usize, config: &NeuralRecipe, k: usize, rng: &mut SplitMix) -> (Mlp, Mlp) {
     let h = config.features;
     let activation = config.activation.activation();
-    let features = Network::new(&[d, h], activation, activation, rng);
+    let features = Mlp::new(&[d, h], activation, activation, rng);
     let mut weight = vec![0.0f32; k * (d + h)];
     for j in 0..d.min(k) {
         weight[j * (d + h) + j] = 1.0;
     }
-    let output = Network {
+    let output = Mlp {
         layers: vec![Layer { inputs: d + h, outputs: k, activation: Activation::Identity, weight, bias: vec![0.0; k] }],
     };
     (features, output)
@@ -259,8 +259,8 @@ pub struct DecoderTrainer {
 impl DecoderTrainer {
     /// Uploads the two networks; `state` continues an optimizer (a resumed run).
     pub fn new(
-        features: &Network,
-        output: &Network,
+        features: &Mlp,
+        output: &Mlp,
         scale: &[f32],
         state: Option<&OptimizerState>,
         device: &Device,
@@ -327,7 +327,7 @@ impl DecoderTrainer {
     }
 
     /// The networks and the optimizer's state, on the host.
-    pub fn download(&self) -> anyhow::Result<(Network, Network, OptimizerState)> {
+    pub fn download(&self) -> anyhow::Result<(Mlp, Mlp, OptimizerState)> {
         let (m, v) = self.adam.moments()?;
         Ok((self.features.to_network()?, self.output.to_network()?, OptimizerState { step: self.adam.step, m, v }))
     }
@@ -363,7 +363,7 @@ fn weighted_loss(
 }
 
 /// The loss of the decoder `(features, output)` on `data`, evaluated in chunks.
-pub fn evaluate(features: &Network, output: &Network, data: &DecoderData, scale: &[f32]) -> anyhow::Result<f64> {
+pub fn evaluate(features: &Mlp, output: &Mlp, data: &DecoderData, scale: &[f32]) -> anyhow::Result<f64> {
     if data.is_empty() {
         return Ok(f64::NAN);
     }
@@ -392,7 +392,7 @@ pub fn train_decoder(
     steps: u32,
     seed: u64,
     label: &str,
-) -> anyhow::Result<(Network, Network)> {
+) -> anyhow::Result<(Mlp, Mlp)> {
     let d = data.inputs.len() / data.len().max(1);
     let mut rng = SplitMix::new(crate::fit::rng::mix(seed ^ 0x6e75));
     let (features, output) = initial_decoder(d, config, scale.len(), &mut rng);
@@ -422,7 +422,7 @@ pub fn train_decoder(
 
 /// The light encoder of a model of `mode`: free in separate mode, through the shared
 /// encoder in shared mode ([`NeuralBasis::shared_light_encoder`]).
-pub fn light_encoder(mode: Mode, basis: &NeuralBasis, output: &Network, n: u32, d: usize) -> anyhow::Result<Network> {
+pub fn light_encoder(mode: Mode, basis: &NeuralBasis, output: &Mlp, n: u32, d: usize) -> anyhow::Result<Mlp> {
     let free = basis.light_encoder(output, n)?;
     match mode {
         Mode::Separate => Ok(free),

@@ -158,8 +158,8 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    fn scratch(name: &str) -> nbf_tests::Scratch {
-        nbf_tests::Scratch::new(&format!("output-{name}"))
+    fn scratch(name: &str) -> nbf_tests::ScratchDir {
+        nbf_tests::ScratchDir::new(&format!("output-{name}"))
     }
 
     #[test]

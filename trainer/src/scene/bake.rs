@@ -4,7 +4,7 @@
 //! Deterministic: each sample's jitter comes from a hash of (seed, vertex, texel,
 //! sample), so a bake is bit-identical across runs, thread counts and shards.
 //!
-//! What a file stores is what its rays measured, without waste ([`Storage`]): with
+//! What a file stores is what its rays measured, without waste ([`BakeStorage`]): with
 //! one ray per texel a texel's visibility is one bit, and its cosine follows from the
 //! vertex normal and the texel's mean direction ([`TransferRows`]); with more rays,
 //! the averages as f16.
@@ -25,7 +25,7 @@ use crate::fit::rng::mix;
 use crate::io::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
 use crate::io::mesh::Mesh;
 use crate::scene::list::{Assembled, Part};
-use crate::scene::raycast::Scene;
+use crate::scene::raycast::RayScene;
 use crate::scene::truth::mean_directions;
 
 /// How to bake.
@@ -97,7 +97,7 @@ fn sample_direction(settings: &BakeSettings, vertex: u32, t: u32, sample: u32, k
 
 /// Bakes one vertex into `out` (N * N values); returns the rays traced.
 pub fn bake_vertex(
-    scene: &Scene,
+    scene: &RayScene,
     settings: &BakeSettings,
     vertex: u32,
     position: Vec3,
@@ -183,7 +183,7 @@ const BLOCKED: u8 = 2;
 /// mean cosine, with no noise from where the rays fell.
 #[allow(clippy::too_many_arguments)]
 pub fn bake_vertex_adaptive(
-    scene: &Scene,
+    scene: &RayScene,
     settings: &BakeSettings,
     tables: &TexelTables,
     vertex: u32,
@@ -246,7 +246,7 @@ pub fn bake_vertex_adaptive(
 /// texel `t` at bit `t % 32` of word `t / 32`; [`visibility_words`] words), set where
 /// the texel's ray is above the horizon and escapes. Returns the rays traced.
 pub fn bake_visibility(
-    scene: &Scene,
+    scene: &RayScene,
     settings: &BakeSettings,
     vertex: u32,
     position: Vec3,
@@ -319,7 +319,7 @@ fn bake_batches<T: Copy + Default + Send>(
 /// `sink` in vertex order.
 pub fn bake_range(
     mesh: &Mesh,
-    scene: &Scene,
+    scene: &RayScene,
     settings: &BakeSettings,
     range: Range<u32>,
     progress: &indicatif::ProgressBar,
@@ -342,7 +342,7 @@ pub fn bake_range(
 /// handing each vertex's bits to `sink` in vertex order.
 pub fn bake_visibility_range(
     mesh: &Mesh,
-    scene: &Scene,
+    scene: &RayScene,
     settings: &BakeSettings,
     range: Range<u32>,
     progress: &indicatif::ProgressBar,
@@ -358,7 +358,7 @@ pub fn bake_visibility_range(
 
 /// What a bake file stores of its rays (`trainer/DATASET.md`, "Bake").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Storage {
+pub enum BakeStorage {
     /// `T'_t` of every texel as f16 (array `transfer`): any number of rays.
     Images,
     /// One ray per texel: a bit per texel, set where it escaped above the horizon
@@ -366,7 +366,7 @@ pub enum Storage {
     Visibility,
 }
 
-impl Storage {
+impl BakeStorage {
     /// What a bake with these settings writes: the bits when there is one ray per
     /// texel (16 times smaller than f16 and exact), else the averages.
     pub fn of(settings: &BakeSettings) -> Self {
@@ -426,7 +426,7 @@ fn mesh_crc(mesh: &Mesh) -> u32 {
     h.finalize()
 }
 
-pub(crate) fn bake_specs(mesh: &Mesh, rows: u32, storage: Storage, resolution: u32) -> Vec<ArraySpec> {
+pub(crate) fn bake_specs(mesh: &Mesh, rows: u32, storage: BakeStorage, resolution: u32) -> Vec<ArraySpec> {
     let (dtype, cols) = storage.columns(resolution);
     vec![
         ArraySpec::new("positions", Dtype::F32, mesh.positions.len() as u64, 3),
@@ -452,7 +452,7 @@ pub fn bake_to_file(
     range: Option<Range<u32>>,
     out: &Path,
 ) -> anyhow::Result<BakeStats> {
-    let scene = Scene::new(&mesh.positions, &mesh.triangles);
+    let scene = RayScene::new(&mesh.positions, &mesh.triangles);
     let whole = Placed { world: mesh, scene: &scene, stored: mesh, first: 0 };
     bake_placed(&whole, floor_first_vertex, source, settings, range, out)
 }
@@ -462,7 +462,7 @@ pub fn bake_to_file(
 /// when `None`). `scene` is the ray caster over `assembled.mesh`, shared by the parts.
 pub fn bake_part_to_file(
     assembled: &Assembled,
-    scene: &Scene,
+    scene: &RayScene,
     part: &Part,
     settings: &BakeSettings,
     range: Option<Range<u32>>,
@@ -476,7 +476,7 @@ pub fn bake_part_to_file(
 /// A mesh whose vertex `i` is vertex `first + i` of the `world` the rays see.
 struct Placed<'a> {
     world: &'a Mesh,
-    scene: &'a Scene,
+    scene: &'a RayScene,
     stored: &'a Mesh,
     first: u32,
 }
@@ -505,17 +505,17 @@ fn bake_placed(
         mesh_crc: mesh_crc(mesh),
         downsampled_from: None,
     };
-    let storage = Storage::of(settings);
+    let storage = BakeStorage::of(settings);
     let specs = bake_specs(mesh, info.vertex_count, storage, settings.resolution);
     let mut writer = DataFileWriter::create(out, Kind::Bake, &serde_json::to_value(&info)?, specs)?;
     write_mesh(&mut writer, mesh)?;
     let progress = crate::io::progress::bar(u64::from(info.vertex_count), "baking");
     let world_range = placed.first + range.start..placed.first + range.end;
     let stats = match storage {
-        Storage::Images => bake_range(placed.world, placed.scene, settings, world_range, &progress, |values| {
+        BakeStorage::Images => bake_range(placed.world, placed.scene, settings, world_range, &progress, |values| {
             writer.write(bytemuck::cast_slice(values))
         })?,
-        Storage::Visibility => {
+        BakeStorage::Visibility => {
             let sink = |bits: &[u32]| writer.write(bytemuck::cast_slice(bits));
             bake_visibility_range(placed.world, placed.scene, settings, world_range, &progress, sink)?
         }
@@ -529,7 +529,7 @@ fn bake_placed(
 pub struct Bake {
     file: DataFile,
     info: BakeInfo,
-    storage: Storage,
+    storage: BakeStorage,
     /// Each texel's mean direction, for decoding visibility bits (made when first read).
     mean_directions: OnceLock<Vec<Vec3>>,
 }
@@ -555,13 +555,13 @@ impl Bake {
             "{name}: the vertex ranges of the metadata lie outside the mesh's {} vertices",
             info.total_vertices
         );
-        let storage = if file.arrays().any(|(a, _)| a.name == Storage::Visibility.array()) {
-            Storage::Visibility
+        let storage = if file.arrays().any(|(a, _)| a.name == BakeStorage::Visibility.array()) {
+            BakeStorage::Visibility
         } else {
-            Storage::Images
+            BakeStorage::Images
         };
         ensure!(
-            storage == Storage::Images || Storage::of(&info.settings) == Storage::Visibility,
+            storage == BakeStorage::Images || BakeStorage::of(&info.settings) == BakeStorage::Visibility,
             "{name}: visibility bits of a bake of {} rays per texel and {} on edges (they hold one ray's)",
             info.settings.rays_per_texel,
             info.settings.edge_rays
@@ -611,7 +611,7 @@ impl Bake {
     }
 
     /// What the file stores.
-    pub fn storage(&self) -> Storage {
+    pub fn storage(&self) -> BakeStorage {
         self.storage
     }
 
@@ -619,12 +619,12 @@ impl Bake {
     pub fn stored_bytes(&self) -> anyhow::Result<(&[u8], u64)> {
         let n = self.info.settings.resolution;
         let (rows, bytes) = match self.storage {
-            Storage::Images => {
-                let (v, rows) = self.file.f16(Storage::Images.array(), Storage::Images.columns(n).1)?;
+            BakeStorage::Images => {
+                let (v, rows) = self.file.f16(BakeStorage::Images.array(), BakeStorage::Images.columns(n).1)?;
                 (rows, bytemuck::cast_slice(v))
             }
-            Storage::Visibility => {
-                let (v, rows) = self.file.u32(Storage::Visibility.array(), Storage::Visibility.columns(n).1)?;
+            BakeStorage::Visibility => {
+                let (v, rows) = self.file.u32(BakeStorage::Visibility.array(), BakeStorage::Visibility.columns(n).1)?;
                 (rows, bytemuck::cast_slice(v))
             }
         };
@@ -666,17 +666,17 @@ impl Bake {
     pub fn rows(&self) -> anyhow::Result<TransferRows<'_>> {
         let n = self.info.settings.resolution;
         let stored = match self.storage {
-            Storage::Images => Stored::Images(self.file.f16(Storage::Images.array(), Storage::Images.columns(n).1)?.0),
-            Storage::Visibility => {
-                Stored::Visibility(self.file.u32(Storage::Visibility.array(), Storage::Visibility.columns(n).1)?.0)
+            BakeStorage::Images => Stored::Images(self.file.f16(BakeStorage::Images.array(), BakeStorage::Images.columns(n).1)?.0),
+            BakeStorage::Visibility => {
+                Stored::Visibility(self.file.u32(BakeStorage::Visibility.array(), BakeStorage::Visibility.columns(n).1)?.0)
             }
         };
         let (normals, _) = self.file.f32("normals", 3)?;
         let first = self.info.first_vertex as usize;
         let normals = &normals[3 * first..3 * (first + self.info.vertex_count as usize)];
         let mean_directions = match self.storage {
-            Storage::Images => &[][..],
-            Storage::Visibility => self.mean_directions.get_or_init(|| mean_directions(n)),
+            BakeStorage::Images => &[][..],
+            BakeStorage::Visibility => self.mean_directions.get_or_init(|| mean_directions(n)),
         };
         Ok(TransferRows { stored, normals, resolution: n, mean_directions })
     }
@@ -853,7 +853,7 @@ pub(crate) mod tests {
     #[test]
     fn visibility_bits_hold_the_rays_of_an_image_bake_of_one_ray() {
         let mesh = shaded_floor();
-        let scene = Scene::new(&mesh.positions, &mesh.triangles);
+        let scene = RayScene::new(&mesh.positions, &mesh.triangles);
         let settings = BakeSettings { resolution: 16, rays_per_texel: 1, seed: 7, ..BakeSettings::default() };
         let vertices = 3..mesh.positions.len() as u32;
         let hidden = indicatif::ProgressBar::hidden();
@@ -898,7 +898,7 @@ pub(crate) mod tests {
 
     /// Bakes the floor vertices with `settings`; returns the images and the rays.
     fn images(mesh: &Mesh, settings: &BakeSettings) -> (Vec<f32>, u64) {
-        let scene = Scene::new(&mesh.positions, &mesh.triangles);
+        let scene = RayScene::new(&mesh.positions, &mesh.triangles);
         let mut images = Vec::new();
         let hidden = indicatif::ProgressBar::hidden();
         let stats = bake_range(mesh, &scene, settings, 3..mesh.positions.len() as u32, &hidden, |v| {

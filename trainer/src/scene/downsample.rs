@@ -14,7 +14,7 @@ use half::f16;
 use nbf_runtime::octahedral::Octahedral;
 use rayon::prelude::*;
 
-use super::bake::{Bake, BakeInfo, BakeSettings, Storage, bake_specs, write_mesh};
+use super::bake::{Bake, BakeInfo, BakeSettings, BakeStorage, bake_specs, write_mesh};
 use super::truth::solid_angles;
 use crate::io::datafile::{DataFileWriter, Kind};
 
@@ -36,7 +36,7 @@ pub fn downsample(input: &Path, n: u32, out: &Path) -> anyhow::Result<()> {
     let settings = BakeSettings { resolution: n, ..info.settings };
     let coarse = BakeInfo { settings, downsampled_from: Some(info.downsampled_from.unwrap_or(fine)), ..info.clone() };
     let mesh = bake.mesh()?;
-    let specs = bake_specs(&mesh, coarse.vertex_count, Storage::Images, n);
+    let specs = bake_specs(&mesh, coarse.vertex_count, BakeStorage::Images, n);
     let mut writer = DataFileWriter::create(out, Kind::Bake, &serde_json::to_value(&coarse)?, specs)?;
     write_mesh(&mut writer, &mesh)?;
     let rows = bake.rows()?;

@@ -33,7 +33,7 @@ pub fn radiance(albedo: [f32; 3], energy: [f32; 3], y: [f64; 3]) -> [f64; 3] {
 /// stratified cosine-weighted shadow rays against the source equirectangular image
 /// (nearest pixel), no octahedral map involved. Compare with `sum_t L_t T'_t dw_t`.
 pub fn monte_carlo(
-    scene: &crate::scene::raycast::Scene,
+    scene: &crate::scene::raycast::RayScene,
     source: &crate::io::image::EquirectImage,
     position: glam::Vec3,
     normal: glam::Vec3,

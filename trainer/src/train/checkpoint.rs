@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::NetId;
 use crate::config::{Stage, TrainConfig};
 use crate::fit::coded::ClusteredCode;
-use crate::fit::nets::{Network, OptimizerState};
+use crate::fit::mlp::{Mlp, OptimizerState};
 use crate::fit::neural::NeuralBasis;
 use crate::io::datafile::{ArraySpec, DataFile, DataFileWriter, Dtype, Kind, check_resolution};
 
@@ -87,7 +87,7 @@ pub struct Checkpoint {
     /// Where it stands.
     pub progress: Progress,
     /// Networks by role.
-    pub networks: BTreeMap<NetId, Network>,
+    pub networks: BTreeMap<NetId, Mlp>,
     /// Optimizers of the stage in progress, by group name.
     pub optimizers: BTreeMap<String, OptimizerState>,
     /// Every epoch so far.
@@ -106,7 +106,7 @@ struct Header<C> {
     config: C,
     resolution: u32,
     progress: Progress,
-    networks: BTreeMap<NetId, Network>,
+    networks: BTreeMap<NetId, Mlp>,
     optimizer_steps: BTreeMap<String, u64>,
     history: Vec<EpochReport>,
     /// What names the solved part's arrays, when there is one.
@@ -216,7 +216,7 @@ impl Checkpoint {
     }
 
     /// A network that must be there.
-    pub fn network(&self, name: NetId) -> anyhow::Result<&Network> {
+    pub fn network(&self, name: NetId) -> anyhow::Result<&Mlp> {
         self.networks.get(&name).with_context(|| format!("the checkpoint has no network {name}"))
     }
 }

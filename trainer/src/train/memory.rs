@@ -6,12 +6,12 @@
 use anyhow::bail;
 
 /// One thing a run holds, and its bytes.
-pub type Part = (&'static str, f64);
+pub type HeldBytes = (&'static str, f64);
 
 /// The parts every recipe holds at `texels` with `channels` training light channels:
 /// a chunk of decoded rows and its centred copy, and the lights gathered for their
 /// metric or their projection.
-pub fn common(texels: usize, channels: usize) -> Vec<Part> {
+pub fn common(texels: usize, channels: usize) -> Vec<HeldBytes> {
     let t = texels as f64;
     vec![
         ("rows read at a time (2,048, twice)", 2.0 * 2048.0 * t * 4.0),
@@ -22,7 +22,7 @@ pub fn common(texels: usize, channels: usize) -> Vec<Part> {
 /// The light metric's working set (`fit::metric::LightMetric::of_lights`): the lights
 /// in f64 and its eigenvectors of nonzero eigenvalue in f64 and f32, or the dense
 /// moment and its eigendecomposition where there are more channels than texels.
-pub fn light_metric(texels: usize, channels: usize) -> Part {
+pub fn light_metric(texels: usize, channels: usize) -> HeldBytes {
     let (t, c) = (texels as f64, channels as f64);
     let bytes = if texels <= channels { 3.0 * t * t * 8.0 } else { c * t * 8.0 + t * c * 12.0 + c * c * 16.0 };
     ("the light metric", bytes)
@@ -32,7 +32,7 @@ pub fn light_metric(texels: usize, channels: usize) -> Part {
 ///
 /// # Errors
 /// When they do, naming each part's share at side `n` and what is available.
-pub fn check(parts: &[Part], n: u32) -> anyhow::Result<()> {
+pub fn check(parts: &[HeldBytes], n: u32) -> anyhow::Result<()> {
     let Some(available) = available_bytes() else { return Ok(()) };
     let needed: f64 = parts.iter().map(|(_, b)| b).sum();
     if needed <= available {

@@ -25,7 +25,7 @@ use self::checkpoint::{Checkpoint, EpochReport, Progress};
 use self::data::{LightSet, Split, TransferSet, split};
 use self::recipe::NetworkShapes;
 use crate::config::{DpiTraining, Mode, Recipe, Stage, TrainConfig};
-use crate::fit::nets::{Adam, Network, OptimizerState, Trainable, cosine, dpi_pairs, rows_tensor, scalar, to_vec};
+use crate::fit::mlp::{Adam, Mlp, OptimizerState, Trainable, cosine, dpi_pairs, rows_tensor, scalar, to_vec};
 use crate::fit::neural::DecoderData;
 use crate::fit::rng::{SplitMix, mix};
 
@@ -119,7 +119,7 @@ impl Roles {
 /// Fresh networks for `recipe` at resolution `n`: autoencoders (linear ones but for
 /// the paper's networks) and the DPI network where the recipe trains one. The coded
 /// and neural recipes replace them with their own in stage 1.
-fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Network> {
+fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Mlp> {
     let texels = (n * n) as usize;
     let d = recipe.latent_dim();
     let NetworkShapes { encoder, dpi } = recipe.steps().initial_networks();
@@ -131,8 +131,8 @@ fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Netwo
     let mut rng = SplitMix::new(mix(seed ^ 0x1417));
     let mut nets = BTreeMap::new();
     for (_, enc, dec) in Roles::of(recipe.mode()).autoencoders() {
-        nets.insert(enc, Network::new(&enc_widths, hidden, Activation::Identity, &mut rng));
-        nets.insert(dec, Network::new(&dec_widths, hidden, Activation::Identity, &mut rng));
+        nets.insert(enc, Mlp::new(&enc_widths, hidden, Activation::Identity, &mut rng));
+        nets.insert(dec, Mlp::new(&dec_widths, hidden, Activation::Identity, &mut rng));
     }
     let Some((dpi, dot_product)) = dpi.filter(|(mlp, _)| !mlp.hidden.is_empty()) else {
         // No DPI network: y = z_L . z_T (blob format 1.2).
@@ -141,7 +141,7 @@ fn initial_networks(recipe: &Recipe, seed: u64, n: u32) -> BTreeMap<NetId, Netwo
     let mut dpi_widths = vec![2 * d];
     dpi_widths.extend(&dpi.hidden);
     dpi_widths.push(1);
-    let mut dpi = Network::new(&dpi_widths, dpi.activation.activation(), Activation::Identity, &mut rng);
+    let mut dpi = Mlp::new(&dpi_widths, dpi.activation.activation(), Activation::Identity, &mut rng);
     if dot_product {
         // The MLP learns a correction to z_L . z_T, which starts at nothing.
         if let Some(last) = dpi.layers.last_mut() {

@@ -6,7 +6,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use crate::io::mesh::Mesh;
-use crate::scene::raycast::{Hit, Scene};
+use crate::scene::raycast::{Hit, RayScene};
 
 /// Where the camera looks from.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -237,7 +237,7 @@ impl Coverage {
     /// Casts one primary ray per pixel from `camera`.
     pub fn from_camera(mesh: &Mesh, camera: &Camera) -> Self {
         let (w, h) = (camera.width, camera.height);
-        let scene = Scene::new(&mesh.positions, &mesh.triangles);
+        let scene = RayScene::new(&mesh.positions, &mesh.triangles);
         let pixels =
             (0..w * h).into_par_iter().map(|i| scene.closest_hit(camera.eye, camera.ray(i % w, i / w))).collect();
         Self { pixels, width: w, height: h, triangles: mesh.triangles.clone() }

@@ -11,7 +11,7 @@ use obvhs::triangle::Triangle;
 use self::wide::WideBvh;
 
 /// A static triangle scene for shadow rays.
-pub struct Scene {
+pub struct RayScene {
     bvh: CwBvh,
     occlusion: WideBvh,
     /// Triangles in BVH order, so a leaf's primitive index reads them directly.
@@ -31,7 +31,7 @@ pub struct Hit {
     pub t: f32,
 }
 
-impl Scene {
+impl RayScene {
     /// Builds the BVHs (in parallel) over `triangles` of `positions`.
     pub fn new(positions: &[Vec3], triangles: &[[u32; 3]]) -> Self {
         let tris: Vec<Triangle> = triangles
@@ -59,7 +59,7 @@ impl Scene {
         self.occlusion.unoccluded(origin.into(), nudged(direction))
     }
 
-    /// [`Scene::unoccluded`] on obvhs's CWBVH, which the benchmark compares with.
+    /// [`RayScene::unoccluded`] on obvhs's CWBVH, which the benchmark compares with.
     pub fn unoccluded_cwbvh(&self, origin: Vec3, direction: Vec3) -> bool {
         let ray = Ray::new(origin.into(), nudged(direction).into(), 0.0, f32::INFINITY);
         self.bvh.ray_traverse_miss(ray, |ray, id| self.triangles[id].intersect(ray))

@@ -1,4 +1,4 @@
-//! nbf's recipe (`kind = "coded"`, `configs/reference.toml`): the clustered coded
+//! nbf's recipe (`kind = "coded"`, `configs/coded.toml`): the clustered coded
 //! basis of [`crate::fit::coded`], solved on the training rows in stage 1 (one epoch;
 //! there is no stage 2), its errors of `y` measured on training and held-out pairs;
 //! refitted to a scene by `nbf export`; kept in a checkpoint as arrays.
@@ -10,11 +10,11 @@ use anyhow::{Context as _, bail, ensure};
 use super::{FineTune, ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, with_scene_rows};
 use crate::config::{CodedRecipe, MlpConfig, Mode, Recipe, Stage};
 use crate::fit::coded::{ROUNDS, decode, fit};
-use crate::fit::nets::Network;
+use crate::fit::mlp::Mlp;
 use crate::fit::principal::times_transpose;
 use crate::scene::bake::Bake;
 use crate::train::checkpoint::{Checkpoint, EpochReport, Solved};
-use crate::train::memory::{self, Part};
+use crate::train::memory::{self, HeldBytes};
 use crate::train::{NetId, Run};
 
 impl RecipeSteps for CodedRecipe {
@@ -67,7 +67,7 @@ impl RecipeSteps for CodedRecipe {
 
     /// The clusters encode; no DPI network: `y = z_L . z_T` (format 1.2).
     fn parts(&self, checkpoint: &Checkpoint) -> anyhow::Result<ModelParts> {
-        let empty = Network { layers: Vec::new() };
+        let empty = Mlp { layers: Vec::new() };
         Ok(ModelParts {
             light_encoder: checkpoint.network(NetId::LightEncoder)?.clone(),
             transfer_encoder: empty.clone(),
@@ -121,7 +121,7 @@ impl RecipeSteps for CodedRecipe {
         self.directions = latent_dim;
     }
 
-    fn working_set(&self, texels: usize, channels: usize) -> Vec<Part> {
+    fn working_set(&self, texels: usize, channels: usize) -> Vec<HeldBytes> {
         let mut parts = memory::common(texels, channels);
         parts.push(memory::light_metric(texels, channels));
         parts.push(super::basis_blocks(texels, self.clusters as usize, self.directions));

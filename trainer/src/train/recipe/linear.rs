@@ -11,13 +11,13 @@ use anyhow::{Context as _, bail, ensure};
 use super::{ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, hidden_widths_ok};
 use crate::config::{LinearRecipe, MlpConfig, Mode, Stage};
 use crate::fit::metric::DENSE_TEXELS;
-use crate::fit::nets::Network;
+use crate::fit::mlp::Mlp;
 use crate::fit::principal::{
     RowVisit, STREAMED_STEPS, leading_subspace, second_moment, streamed_leading_subspace, transpose_times,
 };
 use crate::fit::rng::mix;
 use crate::train::checkpoint::{Checkpoint, EpochReport};
-use crate::train::memory::{self, Part};
+use crate::train::memory::{self, HeldBytes};
 use crate::train::{NetId, Roles, Run};
 
 impl RecipeSteps for LinearRecipe {
@@ -95,7 +95,7 @@ impl RecipeSteps for LinearRecipe {
         self.latent_dim = latent_dim;
     }
 
-    fn working_set(&self, texels: usize, channels: usize) -> Vec<Part> {
+    fn working_set(&self, texels: usize, channels: usize) -> Vec<HeldBytes> {
         let mut parts = memory::common(texels, channels);
         parts.push(super::basis_blocks(texels, 1, self.latent_dim));
         parts
@@ -127,7 +127,7 @@ impl Run {
         let encoder =
             |b: &[f32]| -> Vec<f32> { (0..d * texels).map(|i| b[(i % texels) * d + i / texels] / n).collect() };
         let decoder = |b: &[f32]| -> Vec<f32> { b.iter().map(|v| v * n).collect() };
-        fn set(networks: &mut BTreeMap<NetId, Network>, name: NetId, weight: Vec<f32>) -> anyhow::Result<()> {
+        fn set(networks: &mut BTreeMap<NetId, Mlp>, name: NetId, weight: Vec<f32>) -> anyhow::Result<()> {
             let net = networks.get_mut(&name).with_context(|| format!("network {name} is missing from the run"))?;
             ensure!(net.layers.len() == 1, "the linear recipe needs one-layer encoders and decoders");
             net.layers[0].weight = weight;

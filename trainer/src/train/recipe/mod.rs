@@ -15,17 +15,17 @@ use nbf_format::LightInput;
 
 use super::Run;
 use super::checkpoint::Checkpoint;
-use super::memory::{self, Part};
+use super::memory::{self, HeldBytes};
 use crate::config::{MlpConfig, Mode, Recipe, Stage, TrainConfig};
 use crate::fit::coded::{CHUNK, ClusteredCode, FitData};
 use crate::fit::metric::LightMetric;
-use crate::fit::nets::Network;
+use crate::fit::mlp::Mlp;
 use crate::scene::bake::Bake;
 
 /// The blocks of columns a streamed fit of `clusters` bases of `k` directions holds
 /// (`fit::basis`: the iterate, its product and its f32 copy, k + 16 columns each), or
 /// the dense moments of one below `DENSE_TEXELS`.
-fn basis_blocks(texels: usize, clusters: usize, k: usize) -> Part {
+fn basis_blocks(texels: usize, clusters: usize, k: usize) -> HeldBytes {
     let t = texels as f64;
     let bytes = match texels <= crate::fit::metric::DENSE_TEXELS {
         true => clusters as f64 * t * t * 8.0 * 2.0,
@@ -85,7 +85,7 @@ pub trait RecipeSteps {
     /// The model of `checkpoint` refitted to `scene`'s own transfer images.
     fn fine_tune(&self, checkpoint: &Checkpoint, _scene: &Bake, _settings: FineTune) -> anyhow::Result<Checkpoint> {
         bail!(
-            "--fine-tune refits nbf's coded basis (configs/reference.toml) or the neural recipe (configs/neural.toml); this checkpoint is of the {} recipe",
+            "--fine-tune refits nbf's coded basis (configs/coded.toml) or the neural recipe (configs/neural.toml); this checkpoint is of the {} recipe",
             checkpoint.config.recipe.kind()
         )
     }
@@ -101,7 +101,7 @@ pub trait RecipeSteps {
 
     /// What a run holds at once at `texels` with `channels` training light channels
     /// (`train::memory`), checked before it starts.
-    fn working_set(&self, texels: usize, channels: usize) -> Vec<Part> {
+    fn working_set(&self, texels: usize, channels: usize) -> Vec<HeldBytes> {
         memory::common(texels, channels)
     }
 }
@@ -201,11 +201,11 @@ pub struct NetworkShapes {
 #[derive(Debug, Clone)]
 pub struct ModelParts {
     /// The light encoder (a shared model's one encoder).
-    pub light_encoder: Network,
+    pub light_encoder: Mlp,
     /// The transfer encoder; no layers where the clusters encode.
-    pub transfer_encoder: Network,
+    pub transfer_encoder: Mlp,
     /// The DPI network; no layers when `y = z_L . z_T`.
-    pub dpi: Network,
+    pub dpi: Mlp,
     /// The DPI's output adds `z_L . z_T`.
     pub dot_product: bool,
     /// The DPI is a feature head (format 1.3).

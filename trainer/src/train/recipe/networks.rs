@@ -1,4 +1,4 @@
-//! The paper's networks (`kind = "networks"`, `configs/paper.toml`): MLP autoencoders
+//! The paper's networks (`kind = "networks"`, `configs/networks.toml`): MLP autoencoders
 //! trained by Adam on reconstruction in stage 1, then an MLP DPI network on the
 //! frozen latents in stage 2 (`Run::stage2_epoch`).
 
@@ -10,7 +10,7 @@ use nbf_format::LightInput;
 
 use super::{ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, hidden_widths_ok};
 use crate::config::{Mode, NetworksRecipe, Stage};
-use crate::fit::nets::{Adam, Network, Trainable, cosine, rows_tensor, scalar};
+use crate::fit::mlp::{Adam, Mlp, Trainable, cosine, rows_tensor, scalar};
 use crate::fit::rng::shuffle;
 use crate::train::checkpoint::{Checkpoint, EpochReport};
 use crate::train::{NetId, Roles, Run, mse};
@@ -112,7 +112,7 @@ pub(super) fn labels(stage: Stage) -> [&'static str; 3] {
 /// A model of representation networks in `mode` and a DPI network (the linear
 /// recipe's too): its transfer encoder, and the DPI network where it has one.
 pub(super) fn parts(checkpoint: &Checkpoint, mode: Mode, dot_product: bool) -> anyhow::Result<ModelParts> {
-    let dpi = checkpoint.networks.get(&NetId::Dpi).cloned().unwrap_or(Network { layers: Vec::new() });
+    let dpi = checkpoint.networks.get(&NetId::Dpi).cloned().unwrap_or(Mlp { layers: Vec::new() });
     let roles = Roles::of(mode);
     Ok(ModelParts {
         light_encoder: checkpoint.network(roles.light_encoder)?.clone(),

@@ -9,14 +9,14 @@ use anyhow::{Context as _, bail, ensure};
 
 use super::{FineTune, ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, with_scene_rows};
 use crate::config::{MlpConfig, Mode, NeuralRecipe, Stage};
-use crate::fit::nets::Network;
+use crate::fit::mlp::Mlp;
 use crate::fit::neural::{
     DecoderData, DecoderTrainer, NeuralBasis, evaluate, initial_decoder, light_encoder, train_decoder,
 };
 use crate::fit::rng::SplitMix;
 use crate::scene::bake::Bake;
 use crate::train::checkpoint::{Checkpoint, EpochReport, Solved};
-use crate::train::memory::{self, Part};
+use crate::train::memory::{self, HeldBytes};
 use crate::train::{NetId, Run};
 
 impl RecipeSteps for NeuralRecipe {
@@ -75,7 +75,7 @@ impl RecipeSteps for NeuralRecipe {
     /// Separate networks in both modes (its shared mode factors the light encoder
     /// through the transfer encoder instead); the DPI network is a feature head.
     fn parts(&self, checkpoint: &Checkpoint) -> anyhow::Result<ModelParts> {
-        let dpi = checkpoint.networks.get(&NetId::Dpi).cloned().unwrap_or(Network { layers: Vec::new() });
+        let dpi = checkpoint.networks.get(&NetId::Dpi).cloned().unwrap_or(Mlp { layers: Vec::new() });
         Ok(ModelParts {
             light_encoder: checkpoint.network(NetId::LightEncoder)?.clone(),
             transfer_encoder: checkpoint.network(NetId::TransferEncoder)?.clone(),
@@ -142,7 +142,7 @@ impl RecipeSteps for NeuralRecipe {
         self.latent_dim = latent_dim;
     }
 
-    fn working_set(&self, texels: usize, channels: usize) -> Vec<Part> {
+    fn working_set(&self, texels: usize, channels: usize) -> Vec<HeldBytes> {
         let mut parts = memory::common(texels, channels);
         parts.push(memory::light_metric(texels, channels));
         parts.push(super::basis_blocks(texels, 1, self.directions));

@@ -29,12 +29,12 @@ pub struct Layer {
 
 /// A multilayer perceptron on the host.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Network {
+pub struct Mlp {
     /// First layer first.
     pub layers: Vec<Layer>,
 }
 
-impl Network {
+impl Mlp {
     /// A network of `widths[0] -> ... -> widths[last]`, `hidden` after every layer but
     /// the last, `output` after the last. He-uniform weights (suited to ReLU-like
     /// units), zero biases.
@@ -129,7 +129,7 @@ pub struct Trainable {
 
 impl Trainable {
     /// Uploads `net` to `device`; `track` makes the tensors require gradients.
-    pub fn new(net: &Network, device: &Device, track: bool) -> Self {
+    pub fn new(net: &Mlp, device: &Device, track: bool) -> Self {
         let mut params = Vec::new();
         for l in &net.layers {
             let w =
@@ -151,14 +151,14 @@ impl Trainable {
     }
 
     /// Downloads the tensors into a host network.
-    pub fn to_network(&self) -> anyhow::Result<Network> {
+    pub fn to_network(&self) -> anyhow::Result<Mlp> {
         let mut layers = Vec::new();
         for (i, (&(inputs, outputs), &activation)) in self.shapes.iter().zip(&self.activations).enumerate() {
             let weight = to_vec(self.params[2 * i].clone().transpose())?;
             let bias = to_vec(self.params[2 * i + 1].clone())?;
             layers.push(Layer { inputs, outputs, activation, weight, bias });
         }
-        Ok(Network { layers })
+        Ok(Mlp { layers })
     }
 
     /// Layers `from..` applied to the batch of rows `x`.
