@@ -339,7 +339,7 @@ fn the_path_reader_finds_a_loop() {
         vec![
             vec!["train".to_string(), "checkpoint".into(), "EpochReport".into()],
             vec!["fit".to_string(), "coded".into()],
-            vec!["fit".to_string(), "nets".into()],
+            vec!["fit".to_string(), "mlp".into()],
         ]
     );
     let mut graph = BTreeMap::new();

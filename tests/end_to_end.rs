@@ -20,7 +20,8 @@ use nbf_trainer::export::{ExportSettings, FineTune, build_blob, fine_tune, scene
 use nbf_trainer::fit::coded::decode;
 use nbf_trainer::io::mesh::{Mesh, UpAxis, area_weighted_normals};
 use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
-use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
+use nbf_trainer::scene::bake::rays::bake_to_file;
+use nbf_trainer::scene::bake::{Bake, BakeSettings};
 use nbf_trainer::train::checkpoint::Checkpoint;
 use nbf_trainer::train::{NetId, Run, checkpoint_path};
 

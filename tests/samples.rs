@@ -130,7 +130,13 @@ impl Default for SampleModel {
     }
 }
 
-fn network(rng: &mut Rng, widths: &[u32], storage: WeightStorage, hidden: Activation, last: Activation) -> Vec<LayerBuf> {
+fn network(
+    rng: &mut Rng,
+    widths: &[u32],
+    storage: WeightStorage,
+    hidden: Activation,
+    last: Activation,
+) -> Vec<LayerBuf> {
     widths
         .windows(2)
         .enumerate()

@@ -7,7 +7,10 @@ fn samples() -> Vec<AlignedBytes> {
     WeightStorage::ALL
         .iter()
         .map(|&weights| {
-            SampleModel { weights, transfer_encoder: true, positions: true, ..SampleModel::default() }.build().write().unwrap()
+            SampleModel { weights, transfer_encoder: true, positions: true, ..SampleModel::default() }
+                .build()
+                .write()
+                .unwrap()
         })
         .collect()
 }

@@ -247,7 +247,8 @@ fn inconsistent_metadata() {
 /// not output D + H + 1, a DPI that does not read D.
 #[test]
 fn feature_head_shapes() {
-    let features = SampleModel { feature_head: Some(5), dpi_hidden: vec![], ..SampleModel::default() }.build().write().unwrap();
+    let features =
+        SampleModel { feature_head: Some(5), dpi_hidden: vec![], ..SampleModel::default() }.build().write().unwrap();
     let edited = |edit: &dyn Fn(&mut Parts)| {
         let mut parts = Parts::of(&features);
         edit(&mut parts);
@@ -390,8 +391,13 @@ fn newer_minor_with_unknown_optional_section_and_flag_parses() {
 #[test]
 fn bad_codes() {
     let coded = || {
-        let recipe =
-            SampleModel { latent_dim: 6, dpi_hidden: vec![], dot_product: true, coded: Some((2, 2)), ..SampleModel::default() };
+        let recipe = SampleModel {
+            latent_dim: 6,
+            dpi_hidden: vec![],
+            dot_product: true,
+            coded: Some((2, 2)),
+            ..SampleModel::default()
+        };
         Parts::of(&recipe.build().write().unwrap())
     };
     let widths = key(SectionKind::TransferLatents, 0, Role::CodeWidths);

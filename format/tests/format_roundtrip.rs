@@ -123,8 +123,14 @@ proptest! {
 
 #[test]
 fn dequantized_rows_match_the_written_values() {
-    let model =
-        SampleModel { weights: WeightStorage::I8, latents: WeightStorage::I8, vertices: 17, latent_dim: 7, ..SampleModel::default() }.build();
+    let model = SampleModel {
+        weights: WeightStorage::I8,
+        latents: WeightStorage::I8,
+        vertices: 17,
+        latent_dim: 7,
+        ..SampleModel::default()
+    }
+    .build();
     let blob = model.write().unwrap();
     let parsed = Blob::parse(&blob).unwrap();
     let Latents::Matrix(m) = parsed.latents() else { panic!("int8 latents are a matrix") };

@@ -23,10 +23,19 @@ fn recipes_v1_0() -> Vec<(&'static str, SampleModel)> {
         ..SampleModel::default()
     };
     vec![
-        ("separate_f32", SampleModel { weights: WeightStorage::F32, latents: WeightStorage::I8, seed: 10, ..small.clone() }),
+        (
+            "separate_f32",
+            SampleModel { weights: WeightStorage::F32, latents: WeightStorage::I8, seed: 10, ..small.clone() },
+        ),
         (
             "shared_f16",
-            SampleModel { kind: ModelKind::Shared, weights: WeightStorage::F16, latents: WeightStorage::F16, seed: 11, ..small.clone() },
+            SampleModel {
+                kind: ModelKind::Shared,
+                weights: WeightStorage::F16,
+                latents: WeightStorage::F16,
+                seed: 11,
+                ..small.clone()
+            },
         ),
         (
             "separate_i8_full",
@@ -53,7 +62,10 @@ fn recipes_v1_1() -> Vec<(&'static str, SampleModel)> {
         dot_product: true,
         ..SampleModel::default()
     };
-    vec![("separate_dot_f16", SampleModel { weights: WeightStorage::F16, latents: WeightStorage::I8, seed: 13, ..small })]
+    vec![(
+        "separate_dot_f16",
+        SampleModel { weights: WeightStorage::F16, latents: WeightStorage::I8, seed: 13, ..small },
+    )]
 }
 
 /// 1.2 adds coded latents (flag bit 1, dtype u8, code widths and codebook) and a DPI
@@ -91,7 +103,10 @@ fn recipes_v1_3() -> Vec<(&'static str, SampleModel)> {
         ..SampleModel::default()
     };
     vec![
-        ("features_i8_f16", SampleModel { weights: WeightStorage::F16, latents: WeightStorage::I8, seed: 16, ..small.clone() }),
+        (
+            "features_i8_f16",
+            SampleModel { weights: WeightStorage::F16, latents: WeightStorage::I8, seed: 16, ..small.clone() },
+        ),
         (
             "features_coded_f32",
             SampleModel {

@@ -357,7 +357,8 @@ fn report() {
     println!("\nsingle-core f32 FMA peak ({}): {:.1} GFLOP/s", best.name(), peak * 1e-9);
     for width in WIDTHS {
         let group = format!("shade_d64_w{width}");
-        let flops = flops_per_vertex(&Blob::parse(&recipe(width, WeightStorage::F32).build().write().unwrap()).unwrap());
+        let flops =
+            flops_per_vertex(&Blob::parse(&recipe(width, WeightStorage::F32).build().write().unwrap()).unwrap());
         let Some(naive) = nbf_tests::criterion_mean_seconds(&group, "naive_f32") else { continue };
         println!("\nD = 64, hidden {width} x 3, {BATCH} vertices, {:.0} kFLOP per vertex", flops / 1e3);
         println!("{:<18} {:>14} {:>10} {:>10}", "path", "vertices/s", "x naive", "of peak");

@@ -156,7 +156,8 @@ fn coded_latents_match_the_reference_with_and_without_a_dpi() {
 #[test]
 fn a_single_layer_dpi_and_odd_sizes_work() {
     for (vertices, dpi_hidden) in [(1, vec![]), (16, vec![5]), (17, vec![7, 3]), (100, vec![])] {
-        let recipe = SampleModel { resolution: 5, latent_dim: 3, vertices, dpi_hidden, seed: 99, ..SampleModel::default() };
+        let recipe =
+            SampleModel { resolution: 5, latent_dim: 3, vertices, dpi_hidden, seed: 99, ..SampleModel::default() };
         check(&recipe, 1e-3);
     }
 }

@@ -4,7 +4,8 @@ mod common;
 
 use glam::Vec3;
 use nbf_trainer::io::mesh::{Mesh, area_weighted_normals};
-use nbf_trainer::scene::bake::{BakeSettings, bake_range, bake_vertex};
+use nbf_trainer::scene::bake::BakeSettings;
+use nbf_trainer::scene::bake::rays::{bake_range, bake_vertex};
 use nbf_trainer::scene::raycast::RayScene;
 use nbf_trainer::scene::truth::solid_angles;
 

@@ -6,7 +6,9 @@ mod common;
 use nbf_trainer::io::image::load_equirect;
 use nbf_trainer::io::mesh::Mesh;
 use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
-use nbf_trainer::scene::bake::{Bake, BakeSettings, BakeStorage, bake_to_file, merge, visibility_words};
+use nbf_trainer::scene::bake::merge::merge;
+use nbf_trainer::scene::bake::rays::bake_to_file;
+use nbf_trainer::scene::bake::{Bake, BakeSettings, BakeStorage, visibility_words};
 
 /// A test's own scratch folder, removed when the test ends, passed or failed.
 fn dir(test: &str) -> nbf_tests::ScratchDir {

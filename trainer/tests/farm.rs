@@ -13,7 +13,8 @@ use std::process::Command;
 
 use nbf_trainer::config::{CodedRecipe, Recipe, TrainConfig};
 use nbf_trainer::light::envs::{EnvSettings, prepare};
-use nbf_trainer::scene::bake::{BakeSettings, bake_to_file};
+use nbf_trainer::scene::bake::BakeSettings;
+use nbf_trainer::scene::bake::rays::bake_to_file;
 use nbf_trainer::train::Run;
 
 const NBF: &str = env!("CARGO_BIN_EXE_nbf");

@@ -15,7 +15,8 @@ use nbf_trainer::fit::rng::SplitMix;
 use nbf_trainer::fuzz_harness;
 use nbf_trainer::io::mesh::Mesh;
 use nbf_trainer::light::envs::{EnvSettings, prepare};
-use nbf_trainer::scene::bake::{BakeSettings, bake_to_file};
+use nbf_trainer::scene::bake::BakeSettings;
+use nbf_trainer::scene::bake::rays::bake_to_file;
 use nbf_trainer::train::NetId;
 use nbf_trainer::train::checkpoint::{Checkpoint, Progress, Solved};
 

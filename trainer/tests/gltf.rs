@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use glam::{Mat4, Quat, Vec3};
 use nbf_trainer::io::mesh::{Mesh, UpAxis, load};
-use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
+use nbf_trainer::scene::bake::rays::bake_to_file;
+use nbf_trainer::scene::bake::{Bake, BakeSettings};
 use serde_json::json;
 
 fn scratch(name: &str) -> nbf_tests::ScratchDir {

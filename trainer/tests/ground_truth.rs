@@ -6,7 +6,8 @@ mod common;
 use nbf_runtime::resample::resample_equirect;
 use nbf_trainer::io::image::{EquirectImage, load_equirect};
 use nbf_trainer::io::mesh::{Mesh, UpAxis};
-use nbf_trainer::scene::bake::{BakeSettings, bake_vertex};
+use nbf_trainer::scene::bake::BakeSettings;
+use nbf_trainer::scene::bake::rays::bake_vertex;
 use nbf_trainer::scene::raycast::RayScene;
 use nbf_trainer::scene::truth::{monte_carlo, solid_angles};
 

@@ -14,7 +14,8 @@ use nbf_trainer::config::{CodedRecipe, Recipe, TrainConfig};
 use nbf_trainer::eval::blob::network_bytes;
 use nbf_trainer::io::mesh::{self, UpAxis};
 use nbf_trainer::light::envs::{EnvSettings, prepare};
-use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
+use nbf_trainer::scene::bake::rays::bake_to_file;
+use nbf_trainer::scene::bake::{Bake, BakeSettings};
 use nbf_trainer::train::Run;
 
 fn scratch(name: &str) -> nbf_tests::ScratchDir {

@@ -34,7 +34,8 @@ use nbf_trainer::export::float_model::FloatModel;
 use nbf_trainer::export::{ExportSettings, export, shade_all, write_gltf};
 use nbf_trainer::io::mesh::{self, UpAxis};
 use nbf_trainer::light::envs::{EnvSettings, prepare};
-use nbf_trainer::scene::bake::{Bake, BakeSettings, bake_to_file};
+use nbf_trainer::scene::bake::rays::bake_to_file;
+use nbf_trainer::scene::bake::{Bake, BakeSettings};
 use nbf_trainer::train::Run;
 
 const N: u32 = 16;

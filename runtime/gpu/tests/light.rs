@@ -87,15 +87,33 @@ fn golden() -> Vec<(String, AlignedBytes)> {
 
 /// Sample models at N = 128 of every encoder the format has.
 fn at_128() -> Vec<(String, AlignedBytes)> {
-    let base = SampleModel { resolution: 128, latent_dim: 16, vertices: 64, encoder_hidden: vec![64], ..SampleModel::default() };
+    let base = SampleModel {
+        resolution: 128,
+        latent_dim: 16,
+        vertices: 64,
+        encoder_hidden: vec![64],
+        ..SampleModel::default()
+    };
     let recipes = [
         ("dense f16, log1p", SampleModel { weights: WeightStorage::F16, seed: 2, ..base.clone() }),
-        ("wavelet int8, linear", SampleModel { weights: WeightStorage::I8, wavelet: Some((4, 512)), seed: 3, ..base.clone() }),
+        (
+            "wavelet int8, linear",
+            SampleModel { weights: WeightStorage::I8, wavelet: Some((4, 512)), seed: 3, ..base.clone() },
+        ),
         (
             "wavelet f32, feature head, log1p",
-            SampleModel { wavelet: Some((2, 300)), feature_head: Some(8), dpi_hidden: vec![16], seed: 4, ..base.clone() },
+            SampleModel {
+                wavelet: Some((2, 300)),
+                feature_head: Some(8),
+                dpi_hidden: vec![16],
+                seed: 4,
+                ..base.clone()
+            },
         ),
-        ("dot product only, N = 48", SampleModel { resolution: 48, dpi_hidden: vec![], dot_product: true, seed: 5, ..base }),
+        (
+            "dot product only, N = 48",
+            SampleModel { resolution: 48, dpi_hidden: vec![], dot_product: true, seed: 5, ..base },
+        ),
     ];
     recipes.into_iter().map(|(name, r)| (name.to_string(), r.build().write().unwrap())).collect()
 }

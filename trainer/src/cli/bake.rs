@@ -7,7 +7,8 @@ use anyhow::Context as _;
 use super::{Low, float_in};
 use crate::io::mesh::{self, UpAxis};
 use crate::io::progress::count;
-use crate::scene::bake::{BakeSettings, BakeStats, bake_part_to_file, bake_to_file};
+use crate::scene::bake::rays::{bake_part_to_file, bake_to_file};
+use crate::scene::bake::{BakeSettings, BakeStats};
 use crate::scene::list::SceneList;
 use crate::scene::raycast::RayScene;
 

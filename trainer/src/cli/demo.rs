@@ -21,7 +21,8 @@ use crate::export::{ExportSettings, export, write_gltf};
 use crate::io::mesh::{self, UpAxis};
 use crate::light::envs::{EnvSettings, prepare};
 use crate::light::sky::{Sweep, write_sweep_set};
-use crate::scene::bake::{Bake, BakeSettings, bake_to_file};
+use crate::scene::bake::rays::bake_to_file;
+use crate::scene::bake::{Bake, BakeSettings};
 use crate::train::{Run, model_path};
 
 const MESH: (&str, &[u8]) = ("dragon_vrip_res4.ply.gz", include_bytes!("../../demo/dragon_vrip_res4.ply.gz"));

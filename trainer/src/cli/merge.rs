@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use crate::io::progress::count;
-use crate::scene::bake::merge;
+use crate::scene::bake::merge::merge;
 
 #[derive(clap::Args)]
 pub(super) struct Args {

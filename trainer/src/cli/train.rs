@@ -57,7 +57,9 @@ impl Args {
     fn config(&self) -> anyhow::Result<TrainConfig> {
         let mut c = match &self.config {
             Some(path) => TrainConfig::load(path)?,
-            None => TrainConfig { recipe: self.recipe.unwrap_or(RecipeKind::Coded).default_recipe(), ..Default::default() },
+            None => {
+                TrainConfig { recipe: self.recipe.unwrap_or(RecipeKind::Coded).default_recipe(), ..Default::default() }
+            }
         };
         if !self.transfer.is_empty() {
             c.transfer.clone_from(&self.transfer);

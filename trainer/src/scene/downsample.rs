@@ -101,7 +101,7 @@ impl Weights {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::bake::bake_to_file;
+    use crate::scene::bake::rays::bake_to_file;
     use crate::scene::truth::y;
 
     /// The coarse bake integrates any light that is constant on its texels as the fine
@@ -110,7 +110,7 @@ mod tests {
     fn a_downsampled_bake_integrates_coarse_lights_as_the_fine_one() {
         let dir = std::env::temp_dir().join(format!("nbf-downsample-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let mesh = crate::scene::bake::tests::shaded_floor();
+        let mesh = crate::scene::bake::rays::tests::shaded_floor();
         let settings = BakeSettings { resolution: 16, rays_per_texel: 2, seed: 3, ..BakeSettings::default() };
         let (fine_path, coarse_path) = (dir.join("fine.bake"), dir.join("coarse.bake"));
         bake_to_file(&mesh, None, "floor", &settings, None, &fine_path).unwrap();
