@@ -278,7 +278,7 @@ fn a_blob_of_another_scene_is_refused_before_any_picture() {
         pictures: true,
         folder_per_environment: true,
     };
-    let env = nbf_trainer::eval::Environment::from_texels("white".into(), vec![[1.0; 3]; 64], 8);
+    let env = nbf_trainer::eval::environment::Environment::from_texels("white".into(), vec![[1.0; 3]; 64], 8);
     let err = nbf_trainer::eval::evaluate(&scene, &[env], &methods, &eval_settings).unwrap_err().to_string();
     assert!(err.contains("exported for another scene"), "{err}");
     assert!(err.contains(&*file.to_string_lossy()), "the error names the table's name, not the blob's file: {err}");

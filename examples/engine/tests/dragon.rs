@@ -28,7 +28,7 @@ use nbf_engine_example::{FrameLight, Renderer, Scene, Settings};
 use nbf_gpu::GpuModel;
 use nbf_runtime::Model;
 use nbf_trainer::config::Recipe;
-use nbf_trainer::eval::Environment;
+use nbf_trainer::eval::environment::Environment;
 use nbf_trainer::eval::render::{BACKGROUND, Camera, CameraSettings, Coverage, Frame, Picture, exposure};
 use nbf_trainer::export::float_model::FloatModel;
 use nbf_trainer::export::{ExportSettings, export, shade_all, write_gltf};

@@ -12,10 +12,13 @@ use anyhow::Context as _;
 use nbf_runtime::sky::{Sky, SkyParams};
 
 use crate::config::{CodedRecipe, Recipe, TrainConfig};
+use crate::eval::baselines::Baselines;
 use crate::eval::blob::BlobMethod;
+use crate::eval::environment::Environment;
 use crate::eval::exact::OtherBake;
 use crate::eval::render::{CameraSettings, Frame};
-use crate::eval::{Baselines, Environment, EvalSettings, Row, budget, evaluate};
+use crate::eval::report::Row;
+use crate::eval::{EvalSettings, budget, evaluate};
 use crate::export::float_model::FloatModel;
 use crate::export::{ExportSettings, export, write_gltf};
 use crate::io::mesh::{self, UpAxis};

@@ -4,8 +4,9 @@ use std::path::PathBuf;
 
 use super::{ViewArgs, print_rows, read_blob};
 use crate::eval::blob::BlobMethod;
+use crate::eval::environment::Environment;
 use crate::eval::method::Method;
-use crate::eval::{Environment, EvalSettings, evaluate};
+use crate::eval::{EvalSettings, evaluate};
 use crate::scene::bake::Bake;
 
 #[derive(clap::Args)]

@@ -6,7 +6,7 @@ use std::time::Instant;
 use glam::Vec3;
 use nbf_runtime::{Model, Scratch, TableEntry};
 
-use super::Environment;
+use super::environment::Environment;
 use super::method::{Method, MethodRole, MethodStorage};
 pub use crate::export::{latent_bytes, network_bytes};
 use crate::scene::bake::Bake;

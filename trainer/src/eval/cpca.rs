@@ -11,9 +11,11 @@ use faer::{Mat, MatRef};
 use rayon::prelude::*;
 
 use super::budget::{self, BasisPrecision};
+use super::environment::Environment;
+use super::fit_suffix;
 use super::method::{Method, MethodRole, MethodStorage};
 use super::pca::Pca;
-use super::{Environment, as_stored_int8, each_rows_chunk, fit_suffix};
+use super::rows::{as_stored_int8, each_rows_chunk};
 use crate::fit::kmeans::kmeans;
 use crate::fit::rng::SplitMix;
 use crate::scene::bake::Bake;

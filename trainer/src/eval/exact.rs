@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use glam::Vec3;
 
-use super::Environment;
+use super::environment::Environment;
 use super::method::{Method, MethodRole, MethodStorage};
 use crate::scene::bake::Bake;
 use crate::scene::truth::{radiance, solid_angles, y};

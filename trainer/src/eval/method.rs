@@ -4,7 +4,7 @@
 
 use glam::Vec3;
 
-use super::Environment;
+use super::environment::Environment;
 use crate::scene::bake::Bake;
 
 /// A way of shading the scene from what it stores: a baseline fitted here, another

@@ -8,8 +8,10 @@ use faer::MatRef;
 use rayon::prelude::*;
 
 use super::budget::{self, BasisPrecision};
+use super::environment::Environment;
+use super::fit_suffix;
 use super::method::{Method, MethodRole, MethodStorage};
-use super::{Environment, as_stored_int8, dot_rows, each_rows_chunk, fit_suffix};
+use super::rows::{as_stored_int8, dot_rows, each_rows_chunk};
 use crate::fit::metric::DENSE_TEXELS;
 use crate::fit::principal::{RowVisit, leading_subspace, second_moment, streamed_leading_subspace_about};
 use crate::scene::bake::Bake;

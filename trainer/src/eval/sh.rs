@@ -7,8 +7,9 @@ use std::sync::Arc;
 use glam::Vec3;
 use nbf_runtime::octahedral::Octahedral;
 
+use super::environment::Environment;
 use super::method::{Method, MethodRole, MethodStorage};
-use super::{Environment, dot_rows};
+use super::rows::dot_rows;
 use crate::scene::bake::Bake;
 use crate::scene::truth::solid_angles;
 

@@ -1,0 +1,94 @@
+//! What `nbf eval` reports: a row per method and environment, and the markdown
+//! table of them.
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use super::method::Method;
+use super::worst;
+use crate::scene::bake::Bake;
+
+/// One row of the table.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Environment.
+    pub env: String,
+    /// Which method: its place in the list `evaluate` was given. Rows are joined to
+    /// methods by it, not by the label (two methods may share one).
+    #[serde(skip)]
+    pub method_index: usize,
+    /// Method label.
+    pub method: String,
+    /// Bytes per vertex as stored.
+    pub bytes_per_vertex: f64,
+    /// How they are stored.
+    pub storage: String,
+    /// Bytes shared by every vertex (bases, means, network weights), as stored.
+    pub shared_bytes: usize,
+    /// 8-bit RMSE over covered pixels.
+    pub rmse: f64,
+    /// PSNR of it, dB.
+    pub psnr: f64,
+    /// Per-vertex relative RMSE of linear radiance.
+    pub relative_rmse: f64,
+    /// Single-thread shading time per vertex, ns (all three channels).
+    pub ns_per_vertex: f64,
+}
+
+/// The table: mean over environments per method, then every environment.
+pub fn markdown(rows: &[Row], methods: &[Box<dyn Method>], scene: &Bake) -> String {
+    let mut s = String::new();
+    let info = scene.info();
+    let _ = writeln!(
+        s,
+        "Scene: {} ({} vertices, N = {}). RMSE and PSNR: 8-bit sRGB over the pixels that see the scene \
+         (background excluded); relative RMSE: per-vertex linear radiance; time: one thread, per vertex, \
+         three channels, the light's projection excluded.\n",
+        info.source, info.total_vertices, info.settings.resolution
+    );
+    let header = "| method | bytes/vertex | stored as | shared (KB) | RMSE (8-bit) | PSNR (dB) | relative RMSE | ns/vertex |\n|---|---|---|---|---|---|---|---|\n";
+    let _ = write!(s, "## Mean over environments\n\n{header}");
+    for index in 0..methods.len() {
+        let of: Vec<&Row> = rows.iter().filter(|r| r.method_index == index).collect();
+        let mean = |f: fn(&Row) -> f64| of.iter().map(|r| f(r)).sum::<f64>() / of.len().max(1) as f64;
+        if let Some(first) = of.first() {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {:.2} | {:.2} | {:.4} | {:.0} |",
+                first.method,
+                first.bytes_per_vertex,
+                first.storage,
+                first.shared_bytes.div_ceil(1024),
+                mean(|r| r.rmse),
+                mean(|r| r.psnr),
+                mean(|r| r.relative_rmse),
+                mean(|r| r.ns_per_vertex)
+            );
+        }
+    }
+    s.push_str(&worst::markdown(&worst::worst_maps(rows, methods)));
+    let mut envs: Vec<&str> = rows.iter().map(|r| r.env.as_str()).collect();
+    envs.dedup();
+    for env in envs {
+        let _ = write!(
+            s,
+            "\n## {env}\n\nSheet: `{env}/sheet.png` (rows: reference, then the methods in this order, each under its name and RMSE; columns: image, error x5).\n\n{header}"
+        );
+        for r in rows.iter().filter(|r| r.env == env) {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {:.2} | {:.2} | {:.4} | {:.0} |",
+                r.method,
+                r.bytes_per_vertex,
+                r.storage,
+                r.shared_bytes.div_ceil(1024),
+                r.rmse,
+                r.psnr,
+                r.relative_rmse,
+                r.ns_per_vertex
+            );
+        }
+    }
+    s
+}
