@@ -12,12 +12,12 @@ use anyhow::Context as _;
 use nbf_runtime::sky::{Sky, SkyParams};
 
 use crate::config::{CodedRecipe, Recipe, TrainConfig};
+use crate::eval::Row;
 use crate::eval::baselines::Baselines;
 use crate::eval::blob::BlobMethod;
 use crate::eval::environment::Environment;
 use crate::eval::exact::OtherBake;
 use crate::eval::render::{CameraSettings, Frame};
-use crate::eval::report::Row;
 use crate::eval::{EvalSettings, budget, evaluate};
 use crate::export::float_model::FloatModel;
 use crate::export::{ExportSettings, export, write_gltf};

@@ -5,13 +5,13 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 
 use super::{ViewArgs, name_and_path, print_rows, read_blob};
+use crate::eval::Row;
 use crate::eval::baselines::Baselines;
 use crate::eval::blob::BlobMethod;
 use crate::eval::environment::Environment;
 use crate::eval::evaluate;
 use crate::eval::exact::OtherBake;
 use crate::eval::method::Method;
-use crate::eval::report::Row;
 use crate::io::image::collect_files;
 use crate::scene::bake::Bake;
 use crate::scene::list::{SceneBlobManifest, SceneList};

@@ -139,8 +139,8 @@ impl ViewArgs {
 }
 
 /// One line per row, the columns aligned to the longest map and method names.
-fn print_rows(rows: &[crate::eval::report::Row]) {
-    let width = |name: fn(&crate::eval::report::Row) -> &str| rows.iter().map(|r| name(r).chars().count()).max();
+fn print_rows(rows: &[crate::eval::Row]) {
+    let width = |name: fn(&crate::eval::Row) -> &str| rows.iter().map(|r| name(r).chars().count()).max();
     let (env_width, method_width) = (width(|r| &r.env).unwrap_or(0), width(|r| &r.method).unwrap_or(0));
     for r in rows {
         eprintln!(

@@ -21,6 +21,7 @@ pub mod saved;
 pub mod sh;
 pub mod worst;
 
+use serde::Serialize;
 use std::path::PathBuf;
 
 use self::environment::Environment;
@@ -28,7 +29,7 @@ use self::exact::reference_radiance;
 use self::method::Method;
 use self::metrics::{image_rmse, psnr, relative_rmse};
 use self::render::{Camera, CameraSettings, Coverage, Frame, Picture, exposure};
-use self::report::{Row, markdown};
+use self::report::markdown;
 use crate::io::output::write_atomically;
 use crate::scene::bake::Bake;
 
@@ -43,6 +44,33 @@ fn fit_suffix(fitted_on: &str) -> &'static str {
 /// A name as a file name: ASCII letters and digits, the rest `_`.
 fn slug_of(name: &str) -> String {
     name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect()
+}
+
+/// One row of the table.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Environment.
+    pub env: String,
+    /// Which method: its place in the list `evaluate` was given. Rows are joined to
+    /// methods by it, not by the label (two methods may share one).
+    #[serde(skip)]
+    pub method_index: usize,
+    /// Method label.
+    pub method: String,
+    /// Bytes per vertex as stored.
+    pub bytes_per_vertex: f64,
+    /// How they are stored.
+    pub storage: String,
+    /// Bytes shared by every vertex (bases, means, network weights), as stored.
+    pub shared_bytes: usize,
+    /// 8-bit RMSE over covered pixels.
+    pub rmse: f64,
+    /// PSNR of it, dB.
+    pub psnr: f64,
+    /// Per-vertex relative RMSE of linear radiance.
+    pub relative_rmse: f64,
+    /// Single-thread shading time per vertex, ns (all three channels).
+    pub ns_per_vertex: f64,
 }
 
 /// What `evaluate` needs besides the scene and environments.

@@ -1,40 +1,12 @@
-//! What `nbf eval` reports: a row per method and environment, and the markdown
-//! table of them.
+//! What `nbf eval` reports: the markdown table of its rows, means first, then every
+//! environment, and each blob's worst map.
 
 use std::fmt::Write as _;
 
-use serde::Serialize;
-
+use super::Row;
 use super::method::Method;
 use super::worst;
 use crate::scene::bake::Bake;
-
-/// One row of the table.
-#[derive(Debug, Clone, Serialize)]
-pub struct Row {
-    /// Environment.
-    pub env: String,
-    /// Which method: its place in the list `evaluate` was given. Rows are joined to
-    /// methods by it, not by the label (two methods may share one).
-    #[serde(skip)]
-    pub method_index: usize,
-    /// Method label.
-    pub method: String,
-    /// Bytes per vertex as stored.
-    pub bytes_per_vertex: f64,
-    /// How they are stored.
-    pub storage: String,
-    /// Bytes shared by every vertex (bases, means, network weights), as stored.
-    pub shared_bytes: usize,
-    /// 8-bit RMSE over covered pixels.
-    pub rmse: f64,
-    /// PSNR of it, dB.
-    pub psnr: f64,
-    /// Per-vertex relative RMSE of linear radiance.
-    pub relative_rmse: f64,
-    /// Single-thread shading time per vertex, ns (all three channels).
-    pub ns_per_vertex: f64,
-}
 
 /// The table: mean over environments per method, then every environment.
 pub fn markdown(rows: &[Row], methods: &[Box<dyn Method>], scene: &Bake) -> String {

@@ -1,8 +1,8 @@
 //! The worst map of each blob against each baseline of the same bytes per vertex: a
 //! mean over maps hides the maps where a method loses (a low sun, most often).
 
+use super::Row;
 use super::method::{Method, MethodRole};
-use super::report::Row;
 
 /// One blob against one baseline, over the maps both were shaded under.
 #[derive(Debug, Clone, PartialEq)]
