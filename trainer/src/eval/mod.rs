@@ -21,8 +21,9 @@ pub mod saved;
 pub mod sh;
 pub mod worst;
 
-use serde::Serialize;
 use std::path::PathBuf;
+
+use serde::Serialize;
 
 use self::environment::Environment;
 use self::exact::reference_radiance;
