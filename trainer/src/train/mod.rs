@@ -26,7 +26,7 @@ use self::data::{LightSet, Split, TransferSet, split};
 use self::recipe::NetworkShapes;
 use crate::config::{DpiTraining, Mode, Recipe, Stage, TrainConfig};
 use crate::fit::mlp::{Adam, Mlp, OptimizerState, Trainable, cosine, dpi_pairs, rows_tensor, scalar, to_vec};
-use crate::fit::neural::DecoderData;
+use crate::fit::neural::decoder::DecoderData;
 use crate::fit::rng::{SplitMix, mix};
 
 /// A network of a run, by its role; checkpoints store it by [`NetId::name`].

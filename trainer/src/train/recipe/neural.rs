@@ -10,9 +10,8 @@ use anyhow::{Context as _, bail, ensure};
 use super::{FineTune, ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, with_scene_rows};
 use crate::config::{MlpConfig, Mode, NeuralRecipe, Stage};
 use crate::fit::mlp::Mlp;
-use crate::fit::neural::{
-    DecoderData, DecoderTrainer, NeuralBasis, evaluate, initial_decoder, light_encoder, train_decoder,
-};
+use crate::fit::neural::decoder::{DecoderData, DecoderTrainer, evaluate, initial_decoder, train_decoder};
+use crate::fit::neural::{NeuralBasis, light_encoder};
 use crate::fit::rng::SplitMix;
 use crate::scene::bake::Bake;
 use crate::train::checkpoint::{Checkpoint, EpochReport, Solved};
