@@ -2,15 +2,20 @@
 //! light half of the DPI network's first layer), encoded from the octahedral
 //! environment, and its copy in the GPU's uniform block.
 
+mod first_layer;
+mod wavelet;
+
 use core::f32::consts::FRAC_1_PI;
 
-use nbf_format::{LightInput, MAX_SUPPORT_BLOCKS, Matrix, Network, WaveletSupport};
+use nbf_format::{LightInput, Matrix, Network};
 
+use self::first_layer::add_dense;
+use self::wavelet::WaveletLayer;
 use super::{Model, NO_MODEL, Scratch, dot, unsupported};
 use crate::error::Error;
 use crate::gpu::GpuLight;
 use crate::haar;
-use crate::kernel::{BLOCK3, Kernel, dot3_f16_rows};
+use crate::kernel::BLOCK3;
 use crate::limits::{MAX_ENCODER_WIDTH, MAX_HIDDEN, MAX_LATENT};
 use crate::network::activate;
 use crate::octahedral::{Octahedral, SolidAngles};
@@ -241,175 +246,6 @@ pub fn light_encoder_input(share: f32, input: LightInput) -> f32 {
         LightInput::Linear => share,
         LightInput::Log1p => libm::log1pf(share),
     }
-}
-
-/// A wavelet light encoder's first layer (format 1.4): the light's tiled Haar
-/// coefficients at each block's support, times that block's rows of the weight.
-struct WaveletLayer<'w, 'a> {
-    weight: &'w Matrix<'a>,
-    support: &'w WaveletSupport<'a>,
-    kernel: Kernel,
-}
-
-impl WaveletLayer<'_, '_> {
-    /// Adds the layer's output for the `n x n` map whose encoder inputs at texel `t`
-    /// (one per channel) are `input(t)` to `out` (three channels of `MAX_ENCODER_WIDTH`),
-    /// one tile at a time: `tile` holds a tile of each channel, `gathered` its
-    /// coefficients that a block reads, `tmp` one more tile.
-    #[allow(clippy::too_many_arguments)]
-    fn add(
-        &self,
-        n: usize,
-        input: impl Fn(usize) -> [f32; 3],
-        tile: &mut [&mut [f32]; 3],
-        gathered: &mut [f32],
-        tmp: &mut [f32],
-        row: &mut [f32],
-        out: &mut [f32],
-    ) -> Result<(), Error> {
-        let fail = || unsupported("scratch too small");
-        let side = haar::tile_side(n);
-        let per_tile = side * side;
-        let per_row = n / side;
-        let blocks = self.support.blocks;
-        let rows_per_block = self.weight.rows / blocks;
-        let (g0, rest) = gathered.get_mut(..3 * per_tile).ok_or_else(fail)?.split_at_mut(per_tile);
-        let (g1, g2) = rest.split_at_mut(per_tile);
-        // Where each block's next coefficient is: supports increase, tiles come in order.
-        let mut cursor = [0usize; MAX_SUPPORT_BLOCKS];
-        for t in 0..per_row * per_row {
-            let (ty, tx) = (t / per_row, t % per_row);
-            for r in 0..side {
-                let texel = (ty * side + r) * n + tx * side;
-                for i in 0..side {
-                    for (c, v) in input(texel + i).into_iter().enumerate() {
-                        *tile[c].get_mut(r * side + i).ok_or_else(fail)? = v;
-                    }
-                }
-            }
-            for x in tile.iter_mut() {
-                haar::forward_tile(x.get_mut(..per_tile).ok_or_else(fail)?, side, tmp);
-            }
-            let (base, end) = (t * per_tile, (t + 1) * per_tile);
-            for b in 0..blocks {
-                let indices = self.support.block(b);
-                let start = *cursor.get(b).ok_or_else(fail)?;
-                let count =
-                    indices.get(start..).unwrap_or_default().iter().take_while(|&&i| usize::from(i) < end).count();
-                cursor[b] = start + count;
-                for (k, &i) in indices.get(start..start + count).unwrap_or_default().iter().enumerate() {
-                    let at = usize::from(i) - base;
-                    g0[k] = tile[0][at];
-                    g1[k] = tile[1][at];
-                    g2[k] = tile[2][at];
-                }
-                if count > 0 {
-                    let rows = b * rows_per_block..(b + 1) * rows_per_block;
-                    add_chunk(
-                        self.kernel,
-                        self.weight,
-                        rows,
-                        start,
-                        [&g0[..count], &g1[..count], &g2[..count]],
-                        row,
-                        out,
-                    )?;
-                }
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Adds a dense first layer's output for the `texels` inputs `input(t)` (one per
-/// channel) to `out`: made chunk by chunk into `x`, never stored whole.
-fn add_dense(
-    kernel: Kernel,
-    weight: &Matrix<'_>,
-    texels: usize,
-    input: impl Fn(usize) -> [f32; 3],
-    x: &mut [&mut [f32]; 3],
-    row: &mut [f32],
-    out: &mut [f32],
-) -> Result<(), Error> {
-    for start in (0..texels).step_by(TEXEL_CHUNK) {
-        let len = TEXEL_CHUNK.min(texels - start);
-        for offset in 0..len {
-            for (c, v) in input(start + offset).into_iter().enumerate() {
-                *x[c].get_mut(offset).ok_or(unsupported("scratch too small"))? = v;
-            }
-        }
-        let chunk = [&x[0][..len], &x[1][..len], &x[2][..len]];
-        add_chunk(kernel, weight, 0..weight.rows, start, chunk, row, out)?;
-    }
-    Ok(())
-}
-
-/// Adds columns `start..` of rows `rows` of `weight` times `chunk` (one slice per
-/// channel, of equal length) to `out` (three channels of `MAX_ENCODER_WIDTH`): a chunk
-/// of texels, or of a block's wavelet coefficients, of the light encoder's first
-/// layer. `row` holds a row segment where the kernel has no fused path for the weights.
-fn add_chunk(
-    kernel: Kernel,
-    weight: &Matrix<'_>,
-    rows: core::ops::Range<usize>,
-    start: usize,
-    chunk: [&[f32]; 3],
-    row: &mut [f32],
-    out: &mut [f32],
-) -> Result<(), Error> {
-    let len = chunk[0].len();
-    let mut add = |o: usize, y: [f32; 3]| -> Result<(), Error> {
-        for (c, y) in y.into_iter().enumerate() {
-            *out.get_mut(c * MAX_ENCODER_WIDTH + o).ok_or(unsupported("encoder width"))? += y;
-        }
-        Ok(())
-    };
-    // Four rows per pass where the kernel fuses f16 weights: each input read once for
-    // four rows (at N = 128 the dense encode 1.8x and the wavelet one 1.4x faster
-    // than one row at a time).
-    let mut o = rows.start;
-    while o + 4 <= rows.end {
-        let segments = [0, 1, 2, 3].map(|r| f16_row_segment(weight, o + r, start, len));
-        let [Some(w0), Some(w1), Some(w2), Some(w3)] = segments else { break };
-        let Some(y) = dot3_f16_rows(kernel, [w0, w1, w2, w3], chunk) else { break };
-        for (r, y) in y.into_iter().enumerate() {
-            add(o + r, y)?;
-        }
-        o += 4;
-    }
-    for o in o..rows.end {
-        let fused = f16_row_segment(weight, o, start, len).and_then(|w| dot3_f16_rows(kernel, [w], chunk));
-        let y = match fused {
-            Some([y]) => y,
-            None => {
-                let w = row.get_mut(..len).ok_or(unsupported("scratch too small"))?;
-                row_segment_into(kernel, weight, o, start, w).ok_or(unsupported("encoder weights"))?;
-                chunk.map(|x| dot(w, x))
-            }
-        };
-        add(o, y)?;
-    }
-    Ok(())
-}
-
-/// `Matrix::row_segment_into`, f16 rows converted by the kernel's F16C where it
-/// has it: the light encoder's first layer reads N^2 x D weights per light.
-fn row_segment_into(kernel: Kernel, matrix: &Matrix<'_>, row: usize, start: usize, out: &mut [f32]) -> Option<()> {
-    if let Some(values) = f16_row_segment(matrix, row, start, out.len()) {
-        crate::kernel::f16_to_f32(kernel, values, out);
-        return Some(());
-    }
-    matrix.row_segment_into(row, start, out)
-}
-
-/// Values `start..start + len` of row `row` of an f16 matrix; `None` for another
-/// storage or a range outside it.
-fn f16_row_segment<'m>(matrix: &Matrix<'m>, row: usize, start: usize, len: usize) -> Option<&'m [half::f16]> {
-    let nbf_format::MatrixData::F16(values) = matrix.data else { return None };
-    let end = start.checked_add(len).filter(|&end| end <= matrix.cols && row < matrix.rows)?;
-    let base = row.checked_mul(matrix.cols)?;
-    values.get(base.checked_add(start)?..base.checked_add(end)?)
 }
 
 /// Floats of the light encoder's activations: three channels of `MAX_ENCODER_WIDTH`.
