@@ -3,7 +3,7 @@
 //! A panic here is a bug: in the parser, or a writer/reader disagreement.
 
 use arbitrary::{Arbitrary, Unstructured};
-use nbf_format::writer::seal;
+use nbf_format::writer::container::seal;
 use nbf_format::{AlignedBytes, Blob, Container, ModelKind, Values};
 
 use crate::samples::{SampleModel, WeightStorage};

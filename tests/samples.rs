@@ -336,6 +336,6 @@ impl Parts {
             .iter()
             .map(|s| nbf_format::RawSection { key: s.key, dtype: s.dtype, shape: &s.shape, bytes: &s.bytes })
             .collect();
-        nbf_format::writer::write_container(metadata, &raw, self.flags).expect("container writes")
+        nbf_format::writer::container::write_container(metadata, &raw, self.flags).expect("container writes")
     }
 }

@@ -40,4 +40,6 @@ pub use model::{
 pub use quant::QuantParams;
 pub use section::{Dtype, Role, SectionInfo, SectionKey, SectionKind};
 #[cfg(feature = "alloc")]
-pub use writer::{LayerBuf, ModelBuf, RawSection, SupportBuf, TensorBuf};
+pub use writer::container::RawSection;
+#[cfg(feature = "alloc")]
+pub use writer::{LayerBuf, ModelBuf, SupportBuf, TensorBuf};

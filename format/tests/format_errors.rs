@@ -1,6 +1,6 @@
 //! One test per `FormatError` variant: each malformed blob is rejected with its own error.
 
-use nbf_format::writer::seal;
+use nbf_format::writer::container::seal;
 use nbf_format::{
     AlignedBytes, Blob, Container, Dtype, FormatError, ModelKind, Role, SectionKey, SectionKind, TensorBuf,
 };

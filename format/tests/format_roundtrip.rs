@@ -1,6 +1,6 @@
 //! Writer -> reader round trips over random shapes and dtypes, at both layers.
 
-use nbf_format::writer::write_container;
+use nbf_format::writer::container::write_container;
 use nbf_format::{
     Blob, Container, Dtype, Latents, MatrixData, ModelKind, QuantParams, RawSection, SectionKey, TensorBuf,
 };

@@ -30,7 +30,7 @@ impl GpuLight {
     pub const SIZE: usize = core::mem::size_of::<Self>();
 }
 
-// Filled by `Model::gpu_light` (model/light.rs, beside the `Light` whose fields it reads).
+// Filled by `Model::gpu_light` (model/light/mod.rs, beside the `Light` whose fields it reads).
 
 /// A [`Sky`](crate::sky::Sky) as the GPU's light update evaluates it into the
 /// octahedral map (`runtime/gpu/light.wgsl`, `nbf-gpu`'s `LightUpdate::encode_sky`):
