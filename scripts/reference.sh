@@ -42,7 +42,7 @@ case $RES in
     TRUTH="--rays-per-texel 1 --edge-rays 32"
     # The coded and neural recipes fit on 65,536 of the 30 objects' 310,020 training
     # images (472 s instead of 1,902 s for the coded one, the same held-out error:
-    # docs/RESULTS.md, "Training at 128"); the networks on 32,768, with fewer epochs
+    # docs/results/data-path-128.md, "Training at 128"); the networks on 32,768, with fewer epochs
     # (one of the paper's autoencoder epochs on 19,322 images takes 48 s at 128).
     SAMPLE="--max-training-images 65536"
     NET_SAMPLE="--max-training-images 32768"
@@ -190,7 +190,7 @@ if [ "$ALL" = 1 ]; then
     "nbf neural without its nonlinear layers, fine-tuned=$R/dragon_neural_linear_fine_tuned.nbf")
 fi
 # CPCA: 16 clusters for the training fit and 8 for the scene fit, chosen on held-out
-# training objects (docs/RESULTS.md, "How nbf's recipe was chosen"); 8 clusters of f16
+# training objects (docs/results/trainer.md, "How nbf's recipe was chosen"); 8 clusters of f16
 # bases are the 1 MiB an object's own fit may take at N = 32. At 128 the baselines
 # are fitted on all 30 objects (at 32 on the 8, and on 30 in baselines_30).
 if [ $RES = 128 ]; then PCA_TRAIN="$TRAIN $EXTRA"; else PCA_TRAIN=$TRAIN; fi

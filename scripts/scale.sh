@@ -3,7 +3,7 @@
 # the res2 dragon and of the full-resolution dragon (each with its floor), then of
 # scene lists of 1, 2 and 4 copies of the res2 dragon side by side on one floor
 # (docs/SCENES.md). Wall time and peak resident memory of every step, by GNU time,
-# into target/scale/scale.md (the table of docs/RESULTS.md "A level: time and memory").
+# into target/scale/scale.md (the table of docs/results/trainer.md "A level: time and memory").
 # The copies stand 0.25 apart (the dragon is 0.2 wide), so they shadow each other;
 # the bakes are repeated with them 2.5 apart ("spread"), where a shadow ray meets
 # about as many triangles as with one: what the scene's density costs, apart from

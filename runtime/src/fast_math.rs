@@ -4,7 +4,7 @@
 //! `1 / sqrt(x)` by its exponent bits, for the prepared resampler's splats, whose
 //! loop vectorizes with it and not with libm's `sqrtf` (std's `sqrt`, one
 //! instruction, is faster still, but `no_std` cannot name it). The times are in
-//! docs/RESULTS.md, "Time of day: sky to light" and "A map turned every frame".
+//! docs/results/runtime.md, "Time of day: sky to light" and "A map turned every frame".
 
 /// `e^x`, relative error below 4e-7 for `x` in -87 to 88; 0 below, infinity above.
 /// Cody and Waite's reduction `x = k ln 2 + r`, `|r| <= ln 2 / 2`, then a degree-7

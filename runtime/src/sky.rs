@@ -129,7 +129,7 @@ impl Distributions {
 }
 
 /// Directions the octahedral map evaluates together: a loop over lanes that the
-/// compiler turns into vector code (docs/RESULTS.md, "Time of day: sky to light").
+/// compiler turns into vector code (docs/results/runtime.md, "Time of day: sky to light").
 const LANES: usize = 8;
 
 /// A Preetham sky with its sun and ground, ready to evaluate.

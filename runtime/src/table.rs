@@ -18,7 +18,7 @@ use crate::model::{Light, Model, check_radiance};
 /// Consecutive codes are read as one field of at most this many bits (a code wider
 /// than this is a group of its own). Wider groups mean fewer lookups per vertex and
 /// larger tables; at 6 bits the tables of the reference's models stay within a
-/// core's L2 cache (`nbf inspect` prints a blob's; docs/RESULTS.md, "Coded latents by
+/// core's L2 cache (`nbf inspect` prints a blob's; docs/results/runtime.md, "Coded latents by
 /// the light's table").
 pub const MAX_GROUP_BITS: u8 = 6;
 

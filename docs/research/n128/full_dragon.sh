@@ -1,7 +1,7 @@
 # Issue 34, criterion 4: the full dragon (dragon_vrip.ply.gz and its floor) baked at
 # N = 128, one ray per texel (visibility bits), in 8 shards on the one-node Slurm
 # cluster (scripts/slurm/cluster.sh, as root), then exported with the coded model
-# trained at 128 on bull and homer (docs/RESULTS.md, "Training at 128"), pretrained
+# trained at 128 on bull and homer (docs/results/data-path-128.md, "Training at 128"), pretrained
 # (the fine-tuning refit at 128 streams all 441,741 rows some 15 times; it was
 # stopped after 12 minutes), and evaluated; every step's wall time and peak memory
 # (/usr/bin/time) into $D/full_dragon.md.

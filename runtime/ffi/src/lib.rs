@@ -379,11 +379,11 @@ pub unsafe extern "C" fn nbf_model_info(model: *const NbfModel, out_info: *mut N
 /// values count as 0. On success `*out_light` receives a light to pass to nbf_shade
 /// and to free with nbf_light_free; on failure NULL. The light is bound to this
 /// `model` (not to another parse of the same bytes). Cost: once per lighting change
-/// (docs/RESULTS.md, "Time of day: sky to light"); two heap allocations (the light
+/// (docs/results/runtime.md, "Time of day: sky to light"); two heap allocations (the light
 /// and 110 KB of working memory, which nbf_light_encode_with_scratch takes from its
 /// caller), and for a model with coded latents a third, the light's lookup table (16 bytes per
 /// entry; nbf inspect prints its size), which makes nbf_shade several times faster
-/// (docs/RESULTS.md, "Coded latents by the light's table"); under 32 KB of stack;
+/// (docs/results/runtime.md, "Coded latents by the light's table"); under 32 KB of stack;
 /// thread-safe.
 ///
 /// # Safety
@@ -634,7 +634,7 @@ pub extern "C" fn nbf_prepared_cubemap_len(face_size: u32, n: u32) -> usize {
 /// that nbf_resample_prepared can turn it into `n * n` octahedral maps every frame
 /// (nbf-runtime's `PreparedMap`: energy exact, a sun where it is, a blur of under a
 /// texel; within the light update's budget at N = 128 where nbf_resample_equirect
-/// takes hundreds of milliseconds: docs/RESULTS.md, "A map turned every frame: the prepared resampler"). The storage is all the
+/// takes hundreds of milliseconds: docs/results/runtime.md, "A map turned every frame: the prepared resampler"). The storage is all the
 /// prepared map is: keep it while it is used.
 ///
 /// # Safety

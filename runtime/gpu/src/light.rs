@@ -20,7 +20,7 @@ const MAX_GROUPS: u32 = 65_535;
 /// Inputs of the encoder's first layer that one invocation sums: a pass of some
 /// thousands of invocations without a barrier (a reference-shaped wavelet encoder at
 /// N = 128: 366 outputs by 23 chunks of its 5,667 coefficients): on lavapipe faster
-/// than a workgroup per output reducing in shared memory (docs/RESULTS.md, "The
+/// than a workgroup per output reducing in shared memory (docs/results/gpu.md, "The
 /// light update on the device").
 const FIRST_LAYER_CHUNK: usize = 256;
 

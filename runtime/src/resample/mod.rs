@@ -63,7 +63,7 @@ pub fn cube_direction(face: usize, s: f64, t: f64) -> DVec3 {
 
 /// How many sub-pixels per axis make a source pixel of angular size `extent` no
 /// larger than 1/32 of an octahedral texel: coarser splats alias visibly along the
-/// horizon on a constant map (docs/RESULTS.md, "The runtime", "Accuracy").
+/// horizon on a constant map (docs/results/runtime.md, "The runtime", "Accuracy").
 fn subdivision(extent: f64, map: &Octahedral) -> u32 {
     let texel = 2.0 * libm::sqrt(PI) / f64::from(map.n());
     libm::ceil(extent * 32.0 / texel).clamp(1.0, f64::from(MAX_SUBDIVISION)) as u32

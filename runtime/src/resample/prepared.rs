@@ -15,7 +15,7 @@
 //! its shadows stay sharp. The price is aliasing where the octahedral map's texels are
 //! smallest, near the octahedron's vertices, where a prepared pixel is nearly a texel
 //! wide, and a blur of under a texel elsewhere (both measured in
-//! docs/RESULTS.md, "A map turned every frame: the prepared resampler"; bounded by tests/resample_prepared.rs).
+//! docs/results/runtime.md, "A map turned every frame: the prepared resampler"; bounded by tests/resample_prepared.rs).
 
 use core::f64::consts::PI;
 
@@ -27,7 +27,7 @@ use crate::octahedral::Octahedral;
 
 /// A prepared pixel is at most this fraction of the mean texel's side: finer costs
 /// splats, twice as wide along the azimuth aliased a constant map three times as much
-/// (docs/RESULTS.md, "A map turned every frame: the prepared resampler").
+/// (docs/results/runtime.md, "A map turned every frame: the prepared resampler").
 const PIXEL_PER_TEXEL: f64 = 0.5;
 
 /// The largest source side and N prepared: beyond, the storage lengths are `None` and
@@ -446,7 +446,7 @@ impl<'s> PreparedMap<'s> {
 impl PreparedMap<'_> {
     /// [`Self::splat_all`] compiled for AVX2 where the CPU has it: the placing of
     /// splats on 8 lanes at once (IEEE operations alike, so the same result to the
-    /// bit; the gain is in docs/RESULTS.md, "A map turned every frame: the prepared resampler").
+    /// bit; the gain is in docs/results/runtime.md, "A map turned every frame: the prepared resampler").
     #[allow(unsafe_code)]
     fn splat_all_fastest(&self, turn: &Mat3, out: &mut [[f32; 3]]) {
         #[cfg(target_arch = "x86_64")]

@@ -250,7 +250,7 @@ fn sky(elevation_degrees: f32, n: u32) -> anyhow::Result<Environment> {
 
 /// How the demo bakes at side `n`: at N = 32 two jittered rays per texel; above,
 /// one ray per texel and more on shadow edges and the horizon, where one ray cannot
-/// say how much of a texel is lit (docs/RESULTS.md, "The truth at 128").
+/// say how much of a texel is lit (docs/results/data-path-128.md, "The truth at 128").
 fn bake_settings(n: u32) -> BakeSettings {
     match n {
         ..=LOW_RESOLUTION => BakeSettings { resolution: n, rays_per_texel: 2, ..BakeSettings::default() },

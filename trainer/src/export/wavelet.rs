@@ -11,7 +11,7 @@
 //! RMSE 7.52 against 8.79 on a training object under ten skies no step uses,
 //! `docs/research/n128/selection.sh`). The selection depends on the images alone,
 //! not on any light (counting a tenth of the energy below the horizon, where no sun
-//! is, did no better there: docs/RESULTS.md, "A compact light side").
+//! is, did no better there: docs/results/reference-128.md, "A compact light side").
 
 use anyhow::Context as _;
 use nbf_format::Dtype;

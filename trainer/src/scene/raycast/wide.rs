@@ -8,7 +8,7 @@
 //! the inner nodes are pushed. Elsewhere plain Rust on fixed-size arrays, which the
 //! compiler vectorizes as SSE. Children are not sorted by distance: the nearest box
 //! holds the surface the ray leaves, which rarely blocks it (the widths and orders
-//! tried against Embree: docs/RESULTS.md, "Shadow-ray throughput", `benches/rays.rs`).
+//! tried against Embree: docs/results/trainer.md, "Shadow-ray throughput", `benches/rays.rs`).
 
 use glam::{Vec3, Vec3A};
 use obvhs::BvhBuildParams;

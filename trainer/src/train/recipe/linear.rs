@@ -113,7 +113,7 @@ impl Run {
     /// basis holds the transfer image. The separate light encoder is the projection
     /// onto the transfer basis: for the dot product that is the least-squares optimum
     /// given the transfer latents, while an environment map's own 64-dimensional
-    /// subspace cannot hold a sun at an arbitrary place (docs/RESULTS.md, "The
+    /// subspace cannot hold a sun at an arbitrary place (docs/results/trainer.md, "The
     /// linear recipe's DPI correction").
     /// The solve is stage 1's one epoch.
     fn stage1_principal(&mut self) -> anyhow::Result<()> {
