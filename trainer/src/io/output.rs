@@ -125,10 +125,9 @@ fn remove_stale_temporaries(target: &Path) {
         let name = entry.file_name().to_string_lossy().into_owned();
         let Some(rest) = name.strip_prefix(&ours).and_then(|r| r.strip_suffix(".tmp")) else { continue };
         let Some(pid) = rest.split_once('-').and_then(|(pid, _)| pid.parse::<u32>().ok()) else { continue };
-        if pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists() {
-            if std::fs::remove_file(entry.path()).is_ok() {
-                eprintln!("removed {}, left by a run that was killed (process {pid})", entry.path().display());
-            }
+        let dead = pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists();
+        if dead && std::fs::remove_file(entry.path()).is_ok() {
+            eprintln!("removed {}, left by a run that was killed (process {pid})", entry.path().display());
         }
     }
 }
