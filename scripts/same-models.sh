@@ -7,7 +7,9 @@
 #   scripts/same-models.sh OLD_NBF OLD_CONFIGS [NEW_NBF] [NEW_CONFIGS]
 #
 # OLD_NBF is an nbf binary built before the change, OLD_CONFIGS the folder of its
-# configs (e.g. `git show REV:trainer/configs/coded.toml` for each); the new ones
+# configs under the kinds' names, coded.toml to networks.toml (for a build before the
+# configs took those names: `git show REV:trainer/configs/reference.toml > OLD/coded.toml`,
+# `paper.toml` as `networks.toml`); the new ones
 # default to target/release/nbf and trainer/configs. The data is the homer bake and the
 # training environment set of scripts/reference.sh (target/reference/), 3,000 transfer
 # images, one epoch of each trained stage: about 2 minutes a build on this machine.
@@ -27,17 +29,17 @@ rm -rf "$out"
 models() {
   local nbf=$1 configs=$2 dir=$3
   mkdir -p "$dir"
-  for recipe in reference linear neural paper; do
+  for recipe in coded linear neural networks; do
     local epochs=()
     case $recipe in
-      paper) epochs=(--epochs 1 --dpi-epochs 1) ;;
+      networks) epochs=(--epochs 1 --dpi-epochs 1) ;;
       linear | neural) epochs=(--dpi-epochs 1) ;;
     esac
     "$nbf" train --config "$configs/$recipe.toml" --transfer "$R/homer.bake" --envs "$R/train.envs" \
       --max-training-images 3000 "${epochs[@]}" --out "$dir/$recipe" >"$dir/$recipe.log" 2>&1
     local model=$dir/$recipe/model.ckpt
     case $recipe in
-      reference)
+      coded)
         "$nbf" export --model "$model" --scene "$R/homer.bake" --pretrained --out "$dir/$recipe.nbf" >>"$dir/$recipe.log" 2>&1
         "$nbf" export --model "$model" --scene "$R/homer.bake" --directions 32 --out "$dir/$recipe.tuned.nbf" >>"$dir/$recipe.log" 2>&1 ;;
       neural)

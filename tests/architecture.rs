@@ -2,8 +2,8 @@
 //!
 //! - no two modules of a folder use each other, directly or round a loop, and the
 //!   trainer's top-level modules are layers, each using only those before it
-//!   (`trainer/src/lib.rs`). A module may use its own ancestors' items (a stage's
-//!   `impl Run` in `train/recipe/coded.rs`), which is how a folder's `mod.rs` and its files
+//!   (`trainer/src/lib.rs`). A module may use its own ancestors' items (the
+//!   `dpi_epoch` used by `train/recipe/linear.rs`), which is how a folder's `mod.rs` and its files
 //!   work together, not an arrow back up. Paths are read from `crate::`, `super::`
 //!   and `self::` in code (comments skipped), so a dependency through a glob or a
 //!   re-export is not seen; the crates have none;

@@ -10,23 +10,23 @@
 
 pub mod checkpoint;
 pub mod data;
+pub mod epoch;
 pub mod memory;
 pub mod recipe;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use anyhow::{Context as _, ensure};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Tensor;
 use nbf_format::Activation;
 
 use self::checkpoint::{Checkpoint, EpochReport, Progress};
 use self::data::{LightSet, Split, TransferSet, split};
+use self::epoch::{Epoch, Fitted, Work};
 use self::recipe::NetworkShapes;
-use crate::config::{DpiTraining, Mode, Recipe, Stage, TrainConfig};
-use crate::fit::mlp::{Adam, Mlp, OptimizerState, Trainable, cosine, dpi_pairs, rows_tensor, scalar, to_vec};
-use crate::fit::neural::decoder::DecoderData;
+use crate::config::{Mode, Recipe, Stage, TrainConfig};
+use crate::fit::mlp::Mlp;
 use crate::fit::rng::{SplitMix, mix};
 
 /// A network of a run, by its role; checkpoints store it by [`NetId::name`].
@@ -157,17 +157,13 @@ fn mse(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
     (a - b).powf_scalar(2.0).mean()
 }
 
-/// A training run: its data, where it stands and its networks.
+/// A training run: its data, where it stands and where it writes. Its own code is
+/// this module's: it hands each epoch to the recipe ([`epoch::Epoch`]) and keeps what
+/// the recipe fitted.
 pub struct Run {
     state: Checkpoint,
     out_dir: PathBuf,
-    transfer: TransferSet,
-    lights: LightSet,
-    transfer_split: Split,
-    light_split: Split,
-    device: Device,
-    /// The neural recipe's decoder data (training rows, held-out rows), made once.
-    neural_data: Option<[DecoderData; 2]>,
+    work: Work,
 }
 
 /// The latest checkpoint of a run in `dir` (rewritten after every epoch).
@@ -236,12 +232,7 @@ impl Run {
         Ok(Self {
             state,
             out_dir: out_dir.to_path_buf(),
-            transfer,
-            lights,
-            transfer_split,
-            light_split,
-            device: crate::fit::device::training_device(),
-            neural_data: None,
+            work: Work::new(transfer, lights, transfer_split, light_split),
         })
     }
 
@@ -254,10 +245,10 @@ impl Run {
             "training the {} recipe ({:?}): {} transfer images ({} held out), {} environment channels ({} held out), N = {}, D = {}",
             config.recipe.kind(),
             config.recipe.mode(),
-            self.transfer.len(),
-            self.transfer_split.validation.len(),
-            self.lights.len(),
-            self.light_split.validation.len(),
+            self.work.transfer.len(),
+            self.work.transfer_split.validation.len(),
+            self.work.lights.len(),
+            self.work.light_split.validation.len(),
             self.state.resolution,
             config.recipe.latent_dim()
         );
@@ -271,7 +262,8 @@ impl Run {
             } else if budget == 0 {
                 break;
             } else {
-                config.recipe.steps().epoch(&mut self, stage)?;
+                let (fitted, report) = config.recipe.steps().epoch(&Epoch { work: &self.work, state: &self.state })?;
+                self.keep(fitted, report)?;
                 budget -= 1;
             }
         }
@@ -287,33 +279,13 @@ impl Run {
         self.state.optimizers.clear();
     }
 
-    fn epoch_rng(&self) -> SplitMix {
-        let p = self.state.progress;
-        SplitMix::new(mix(self.state.config.seed ^ (u64::from(p.stage.number()) << 40) ^ u64::from(p.epochs_done)))
-    }
-
-    fn trainable(&self, name: NetId) -> anyhow::Result<Trainable> {
-        Ok(Trainable::new(self.state.network(name)?, &self.device, true))
-    }
-
-    fn adam(&self, group: &str, params: &[&Tensor<2>]) -> anyhow::Result<Adam> {
-        let inner = self.device.clone().inner();
-        match self.state.optimizers.get(group) {
-            Some(o) => Adam::restore(params, o.step, &o.m, &o.v, &inner),
-            None => Ok(Adam::new(params, &inner)),
+    /// Keeps what an epoch fitted, prints its report and checkpoints the run.
+    fn keep(&mut self, fitted: Fitted, report: EpochReport) -> anyhow::Result<()> {
+        self.state.networks = fitted.networks;
+        self.state.optimizers = fitted.optimizers;
+        if let Some(solved) = fitted.solved {
+            self.state.solved = Some(solved);
         }
-    }
-
-    fn store(&mut self, group: &str, adam: &Adam, nets: &[(NetId, &Trainable)]) -> anyhow::Result<()> {
-        for (name, t) in nets {
-            self.state.networks.insert(*name, t.to_network()?);
-        }
-        let (m, v) = adam.moments()?;
-        self.state.optimizers.insert(group.to_string(), OptimizerState { step: adam.step, m, v });
-        Ok(())
-    }
-
-    fn finish_epoch(&mut self, report: EpochReport) -> anyhow::Result<()> {
         let recipe = &self.state.config.recipe;
         let total = recipe.epochs(report.stage);
         let [what, a, b] = recipe.steps().report_labels(report.stage);
@@ -324,112 +296,6 @@ impl Run {
         self.state.progress.epochs_done += 1;
         self.state.history.push(report);
         self.state.save(&checkpoint_path(&self.out_dir))
-    }
-
-    fn inference(&self, name: NetId) -> anyhow::Result<Trainable> {
-        Ok(Trainable::new(self.state.network(name)?, &self.device.clone().inner(), false))
-    }
-
-    fn reconstruction_mse(&self, encoder: NetId, decoder: NetId, rows: Vec<f32>) -> anyhow::Result<f64> {
-        if rows.is_empty() {
-            return Ok(f64::NAN);
-        }
-        let device = self.device.clone().inner();
-        let x = rows_tensor(rows, self.transfer.texels(), &device);
-        let r = self.inference(decoder)?.forward(self.inference(encoder)?.forward(x.clone()));
-        scalar(mse(r, x))
-    }
-
-    /// Reconstruction MSE of held-out transfer images and environment channels.
-    fn validation_reconstruction(&self) -> anyhow::Result<(f64, f64)> {
-        let roles = Roles::of(self.state.config.recipe.mode());
-        let val_t = sample(&self.transfer_split.validation, 2048);
-        let transfer_rows = self.transfer.rows(&val_t)?;
-        let val_transfer = self.reconstruction_mse(roles.transfer_encoder, roles.transfer_decoder, transfer_rows)?;
-        let light_rows = self.lights.gather(&self.lights.inputs, &self.light_split.validation);
-        let val_light = self.reconstruction_mse(roles.light_encoder, roles.light_decoder, light_rows)?;
-        Ok((val_transfer, val_light))
-    }
-
-    /// Encoder inputs and integration weights of `channels`, or of new lights made from
-    /// them when the config makes lights on the fly.
-    fn light_batch(&self, channels: &[usize], rng: &mut SplitMix) -> (Vec<f32>, Vec<f32>) {
-        let recipe = &self.state.config.recipe;
-        if let Some(p) = recipe.sun_probability() {
-            self.lights.augmented(channels, &self.light_split.train, p, recipe.light_input(), rng)
-        } else {
-            (self.lights.gather(&self.lights.inputs, channels), self.lights.gather(&self.lights.weights, channels))
-        }
-    }
-
-    fn stage2_epoch(&mut self, s2: &DpiTraining, dot: bool) -> anyhow::Result<()> {
-        let start = Instant::now();
-        let Roles { light_encoder: light_name, transfer_encoder: transfer_name, .. } =
-            Roles::of(self.state.config.recipe.mode());
-        let mut dpi = self.trainable(NetId::Dpi)?;
-        let mut adam = self.adam("dpi", &dpi.params.iter().collect::<Vec<_>>())?;
-        // Frozen: the principal encoders are already what y wants (trained along on y
-        // with Adam, they only got worse: trainer/README.md).
-        let light_encoder = Trainable::new(self.state.network(light_name)?, &self.device, false);
-        let transfer_encoder = Trainable::new(self.state.network(transfer_name)?, &self.device, false);
-        let mut rng = self.epoch_rng();
-        let steps = u64::from(s2.steps_per_epoch);
-        let total_steps = steps * u64::from(s2.epochs);
-        let first_step = steps * u64::from(self.state.progress.epochs_done);
-        let progress = crate::io::progress::bar(steps, "stage 2");
-        let mut loss_sum = 0.0;
-        let pick = |from: &[usize], count: usize, rng: &mut SplitMix| -> Vec<usize> {
-            (0..count).map(|_| from[(rng.next_u64() % from.len() as u64) as usize]).collect()
-        };
-        let texels = self.transfer.texels();
-        for s in 0..steps {
-            let lr = cosine(s2.learning_rate, s2.final_learning_rate, first_step + s, total_steps);
-            let vertices = pick(&self.transfer_split.train, s2.vertices_per_step, &mut rng);
-            let channels = pick(&self.light_split.train, s2.channels_per_step, &mut rng);
-            let t = rows_tensor(self.transfer.rows(&vertices)?, texels, &self.device);
-            let (x, w) = self.light_batch(&channels, &mut rng);
-            let (x, w) = (rows_tensor(x, texels, &self.device), rows_tensor(w, texels, &self.device));
-            let target = t.clone().matmul(w.transpose()).reshape([vertices.len() * channels.len(), 1]);
-            let (zl, zt) = (light_encoder.forward(x), transfer_encoder.forward(t));
-            let loss = mse(dpi_pairs(&dpi, zl, zt, dot), target);
-            let grads = loss.backward();
-            let value = scalar(loss)?;
-            ensure!(value.is_finite(), "training diverged (loss {value}) at stage 2 step {s}; lower the learning rate");
-            adam.update(&mut dpi.params.iter_mut().collect::<Vec<_>>(), &grads, lr);
-            loss_sum += value;
-            progress.set_message(format!("loss {value:.3e}"));
-            progress.inc(1);
-        }
-        progress.finish_and_clear();
-        self.store("dpi", &adam, &[(NetId::Dpi, &dpi)])?;
-        // Validation: held-out vertices under held-out maps (every channel).
-        let val_vertices = sample(&self.transfer_split.validation, 1024);
-        let (mut sq_err, mut sq_ref) = (0.0, 0.0);
-        let mut val_loss = f64::NAN;
-        if !val_vertices.is_empty() && !self.light_split.validation.is_empty() {
-            let device = self.device.clone().inner();
-            let channels = &self.light_split.validation;
-            let t = rows_tensor(self.transfer.rows(&val_vertices)?, texels, &device);
-            let x = rows_tensor(self.lights.gather(&self.lights.inputs, channels), texels, &device);
-            let w = rows_tensor(self.lights.gather(&self.lights.weights, channels), texels, &device);
-            let target = to_vec(t.clone().matmul(w.transpose()))?;
-            let zl = self.inference(light_name)?.forward(x);
-            let zt = self.inference(transfer_name)?.forward(t);
-            let predicted = to_vec(dpi_pairs(&self.inference(NetId::Dpi)?, zl, zt, dot))?;
-            for (p, t) in predicted.iter().zip(&target) {
-                sq_err += f64::from(p - t).powi(2);
-                sq_ref += f64::from(*t).powi(2);
-            }
-            val_loss = sq_err / target.len() as f64;
-        }
-        self.finish_epoch(EpochReport {
-            stage: Stage::Dpi,
-            epoch: self.state.progress.epochs_done + 1,
-            train_loss: loss_sum / steps.max(1) as f64,
-            val_loss,
-            val_secondary: (sq_err / sq_ref).sqrt(),
-            seconds: start.elapsed().as_secs_f64(),
-        })
     }
 }
 

@@ -9,13 +9,14 @@ use anyhow::{Context as _, bail, ensure};
 
 use super::{FineTune, ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, with_scene_rows};
 use crate::config::{CodedRecipe, MlpConfig, Mode, Recipe, Stage};
-use crate::fit::coded::{ROUNDS, decode, fit};
+use crate::fit::coded::{ClusteredCode, ROUNDS, decode, fit};
 use crate::fit::mlp::Mlp;
 use crate::fit::principal::times_transpose;
 use crate::scene::bake::Bake;
+use crate::train::NetId;
 use crate::train::checkpoint::{Checkpoint, EpochReport, Solved};
+use crate::train::epoch::{Epoch, Fitted, Work};
 use crate::train::memory::{self, HeldBytes};
-use crate::train::{NetId, Run};
 
 impl RecipeSteps for CodedRecipe {
     fn kind(&self) -> &'static str {
@@ -54,10 +55,10 @@ impl RecipeSteps for CodedRecipe {
         NetworkShapes { encoder: MlpConfig::default(), dpi: None }
     }
 
-    fn epoch(&self, run: &mut Run, stage: Stage) -> anyhow::Result<()> {
-        match stage {
-            Stage::Representation => run.stage1_coded(self),
-            _ => bail!("the coded recipe has no stage {stage}"),
+    fn epoch(&self, epoch: &Epoch<'_>) -> anyhow::Result<(Fitted, EpochReport)> {
+        match epoch.state.progress.stage {
+            Stage::Representation => stage1(epoch, self),
+            stage => bail!("the coded recipe has no stage {stage}"),
         }
     }
 
@@ -131,75 +132,77 @@ impl RecipeSteps for CodedRecipe {
     }
 }
 
-impl Run {
-    /// Stage 1 of nbf's recipe: the light metric of the training channels, then the
-    /// clustered coded basis of the training transfer images, solved (one epoch).
-    fn stage1_coded(&mut self, recipe: &CodedRecipe) -> anyhow::Result<()> {
-        let start = Instant::now();
-        let seed = self.state.config.seed;
-        // A basis fit's passes, then a pass that encodes every row (after the first
-        // clustering's fit and after each round's).
-        let fit_passes = crate::fit::basis::passes(self.transfer.texels()) + 1;
-        let passes = if recipe.clusters > 1 { fit_passes * (1 + ROUNDS) } else { fit_passes };
-        let model = self
-            .fit_training_rows("stage 1 (clustered light-weighted basis)", passes, |data| fit(data, recipe, seed))
-            .context("fitting the light-weighted basis")?;
-        let train = self.transfer_split.train.clone();
-        let n = self.state.resolution;
-        // The coded basis encodes transfer images itself; the light encoder is its
-        // projection. No other network takes part.
-        self.state.networks.clear();
-        self.state.networks.insert(NetId::LightEncoder, model.light_encoder(n));
-        let kept: Vec<usize> = model.clusters.iter().map(|c| c.books.len()).collect();
-        self.state.solved = Some(Solved::Coded(model));
-        let (coded, float) =
-            self.y_error(&self.transfer_split.validation.clone(), &self.light_split.validation.clone())?;
-        let (train_coded, _) = self.y_error(&train, &self.light_split.train.clone())?;
-        eprintln!(
-            "light-weighted basis: {} clusters keeping {kept:?} directions, {} bits per vertex; relative error of y: training {train_coded:.4}, held out {coded:.4} ({float:.4} uncoded)",
-            kept.len(),
-            recipe.bits_per_vertex
-        );
-        self.finish_epoch(EpochReport {
-            stage: Stage::Representation,
-            epoch: 1,
-            train_loss: train_coded,
-            val_loss: coded,
-            val_secondary: float,
-            seconds: start.elapsed().as_secs_f64(),
-        })
-    }
+/// Stage 1 of nbf's recipe: the light metric of the training channels, then the
+/// clustered coded basis of the training transfer images, solved (one epoch).
+fn stage1(epoch: &Epoch<'_>, recipe: &CodedRecipe) -> anyhow::Result<(Fitted, EpochReport)> {
+    let (start, work) = (Instant::now(), epoch.work);
+    let seed = epoch.state.config.seed;
+    // A basis fit's passes, then a pass that encodes every row (after the first
+    // clustering's fit and after each round's).
+    let fit_passes = crate::fit::basis::passes(work.transfer.texels()) + 1;
+    let passes = if recipe.clusters > 1 { fit_passes * (1 + ROUNDS) } else { fit_passes };
+    let model = work
+        .fit_training_rows("stage 1 (clustered light-weighted basis)", passes, |data| fit(data, recipe, seed))
+        .context("fitting the light-weighted basis")?;
+    let n = epoch.state.resolution;
+    // The coded basis encodes transfer images itself; the light encoder is its
+    // projection. No other network takes part.
+    let mut fitted = Fitted::unchanged(epoch);
+    fitted.networks.clear();
+    fitted.networks.insert(NetId::LightEncoder, model.light_encoder(n));
+    let kept: Vec<usize> = model.clusters.iter().map(|c| c.books.len()).collect();
+    let (coded, float) = y_error(work, &model, n, &work.transfer_split.validation, &work.light_split.validation)?;
+    let (train_coded, _) = y_error(work, &model, n, &work.transfer_split.train, &work.light_split.train)?;
+    eprintln!(
+        "light-weighted basis: {} clusters keeping {kept:?} directions, {} bits per vertex; relative error of y: training {train_coded:.4}, held out {coded:.4} ({float:.4} uncoded)",
+        kept.len(),
+        recipe.bits_per_vertex
+    );
+    fitted.solved = Some(Solved::Coded(model));
+    let report = EpochReport {
+        stage: Stage::Representation,
+        epoch: 1,
+        train_loss: train_coded,
+        val_loss: coded,
+        val_secondary: float,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok((fitted, report))
+}
 
-    /// Relative error of `y` of coded latents on (up to 2048 of) `vertices` under (up
-    /// to 256 of) `channels`, and that of their float latents.
-    fn y_error(&self, vertices: &[usize], channels: &[usize]) -> anyhow::Result<(f64, f64)> {
-        let vertices = crate::train::sample(vertices, 2048);
-        let channels = crate::train::sample(channels, 256);
-        let Some(code) = self.state.codes() else { return Ok((f64::NAN, f64::NAN)) };
-        if vertices.is_empty() || channels.is_empty() {
-            return Ok((f64::NAN, f64::NAN));
-        }
-        let t = self.transfer.texels();
-        let rows = self.transfer.rows(&vertices)?;
-        let w = self.lights.gather(&self.lights.weights, &channels);
-        let truth = times_transpose(&rows, &w, t);
-        let coded = code.encode(&rows);
-        let n = self.state.resolution;
-        let (widths, levels) = code.tables(n);
-        let quantized = decode(&coded, code.block(), &widths, &levels, code.clusters.len());
-        let float = code.float_latents(&rows, n);
-        let light = code.light_encoder(n);
-        let x = self.lights.gather(&self.lights.inputs, &channels);
-        let zl = times_transpose(&x, &light.layers[0].weight, t);
-        let d = code.latent_dim();
-        let error = |z: &[f32]| {
-            let y = times_transpose(z, &zl, d);
-            let (e, r) = y
-                .iter()
-                .zip(&truth)
-                .fold((0.0f64, 0.0f64), |(e, r), (a, b)| (e + f64::from(a - b).powi(2), r + f64::from(*b).powi(2)));
-            (e / r.max(f64::MIN_POSITIVE)).sqrt()
-        };
-        Ok((error(&quantized), error(&float)))
+/// Relative error of `y` of `code`'s coded latents on (up to 2048 of) `vertices` under
+/// (up to 256 of) `channels`, and that of their float latents.
+fn y_error(
+    work: &Work,
+    code: &ClusteredCode,
+    n: u32,
+    vertices: &[usize],
+    channels: &[usize],
+) -> anyhow::Result<(f64, f64)> {
+    let vertices = crate::train::sample(vertices, 2048);
+    let channels = crate::train::sample(channels, 256);
+    if vertices.is_empty() || channels.is_empty() {
+        return Ok((f64::NAN, f64::NAN));
     }
+    let t = work.transfer.texels();
+    let rows = work.transfer.rows(&vertices)?;
+    let w = work.lights.gather(&work.lights.weights, &channels);
+    let truth = times_transpose(&rows, &w, t);
+    let coded = code.encode(&rows);
+    let (widths, levels) = code.tables(n);
+    let quantized = decode(&coded, code.block(), &widths, &levels, code.clusters.len());
+    let float = code.float_latents(&rows, n);
+    let light = code.light_encoder(n);
+    let x = work.lights.gather(&work.lights.inputs, &channels);
+    let zl = times_transpose(&x, &light.layers[0].weight, t);
+    let d = code.latent_dim();
+    let error = |z: &[f32]| {
+        let y = times_transpose(z, &zl, d);
+        let (e, r) = y
+            .iter()
+            .zip(&truth)
+            .fold((0.0f64, 0.0f64), |(e, r), (a, b)| (e + f64::from(a - b).powi(2), r + f64::from(*b).powi(2)));
+        (e / r.max(f64::MIN_POSITIVE)).sqrt()
+    };
+    Ok((error(&quantized), error(&float)))
 }

@@ -1,6 +1,7 @@
 //! The recipes, one module each behind one trait, [`RecipeSteps`]: how a recipe
-//! checks its settings, fits (the stages of a run), what its model ships (the parts
-//! `nbf export` stores) and how it refits to a scene. The schema's [`Recipe`] enum is
+//! checks its settings, fits (the stages of a run: each epoch a function of an
+//! [`Epoch`] that returns what it [`Fitted`], calling nothing on the run), what its
+//! model ships (the parts `nbf export` stores) and how it refits to a scene. The schema's [`Recipe`] enum is
 //! matched here and nowhere else: a new recipe is a new file beside these, its
 //! settings in the schema (`config`) and a variant of the enum; one that keeps more
 //! than networks adds its part to the checkpoint's `Solved`.
@@ -10,16 +11,20 @@ mod linear;
 mod networks;
 mod neural;
 
+use std::time::Instant;
+
 use anyhow::{bail, ensure};
 use nbf_format::LightInput;
 
-use super::Run;
-use super::checkpoint::Checkpoint;
+use super::checkpoint::{Checkpoint, EpochReport};
+use super::epoch::{Epoch, Fitted};
 use super::memory::{self, HeldBytes};
-use crate::config::{MlpConfig, Mode, Recipe, Stage, TrainConfig};
+use super::{NetId, Roles, mse};
+use crate::config::{DpiTraining, MlpConfig, Mode, Recipe, Stage, TrainConfig};
 use crate::fit::coded::{CHUNK, ClusteredCode, FitData};
 use crate::fit::metric::LightMetric;
-use crate::fit::mlp::Mlp;
+use crate::fit::mlp::{Mlp, Trainable, cosine, dpi_pairs, rows_tensor, scalar, to_vec};
+use crate::fit::rng::SplitMix;
 use crate::scene::bake::Bake;
 
 /// The blocks of columns a streamed fit of `clusters` bases of `k` directions holds
@@ -67,8 +72,9 @@ pub trait RecipeSteps {
     /// The networks a run starts from.
     fn initial_networks(&self) -> NetworkShapes;
 
-    /// Runs the next epoch of `stage` of `run` and checkpoints it.
-    fn epoch(&self, run: &mut Run, stage: Stage) -> anyhow::Result<()>;
+    /// Runs the next epoch of the stage `epoch.state` stands at: what it fitted and
+    /// its report, which the run keeps and checkpoints.
+    fn epoch(&self, epoch: &Epoch<'_>) -> anyhow::Result<(Fitted, EpochReport)>;
 
     /// What an epoch's report of `stage` names: the stage, its `val_loss` and its
     /// `val_secondary`.
@@ -236,51 +242,88 @@ impl Default for FineTune {
     }
 }
 
-impl Run {
-    /// `fit` on the training split's transfer images (streamed by chunks, a progress
-    /// bar for `passes` passes over them), their area weights and the training lights'
-    /// metric.
-    fn fit_training_rows<T>(
-        &self,
-        label: &str,
-        passes: usize,
-        fit: impl FnOnce(&FitData<'_>) -> anyhow::Result<T>,
-    ) -> anyhow::Result<T> {
-        let metric = self.training_light_metric()?;
-        self.fit_rows(&self.transfer_split.train, label, passes, &metric, fit)
+/// One epoch of stage 2 of the linear recipe and the paper's networks: the DPI
+/// network trained on `(z_L, z_T) -> y` with the encoders frozen, then validated on
+/// held-out vertices under held-out maps (every channel).
+fn dpi_epoch(epoch: &Epoch<'_>, s2: &DpiTraining, dot: bool) -> anyhow::Result<(Fitted, EpochReport)> {
+    let (start, work, state) = (Instant::now(), epoch.work, epoch.state);
+    let Roles { light_encoder: light_name, transfer_encoder: transfer_name, .. } =
+        Roles::of(state.config.recipe.mode());
+    let mut dpi = epoch.trainable(NetId::Dpi)?;
+    let mut adam = epoch.adam("dpi", &dpi.params.iter().collect::<Vec<_>>())?;
+    // Frozen: the principal encoders are already what y wants (trained along on y
+    // with Adam, they only got worse: trainer/README.md).
+    let light_encoder = Trainable::new(state.network(light_name)?, &work.device, false);
+    let transfer_encoder = Trainable::new(state.network(transfer_name)?, &work.device, false);
+    let mut rng = epoch.rng();
+    let steps = u64::from(s2.steps_per_epoch);
+    let total_steps = steps * u64::from(s2.epochs);
+    let first_step = steps * u64::from(state.progress.epochs_done);
+    let progress = crate::io::progress::bar(steps, "stage 2");
+    let mut loss_sum = 0.0;
+    let pick = |from: &[usize], count: usize, rng: &mut SplitMix| -> Vec<usize> {
+        (0..count).map(|_| from[(rng.next_u64() % from.len() as u64) as usize]).collect()
+    };
+    let texels = work.transfer.texels();
+    for s in 0..steps {
+        let lr = cosine(s2.learning_rate, s2.final_learning_rate, first_step + s, total_steps);
+        let vertices = pick(&work.transfer_split.train, s2.vertices_per_step, &mut rng);
+        let channels = pick(&work.light_split.train, s2.channels_per_step, &mut rng);
+        let t = rows_tensor(work.transfer.rows(&vertices)?, texels, &work.device);
+        let (x, w) = epoch.light_batch(&channels, &mut rng);
+        let (x, w) = (rows_tensor(x, texels, &work.device), rows_tensor(w, texels, &work.device));
+        let target = t.clone().matmul(w.transpose()).reshape([vertices.len() * channels.len(), 1]);
+        let (zl, zt) = (light_encoder.forward(x), transfer_encoder.forward(t));
+        let loss = mse(dpi_pairs(&dpi, zl, zt, dot), target);
+        let grads = loss.backward();
+        let value = scalar(loss)?;
+        ensure!(value.is_finite(), "training diverged (loss {value}) at stage 2 step {s}; lower the learning rate");
+        adam.update(&mut dpi.params.iter_mut().collect::<Vec<_>>(), &grads, lr);
+        loss_sum += value;
+        progress.set_message(format!("loss {value:.3e}"));
+        progress.inc(1);
     }
+    progress.finish_and_clear();
+    let mut fitted = Fitted::unchanged(epoch);
+    fitted.store("dpi", &adam, &[(NetId::Dpi, &dpi)])?;
+    let (val_loss, val_secondary) = dpi_validation(epoch, &fitted, dot)?;
+    let report = EpochReport {
+        stage: Stage::Dpi,
+        epoch: epoch.number(),
+        train_loss: loss_sum / steps.max(1) as f64,
+        val_loss,
+        val_secondary,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok((fitted, report))
+}
 
-    /// `fit` on the transfer images `rows` of the training set (streamed by chunks, a
-    /// progress bar for `passes` passes), their area weights and the light `metric`.
-    fn fit_rows<T>(
-        &self,
-        rows: &[usize],
-        label: &str,
-        passes: usize,
-        metric: &LightMetric,
-        fit: impl FnOnce(&FitData<'_>) -> anyhow::Result<T>,
-    ) -> anyhow::Result<T> {
-        let all_areas = self.transfer.area_weights()?;
-        let areas: Vec<f32> = rows.iter().map(|&r| all_areas[r]).collect();
-        let progress = crate::io::progress::bar((rows.len().div_ceil(CHUNK) * passes) as u64, label);
-        let chunk = |at: usize| -> anyhow::Result<Option<Vec<f32>>> {
-            if at >= rows.len() {
-                return Ok(None);
-            }
-            progress.inc(1);
-            self.transfer.rows(&rows[at..(at + CHUNK).min(rows.len())]).map(Some)
-        };
-        let texels = self.transfer.texels();
-        let out = fit(&FitData { rows: &chunk, areas: &areas, metric, texels });
-        progress.finish_and_clear();
-        out
+/// The MSE and relative error of `y` by `fitted`'s DPI network on held-out vertices
+/// under held-out maps (every channel); NaN where either is empty.
+fn dpi_validation(epoch: &Epoch<'_>, fitted: &Fitted, dot: bool) -> anyhow::Result<(f64, f64)> {
+    let work = epoch.work;
+    let roles = Roles::of(epoch.state.config.recipe.mode());
+    let val_vertices = crate::train::sample(&work.transfer_split.validation, 1024);
+    let (mut sq_err, mut sq_ref) = (0.0, 0.0);
+    let mut val_loss = f64::NAN;
+    if !val_vertices.is_empty() && !work.light_split.validation.is_empty() {
+        let device = work.device.clone().inner();
+        let texels = work.transfer.texels();
+        let channels = &work.light_split.validation;
+        let t = rows_tensor(work.transfer.rows(&val_vertices)?, texels, &device);
+        let x = rows_tensor(work.lights.gather(&work.lights.inputs, channels), texels, &device);
+        let w = rows_tensor(work.lights.gather(&work.lights.weights, channels), texels, &device);
+        let target = to_vec(t.clone().matmul(w.transpose()))?;
+        let zl = epoch.inference(fitted.network(roles.light_encoder)?).forward(x);
+        let zt = epoch.inference(fitted.network(roles.transfer_encoder)?).forward(t);
+        let predicted = to_vec(dpi_pairs(&epoch.inference(fitted.network(NetId::Dpi)?), zl, zt, dot))?;
+        for (p, t) in predicted.iter().zip(&target) {
+            sq_err += f64::from(p - t).powi(2);
+            sq_ref += f64::from(*t).powi(2);
+        }
+        val_loss = sq_err / target.len() as f64;
     }
-
-    /// `E[w w^T]` of the training channels: the light metric every basis is fitted in.
-    fn training_light_metric(&self) -> anyhow::Result<LightMetric> {
-        let channels = &self.light_split.train;
-        LightMetric::of_lights(&self.lights.gather(&self.lights.weights, channels), self.transfer.texels())
-    }
+    Ok((val_loss, (sq_err / sq_ref).sqrt()))
 }
 
 /// `fit` on the transfer images of `scene` (streamed by chunks), their area

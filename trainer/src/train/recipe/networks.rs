@@ -1,6 +1,6 @@
 //! The paper's networks (`kind = "networks"`, `configs/networks.toml`): MLP autoencoders
 //! trained by Adam on reconstruction in stage 1, then an MLP DPI network on the
-//! frozen latents in stage 2 (`Run::stage2_epoch`).
+//! frozen latents in stage 2 (`recipe::dpi_epoch`).
 
 use std::time::Instant;
 
@@ -13,7 +13,8 @@ use crate::config::{Mode, NetworksRecipe, Stage};
 use crate::fit::mlp::{Adam, Mlp, Trainable, cosine, rows_tensor, scalar};
 use crate::fit::rng::shuffle;
 use crate::train::checkpoint::{Checkpoint, EpochReport};
-use crate::train::{NetId, Roles, Run, mse};
+use crate::train::epoch::{Epoch, Fitted};
+use crate::train::{NetId, Roles, mse};
 
 impl RecipeSteps for NetworksRecipe {
     fn kind(&self) -> &'static str {
@@ -66,10 +67,10 @@ impl RecipeSteps for NetworksRecipe {
         NetworkShapes { encoder: self.encoder.clone(), dpi: Some((dpi, self.dpi.dot_product)) }
     }
 
-    fn epoch(&self, run: &mut Run, stage: Stage) -> anyhow::Result<()> {
-        match stage {
-            Stage::Representation => run.stage1_epoch(self),
-            Stage::Dpi => run.stage2_epoch(&self.dpi_training, self.dpi.dot_product),
+    fn epoch(&self, epoch: &Epoch<'_>) -> anyhow::Result<(Fitted, EpochReport)> {
+        match epoch.state.progress.stage {
+            Stage::Representation => stage1_epoch(epoch, self),
+            Stage::Dpi => super::dpi_epoch(epoch, &self.dpi_training, self.dpi.dot_product),
             Stage::Finished => bail!("the run is finished"),
         }
     }
@@ -146,68 +147,69 @@ impl Autoencoder {
     }
 }
 
-impl Run {
-    fn stage1_epoch(&mut self, recipe: &NetworksRecipe) -> anyhow::Result<()> {
-        let start = Instant::now();
-        let s1 = &recipe.encoder_training;
-        let mut rng = self.epoch_rng();
-        let mut transfer_rows = self.transfer_split.train.clone();
-        shuffle(&mut transfer_rows, &mut rng);
-        let mut light_rows: Vec<usize> =
-            (0..s1.env_passes_per_epoch).flat_map(|_| self.light_split.train.clone()).collect();
-        shuffle(&mut light_rows, &mut rng);
-        let transfer_batches: Vec<&[usize]> = transfer_rows.chunks(s1.batch_size).collect();
-        let light_batches: Vec<&[usize]> = light_rows.chunks(s1.env_batch_size).collect();
-        let (nt, nl) = (transfer_batches.len() as u64, light_batches.len() as u64);
-        let steps = nt + nl;
-        let total_steps = steps * u64::from(s1.epochs);
-        let first_step = steps * u64::from(self.state.progress.epochs_done);
+/// One epoch of the paper's autoencoders, trained on reconstruction (stage 1).
+fn stage1_epoch(epoch: &Epoch<'_>, recipe: &NetworksRecipe) -> anyhow::Result<(Fitted, EpochReport)> {
+    let (start, work) = (Instant::now(), epoch.work);
+    let s1 = &recipe.encoder_training;
+    let mut rng = epoch.rng();
+    let mut transfer_rows = work.transfer_split.train.clone();
+    shuffle(&mut transfer_rows, &mut rng);
+    let mut light_rows: Vec<usize> =
+        (0..s1.env_passes_per_epoch).flat_map(|_| work.light_split.train.clone()).collect();
+    shuffle(&mut light_rows, &mut rng);
+    let transfer_batches: Vec<&[usize]> = transfer_rows.chunks(s1.batch_size).collect();
+    let light_batches: Vec<&[usize]> = light_rows.chunks(s1.env_batch_size).collect();
+    let (nt, nl) = (transfer_batches.len() as u64, light_batches.len() as u64);
+    let steps = nt + nl;
+    let total_steps = steps * u64::from(s1.epochs);
+    let first_step = steps * u64::from(epoch.state.progress.epochs_done);
 
-        let mut aes = Vec::new();
-        for (group, enc, dec) in Roles::of(recipe.mode).autoencoders() {
-            let encoder = self.trainable(enc)?;
-            let decoder = self.trainable(dec)?;
-            let params: Vec<&Tensor<2>> = encoder.params.iter().chain(&decoder.params).collect();
-            let adam = self.adam(group, &params)?;
-            aes.push(Autoencoder { group, names: (enc, dec), encoder, decoder, adam });
-        }
-        // Separate: environment batches train the first autoencoder, transfer batches
-        // the second. Shared: both train the one.
-        let (light_ae, transfer_ae) = (0, aes.len() - 1);
-        let texels = self.transfer.texels();
-        let progress = crate::io::progress::bar(steps, "stage 1");
-        let (mut done_t, mut done_l, mut loss_sum) = (0u64, 0u64, 0.0);
-        for s in 0..steps {
-            let lr = cosine(s1.learning_rate, s1.final_learning_rate, first_step + s, total_steps);
-            // Environment batches spread evenly among the transfer batches.
-            let light_turn = done_l < nl && (done_t >= nt || done_l * steps < (s + 1) * nl);
-            let loss = if light_turn {
-                let rows = self.light_batch(light_batches[done_l as usize], &mut rng).0;
-                done_l += 1;
-                aes[light_ae].step(rows_tensor(rows, texels, &self.device), lr)?
-            } else {
-                let rows = self.transfer.rows(transfer_batches[done_t as usize])?;
-                done_t += 1;
-                let l = aes[transfer_ae].step(rows_tensor(rows, texels, &self.device), lr)?;
-                loss_sum += l;
-                l
-            };
-            ensure!(loss.is_finite(), "training diverged (loss {loss}) at stage 1 step {s}; lower the learning rate");
-            progress.set_message(format!("loss {loss:.3e}"));
-            progress.inc(1);
-        }
-        progress.finish_and_clear();
-        for ae in &aes {
-            self.store(ae.group, &ae.adam, &[(ae.names.0, &ae.encoder), (ae.names.1, &ae.decoder)])?;
-        }
-        let (val_transfer, val_light) = self.validation_reconstruction()?;
-        self.finish_epoch(EpochReport {
-            stage: Stage::Representation,
-            epoch: self.state.progress.epochs_done + 1,
-            train_loss: loss_sum / nt.max(1) as f64,
-            val_loss: val_transfer,
-            val_secondary: val_light,
-            seconds: start.elapsed().as_secs_f64(),
-        })
+    let mut aes = Vec::new();
+    for (group, enc, dec) in Roles::of(recipe.mode).autoencoders() {
+        let encoder = epoch.trainable(enc)?;
+        let decoder = epoch.trainable(dec)?;
+        let params: Vec<&Tensor<2>> = encoder.params.iter().chain(&decoder.params).collect();
+        let adam = epoch.adam(group, &params)?;
+        aes.push(Autoencoder { group, names: (enc, dec), encoder, decoder, adam });
     }
+    // Separate: environment batches train the first autoencoder, transfer batches
+    // the second. Shared: both train the one.
+    let (light_ae, transfer_ae) = (0, aes.len() - 1);
+    let texels = work.transfer.texels();
+    let progress = crate::io::progress::bar(steps, "stage 1");
+    let (mut done_t, mut done_l, mut loss_sum) = (0u64, 0u64, 0.0);
+    for s in 0..steps {
+        let lr = cosine(s1.learning_rate, s1.final_learning_rate, first_step + s, total_steps);
+        // Environment batches spread evenly among the transfer batches.
+        let light_turn = done_l < nl && (done_t >= nt || done_l * steps < (s + 1) * nl);
+        let loss = if light_turn {
+            let rows = epoch.light_batch(light_batches[done_l as usize], &mut rng).0;
+            done_l += 1;
+            aes[light_ae].step(rows_tensor(rows, texels, &work.device), lr)?
+        } else {
+            let rows = work.transfer.rows(transfer_batches[done_t as usize])?;
+            done_t += 1;
+            let l = aes[transfer_ae].step(rows_tensor(rows, texels, &work.device), lr)?;
+            loss_sum += l;
+            l
+        };
+        ensure!(loss.is_finite(), "training diverged (loss {loss}) at stage 1 step {s}; lower the learning rate");
+        progress.set_message(format!("loss {loss:.3e}"));
+        progress.inc(1);
+    }
+    progress.finish_and_clear();
+    let mut fitted = Fitted::unchanged(epoch);
+    for ae in &aes {
+        fitted.store(ae.group, &ae.adam, &[(ae.names.0, &ae.encoder), (ae.names.1, &ae.decoder)])?;
+    }
+    let (val_transfer, val_light) = epoch.validation_reconstruction(&fitted)?;
+    let report = EpochReport {
+        stage: Stage::Representation,
+        epoch: epoch.number(),
+        train_loss: loss_sum / nt.max(1) as f64,
+        val_loss: val_transfer,
+        val_secondary: val_light,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok((fitted, report))
 }
