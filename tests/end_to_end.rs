@@ -282,7 +282,7 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
     let blob =
         build_blob(&float, &bake, &scene_latents(&float, &bake).unwrap(), &ExportSettings::default(), "t").unwrap();
     let runtime = Model::parse(&blob).unwrap();
-    assert!(runtime.dot_product_only());
+    assert_eq!(runtime.head(), nbf_format::DpiHead::DotProduct);
     assert_eq!(blob[10], 2, "format 1.2");
     assert_budgets_hold(&float, &bake, &blob, &env);
     // Fine-tuned on the scene: one cluster of 16 directions, refitted.
@@ -376,12 +376,12 @@ fn the_neural_recipe_learns_exports_as_a_feature_head_fine_tunes_and_resumes() {
         assert_parity(&model, &bake, &env, weights);
     }
     let float = FloatModel::new(&model).unwrap();
-    assert!(float.feature_head);
+    assert_eq!(float.head(), nbf_format::DpiHead::FeatureHead(()));
     let blob =
         build_blob(&float, &bake, &scene_latents(&float, &bake).unwrap(), &ExportSettings::default(), "t").unwrap();
     assert_eq!(blob[10], 3, "format 1.3");
     let runtime = Model::parse(&blob).unwrap();
-    assert!(runtime.feature_head() && runtime.latent_dim() == 8);
+    assert!(runtime.head() == nbf_format::DpiHead::FeatureHead(()) && runtime.latent_dim() == 8);
     assert_eq!(runtime.blob().light_latent_dim(), 8 + 16 + 1);
     // Fine-tuned on the scene: its own basis and decoder.
     let tuned = fine_tune(&model, &bake, FineTune::default()).unwrap();

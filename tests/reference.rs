@@ -2,7 +2,7 @@
 //! paths must agree with. Written for clarity, independently of the runtime's
 //! kernels; only the octahedral map is shared (the one source of truth).
 
-use nbf_format::{Activation, Blob, LightInput, Network, WaveletSupport};
+use nbf_format::{Activation, Blob, DpiHead, LightInput, Network, WaveletSupport};
 use nbf_runtime::octahedral::Octahedral;
 
 fn activate(a: Activation, x: f64) -> f64 {
@@ -121,25 +121,25 @@ pub fn transfer_y(blob: &Blob<'_>, light_latents: &[Vec<f64>; 3]) -> Vec<[f64; 3
     (0..latents.rows())
         .map(|v| {
             latents.row_into(v, &mut z).unwrap();
-            if blob.dpi_is_feature_head() {
-                // 1.3: [z_T; f(z_T); 1] weighed by the light latent.
-                let z: Vec<f64> = z.iter().map(|&x| f64::from(x)).collect();
-                let mut features = z.clone();
-                features.extend(forward(blob.dpi(), &z));
-                features.push(1.0);
-                return std::array::from_fn(|c| light_latents[c].iter().zip(&features).map(|(l, f)| l * f).sum());
-            }
-            std::array::from_fn(|c| {
+            let dot = |c: usize| -> f64 { light_latents[c].iter().zip(&z).map(|(l, &t)| l * f64::from(t)).sum() };
+            let network = |c: usize, dpi: &Network<'_>| -> f64 {
                 let input: Vec<f64> = light_latents[c].iter().copied().chain(z.iter().map(|&x| f64::from(x))).collect();
-                let dot: f64 = if blob.dpi_adds_dot_product() {
-                    light_latents[c].iter().zip(&z).map(|(l, &t)| l * f64::from(t)).sum()
-                } else {
-                    0.0
-                };
+                forward(dpi, &input)[0]
+            };
+            match blob.dpi_head() {
+                DpiHead::FeatureHead(dpi) => {
+                    // 1.3: [z_T; f(z_T); 1] weighed by the light latent.
+                    let z: Vec<f64> = z.iter().map(|&x| f64::from(x)).collect();
+                    let mut features = z.clone();
+                    features.extend(forward(dpi, &z));
+                    features.push(1.0);
+                    std::array::from_fn(|c| light_latents[c].iter().zip(&features).map(|(l, f)| l * f).sum())
+                }
                 // No DPI layers (1.2): the dot product alone.
-                let network = if blob.dpi().is_empty() { 0.0 } else { forward(blob.dpi(), &input)[0] };
-                network + dot
-            })
+                DpiHead::DotProduct => std::array::from_fn(dot),
+                DpiHead::NetworkPlusDotProduct(dpi) => std::array::from_fn(|c| network(c, dpi) + dot(c)),
+                DpiHead::Network(dpi) => std::array::from_fn(|c| network(c, dpi)),
+            }
         })
         .collect()
 }

@@ -1,6 +1,6 @@
 //! Deterministic sample models of any shape and dtype, for tests, golden blobs and fuzzing.
 
-use nbf_format::{Activation, LayerBuf, LightInput, ModelBuf, ModelKind, TensorBuf};
+use nbf_format::{Activation, DpiHead, LayerBuf, LightInput, ModelBuf, ModelKind, TensorBuf};
 
 /// splitmix64: tiny, seedable, the same on every platform.
 #[derive(Debug, Clone)]
@@ -243,10 +243,16 @@ impl SampleModel {
             nbf_format::SupportBuf { blocks, indices }
         });
         let encoder_widths = widths(texels, &self.encoder_hidden, d);
-        let dpi = match self.feature_head {
-            Some(h) => network(&mut rng, &widths(d, &self.dpi_hidden, h), self.weights, hidden, hidden),
-            None if self.dpi_hidden.is_empty() && self.dot_product => Vec::new(),
-            None => network(&mut rng, &widths(2 * d, &self.dpi_hidden, 1), self.weights, hidden, Activation::Sigmoid),
+        let mlp = |rng: &mut Rng| {
+            network(rng, &widths(2 * d, &self.dpi_hidden, 1), self.weights, hidden, Activation::Sigmoid)
+        };
+        let dpi = match (self.feature_head, self.dot_product) {
+            (Some(h), _) => {
+                DpiHead::FeatureHead(network(&mut rng, &widths(d, &self.dpi_hidden, h), self.weights, hidden, hidden))
+            }
+            (None, true) if self.dpi_hidden.is_empty() => DpiHead::DotProduct,
+            (None, true) => DpiHead::NetworkPlusDotProduct(mlp(&mut rng)),
+            (None, false) => DpiHead::Network(mlp(&mut rng)),
         };
         let transfer_encoder = (self.transfer_encoder && self.kind == ModelKind::Separate)
             .then(|| network(&mut rng, &encoder_widths, self.weights, hidden, Activation::Identity));
@@ -264,8 +270,6 @@ impl SampleModel {
             light_input: if self.seed.is_multiple_of(2) { LightInput::Log1p } else { LightInput::Linear },
             light_encoder,
             dpi,
-            dot_product: self.dot_product,
-            feature_head: self.feature_head.is_some(),
             transfer_encoder,
             latents,
             positions,

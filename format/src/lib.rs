@@ -16,6 +16,7 @@ mod aligned;
 #[deny(clippy::indexing_slicing)]
 pub mod container;
 mod error;
+pub mod kind;
 pub mod layout;
 pub mod metadata;
 #[deny(clippy::indexing_slicing)]
@@ -32,6 +33,7 @@ pub use container::{
 };
 pub use error::FormatError;
 pub use half::f16;
+pub use kind::{DpiHead, LatentStorage, LightEncoding, ModelShape};
 pub use metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
 pub use model::{
     Blob, Codes, DenseLayer, Latents, MAX_CLUSTERS, MAX_SUPPORT_BLOCKS, Matrix, MatrixData, Network, QuantAxis,

@@ -214,7 +214,8 @@ fn non_finite_value() {
     let e = parse_parts(|p| p.section_mut(bias).bytes[..4].copy_from_slice(&f32::NAN.to_le_bytes()));
     assert!(matches!(e, FormatError::NonFiniteValue { element: 0, .. }));
     let mut model = SampleModel::default().build();
-    model.dpi[0].bias[0] = f32::INFINITY;
+    let nbf_format::DpiHead::Network(layers) = &mut model.dpi else { panic!("the sample model has a DPI network") };
+    layers[0].bias[0] = f32::INFINITY;
     assert!(matches!(model.write(), Err(FormatError::NonFiniteValue { .. })), "the writer refuses it too");
 }
 

@@ -81,14 +81,16 @@ proptest! {
         let parsed = Blob::parse(&blob).unwrap();
         prop_assert_eq!(parsed.metadata(), &model.metadata().unwrap());
         prop_assert_eq!(parsed.transfer_encoder().is_some(), model.transfer_encoder.is_some());
-        prop_assert_eq!(parsed.dpi_adds_dot_product(), dot_product);
+        prop_assert_eq!(parsed.dpi_head().adds_dot_product(), dot_product);
+        prop_assert_eq!(parsed.dpi_head().kind(), model.dpi.kind());
+        prop_assert_eq!(parsed.shape(), model.shape());
         let minor = if feature_head.is_some() { 3 } else if dot_only { 2 } else { u16::from(dot_product) };
         prop_assert_eq!(parsed.container().header().minor, minor);
-        prop_assert_eq!(parsed.dpi_is_feature_head(), feature_head.is_some());
+        prop_assert_eq!(matches!(parsed.dpi_head(), nbf_format::DpiHead::FeatureHead(_)), feature_head.is_some());
         prop_assert_eq!(parsed.light_latent_dim() as u32, latent_dim + feature_head.map_or(0, |h| h + 1));
         prop_assert_eq!(parsed.dpi().is_empty(), dot_only);
         prop_assert_eq!(parsed.positions().map(<[_]>::to_vec), model.positions.clone());
-        let pairs = parsed.dpi().iter().zip(&model.dpi).chain(parsed.light_encoder().iter().zip(&model.light_encoder));
+        let pairs = parsed.dpi().iter().zip(model.dpi_layers()).chain(parsed.light_encoder().iter().zip(&model.light_encoder));
         for (layer, written) in pairs {
             prop_assert_eq!(layer.bias, &written.bias[..]);
             prop_assert_eq!((layer.weight.rows, layer.weight.cols), (written.outputs as usize, written.inputs as usize));

@@ -226,11 +226,13 @@ fn golden_blobs_decode_to_their_committed_content() {
             let expected = std::fs::read_to_string(&expected_path).unwrap();
             assert_eq!(describe(&blob), expected, "{} decodes differently", blob_path.display());
             assert_eq!(
-                blob.dpi_adds_dot_product(),
+                blob.dpi_head().adds_dot_product(),
                 matches!(version, "v1.1" | "v1.2" | "v1.4"),
                 "{name}: the dot-product flag"
             );
-            assert_eq!(blob.dpi_is_feature_head(), version == "v1.3", "{name}: the feature-head flag");
+            let feature_head = matches!(blob.dpi_head(), nbf_format::DpiHead::FeatureHead(_));
+            assert_eq!(feature_head, version == "v1.3", "{name}: the feature-head flag");
+            assert_eq!(blob.shape().minor().to_string(), version[3..], "{name}: the shape's minor");
             assert_eq!(blob.light_support().is_some(), version == "v1.4", "{name}: the wavelet flag");
             assert_eq!(
                 blob.container().header().minor.to_string(),

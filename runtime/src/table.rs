@@ -9,7 +9,7 @@
 use core::ops::Range;
 
 use nbf_format::quant::code_at;
-use nbf_format::{Codes, Latents, MAX_CLUSTERS};
+use nbf_format::{Codes, DpiHead, Latents, MAX_CLUSTERS};
 
 use crate::error::Error;
 use crate::limits::MAX_LATENT;
@@ -121,7 +121,7 @@ fn cluster_widths<'c>(codes: &Codes<'c>, c: usize) -> Option<&'c [u8]> {
 /// The model's coded latents, or why there are none.
 fn coded<'m, 'a>(model: &'m Model<'a>) -> Result<&'m Codes<'a>, Error> {
     match model.blob().latents() {
-        Latents::Coded { codes, .. } if model.dot_product_only() => Ok(codes),
+        Latents::Coded { codes, .. } if model.head() == DpiHead::DotProduct => Ok(codes),
         _ => Err(Error::Unsupported { what: "light tables: a model with coded latents and no DPI layers" }),
     }
 }

@@ -2,6 +2,7 @@
 //! and shading run on a 32 KB stack (optimized; 256 KB unoptimized), and no call returns Ok with NaN or infinity in
 //! its output.
 
+use nbf_runtime::format::DpiHead;
 use nbf_runtime::resample::{Equirect, resample_equirect};
 use nbf_runtime::{Error, Light, Model, Scratch, TableEntry};
 use nbf_tests::reference::test_environment;
@@ -77,7 +78,7 @@ fn parse_encode_and_shade_run_on_a_32_kb_stack() {
             model.encode_light_into(&env, &mut scratch, &mut light).unwrap();
             let mut out = vec![[0.0f32; 3]; 203];
             model.shade_with(&mut scratch, &light, 0, [0.8; 3], &mut out).unwrap();
-            if model.dot_product_only() {
+            if model.head() == DpiHead::DotProduct {
                 let mut again = vec![[0.0f32; 3]; 203];
                 model.shade(&light, 0, [0.8; 3], &mut again).unwrap();
                 assert_eq!(again, out, "Model::shade without a DPI network needs no scratch");
@@ -134,7 +135,8 @@ fn weights_that_overflow_give_an_error_not_nan_or_infinity() {
     // A bias the reader accepts (finite) but that overflows the next layer's sums.
     for at in [0, 1] {
         let mut buf = dpi_recipe().build();
-        buf.dpi[at].bias.iter_mut().for_each(|b| *b = 3.4e38);
+        let DpiHead::Network(layers) = &mut buf.dpi else { panic!("the recipe has a DPI network") };
+        layers[at].bias.iter_mut().for_each(|b| *b = 3.4e38);
         let blob = buf.write().unwrap();
         let model = Model::parse(&blob).unwrap();
         let mut out = vec![[0.0f32; 3]; 203];
@@ -186,7 +188,7 @@ fn a_scratch_kept_across_models_and_shading_gives_what_a_fresh_one_gives() {
         let bytes = |l: &Light| bytemuck::bytes_of(&model.gpu_light(l).unwrap()).to_vec();
         assert_eq!(bytes(&light), bytes(&fresh), "step with model {step}");
         assert_eq!(light.energy(), fresh.energy());
-        if !model.dot_product_only() {
+        if model.head() != DpiHead::DotProduct {
             model.shade_with(&mut scratch, &light, 0, [0.8; 3], &mut out).unwrap();
         }
     }

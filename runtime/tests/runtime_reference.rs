@@ -122,7 +122,7 @@ fn the_feature_head_matches_the_reference() {
             };
             let bytes = recipe.build().write().unwrap();
             assert_eq!(bytes[10], 3, "a feature head is format 1.3");
-            assert!(Model::parse(&bytes).unwrap().feature_head());
+            assert_eq!(Model::parse(&bytes).unwrap().head(), nbf_runtime::format::DpiHead::FeatureHead(()));
             check(&recipe, 1e-3);
         }
     }
@@ -147,7 +147,10 @@ fn coded_latents_match_the_reference_with_and_without_a_dpi() {
             };
             let bytes = recipe.build().write().unwrap();
             assert_eq!(bytes[10], 2, "coded latents are format 1.2");
-            assert_eq!(Model::parse(&bytes).unwrap().dot_product_only(), recipe.dpi_hidden.is_empty());
+            assert_eq!(
+                Model::parse(&bytes).unwrap().head() == nbf_runtime::format::DpiHead::DotProduct,
+                recipe.dpi_hidden.is_empty()
+            );
             check(&recipe, 1e-3);
         }
     }

@@ -9,6 +9,7 @@ use self::check::{
 };
 use crate::container::Container;
 use crate::error::FormatError;
+use crate::kind::{DpiHead, LatentStorage, LightEncoding, ModelShape};
 use crate::metadata::{LayerDesc, MAX_LATENT_DIM, MAX_LAYERS, Metadata};
 use crate::quant::{QuantParams, code_at};
 use crate::section::{Dtype, Role, SectionKey, SectionKind};
@@ -311,6 +312,8 @@ pub struct Blob<'a> {
     metadata: Metadata,
     light_encoder: Network<'a>,
     dpi: Network<'a>,
+    /// What `dpi` is (the flags and its layers, checked).
+    head: DpiHead<()>,
     transfer_encoder: Option<Network<'a>>,
     latents: Latents<'a>,
     positions: Option<&'a [[f32; 3]]>,
@@ -335,6 +338,8 @@ impl<'a> Blob<'a> {
         }
         let flags = container.header().flags;
         check_metadata(&metadata, flags)?;
+        let head = DpiHead::from_flags(flags, metadata.dpi.len())
+            .ok_or(FormatError::InconsistentMetadata { what: "the flags and the DPI layers say no DPI head" })?;
         // Filled in place, layer by layer: a Blob is about 3.5 KB and engines parse on
         // small stacks, so no network is built apart and moved in.
         let mut blob = Self {
@@ -342,6 +347,7 @@ impl<'a> Blob<'a> {
             metadata,
             light_encoder: Network::new(),
             dpi: Network::new(),
+            head,
             transfer_encoder: None,
             latents: Latents::Matrix(Matrix { rows: 0, cols: 0, data: MatrixData::F32(&[]) }),
             positions: None,
@@ -398,18 +404,21 @@ impl<'a> Blob<'a> {
         Ok(blob)
     }
 
-    /// Whether the DPI's output adds the dot product of the two latents (flag
-    /// [`crate::container::FLAG_DOT_PRODUCT`]): `y = MLP([z_L; z_T]) + z_L . z_T`.
-    pub fn dpi_adds_dot_product(&self) -> bool {
-        self.container.header().flags & crate::container::FLAG_DOT_PRODUCT != 0
+    /// How `y` is made, with the DPI network where there is one: for a feature head
+    /// (1.3) the network maps `z_T` to `H` features and the light latent has `D + H +
+    /// 1` values.
+    pub fn dpi_head(&self) -> DpiHead<&Network<'a>> {
+        self.head.map(|()| &self.dpi)
     }
 
-    /// Whether the DPI network is a feature head (flag
-    /// [`crate::container::FLAG_FEATURE_HEAD`], 1.3): it maps `z_T` to `H` features `f`,
-    /// the light latent has `D + H + 1` values, `y = z_L[..D] . z_T + z_L[D..D + H] . f
-    /// + z_L[D + H]`.
-    pub fn dpi_is_feature_head(&self) -> bool {
-        self.container.header().flags & crate::container::FLAG_FEATURE_HEAD != 0
+    /// The blob's kind whole: its head, latents and light encoder.
+    pub fn shape(&self) -> ModelShape {
+        let latents = match self.latents {
+            Latents::Matrix(_) => LatentStorage::Matrix,
+            Latents::Coded { .. } => LatentStorage::Coded,
+        };
+        let light = if self.light_support.is_some() { LightEncoding::Wavelet } else { LightEncoding::Dense };
+        ModelShape { head: self.head, latents, light }
     }
 
     /// Values of one channel's light latent: `latent_dim`, or `latent_dim + H + 1`

@@ -11,10 +11,10 @@ use alloc::vec::Vec;
 
 use half::f16;
 
-use self::container::{RawSection, minor_for_flags, write_container_minor};
+use self::container::{RawSection, write_container_minor};
 use crate::aligned::AlignedBytes;
-use crate::container::{FLAG_CODED_LATENTS, FLAG_DOT_PRODUCT, FLAG_FEATURE_HEAD, FLAG_WAVELET_LIGHT};
 use crate::error::FormatError;
+use crate::kind::{DpiHead, LatentStorage, LightEncoding, ModelShape};
 use crate::metadata::{Activation, LayerDesc, LightInput, Metadata, ModelKind, NetworkDesc};
 use crate::model::Blob;
 use crate::quant::{pack_codes, quantize_cols, quantize_rows};
@@ -226,22 +226,17 @@ pub struct ModelBuf {
     pub light_input: LightInput,
     /// Environment encoder.
     pub light_encoder: Vec<LayerBuf>,
-    /// DPI network.
-    pub dpi: Vec<LayerBuf>,
-    /// The DPI's output adds `z_L . z_T` (sets [`FLAG_DOT_PRODUCT`], minor 1); with no
-    /// DPI layers (minor 2) it is `z_L . z_T` alone.
-    pub dot_product: bool,
-    /// The DPI network reads `z_T` alone and outputs features that the light's latent
-    /// weighs (sets [`FLAG_FEATURE_HEAD`], minor 3): `dpi` maps D to H, `light_encoder`
-    /// to D + H + 1. Excludes `dot_product`, which it contains.
-    pub feature_head: bool,
+    /// How `y` is made, with the DPI network where there is one: a feature head's maps
+    /// D to H and `light_encoder` then to D + H + 1 (its kind sets the flags and the
+    /// minor, [`DpiHead::flags`], [`DpiHead::minor`]).
+    pub dpi: DpiHead<Vec<LayerBuf>>,
     /// Optional transfer encoder (separate models).
     pub transfer_encoder: Option<Vec<LayerBuf>>,
     /// `[vertex_count, latent_dim]`.
     pub latents: TensorBuf,
     /// Optional vertex positions.
     pub positions: Option<Vec<[f32; 3]>>,
-    /// A wavelet light encoder's support (sets [`FLAG_WAVELET_LIGHT`], minor 4): the
+    /// A wavelet light encoder's support (sets [`FLAG_WAVELET_LIGHT`](crate::container::FLAG_WAVELET_LIGHT), minor 4): the
     /// first light encoder layer's weight is then `[outputs, per_block]`.
     pub light_support: Option<SupportBuf>,
     /// Software that wrote it (at most 64 bytes).
@@ -260,6 +255,21 @@ fn describe(layers: &[LayerBuf]) -> Result<NetworkDesc, FormatError> {
 }
 
 impl ModelBuf {
+    /// The DPI network's layers (none for the dot product alone).
+    pub fn dpi_layers(&self) -> &[LayerBuf] {
+        self.dpi.network().map_or(&[], |layers| layers.as_slice())
+    }
+
+    /// The blob's kind: its head, latents and light encoder.
+    pub fn shape(&self) -> ModelShape {
+        let latents = match self.latents {
+            TensorBuf::Coded { .. } => LatentStorage::Coded,
+            _ => LatentStorage::Matrix,
+        };
+        let light = if self.light_support.is_some() { LightEncoding::Wavelet } else { LightEncoding::Dense };
+        ModelShape { head: self.dpi.kind(), latents, light }
+    }
+
     /// The metadata record this model is stored with.
     ///
     /// # Errors
@@ -275,7 +285,7 @@ impl ModelBuf {
             vertex_count: self.vertex_count,
             light_input: self.light_input,
             light_encoder: describe(&self.light_encoder)?,
-            dpi: describe(&self.dpi)?,
+            dpi: describe(self.dpi_layers())?,
             transfer_encoder: self.transfer_encoder.as_deref().map(describe).transpose()?,
             producer: heapless::String::try_from(self.producer.as_str())
                 .map_err(|_| FormatError::Unrepresentable { what: "producer longer than 64 bytes" })?,
@@ -298,7 +308,7 @@ impl ModelBuf {
             .map_err(|_| FormatError::Unrepresentable { what: "metadata does not encode" })?;
         let networks = [
             (Some(&self.light_encoder), SectionKind::LightEncoderWeight, SectionKind::LightEncoderBias),
-            (Some(&self.dpi), SectionKind::DpiWeight, SectionKind::DpiBias),
+            (self.dpi.network(), SectionKind::DpiWeight, SectionKind::DpiBias),
             (self.transfer_encoder.as_ref(), SectionKind::TransferEncoderWeight, SectionKind::TransferEncoderBias),
         ];
         let mut shapes: Vec<Vec<([u32; 2], [u32; 1])>> = networks
@@ -374,14 +384,8 @@ impl ModelBuf {
                 bytes: bytemuck::cast_slice(positions),
             });
         }
-        let coded = matches!(self.latents, TensorBuf::Coded { .. });
-        let flags = if self.dot_product { FLAG_DOT_PRODUCT } else { 0 }
-            | if coded { FLAG_CODED_LATENTS } else { 0 }
-            | if self.feature_head { FLAG_FEATURE_HEAD } else { 0 }
-            | if self.light_support.is_some() { FLAG_WAVELET_LIGHT } else { 0 };
-        // A DPI of no layers (y = z_L . z_T) is a 1.2 feature too.
-        let minor = if self.dpi.is_empty() { minor_for_flags(flags).max(2) } else { minor_for_flags(flags) };
-        let blob = write_container_minor(&metadata, &sections, flags, minor)?;
+        let shape = self.shape();
+        let blob = write_container_minor(&metadata, &sections, shape.flags(), shape.minor())?;
         Blob::parse(&blob)?;
         Ok(blob)
     }

@@ -8,7 +8,7 @@ use std::ffi::{c_char, c_int};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use glam::Quat;
-use nbf_runtime::format::{FormatError, ModelKind};
+use nbf_runtime::format::{DpiHead, FormatError, ModelKind};
 use nbf_runtime::octahedral::Octahedral;
 use nbf_runtime::resample::{Cubemap, Equirect, PreparedMap, resample_cubemap, resample_equirect};
 use nbf_runtime::sky::{Sky, SkyParams};
@@ -578,7 +578,9 @@ pub unsafe extern "C" fn nbf_shade_with_scratch(
         match (&light.table, scratch) {
             (Some(table), _) => model.0.shade_table(table, first_vertex, albedo, out)?,
             (None, Some(scratch)) => model.0.shade_with(&mut scratch.0, &light.light, first_vertex, albedo, out)?,
-            (None, None) if model.0.dot_product_only() => model.0.shade(&light.light, first_vertex, albedo, out)?,
+            (None, None) if model.0.head() == DpiHead::DotProduct => {
+                model.0.shade(&light.light, first_vertex, albedo, out)?
+            }
             (None, None) => model.0.shade_with(&mut boxed_scratch(), &light.light, first_vertex, albedo, out)?,
         }
         Ok(())

@@ -5,7 +5,7 @@
 
 use std::fmt;
 
-use nbf_runtime::format::{Latents, MatrixData, QuantAxis};
+use nbf_runtime::format::{DpiHead, Latents, MatrixData, QuantAxis};
 use nbf_runtime::{GpuLight, Model};
 use wgpu::util::DeviceExt as _;
 
@@ -324,13 +324,19 @@ impl GpuModel {
     }
 
     fn build(gpu: &Gpu, model: &Model<'_>, external: Option<&[u32]>) -> Result<Self, GpuError> {
-        let blob = model.blob();
         let dim = model.latent_dim();
+        // The shader's two words of the head: whether `y` holds `z_L . z_T`, and whether
+        // the network is a feature head.
+        let (dot_product, feature_head) = match model.head() {
+            DpiHead::Network(()) => (false, false),
+            DpiHead::NetworkPlusDotProduct(()) | DpiHead::DotProduct => (true, false),
+            DpiHead::FeatureHead(()) => (false, true),
+        };
         let mut params = Params {
             kind: LATENT_F32,
             dim: dim as u32,
-            dot_product: u32::from(model.dot_product_only() || blob.dpi_adds_dot_product()),
-            feature_head: u32::from(model.feature_head()),
+            dot_product: u32::from(dot_product),
+            feature_head: u32::from(feature_head),
             ..Params::default()
         };
         let (latents, latent_table, code_table) = latent_words(model, &mut params)?;
@@ -478,8 +484,12 @@ fn bind_group(gpu: &Gpu, layout: &wgpu::BindGroupLayout, resources: [wgpu::Bindi
 /// weights dequantized to f32.
 fn network(model: &Model<'_>, dim: usize) -> Result<(Vec<u32>, Vec<f32>), GpuError> {
     let mut layers = Layers::default();
-    let feature_head = model.feature_head();
-    for (i, layer) in model.blob().dpi().iter().enumerate() {
+    let (feature_head, dpi) = match model.blob().dpi_head() {
+        DpiHead::DotProduct => return Ok((layers.words, layers.weights)),
+        DpiHead::FeatureHead(dpi) => (true, dpi),
+        DpiHead::Network(dpi) | DpiHead::NetworkPlusDotProduct(dpi) => (false, dpi),
+    };
+    for (i, layer) in dpi.iter().enumerate() {
         if i == 0 && !feature_head {
             layers.push(dim, &layer.weight, dim, None, layer.desc.activation)?;
         } else {

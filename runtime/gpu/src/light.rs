@@ -4,7 +4,7 @@
 //! `Model::encode_light` and `Model::gpu_light` do on the CPU, without a byte of the
 //! light crossing the bus per frame.
 
-use nbf_runtime::format::{Activation, Network};
+use nbf_runtime::format::{Activation, DpiHead, Network};
 use nbf_runtime::octahedral::Octahedral;
 use nbf_runtime::resample::PreparedMap;
 use nbf_runtime::sky::Sky;
@@ -290,7 +290,10 @@ fn encoder_layers(model: &Model<'_>, layers: &mut Layers) -> Result<LightParams,
         layers.push(layer.weight.cols, &layer.weight, 0, Some(layer.bias), layer.desc.activation)?;
     }
     let latent_dim = blob.light_latent_dim();
-    let dpi_width = if model.feature_head() { 0 } else { blob.dpi().first().map_or(0, |l| l.weight.rows) };
+    let dpi_width = match blob.dpi_head() {
+        DpiHead::DotProduct | DpiHead::FeatureHead(_) => 0,
+        DpiHead::Network(dpi) | DpiHead::NetworkPlusDotProduct(dpi) => dpi.first().map_or(0, |l| l.weight.rows),
+    };
     if latent_dim > MAX_LATENT || dpi_width > MAX_HIDDEN {
         return Err(GpuError::Unsupported("a light latent or DPI layer wider than the light block"));
     }

@@ -11,7 +11,7 @@ pub use light::{Light, light_encoder_input};
 pub(crate) use shade::check_radiance;
 pub use shade::radiance_scale;
 
-use nbf_format::{Blob, ModelKind};
+use nbf_format::{Blob, DpiHead, ModelKind};
 
 use crate::error::Error;
 use crate::kernel::{BLOCK3, Kernel};
@@ -194,28 +194,20 @@ impl<'a> Model<'a> {
         self.blob.metadata().model_kind
     }
 
-    /// Whether `y = MLP([z_L; z_T]) + z_L . z_T` (format 1.1) rather than the MLP alone.
-    pub fn dot_product_head(&self) -> bool {
-        self.blob.dpi_adds_dot_product()
-    }
-
-    /// Whether the DPI network is a feature head (format 1.3): `y = z_L[..D] . z_T +
-    /// z_L[D..D + H] . f(z_T) + z_L[D + H]`, the network `f` evaluated once per vertex
-    /// for the three channels.
-    pub fn feature_head(&self) -> bool {
-        self.blob.dpi_is_feature_head()
+    /// How `y` is made: the dot product alone (a dot product per vertex and channel,
+    /// nothing else to evaluate), a DPI network with or without the dot product, or a
+    /// feature head (its network evaluated once per vertex for the three channels).
+    pub fn head(&self) -> DpiHead<()> {
+        self.blob.dpi_head().kind()
     }
 
     /// Width of the light half of the first DPI layer that a [`Light`] holds: 0 without
     /// DPI layers and for a feature head, whose network never sees the light.
     fn first_layer_width(&self) -> usize {
-        if self.feature_head() { 0 } else { self.blob.dpi().first().map_or(0, |l| l.weight.rows) }
-    }
-
-    /// Whether `y = z_L . z_T` alone (format 1.2, no DPI layers): shading is a dot
-    /// product per vertex and channel, with nothing else to evaluate.
-    pub fn dot_product_only(&self) -> bool {
-        self.blob.dpi().is_empty()
+        match self.blob.dpi_head() {
+            DpiHead::DotProduct | DpiHead::FeatureHead(_) => 0,
+            DpiHead::Network(dpi) | DpiHead::NetworkPlusDotProduct(dpi) => dpi.first().map_or(0, |l| l.weight.rows),
+        }
     }
 
     fn first_dpi_layer(&self) -> Result<&nbf_format::DenseLayer<'a>, Error> {

@@ -3,7 +3,7 @@
 
 use core::f32::consts::FRAC_1_PI;
 
-use nbf_format::Latents;
+use nbf_format::{DpiHead, Latents};
 
 use super::{Light, Model, NO_MODEL, Scratch, dot, unsupported};
 use crate::error::Error;
@@ -28,12 +28,16 @@ impl Model<'_> {
     /// [`Error::OutOfRange`] for a negative or non-finite albedo; [`Error::Overflow`]
     /// when the radiance would not fit in f32.
     pub fn shade(&self, light: &Light, first_vertex: u32, albedo: [f32; 3], out: &mut [[f32; 3]]) -> Result<(), Error> {
-        if self.dot_product_only() {
-            let radiance_scale = self.check_shade(light, first_vertex, albedo, out.len())?;
-            let row = &mut [0.0; MAX_LATENT];
-            return shade_dot_product(self.blob.latents(), light, first_vertex as usize, radiance_scale, row, out);
+        match self.head() {
+            DpiHead::DotProduct => {
+                let radiance_scale = self.check_shade(light, first_vertex, albedo, out.len())?;
+                let row = &mut [0.0; MAX_LATENT];
+                shade_dot_product(self.blob.latents(), light, first_vertex as usize, radiance_scale, row, out)
+            }
+            DpiHead::Network(()) | DpiHead::NetworkPlusDotProduct(()) | DpiHead::FeatureHead(()) => {
+                self.shade_with(&mut Scratch::new(), light, first_vertex, albedo, out)
+            }
         }
-        self.shade_with(&mut Scratch::new(), light, first_vertex, albedo, out)
     }
 
     /// Checks a shading call's arguments; returns each channel's `albedo / pi * E`.
@@ -95,13 +99,16 @@ impl Model<'_> {
         out: &mut [[f32; 3]],
     ) -> Result<(), Error> {
         let radiance_scale = self.check_shade(light, first_vertex, albedo, out.len())?;
-        if self.dot_product_only() {
-            let latents = self.blob.latents();
-            shade_dot_product(latents, light, first_vertex as usize, radiance_scale, &mut scratch.row, out)
-        } else if self.feature_head() {
-            self.shade_features(scratch, light, first_vertex, radiance_scale, out)
-        } else {
-            self.shade_dpi(scratch, light, first_vertex, radiance_scale, out)
+        match self.head() {
+            DpiHead::DotProduct => {
+                let latents = self.blob.latents();
+                shade_dot_product(latents, light, first_vertex as usize, radiance_scale, &mut scratch.row, out)
+            }
+            DpiHead::FeatureHead(()) => self.shade_features(scratch, light, first_vertex, radiance_scale, out),
+            DpiHead::Network(()) => self.shade_dpi(scratch, light, first_vertex, radiance_scale, false, out),
+            DpiHead::NetworkPlusDotProduct(()) => {
+                self.shade_dpi(scratch, light, first_vertex, radiance_scale, true, out)
+            }
         }
     }
 
@@ -158,12 +165,14 @@ impl Model<'_> {
         check_radiance(out)
     }
 
+    /// A DPI network (1.0), its output plus `z_L . z_T` where `dot_product` (1.1).
     fn shade_dpi(
         &self,
         scratch: &mut Scratch,
         light: &Light,
         first_vertex: u32,
         radiance_scale: [f32; 3],
+        dot_product: bool,
         out: &mut [[f32; 3]],
     ) -> Result<(), Error> {
         let d = self.latent_dim();
@@ -172,7 +181,6 @@ impl Model<'_> {
         let Scratch { kernel, a, b, panel, row, solid_angles_of } = scratch;
         *solid_angles_of = 0; // b is overwritten
         let fail = || unsupported("scratch too small");
-        let dot_product = self.blob.dpi_adds_dot_product();
         for (block, out_block) in out.chunks_mut(BLOCK).enumerate() {
             let first = first_vertex as usize + block * BLOCK;
             // z_T of the block, k-major: a[k * BLOCK + v]; and z_L . z_T if the head has it.

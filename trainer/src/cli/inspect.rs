@@ -6,7 +6,7 @@ use std::io::Read as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, bail};
-use nbf_format::{AlignedBytes, Blob, Latents, NetworkDesc};
+use nbf_format::{AlignedBytes, Blob, DpiHead, Latents, NetworkDesc};
 use serde_json::{Value, json};
 
 use crate::io::datafile::{self, DataFile, Kind};
@@ -285,13 +285,13 @@ fn network(desc: &NetworkDesc) -> String {
 /// What the DPI network is and how `y` comes of it.
 fn dpi_summary(blob: &Blob<'_>) -> String {
     let dpi = &blob.metadata().dpi;
-    if dpi.is_empty() {
-        "none, y = z_L . z_T (format 1.2)".into()
-    } else if blob.dpi_is_feature_head() {
-        format!("feature head {} (the features f of z_T; y = z_L . [z_T; f; 1], format 1.3)", network(dpi))
-    } else {
-        let head = if blob.dpi_adds_dot_product() { " + z_L . z_T (format 1.1)" } else { "" };
-        format!("{}{head}", network(dpi))
+    match blob.dpi_head() {
+        DpiHead::DotProduct => "none, y = z_L . z_T (format 1.2)".into(),
+        DpiHead::FeatureHead(_) => {
+            format!("feature head {} (the features f of z_T; y = z_L . [z_T; f; 1], format 1.3)", network(dpi))
+        }
+        DpiHead::NetworkPlusDotProduct(_) => format!("{} + z_L . z_T (format 1.1)", network(dpi)),
+        DpiHead::Network(_) => network(dpi),
     }
 }
 

@@ -3,12 +3,12 @@
 //! test holds the runtime to it.
 
 use burn::tensor::Device;
-use nbf_format::{LightInput, ModelKind};
+use nbf_format::{DpiHead, LightInput, ModelKind};
 use nbf_runtime::resample::energy;
 
 use crate::config::Mode;
 use crate::fit::coded::ClusteredCode;
-use crate::fit::mlp::{Mlp, Trainable, dpi_pairs, rows_tensor, to_vec};
+use crate::fit::mlp::{Mlp, Trainable, dot_pairs, dpi_pairs, rows_tensor, to_vec};
 use crate::scene::bake::TransferRows;
 use crate::scene::truth::solid_angles;
 use crate::train::checkpoint::Checkpoint;
@@ -22,26 +22,21 @@ pub struct HostNetworks {
     pub light_encoder: Mlp,
     /// The transfer encoder; no layers for a coded model (its clusters encode).
     pub transfer_encoder: Mlp,
-    /// The DPI network; no layers when `y = z_L . z_T`.
-    pub dpi: Mlp,
+    /// How `y` is made, with the DPI network where there is one.
+    pub dpi: DpiHead<Mlp>,
 }
 
 /// The networks of a checkpoint, ready to evaluate on the CPU.
 pub struct FloatModel {
     light_encoder: Trainable,
     transfer_encoder: Trainable,
-    dpi: Trainable,
+    dpi: DpiHead<Trainable>,
     /// Host copies, for export.
     pub networks: HostNetworks,
     /// Separate or shared.
     pub kind: ModelKind,
     /// What the light encoder reads.
     pub light_input: LightInput,
-    /// The DPI's output adds `z_L . z_T`.
-    pub dot_product: bool,
-    /// The DPI is a feature head (the neural recipe, format 1.3): `y = z_L . [z_T;
-    /// DPI(z_T); 1]`, the light latent `D + H + 1` wide.
-    pub feature_head: bool,
     /// Octahedral side N.
     pub resolution: u32,
     /// Latent size D (what the encoders output).
@@ -57,26 +52,29 @@ impl FloatModel {
     pub fn new(checkpoint: &Checkpoint) -> anyhow::Result<Self> {
         let device = Device::flex();
         let recipe = &checkpoint.config.recipe;
-        let ModelParts { light_encoder: l, transfer_encoder: t, dpi: d, dot_product, feature_head, codes } =
-            recipe.steps().parts(checkpoint)?;
+        let ModelParts { light_encoder: l, transfer_encoder: t, dpi: d, codes } = recipe.steps().parts(checkpoint)?;
         let latent_dim = codes.as_ref().map_or(t.outputs(), ClusteredCode::latent_dim);
         Ok(Self {
             light_encoder: Trainable::new(&l, &device, false),
             transfer_encoder: Trainable::new(&t, &device, false),
-            dpi: Trainable::new(&d, &device, false),
+            dpi: d.as_ref().map(|d| Trainable::new(d, &device, false)),
             networks: HostNetworks { light_encoder: l, transfer_encoder: t, dpi: d },
             kind: match recipe.mode() {
                 Mode::Separate => ModelKind::Separate,
                 Mode::Shared => ModelKind::Shared,
             },
             light_input: recipe.light_input(),
-            dot_product,
-            feature_head,
             resolution: checkpoint.resolution,
             latent_dim,
             codes,
             device,
         })
+    }
+
+    /// How `y` is made: a feature head (the neural recipe, format 1.3) is `y = z_L .
+    /// [z_T; DPI(z_T); 1]`, its light latent `D + H + 1` wide.
+    pub fn head(&self) -> DpiHead<()> {
+        self.dpi.kind()
     }
 
     fn texels(&self) -> usize {
@@ -126,27 +124,34 @@ impl FloatModel {
         let d = self.latent_dim;
         let mut out = Vec::with_capacity(transfer_latents.len() / d.max(1));
         // The feature head's light weights `[D + H + 1, 3]`, made once for every chunk.
-        let head_light =
-            self.feature_head.then(|| rows_tensor(light.to_vec(), light.len() / 3, &self.device).transpose());
+        let head_light = matches!(self.dpi, DpiHead::FeatureHead(_))
+            .then(|| rows_tensor(light.to_vec(), light.len() / 3, &self.device).transpose());
         for chunk in transfer_latents.chunks(4096 * d) {
-            if let Some(head_light) = &head_light {
-                let z = rows_tensor(chunk.to_vec(), d, &self.device);
-                let rows = chunk.len() / d.max(1);
-                let features = self.dpi.forward(z.clone());
-                let ones = burn::tensor::Tensor::<2>::ones([rows, 1], &self.device);
-                let inputs = burn::tensor::Tensor::cat(vec![z, features, ones], 1);
-                anyhow::ensure!(inputs.dims()[1] * 3 == light.len(), "the light latent does not fit the feature head");
-                let y = to_vec(inputs.matmul(head_light.clone()))?;
-                out.extend(y.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
-                continue;
-            }
-            let y = to_vec(dpi_pairs(
-                &self.dpi,
-                rows_tensor(light.to_vec(), d, &self.device),
-                rows_tensor(chunk.to_vec(), d, &self.device),
-                self.dot_product,
-            ))?;
-            out.extend(y.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
+            let pairs = |dpi: Option<&Trainable>, dot_product: bool| {
+                let (light, transfer) =
+                    (rows_tensor(light.to_vec(), d, &self.device), rows_tensor(chunk.to_vec(), d, &self.device));
+                match dpi {
+                    Some(dpi) => dpi_pairs(dpi, light, transfer, dot_product),
+                    None => dot_pairs(light, transfer),
+                }
+            };
+            let y = match (&self.dpi, &head_light) {
+                (DpiHead::FeatureHead(dpi), Some(head_light)) => {
+                    let z = rows_tensor(chunk.to_vec(), d, &self.device);
+                    let rows = chunk.len() / d.max(1);
+                    let features = dpi.forward(z.clone());
+                    let ones = burn::tensor::Tensor::<2>::ones([rows, 1], &self.device);
+                    let inputs = burn::tensor::Tensor::cat(vec![z, features, ones], 1);
+                    let fits = inputs.dims()[1] * 3 == light.len();
+                    anyhow::ensure!(fits, "the light latent does not fit the feature head");
+                    inputs.matmul(head_light.clone())
+                }
+                (DpiHead::FeatureHead(_), None) => anyhow::bail!("the feature head's light weights are missing"),
+                (DpiHead::DotProduct, _) => pairs(None, true),
+                (DpiHead::Network(dpi), _) => pairs(Some(dpi), false),
+                (DpiHead::NetworkPlusDotProduct(dpi), _) => pairs(Some(dpi), true),
+            };
+            out.extend(to_vec(y)?.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
         }
         Ok(out)
     }

@@ -119,9 +119,7 @@ pub fn blob_of(
         vertex_count,
         light_input: model.light_input,
         light_encoder: light.to_layer_bufs(settings.weights)?,
-        dpi: dpi.to_layer_bufs(settings.weights)?,
-        dot_product: model.dot_product,
-        feature_head: model.feature_head,
+        dpi: dpi.as_ref().try_map(|dpi| dpi.to_layer_bufs(settings.weights))?,
         // A coded model has no transfer encoder network: its clusters encode.
         transfer_encoder: (settings.include_transfer_encoder
             && model.kind == ModelKind::Separate

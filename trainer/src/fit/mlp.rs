@@ -195,16 +195,22 @@ impl Trainable {
 /// rows as [`Trainable::forward_pairs`] orders them, plus `z_L . z_T` when
 /// `dot_product` (the head of format 1.1).
 pub fn dpi_pairs(dpi: &Trainable, light: Tensor<2>, transfer: Tensor<2>, dot_product: bool) -> Tensor<2> {
-    let ([m, _], [v, _]) = (light.dims(), transfer.dims());
     if dpi.shapes.is_empty() {
         // No DPI layers (format 1.2): the dot product alone.
-        return transfer.matmul(light.transpose()).reshape([v * m, 1]);
+        return dot_pairs(light, transfer);
     }
     let y = dpi.forward_pairs(light.clone(), transfer.clone());
     if !dot_product {
         return y;
     }
-    y + transfer.matmul(light.transpose()).reshape([v * m, 1])
+    y + dot_pairs(light, transfer)
+}
+
+/// `z_L . z_T` of every pair of `light` `[m, D]` and `transfer` `[v, D]` latents, rows
+/// as [`dpi_pairs`] orders them.
+pub fn dot_pairs(light: Tensor<2>, transfer: Tensor<2>) -> Tensor<2> {
+    let ([m, _], [v, _]) = (light.dims(), transfer.dims());
+    transfer.matmul(light.transpose()).reshape([v * m, 1])
 }
 
 /// A tensor's values, row-major.

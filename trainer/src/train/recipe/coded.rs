@@ -8,6 +8,8 @@ use std::time::Instant;
 use anyhow::{Context as _, bail, ensure};
 
 use super::{FineTune, ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, with_scene_rows};
+use nbf_format::DpiHead;
+
 use crate::config::{CodedRecipe, MlpConfig, Mode, Recipe, Stage};
 use crate::fit::coded::{ClusteredCode, ROUNDS, decode, fit};
 use crate::fit::mlp::Mlp;
@@ -68,13 +70,10 @@ impl RecipeSteps for CodedRecipe {
 
     /// The clusters encode; no DPI network: `y = z_L . z_T` (format 1.2).
     fn parts(&self, checkpoint: &Checkpoint) -> anyhow::Result<ModelParts> {
-        let empty = Mlp { layers: Vec::new() };
         Ok(ModelParts {
             light_encoder: checkpoint.network(NetId::LightEncoder)?.clone(),
-            transfer_encoder: empty.clone(),
-            dpi: empty,
-            dot_product: true,
-            feature_head: false,
+            transfer_encoder: Mlp { layers: Vec::new() },
+            dpi: DpiHead::DotProduct,
             codes: Some(checkpoint.codes().context("a coded model without its coded basis")?.clone()),
         })
     }

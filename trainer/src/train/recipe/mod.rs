@@ -14,7 +14,7 @@ mod neural;
 use std::time::Instant;
 
 use anyhow::{bail, ensure};
-use nbf_format::LightInput;
+use nbf_format::{DpiHead, LightInput};
 
 use super::checkpoint::{Checkpoint, EpochReport};
 use super::epoch::{Epoch, Fitted};
@@ -210,12 +210,8 @@ pub struct ModelParts {
     pub light_encoder: Mlp,
     /// The transfer encoder; no layers where the clusters encode.
     pub transfer_encoder: Mlp,
-    /// The DPI network; no layers when `y = z_L . z_T`.
-    pub dpi: Mlp,
-    /// The DPI's output adds `z_L . z_T`.
-    pub dot_product: bool,
-    /// The DPI is a feature head (format 1.3).
-    pub feature_head: bool,
+    /// How `y` is made, with the DPI network where there is one.
+    pub dpi: DpiHead<Mlp>,
     /// The clustered coded basis (format 1.2), which encodes transfer images in place
     /// of a transfer encoder.
     pub codes: Option<ClusteredCode>,

@@ -6,11 +6,11 @@ use std::time::Instant;
 
 use anyhow::{bail, ensure};
 use burn::tensor::Tensor;
-use nbf_format::LightInput;
+use nbf_format::{DpiHead, LightInput};
 
 use super::{ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, hidden_widths_ok};
 use crate::config::{Mode, NetworksRecipe, Stage};
-use crate::fit::mlp::{Adam, Mlp, Trainable, cosine, rows_tensor, scalar};
+use crate::fit::mlp::{Adam, Trainable, cosine, rows_tensor, scalar};
 use crate::fit::rng::shuffle;
 use crate::train::checkpoint::{Checkpoint, EpochReport};
 use crate::train::epoch::{Epoch, Fitted};
@@ -113,14 +113,17 @@ pub(super) fn labels(stage: Stage) -> [&'static str; 3] {
 /// A model of representation networks in `mode` and a DPI network (the linear
 /// recipe's too): its transfer encoder, and the DPI network where it has one.
 pub(super) fn parts(checkpoint: &Checkpoint, mode: Mode, dot_product: bool) -> anyhow::Result<ModelParts> {
-    let dpi = checkpoint.networks.get(&NetId::Dpi).cloned().unwrap_or(Mlp { layers: Vec::new() });
+    let dpi = match (checkpoint.networks.get(&NetId::Dpi).cloned(), dot_product) {
+        (Some(dpi), true) => DpiHead::NetworkPlusDotProduct(dpi),
+        (Some(dpi), false) => DpiHead::Network(dpi),
+        (None, true) => DpiHead::DotProduct,
+        (None, false) => anyhow::bail!("a model without a DPI network whose y is not the dot product"),
+    };
     let roles = Roles::of(mode);
     Ok(ModelParts {
         light_encoder: checkpoint.network(roles.light_encoder)?.clone(),
         transfer_encoder: checkpoint.network(roles.transfer_encoder)?.clone(),
         dpi,
-        dot_product,
-        feature_head: false,
         codes: None,
     })
 }

@@ -9,7 +9,8 @@ use anyhow::{Context as _, bail, ensure};
 
 use super::{FineTune, ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, with_scene_rows};
 use crate::config::{MlpConfig, Mode, NeuralRecipe, Stage};
-use crate::fit::mlp::Mlp;
+use nbf_format::DpiHead;
+
 use crate::fit::neural::decoder::{DecoderData, DecoderTrainer, evaluate, initial_decoder, train_decoder};
 use crate::fit::neural::{NeuralBasis, light_encoder};
 use crate::fit::rng::SplitMix;
@@ -75,13 +76,10 @@ impl RecipeSteps for NeuralRecipe {
     /// Separate networks in both modes (its shared mode factors the light encoder
     /// through the transfer encoder instead); the DPI network is a feature head.
     fn parts(&self, checkpoint: &Checkpoint) -> anyhow::Result<ModelParts> {
-        let dpi = checkpoint.networks.get(&NetId::Dpi).cloned().unwrap_or(Mlp { layers: Vec::new() });
         Ok(ModelParts {
             light_encoder: checkpoint.network(NetId::LightEncoder)?.clone(),
             transfer_encoder: checkpoint.network(NetId::TransferEncoder)?.clone(),
-            dpi,
-            dot_product: false,
-            feature_head: true,
+            dpi: DpiHead::FeatureHead(checkpoint.network(NetId::Dpi)?.clone()),
             codes: None,
         })
     }
