@@ -325,13 +325,7 @@ impl GpuModel {
 
     fn build(gpu: &Gpu, model: &Model<'_>, external: Option<&[u32]>) -> Result<Self, GpuError> {
         let dim = model.latent_dim();
-        // The shader's two words of the head: whether `y` holds `z_L . z_T`, and whether
-        // the network is a feature head.
-        let (dot_product, feature_head) = match model.head() {
-            DpiHead::Network(()) => (false, false),
-            DpiHead::NetworkPlusDotProduct(()) | DpiHead::DotProduct => (true, false),
-            DpiHead::FeatureHead(()) => (false, true),
-        };
+        let (dot_product, feature_head) = head_words(model.head());
         let mut params = Params {
             kind: LATENT_F32,
             dim: dim as u32,
@@ -477,6 +471,16 @@ fn bind_group(gpu: &Gpu, layout: &wgpu::BindGroupLayout, resources: [wgpu::Bindi
         .map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource })
         .collect();
     gpu.device.create_bind_group(&wgpu::BindGroupDescriptor { label: Some("nbf shade"), layout, entries: &entries })
+}
+
+/// The shader's two words of the head: whether `y` holds `z_L . z_T`, and whether the
+/// network is a feature head.
+fn head_words(head: DpiHead<()>) -> (bool, bool) {
+    match head {
+        DpiHead::Network(()) => (false, false),
+        DpiHead::NetworkPlusDotProduct(()) | DpiHead::DotProduct => (true, false),
+        DpiHead::FeatureHead(()) => (false, true),
+    }
 }
 
 /// The DPI network as the shader reads it: the transfer half of the first layer
