@@ -48,6 +48,25 @@ fn module_files(src: &Path) -> BTreeMap<ModulePath, PathBuf> {
     out
 }
 
+/// The source without its tests: a file compiled only for tests (`#![cfg(test)]`, such
+/// as the test recipe) and a file's test module (`#[cfg(test)]` then `mod`, at its end)
+/// may reach any layer, to check the crate end to end.
+fn library_code(source: &str) -> String {
+    let lines: Vec<&str> = source.lines().collect();
+    if lines.iter().any(|l| l.trim() == "#![cfg(test)]") {
+        return String::new();
+    }
+    let end = (0..lines.len())
+        .find(|&i| {
+            lines[i].trim() == "#[cfg(test)]"
+                && lines
+                    .get(i + 1)
+                    .is_some_and(|next| next.trim_start().trim_start_matches("pub(crate) ").starts_with("mod "))
+        })
+        .unwrap_or(lines.len());
+    lines[..end].join("\n")
+}
+
 /// The source without its comments (doc links are not dependencies).
 fn code_of(source: &str) -> String {
     source.lines().map(|line| line.split("//").next().unwrap_or("")).collect::<Vec<_>>().join("\n")
@@ -128,7 +147,7 @@ fn sibling_edges(src: &Path) -> BTreeMap<(ModulePath, String, String), PathBuf> 
     let mut edges = BTreeMap::new();
     for (module, file) in &modules {
         let source = std::fs::read_to_string(file).unwrap();
-        for path in referenced_paths(&code_of(&source), module) {
+        for path in referenced_paths(&code_of(&library_code(&source)), module) {
             let target = module_of(&path, &modules);
             let common = module.iter().zip(&target).take_while(|(a, b)| a == b).count();
             // An ancestor's items, the module itself, or a parent using its child.

@@ -13,7 +13,7 @@ use nbf_format::Dtype;
 use nbf_runtime::Model;
 use nbf_trainer::config::{
     AutoencoderTraining, CodedRecipe, DpiConfig, DpiTraining, LightInputName, LinearRecipe, MlpConfig, Mode,
-    NetworksRecipe, NeuralRecipe, Recipe, Stage, TrainConfig,
+    NetworksRecipe, NeuralRecipe, Stage,
 };
 use nbf_trainer::export::float_model::FloatModel;
 use nbf_trainer::export::{ExportSettings, FineTune, build_blob, fine_tune, scene_latents, shade_all, write_gltf};
@@ -22,7 +22,9 @@ use nbf_trainer::io::mesh::{Mesh, UpAxis, area_weighted_normals};
 use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
 use nbf_trainer::scene::bake::rays::bake_to_file;
 use nbf_trainer::scene::bake::{Bake, BakeSettings};
+use nbf_trainer::train::TrainConfig;
 use nbf_trainer::train::checkpoint::Checkpoint;
+use nbf_trainer::train::recipe::Recipe;
 use nbf_trainer::train::{NetId, Run, checkpoint_path};
 
 #[path = "gpu_check.rs"]

@@ -11,11 +11,13 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use nbf_trainer::config::{CodedRecipe, Recipe, TrainConfig};
+use nbf_trainer::config::CodedRecipe;
 use nbf_trainer::light::envs::{EnvSettings, prepare};
 use nbf_trainer::scene::bake::BakeSettings;
 use nbf_trainer::scene::bake::rays::bake_to_file;
 use nbf_trainer::train::Run;
+use nbf_trainer::train::TrainConfig;
+use nbf_trainer::train::recipe::Recipe;
 
 const NBF: &str = env!("CARGO_BIN_EXE_nbf");
 

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 use nbf_format::Activation;
-use nbf_trainer::config::{NeuralRecipe, Recipe, Stage, TrainConfig};
+use nbf_trainer::config::{NeuralRecipe, Stage};
 use nbf_trainer::fit::mlp::Mlp;
 use nbf_trainer::fit::rng::SplitMix;
 use nbf_trainer::fuzz_harness;
@@ -18,7 +18,9 @@ use nbf_trainer::light::envs::{EnvSettings, prepare};
 use nbf_trainer::scene::bake::BakeSettings;
 use nbf_trainer::scene::bake::rays::bake_to_file;
 use nbf_trainer::train::NetId;
+use nbf_trainer::train::TrainConfig;
 use nbf_trainer::train::checkpoint::{Checkpoint, Progress, Solved};
+use nbf_trainer::train::recipe::Recipe;
 
 /// A target's body: the input's bytes in, nothing out but a panic.
 type Harness = fn(&[u8]);

@@ -10,13 +10,15 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use nbf_runtime::Model;
-use nbf_trainer::config::{CodedRecipe, Recipe, TrainConfig};
+use nbf_trainer::config::CodedRecipe;
 use nbf_trainer::eval::blob::network_bytes;
 use nbf_trainer::io::mesh::{self, UpAxis};
 use nbf_trainer::light::envs::{EnvSettings, prepare};
 use nbf_trainer::scene::bake::rays::bake_to_file;
 use nbf_trainer::scene::bake::{Bake, BakeSettings};
 use nbf_trainer::train::Run;
+use nbf_trainer::train::TrainConfig;
+use nbf_trainer::train::recipe::Recipe;
 
 fn scratch(name: &str) -> nbf_tests::ScratchDir {
     nbf_tests::ScratchDir::new(&format!("scene-list-{name}"))

@@ -27,7 +27,6 @@ use std::path::{Path, PathBuf};
 use nbf_engine_example::{FrameLight, Renderer, Scene, Settings};
 use nbf_gpu::GpuModel;
 use nbf_runtime::Model;
-use nbf_trainer::config::Recipe;
 use nbf_trainer::eval::environment::Environment;
 use nbf_trainer::eval::render::{BACKGROUND, Camera, CameraSettings, Coverage, Frame, Picture, exposure};
 use nbf_trainer::export::float_model::FloatModel;
@@ -37,6 +36,7 @@ use nbf_trainer::light::envs::{EnvSettings, prepare};
 use nbf_trainer::scene::bake::rays::bake_to_file;
 use nbf_trainer::scene::bake::{Bake, BakeSettings};
 use nbf_trainer::train::Run;
+use nbf_trainer::train::recipe::Recipe;
 
 const N: u32 = 16;
 const ALBEDO: [f32; 3] = [0.8; 3];

@@ -11,7 +11,7 @@ use std::time::Instant;
 use anyhow::Context as _;
 use nbf_runtime::sky::{Sky, SkyParams};
 
-use crate::config::{CodedRecipe, Recipe, TrainConfig};
+use crate::config::CodedRecipe;
 use crate::eval::Row;
 use crate::eval::baselines::Baselines;
 use crate::eval::blob::BlobMethod;
@@ -26,6 +26,8 @@ use crate::light::envs::{EnvSettings, prepare};
 use crate::light::sky::{Sweep, write_sweep_set};
 use crate::scene::bake::rays::bake_to_file;
 use crate::scene::bake::{Bake, BakeSettings};
+use crate::train::TrainConfig;
+use crate::train::recipe::Recipe;
 use crate::train::{Run, model_path};
 
 const MESH: (&str, &[u8]) = ("dragon_vrip_res4.ply.gz", include_bytes!("../../demo/dragon_vrip_res4.ply.gz"));

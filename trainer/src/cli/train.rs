@@ -2,7 +2,9 @@
 
 use std::path::PathBuf;
 
-use crate::config::{Mode, RecipeKind, Stage, TrainConfig};
+use crate::config::{Mode, Stage};
+use crate::train::TrainConfig;
+use crate::train::recipe::RecipeKind;
 use crate::train::{Run, model_path};
 
 #[derive(clap::Args)]

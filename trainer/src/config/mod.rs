@@ -1,7 +1,8 @@
-//! The training configuration: a TOML file (`trainer/configs/*.toml`), every field
-//! optional with the defaults below, unknown fields rejected. What a run trains is its
-//! [`Recipe`], the `[recipe]` table tagged by `kind`, each kind with only the settings it
-//! uses, so that a combination that cannot train cannot be written:
+//! The training configuration's settings: a TOML file (`trainer/configs/*.toml`,
+//! read as `train::TrainConfig`), every field optional with the defaults below,
+//! unknown fields rejected. What a run trains is its `train::recipe::Recipe`, the
+//! `[recipe]` table tagged by `kind`, each kind with only the settings it uses (its
+//! struct here), so that a combination that cannot train cannot be written:
 //!
 //! - `coded` (the default, `configs/coded.toml`): nbf's clustered light-weighted
 //!   basis solved in closed form, coded latents, `y = z_L . z_T`;
@@ -12,15 +13,13 @@
 //! - `networks` (`configs/networks.toml`): the paper's autoencoders trained on
 //!   reconstruction and an MLP DPI network.
 //!
-//! This is the schema alone: what each recipe does with its settings, checks of
-//! their ranges included, is its module in `train::recipe`; older checkpoints'
-//! layouts are brought up to this one by [`migrate`].
+//! This is the settings alone: the list of kinds, and what each recipe does with its
+//! settings, checks of their ranges included, are `train::recipe`'s (a recipe of the
+//! tests may keep its settings in its own file there); older checkpoints' layouts
+//! are brought up to this one by [`migrate`].
 
 pub mod migrate;
 
-use std::path::{Path, PathBuf};
-
-use anyhow::Context as _;
 use nbf_format::{Activation, LightInput};
 use serde::{Deserialize, Serialize};
 
@@ -335,53 +334,6 @@ impl Default for NetworksRecipe {
     }
 }
 
-/// What a run trains (the module docs list the kinds).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Recipe {
-    /// nbf's recipe.
-    Coded(CodedRecipe),
-    /// A light-weighted basis and a nonlinear decoder.
-    Neural(NeuralRecipe),
-    /// A principal subspace and an MLP's correction.
-    Linear(LinearRecipe),
-    /// The paper's networks.
-    Networks(NetworksRecipe),
-}
-
-impl Default for Recipe {
-    fn default() -> Self {
-        Self::Coded(CodedRecipe::default())
-    }
-}
-
-/// A recipe's kind alone: the `kind` of the TOML, the value of `nbf train --recipe`,
-/// and the name of its file in `trainer/configs/` and in `train::recipe` (one name
-/// for each, held by a test).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum RecipeKind {
-    /// nbf's recipe.
-    Coded,
-    /// A light-weighted basis and a nonlinear decoder.
-    Neural,
-    /// A principal subspace and an MLP's correction.
-    Linear,
-    /// The paper's networks.
-    Networks,
-}
-
-impl RecipeKind {
-    /// The recipe of this kind with its defaults.
-    pub fn default_recipe(self) -> Recipe {
-        match self {
-            Self::Coded => Recipe::Coded(CodedRecipe::default()),
-            Self::Neural => Recipe::Neural(NeuralRecipe::default()),
-            Self::Linear => Recipe::Linear(LinearRecipe::default()),
-            Self::Networks => Recipe::Networks(NetworksRecipe::default()),
-        }
-    }
-}
-
 /// A run's stages, in order; checkpoints store them as 1, 2 and 3.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(into = "u32", try_from = "u32")]
@@ -438,193 +390,9 @@ impl std::fmt::Display for Stage {
     }
 }
 
-/// Everything `nbf train` needs.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrainConfig {
-    /// Seed of initialization, splits and batches.
-    pub seed: u64,
-    /// Bake files of the training objects (relative paths: to the working directory).
-    pub transfer: Vec<PathBuf>,
-    /// Environment set files (`nbf envs`).
-    pub envs: Vec<PathBuf>,
-    /// Fraction of vertices and of environment maps held out for validation.
-    pub val_fraction: f64,
-    /// Train on at most this many transfer images, drawn evenly from the training
-    /// split (all of them when unset): a larger set of objects in the time of a
-    /// smaller one.
-    pub max_training_images: Option<usize>,
-    /// What it trains.
-    pub recipe: Recipe,
-}
-
-impl Default for TrainConfig {
-    fn default() -> Self {
-        Self {
-            seed: 1,
-            transfer: Vec::new(),
-            envs: Vec::new(),
-            val_fraction: 0.05,
-            max_training_images: None,
-            recipe: Recipe::default(),
-        }
-    }
-}
-
-impl TrainConfig {
-    /// Reads a TOML file.
-    pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-        toml::from_str(&text).with_context(|| format!("{} is not a valid training configuration", path.display()))
-    }
-
-    /// The configuration a checkpoint's header holds: today's, or the flat one of
-    /// checkpoints written before the recipe was a type (`migrate::flat_config`).
-    pub fn from_checkpoint_json(value: &serde_json::Value) -> anyhow::Result<Self> {
-        if value.get("recipe").is_some() {
-            return Ok(serde_json::from_value(value.clone())?);
-        }
-        Ok(serde_json::from_value(migrate::flat_config(value)?)?)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// Each kind has one name: the TOML's `kind`, the CLI's value, the committed
-    /// configuration's file and the recipe's module.
-    #[test]
-    fn each_recipe_kind_has_one_name() {
-        use clap::ValueEnum as _;
-        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        for kind in RecipeKind::value_variants() {
-            let name = kind.to_possible_value().unwrap().get_name().to_string();
-            let recipe = kind.default_recipe();
-            assert_eq!(recipe.kind(), name);
-            let committed = committed(&format!("{name}.toml"));
-            assert_eq!(committed.recipe.kind(), name, "configs/{name}.toml is of another kind");
-            let module = root.join("src/train/recipe").join(format!("{name}.rs"));
-            let source = std::fs::read_to_string(&module).unwrap();
-            assert!(source.contains(&format!("`configs/{name}.toml`")), "{} names another config", module.display());
-        }
-    }
-
-    fn committed(name: &str) -> TrainConfig {
-        TrainConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(name)).unwrap()
-    }
-
-    #[test]
-    fn the_committed_recipes_load_as_described() {
-        let nbf = committed("coded.toml");
-        nbf.validate().unwrap();
-        let Recipe::Coded(coded) = &nbf.recipe else { panic!("coded.toml is not the coded recipe") };
-        assert_eq!((coded.bits_per_vertex, coded.clusters, coded.directions), (512, 4, 255));
-        let linear = committed("linear.toml");
-        let Recipe::Linear(lin) = &linear.recipe else { panic!("linear.toml is not the linear recipe") };
-        assert_eq!((lin.latent_dim, lin.sun_probability), (64, Some(0.5)));
-        let paper = committed("networks.toml");
-        let Recipe::Networks(net) = &paper.recipe else { panic!("networks.toml is not the networks recipe") };
-        assert!(!net.dpi.dot_product);
-        assert_eq!((net.encoder.hidden.as_slice(), net.light_input), (&[256][..], LightInputName::Log1p));
-        // The two network recipes: the same data, DPI shape and stage-2 budget.
-        assert_eq!((&linear.transfer, &linear.envs, &lin.dpi.hidden), (&paper.transfer, &paper.envs, &net.dpi.hidden));
-        assert_eq!(lin.dpi_training, net.dpi_training);
-        assert_eq!(nbf.transfer, paper.transfer);
-        let neural = committed("neural.toml");
-        neural.validate().unwrap();
-        let Recipe::Neural(n) = &neural.recipe else { panic!("neural.toml is not the neural recipe") };
-        assert_eq!((n.latent_dim, n.directions, n.features), (64, 384, 256));
-        assert_eq!((&neural.transfer, &neural.envs), (&nbf.transfer, &nbf.envs));
-        assert_eq!(n.light_ridge, coded.light_ridge);
-        // The defaults are nbf's recipe, all but its data.
-        let d = TrainConfig { transfer: nbf.transfer.clone(), envs: nbf.envs.clone(), ..TrainConfig::default() };
-        assert_eq!(d, nbf, "the defaults differ from configs/coded.toml");
-    }
-
-    #[test]
-    fn a_recipe_refuses_settings_of_another() {
-        let with_recipe = |recipe: &str| {
-            toml::from_str::<TrainConfig>(&format!("transfer = [\"a.bake\"]\nenvs = [\"a.envs\"]\n[recipe]\n{recipe}"))
-                .map_err(|e| e.to_string())
-        };
-        assert!(with_recipe("kind = \"coded\"\nclusters = 2").is_ok());
-        let e = with_recipe("kind = \"coded\"\nmode = \"shared\"").unwrap_err();
-        assert!(e.contains("unknown field `mode`"), "{e}");
-        let e = with_recipe("kind = \"neural\"\nbits_per_vertex = 512").unwrap_err();
-        assert!(e.contains("unknown field `bits_per_vertex`"), "{e}");
-        let e = with_recipe("kind = \"linear\"\nlight_input = \"log1p\"").unwrap_err();
-        assert!(e.contains("unknown field `light_input`"), "{e}");
-        let e = with_recipe("kind = \"pca\"").unwrap_err();
-        assert!(e.contains("unknown variant `pca`"), "{e}");
-    }
-
-    #[test]
-    fn out_of_range_values_are_refused() {
-        let mut c = committed("neural.toml");
-        let Recipe::Neural(n) = &mut c.recipe else { unreachable!() };
-        n.directions = 10;
-        assert!(c.validate().unwrap_err().to_string().contains("at least recipe.latent_dim"));
-        let mut c = committed("networks.toml");
-        let Recipe::Networks(n) = &mut c.recipe else { unreachable!() };
-        n.dpi.hidden.clear();
-        assert!(c.validate().unwrap_err().to_string().contains("the dot product alone is the linear recipe"));
-        let mut c = committed("coded.toml");
-        let Recipe::Coded(r) = &mut c.recipe else { unreachable!() };
-        r.bits_per_vertex = 0;
-        assert!(c.validate().unwrap_err().to_string().contains("multiple of 8"));
-    }
-
-    /// A checkpoint's flat configuration of before the recipe was a type reads as the
-    /// recipe it trained: the four committed configurations as they were then.
-    #[test]
-    fn flat_configurations_of_old_checkpoints_read_as_their_recipe() {
-        let flat = |recipe: &str| -> serde_json::Value {
-            let old: serde_json::Value = serde_json::from_str(&format!(
-                r#"{{"mode":"separate","latent_dim":64,"seed":1,"transfer":["a.bake"],"envs":["a.envs"],
-                "val_fraction":0.05,"max_training_images":null,"light_input":"linear","light_mix_sun_probability":-1.0,
-                "encoder":{{"hidden":[],"activation":"leaky_relu"}},
-                "dpi":{{"hidden":[128,128,128],"activation":"leaky_relu","dot_product":true}},
-                "stage1":{{"epochs":1,"batch_size":256,"env_batch_size":64,"env_passes_per_epoch":20,
-                  "learning_rate":0.001,"final_learning_rate":5e-5,"principal":true,"light_weighted":false,"light_ridge":3.0}},
-                "stage2":{{"epochs":24,"steps_per_epoch":500,"vertices_per_step":128,"channels_per_step":32,
-                  "learning_rate":0.001,"final_learning_rate":2e-5}},
-                "codes":{{"bits_per_vertex":0,"max_bits":8,"samples":20000,"clusters":4}},"neural":null{recipe}}}"#
-            ))
-            .unwrap();
-            old
-        };
-        let read = |v: &serde_json::Value| TrainConfig::from_checkpoint_json(v).unwrap();
-        let linear = read(&flat(""));
-        let Recipe::Linear(r) = &linear.recipe else { panic!("{linear:?}") };
-        assert_eq!((r.latent_dim, r.sun_probability, r.dpi.hidden.len(), r.dpi_training.epochs), (64, None, 3, 24));
-        let mut principal_without_dot = flat("");
-        principal_without_dot["dpi"]["dot_product"] = false.into();
-        let Recipe::Networks(r) = read(&principal_without_dot).recipe else { panic!() };
-        assert!(!r.dpi.dot_product && r.encoder.hidden.is_empty());
-        let mut coded = flat("");
-        coded["stage1"]["light_weighted"] = true.into();
-        coded["codes"]["bits_per_vertex"] = 512.into();
-        coded["latent_dim"] = 255.into();
-        assert_eq!(read(&coded).recipe, Recipe::default());
-        let mut paper = flat("");
-        paper["stage1"]["principal"] = false.into();
-        paper["light_mix_sun_probability"] = 0.5.into();
-        let Recipe::Networks(r) = read(&paper).recipe else { panic!() };
-        assert_eq!(
-            (r.sun_probability, r.encoder_training.env_passes_per_epoch, r.dpi.dot_product),
-            (Some(0.5), 20, true)
-        );
-        let mut neural = flat("");
-        neural["neural"] = serde_json::to_value(NeuralRecipe::default()).unwrap();
-        for key in ["mode", "latent_dim", "light_ridge"] {
-            neural["neural"].as_object_mut().unwrap().remove(key);
-        }
-        assert_eq!(read(&neural).recipe, Recipe::Neural(NeuralRecipe::default()));
-        // Today's layout reads as itself.
-        let today = serde_json::to_value(&linear).unwrap();
-        assert_eq!(read(&today), linear);
-    }
 
     #[test]
     fn stages_are_stored_as_numbers() {

@@ -9,7 +9,8 @@ use anyhow::{Context as _, ensure};
 use serde::{Deserialize, Serialize};
 
 use super::NetId;
-use crate::config::{Stage, TrainConfig};
+use super::TrainConfig;
+use crate::config::Stage;
 use crate::fit::coded::ClusteredCode;
 use crate::fit::mlp::{Mlp, OptimizerState};
 use crate::fit::neural::NeuralBasis;

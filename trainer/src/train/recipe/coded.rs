@@ -10,7 +10,8 @@ use anyhow::{Context as _, bail, ensure};
 use super::{FineTune, ModelParts, NetworkShapes, RecipeSteps, check_latent_dim, with_scene_rows};
 use nbf_format::DpiHead;
 
-use crate::config::{CodedRecipe, MlpConfig, Mode, Recipe, Stage};
+use super::Recipe;
+use crate::config::{CodedRecipe, MlpConfig, Mode, Stage};
 use crate::fit::coded::{ClusteredCode, ROUNDS, decode, fit};
 use crate::fit::mlp::Mlp;
 use crate::fit::principal::times_transpose;

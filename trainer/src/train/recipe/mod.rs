@@ -1,26 +1,87 @@
 //! The recipes, one module each behind one trait, [`RecipeSteps`]: how a recipe
 //! checks its settings, fits (the stages of a run: each epoch a function of an
 //! [`Epoch`] that returns what it [`Fitted`], calling nothing on the run), what its
-//! model ships (the parts `nbf export` stores) and how it refits to a scene. The schema's [`Recipe`] enum is
-//! matched here and nowhere else: a new recipe is a new file beside these, its
-//! settings in the schema (`config`) and a variant of the enum; one that keeps more
-//! than networks adds its part to the checkpoint's `Solved`.
+//! model ships (the parts `nbf export` stores) and how it refits to a scene. The
+//! schema's [`Recipe`] enum is made and matched here and nowhere else: a new recipe
+//! is a new file beside these (its settings and its steps, as `trivial.rs` shows)
+//! and its line in the list of `recipes!` below.
 
-mod coded;
-mod linear;
-mod networks;
-mod neural;
+/// The kinds, each once: its module, its variant, its settings and what it is. It
+/// makes the modules, the schema's [`Recipe`] (the `[recipe]` table, tagged by `kind`,
+/// the variant's name in snake case), [`RecipeKind`] (`nbf train --recipe`) and the
+/// one match on the kinds ([`Recipe::steps`]): a new recipe is its file and its line.
+macro_rules! recipes {
+    ($($(#[$cfg:meta])* $module:ident::$variant:ident($settings:ty): $doc:literal,)*) => {
+        $($(#[$cfg])* mod $module;)*
+
+        /// What a run trains: the configuration's `[recipe]` table, tagged by `kind`, each
+        /// kind with only the settings it uses (`config`: their schema).
+        #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+        #[serde(tag = "kind", rename_all = "snake_case")]
+        pub enum Recipe {
+            $($(#[$cfg])* #[doc = $doc] $variant($settings),)*
+        }
+
+        /// A recipe's kind alone: the `kind` of the TOML, the value of `nbf train
+        /// --recipe`, and the name of its module here and of its file in
+        /// `trainer/configs/` (one name for each, held by a test).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+        pub enum RecipeKind {
+            $($(#[$cfg])* #[doc = $doc] $variant,)*
+        }
+
+        impl RecipeKind {
+            /// The recipe of this kind with its defaults.
+            pub fn default_recipe(self) -> Recipe {
+                match self {
+                    $($(#[$cfg])* Self::$variant => Recipe::$variant(<$settings>::default()),)*
+                }
+            }
+        }
+
+        impl Recipe {
+            /// This recipe's steps: the one match on the kinds.
+            pub fn steps(&self) -> &dyn RecipeSteps {
+                match self {
+                    $($(#[$cfg])* Self::$variant(r) => r,)*
+                }
+            }
+
+            /// As [`Recipe::steps`], to change settings.
+            pub fn steps_mut(&mut self) -> &mut dyn RecipeSteps {
+                match self {
+                    $($(#[$cfg])* Self::$variant(r) => r,)*
+                }
+            }
+        }
+    };
+}
+
+recipes! {
+    coded::Coded(crate::config::CodedRecipe): "nbf's recipe.",
+    neural::Neural(crate::config::NeuralRecipe): "A light-weighted basis and a nonlinear decoder.",
+    linear::Linear(crate::config::LinearRecipe): "A principal subspace and an MLP's correction.",
+    networks::Networks(crate::config::NetworksRecipe): "The paper's networks.",
+    #[cfg(test)] trivial::Trivial(trivial::TrivialRecipe): "A test's recipe: one new file and this line.",
+}
+
+impl Default for Recipe {
+    fn default() -> Self {
+        Self::Coded(crate::config::CodedRecipe::default())
+    }
+}
 
 use std::time::Instant;
 
 use anyhow::{bail, ensure};
 use nbf_format::{DpiHead, LightInput};
 
+use super::TrainConfig;
 use super::checkpoint::{Checkpoint, EpochReport};
 use super::epoch::{Epoch, Fitted};
 use super::memory::{self, HeldBytes};
 use super::{NetId, Roles, mse};
-use crate::config::{DpiTraining, MlpConfig, Mode, Recipe, Stage, TrainConfig};
+use crate::config::{DpiTraining, MlpConfig, Mode, Stage};
 use crate::fit::coded::{CHUNK, ClusteredCode, FitData};
 use crate::fit::metric::LightMetric;
 use crate::fit::mlp::{Mlp, Trainable, cosine, dpi_pairs, rows_tensor, scalar, to_vec};
@@ -113,26 +174,6 @@ pub trait RecipeSteps {
 }
 
 impl Recipe {
-    /// This recipe's steps: the one match on the kinds.
-    pub fn steps(&self) -> &dyn RecipeSteps {
-        match self {
-            Self::Coded(r) => r,
-            Self::Neural(r) => r,
-            Self::Linear(r) => r,
-            Self::Networks(r) => r,
-        }
-    }
-
-    /// As [`Recipe::steps`], to change settings.
-    pub fn steps_mut(&mut self) -> &mut dyn RecipeSteps {
-        match self {
-            Self::Coded(r) => r,
-            Self::Neural(r) => r,
-            Self::Linear(r) => r,
-            Self::Networks(r) => r,
-        }
-    }
-
     /// [`RecipeSteps::kind`].
     pub fn kind(&self) -> &'static str {
         self.steps().kind()
