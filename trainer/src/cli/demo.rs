@@ -57,7 +57,7 @@ fn unpack(dir: &Path, (name, bytes): (&str, &[u8])) -> anyhow::Result<PathBuf> {
 /// The demo's training configuration: nbf's recipe (the defaults), 32 bytes per
 /// vertex in 2 clusters, fitted on the demo dragon's own bake (a fine-tuned model, as
 /// `nbf export` makes by default) in seconds, its light metric from `envs` (with the
-/// skies of [`training_skies`]: the smallest worst ratio to PCA on held-out maps,
+/// skies of `training_skies`: the smallest worst ratio to PCA on held-out maps,
 /// docs/research/timeofday/README.md).
 pub fn config(bake: &Path, envs: &[PathBuf]) -> TrainConfig {
     let recipe = CodedRecipe { directions: 160, bits_per_vertex: 256, clusters: 2, ..CodedRecipe::default() };

@@ -42,7 +42,7 @@ pub struct BakeSettings {
     /// first rays of the texel or of a neighbouring texel disagree, or the texel
     /// straddles the normal's horizon. Every other texel is whole above the horizon
     /// and wholly seen or wholly blocked by its rays and its neighbours', and takes
-    /// its exact mean cosine times that visibility ([`bake_vertex_adaptive`]).
+    /// its exact mean cosine times that visibility ([`rays::bake_vertex_adaptive`]).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub edge_rays: u32,
 }
