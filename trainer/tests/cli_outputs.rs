@@ -60,7 +60,22 @@ fn merge_refuses_to_overwrite_one_of_its_shards() {
 #[cfg(unix)]
 #[test]
 fn ctrl_c_during_a_bake_removes_its_temporary() {
-    let dir = scratch("sigint");
+    a_signal_during_a_bake_removes_its_temporary("INT");
+}
+
+/// SIGTERM, what `timeout`, Slurm and systemd send, removes the temporary as Ctrl-C
+/// does.
+#[cfg(unix)]
+#[test]
+fn sigterm_during_a_bake_removes_its_temporary() {
+    a_signal_during_a_bake_removes_its_temporary("TERM");
+}
+
+/// Sends `signal` (a name `kill` takes) to a bake once it has begun its temporary:
+/// the bake exits 130 and leaves neither the temporary nor the output.
+#[cfg(unix)]
+fn a_signal_during_a_bake_removes_its_temporary(signal: &str) {
+    let dir = scratch(&format!("sig{}", signal.to_lowercase()));
     let out = dir.join("dragon.bake");
     // A bake that cannot end while the test waits, whatever the machine: 4096 rays in
     // each of 128 x 128 texels of 100,000 vertices, over 10^12 rays.
@@ -77,35 +92,7 @@ fn ctrl_c_during_a_bake_removes_its_temporary() {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     let temporary = leftovers(&dir).pop().expect("the bake never started writing");
-    let killed = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
-    assert!(killed.success());
-    let status = child.wait().unwrap();
-    assert_eq!(status.code(), Some(130), "{status:?}");
-    assert!(!temporary.exists() && !out.exists(), "{:?}", std::fs::read_dir(&dir).unwrap().collect::<Vec<_>>());
-}
-
-/// SIGTERM, what `timeout`, Slurm and systemd send, removes the temporary as Ctrl-C
-/// does.
-#[cfg(unix)]
-#[test]
-fn sigterm_during_a_bake_removes_its_temporary() {
-    let dir = scratch("sigterm");
-    let out = dir.join("dragon.bake");
-    // The same endless bake as for Ctrl-C.
-    let mut child = nbf()
-        .args(["bake", "--mesh"])
-        .arg(demo_mesh())
-        .args(["--floor", "--res", "128", "--rays-per-texel", "4096", "--out"])
-        .arg(&out)
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let started = std::time::Instant::now();
-    while leftovers(&dir).is_empty() && started.elapsed().as_secs() < 60 {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    let temporary = leftovers(&dir).pop().expect("the bake never started writing");
-    let killed = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    let killed = Command::new("kill").args([format!("-{signal}"), child.id().to_string()]).status().unwrap();
     assert!(killed.success());
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "{status:?}");
