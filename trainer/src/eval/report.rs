@@ -25,18 +25,8 @@ pub fn markdown(rows: &[Row], methods: &[Box<dyn Method>], scene: &Bake) -> Stri
         let of: Vec<&Row> = rows.iter().filter(|r| r.method_index == index).collect();
         let mean = |f: fn(&Row) -> f64| of.iter().map(|r| f(r)).sum::<f64>() / of.len().max(1) as f64;
         if let Some(first) = of.first() {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {:.2} | {:.2} | {:.4} | {:.0} |",
-                first.method,
-                first.bytes_per_vertex,
-                first.storage,
-                first.shared_bytes.div_ceil(1024),
-                mean(|r| r.rmse),
-                mean(|r| r.psnr),
-                mean(|r| r.relative_rmse),
-                mean(|r| r.ns_per_vertex)
-            );
+            let figures = [mean(|r| r.rmse), mean(|r| r.psnr), mean(|r| r.relative_rmse), mean(|r| r.ns_per_vertex)];
+            table_row(&mut s, first, figures);
         }
     }
     s.push_str(&worst::markdown(&worst::worst_maps(rows, methods)));
@@ -48,19 +38,22 @@ pub fn markdown(rows: &[Row], methods: &[Box<dyn Method>], scene: &Bake) -> Stri
             "\n## {env}\n\nSheet: `{env}/sheet.png` (rows: reference, then the methods in this order, each under its name and RMSE; columns: image, error x5).\n\n{header}"
         );
         for r in rows.iter().filter(|r| r.env == env) {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {:.2} | {:.2} | {:.4} | {:.0} |",
-                r.method,
-                r.bytes_per_vertex,
-                r.storage,
-                r.shared_bytes.div_ceil(1024),
-                r.rmse,
-                r.psnr,
-                r.relative_rmse,
-                r.ns_per_vertex
-            );
+            table_row(&mut s, r, [r.rmse, r.psnr, r.relative_rmse, r.ns_per_vertex]);
         }
     }
     s
+}
+
+/// One line of the tables: the method of `row` and `figures` (RMSE, PSNR, relative
+/// RMSE, ns per vertex: one map's, or their means).
+fn table_row(s: &mut String, row: &Row, figures: [f64; 4]) {
+    let [rmse, psnr, relative_rmse, ns] = figures;
+    let _ = writeln!(
+        s,
+        "| {} | {} | {} | {} | {rmse:.2} | {psnr:.2} | {relative_rmse:.4} | {ns:.0} |",
+        row.method,
+        row.bytes_per_vertex,
+        row.storage,
+        row.shared_bytes.div_ceil(1024),
+    );
 }
