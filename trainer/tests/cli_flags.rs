@@ -48,6 +48,8 @@ fn numeric_flags_out_of_range_are_refused_with_their_name() {
     for (flag, value) in [
         ("--sh-orders", "100"),
         ("--sh-orders", "0"),
+        ("--wavelet-bytes", "4"),
+        ("--wavelet-bytes", "64,x"),
         ("--fov", "0"),
         ("--fov", "-30"),
         ("--elevation", "NaN"),

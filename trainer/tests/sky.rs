@@ -186,6 +186,8 @@ fn eval_scores_a_coarser_bake_and_the_prepared_resampler_against_a_finer_bake_an
         "--sh-orders",
         "--pca-k",
         "--pca-int8-k",
+        "--wavelet-bytes",
+        "14,2000",
         "--bake",
         &n8,
         &other,
@@ -212,6 +214,58 @@ fn eval_scores_a_coarser_bake_and_the_prepared_resampler_against_a_finer_bake_an
     let prepared = rmse("the truth, maps by the prepared resampler");
     assert!(prepared > 0.0 && prepared < rmse("n8"), "prepared resampler: {prepared}, N = 8: {}", rmse("n8"));
     assert!(dir.join("eval/sky/reference.png").is_file());
+    // Per-vertex wavelets: every one of the 256 coefficients kept is the truth but for
+    // int8 rounding; 4 of them are far from it.
+    let (whole, few) = (rmse("wavelet PRT, 256 Haar coeff. per vertex"), rmse("wavelet PRT, 4 Haar coeff. per vertex"));
+    assert!(whole < 1.0 && few > 4.0 * whole, "all coefficients {whole}, 4 of them {few}");
+}
+
+#[test]
+fn wavelet_prt_is_left_out_with_a_reason_where_the_side_is_not_a_power_of_two() {
+    let dir = scratch("wavelet-side");
+    let mesh = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("demo/dragon_vrip_res4.ply.gz");
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let nbf = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "nbf {args:?}: {stderr}");
+        stderr
+    };
+    nbf(&[
+        "bake",
+        "--mesh",
+        mesh.to_str().unwrap(),
+        "--res",
+        "12",
+        "--rays-per-texel",
+        "1",
+        "--out",
+        &path("n12.bake"),
+    ]);
+    nbf(&["sky", "--elevation", "20", "--out", &path("sky.hdr")]);
+    let stderr = nbf(&[
+        "eval",
+        "--scene",
+        &path("n12.bake"),
+        "--maps",
+        &path("sky.hdr"),
+        "--sh-orders",
+        "2",
+        "--pca-k",
+        "--pca-int8-k",
+        "--width",
+        "32",
+        "--height",
+        "32",
+        "--sheet-only",
+        "--out",
+        &path("eval"),
+    ]);
+    assert!(stderr.contains("wavelet PRT left out") && stderr.contains("N = 12"), "{stderr}");
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(dir.join("eval/results.json")).unwrap()).unwrap();
+    assert!(rows.iter().any(|r| r["method"] == "SH order 2 (4 coeff.)"), "{rows:?}");
+    assert!(!rows.iter().any(|r| r["method"].as_str().is_some_and(|m| m.starts_with("wavelet"))), "{rows:?}");
 }
 
 #[test]
@@ -248,6 +302,7 @@ fn kept_fits_give_the_same_rows_and_are_refitted_when_the_scene_changes() {
             "2x4",
             "--scene-cpca",
             "2x3",
+            "--wavelet-bytes",
             "--fits",
             &fits,
             "--width",

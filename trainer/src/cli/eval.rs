@@ -56,6 +56,12 @@ pub(super) struct Args {
     /// int8 coefficients per vertex, f16 bases.
     #[arg(long, value_delimiter = ',', value_parser = parse_cpca)]
     cpca: Vec<(usize, usize)>,
+    /// Per-vertex wavelet PRT (Ng et al. 2003) at these bytes per vertex, at least 5:
+    /// each vertex's largest Haar coefficients, an f16 scale and (u16 index, int8)
+    /// pairs; the flag alone: none.
+    #[arg(long, value_delimiter = ',', num_args = 0.., default_value = "64",
+          value_parser = parse_wavelet_bytes)]
+    wavelet_bytes: Vec<usize>,
     /// Bakes PCA and CPCA are fitted on (the training objects); default: the scene.
     #[arg(long, num_args = 1..)]
     pca_train: Vec<PathBuf>,
@@ -110,6 +116,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         pca_k,
         pca_int8_k,
         cpca,
+        wavelet_bytes,
         pca_train,
         scene_pca_int8_k,
         scene_cpca,
@@ -125,6 +132,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         pca_k,
         pca_int8_k,
         cpca,
+        wavelet_bytes,
         train: pca_train,
         scene_pca_int8_k,
         scene_cpca,
@@ -332,6 +340,16 @@ fn parse_sh_order(s: &str) -> Result<usize, String> {
     match s.parse::<usize>() {
         Ok(n) if (1..=32).contains(&n) => Ok(n),
         _ => Err("an SH order is a whole number from 1 to 32".into()),
+    }
+}
+
+fn parse_wavelet_bytes(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(b) if (crate::eval::wavelet::MIN_BYTES..=65536).contains(&b) => Ok(b),
+        _ => Err(format!(
+            "wavelet bytes per vertex are a whole number from {} to 65536",
+            crate::eval::wavelet::MIN_BYTES
+        )),
     }
 }
 

@@ -1,4 +1,4 @@
-//! The linear baselines `nbf eval` fits (SH, PCA, CPCA), on what, and the set of
+//! The baselines `nbf eval` fits (SH, PCA, CPCA, per-vertex wavelets), on what, and the set of
 //! images they are fitted on.
 
 use std::path::PathBuf;
@@ -10,6 +10,7 @@ use super::method::Method;
 use super::pca::{Pca, PcaBaseline};
 use super::saved::SavedFits;
 use super::sh::{Sh, ShData};
+use super::wavelet::WaveletBaseline;
 use super::{budget, fit_suffix, pca};
 use crate::scene::bake::Bake;
 
@@ -24,6 +25,9 @@ pub struct Baselines {
     pub pca_int8_k: Vec<usize>,
     /// CPCA as (clusters, k), int8 coefficients.
     pub cpca: Vec<(usize, usize)>,
+    /// Per-vertex wavelet PRT at these bytes per vertex (fitted on the scene alone:
+    /// it shares nothing).
+    pub wavelet_bytes: Vec<usize>,
     /// Bakes the PCA and CPCA bases are fitted on (empty: the scene).
     pub train: Vec<PathBuf>,
     /// PCA component counts, int8, fitted on the scene itself (beside `train`).
@@ -56,6 +60,14 @@ impl Baselines {
             let data = Arc::new(ShData::new(scene, max_order)?);
             for &order in &self.sh_orders {
                 methods.push(Box::new(Sh { order, data: data.clone() }));
+            }
+        }
+        let side = scene.info().settings.resolution;
+        if !self.wavelet_bytes.is_empty() && !side.is_power_of_two() {
+            eprintln!("wavelet PRT left out: its Haar transform needs a power-of-two side, not N = {side}");
+        } else if !self.wavelet_bytes.is_empty() {
+            for coder in WaveletBaseline::fit(scene, &self.wavelet_bytes)? {
+                methods.push(Box::new(coder));
             }
         }
         let fits = [

@@ -2,6 +2,7 @@
 //! same environments; each is rendered with the reference's exposure and scored with
 //! `metrics`. Methods (`method::Method`): SH PRT of several orders (`sh`), PCA and
 //! clustered PCA fitted here (`pca`, `cpca`; which of them, on what: `baselines`),
+//! per-vertex wavelets (`wavelet`),
 //! other bakes (`exact`) and blobs (`blob`). The maps are `environment`'s, the table
 //! `report`'s; this module is the loop.
 
@@ -19,6 +20,7 @@ pub mod report;
 pub mod rows;
 pub mod saved;
 pub mod sh;
+pub mod wavelet;
 pub mod worst;
 
 use std::path::PathBuf;

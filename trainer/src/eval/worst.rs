@@ -1,5 +1,7 @@
-//! The worst map of each blob against each baseline of the same bytes per vertex: a
-//! mean over maps hides the maps where a method loses (a low sun, most often).
+//! The worst map of each blob against each baseline of at most its bytes per vertex: a
+//! mean over maps hides the maps where a method loses (a low sun, most often), and a
+//! baseline that stores less and wins anyway (a 62-byte budgeted row against a
+//! 64-byte blob) must not escape the comparison.
 
 use super::Row;
 use super::method::{Method, MethodRole};
@@ -22,7 +24,7 @@ pub struct WorstMap {
 }
 
 /// Every blob of `methods` against every baseline (`MethodRole::Baseline`) whose rows store
-/// as many bytes per vertex; `rows` name their method by its place in `methods`.
+/// at most as many bytes per vertex; `rows` name their method by its place in `methods`.
 pub fn worst_maps(rows: &[Row], methods: &[Box<dyn Method>]) -> Vec<WorstMap> {
     let of_role = |role: MethodRole| methods.iter().enumerate().filter(move |(_, m)| m.role() == role);
     let mut out = Vec::new();
@@ -34,7 +36,9 @@ pub fn worst_maps(rows: &[Row], methods: &[Box<dyn Method>]) -> Vec<WorstMap> {
             let (mut lost, mut maps) = (0, 0);
             for r in rows.iter().filter(|r| r.method_index == blob_index) {
                 let Some(b) = rows.iter().find(|b| b.method_index == base_index && b.env == r.env) else { continue };
-                if b.bytes_per_vertex != r.bytes_per_vertex || b.rmse <= 0.0 {
+                // A blob that does not parse stores NaN bytes: compared with nothing.
+                let stores_at_most = b.bytes_per_vertex.partial_cmp(&r.bytes_per_vertex).is_some_and(|o| o.is_le());
+                if !stores_at_most || b.rmse <= 0.0 {
                     continue;
                 }
                 let ratio = r.rmse / b.rmse;
@@ -65,7 +69,7 @@ pub fn markdown(worst: &[WorstMap]) -> String {
         return String::new();
     }
     let mut s = String::from(
-        "\n## Worst map against each baseline of the same bytes\n\n\
+        "\n## Worst map against each baseline of at most its bytes\n\n\
          RMSE of the blob over RMSE of the baseline, on the map where it is largest; above 1.00 the baseline wins there.\n\n\
          | method | baseline | worst ratio | on | maps lost |\n|---|---|---|---|---|\n",
     );
@@ -121,11 +125,12 @@ mod tests {
     }
 
     #[test]
-    fn the_worst_map_is_found_and_other_sizes_are_left_out() {
+    fn the_worst_map_is_found_and_larger_baselines_are_left_out() {
         // Two methods share a label: rows are joined by place, not by name.
         let methods: Vec<Box<dyn Method>> = vec![
             Box::new(Named("SH order 4 (16 coeff.)", MethodRole::Baseline)),
             Box::new(Named("SH order 2 (4 coeff.)", MethodRole::Baseline)),
+            Box::new(Named("PCA k = 128", MethodRole::Baseline)),
             Box::new(Named("nbf", MethodRole::Blob)),
             Box::new(Named("nbf", MethodRole::Reference)),
         ];
@@ -133,14 +138,21 @@ mod tests {
         for (env, blob, base) in [("a", 1.0, 2.0), ("b", 2.0, 1.0), ("c", 3.0, 3.0)] {
             rows.push(row(env, 0, 64.0, base));
             rows.push(row(env, 1, 16.0, 0.1));
-            rows.push(row(env, 2, 64.0, blob));
-            rows.push(row(env, 3, 64.0, 100.0));
+            rows.push(row(env, 2, 128.0, 0.1));
+            rows.push(row(env, 3, 64.0, blob));
+            rows.push(row(env, 4, 64.0, 100.0));
         }
         let worst = worst_maps(&rows, &methods);
-        assert_eq!(worst.len(), 1, "{worst:?}");
+        // The 16-byte row is compared (it stores less), the 128-byte one is not.
+        assert_eq!(worst.len(), 2, "{worst:?}");
         let w = &worst[0];
         assert_eq!((w.baseline.as_str(), w.map.as_str(), w.lost, w.maps), ("SH order 4 (16 coeff.)", "b", 1, 3));
         assert!((w.ratio - 2.0).abs() < 1e-12);
-        assert!(markdown(&worst).contains("| nbf | SH order 4 (16 coeff.) | 2.00 | b | 1 of 3 |"));
+        let smaller = &worst[1];
+        assert_eq!((smaller.baseline.as_str(), smaller.map.as_str(), smaller.lost), ("SH order 2 (4 coeff.)", "c", 3));
+        assert!((smaller.ratio - 30.0).abs() < 1e-9);
+        let table = markdown(&worst);
+        assert!(table.contains("| nbf | SH order 4 (16 coeff.) | 2.00 | b | 1 of 3 |"), "{table}");
+        assert!(!table.contains("PCA k = 128"), "{table}");
     }
 }
