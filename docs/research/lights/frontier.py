@@ -9,7 +9,8 @@ rerun beside other blobs) keeps its first file's rows.
 
 Sets, by map name: `held-out maps` (pmndrs_*), `low suns` (sky-e2-*, sky-e5-*),
 `skies` (the other clear skies, turbidity up to 8), `haze` (turbidity 10), `rooms`
-(interior-*), `nights` (night-*); `all`: every map.
+(interior-*), `nights` (night-*); `all`: every map. Rows of another bake ("the truth
+at 32", `nbf eval --bake`) are drawn as levels, not at their bytes.
 """
 import argparse
 import json
@@ -89,7 +90,9 @@ def main():
     for ax, s in zip(axes, sets):
         for f, ms in curves.items():
             points = sorted((bytes_of[m], sum(errors[(m, s)]) / len(errors[(m, s)])) for m in ms if errors[(m, s)])
-            if len(points) == 1:  # a blob: one rate
+            if f.startswith("the truth at"):  # another bake: a level, not a rate
+                ax.axhline(points[0][1], linestyle="--", linewidth=1, color="grey" if "32" in f else "black", label=f)
+            elif len(points) == 1:  # a blob: one rate
                 ax.plot(*zip(*points), marker="*", markersize=9, linestyle="none", label=f)
             elif points:
                 ax.plot(*zip(*points), marker="o", markersize=3, label=f)
