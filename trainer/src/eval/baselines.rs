@@ -63,11 +63,11 @@ impl Baselines {
             }
         }
         let side = scene.info().settings.resolution;
-        if !self.wavelet_bytes.is_empty() && !side.is_power_of_two() {
-            eprintln!("wavelet PRT left out: its Haar transform needs a power-of-two side, not N = {side}");
-        } else if !self.wavelet_bytes.is_empty() {
-            for coder in WaveletBaseline::fit(scene, &self.wavelet_bytes)? {
-                methods.push(Box::new(coder));
+        if !self.wavelet_bytes.is_empty() {
+            if WaveletBaseline::supports(side) {
+                WaveletBaseline::fit(scene, &self.wavelet_bytes)?.into_iter().for_each(|c| methods.push(Box::new(c)));
+            } else {
+                eprintln!("wavelet PRT left out: it needs a side that is a power of two up to 256, not N = {side}");
             }
         }
         let fits = [

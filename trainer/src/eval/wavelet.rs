@@ -16,6 +16,7 @@
 
 use std::time::Instant;
 
+use nbf_format::QuantParams;
 use rayon::prelude::*;
 
 use super::environment::Environment;
@@ -65,12 +66,15 @@ impl WaveletBaseline {
         Ok(coders)
     }
 
+    /// Whether a bake of side `n` can be coded: the Haar transform needs a power of
+    /// two, and a u16 index holds at most 256 x 256 texels.
+    pub fn supports(n: u32) -> bool {
+        n.is_power_of_two() && n <= 256
+    }
+
     /// Coders of each rate with no vertex yet.
     fn empty(n: u32, bytes: &[usize]) -> anyhow::Result<Vec<Self>> {
-        anyhow::ensure!(
-            n.is_power_of_two() && n <= 256,
-            "wavelet PRT needs a side that is a power of two up to 256, not {n}"
-        );
+        anyhow::ensure!(Self::supports(n), "wavelet PRT needs a side that is a power of two up to 256, not {n}");
         bytes
             .iter()
             .map(|&b| {
@@ -111,20 +115,25 @@ fn encode_rows(rows: &[f32], n: u32, sqrt_dw: &[f32], coders: &mut [WaveletBasel
     for coder in coders {
         for row in &ordered {
             let kept = &row[..coder.kept.min(row.len())];
-            let top = kept.iter().fold(0.0f32, |m, (_, v)| m.max(v.abs()));
-            // The scale as stored (f16), rounded up so that no value passes 127.
-            let mut scale = half::f16::from_f32(top / 127.0).to_f32();
-            if scale * 127.0 < top {
-                scale = half::f16::from_bits(half::f16::from_f32(scale).to_bits() + 1).to_f32();
-            }
+            let params = stored_params(kept.iter().fold(0.0f32, |m, (_, v)| m.max(v.abs())));
             for slot in 0..coder.kept {
                 let (index, value) = kept.get(slot).copied().unwrap_or((0, 0.0));
-                let q = if scale > 0.0 { (value / scale).round().clamp(-127.0, 127.0) } else { 0.0 };
                 coder.indices.push(index);
-                coder.values.push(q * scale);
+                coder.values.push(params.dequantize(params.quantize(value)));
             }
         }
     }
+}
+
+/// Symmetric int8 parameters covering `[-abs_max, abs_max]` with the scale as a vertex
+/// stores it, in f16, rounded up so that no value passes 127.
+fn stored_params(abs_max: f32) -> QuantParams {
+    let exact = QuantParams::symmetric(abs_max);
+    let mut scale = half::f16::from_f32(exact.scale);
+    if scale.to_f32() < exact.scale {
+        scale = half::f16::from_bits(scale.to_bits() + 1);
+    }
+    QuantParams { scale: scale.to_f32(), ..exact }
 }
 
 /// The `count` coefficients of largest magnitude, largest first (zeros left out).
@@ -225,7 +234,7 @@ mod tests {
     }
 
     #[test]
-    fn an_image_of_few_haar_functions_is_kept_exactly() {
+    fn an_image_of_few_haar_functions_shades_within_a_percent() {
         // A texel-sized shadow in a lit image is a handful of Haar functions over the
         // weighted image; a low rate keeps its largest ones, and more bytes do better.
         let n = 16u32;
@@ -262,6 +271,7 @@ mod tests {
     fn too_few_bytes_or_an_odd_side_is_an_error() {
         assert!(WaveletBaseline::empty(32, &[4]).is_err());
         assert!(WaveletBaseline::empty(24, &[64]).is_err());
+        assert!(WaveletBaseline::empty(512, &[64]).is_err(), "a u16 index holds 65,536 texels");
         assert!(WaveletBaseline::empty(32, &[5, 64]).is_ok());
     }
 }
