@@ -16,7 +16,9 @@ use nbf_trainer::config::{
     NetworksRecipe, NeuralRecipe, Stage,
 };
 use nbf_trainer::export::float_model::FloatModel;
-use nbf_trainer::export::{ExportSettings, FineTune, build_blob, fine_tune, scene_latents, shade_all, write_gltf};
+use nbf_trainer::export::{
+    ExportSettings, FineTune, LightSide, build_blob, fine_tune, scene_latents, shade_all, write_gltf,
+};
 use nbf_trainer::fit::coded::decode;
 use nbf_trainer::io::mesh::{Mesh, UpAxis, area_weighted_normals};
 use nbf_trainer::light::envs::{EnvSet, EnvSettings, prepare};
@@ -171,7 +173,7 @@ fn principal_config(d: &Data, mode: Mode, latent_dim: usize) -> TrainConfig {
 fn assert_parity(model: &Checkpoint, bake: &Bake, env: &[[f32; 3]], weights: Dtype) {
     let float = FloatModel::new(model).unwrap();
     let latents = scene_latents(&float, bake).unwrap();
-    let settings = ExportSettings { weights, include_transfer_encoder: true, shared_budget: None };
+    let settings = ExportSettings { weights, include_transfer_encoder: true, ..ExportSettings::default() };
     let blob = build_blob(&float, bake, &latents, &settings, "parity test").unwrap();
     let runtime = Model::parse(&blob).unwrap();
     assert_eq!(runtime.vertex_count(), bake.info().vertex_count);
@@ -299,20 +301,28 @@ fn the_coded_recipe_exports_shades_like_the_trainer_and_fine_tunes() {
 }
 
 /// Held to a shared budget under its dense light projection, an export writes a
-/// wavelet light encoder (format 1.4) within it, which shades close to the dense
-/// blob, closer the more it keeps; a budget the rest of the model alone exceeds is
-/// an error that says so.
+/// light side within it that shades close to the dense blob, closer the more it
+/// keeps: factored into int8 images and their mix (two encoder layers, `auto`'s
+/// choice where they lose little), or on a wavelet support (format 1.4).
+/// A budget the rest of the model alone exceeds is an error that says so.
 fn assert_budgets_hold(float: &FloatModel, bake: &Bake, dense: &[u8], env: &[[f32; 3]]) {
     use nbf_trainer::eval::blob::network_bytes;
     let latents = scene_latents(float, bake).unwrap();
     let dense_shared = network_bytes(&Model::parse(dense).unwrap());
     let reference = shade_all(&Model::parse(dense).unwrap(), env, [0.8; 3]).unwrap();
-    let error_within = |budget: usize| {
-        let settings = ExportSettings { shared_budget: Some(budget), ..ExportSettings::default() };
+    let error_within = |budget: usize, light_side: LightSide| {
+        let settings = ExportSettings { shared_budget: Some(budget), light_side, ..ExportSettings::default() };
         let blob = build_blob(float, bake, &latents, &settings, "budget").unwrap();
         let runtime = Model::parse(&blob).unwrap();
-        assert_eq!(blob[10], 4, "format 1.4");
-        assert!(runtime.blob().light_support().is_some());
+        let layers = runtime.blob().light_encoder().len();
+        match light_side {
+            LightSide::Support => {
+                assert_eq!(blob[10], 4, "format 1.4");
+                assert!(runtime.blob().light_support().is_some());
+            }
+            LightSide::Factored => assert!(runtime.blob().light_support().is_none() && layers == 2, "{layers} layers"),
+            LightSide::Auto => {}
+        }
         assert!(network_bytes(&runtime) <= budget, "{} shared bytes over {budget}", network_bytes(&runtime));
         let shaded = shade_all(&runtime, env, [0.8; 3]).unwrap();
         let (mut err, mut norm) = (0.0f64, 0.0f64);
@@ -324,12 +334,21 @@ fn assert_budgets_hold(float: &FloatModel, bake: &Bake, dense: &[u8], env: &[[f3
         }
         (err / norm).sqrt()
     };
-    let (roomy, tight) = (error_within(dense_shared - 1), error_within(dense_shared * 3 / 4));
-    eprintln!(
-        "wavelet light encoder against the dense one: relative RMSE {roomy:.2e}, {tight:.2e} in 3/4 of the bytes"
-    );
-    assert!(roomy < 0.02, "nearly every coefficient kept: relative RMSE {roomy}");
-    assert!(tight >= roomy, "fewer coefficients shade closer: {tight} < {roomy}");
+    let mut errors = Vec::new();
+    for side in [LightSide::Support, LightSide::Factored, LightSide::Auto] {
+        let (roomy, tight) = (error_within(dense_shared - 1, side), error_within(dense_shared * 3 / 4, side));
+        eprintln!(
+            "{side:?} light side against the dense one: relative RMSE {roomy:.2e}, {tight:.2e} in 3/4 of the bytes"
+        );
+        assert!(roomy < 0.02, "{side:?}: nearly all of the projection kept: relative RMSE {roomy}");
+        assert!(tight >= roomy, "{side:?}: fewer bytes shade closer: {tight} < {roomy}");
+        errors.push([roomy, tight]);
+    }
+    // Auto writes one of the two blobs: the factored one where it loses little (all
+    // but 0.26% of the projection here, roomy; 7.9% in 3/4 of the bytes).
+    let [support, factored, auto] = errors[..] else { unreachable!() };
+    assert_eq!(auto[0], factored[0], "most of the rank fits: auto factors");
+    assert!(auto[1] == support[1] || auto[1] == factored[1]);
     let settings = ExportSettings { shared_budget: Some(1000), ..ExportSettings::default() };
     let err = build_blob(float, bake, &latents, &settings, "budget").unwrap_err();
     assert!(format!("{err:#}").contains("over the 1000-byte budget"), "{err:#}");
@@ -609,7 +628,7 @@ fn the_gpu_shades_every_kind_of_blob_like_the_cpu_runtime() {
         let float = FloatModel::new(model).unwrap();
         let latents = scene_latents(&float, &bake).unwrap();
         for weights in [Dtype::F32, Dtype::F16] {
-            let settings = ExportSettings { weights, include_transfer_encoder: true, shared_budget: None };
+            let settings = ExportSettings { weights, include_transfer_encoder: true, ..ExportSettings::default() };
             let blob = build_blob(&float, &bake, &latents, &settings, "gpu test").unwrap();
             let runtime = Model::parse(&blob).unwrap();
             let on_gpu = nbf_gpu::GpuModel::new(&gpu, &runtime).unwrap();

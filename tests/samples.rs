@@ -204,6 +204,19 @@ impl SampleModel {
         }
     }
 
+    /// [`SampleModel::reference_shaped`] with its projection factored as `nbf export
+    /// --light-side factored` writes it within 4 MiB: int8 images (as many as fit
+    /// beside an int8 mix, at most the 366 rows), then their mix.
+    pub fn reference_shaped_factored(n: u32) -> Self {
+        let rank = ((4 << 20) / (n * n + 9 + 366)).min(366);
+        SampleModel {
+            encoder_hidden: vec![rank],
+            hidden_activation: Activation::Identity,
+            weights: WeightStorage::I8,
+            ..Self::reference_shaped(n, false)
+        }
+    }
+
     /// The model this recipe describes, values drawn from `seed`.
     pub fn build(&self) -> ModelBuf {
         let mut rng = Rng::new(self.seed);

@@ -2,7 +2,8 @@
 //! (N = 32, or `NBF_LIGHT_RES`) on one thread: the Preetham sky evaluated into the octahedral map,
 //! `encode_light_into` and `gpu_light` of a blob shaped like the reference model (2
 //! clusters of 183 coded directions, a 1024 -> 366 f16 light projection, and the same
-//! on the projection's tiled Haar support within 4 MiB, format 1.4); beside it,
+//! on the projection's tiled Haar support within 4 MiB, format 1.4, and factored
+//! into int8 images and their mix within 4 MiB, `nbf export --light-side factored`); beside it,
 //! in the same run, the path of a map, `resample_equirect` of a 1024 x 512 sky, the
 //! same map prepared once (`PreparedMap::from_equirect`) and turned every frame
 //! (`resample_into`), and `encode_light_into` on the portable kernel, the fused f16
@@ -48,6 +49,8 @@ fn main() {
     let model = Model::parse(&bytes).unwrap();
     let wavelet_bytes = reference_shaped_blob(n, true);
     let wavelet = Model::parse(&wavelet_bytes).unwrap();
+    let factored_bytes = SampleModel::reference_shaped_factored(n).build().write().unwrap();
+    let factored = Model::parse(&factored_bytes).unwrap();
     let mut octahedral = vec![[0.0f32; 3]; (n * n) as usize];
     let mut light = Box::new(Light::new());
     let mut scratch = Box::new(Scratch::new());
@@ -66,6 +69,9 @@ fn main() {
     });
     group.bench_function("encode_light_into_wavelet", |b| {
         b.iter(|| wavelet.encode_light_into(black_box(&octahedral), &mut scratch, &mut light).unwrap())
+    });
+    group.bench_function("encode_light_into_factored", |b| {
+        b.iter(|| factored.encode_light_into(black_box(&octahedral), &mut scratch, &mut light).unwrap())
     });
     // The same encode on the portable kernel (no F16C, no FMA): the baseline of the
     // fused f16 kernel, in the same run.
@@ -120,6 +126,7 @@ fn report(n: u32) {
     let prepare = ms("prepare_equirect_1024x512").unwrap_or(f64::NAN);
     let turned = ms("prepared_resample_into").unwrap_or(f64::NAN);
     let wavelet = ms("encode_light_into_wavelet").unwrap_or(f64::NAN);
+    let factored = ms("encode_light_into_factored").unwrap_or(f64::NAN);
     let time_of_day = sky + encode + gpu;
     let map = resample + encode + gpu;
     println!("\nlight update at N = {n}, one thread (reference-shaped coded model):");
@@ -129,11 +136,17 @@ fn report(n: u32) {
         portable / encode
     );
     println!("  encode_light_into, wavelet   {wavelet:>8.3} ms ({:.2}x the dense projection's time)", wavelet / encode);
+    println!(
+        "  encode_light_into, factored  {factored:>8.3} ms ({:.2}x the dense projection's time)",
+        factored / encode
+    );
     println!("  gpu_light                    {gpu:>8.3} ms");
     println!("  time of day, sky to light    {time_of_day:>8.3} ms ({:.2} of the 2 ms budget)", time_of_day / 2.0);
     println!("  a map, resampled to light    {map:>8.3} ms ({:.1}x the sky's)", map / time_of_day);
     let wavelet_day = sky + wavelet + gpu;
     println!("  time of day, wavelet light   {wavelet_day:>8.3} ms ({:.2} of the 2 ms budget)", wavelet_day / 2.0);
+    let factored_day = sky + factored + gpu;
+    println!("  time of day, factored light  {factored_day:>8.3} ms ({:.2} of the 2 ms budget)", factored_day / 2.0);
     println!("  a map prepared once          {prepare:>8.3} ms");
     println!("  the prepared map turned      {turned:>8.3} ms ({:.3}x resample_equirect's)", turned / resample);
     let turned_light = turned + wavelet + gpu;

@@ -146,6 +146,21 @@ pub(crate) fn dot3_f16_rows<const R: usize>(
     }
 }
 
+/// `[w[r] . x[0], w[r] . x[1], w[r] . x[2]]` for `R` rows of int8 codes (unscaled:
+/// the caller applies each row's scale and zero point), as [`dot3_f16_rows`] does for
+/// f16: the factored light side's int8 images. `None` where the kernel has no such
+/// path.
+pub(crate) fn dot3_i8_rows<const R: usize>(kernel: Kernel, w: [&[i8]; R], x: [&[f32]; 3]) -> Option<[[f32; 3]; R]> {
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 | Kernel::Avx512 if kernel.is_available() => Some(x86::dot3_i8_rows(w, x)),
+        _ => {
+            let _ = (w, x);
+            None
+        }
+    }
+}
+
 /// FMAs per accumulator per [`fma_probe`] iteration, and accumulators: enough
 /// independent chains to cover the FMA latency on current cores.
 pub const PROBE_ACCUMULATORS: usize = 12;
@@ -190,38 +205,72 @@ mod tests {
 
     use super::*;
 
-    /// The fused f16 dot products agree with f64 sums on every length (the steps of
-    /// 8 and the tail), one row and four at once, within f32 rounding of the sum of
-    /// |w x|; the portable kernel declines.
-    #[test]
-    fn fused_f16_dot_products_match_f64_sums() {
-        let mut state = 7u32;
-        let mut next = move || {
+    /// Random numbers of the tests (an LCG): 24 bits each.
+    fn lcg(seed: u32) -> impl FnMut() -> u32 {
+        let mut state = seed;
+        move || {
             state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (state >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-        };
-        for len in [0usize, 1, 7, 15, 16, 17, 33, 256, 1000] {
-            let w: [Vec<half::f16>; 4] =
-                core::array::from_fn(|_| (0..len).map(|_| half::f16::from_f32(next())).collect());
-            let x: [Vec<f32>; 3] = core::array::from_fn(|_| (0..len).map(|_| 10.0 * next()).collect());
-            let x = [&x[0][..], &x[1][..], &x[2][..]];
-            assert_eq!(dot3_f16_rows(Kernel::Portable, [&w[0][..]], x), None);
-            for kernel in [Kernel::Avx2, Kernel::Avx512].into_iter().filter(|k| k.is_available()) {
-                let one = dot3_f16_rows(kernel, [&w[0][..]], x).expect("a fused path");
-                let four = dot3_f16_rows(kernel, [&w[0][..], &w[1][..], &w[2][..], &w[3][..]], x).expect("fused");
-                for (r, got) in [(0, one[0]), (0, four[0]), (1, four[1]), (2, four[2]), (3, four[3])] {
-                    for c in 0..3 {
-                        let terms = w[r].iter().zip(x[c]).map(|(w, x)| f64::from(w.to_f32()) * f64::from(*x));
-                        let (want, size) = terms.fold((0.0, 0.0), |(s, a), t| (s + t, a + t.abs()));
-                        let error = (f64::from(got[c]) - want).abs();
-                        assert!(
-                            error <= 1e-6 * size + 1e-30,
-                            "{kernel:?}, length {len}, row {r}, channel {c}: {} vs {want}",
-                            got[c]
-                        );
-                    }
+            state >> 8
+        }
+    }
+
+    /// A fused dot of rows `w` (one row, then four) against f64 sums, within f32
+    /// rounding of the sum of |w x|; the portable kernel declines.
+    fn assert_fused_dots<W: Copy>(
+        w: &[Vec<W>; 4],
+        x: [&[f32]; 3],
+        value: impl Fn(W) -> f64,
+        dot: impl Fn(Kernel, &[&[W]]) -> Option<Vec<[f32; 3]>>,
+    ) {
+        assert_eq!(dot(Kernel::Portable, &[&w[0][..]]), None);
+        for kernel in [Kernel::Avx2, Kernel::Avx512].into_iter().filter(|k| k.is_available()) {
+            let one = dot(kernel, &[&w[0][..]]).expect("a fused path");
+            let four = dot(kernel, &[&w[0][..], &w[1][..], &w[2][..], &w[3][..]]).expect("a fused path");
+            for (r, got) in [(0, one[0]), (0, four[0]), (1, four[1]), (2, four[2]), (3, four[3])] {
+                for c in 0..3 {
+                    let terms = w[r].iter().zip(x[c]).map(|(&w, x)| value(w) * f64::from(*x));
+                    let (want, size) = terms.fold((0.0, 0.0), |(s, a), t| (s + t, a + t.abs()));
+                    let error = (f64::from(got[c]) - want).abs();
+                    assert!(
+                        error <= 1e-6 * size + 1e-30,
+                        "{kernel:?}, length {}, row {r}, channel {c}: {} vs {want}",
+                        w[r].len(),
+                        got[c]
+                    );
                 }
             }
+        }
+    }
+
+    /// One row or four through a fused dot of `R` rows.
+    fn rows<W, const R: usize>(w: &[&[W]], dot: impl Fn([&[W]; R]) -> Option<[[f32; 3]; R]>) -> Option<Vec<[f32; 3]>> {
+        dot(core::array::from_fn(|r| w[r])).map(|y| y.to_vec())
+    }
+
+    /// The fused f16 and int8 dot products on every length (the steps of 8 and the tail).
+    #[test]
+    fn fused_dot_products_match_f64_sums() {
+        let mut next = lcg(7);
+        for len in [0usize, 1, 7, 15, 16, 17, 33, 256, 1000] {
+            let mut uniform = || next() as f32 / (1u32 << 24) as f32 - 0.5;
+            let f16: [Vec<half::f16>; 4] =
+                core::array::from_fn(|_| (0..len).map(|_| half::f16::from_f32(uniform())).collect());
+            let i8: [Vec<i8>; 4] = core::array::from_fn(|_| (0..len).map(|_| (uniform() * 255.0) as i8).collect());
+            let x: [Vec<f32>; 3] = core::array::from_fn(|_| (0..len).map(|_| 10.0 * uniform()).collect());
+            let x = [&x[0][..], &x[1][..], &x[2][..]];
+            assert_fused_dots(
+                &f16,
+                x,
+                |w| f64::from(w.to_f32()),
+                |k, w| match w.len() {
+                    1 => rows::<_, 1>(w, |w| dot3_f16_rows(k, w, x)),
+                    _ => rows::<_, 4>(w, |w| dot3_f16_rows(k, w, x)),
+                },
+            );
+            assert_fused_dots(&i8, x, f64::from, |k, w| match w.len() {
+                1 => rows::<_, 1>(w, |w| dot3_i8_rows(k, w, x)),
+                _ => rows::<_, 4>(w, |w| dot3_i8_rows(k, w, x)),
+            });
         }
     }
 }

@@ -212,49 +212,70 @@ pub(super) fn f16_to_f32(src: &[half::f16], dst: &mut [f32]) {
     }
 }
 
-/// `[w[r] . x[0], w[r] . x[1], w[r] . x[2]]` for `R` f16 rows (F16C and FMA, 8 per
-/// step, then the tail in scalar): each step loads the three channels' inputs once
-/// for all rows, and the rows' weights stream side by side.
-pub(super) fn dot3_f16_rows<const R: usize>(w: [&[half::f16]; R], x: [&[f32]; 3]) -> [[f32; 3]; R] {
-    #[target_feature(enable = "avx2,fma,f16c")]
-    unsafe fn inner<const R: usize>(w: [&[half::f16]; R], x: [&[f32]; 3]) -> [[f32; 3]; R] {
-        let n = w.iter().map(|w| w.len()).fold(x[0].len().min(x[1].len()).min(x[2].len()), usize::min);
-        let mut acc = [[_mm256_setzero_ps(); 3]; R];
-        let mut i = 0;
-        while i + 8 <= n {
-            // SAFETY: i + 8 <= n elements in every slice.
-            unsafe {
-                // Plain loads: a closure here would not inherit the target features.
-                let xs = [
-                    _mm256_loadu_ps(x[0].as_ptr().add(i)),
-                    _mm256_loadu_ps(x[1].as_ptr().add(i)),
-                    _mm256_loadu_ps(x[2].as_ptr().add(i)),
-                ];
+/// `[w[r] . x[0], w[r] . x[1], w[r] . x[2]]` for `R` rows of `$weight` (8 per step,
+/// widened to f32 by `$load`, then the tail in scalar by `$value`): each step loads
+/// the three channels' inputs once for all rows, and the rows' weights stream side
+/// by side.
+macro_rules! dot3_rows_fn {
+    ($name:ident, $weight:ty, $features:literal, |$p:ident| $load:expr, |$v:ident| $value:expr) => {
+        pub(super) fn $name<const R: usize>(w: [&[$weight]; R], x: [&[f32]; 3]) -> [[f32; 3]; R] {
+            #[target_feature(enable = $features)]
+            unsafe fn inner<const R: usize>(w: [&[$weight]; R], x: [&[f32]; 3]) -> [[f32; 3]; R] {
+                let n = w.iter().map(|w| w.len()).fold(x[0].len().min(x[1].len()).min(x[2].len()), usize::min);
+                let mut acc = [[_mm256_setzero_ps(); 3]; R];
+                let mut i = 0;
+                while i + 8 <= n {
+                    // SAFETY: i + 8 <= n elements in every slice.
+                    unsafe {
+                        // Plain loads: a closure here would not inherit the target features.
+                        let xs = [
+                            _mm256_loadu_ps(x[0].as_ptr().add(i)),
+                            _mm256_loadu_ps(x[1].as_ptr().add(i)),
+                            _mm256_loadu_ps(x[2].as_ptr().add(i)),
+                        ];
+                        for r in 0..R {
+                            // Inline, not a closure: it keeps the target features.
+                            let wr = {
+                                let $p: *const $weight = w[r].as_ptr().add(i);
+                                $load
+                            };
+                            for c in 0..3 {
+                                acc[r][c] = _mm256_fmadd_ps(wr, xs[c], acc[r][c]);
+                            }
+                        }
+                    }
+                    i += 8;
+                }
+                let mut out = [[0.0f32; 3]; R];
                 for r in 0..R {
-                    let wr = _mm256_cvtph_ps(_mm_loadu_si128(w[r].as_ptr().add(i).cast()));
                     for c in 0..3 {
-                        acc[r][c] = _mm256_fmadd_ps(wr, xs[c], acc[r][c]);
+                        let mut lanes = [0.0f32; 8];
+                        // SAFETY: 8 floats into an array of 8.
+                        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), acc[r][c]) };
+                        let tail: f32 = w[r][i..n].iter().zip(&x[c][i..n]).map(|(&$v, x)| $value * x).sum();
+                        out[r][c] = lanes.iter().sum::<f32>() + tail;
                     }
                 }
+                out
             }
-            i += 8;
-        }
-        let mut out = [[0.0f32; 3]; R];
-        for r in 0..R {
-            for c in 0..3 {
-                let mut lanes = [0.0f32; 8];
-                // SAFETY: 8 floats into an array of 8.
-                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), acc[r][c]) };
-                let tail: f32 = w[r][i..n].iter().zip(&x[c][i..n]).map(|(w, x)| w.to_f32() * x).sum();
-                out[r][c] = lanes.iter().sum::<f32>() + tail;
-            }
-        }
-        out
-    }
 
-    // SAFETY: called only when features().avx2_fma_f16c holds.
-    unsafe { inner(w, x) }
+            // SAFETY: called only when the CPU has these features (Kernel::is_available).
+            unsafe { inner(w, x) }
+        }
+    };
 }
+
+// f16 rows through F16C.
+dot3_rows_fn!(dot3_f16_rows, half::f16, "avx2,fma,f16c", |p| _mm256_cvtph_ps(_mm_loadu_si128(p.cast())), |w| w
+    .to_f32());
+// int8 rows sign-extended to i32, then to f32 (exact).
+dot3_rows_fn!(
+    dot3_i8_rows,
+    i8,
+    "avx2,fma",
+    |p| _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(p.cast()))),
+    |w| f32::from(w)
+);
 
 macro_rules! probe_fn {
     ($name:ident, $features:literal, $vec:ty, $set1:ident, $fma:ident, $add:ident, $reduce:expr) => {

@@ -9,7 +9,7 @@ use crate::eval::blob::network_bytes;
 use crate::eval::budget;
 use crate::export::float_model::FloatModel;
 use crate::export::{
-    ExportReport, ExportSettings, FineTune, blob_of, export, fine_tune, scene_latents, write_and_check,
+    ExportReport, ExportSettings, FineTune, LightSide, blob_of, export, fine_tune, scene_latents, write_and_check,
 };
 use crate::io::output::write_atomically;
 use crate::light::envs::EnvSet;
@@ -72,12 +72,19 @@ pub(super) struct Args {
     decoder_steps: Option<u32>,
     /// The most bytes the vertices may share, beside their latents and positions
     /// (default: 4 MiB pretrained, 1 MiB fine-tuned, docs/RESULTS.md "Budgets"): a
-    /// model over it is stored with a wavelet light encoder that fits (format 1.4).
+    /// model over it is stored with a light side that fits (`--light-side`).
     #[arg(long, conflicts_with = "no_shared_budget")]
     shared_budget: Option<usize>,
     /// Store the model as it is, whatever its shared bytes.
     #[arg(long)]
     no_shared_budget: bool,
+    /// How a light projection over the budget is made to fit: `factored` (int8
+    /// images of the projection's principal directions, bounded for any light; the
+    /// coded recipe), `support` (wavelet coefficients where the rows have the most
+    /// energy, format 1.4) or `auto` (factored where it loses at most 0.5% of the
+    /// projection).
+    #[arg(long, value_enum, default_value_t = LightSide::Auto)]
+    light_side: LightSide,
     /// Output .nbf file (with --scene-list: the folder the blobs go to).
     #[arg(long)]
     out: PathBuf,
@@ -104,6 +111,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         decoder_steps,
         shared_budget,
         no_shared_budget,
+        light_side,
         out,
         gltf,
     } = args;
@@ -124,7 +132,8 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
     let tune = (refit || (!pretrained && refittable)).then_some(FineTune { clusters, directions, decoder_steps });
     let default_budget = if tune.is_some() { budget::FITTED_TO_OBJECT } else { budget::PRETRAINED };
     let shared_budget = (!no_shared_budget).then(|| shared_budget.unwrap_or(default_budget));
-    let settings = ExportSettings { weights, include_transfer_encoder: with_transfer_encoder, shared_budget };
+    let settings =
+        ExportSettings { weights, include_transfer_encoder: with_transfer_encoder, shared_budget, light_side };
     let check = Check { envs: envs.as_deref(), weights };
     let Some(scene) = scene else {
         let list = SceneList::load(scene_list.as_deref().context("--scene or --scene-list is required")?)?;

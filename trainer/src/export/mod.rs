@@ -6,12 +6,13 @@
 //! DPI network are stored as asked.
 
 pub mod float_model;
+pub mod light_basis;
 pub mod wavelet;
 
 use std::path::Path;
 
 use anyhow::Context as _;
-use nbf_format::writer::{ModelBuf, TensorBuf};
+use nbf_format::writer::{LayerBuf, ModelBuf, TensorBuf};
 use nbf_format::{Dtype, ModelKind};
 use nbf_runtime::{Lighting, Model, TableEntry};
 
@@ -30,17 +31,45 @@ pub struct ExportSettings {
     /// vertices later.
     pub include_transfer_encoder: bool,
     /// The most bytes the vertices may share (everything but their latents and
-    /// positions): a blob over it gets a wavelet light encoder that fits
-    /// ([`wavelet::sparse_first_layer`]), one that cannot fit is an error. `None`:
-    /// as the model is.
+    /// positions): a blob over it gets a light side that fits ([`LightSide`]), one
+    /// that cannot fit is an error. `None`: as the model is.
     pub shared_budget: Option<usize>,
+    /// How a light projection over the budget is made to fit.
+    pub light_side: LightSide,
 }
 
 impl Default for ExportSettings {
     fn default() -> Self {
-        Self { weights: Dtype::F16, include_transfer_encoder: false, shared_budget: None }
+        Self { weights: Dtype::F16, include_transfer_encoder: false, shared_budget: None, light_side: LightSide::Auto }
     }
 }
+
+/// How a light projection over the shared budget is made to fit
+/// (docs/research/lights/README.md, "A light side for any light", measures both).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum LightSide {
+    /// Factored where the whole images that fit lose at most [`AUTO_MAX_LOSS`] of
+    /// the projection, else the support.
+    #[default]
+    Auto,
+    /// Through the int8 images of [`light_basis`], as many as fit whole: an error
+    /// bounded for any light. Dot-product models (the coded recipe) only.
+    Factored,
+    /// Each block's tiled Haar coefficients where its rows have the most energy
+    /// ([`wavelet::sparse_first_layer`], format 1.4): closer under lights like the
+    /// training's where few coefficients fit, blind to what a light puts elsewhere.
+    Support,
+}
+
+/// [`LightSide::Auto`]'s threshold on the factored side's relative loss
+/// ([`light_basis::LightBasis::relative_loss`]), from four exports at N = 128: on lion
+/// under 29 held-out lights, at losses of 2.8e-3 (pretrained within 4 MiB, 230
+/// images of a rank of 741) and 7.4e-4 (fine-tuned within 4 MiB, 242 of 377) the
+/// factored side was within 1.04 and 1.08 of the dense one on every light, at 1.8e-2
+/// (fine-tuned within 1 MiB, 59 of 377) it lost to the support on the mean (3.68
+/// against 2.51), and so did the demo's blob at 9.5e-3 (61 of 202: 4.74 against 4.02
+/// on the time-of-day strip).
+pub const AUTO_MAX_LOSS: f64 = 5e-3;
 
 /// What an export made and what its quantization costs.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,7 +178,7 @@ pub fn blob_of(
     };
     let blob = buf.write().context("encoding the blob")?;
     match settings.shared_budget {
-        Some(budget) => within_budget(model, buf, blob.to_vec(), budget, settings.weights),
+        Some(budget) => within_budget(model, buf, blob.to_vec(), budget, settings),
         None => Ok(blob.to_vec()),
     }
 }
@@ -171,42 +200,139 @@ pub fn network_bytes(model: &Model<'_>) -> usize {
 }
 
 /// `blob` (written from `buf`) if its shared bytes are within `budget`, else the
-/// blob with a wavelet light encoder whose first layer takes what the rest leaves.
+/// blob with a light side that fits, as `settings.light_side` says.
 fn within_budget(
     model: &FloatModel,
     mut buf: ModelBuf,
     blob: Vec<u8>,
     budget: usize,
-    weights: Dtype,
+    settings: &ExportSettings,
 ) -> anyhow::Result<Vec<u8>> {
-    let shared = |blob: &[u8]| Model::parse(blob).map(|m| network_bytes(&m));
-    let dense = shared(&blob).map_err(|e| anyhow::anyhow!("the blob just written does not parse: {e}"))?;
+    let dense = shared_bytes(&blob)?;
     if dense <= budget {
         return Ok(blob);
     }
     let first = model.networks.light_encoder.to_layer_bufs(Dtype::F32)?.swap_remove(0);
     let stored = buf.light_encoder[0].weight.len_bytes();
-    // The rest of the shared bytes stay; the layer's int8 scales and zero points, and
-    // the new sections' table entries and padding (3 x (48 + 64)) come out too.
-    let rest = dense - stored + 5 * first.outputs as usize + 3 * (48 + 64);
-    let blocks = model.codes.as_ref().map_or(1, |c| c.clusters.len());
-    let Some(room) = budget.checked_sub(rest).filter(|&r| r > 0) else {
-        anyhow::bail!("the model shares {rest} bytes besides its light projection: over the {budget}-byte budget")
+    let factored = match (settings.light_side, model.codes.as_ref()) {
+        (LightSide::Support, _) => None,
+        (side, Some(code)) if matches!(model.networks.dpi, nbf_format::DpiHead::DotProduct) => {
+            let rest = dense - stored;
+            let layers = factored_layers(&first, code.latent_scales(model.resolution), rest, budget, settings)?;
+            anyhow::ensure!(
+                side != LightSide::Factored || layers.is_some(),
+                "the model shares {rest} bytes besides its light projection: not one image of a factored light side fits beside them in the {budget}-byte budget"
+            );
+            layers.filter(|f| side == LightSide::Factored || f.loss <= AUTO_MAX_LOSS)
+        }
+        (LightSide::Factored, _) => {
+            anyhow::bail!("a factored light side is for dot-product models (the coded recipe) only")
+        }
+        (LightSide::Auto, _) => None,
     };
-    let (layer, support) = wavelet::sparse_first_layer(&first, model.resolution, blocks, room, weights)?.context(
-        "the light encoder's first layer cannot be stored on wavelets (f32 over N^2 texels, N a power of two)",
-    )?;
-    eprintln!(
-        "light projection: {dense} shared bytes over the {budget}-byte budget; kept {} tiled Haar coefficients of {} per block",
-        support.per_block(),
-        model.resolution.pow(2)
-    );
-    buf.light_encoder[0] = layer;
-    buf.light_support = Some(support);
+    let how = match factored {
+        Some(f) => {
+            let how = format!(
+                "factored through {} int8 images of the {} it has ({:.2e} of its energy lost)",
+                f.rank, f.full_rank, f.loss
+            );
+            buf.light_encoder = f.layers;
+            how
+        }
+        None => {
+            // The rest of the shared bytes stay; the layer's int8 scales and zero
+            // points, and the new sections' table entries and padding (3 x (48 + 64))
+            // come out too.
+            let rest = dense - stored + 5 * first.outputs as usize + 3 * (48 + 64);
+            let blocks = model.codes.as_ref().map_or(1, |c| c.clusters.len());
+            let Some(room) = budget.checked_sub(rest).filter(|&r| r > 0) else {
+                anyhow::bail!(
+                    "the model shares {rest} bytes besides its light projection: over the {budget}-byte budget"
+                )
+            };
+            let (layer, support) = wavelet::sparse_first_layer(
+                &first,
+                model.resolution,
+                blocks,
+                room,
+                settings.weights,
+            )?
+            .context(
+                "the light encoder's first layer cannot be stored on wavelets (f32 over N^2 texels, N a power of two)",
+            )?;
+            let how = format!(
+                "kept {} tiled Haar coefficients of {} per block",
+                support.per_block(),
+                model.resolution.pow(2)
+            );
+            buf.light_encoder[0] = layer;
+            buf.light_support = Some(support);
+            how
+        }
+    };
+    eprintln!("light projection: {dense} shared bytes over the {budget}-byte budget; {how}");
     let blob = buf.write().context("encoding the blob")?.to_vec();
-    let sparse = shared(&blob).map_err(|e| anyhow::anyhow!("the blob just written does not parse: {e}"))?;
-    anyhow::ensure!(sparse <= budget, "the wavelet light encoder left {sparse} shared bytes, over {budget}");
+    let shared = shared_bytes(&blob)?;
+    anyhow::ensure!(shared <= budget, "the light side left {shared} shared bytes, over {budget}");
     Ok(blob)
+}
+
+/// The bytes `blob`'s vertices share.
+fn shared_bytes(blob: &[u8]) -> anyhow::Result<usize> {
+    Model::parse(blob)
+        .map(|m| network_bytes(&m))
+        .map_err(|e| anyhow::anyhow!("the blob just written does not parse: {e}"))
+}
+
+/// A light projection factored into two layers ([`factored_layers`]).
+struct Factored {
+    layers: Vec<LayerBuf>,
+    rank: usize,
+    full_rank: usize,
+    loss: f64,
+}
+
+/// The light projection `first` as the two layers of [`light_basis::factor`] (int8
+/// images, then their mix as `settings.weights` with `first`'s bias and activation),
+/// at the largest rank whose whole images fit in `budget` beside the `rest` of the
+/// shared bytes; `None` when not one fits.
+fn factored_layers(
+    first: &LayerBuf,
+    scales: Vec<f32>,
+    rest: usize,
+    budget: usize,
+    settings: &ExportSettings,
+) -> anyhow::Result<Option<Factored>> {
+    let (texels, outputs) = (first.inputs as usize, first.outputs as usize);
+    let TensorBuf::F32(weight) = &first.weight else { anyhow::bail!("the light projection is not f32") };
+    // An image costs its int8 texels, scale and zero point, a zero bias, and a column
+    // of the mix; the mix's own int8 scales, and two layers' table entries and padding.
+    let per_image = texels + 5 + 4 + outputs * settings.weights.size();
+    let room = budget.saturating_sub(rest + 5 * outputs + 4 * (48 + 64));
+    let rank = room / per_image;
+    if rank == 0 {
+        return Ok(None);
+    }
+    let basis = light_basis::factor(weight, texels, &scales, rank)?;
+    let rank = basis.rank();
+    let (images, mix) = basis.truncated(rank);
+    let layers = vec![
+        LayerBuf {
+            inputs: first.inputs,
+            outputs: rank as u32,
+            activation: nbf_format::Activation::Identity,
+            weight: TensorBuf::weights(Dtype::I8, &images, texels)?,
+            bias: vec![0.0; rank],
+        },
+        LayerBuf {
+            inputs: rank as u32,
+            outputs: first.outputs,
+            activation: first.activation,
+            weight: TensorBuf::weights(settings.weights, &mix, rank)?,
+            bias: first.bias.clone(),
+        },
+    ];
+    Ok(Some(Factored { layers, rank, full_rank: basis.full_rank(), loss: basis.relative_loss(rank) }))
 }
 
 /// Writes the blob of `model` for `scene` to `out` (atomically) and measures what

@@ -1,4 +1,6 @@
 //! A compact light side at large N (format 1.4, FORMAT.md "Wavelet light encoder").
+//! `nbf export --light-side support`; a coded model's default where little of its
+//! rank fits whole is this, and otherwise [`super::light_basis`].
 //! The light encoder's first layer projects the light onto D images of N^2 texels:
 //! 820 x 16,384 f16 values, 27 MB, for nbf's coded recipe at N = 128, where a
 //! pretrained model may ship 4 MiB. Each row is taken through the tiled Haar

@@ -119,6 +119,21 @@ impl ClusteredCode {
         (widths, levels)
     }
 
+    /// The typical size of each latent `[D]`, from the model alone: the root mean
+    /// square of its codebook's levels (each level the code of as many training
+    /// coefficients, roughly), 1 for a mean's column, 0 for padding.
+    pub fn latent_scales(&self, n: u32) -> Vec<f32> {
+        let (widths, levels) = self.tables(n);
+        let mut scales = Vec::with_capacity(widths.len());
+        let mut at = 0;
+        for &bits in &widths {
+            let book = &levels[at..at + (1usize << bits)];
+            scales.push((book.iter().map(|l| l * l).sum::<f32>() / book.len() as f32).sqrt());
+            at += book.len();
+        }
+        scales
+    }
+
     /// Each row's cluster (least coding error of y) and codes, for rows `[rows, N^2]`.
     pub fn encode(&self, rows: &[f32]) -> Coded {
         let t = self.texels;

@@ -1,11 +1,11 @@
 //! The light encoder's first layer, row segments of its weights times chunks of its
 //! input: the texels of a dense encoder, or a block's wavelet coefficients.
 
-use nbf_format::Matrix;
+use nbf_format::{Matrix, MatrixData, QuantAxis, QuantParams};
 
 use super::TEXEL_CHUNK;
 use crate::error::Error;
-use crate::kernel::{Kernel, dot3_f16_rows};
+use crate::kernel::{Kernel, dot3_f16_rows, dot3_i8_rows};
 use crate::limits::MAX_ENCODER_WIDTH;
 use crate::model::{dot, unsupported};
 
@@ -53,10 +53,24 @@ pub(super) fn add_chunk(
         }
         Ok(())
     };
+    let mut o = rows.start;
+    // Int8 rows (the factored light side's images), four per pass where the kernel
+    // fuses them: `scale (sum q x - zero_point sum x)`.
+    if let Some(sums) = i8_rows(weight).map(|_| chunk.map(|x| x.iter().sum::<f32>())) {
+        while o + 4 <= rows.end {
+            let segments = [0, 1, 2, 3].map(|r| i8_row_segment(weight, o + r, start, len));
+            let [Some(s0), Some(s1), Some(s2), Some(s3)] = segments else { break };
+            let Some(y) = dot3_i8_rows(kernel, [s0.0, s1.0, s2.0, s3.0], chunk) else { break };
+            for (r, (y, (_, p))) in y.into_iter().zip([s0, s1, s2, s3]).enumerate() {
+                let zero = f32::from(p.zero_point);
+                add(o + r, core::array::from_fn(|c| p.scale * (y[c] - zero * sums[c])))?;
+            }
+            o += 4;
+        }
+    }
     // Four rows per pass where the kernel fuses f16 weights: each input read once for
     // four rows (at N = 128 the dense encode 1.8x and the wavelet one 1.4x faster
     // than one row at a time).
-    let mut o = rows.start;
     while o + 4 <= rows.end {
         let segments = [0, 1, 2, 3].map(|r| f16_row_segment(weight, o + r, start, len));
         let [Some(w0), Some(w1), Some(w2), Some(w3)] = segments else { break };
@@ -98,4 +112,22 @@ fn f16_row_segment<'m>(matrix: &Matrix<'m>, row: usize, start: usize, len: usize
     let end = start.checked_add(len).filter(|&end| end <= matrix.cols && row < matrix.rows)?;
     let base = row.checked_mul(matrix.cols)?;
     values.get(base.checked_add(start)?..base.checked_add(end)?)
+}
+
+/// The codes of an int8 matrix quantized per row; `None` for another storage.
+fn i8_rows<'m>(matrix: &Matrix<'m>) -> Option<nbf_format::Quantized<'m>> {
+    match matrix.data {
+        MatrixData::I8(q) if q.axis == QuantAxis::Rows => Some(q),
+        _ => None,
+    }
+}
+
+/// Codes `start..start + len` of row `row` of an int8 matrix quantized per row, and
+/// the row's scale and zero point; `None` for another storage or a range outside it.
+fn i8_row_segment<'m>(matrix: &Matrix<'m>, row: usize, start: usize, len: usize) -> Option<(&'m [i8], QuantParams)> {
+    let q = i8_rows(matrix)?;
+    let end = start.checked_add(len).filter(|&end| end <= matrix.cols && row < matrix.rows)?;
+    let base = row.checked_mul(matrix.cols)?;
+    let codes = q.values.get(base.checked_add(start)?..base.checked_add(end)?)?;
+    Some((codes, QuantParams { scale: *q.scale.get(row)?, zero_point: *q.zero_point.get(row)? }))
 }
