@@ -347,7 +347,7 @@ fn assert_budgets_hold(float: &FloatModel, bake: &Bake, dense: &[u8], env: &[[f3
     // Auto writes one of the two blobs: the factored one where it loses little (all
     // but 0.26% of the projection here, roomy; 7.9% in 3/4 of the bytes).
     let [support, factored, auto] = errors[..] else { unreachable!() };
-    assert_eq!(auto[0], factored[0], "most of the rank fits: auto factors");
+    assert_eq!(auto[0], factored[0], "the factored side loses little: auto factors");
     assert!(auto[1] == support[1] || auto[1] == factored[1]);
     let settings = ExportSettings { shared_budget: Some(1000), ..ExportSettings::default() };
     let err = build_blob(float, bake, &latents, &settings, "budget").unwrap_err();

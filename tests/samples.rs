@@ -204,9 +204,10 @@ impl SampleModel {
         }
     }
 
-    /// [`SampleModel::reference_shaped`] with its projection factored as `nbf export
-    /// --light-side factored` writes it within 4 MiB: int8 images (as many as fit
-    /// beside an int8 mix, at most the 366 rows), then their mix.
+    /// [`SampleModel::reference_shaped`] with its projection factored within 4 MiB,
+    /// shaped as `nbf export --light-side factored` writes it: int8 images (as many
+    /// as fit beside an int8 mix, at most the 366 rows), then their mix. The export's
+    /// mix is f16; this one is int8, a layer of 366 x rank that the timing barely sees.
     pub fn reference_shaped_factored(n: u32) -> Self {
         let rank = ((4 << 20) / (n * n + 9 + 366)).min(366);
         SampleModel {
