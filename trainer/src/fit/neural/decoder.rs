@@ -188,6 +188,21 @@ pub fn evaluate(features: &Mlp, output: &Mlp, data: &DecoderData, scale: &[f32])
     Ok(total / weight.max(f64::MIN_POSITIVE))
 }
 
+/// The decoder's coefficients `[rows, K]` (units of `S`) of the int8 latents `inputs`
+/// (`[rows, D]`).
+pub fn decode(features: &Mlp, output: &Mlp, inputs: &[f32]) -> anyhow::Result<Vec<f32>> {
+    let device = Device::flex();
+    let (f, o) = (Trainable::new(features, &device, false), Trainable::new(output, &device, false));
+    let d = features.inputs();
+    let mut out = Vec::with_capacity(inputs.len() / d.max(1) * output.outputs());
+    for chunk in inputs.chunks(4096 * d.max(1)) {
+        let u = rows_tensor(chunk.to_vec(), d, &device);
+        let f_u = f.forward(u.clone());
+        out.extend(to_vec(o.forward(Tensor::cat(vec![u, f_u], 1)))?);
+    }
+    Ok(out)
+}
+
 /// Trains a fresh decoder on `data` for at least `steps` steps, in whole epochs (what
 /// `nbf export` does when it fine-tunes on a scene); returns (features, output).
 pub fn train_decoder(

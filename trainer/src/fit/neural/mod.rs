@@ -20,10 +20,14 @@ use nbf_format::Activation;
 use self::decoder::DecoderData;
 use crate::config::Mode;
 use crate::fit::basis::{LinearBasis, Visit, fit_bases};
-use crate::fit::coded::FitData;
+use crate::fit::coded::{CHUNK, FitData};
 use crate::fit::metric::LightMetric;
 use crate::fit::mlp::{Layer, Mlp};
 use crate::fit::principal::times_transpose;
+
+/// The ridge of shared mode's basis: the light metric a billionth of its lift, the
+/// plain inner product (at N = 128 `LightMetric::apply` then leaves every direction out).
+const PLAIN_RIDGE: f64 = 1e9;
 
 /// The solved half of the recipe: the basis, the spread of its coefficients and the
 /// light metric it was fitted in (kept for fine-tuning on a scene).
@@ -40,44 +44,82 @@ pub struct NeuralBasis {
 impl NeuralBasis {
     /// The light-weighted basis of `directions` coefficients of the rows of `data`.
     pub fn fit(data: &FitData<'_>, directions: usize, ridge: f64) -> anyhow::Result<Self> {
-        Self::fit_pooled(data, &[], directions, ridge)
+        let pass = |visit: &mut Visit<'_>| -> anyhow::Result<()> {
+            let mut at = 0;
+            while let Some(rows) = (data.rows)(at)? {
+                let n = rows.len() / data.texels;
+                visit(&rows, &data.areas[at..at + n], &vec![0; n])?;
+                at += n;
+            }
+            Ok(())
+        };
+        let basis = fit_bases(&pass, 1, data.metric, directions, ridge, 0x6e62)?
+            .remove(0)
+            .context("no transfer images of any weight to fit a basis to")?;
+        Ok(Self::from_basis(basis, data.metric))
     }
 
-    /// Shared mode (Xu et al.): one representation of transfer images and
-    /// environment maps, the basis of both kinds pooled with equal weight (`lights`:
-    /// the light encoder's inputs of the training channels, `[rows, N^2]`).
-    pub fn fit_shared(data: &FitData<'_>, lights: &[f32], directions: usize, ridge: f64) -> anyhow::Result<Self> {
-        ensure!(lights.len() >= data.texels, "no environment maps to share the basis with");
-        Self::fit_pooled(data, lights, directions, ridge)
-    }
-
-    /// The basis of the rows of `data` (by area) pooled with `lights` (each of the
-    /// same weight, all of them together as much as every row).
-    fn fit_pooled(data: &FitData<'_>, lights: &[f32], directions: usize, ridge: f64) -> anyhow::Result<Self> {
+    /// Shared mode (Xu et al.): one representation of transfer images and environment
+    /// maps (`lights`: the light encoder's inputs of the training channels, `[rows,
+    /// N^2]`), the principal basis of both kinds pooled. Three things make it one
+    /// representation and not a failure (a relative RMSE of 0.83 at 128 without them):
+    /// - a light weighs as much as a transfer image of its energy (an HDR map has
+    ///   thousands of times a transfer image's: at equal weight the lights alone chose
+    ///   the basis), all of them together as much as every transfer image;
+    /// - the basis is orthonormal in the plain inner product, so that its encoder is
+    ///   its decoder and a light's latent, the same encoder's output, is the light's
+    ///   projection onto the basis functions (in the light metric the encoder is `M`
+    ///   times the decoder, and the latent weighs the light by `M` once more);
+    /// - it is not centred (its rows and their negatives are pooled): a transfer
+    ///   mean outside the light's latent would leave the largest term of the
+    ///   radiance, the mean's, to be guessed from the rest.
+    ///
+    /// The model keeps the light metric for the least squares of
+    /// [`NeuralBasis::shared_light_encoder`] and for fine-tuning.
+    pub fn fit_shared(data: &FitData<'_>, lights: &[f32], directions: usize) -> anyhow::Result<Self> {
         let t = data.texels;
         let light_rows = lights.len() / t.max(1);
+        ensure!(light_rows > 0, "no environment maps to share the basis with");
         let total_area: f64 = data.areas.iter().map(|&a| f64::from(a)).sum();
-        let per_light = (total_area / light_rows.max(1) as f64) as f32;
+        let per_light = total_area / light_rows as f64;
+        let typical = mean(&energies(&energy_sample(data)?, t));
+        let light_weights: Vec<f32> =
+            energies(lights, t).iter().map(|&e| (per_light * typical / e.max(f64::MIN_POSITIVE)) as f32).collect();
+        let visit_both = |visit: &mut Visit<'_>, rows: &[f32], weights: &[f32]| -> anyhow::Result<()> {
+            let negated: Vec<f32> = rows.iter().map(|v| -v).collect();
+            visit(rows, weights, &vec![0; weights.len()])?;
+            visit(&negated, weights, &vec![0; weights.len()])
+        };
         let pass = |visit: &mut Visit<'_>| -> anyhow::Result<()> {
             let mut at = 0;
             while let Some(rows) = (data.rows)(at)? {
                 let n = rows.len() / t;
-                visit(&rows, &data.areas[at..at + n], &vec![0; n])?;
+                visit_both(visit, &rows, &data.areas[at..at + n])?;
                 at += n;
             }
-            for chunk in lights.chunks(t * crate::fit::coded::CHUNK) {
-                let n = chunk.len() / t;
-                visit(chunk, &vec![per_light; n], &vec![0; n])?;
+            for (chunk, weights) in lights.chunks(t * CHUNK).zip(light_weights.chunks(CHUNK)) {
+                visit_both(visit, chunk, weights)?;
             }
             Ok(())
         };
-        let mut basis = fit_bases(&pass, 1, data.metric, directions, ridge, 0x6e62)?
+        // M + lift I with M a billionth of the lift: the plain inner product, scaled.
+        let lift = data.metric.lift(PLAIN_RIDGE);
+        let mut basis = fit_bases(&pass, 1, data.metric, directions, PLAIN_RIDGE, 0x6e62)?
             .remove(0)
             .context("no transfer images of any weight to fit a basis to")?;
+        let root = lift.sqrt() as f32;
+        basis.mean.iter_mut().for_each(|m| *m = 0.0);
+        basis.encoder.iter_mut().for_each(|w| *w /= root);
+        basis.decoder.iter_mut().for_each(|w| *w *= root);
+        basis.variances.iter_mut().for_each(|v| *v /= lift);
+        Ok(Self::from_basis(basis, data.metric))
+    }
+
+    fn from_basis(mut basis: LinearBasis, metric: &LightMetric) -> Self {
         // As a checkpoint stores them (f32), so that a saved basis equals the fitted one.
         basis.variances.iter_mut().for_each(|v| *v = f64::from(*v as f32));
         let scale = basis.variances.iter().map(|&v| (v.sqrt() as f32).max(1e-12)).collect();
-        Ok(Self { basis, scale, metric: data.metric.clone() })
+        Self { basis, scale, metric: metric.clone() }
     }
 
     /// Directions K.
@@ -100,6 +142,35 @@ impl NeuralBasis {
         ensure!(at == data.areas.len(), "the rows and their areas differ in number");
         let latents: Vec<f32> = targets.chunks_exact(k).flat_map(|row| row[..d].iter().copied()).collect();
         Ok(DecoderData { inputs: int8_rounded(&latents, d), targets, weights: data.areas.to_vec() })
+    }
+
+    /// How far the decoder `(features, output)` reconstructs `images` (`[rows, N^2]`)
+    /// from their int8 latents: `|T_hat - T| / |T|` over all rows, in the plain inner
+    /// product, the one measure both modes share (their losses are in their own
+    /// metrics).
+    pub fn relative_reconstruction_error(
+        &self,
+        features: &Mlp,
+        output: &Mlp,
+        images: &[f32],
+        d: usize,
+    ) -> anyhow::Result<f64> {
+        let (t, k) = (self.basis.texels, self.directions());
+        let coefficients = self.basis.encode(images);
+        let latents: Vec<f32> =
+            coefficients.chunks_exact(k).flat_map(|row| row[..d].iter().zip(&self.scale).map(|(c, s)| c / s)).collect();
+        let mut decoded = decoder::decode(features, output, &int8_rounded(&latents, d))?;
+        for row in decoded.chunks_exact_mut(k) {
+            row.iter_mut().zip(&self.scale).for_each(|(c, s)| *c *= s);
+        }
+        let decoder_t: Vec<f32> = (0..t * k).map(|i| self.basis.decoder[(i % k) * t + i / k]).collect();
+        let back = times_transpose(&decoded, &decoder_t, k);
+        let (mut error, mut energy) = (0.0f64, 0.0f64);
+        for ((x, b), m) in images.iter().zip(&back).zip(self.basis.mean.iter().cycle()) {
+            error += f64::from(x - b - m).powi(2);
+            energy += f64::from(*x).powi(2);
+        }
+        Ok((error / energy.max(f64::MIN_POSITIVE)).sqrt())
     }
 
     /// The transfer encoder, `N^2 -> D`: the first D coefficients in units of `S`.
@@ -192,6 +263,31 @@ impl NeuralBasis {
     }
 }
 
+/// Rows the typical transfer image's energy is taken on: the first rows of chunks
+/// spread over the data (at most 8 x 256).
+fn energy_sample(data: &FitData<'_>) -> anyhow::Result<Vec<f32>> {
+    const CHUNKS: usize = 8;
+    const ROWS: usize = 256;
+    let rows = data.areas.len();
+    let mut sample = Vec::new();
+    for i in 0..CHUNKS.min(rows) {
+        if let Some(chunk) = (data.rows)(i * rows / CHUNKS)? {
+            sample.extend_from_slice(&chunk[..chunk.len().min(ROWS * data.texels)]);
+        }
+    }
+    ensure!(!sample.is_empty(), "no transfer images to pool the lights with");
+    Ok(sample)
+}
+
+/// `|x|^2` of every row `x` of `rows` (`[rows, texels]`).
+fn energies(rows: &[f32], texels: usize) -> Vec<f64> {
+    rows.chunks_exact(texels).map(|x| x.iter().map(|&v| f64::from(v) * f64::from(v)).sum()).collect()
+}
+
+fn mean(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len().max(1) as f64
+}
+
 /// Values `[rows, cols]` as the blob's int8 latents dequantize them (one scale and zero
 /// point per column over all rows, `nbf_format::quant`).
 pub fn int8_rounded(values: &[f32], cols: usize) -> Vec<f32> {
@@ -260,6 +356,47 @@ mod tests {
         assert_eq!(features.outputs(), 4);
     }
 
+    /// Lights a million times the transfer images' scale, spread over more
+    /// directions, do not take shared mode's basis: it holds the transfer images'
+    /// four directions whole, beside two of the lights' eight, and it is plain
+    /// (encoder = decoder, no mean).
+    #[test]
+    fn shared_lights_weigh_as_their_energy() {
+        let (t, k) = (16usize, 6usize);
+        let mut rng = SplitMix::new(9);
+        let axis = |i: usize| -> Vec<f32> { (0..t).map(|j| f32::from(u8::from(j == i))).collect() };
+        let mix = |rng: &mut SplitMix, axes: std::ops::Range<usize>, scale: f32| -> Vec<f32> {
+            let mut row = vec![0.0f32; t];
+            for a in axes {
+                let c = scale * (rng.uniform() - 0.5);
+                row.iter_mut().zip(axis(a)).for_each(|(r, x)| *r += c * x);
+            }
+            row
+        };
+        let rows: Vec<f32> = (0..400).flat_map(|_| mix(&mut rng, 0..4, 1.0)).collect();
+        let lights: Vec<f32> = (0..100).flat_map(|_| mix(&mut rng, 4..12, 1e6)).collect();
+        let areas = vec![1.0f32; 400];
+        let metric = LightMetric::of_lights(&lights, t).unwrap();
+        let chunk = |at: usize| -> anyhow::Result<Option<Vec<f32>>> { Ok((at < 400).then(|| rows[at * t..].to_vec())) };
+        let data = FitData { rows: &chunk, areas: &areas, metric: &metric, texels: t };
+        let fit = NeuralBasis::fit_shared(&data, &lights, k).unwrap();
+        let basis = &fit.basis;
+        assert!(basis.mean.iter().all(|&m| m == 0.0));
+        for (e, d) in basis.encoder.iter().zip(&basis.decoder) {
+            assert!((e - d).abs() < 1e-4, "encoder {e} against decoder {d}");
+        }
+        let coefficients = basis.encode(&rows);
+        let (mut error, mut energy) = (0.0f64, 0.0f64);
+        for (row, c) in rows.chunks_exact(t).zip(coefficients.chunks_exact(k)) {
+            for (i, &x) in row.iter().enumerate() {
+                let back: f32 = (0..k).map(|j| c[j] * basis.decoder[j * t + i]).sum();
+                error += f64::from(x - back).powi(2);
+                energy += f64::from(x).powi(2);
+            }
+        }
+        assert!(error < 1e-6 * energy, "the transfer images lose {:.3e} of their energy", error / energy);
+    }
+
     /// With as many latents as texels the shared encoder is invertible, and the light
     /// path through it is the free one; with fewer it has rank D.
     #[test]
@@ -273,7 +410,7 @@ mod tests {
         let chunk = |at: usize| -> anyhow::Result<Option<Vec<f32>>> { Ok((at < 300).then(|| rows[at * t..].to_vec())) };
         let data = FitData { rows: &chunk, areas: &areas, metric: &moment, texels: t };
         let lights: Vec<f32> = (0..40 * t).map(|_| rng.uniform()).collect();
-        let fit = NeuralBasis::fit_shared(&data, &lights, t, 0.5).unwrap();
+        let fit = NeuralBasis::fit_shared(&data, &lights, t).unwrap();
         let config = NeuralRecipe { features: 3, ..NeuralRecipe::default() };
         let (_, mut output) = initial_decoder(t, &config, t, &mut rng);
         output.layers[0].weight.iter_mut().for_each(|w| *w += 0.1 * (rng.uniform() - 0.5));

@@ -69,8 +69,17 @@ impl RecipeSteps for NeuralRecipe {
     }
 
     fn report_labels(&self, stage: Stage) -> [&'static str; 3] {
-        let what = if stage == Stage::Representation { "light-weighted basis" } else { "decoder" };
-        [what, "val error of y (light metric)", "relative to the linear model"]
+        let what = match (stage, self.mode) {
+            (Stage::Representation, Mode::Separate) => "light-weighted basis",
+            (Stage::Representation, Mode::Shared) => "shared plain basis",
+            _ => "decoder",
+        };
+        // Shared mode's basis, and so its loss, is in the plain inner product.
+        let loss = match self.mode {
+            Mode::Separate => "val error of y (light metric)",
+            Mode::Shared => "val error of the transfer images (plain metric)",
+        };
+        [what, loss, "relative to the linear model"]
     }
 
     /// Separate networks in both modes (its shared mode factors the light encoder
@@ -148,6 +157,9 @@ impl RecipeSteps for NeuralRecipe {
     }
 }
 
+/// Held-out rows the last epoch's reconstruction error is measured on.
+const RECONSTRUCTION_ROWS: usize = 1024;
+
 /// Held-out rows the decoder is validated on.
 const VALIDATION_ROWS: usize = 8192;
 
@@ -159,14 +171,14 @@ fn stage1(epoch: &Epoch<'_>, neural: &NeuralRecipe) -> anyhow::Result<(Fitted, E
     let ridge = neural.light_ridge;
     let passes = crate::fit::basis::passes(work.transfer.texels());
     let basis = work
-        .fit_training_rows("stage 1 (light-weighted basis)", passes, |data| match neural.mode {
+        .fit_training_rows("stage 1 (basis)", passes, |data| match neural.mode {
             Mode::Separate => NeuralBasis::fit(data, neural.directions, ridge),
             Mode::Shared => {
                 let lights = work.lights.gather(&work.lights.inputs, &work.light_split.train);
-                NeuralBasis::fit_shared(data, &lights, neural.directions, ridge)
+                NeuralBasis::fit_shared(data, &lights, neural.directions)
             }
         })
-        .context("fitting the light-weighted basis")?;
+        .context("fitting the basis")?;
     let d = neural.latent_dim;
     let mut rng = SplitMix::new(crate::fit::rng::mix(epoch.state.config.seed ^ 0x6e75));
     let (features, output) = initial_decoder(d, neural, basis.directions(), &mut rng);
@@ -183,7 +195,8 @@ fn stage1(epoch: &Epoch<'_>, neural: &NeuralRecipe) -> anyhow::Result<(Fitted, E
         (evaluate(&features, &output, &train_data, scale)?, evaluate(&features, &output, &val_data, scale)?);
     work.keep([train_data, val_data]);
     eprintln!(
-        "light-weighted basis of {} directions; the linear model (its first {d}, int8): error of y {train_loss:.4e} on the training rows, {val_loss:.4e} held out",
+        "{} of {} directions; the linear model (its first {d}, int8): error {train_loss:.4e} on the training rows, {val_loss:.4e} held out",
+        neural.report_labels(Stage::Representation)[0],
         neural.directions
     );
     fitted.solved = Some(Solved::Neural(basis));
@@ -230,6 +243,17 @@ fn decoder_epoch(epoch: &Epoch<'_>, neural: &NeuralRecipe) -> anyhow::Result<(Fi
     fitted.networks.insert(NetId::Dpi, features);
     fitted.networks.insert(NetId::TransferDecoder, output);
     fitted.optimizers.insert("decoder".into(), optimizer);
+    if epoch.number() == neural.epochs {
+        let held_out = crate::train::sample(&work.transfer_split.validation, RECONSTRUCTION_ROWS);
+        let images = work.transfer.rows(&held_out)?;
+        let error = basis.relative_reconstruction_error(
+            fitted.network(NetId::Dpi)?,
+            fitted.network(NetId::TransferDecoder)?,
+            &images,
+            neural.latent_dim,
+        )?;
+        eprintln!("held-out transfer images ({} of them): relative reconstruction error {error:.4}", held_out.len());
+    }
     let linear = state.history.iter().find(|r| r.stage == Stage::Representation).map_or(f64::NAN, |r| r.val_loss);
     let report = EpochReport {
         stage: Stage::Dpi,
