@@ -3,7 +3,7 @@
 # only. The neural recipe in both modes trained on 7 of the reference's training
 # objects (man held out) under 12 of the 16 training maps (64 rotations; dawn, hall,
 # night and warehouse held out), pretrained blobs of man evaluated under the 4 held-out
-# maps beside PCA-64 int8 fitted on the 7. About 3 minutes. Writes target/research/shared32/.
+# maps beside PCA-64 int8 fitted on the 7, and both fine-tuned on man. About 6 minutes. Writes target/research/shared32/.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 A=${NBF_ASSETS:-../shared/assets}
@@ -25,7 +25,9 @@ for mode in separate shared; do
   [ -f "$R/$mode/model.ckpt" ] || $NBF train --config trainer/configs/neural.toml --mode $mode --transfer $TRAIN \
     --envs "$R/train.envs" --out "$R/$mode" 2>&1 | grep -E "reconstruction|done in"
   [ -f "$R/man_$mode.nbf" ] || $NBF export --model "$R/$mode/model.ckpt" --scene "$R/man.bake" --pretrained --out "$R/man_$mode.nbf" >/dev/null
+  [ -f "$R/man_${mode}_ft.nbf" ] || $NBF export --model "$R/$mode/model.ckpt" --scene "$R/man.bake" --out "$R/man_${mode}_ft.nbf" >/dev/null 2>&1
 done
 $NBF eval --scene "$R/man.bake" --maps "$R/held_maps" --sh-orders --pca-k --pca-int8-k 64 --wavelet-bytes --pca-train $TRAIN \
-  --blob "separate=$R/man_separate.nbf" "shared=$R/man_shared.nbf" --width 256 --height 256 --sheet-only --out "$R/eval" >/dev/null
+  --blob "separate=$R/man_separate.nbf" "shared=$R/man_shared.nbf" \
+  "separate, fine-tuned=$R/man_separate_ft.nbf" "shared, fine-tuned=$R/man_shared_ft.nbf" --width 256 --height 256 --sheet-only --out "$R/eval" >/dev/null
 sed -n '/## Mean/,/## Worst/p' "$R/eval/results.md"

@@ -74,17 +74,21 @@ impl NeuralBasis {
     ///   mean outside the light's latent would leave the largest term of the
     ///   radiance, the mean's, to be guessed from the rest.
     ///
-    /// The model keeps the light metric for the least squares of
+    /// With no lights (fine-tuning on a scene, which has no maps to pool with) the
+    /// basis of the transfer images alone, plain and uncentred too. The model keeps
+    /// the light metric for the least squares of
     /// [`NeuralBasis::shared_light_encoder`] and for fine-tuning.
     pub fn fit_shared(data: &FitData<'_>, lights: &[f32], directions: usize) -> anyhow::Result<Self> {
         let t = data.texels;
         let light_rows = lights.len() / t.max(1);
-        ensure!(light_rows > 0, "no environment maps to share the basis with");
-        let total_area: f64 = data.areas.iter().map(|&a| f64::from(a)).sum();
-        let per_light = total_area / light_rows as f64;
-        let typical = mean(&energies(&energy_sample(data)?, t));
-        let light_weights: Vec<f32> =
-            energies(lights, t).iter().map(|&e| (per_light * typical / e.max(f64::MIN_POSITIVE)) as f32).collect();
+        let light_weights: Vec<f32> = if light_rows == 0 {
+            Vec::new()
+        } else {
+            let total_area: f64 = data.areas.iter().map(|&a| f64::from(a)).sum();
+            let per_light = total_area / light_rows as f64;
+            let typical = mean(&energies(&energy_sample(data)?, t));
+            energies(lights, t).iter().map(|&e| (per_light * typical / e.max(f64::MIN_POSITIVE)) as f32).collect()
+        };
         let visit_both = |visit: &mut Visit<'_>, rows: &[f32], weights: &[f32]| -> anyhow::Result<()> {
             let negated: Vec<f32> = rows.iter().map(|v| -v).collect();
             visit(rows, weights, &vec![0; weights.len()])?;

@@ -100,8 +100,8 @@ impl RecipeSteps for NeuralRecipe {
     /// Its own light-weighted basis (in the light metric of the training lights) and
     /// a decoder trained on `scene`'s own transfer images, as training does
     /// (`fit::neural`), the latents rounded as the blob stores them. A shared model's
-    /// basis is the scene's alone (there are no maps to pool with); its light still
-    /// passes through that encoder.
+    /// basis is the scene's alone, plain and uncentred as in training (there are no
+    /// maps to pool with); its light still passes through that encoder.
     fn fine_tune(&self, checkpoint: &Checkpoint, scene: &Bake, settings: FineTune) -> anyhow::Result<Checkpoint> {
         let pretrained = checkpoint.neural().context("a neural model without its basis")?;
         ensure!(
@@ -112,7 +112,10 @@ impl RecipeSteps for NeuralRecipe {
         let progress = crate::io::progress::spinner(&format!("fitting a basis to {}", scene.info().source));
         let d = self.latent_dim;
         let (basis, decoder_data) = with_scene_rows(scene, &pretrained.metric, |data| {
-            let basis = NeuralBasis::fit(data, self.directions, self.light_ridge)?;
+            let basis = match self.mode {
+                Mode::Separate => NeuralBasis::fit(data, self.directions, self.light_ridge)?,
+                Mode::Shared => NeuralBasis::fit_shared(data, &[], self.directions)?,
+            };
             let decoder_data = basis.decoder_data(data, d)?;
             Ok((basis, decoder_data))
         })?;
@@ -243,7 +246,7 @@ fn decoder_epoch(epoch: &Epoch<'_>, neural: &NeuralRecipe) -> anyhow::Result<(Fi
     fitted.networks.insert(NetId::Dpi, features);
     fitted.networks.insert(NetId::TransferDecoder, output);
     fitted.optimizers.insert("decoder".into(), optimizer);
-    if epoch.number() == neural.epochs {
+    if epoch.number() == neural.epochs && !work.transfer_split.validation.is_empty() {
         let held_out = crate::train::sample(&work.transfer_split.validation, RECONSTRUCTION_ROWS);
         let images = work.transfer.rows(&held_out)?;
         let error = basis.relative_reconstruction_error(
