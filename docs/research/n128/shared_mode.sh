@@ -46,6 +46,13 @@ if [ -n "${NBF_OLD:-}" ]; then
 fi
 step "eval" "$OUT/results.md" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" --sh-orders --pca-k --pca-int8-k 64 --wavelet-bytes \
   --pca-train $TRAIN --fits "$R/fits" --blob "${BLOBS[@]}" --frame object --width 384 --height 384 --sheet-only --out "$OUT"
+# Both modes fine-tuned on the dragon (`nbf export` without --pretrained), within 1 MiB.
+for mode in separate shared; do
+  step "fine-tune $mode" "$R/dragon_${mode}_ft.nbf" $NBF export --model "$R/$mode/model.ckpt" --scene "$R/dragon.bake" --out "$R/dragon_${mode}_ft.nbf"
+done
+step "eval, fine-tuned" "$OUT/fine_tuned/results.md" $NBF eval --scene "$R/dragon.bake" --maps "$A/env/test" --sh-orders --pca-k --pca-int8-k 64 \
+  --wavelet-bytes --pca-train $TRAIN --fits "$R/fits" --blob "nbf neural, separate, fine-tuned on the dragon=$R/dragon_separate_ft.nbf" \
+  "nbf neural, shared, fine-tuned on the dragon=$R/dragon_shared_ft.nbf" --frame object --width 384 --height 384 --sheet-only --out "$OUT/fine_tuned"
 # The seed's claim where it is made, the shadow's contour: the dragon and its floor
 # under the 24 skies of the reference's sweep, in the shadow view.
 step "skies" "$R/sweep" $NBF sky --elevations 2,5,10,20,40,70 --azimuths 0,90,180,270 --out "$R/sweep"
