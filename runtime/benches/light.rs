@@ -8,7 +8,8 @@
 //! same map prepared once (`PreparedMap::from_equirect`) and turned every frame
 //! (`resample_into`), and `encode_light_into` on the portable kernel, the fused f16
 //! kernel's baseline. Then the totals against the 2 ms budget of a frame, and their
-//! ratio.
+//! ratio; and `split_sun`, the sun found and split off the sky's map (issue 49's sun
+//! term), with the time of day it gives.
 //!
 //! `[NBF_LIGHT_RES=128] cargo bench -p nbf-runtime --bench light`
 
@@ -16,8 +17,10 @@ use std::hint::black_box;
 
 use criterion::Criterion;
 use glam::Quat;
+use nbf_runtime::octahedral::{Octahedral, SolidAngles};
 use nbf_runtime::resample::{Equirect, PreparedMap, equirect_direction, resample_equirect};
 use nbf_runtime::sky::{Sky, SkyParams};
+use nbf_runtime::sun::split_sun;
 use nbf_runtime::{Light, Model, Scratch};
 use nbf_tests::samples::SampleModel;
 
@@ -81,6 +84,16 @@ fn main() {
         b.iter(|| model.encode_light_into(black_box(&octahedral), &mut portable, &mut light).unwrap())
     });
     group.bench_function("gpu_light", |b| b.iter(|| model.gpu_light(black_box(&light)).unwrap()));
+    // The sun found and split off the sky's map (`nbf_runtime::sun`), on a copy.
+    let mut table = vec![0.0f32; (n as usize).div_ceil(2).pow(2)];
+    let angles = SolidAngles::new(Octahedral::new(n), &mut table);
+    let mut split = octahedral.clone();
+    group.bench_function("split_sun", |b| {
+        b.iter(|| {
+            split.copy_from_slice(&octahedral);
+            split_sun(black_box(&mut split), &angles).unwrap()
+        })
+    });
     // The map path's first stage, from the same sky as an image.
     let sky = Sky::new(sun(1)).unwrap();
     let (w, h) = (1024u32, 512u32);
@@ -127,6 +140,7 @@ fn report(n: u32) {
     let turned = ms("prepared_resample_into").unwrap_or(f64::NAN);
     let wavelet = ms("encode_light_into_wavelet").unwrap_or(f64::NAN);
     let factored = ms("encode_light_into_factored").unwrap_or(f64::NAN);
+    let split = ms("split_sun").unwrap_or(f64::NAN);
     let time_of_day = sky + encode + gpu;
     let map = resample + encode + gpu;
     println!("\nlight update at N = {n}, one thread (reference-shaped coded model):");
@@ -147,6 +161,9 @@ fn report(n: u32) {
     println!("  time of day, wavelet light   {wavelet_day:>8.3} ms ({:.2} of the 2 ms budget)", wavelet_day / 2.0);
     let factored_day = sky + factored + gpu;
     println!("  time of day, factored light  {factored_day:>8.3} ms ({:.2} of the 2 ms budget)", factored_day / 2.0);
+    let sun_day = sky + split + factored + gpu;
+    println!("  split_sun                    {split:>8.3} ms ({:.2}x the factored encode's)", split / factored);
+    println!("  time of day, sun split off   {sun_day:>8.3} ms ({:.2} of the 2 ms budget)", sun_day / 2.0);
     println!("  a map prepared once          {prepare:>8.3} ms");
     println!("  the prepared map turned      {turned:>8.3} ms ({:.3}x resample_equirect's)", turned / resample);
     let turned_light = turned + wavelet + gpu;

@@ -20,6 +20,7 @@ pub mod octahedral;
 mod parallel;
 pub mod resample;
 pub mod sky;
+pub mod sun;
 pub mod table;
 
 pub use error::Error;

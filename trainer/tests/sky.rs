@@ -18,6 +18,35 @@ fn within(a: f64, b: f64, tolerance: f64) -> bool {
     (a - b).abs() <= tolerance * b.abs()
 }
 
+/// Runs the `nbf` command, which must succeed; its stderr.
+fn nbf(args: &[&str]) -> String {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "nbf {args:?}: {stderr}");
+    stderr
+}
+
+/// Bakes the demo's small dragon on a floor at one ray per texel, at each side of
+/// `sides`, into `n{side}.bake` of `dir`.
+fn bake_demo_mesh(dir: &std::path::Path, sides: &[&str]) {
+    let mesh = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("demo/dragon_vrip_res4.ply.gz");
+    for n in sides {
+        let out = dir.join(format!("n{n}.bake"));
+        let (mesh, out) = (mesh.to_str().unwrap(), out.to_str().unwrap());
+        nbf(&["bake", "--mesh", mesh, "--floor", "--res", n, "--rays-per-texel", "1", "--out", out]);
+    }
+}
+
+/// The rows of `nbf eval`'s `results.json` in `dir`.
+fn eval_rows(dir: &std::path::Path) -> Vec<serde_json::Value> {
+    serde_json::from_slice(&std::fs::read(dir.join("results.json")).unwrap()).unwrap()
+}
+
+/// Field `name` of the row of `method`.
+fn field(rows: &[serde_json::Value], method: &str, name: &str) -> f64 {
+    rows.iter().find(|r| r["method"] == method).unwrap_or_else(|| panic!("no row {method}"))[name].as_f64().unwrap()
+}
+
 fn settings(resolution: u32) -> EnvSettings {
     EnvSettings { resolution, rotations: 1, max_tilt_degrees: 0.0, seed: 0, sun_fraction: 0.0 }
 }
@@ -164,16 +193,8 @@ fn a_sweep_is_a_folder_of_maps_and_one_sky_a_file() {
 #[test]
 fn eval_scores_a_coarser_bake_and_the_prepared_resampler_against_a_finer_bake_and_frames_the_shadow() {
     let dir = scratch("resolutions");
-    let nbf = |args: &[&str]| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().unwrap();
-        assert!(out.status.success(), "nbf {args:?}: {}", String::from_utf8_lossy(&out.stderr));
-    };
-    let mesh = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("demo/dragon_vrip_res4.ply.gz");
     let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
-    for (name, n) in [("n8.bake", "8"), ("n16.bake", "16")] {
-        let mesh = mesh.to_str().unwrap();
-        nbf(&["bake", "--mesh", mesh, "--floor", "--res", n, "--rays-per-texel", "1", "--out", &path(name)]);
-    }
+    bake_demo_mesh(&dir, &["8", "16"]);
     nbf(&["sky", "--elevation", "20", "--azimuth", "60", "--out", &path("sky.hdr")]);
     let n8 = format!("n8={}", path("n8.bake"));
     let other = format!("other={}", path("n16.bake"));
@@ -203,9 +224,8 @@ fn eval_scores_a_coarser_bake_and_the_prepared_resampler_against_a_finer_bake_an
         "--out",
         &path("eval"),
     ]);
-    let rows: Vec<serde_json::Value> =
-        serde_json::from_slice(&std::fs::read(dir.join("eval/results.json")).unwrap()).unwrap();
-    let rmse = |method: &str| rows.iter().find(|r| r["method"] == method).unwrap()["rmse"].as_f64().unwrap();
+    let rows = eval_rows(&dir.join("eval"));
+    let rmse = |method: &str| field(&rows, method, "rmse");
     // The scene's own bake is its reference exactly; the coarser one is not, but close.
     assert_eq!(rmse("other"), 0.0);
     assert!(rmse("n8") > 0.1 && rmse("n8") < 20.0, "N = 8 against N = 16: {}", rmse("n8"));
@@ -225,12 +245,6 @@ fn wavelet_prt_is_left_out_with_a_reason_where_the_side_is_not_a_power_of_two() 
     let dir = scratch("wavelet-side");
     let mesh = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("demo/dragon_vrip_res4.ply.gz");
     let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
-    let nbf = |args: &[&str]| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-        assert!(out.status.success(), "nbf {args:?}: {stderr}");
-        stderr
-    };
     nbf(&[
         "bake",
         "--mesh",
@@ -271,12 +285,6 @@ fn wavelet_prt_is_left_out_with_a_reason_where_the_side_is_not_a_power_of_two() 
 #[test]
 fn kept_fits_give_the_same_rows_and_are_refitted_when_the_scene_changes() {
     let dir = scratch("fits");
-    let nbf = |args: &[&str]| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_nbf")).args(args).output().unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-        assert!(out.status.success(), "nbf {args:?}: {stderr}");
-        stderr
-    };
     let mesh = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("demo/dragon_vrip_res4.ply.gz");
     let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
     let bake = |seed: &str| {
@@ -328,4 +336,46 @@ fn kept_fits_give_the_same_rows_and_are_refitted_when_the_scene_changes() {
     // Another bake of the scene: every fit is made again.
     bake("1");
     assert_eq!(eval("rebaked").0, 0);
+}
+
+#[test]
+fn the_sun_term_shades_the_sun_split_off_by_the_bakes_visibility_or_a_code() {
+    let dir = scratch("sun-term");
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    bake_demo_mesh(&dir, &["16", "64"]);
+    nbf(&["sky", "--elevation", "20", "--azimuth", "60", "--out", &path("sky.hdr")]);
+    let n16 = format!("n16={}", path("n16.bake"));
+    nbf(&[
+        "eval",
+        "--scene",
+        &path("n64.bake"),
+        "--maps",
+        &path("sky.hdr"),
+        "--sh-orders",
+        "--pca-k",
+        "--pca-int8-k",
+        "--wavelet-bytes",
+        "--bake",
+        &n16,
+        "--sun-term",
+        "exact,world-bands",
+        "--frame",
+        "shadow",
+        "--width",
+        "64",
+        "--height",
+        "64",
+        "--sheet-only",
+        "--out",
+        &path("eval"),
+    ]);
+    let rows = eval_rows(&dir.join("eval"));
+    let rmse = |method: &str| field(&rows, method, "rmse");
+    // The bake's own texel at the sun is the truth but for the sun taken as a point at
+    // the centre of what the rule split off: nearer than a 16-byte code, and than the
+    // truth at a quarter of the resolution.
+    let exact = rmse("the truth + sun term (the bake's visibility)");
+    let code = rmse("the truth + sun term (8 bands, world)");
+    assert!(exact > 0.0 && exact < 0.7 * code && exact < 0.7 * rmse("n16"), "by the bake {exact}, by a code {code}");
+    assert_eq!(field(&rows, "the truth + sun term (8 bands, world)", "bytes_per_vertex"), 2.0 * 64.0 * 64.0 + 16.0);
 }

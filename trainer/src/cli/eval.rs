@@ -1,6 +1,7 @@
 //! `nbf eval`: SH, PCA, CPCA and blobs compared on a baked scene, or on every part of a scene list.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::Context as _;
 
@@ -12,6 +13,8 @@ use crate::eval::environment::Environment;
 use crate::eval::evaluate;
 use crate::eval::exact::OtherBake;
 use crate::eval::method::Method;
+use crate::eval::sun_term::{SunCodes, SunTerm};
+use crate::eval::visibility::{Profile, ProfileFrame, VisibilityLayout};
 use crate::io::image::collect_files;
 use crate::scene::bake::Bake;
 use crate::scene::list::{SceneBlobManifest, SceneList};
@@ -95,6 +98,8 @@ pub(super) struct Args {
     #[arg(long, conflicts_with = "scene_list")]
     prepared_truth: bool,
     #[command(flatten)]
+    sun: SunTermArgs,
+    #[command(flatten)]
     view: ViewArgs,
     /// Output folder.
     #[arg(long)]
@@ -124,6 +129,7 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         fits,
         within_budget,
         prepared_truth,
+        sun,
         view,
         out,
     } = args;
@@ -171,18 +177,50 @@ pub(super) fn run(args: Args) -> anyhow::Result<()> {
         let name = PREPARED_TRUTH.to_string();
         inputs.push(Box::new(OtherBake { name, bake: Box::new(Bake::open(&scene)?), environments }));
     }
+    inputs.extend(sun_term_methods(&scene, &scene_bake, &blob, &sun)?);
     let mut methods = baselines.methods(&scene_bake)?;
     methods.extend(inputs);
     let rows = evaluate(&scene_bake, &environments, &methods, &view.settings(&out))?;
     print_rows(&rows);
-    for w in crate::eval::worst::worst_maps(&rows, &methods) {
+    print_worst_maps(&rows, &methods);
+    eprintln!("table: {}", out.join("results.md").display());
+    Ok(())
+}
+
+/// Each blob's worst map against each baseline of at most its bytes, on stderr.
+fn print_worst_maps(rows: &[Row], methods: &[Box<dyn Method>]) {
+    for w in crate::eval::worst::worst_maps(rows, methods) {
         eprintln!(
             "worst map: {} / {}: {:.2} on {} (loses on {} of {} maps)",
             w.method, w.baseline, w.ratio, w.map, w.lost, w.maps
         );
     }
-    eprintln!("table: {}", out.join("results.md").display());
-    Ok(())
+}
+
+/// `--sun-term`'s rows: for each visibility, every blob of `blobs` and the truth with
+/// the sun term.
+fn sun_term_methods(
+    scene: &Path,
+    scene_bake: &Bake,
+    blobs: &[String],
+    args: &SunTermArgs,
+) -> anyhow::Result<Vec<Box<dyn Method>>> {
+    let mut out: Vec<Box<dyn Method>> = Vec::new();
+    for sun in &args.sun_term {
+        let codes = Arc::new(match sun.layout() {
+            Some(layout) => SunCodes::fit(scene_bake, layout, args.sun_softness)?,
+            None => SunCodes::exact(scene_bake)?,
+        });
+        for value in blobs {
+            let (name, path) = name_and_path(value, "--blob")?;
+            let inner = Box::new(BlobMethod::from_file(name, read_blob(&path)?.0, &path));
+            out.push(Box::new(SunTerm { inner, codes: codes.clone() }));
+        }
+        let truth =
+            OtherBake { name: "the truth".into(), bake: Box::new(Bake::open(scene)?), environments: Vec::new() };
+        out.push(Box::new(SunTerm { inner: Box::new(truth), codes }));
+    }
+    Ok(out)
 }
 
 /// `nbf eval --scene-list`: each part as `nbf eval --scene` would, into `out`/NAME/,
@@ -333,6 +371,51 @@ impl SceneTable {
             s += &format!(" {:.2} / {:.4} |\n", rmse / weight.max(1.0), relative / weight.max(1.0));
         }
         s
+    }
+}
+
+/// `nbf eval`'s sun term (issue 49).
+#[derive(clap::Args)]
+struct SunTermArgs {
+    /// The sun term (issue 49) with each of these visibilities (a code of 16 bytes per
+    /// vertex fitted here on the scene's bake, or the bake's own): beside every blob,
+    /// the row "BLOB + sun term", which shades each map's sun (`nbf_runtime::sun`'s
+    /// rule) by the visibility and the rest by the blob; and "the truth + sun term",
+    /// the rest exact, what the visibility alone costs.
+    #[arg(long, value_delimiter = ',', value_enum)]
+    sun_term: Vec<SunVisibilityArg>,
+    /// With --sun-term: each edge of the visibility code a ramp this many texel
+    /// widths wide.
+    #[arg(long, default_value_t = 1.0, requires = "sun_term")]
+    sun_softness: f32,
+}
+
+/// `--sun-term`'s visibility: a layout of `eval::visibility`, or the bake's own.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum SunVisibilityArg {
+    /// 16 azimuths, a horizon each, in the world's frame.
+    WorldHorizon,
+    /// 8 azimuths, an occluded band of elevations each, in the world's frame.
+    WorldBands,
+    /// 16 horizons in the vertex normal's frame.
+    NormalHorizon,
+    /// 8 bands in the vertex normal's frame.
+    NormalBands,
+    /// The bake's texel at the sun: what a perfect code would give (a reference).
+    Exact,
+}
+
+impl SunVisibilityArg {
+    /// Its layout, none for the bake's own.
+    fn layout(self) -> Option<VisibilityLayout> {
+        let (profile, frame) = match self {
+            Self::WorldHorizon => (Profile::Horizon, ProfileFrame::World),
+            Self::WorldBands => (Profile::Bands, ProfileFrame::World),
+            Self::NormalHorizon => (Profile::Horizon, ProfileFrame::Normal),
+            Self::NormalBands => (Profile::Bands, ProfileFrame::Normal),
+            Self::Exact => return None,
+        };
+        Some(VisibilityLayout { profile, frame })
     }
 }
 

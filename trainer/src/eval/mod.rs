@@ -20,6 +20,8 @@ pub mod report;
 pub mod rows;
 pub mod saved;
 pub mod sh;
+pub mod sun_term;
+pub mod visibility;
 pub mod wavelet;
 pub mod worst;
 

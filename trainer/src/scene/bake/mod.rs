@@ -356,6 +356,11 @@ impl TransferRows<'_> {
         (self.resolution * self.resolution) as usize
     }
 
+    /// Row `row`'s vertex normal. Panics when `row` is past the end, as an index does.
+    pub fn normal(&self, row: usize) -> Vec3 {
+        Vec3::from_slice(&self.normals[3 * row..3 * row + 3])
+    }
+
     /// Row `row` into `out` (N * N values). Panics when `row` is past the end, as an
     /// index does.
     pub fn row_into(&self, row: usize, out: &mut [f32]) {
@@ -368,7 +373,7 @@ impl TransferRows<'_> {
             }
             Stored::Visibility(bits) => {
                 let words = visibility_words(self.resolution);
-                let normal = Vec3::from_slice(&self.normals[3 * row..3 * row + 3]);
+                let normal = self.normal(row);
                 out[..texels].fill(0.0);
                 for (w, &word) in bits[row * words..(row + 1) * words].iter().enumerate() {
                     let mut rest = word;
