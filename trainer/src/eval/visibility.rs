@@ -18,7 +18,7 @@
 
 use std::f32::consts::{FRAC_PI_2, PI, TAU};
 
-use glam::Vec3;
+use glam::{Mat3, Vec3};
 
 use crate::scene::bake::Bake;
 use crate::scene::truth::{mean_directions, solid_angles};
@@ -84,13 +84,13 @@ impl VisibilityLayout {
         }
     }
 
-    /// Direction `d` in the frame of a vertex with `normal`.
-    fn local(self, normal: Vec3, d: Vec3) -> Vec3 {
+    /// What takes a direction into the frame of a vertex with `normal`.
+    fn frame_of(self, normal: Vec3) -> Mat3 {
         match self.frame {
-            ProfileFrame::World => d,
+            ProfileFrame::World => Mat3::IDENTITY,
             ProfileFrame::Normal => {
                 let (x, z) = normal.any_orthonormal_pair();
-                Vec3::new(d.dot(x), d.dot(normal), d.dot(z))
+                Mat3::from_cols(x, normal, z).transpose()
             }
         }
     }
@@ -98,7 +98,7 @@ impl VisibilityLayout {
     /// Visibility, 0 to 1, of direction `d` for a vertex with `normal` and `code`,
     /// each edge a ramp `2 softness` radians wide (0: a step).
     pub fn visibility(self, code: &[u8; VISIBILITY_BYTES], normal: Vec3, d: Vec3, softness: f32) -> f32 {
-        let (elevation, azimuth) = elevation_azimuth(self.local(normal, d));
+        let (elevation, azimuth) = elevation_azimuth(self.frame_of(normal) * d);
         let sectors = self.azimuths();
         // Between the centres of sectors k0 and k1, weight f on k1.
         let u = azimuth * (sectors as f32 / TAU) - 0.5;
@@ -175,6 +175,7 @@ impl TexelProfile {
         // Per sector and step: the weight seen and the weight hidden.
         let mut seen = vec![0.0f32; sectors * ELEVATION_STEPS];
         let mut hidden = vec![0.0f32; sectors * ELEVATION_STEPS];
+        let frame = self.layout.frame_of(normal);
         for (t, &value) in row.iter().enumerate() {
             let cosine = normal.dot(self.mean_directions[t]);
             if cosine <= MIN_COSINE {
@@ -184,7 +185,7 @@ impl TexelProfile {
             let v = (value / cosine).clamp(0.0, 1.0);
             let (sector, step) = match self.layout.frame {
                 ProfileFrame::World => self.world_places[t],
-                ProfileFrame::Normal => place(self.layout.local(normal, self.mean_directions[t]), sectors),
+                ProfileFrame::Normal => place(frame * self.mean_directions[t], sectors),
             };
             let at = sector as usize * ELEVATION_STEPS + step as usize;
             seen[at] += w * v;
